@@ -1,0 +1,85 @@
+"""Closed-form tracking error of the linearised loop (paper eq. 56-63).
+
+With the inner loop exact and no limit active, each axis error ``e = p - p_d``
+obeys ``e'' + kd e' + kp e = 0`` (PD) or ``e''' + kd e'' + kp e' + ki e = 0``
+(PID, integral starting at 0), for any initial state. For the double root
+``kd = 2a, kp = a^2``: ``e(t) = (C1 t + C2) exp(-a t)``, ``C2 = e(0)``,
+``C1 = a e(0) + e'(0)``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.linalg import expm
+
+from .gains import Gains
+
+__all__ = ["initial_error", "closed_form_error", "closed_form_error_expm"]
+
+
+def initial_error(p0, theta0: float, u0: float, ref0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Initial error ``e(0)`` (m) and its rate ``e'(0) = u0 (cos th0, sin th0) - p_d'(0)`` (m/s).
+
+    ``ref0`` has shape (>=2, 2): reference position and velocity at t = 0.
+    """
+    e0 = np.asarray(p0, float) - ref0[0]
+    de0 = u0 * np.array([math.cos(theta0), math.sin(theta0)]) - ref0[1]
+    return e0, de0
+
+
+def closed_form_error(gains: Gains, e0, de0, t) -> np.ndarray:
+    """Error ``e(t)`` of each axis from the explicit solution.
+
+    Parameters
+    ----------
+    gains : Gains
+        PD gains use the explicit forms (double, distinct real, or complex
+        roots); PID gains use :func:`closed_form_error_expm`.
+    e0, de0 : array_like, shape (2,)
+        Initial error (m) and error rate (m/s) per axis.
+    t : array_like, shape (N,)
+        Times in s (from 0).
+
+    Returns
+    -------
+    ndarray, shape (N, 2), in m.
+    """
+    if gains.is_pid:
+        return closed_form_error_expm(gains, e0, de0, t)
+    t = np.asarray(t, float)[:, None]
+    e0 = np.asarray(e0, float)[None, :]
+    de0 = np.asarray(de0, float)[None, :]
+    kd, kp = gains.kd, gains.kp
+    disc = kd * kd - 4.0 * kp
+    scale = max(kd * kd, abs(kp), 1e-300)
+    if abs(disc) <= 1e-12 * scale:
+        a = 0.5 * kd
+        return ((a * e0 + de0) * t + e0) * np.exp(-a * t)
+    if disc > 0:
+        root = math.sqrt(disc)
+        l1, l2 = 0.5 * (-kd + root), 0.5 * (-kd - root)
+        c1 = (de0 - l2 * e0) / (l1 - l2)
+        c2 = (l1 * e0 - de0) / (l1 - l2)
+        return c1 * np.exp(l1 * t) + c2 * np.exp(l2 * t)
+    sigma, wd = -0.5 * kd, 0.5 * math.sqrt(-disc)
+    return np.exp(sigma * t) * (e0 * np.cos(wd * t) + (de0 - sigma * e0) / wd * np.sin(wd * t))
+
+
+def closed_form_error_expm(gains: Gains, e0, de0, t) -> np.ndarray:
+    """Error ``e(t)`` from the matrix exponential of the companion form (PD or PID).
+
+    Independent of :func:`closed_form_error`; the PID integral starts at 0.
+    """
+    t = np.asarray(t, float)
+    if gains.is_pid:
+        a = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [-gains.ki, -gains.kp, -gains.kd]])
+        out = np.empty((len(t), 2))
+        for axis in range(2):
+            x0 = np.array([0.0, e0[axis], de0[axis]])
+            out[:, axis] = [(expm(a * tk) @ x0)[1] for tk in t]
+        return out
+    a = np.array([[0.0, 1.0], [-gains.kp, -gains.kd]])
+    x0 = np.array([np.asarray(e0, float), np.asarray(de0, float)])
+    return np.array([(expm(a * tk) @ x0)[0] for tk in t])

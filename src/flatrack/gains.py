@@ -1,0 +1,107 @@
+"""Outer-loop gains: PD/PID per axis, from coefficients, a repeated root or poles.
+
+The outer loop acts on each axis k of the linearised plant ``p'' = a``:
+``a_k = p_d'' - kd (v_k - p_d') - kp (p_k - p_d) - ki * integral(p_k - p_d)``,
+so the tracking error obeys ``e'' + kd e' + kp e (+ ki int e) = 0``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["Gains"]
+
+
+@dataclass(frozen=True)
+class Gains:
+    """PD or PID gains, identical for the x and y channels.
+
+    Attributes
+    ----------
+    kp : float
+        Proportional gain, 1/s^2.
+    kd : float
+        Derivative gain, 1/s.
+    ki : float
+        Integral gain, 1/s^3 (0 for PD).
+    """
+
+    kp: float
+    kd: float
+    ki: float = 0.0
+
+    def __post_init__(self):
+        for name in ("kp", "kd", "ki"):
+            value = getattr(self, name)
+            if not math.isfinite(value):
+                raise ValueError(f"{name} must be finite, got {value}")
+
+    @classmethod
+    def double_root(cls, a: float) -> "Gains":
+        """PD gains with the characteristic polynomial ``(s + a)^2`` (paper eq. 61): ``kd = 2a, kp = a^2``."""
+        return cls(kp=a * a, kd=2.0 * a)
+
+    @classmethod
+    def triple_root(cls, a: float) -> "Gains":
+        """PID gains with ``(s + a)^3``: ``kd = 3a, kp = 3a^2, ki = a^3``."""
+        return cls(kp=3.0 * a * a, kd=3.0 * a, ki=a ** 3)
+
+    @classmethod
+    def from_poles(cls, poles: Sequence[complex]) -> "Gains":
+        """Gains placing the error dynamics' poles (two for PD, three for PID), in 1/s.
+
+        Complex poles must come in conjugate pairs.
+        """
+        poles = [complex(p) for p in poles]
+        if len(poles) not in (2, 3):
+            raise ValueError("give two poles (PD) or three poles (PID)")
+        coeffs = np.poly(poles)
+        if np.max(np.abs(coeffs.imag)) > 1e-9 * max(1.0, np.max(np.abs(coeffs))):
+            raise ValueError("complex poles must come in conjugate pairs")
+        c = coeffs.real
+        if len(poles) == 2:
+            return cls(kp=float(c[2]), kd=float(c[1]))
+        return cls(kp=float(c[2]), kd=float(c[1]), ki=float(c[3]))
+
+    @property
+    def is_pid(self) -> bool:
+        return self.ki != 0.0
+
+    @property
+    def characteristic(self) -> np.ndarray:
+        """Coefficients of the error dynamics' characteristic polynomial, highest power first."""
+        return np.array([1.0, self.kd, self.kp, self.ki]) if self.is_pid else np.array([1.0, self.kd, self.kp])
+
+    @property
+    def poles(self) -> np.ndarray:
+        """Roots of the characteristic polynomial, 1/s."""
+        return np.roots(self.characteristic)
+
+    @property
+    def is_hurwitz(self) -> bool:
+        """Criterion 1 of the paper: every pole in the open left half plane."""
+        return bool(np.all(self.poles.real < 0))
+
+    def disturbance_margin(self, w_max: float = 1e3, n: int = 20001) -> float:
+        """Criterion 2 of the paper: ``min_w |G(i w) - w^2|`` over ``w`` in [0, w_max] rad/s.
+
+        ``G(s) = kd s + kp (+ ki / s)`` is the outer loop's transfer function; the
+        disturbance filter ``1 / (s^2 + G(s))`` has gain below 1 at every
+        frequency exactly when this margin exceeds 1.
+        """
+        w = np.concatenate([np.linspace(0.0, 10.0 * (1 + abs(self.kd) + math.sqrt(abs(self.kp))), n),
+                            np.geomspace(1.0, w_max, 2001)])
+        w = w[w > 0] if self.is_pid else w
+        s = 1j * w
+        g = self.kd * s + self.kp + (self.ki / s if self.is_pid else 0.0)
+        return float(np.min(np.abs(g - w ** 2)))
+
+    def describe(self) -> str:
+        text = f"kp={self.kp:g} 1/s^2, kd={self.kd:g} 1/s"
+        if self.is_pid:
+            text += f", ki={self.ki:g} 1/s^3"
+        return text

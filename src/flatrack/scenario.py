@@ -1,0 +1,458 @@
+"""Scenario files (TOML): loading, validation and the :class:`Scenario` value.
+
+A scenario names a reference trajectory, the robot and its initial state,
+the controller and the simulation settings; the schema is documented in
+``docs/scenarios.md``. Every problem is reported as one
+:class:`~flatrack.errors.ScenarioError` naming the file and the dotted key.
+
+Extensions (sensor-based operation, synthesized models) add sections through
+:func:`register_section`; their parsers receive a :class:`Section` reader.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+from . import trajectories as tr
+from .controller import DIRECTIONS, ControllerConfig, Limits
+from .errors import FlatrackError, ScenarioError
+from .gains import Gains
+from .models import DifferentialDrive
+
+__all__ = ["Scenario", "InitialState", "SimulationSettings", "MetricSettings", "Section",
+           "load_scenario", "scenario_from_dict", "register_section", "TRAJECTORY_KINDS",
+           "MODES"]
+
+TRAJECTORY_KINDS = ("sinusoid", "figure_eight", "superellipse", "polynomial", "circle",
+                    "waypoints", "expression", "csv")
+MODES = ("continuous", "sampled")
+
+
+@dataclass(frozen=True)
+class InitialState:
+    """Initial state of system Q: position (m), heading (rad, CCW), speed state u (m/s)."""
+
+    x: float = 0.0
+    y: float = 0.0
+    theta: float = 0.0
+    u: float = 0.0
+
+
+@dataclass(frozen=True)
+class SimulationSettings:
+    """How to simulate.
+
+    Attributes
+    ----------
+    duration : float
+        Horizon, s.
+    mode : {"continuous", "sampled"}
+        ``continuous``: the closed loop as one ODE (DOP853, ``rtol``/``atol``).
+        ``sampled``: the controller at ``rate_hz`` with zero-order hold of
+        ``(v, omega)``, the plant integrated by fixed-step RK4 with
+        ``substeps`` steps per sample.
+    rate_hz : float
+        Controller rate in sampled mode, Hz.
+    substeps : int
+        RK4 steps per controller sample.
+    rtol, atol : float
+        Integrator tolerances in continuous mode (atol in m, rad, m/s).
+    output_rate_hz : float
+        Output grid in continuous mode, Hz.
+    """
+
+    duration: float = 20.0
+    mode: str = "continuous"
+    rate_hz: float = 1000.0
+    substeps: int = 1
+    rtol: float = 1e-11
+    atol: float = 1e-12
+    output_rate_hz: float = 100.0
+
+
+@dataclass(frozen=True)
+class MetricSettings:
+    """Metric settings: settling band (m) and steady-state window (s, None = last quarter)."""
+
+    settling_band: float = 0.01
+    steady_state_window: float | None = None
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A complete, validated simulation scenario (immutable).
+
+    Attributes
+    ----------
+    name : str
+    trajectory : Trajectory
+        The reference ``p_d(t)``.
+    trajectory_spec : dict
+        The ``[trajectory]`` table as given (for reports and the C backend).
+    initial : InitialState
+    controller : ControllerConfig
+        Gains, direction, eps, limits; ``controller.robot`` is the robot
+        geometry the controller assumes.
+    simulation : SimulationSettings
+    metrics : MetricSettings
+    source : str
+        File path, or ``"<dict>"``.
+    extras : dict
+        Parsed extension sections by name (e.g. ``"sensors"``).
+    raw : dict
+        The whole table as loaded.
+    """
+
+    name: str
+    trajectory: tr.Trajectory
+    trajectory_spec: dict
+    initial: InitialState
+    controller: ControllerConfig
+    simulation: SimulationSettings = field(default_factory=SimulationSettings)
+    metrics: MetricSettings = field(default_factory=MetricSettings)
+    source: str = "<dict>"
+    extras: dict = field(default_factory=dict)
+    raw: dict = field(default_factory=dict)
+
+    @property
+    def robot(self) -> DifferentialDrive:
+        return self.controller.robot
+
+    def replace(self, **changes) -> "Scenario":
+        """A copy with fields replaced (dataclasses.replace)."""
+        return replace(self, **changes)
+
+
+# ----------------------------------------------------------------------------- validation
+
+
+_MISSING = object()
+
+
+class Section:
+    """Reader for one TOML table that checks types and ranges and finds unknown keys."""
+
+    def __init__(self, source: str, prefix: str, data: Any, base_dir: Path | None = None):
+        self.source = source
+        self.prefix = prefix
+        self.base_dir = base_dir
+        if not isinstance(data, Mapping):
+            raise ScenarioError(source, prefix, f"must be a table, got {type(data).__name__}")
+        self.data = dict(data)
+        self.used: set[str] = set()
+
+    def key(self, name: str) -> str:
+        return f"{self.prefix}.{name}" if self.prefix else name
+
+    def error(self, name: str, message: str) -> ScenarioError:
+        return ScenarioError(self.source, self.key(name), message)
+
+    def has(self, name: str) -> bool:
+        return name in self.data
+
+    def raw(self, name: str, default: Any = _MISSING) -> Any:
+        self.used.add(name)
+        if name not in self.data:
+            if default is _MISSING:
+                raise self.error(name, "is required")
+            return default
+        return self.data[name]
+
+    def number(self, name: str, default: Any = _MISSING, *, lo: float | None = None,
+               hi: float | None = None, positive: bool = False, allow_inf: bool = False,
+               integer: bool = False) -> Any:
+        value = self.raw(name, default)
+        if value is default and default is not _MISSING:
+            return value
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise self.error(name, f"must be a number, got {_show(value)}")
+        value = float(value)
+        if math.isnan(value) or (math.isinf(value) and not allow_inf):
+            raise self.error(name, f"must be finite, got {value}")
+        if integer and value != int(value):
+            raise self.error(name, f"must be a whole number, got {value:g}")
+        if positive and not value > 0:
+            raise self.error(name, f"must be > 0, got {value:g}")
+        if lo is not None and value < lo:
+            raise self.error(name, f"must be >= {lo:g}, got {value:g}")
+        if hi is not None and value > hi:
+            raise self.error(name, f"must be <= {hi:g}, got {value:g}")
+        return int(value) if integer else value
+
+    def string(self, name: str, default: Any = _MISSING, choices: tuple[str, ...] | None = None) -> Any:
+        value = self.raw(name, default)
+        if value is default and default is not _MISSING:
+            return value
+        if not isinstance(value, str):
+            raise self.error(name, f"must be text, got {_show(value)}")
+        if choices is not None and value not in choices:
+            raise self.error(name, f"must be one of {', '.join(choices)}; got {value!r}")
+        return value
+
+    def boolean(self, name: str, default: Any = _MISSING) -> Any:
+        value = self.raw(name, default)
+        if not isinstance(value, bool):
+            raise self.error(name, f"must be true or false, got {_show(value)}")
+        return value
+
+    def numbers(self, name: str, default: Any = _MISSING, *, length: int | None = None,
+                min_length: int = 1) -> Any:
+        value = self.raw(name, default)
+        if value is default and default is not _MISSING:
+            return value
+        if not isinstance(value, list):
+            raise self.error(name, f"must be a list of numbers, got {_show(value)}")
+        if length is not None and len(value) != length:
+            raise self.error(name, f"must have {length} numbers, got {len(value)}")
+        if len(value) < min_length:
+            raise self.error(name, f"must have at least {min_length} numbers")
+        out = []
+        for i, item in enumerate(value):
+            if isinstance(item, bool) or not isinstance(item, (int, float)) or not math.isfinite(item):
+                raise self.error(f"{name}[{i}]", f"must be a finite number, got {_show(item)}")
+            out.append(float(item))
+        return out
+
+    def table(self, name: str, default: Any = _MISSING) -> "Section":
+        value = self.raw(name, {} if default is _MISSING else default)
+        if name not in self.data and default is _MISSING:
+            raise self.error(name, "is required")
+        return Section(self.source, self.key(name), value, self.base_dir)
+
+    def path(self, name: str) -> Path:
+        text = self.string(name)
+        path = Path(text)
+        if not path.is_absolute() and self.base_dir is not None:
+            path = self.base_dir / path
+        return path
+
+    def finish(self) -> None:
+        """Raise for the first key that no reader asked for."""
+        for name in self.data:
+            if name not in self.used:
+                raise self.error(name, "unknown key")
+
+
+def _show(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+SectionParser = Callable[[Section], Any]
+_SECTIONS: dict[str, SectionParser] = {}
+
+
+def register_section(name: str, parser: SectionParser) -> None:
+    """Allow a top-level table ``[name]``; ``parser(section)`` returns its value for ``Scenario.extras``."""
+    _SECTIONS[name] = parser
+
+
+def _load_extensions() -> None:
+    """Import the optional modules that register scenario sections."""
+    import importlib
+
+    for module in ("flatrack.sensing.scenario", "flatrack.synthesis.scenario"):
+        try:
+            importlib.import_module(module)
+        except ModuleNotFoundError as exc:
+            if exc.name is None or not module.startswith(exc.name):
+                raise
+
+
+def _trajectory(sec: Section) -> tr.Trajectory:
+    kind = sec.string("kind", choices=TRAJECTORY_KINDS)
+    try:
+        if kind == "sinusoid":
+            traj = tr.sinusoid(speed=sec.number("speed", 1.0), amplitude=sec.number("amplitude", 1.0),
+                               omega=sec.number("omega", 0.5), phase=sec.number("phase", 0.0),
+                               offset=sec.numbers("offset", [0.0, 0.0], length=2))
+        elif kind == "figure_eight":
+            traj = tr.figure_eight(x_amplitude=sec.number("x_amplitude", 2.0),
+                                   y_amplitude=sec.number("y_amplitude", 1.0),
+                                   period=sec.number("period", 20.0, positive=True),
+                                   center=sec.numbers("center", [0.0, 0.0], length=2))
+        elif kind == "superellipse":
+            traj = tr.superellipse(radius=sec.number("radius", 2.0, positive=True),
+                                   period=sec.number("period", 10.0, positive=True),
+                                   exponent=sec.number("exponent", 16.0, lo=1.0, hi=64.0),
+                                   center=sec.numbers("center", [0.0, 0.0], length=2))
+        elif kind == "polynomial":
+            traj = tr.polynomial(sec.numbers("x"), sec.numbers("y"))
+        elif kind == "circle":
+            traj = tr.circle(center=sec.numbers("center", [0.0, 0.0], length=2),
+                             radius=sec.number("radius", positive=True), speed=sec.number("speed"),
+                             phase=sec.number("phase", 0.0))
+        elif kind == "waypoints":
+            raw_points = sec.raw("points")
+            if not isinstance(raw_points, list) or len(raw_points) < 2:
+                raise sec.error("points", "must be a list of at least two [x, y] pairs")
+            points = []
+            for i, p in enumerate(raw_points):
+                if (not isinstance(p, list) or len(p) != 2 or
+                        not all(isinstance(c, (int, float)) and not isinstance(c, bool)
+                                and math.isfinite(c) for c in p)):
+                    raise sec.error(f"points[{i}]", f"must be [x, y] with finite numbers, got {_show(p)}")
+                points.append([float(c) for c in p])
+            times = sec.numbers("times", None)
+            speed = sec.number("speed", None, positive=True)
+            if (times is None) == (speed is None):
+                raise sec.error("times", "give exactly one of times or speed")
+            if times is not None and len(times) != len(points):
+                raise sec.error("times", f"must have one time per point ({len(points)})")
+            traj = tr.waypoints(points, times=times, speed=speed,
+                                boundary=sec.string("boundary", "natural",
+                                                    choices=("natural", "clamped", "not-a-knot")))
+        elif kind == "expression":
+            parts = {}
+            for axis in ("x", "y"):
+                text = sec.string(axis)
+                try:
+                    parts[axis] = tr.parse_component(text)
+                except FlatrackError as exc:
+                    raise sec.error(axis, str(exc)) from None
+            traj = tr.SymbolicTrajectory(parts["x"], parts["y"],
+                                         name=f"x = {sec.data['x']}, y = {sec.data['y']}")
+        else:  # csv
+            path = sec.path("file")
+            try:
+                traj = tr.from_csv(path)
+            except FlatrackError as exc:
+                raise sec.error("file", str(exc)) from None
+    except ScenarioError:
+        raise
+    except (FlatrackError, ValueError) as exc:
+        raise ScenarioError(sec.source, sec.prefix, str(exc)) from None
+    sec.finish()
+    return traj
+
+
+def _gains(sec: Section) -> Gains:
+    given = [k for k in ("a", "kp", "poles") if sec.has(k)]
+    if len(given) != 1:
+        raise sec.error("a", "give exactly one of a, kp/kd(/ki), or poles")
+    pid = sec.string("type", None, choices=("pd", "pid"))
+    try:
+        if given[0] == "a":
+            a = sec.number("a", positive=True)
+            gains = Gains.triple_root(a) if pid == "pid" else Gains.double_root(a)
+        elif given[0] == "kp":
+            gains = Gains(kp=sec.number("kp"), kd=sec.number("kd"), ki=sec.number("ki", 0.0))
+        else:
+            raw = sec.raw("poles")
+            if not isinstance(raw, list) or len(raw) not in (2, 3):
+                raise sec.error("poles", "must be a list of 2 (PD) or 3 (PID) poles")
+            poles = []
+            for i, p in enumerate(raw):
+                if isinstance(p, (int, float)) and not isinstance(p, bool) and math.isfinite(p):
+                    poles.append(complex(p))
+                elif (isinstance(p, list) and len(p) == 2 and all(isinstance(c, (int, float))
+                                                               and math.isfinite(c) for c in p)):
+                    poles.append(complex(p[0], p[1]))
+                else:
+                    raise sec.error(f"poles[{i}]", "must be a number or [real, imag]")
+            gains = Gains.from_poles(poles)
+    except ValueError as exc:
+        raise sec.error(given[0], str(exc)) from None
+    if pid == "pd" and gains.is_pid:
+        raise sec.error("type", "is pd but ki or three poles were given")
+    if not gains.is_hurwitz:
+        raise sec.error(given[0], f"gains {gains.describe()} do not stabilise the error "
+                                  f"(Criterion 1: poles {', '.join(f'{p:.3g}' for p in gains.poles)})")
+    return gains
+
+
+def scenario_from_dict(data: Mapping, source: str = "<dict>", base_dir: Path | None = None) -> Scenario:
+    """Validate a scenario table (as loaded from TOML) and build the :class:`Scenario`."""
+    _load_extensions()
+    top = Section(source, "", data, base_dir)
+    name = top.string("name", Path(source).stem if source != "<dict>" else "scenario")
+    top.string("description", "")
+    traj_sec = top.table("trajectory")
+    trajectory = _trajectory(traj_sec)
+
+    rob = top.table("robot", {})
+    init = rob.table("initial", {})
+    initial = InitialState(x=init.number("x", 0.0), y=init.number("y", 0.0),
+                           theta=init.number("theta", 0.0), u=init.number("u", 0.0))
+    init.finish()
+    robot = DifferentialDrive(wheel_radius=rob.number("wheel_radius", 0.05, positive=True, hi=10.0),
+                              track_width=rob.number("track_width", 0.26, positive=True, hi=100.0))
+    lim = {k: rob.number(k, math.inf, positive=True, allow_inf=True)
+           for k in ("v_max", "omega_max", "a_max", "wheel_speed_max")}
+    extras: dict[str, Any] = {}
+    if rob.has("model"):
+        if "robot.model" not in _SECTIONS:
+            raise rob.error("model", "synthesized models are not available in this installation")
+        extras["model"] = _SECTIONS["robot.model"](rob)
+    rob.finish()
+
+    ctl = top.table("controller")
+    gains = _gains(ctl)
+    limits = Limits(**lim, integral_max=ctl.number("integral_max", math.inf, positive=True, allow_inf=True))
+    controller = ControllerConfig(gains=gains,
+                                  direction=ctl.string("direction", "forward", choices=DIRECTIONS),
+                                  eps=ctl.number("eps", 1e-3, positive=True, hi=10.0),
+                                  limits=limits, robot=robot)
+    if ctl.has("velocity"):
+        extras["velocity"] = ctl.string("velocity", choices=("state", "estimated"))
+    ctl.finish()
+
+    sim = top.table("simulation", {})
+    simulation = SimulationSettings(
+        duration=sim.number("duration", 20.0, positive=True, hi=1e6),
+        mode=sim.string("mode", "continuous", choices=MODES),
+        rate_hz=sim.number("rate_hz", 1000.0, positive=True, hi=1e6),
+        substeps=sim.number("substeps", 1, lo=1, hi=1000, integer=True),
+        rtol=sim.number("rtol", 1e-11, lo=1e-14, hi=1e-2),
+        atol=sim.number("atol", 1e-12, lo=1e-16, hi=1e-2),
+        output_rate_hz=sim.number("output_rate_hz", 100.0, positive=True, hi=1e5))
+    sim.finish()
+    if simulation.mode == "sampled" and simulation.duration * simulation.rate_hz > 5e7:
+        raise sim.error("rate_hz", "duration * rate_hz exceeds 5e7 samples")
+    if simulation.duration * simulation.output_rate_hz > 5e7:
+        raise sim.error("output_rate_hz", "duration * output_rate_hz exceeds 5e7 samples")
+    span = trajectory.t_span
+    if span is not None and (simulation.duration > span[1] + 1e-9 or span[0] > 1e-9):
+        raise ScenarioError(source, "simulation.duration",
+                            f"the reference is defined on [{span[0]:g}, {span[1]:g}] s; "
+                            f"duration {simulation.duration:g} s leaves it")
+
+    met = top.table("metrics", {})
+    metrics = MetricSettings(settling_band=met.number("settling_band", 0.01, positive=True),
+                             steady_state_window=met.number("steady_state_window", None, positive=True))
+    met.finish()
+
+    for section_name, parser in _SECTIONS.items():
+        if "." not in section_name and top.has(section_name):
+            extras[section_name] = parser(top.table(section_name))
+    top.finish()
+    return Scenario(name=name, trajectory=trajectory, trajectory_spec=dict(data["trajectory"]),
+                    initial=initial, controller=controller, simulation=simulation, metrics=metrics,
+                    source=source, extras=extras, raw=dict(data))
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Load and validate a scenario TOML file.
+
+    Raises
+    ------
+    ScenarioError
+        One line naming the file and key for any problem.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ScenarioError(str(path), "", "file not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ScenarioError(str(path), "", f"cannot read ({getattr(exc, 'strerror', None) or exc})") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(str(path), "", f"not valid TOML ({exc})") from None
+    return scenario_from_dict(data, source=str(path), base_dir=path.parent)
