@@ -1,0 +1,161 @@
+"""Command line interface: ``flatrack run``, ``flatrack paper`` (and ``synth``, ``sweep``).
+
+User-caused errors print one line ``flatrack: error: ...`` on stderr and exit
+with status 2; nothing already written is removed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import sys
+import time
+from pathlib import Path
+
+from . import __version__
+from .errors import FlatrackError
+
+EXIT_OK = 0
+EXIT_FAILURE = 1
+EXIT_USAGE = 2
+
+_OPTIONAL_COMMANDS = ("flatrack.synthesis.cli", "flatrack.sweep.cli")
+
+METRICS_TABLE = (
+    ("max_deviation_m", "max deviation", "m"),
+    ("settling_time_s", "settling time", "s"),
+    ("steady_state_mean_error_m", "steady-state mean error", "m"),
+    ("rms_error_m", "RMS error", "m"),
+    ("final_error_m", "final error", "m"),
+    ("closed_form_max_abs_diff_m", "max |sim - closed form|", "m"),
+    ("peak_radial_accel_m_s2", "peak radial acceleration", "m/s^2"),
+    ("time_saturated_s", "time saturated", "s"),
+    ("time_near_singular_s", "time near u = 0", "s"),
+)
+
+
+class _Parser(argparse.ArgumentParser):
+    """ArgumentParser whose usage errors are one line and exit 2."""
+
+    def error(self, message):  # noqa: D401 - argparse API
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
+
+
+def format_metrics(metrics: dict) -> str:
+    """A short aligned table of the main metrics."""
+    lines = []
+    for key, label, unit in METRICS_TABLE:
+        value = metrics.get(key)
+        if key == "settling_time_s":
+            label = f"{label} (band {metrics.get('settling_band_m', 0.01):g} m)"
+        text = "n/a" if value is None else f"{value:.4g} {unit}"
+        lines.append(f"  {label:<36} {text}")
+    return "\n".join(lines)
+
+
+def _cmd_run(args) -> int:
+    from .plotting import plot_run
+    from .scenario import load_scenario
+    from .simulate import simulate
+
+    scenario = load_scenario(args.scenario)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    started = time.perf_counter()
+    result = simulate(scenario, backend=args.backend)
+    elapsed = time.perf_counter() - started
+    result.info["wall_time_s"] = round(elapsed, 4)
+    result.write_metrics(out / "metrics.json")
+    result.write_csv(out / "trajectory.csv")
+    figures = [] if args.no_plots else plot_run(result, out)
+    if not args.quiet:
+        print(f"{scenario.name}: {result.info.get('mode')} simulation, {scenario.simulation.duration:g} s, "
+              f"backend {result.info.get('backend')}, {elapsed:.2f} s wall")
+        print(format_metrics(result.metrics))
+        written = ["metrics.json", "trajectory.csv"] + [p.name for p in figures]
+        print(f"wrote {', '.join(written)} to {out}")
+    return EXIT_OK
+
+
+def _cmd_paper(args) -> int:
+    from .report import reproduce_paper
+
+    out = Path(args.out)
+    started = time.perf_counter()
+
+    def progress(message: str) -> None:
+        if not args.quiet:
+            print(f"[{time.perf_counter() - started:6.1f} s] {message}", flush=True)
+
+    report = reproduce_paper(out, progress=progress, cases=args.case, sensors=not args.no_sensors)
+    progress(f"report written to {report}")
+    return EXIT_OK
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="flatrack",
+        description="Flatness-based trajectory tracking of differential-drive robots: simulate scenarios, "
+                    "reproduce the paper's cases, synthesize linearizing controllers, run sweeps.",
+        epilog="Units are SI throughout (m, s, rad, rad/s); angles are CCW positive in the world frame. "
+               "Exit status: 0 ok, 1 failure, 2 bad input.")
+    parser.add_argument("--version", action="version", version=f"flatrack {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+
+    run = sub.add_parser("run", help="simulate one scenario file",
+                         description="Simulate one scenario (TOML) and write DIR/metrics.json, "
+                                     "DIR/trajectory.csv and plots (path, error vs time with the closed "
+                                     "form, speed and heading). See docs/scenarios.md for the schema.")
+    run.add_argument("scenario", help="scenario file (.toml)")
+    run.add_argument("--out", required=True, metavar="DIR", help="output directory (created if missing)")
+    run.add_argument("--backend", choices=("python", "c"), default="python",
+                     help="python (default) or c: the compiled core, sampled mode (default: %(default)s)")
+    run.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    run.add_argument("--quiet", "-q", action="store_true", help="print nothing on success")
+    run.set_defaults(func=_cmd_run)
+
+    paper = sub.add_parser("paper", help="reproduce every simulation case of the paper",
+                           description="Run the paper's simulation cases 1-6 (controllers A and B), check "
+                                       "them against the closed-form error, and write DIR/report.md with "
+                                       "tables and figures.")
+    paper.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    paper.add_argument("--case", action="append", type=int, choices=range(1, 7), metavar="N",
+                       help="only case N (1-6); repeatable (default: all)")
+    paper.add_argument("--no-sensors", action="store_true", help="skip the sensor-based section")
+    paper.add_argument("--quiet", "-q", action="store_true", help="no progress output")
+    paper.set_defaults(func=_cmd_paper)
+
+    for module in _OPTIONAL_COMMANDS:
+        try:
+            mod = importlib.import_module(module)
+        except ModuleNotFoundError as exc:
+            if exc.name is not None and module.startswith(exc.name):
+                continue
+            raise
+        mod.register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``flatrack`` console script; returns the exit status."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if getattr(args, "func", None) is None:
+        parser.print_help()
+        return EXIT_USAGE
+    try:
+        return int(args.func(args) or 0)
+    except FlatrackError as exc:
+        print(f"flatrack: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("flatrack: interrupted", file=sys.stderr)
+        return 130
+    except OSError as exc:
+        print(f"flatrack: error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
+        return EXIT_FAILURE
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,114 @@
+"""Paper-style figures of simulation results (matplotlib, Agg backend, PNG files).
+
+- path: the robot centre's path with the reference (world frame, m);
+- error: ``e_x``, ``e_y`` vs time with the closed-form error dashed;
+- speed and heading: ``u`` (m/s) and ``theta`` (rad) vs time.
+
+Each function takes one or several results (e.g. controllers A and B of a
+paper case) and returns the paths of the files written.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+from .simulate import SimulationResult  # noqa: E402
+
+__all__ = ["plot_path", "plot_errors", "plot_speed_heading", "plot_run", "plot_comparison"]
+
+_COLORS = ("tab:blue", "tab:red", "tab:green", "tab:purple", "tab:orange")
+DPI = 110
+
+
+def _as_mapping(results) -> Mapping[str, SimulationResult]:
+    if isinstance(results, SimulationResult):
+        return {results.scenario.name: results}
+    return results
+
+
+def plot_path(results, path: Path, title: str | None = None) -> Path:
+    """Path of the robot centre against the reference, equal axes, m."""
+    results = _as_mapping(results)
+    fig, ax = plt.subplots(figsize=(6.0, 5.0))
+    first = next(iter(results.values()))
+    ax.plot(first.reference[:, 0, 0], first.reference[:, 0, 1], "k--", lw=1.2, label="reference")
+    for (label, res), color in zip(results.items(), _COLORS):
+        ax.plot(res.x, res.y, color=color, lw=1.5, label=label)
+        ax.plot(res.x[0], res.y[0], "o", color=color, ms=5)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title(title or "path (o = start)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+    return Path(path)
+
+
+def plot_errors(results, path: Path, title: str | None = None) -> Path:
+    """``e_x`` and ``e_y`` (m) vs time, simulation solid and closed form dashed."""
+    results = _as_mapping(results)
+    fig, axes = plt.subplots(2, 1, figsize=(7.0, 5.0), sharex=True)
+    for (label, res), color in zip(results.items(), _COLORS):
+        for axis, ax in enumerate(axes):
+            ax.plot(res.t, res.error[:, axis], color=color, lw=1.5, label=f"{label}: simulation")
+            if res.closed_form is not None:
+                ax.plot(res.t, res.closed_form[:, axis], color="k", ls="--", lw=0.9,
+                        label=f"{label}: closed form" if axis == 0 else None)
+    axes[0].set_ylabel("e_x = x - x_d [m]")
+    axes[1].set_ylabel("e_y = y - y_d [m]")
+    axes[1].set_xlabel("t [s]")
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+        ax.axhline(0.0, color="0.5", lw=0.6)
+    axes[0].legend(loc="best", fontsize=7)
+    axes[0].set_title(title or "tracking error")
+    fig.tight_layout()
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+    return Path(path)
+
+
+def plot_speed_heading(results, path: Path, title: str | None = None) -> Path:
+    """Speed state ``u`` (m/s) and heading ``theta`` (rad) vs time."""
+    results = _as_mapping(results)
+    fig, axes = plt.subplots(2, 1, figsize=(7.0, 5.0), sharex=True)
+    for (label, res), color in zip(results.items(), _COLORS):
+        axes[0].plot(res.t, res.u, color=color, lw=1.5, label=label)
+        axes[1].plot(res.t, res.theta, color=color, lw=1.5, label=label)
+    axes[0].set_ylabel("u [m/s]")
+    axes[1].set_ylabel("theta [rad]")
+    axes[1].set_xlabel("t [s]")
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(loc="best", fontsize=8)
+    axes[0].set_title(title or "speed and heading")
+    fig.tight_layout()
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+    return Path(path)
+
+
+def plot_run(result: SimulationResult, out_dir: Path) -> list[Path]:
+    """The three figures of one run: path.png, error.png, speed_heading.png in ``out_dir``."""
+    out_dir = Path(out_dir)
+    return [plot_path(result, out_dir / "path.png"),
+            plot_errors(result, out_dir / "error.png"),
+            plot_speed_heading(result, out_dir / "speed_heading.png")]
+
+
+def plot_comparison(results: Mapping[str, SimulationResult], out_dir: Path, stem: str,
+                    title: str) -> list[Path]:
+    """The three figures for several results on common axes, files ``{stem}_*.png``."""
+    out_dir = Path(out_dir)
+    return [plot_path(results, out_dir / f"{stem}_path.png", f"{title}: path"),
+            plot_errors(results, out_dir / f"{stem}_error.png", f"{title}: tracking error"),
+            plot_speed_heading(results, out_dir / f"{stem}_speed_heading.png", f"{title}: speed and heading")]

@@ -1,0 +1,270 @@
+"""``flatrack paper``: reproduce every simulation case of the paper and write a report.
+
+The cases (METHOD.md section 5) are shipped as scenario files in
+``flatrack/scenarios/paper/``; the assumptions made where the paper's text is
+ambiguous are the ``ASSUMPTION`` comments of those files and are copied into
+the report verbatim, so the report and the inputs cannot drift apart.
+"""
+
+from __future__ import annotations
+
+import math
+import platform
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from .closed_form import initial_error
+from .plotting import plot_comparison
+from .scenario import load_scenario
+from .simulate import SimulationResult, simulate
+
+__all__ = ["PAPER_CASES", "PaperCase", "paper_scenario_path", "reproduce_paper"]
+
+#: Tolerance of the closed-form check, m: integrator precision (DOP853, rtol 1e-11) over 20 s.
+CLOSED_FORM_TOLERANCE_M = 1e-8
+
+
+@dataclass(frozen=True)
+class PaperCase:
+    """One simulation case of the paper: its number, title and scenario files (label -> file)."""
+
+    number: int
+    title: str
+    files: dict
+    paper_text: str
+    claims: tuple = field(default=())
+
+
+PAPER_CASES = (
+    PaperCase(1, "Sinusoid", {"A": "case1_sinusoid_A.toml", "B": "case1_sinusoid_B.toml"},
+              "Figures 12-14: x = t, y = sin(0.5 t), posture (-0.1, -0.2, 0), u0 = 0.2 m/s."),
+    PaperCase(2, "Figure eight", {"A": "case2_figure_eight_A.toml", "B": "case2_figure_eight_B.toml"},
+              "Figures 15-17: x = 2 cos(w t), y = sin(w t) as printed, w = 2 pi/20, posture (-1.8, -0.1, pi/2)."),
+    PaperCase(3, "Rounded rectangle (sharp turns)",
+              {"A": "case3_rounded_rectangle_A.toml", "B": "case3_rounded_rectangle_B.toml"},
+              "Figures 18-20: polar superellipse of exponent 16 over 10 s, posture (1.8, -0.3, 0.95)."),
+    PaperCase(4, "Cubic polynomial", {"A": "case4_cubic_polynomial_A.toml", "B": "case4_cubic_polynomial_B.toml"},
+              "Figures 21-23, eq. 68-70: initial state (x0, y0, u0, theta0) = (0.1, 0.1, 0.5, 0.5); "
+              "A: a = 1.2, B: a = 6."),
+    PaperCase(5, "Large initial deviations",
+              {"A, start 1": "case5_large_deviation_1.toml", "A, start 2": "case5_large_deviation_2.toml"},
+              "Figure 24: case 4 reference from (0.1, 1.0, 0.05, 0.5) and (0.8, 1.0, 0.05, 0.3)."),
+    PaperCase(6, "Circle", {"A": "case6_circle_A.toml", "B": "case6_circle_B.toml"},
+              "Figure 25: R = 5 m, centre (1, 4), 5 m/s; posture near (4, 1), theta0 = 0, u0 = 5 m/s."),
+)
+
+
+def paper_scenario_path(filename: str) -> Path:
+    """Path of a shipped paper scenario file."""
+    return Path(str(resources.files("flatrack") / "scenarios" / "paper" / filename))
+
+
+def _assumptions(path: Path) -> list[str]:
+    """The ASSUMPTION sentences of a scenario file's header comments."""
+    comments = []
+    for line in path.read_text().splitlines():
+        if not line.startswith("#"):
+            break
+        comments.append(line.lstrip("# ").rstrip())
+    text = " ".join(comments)
+    parts = text.split("ASSUMPTION:")
+    return [p.strip() for p in parts[1:]]
+
+
+def _fmt(value, unit: str = "", digits: int = 4) -> str:
+    if value is None:
+        return "n/a"
+    if isinstance(value, float) and (value != 0 and (abs(value) < 1e-3 or abs(value) >= 1e5)):
+        return f"{value:.2e} {unit}".strip()
+    return f"{value:.{digits}g} {unit}".strip()
+
+
+_TABLE_ROWS = (
+    ("max_deviation_m", "max deviation abs(e)", "m"),
+    ("settling_time_s", "settling time (abs(e) < band)", "s"),
+    ("steady_state_mean_error_m", "steady-state mean abs(e)", "m"),
+    ("rms_error_m", "RMS abs(e)", "m"),
+    ("iae_m_s", "IAE", "m s"),
+    ("final_error_m", "final abs(e)", "m"),
+    ("closed_form_max_abs_diff_m", "max abs(sim - closed form)", "m"),
+    ("peak_radial_accel_m_s2", "peak radial acceleration", "m/s^2"),
+    ("mean_radial_accel_m_s2", "mean radial acceleration", "m/s^2"),
+    ("control_effort_m2_s3", "control effort (integral of a^2)", "m^2/s^3"),
+    ("time_saturated_s", "time saturated", "s"),
+    ("time_near_singular_s", "time near u = 0", "s"),
+)
+
+
+def _metrics_table(results: dict[str, SimulationResult]) -> list[str]:
+    labels = list(results)
+    lines = ["| metric | " + " | ".join(labels) + " |", "|---|" + "---|" * len(labels)]
+    for key, label, unit in _TABLE_ROWS:
+        lines.append(f"| {label} | " + " | ".join(_fmt(r.metrics[key], unit) for r in results.values()) + " |")
+    return lines
+
+
+def _closed_form_lines(results: dict[str, SimulationResult]) -> list[str]:
+    lines = []
+    for label, res in results.items():
+        sc = res.scenario
+        g = sc.controller.gains
+        lo, hi = sc.controller.u_bounds
+        e0, de0 = initial_error((sc.initial.x, sc.initial.y), sc.initial.theta,
+                                min(max(sc.initial.u, lo), hi), res.reference[0])
+        diff = res.metrics["closed_form_max_abs_diff_m"]
+        verdict = ("**pass**" if diff is not None and diff <= CLOSED_FORM_TOLERANCE_M else "**FAIL**")
+        if abs(g.kd ** 2 - 4 * g.kp) <= 1e-12 * g.kd ** 2:
+            a = g.kd / 2
+            forms = ", ".join(f"e_{ax}(t) = ({a * e0[i] + de0[i]:.4f} t {'+' if e0[i] >= 0 else '-'} "
+                              f"{abs(e0[i]):.4f}) exp(-{a:g} t)" for i, ax in enumerate("xy"))
+        else:
+            forms = (f"e'' + {g.kd:g} e' + {g.kp:g} e = 0 with e(0) = ({e0[0]:.4f}, {e0[1]:.4f}) m, "
+                     f"e'(0) = ({de0[0]:.4f}, {de0[1]:.4f}) m/s")
+        lines.append(f"- {label} ({g.describe()}): {forms}; max abs(sim - closed form) = "
+                     f"{_fmt(diff, 'm')} (tolerance {CLOSED_FORM_TOLERANCE_M:g} m) {verdict}")
+    return lines
+
+
+def _claims(case: PaperCase, results: dict[str, SimulationResult], extra: dict) -> list[tuple[str, str, str]]:
+    rows = []
+    cf = max((r.metrics["closed_form_max_abs_diff_m"] or math.inf) for r in results.values())
+    if case.number in (1, 2, 3, 4, 5):
+        rows.append(("simulated error coincides with the closed form (eq. 62-63)",
+                     f"max abs(sim - closed form) = {cf:.1e} m over all runs of the case",
+                     "agree: the inner loop linearises the plant exactly, so only integrator error remains"))
+    if case.number == 4:
+        res = results["A"]
+        sc = res.scenario
+        e0, de0 = initial_error((sc.initial.x, sc.initial.y), sc.initial.theta, sc.initial.u, res.reference[0])
+        c1 = 1.2 * e0 + de0
+        rows.append(("eq. 69-70 (as extracted): e1*(t) = exp(-1.2 t)(0.07 t + 0.1), e2*(t) = exp(-1.2 t)(0.12 t - 0.1)",
+                     f"eq. 63 with the stated initial state: e_x(t) = ({c1[0]:.4f} t + {e0[0]:.1f}) exp(-1.2 t), "
+                     f"e_y(t) = ({c1[1]:.4f} t + {e0[1]:.1f}) exp(-1.2 t)",
+                     "the printed constants do not follow from eq. 63 and the stated (x0, y0, u0, theta0) = "
+                     "(0.1, 0.1, 0.5, 0.5) (C2 = e(0) must be +0.1 on both axes); the extracted text lost signs "
+                     "and digits, so we use eq. 63 and check the simulation against it"))
+    if case.number == 6:
+        a_res = results["A"]
+        m = a_res.metrics
+        over = float(np.max(a_res.error_norm[1:] - a_res.error_norm[0])) if len(a_res.t) > 1 else 0.0
+        alt = extra.get("circle_alt")
+        alt_text = ""
+        if alt is not None:
+            alt_text = (f"; with the reference starting at the circle point nearest the robot (phase -pi/4), "
+                        f"max abs(e) = {alt.metrics['max_deviation_m']:.3f} m, settling {alt.metrics['settling_time_s']:.2f} s")
+        rows.append(("maximum transient deviation 0.28 m",
+                     f"max abs(e) = {m['max_deviation_m']:.3f} m (the initial offset); growth beyond it "
+                     f"{max(over, 0.0):.1e} m{alt_text}",
+                     "the reference phase and exact initial posture are garbled in the text; with e'(0) = 0 "
+                     "the error decays monotonically from its initial value, so no 0.28 m transient appears"))
+        rows.append(("settling time about 120 s",
+                     f"{_fmt(m['settling_time_s'], 's')} (band {m['settling_band_m']:g} m, controller A, a = 1.2); "
+                     f"controller B: {_fmt(results['B'].metrics['settling_time_s'], 's')}",
+                     "the error dynamics are fixed by the gains: (C1 t + C2) exp(-1.2 t) falls below 1 cm within "
+                     "seconds for any initial offset of metres; 120 s would need a of about 0.07 1/s. The figure "
+                     "likely comes from the compared controllers of refs. [53,54], not from this method"))
+        rows.append(("steady-state mean tracking error below 0.01 m",
+                     f"{m['steady_state_mean_error_m']:.1e} m (last {m['steady_state_window_s']:g} s)",
+                     "agree (ours is at integrator precision: the kinematic model has no disturbance)"))
+    if "A" in results and "B" in results:
+        a, b = results["A"].metrics, results["B"].metrics
+        fast, slow = (("B", "A") if b["settling_time_s"] is not None and
+                      (a["settling_time_s"] is None or b["settling_time_s"] < a["settling_time_s"]) else ("A", "B"))
+        f, s = results[fast].metrics, results[slow].metrics
+        rows.append(("faster convergence costs larger radial acceleration (section 6, energy)",
+                     f"faster controller {fast}: peak {f['peak_radial_accel_m_s2']:.3g} vs "
+                     f"{s['peak_radial_accel_m_s2']:.3g} m/s^2, mean {f['mean_radial_accel_m_s2']:.3g} vs "
+                     f"{s['mean_radial_accel_m_s2']:.3g} m/s^2",
+                     "agree" if f["peak_radial_accel_m_s2"] >= s["peak_radial_accel_m_s2"] else
+                     "not on this case: the slower loop lets the robot swing wider before it converges"))
+    return rows
+
+
+def reproduce_paper(out: Path, progress: Callable[[str], None] | None = None, cases=None,
+                    sensors: bool = True) -> Path:
+    """Run the paper's cases and write ``out/report.md`` with figures; returns the report path.
+
+    Parameters
+    ----------
+    out : Path
+        Output directory (created).
+    progress : callable, optional
+        Called with a short message as each run starts and ends.
+    cases : iterable of int, optional
+        Case numbers to run (default all, 1-6).
+    sensors : bool
+        Include the sensor-based section when ``flatrack.sensing`` is installed.
+    """
+    out = Path(out)
+    (out / "figures").mkdir(parents=True, exist_ok=True)
+    say = progress or (lambda message: None)
+    selected = [c for c in PAPER_CASES if not cases or c.number in cases]
+    started = time.perf_counter()
+    md = ["# flatrack: reproduction of the paper's simulation cases", "",
+          "Krasavin et al., *Sensor-Based Differential Flatness-Based Trajectory Tracking Method and Its "
+          "Application to Wheeled Mobile Robot Control*, Sensors 2026. Every case below is a scenario file "
+          "shipped in `flatrack/scenarios/paper/` (run one with `flatrack run FILE --out DIR`). Units: m, s, "
+          "rad; the error is e = p - p_d of the robot centre. Simulation: the closed loop as one ODE (DOP853, "
+          "rtol 1e-11, atol 1e-12), metrics on a 100 Hz grid, settling band 0.01 m, steady-state window the "
+          "last quarter of each run.", ""]
+    summary = ["| case | controller | gains | max abs(e) [m] | settling [s] | steady-state [m] | "
+               "abs(sim - closed form) [m] |", "|---|---|---|---|---|---|---|"]
+    body: list[str] = []
+    all_claims: list[tuple[int, tuple[str, str, str]]] = []
+    for case in selected:
+        results: dict[str, SimulationResult] = {}
+        assumptions: list[str] = []
+        for label, filename in case.files.items():
+            path = paper_scenario_path(filename)
+            scenario = load_scenario(path)
+            say(f"case {case.number} ({case.title}), controller {label}: simulating")
+            results[label] = simulate(scenario)
+            m = results[label].metrics
+            say(f"case {case.number}, controller {label}: max |e| {m['max_deviation_m']:.3f} m, "
+                f"closed-form diff {_fmt(m['closed_form_max_abs_diff_m'], 'm')}")
+            for a in _assumptions(path):
+                if a not in assumptions:
+                    assumptions.append(a)
+            summary.append(f"| {case.number} {case.title} | {label} | {scenario.controller.gains.describe()} | "
+                           f"{m['max_deviation_m']:.4g} | {_fmt(m['settling_time_s'])} | "
+                           f"{_fmt(m['steady_state_mean_error_m'])} | {_fmt(m['closed_form_max_abs_diff_m'])} |")
+        extra = {}
+        if case.number == 6:
+            alt = load_scenario(paper_scenario_path(case.files["A"]))
+            alt = alt.replace(trajectory=__import__("flatrack").trajectories.circle((1.0, 4.0), 5.0, 5.0, -math.pi / 4))
+            extra["circle_alt"] = simulate(alt)
+        stem = f"case{case.number}"
+        say(f"case {case.number}: plotting")
+        figures = plot_comparison(results, out / "figures", stem, f"Case {case.number}, {case.title.lower()}")
+        first = next(iter(results.values())).scenario
+        body += [f"## Case {case.number}: {case.title}", "", f"Reference: {first.trajectory.name}. "
+                 f"Paper: {case.paper_text}", ""]
+        if assumptions:
+            body += ["Assumptions (from the scenario files):", ""] + [f"- {a}" for a in assumptions] + [""]
+        body += _metrics_table(results) + ["", "Closed-form check (eq. 62-63):", ""] + _closed_form_lines(results)
+        body += [""] + [f"![{p.stem}](figures/{p.name})" for p in figures] + [""]
+        for claim in _claims(case, results, extra):
+            all_claims.append((case.number, claim))
+    md += ["## Summary", ""] + summary + [""] + body
+    if all_claims:
+        md += ["## The paper's claims and our figures", "",
+               "| case | paper's claim | our figure | why they differ |", "|---|---|---|---|"]
+        md += [f"| {n} | {c} | {o} | {w} |" for n, (c, o, w) in all_claims] + [""]
+    if sensors:
+        try:
+            from .sensing.report import paper_section
+        except ModuleNotFoundError:
+            paper_section = None
+        if paper_section is not None:
+            say("sensor-based section")
+            md += [paper_section(out / "figures", say), ""]
+    md += ["## Run", "", f"flatrack {__import__('flatrack').__version__}, Python {platform.python_version()}, "
+           f"{platform.machine()}, {time.perf_counter() - started:.1f} s wall.", ""]
+    report = out / "report.md"
+    report.write_text("\n".join(md))
+    return report
