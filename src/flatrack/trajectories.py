@@ -115,7 +115,9 @@ class SymbolicTrajectory(Trajectory):
         fx, fy = self.x_expr, self.y_expr
         for _ in range(max_order + 1):
             self.exprs.append((fx, fy))
-            fx, fy = sp.diff(fx, T), sp.diff(fy, T)
+            # abs/sign/min/max differentiate to DiracDelta terms, which NumPy cannot
+            # evaluate; they vanish everywhere except on the kinks (a null set).
+            fx, fy = (sp.diff(f, T).replace(sp.DiracDelta, lambda *args: sp.S.Zero) for f in (fx, fy))
         self._funcs = [sp.lambdify(T, [ex, ey], modules="numpy") for ex, ey in self.exprs]
 
     def _derivatives(self, t: np.ndarray, order: int) -> np.ndarray:

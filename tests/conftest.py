@@ -1,0 +1,61 @@
+"""Shared helpers for the core test suite.
+
+Every helper here is deterministic; random draws elsewhere use seeded
+``numpy.random.default_rng`` generators.
+"""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import flatrack
+from flatrack import trajectories as tr
+
+DATA_DIR = Path(__file__).parent / "data"
+
+#: The cubic polynomial reference of paper case 4 (ascending powers of t, m).
+CUBIC_X = [0.0, 0.15, -1.125e-2, 3.75e-4]
+CUBIC_Y = [0.0, 0.0, 9e-3, -3e-4]
+
+#: One trajectory table per analytic kind, as a scenario would give it.
+TRAJECTORY_TABLES = {
+    "polynomial": {"kind": "polynomial", "x": CUBIC_X, "y": CUBIC_Y},
+    "circle": {"kind": "circle", "center": [1.0, 4.0], "radius": 5.0, "speed": 5.0, "phase": -np.pi / 2},
+    "sinusoid": {"kind": "sinusoid", "speed": 1.0, "amplitude": 1.0, "omega": 0.5},
+    "figure_eight": {"kind": "figure_eight", "x_amplitude": 2.0, "y_amplitude": 1.0, "period": 20.0},
+    "superellipse": {"kind": "superellipse", "radius": 2.0, "period": 10.0, "exponent": 16.0},
+}
+
+
+def scenario_dict(trajectory: dict | str = "polynomial", initial: dict | None = None,
+                  controller: dict | None = None, simulation: dict | None = None,
+                  robot: dict | None = None, **top) -> dict:
+    """A scenario table; ``trajectory`` is a table or a key of :data:`TRAJECTORY_TABLES`."""
+    traj = copy.deepcopy(TRAJECTORY_TABLES[trajectory]) if isinstance(trajectory, str) else trajectory
+    rob = dict(robot or {})
+    rob["initial"] = dict(initial or {"x": 0.1, "y": 0.1, "theta": 0.5, "u": 0.5})
+    data = {"name": "test", "trajectory": traj, "robot": rob,
+            "controller": dict(controller or {"a": 1.2}),
+            "simulation": dict(simulation or {"duration": 10.0})}
+    data.update(top)
+    return data
+
+
+def make_scenario(*args, **kwargs) -> flatrack.Scenario:
+    """:func:`scenario_dict` validated into a :class:`flatrack.Scenario`."""
+    return flatrack.scenario_from_dict(scenario_dict(*args, **kwargs))
+
+
+def trajectory_of_kind(kind: str) -> tr.Trajectory:
+    """The reference built from :data:`TRAJECTORY_TABLES` through the scenario loader."""
+    return make_scenario(kind).trajectory
+
+
+@pytest.fixture
+def cubic():
+    """The paper's cubic polynomial reference (case 4)."""
+    return tr.polynomial(CUBIC_X, CUBIC_Y)
