@@ -1,0 +1,94 @@
+"""Outer-loop gains: double and triple roots, pole placement, Hurwitz test, Criterion 2."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from flatrack import Gains
+
+
+def test_double_root_paper_values():
+    # Paper eq. 61: kd = 2a, kp = a^2; controllers A and B of cases 1-3 are a = 0.6 and 1.6.
+    g = Gains.double_root(0.6)
+    assert (g.kp, g.kd, g.ki) == (pytest.approx(0.36), pytest.approx(1.2), 0.0)
+    g = Gains.double_root(1.6)
+    assert (g.kp, g.kd, g.ki) == (pytest.approx(2.56), pytest.approx(3.2), 0.0)
+    np.testing.assert_allclose(g.poles, [-1.6, -1.6], atol=1e-7)  # repeated root: sqrt(eps) accuracy
+    assert not g.is_pid and g.is_hurwitz
+
+
+def test_triple_root_pid():
+    g = Gains.triple_root(2.0)
+    assert (g.kp, g.kd, g.ki) == (12.0, 6.0, 8.0)
+    assert g.is_pid
+    np.testing.assert_allclose(g.characteristic, np.poly([-2.0, -2.0, -2.0]))
+    assert g.is_hurwitz
+
+
+def test_from_real_poles():
+    g = Gains.from_poles([-1.0, -3.0])
+    assert (g.kp, g.kd, g.ki) == (pytest.approx(3.0), pytest.approx(4.0), 0.0)
+    np.testing.assert_allclose(sorted(g.poles.real), [-3.0, -1.0], rtol=1e-12)
+
+
+def test_from_complex_pair():
+    g = Gains.from_poles([complex(-1, 2), complex(-1, -2)])
+    # (s + 1)^2 + 4 = s^2 + 2 s + 5.
+    assert (g.kp, g.kd) == (pytest.approx(5.0), pytest.approx(2.0))
+    assert sorted(g.poles.imag) == pytest.approx([-2.0, 2.0])
+
+
+def test_from_three_poles_pid():
+    g = Gains.from_poles([-1.0, complex(-2, 1), complex(-2, -1)])
+    # (s + 1)(s^2 + 4 s + 5) = s^3 + 5 s^2 + 9 s + 5.
+    assert (g.kd, g.kp, g.ki) == (pytest.approx(5.0), pytest.approx(9.0), pytest.approx(5.0))
+    assert g.is_pid and g.is_hurwitz
+
+
+@pytest.mark.parametrize("poles, match", [
+    ([-1.0], "two poles"), ([-1.0, -2.0, -3.0, -4.0], "two poles"),
+    ([complex(-1, 2), complex(-1, 1)], "conjugate"),
+])
+def test_from_poles_rejects(poles, match):
+    with pytest.raises(ValueError, match=match):
+        Gains.from_poles(poles)
+
+
+@pytest.mark.parametrize("gains, hurwitz", [
+    (Gains(kp=1.0, kd=2.0), True),
+    (Gains(kp=1.0, kd=0.0), False),     # undamped: poles on the imaginary axis
+    (Gains(kp=-1.0, kd=2.0), False),    # a positive real pole
+    (Gains(kp=1.0, kd=-0.1), False),    # unstable oscillation
+    (Gains(kp=0.0, kd=1.0), False),     # pole at the origin
+    (Gains.from_poles([1.0, -2.0]), False),
+    # PID s^3 + kd s^2 + kp s + ki is Hurwitz iff all > 0 and kd kp > ki.
+    (Gains(kp=2.0, kd=2.0, ki=3.9), True),
+    (Gains(kp=2.0, kd=2.0, ki=4.1), False),
+])
+def test_hurwitz_check(gains, hurwitz):
+    assert gains.is_hurwitz is hurwitz
+
+
+def test_non_finite_gains_are_rejected():
+    with pytest.raises(ValueError, match="kp"):
+        Gains(kp=math.nan, kd=1.0)
+    with pytest.raises(ValueError, match="ki"):
+        Gains(kp=1.0, kd=1.0, ki=math.inf)
+
+
+def test_disturbance_margin_matches_its_definition():
+    # PD: |G(i w) - w^2| = |kp - w^2 + i kd w|; for kd^2 >= 2 kp the minimum over w >= 0 is at
+    # w = 0 (value kp), otherwise at w^2 = kp - kd^2 / 2 with value kd sqrt(kp - kd^2 / 4).
+    g = Gains(kp=4.0, kd=1.0)
+    assert g.disturbance_margin() == pytest.approx(1.0 * math.sqrt(4.0 - 0.25), rel=1e-4)
+    g = Gains.double_root(1.2)    # kd^2 = 5.76 >= 2 kp = 2.88: minimum kp = 1.44 at w = 0
+    assert g.disturbance_margin() == pytest.approx(1.44, rel=1e-9)
+    assert Gains.double_root(0.6).disturbance_margin() == pytest.approx(0.36, rel=1e-9)
+
+
+def test_describe():
+    assert Gains(kp=1.0, kd=2.0).describe() == "kp=1 1/s^2, kd=2 1/s"
+    assert "ki=3" in Gains(kp=1.0, kd=2.0, ki=3.0).describe()
