@@ -1,0 +1,36 @@
+"""`flatrack paper`: every shipped case passes its closed-form check; assumptions reach the report."""
+
+from __future__ import annotations
+
+import pytest
+
+from flatrack import load_scenario, simulate
+from flatrack.report import CLOSED_FORM_TOLERANCE_M, PAPER_CASES, _assumptions, paper_scenario_path
+
+CASE_FILES = [(case.number, label, name) for case in PAPER_CASES for label, name in case.files.items()]
+
+
+@pytest.mark.parametrize("number,label,filename", CASE_FILES, ids=[f for _, _, f in CASE_FILES])
+def test_paper_case_matches_closed_form(number, label, filename):
+    result = simulate(load_scenario(paper_scenario_path(filename)))
+    m = result.metrics
+    assert m["time_saturated_s"] == 0 and m["time_near_singular_s"] == 0
+    # Integrator precision (DOP853, rtol 1e-11, atol 1e-12) over <= 20 s on positions of metres.
+    assert m["closed_form_max_abs_diff_m"] < CLOSED_FORM_TOLERANCE_M
+
+
+def test_case_parameters_match_the_paper():
+    sc = load_scenario(paper_scenario_path("case1_sinusoid_A.toml"))
+    assert (sc.controller.gains.kd, sc.controller.gains.kp) == (1.2, 0.36)
+    sc = load_scenario(paper_scenario_path("case4_cubic_polynomial_B.toml"))
+    assert (sc.controller.gains.kd, sc.controller.gains.kp) == (12.0, 36.0)
+    assert (sc.initial.x, sc.initial.y, sc.initial.u, sc.initial.theta) == (0.1, 0.1, 0.5, 0.5)
+    sc = load_scenario(paper_scenario_path("case6_circle_A.toml"))
+    p, dp = sc.trajectory.derivatives(0.0, 1)[:2]
+    assert p.tolist() == pytest.approx([1.0, -1.0]) and dp.tolist() == pytest.approx([5.0, 0.0])
+
+
+def test_assumptions_are_read_from_the_scenario_files():
+    texts = _assumptions(paper_scenario_path("case2_figure_eight_A.toml"))
+    assert len(texts) == 2 and "sin(2 w t)" in texts[0]
+    assert _assumptions(paper_scenario_path("case4_cubic_polynomial_A.toml")) == []
