@@ -127,6 +127,55 @@ def _closed_form_lines(results: dict[str, SimulationResult]) -> list[str]:
                      f"e'(0) = ({de0[0]:.4f}, {de0[1]:.4f}) m/s")
         lines.append(f"- {label} ({g.describe()}): {forms}; max abs(sim - closed form) = "
                      f"{_fmt(diff, 'm')} (tolerance {CLOSED_FORM_TOLERANCE_M:g} m) {verdict}")
+    for label, res in results.items():
+        g = res.scenario.controller.gains
+        margin = g.disturbance_margin()
+        lines.append(f"- {label}: Criterion 1 (Hurwitz) {'holds' if g.is_hurwitz else 'fails'}, poles "
+                     f"{', '.join(f'{p.real:.3g}' if abs(p.imag) < 1e-6 * max(1.0, abs(p)) else f'{p:.3g}' for p in g.poles)} 1/s; "
+                     f"Criterion 2 (disturbance gain below 1): min over w of abs(G(iw) - w^2) = {margin:.3g} "
+                     f"({'holds' if margin > 1 else 'fails: disturbances near w = 0 are amplified'})")
+    return lines
+
+
+def _energy_section(out: Path, say) -> list[str]:
+    """Convergence rate against radial acceleration on case 4, over the double-root a (section 6)."""
+    import matplotlib.pyplot as plt
+
+    from .gains import Gains
+
+    base = load_scenario(paper_scenario_path("case4_cubic_polynomial_A.toml"))
+    rates = [0.4, 0.6, 0.8, 1.2, 1.6, 2.4, 3.2, 4.8, 6.0]
+    say(f"energy study: case 4 over {len(rates)} values of a")
+    rows = []
+    for a in rates:
+        res = simulate(base.replace(controller=__import__("dataclasses").replace(
+            base.controller, gains=Gains.double_root(a))))
+        rows.append((a, res.metrics))
+    fig, ax1 = plt.subplots(figsize=(6.5, 4.0))
+    ax1.plot(rates, [m["settling_time_s"] or float("nan") for _, m in rows], "o-", color="tab:blue")
+    ax1.set_xlabel("double root a [1/s]")
+    ax1.set_ylabel("settling time, band 0.01 m [s]", color="tab:blue")
+    ax2 = ax1.twinx()
+    ax2.plot(rates, [m["peak_radial_accel_m_s2"] for _, m in rows], "s--", color="tab:red", label="peak")
+    ax2.plot(rates, [m["mean_radial_accel_m_s2"] for _, m in rows], "^:", color="tab:red", label="mean")
+    ax2.set_ylabel("radial acceleration [m/s^2]", color="tab:red")
+    ax2.set_yscale("log")
+    ax2.legend(loc="upper center", fontsize=8)
+    ax1.grid(True, alpha=0.3)
+    ax1.set_title("Case 4: convergence rate against radial acceleration")
+    fig.tight_layout()
+    fig.savefig(out / "energy_case4.png", dpi=110)
+    plt.close(fig)
+    lines = ["## Convergence rate and radial acceleration (section 6)", "",
+             "The paper argues that faster convergence costs larger radial (centripetal) acceleration of the "
+             "robot centre, so more energy and more risk of slip, and that one should pick the slowest rate "
+             "that meets the accuracy needed. Case 4 (cubic polynomial, same initial state) over the "
+             "double root a:", "",
+             "| a [1/s] | settling time [s] | peak radial accel. [m/s^2] | mean radial accel. [m/s^2] | "
+             "control effort [m^2/s^3] |", "|---|---|---|---|---|"]
+    lines += [f"| {a:g} | {_fmt(m['settling_time_s'])} | {m['peak_radial_accel_m_s2']:.3g} | "
+              f"{m['mean_radial_accel_m_s2']:.3g} | {m['control_effort_m2_s3']:.3g} |" for a, m in rows]
+    lines += ["", "![energy_case4](figures/energy_case4.png)", ""]
     return lines
 
 
@@ -255,6 +304,8 @@ def reproduce_paper(out: Path, progress: Callable[[str], None] | None = None, ca
         md += ["## The paper's claims and our figures", "",
                "| case | paper's claim | our figure | why they differ |", "|---|---|---|---|"]
         md += [f"| {n} | {c} | {o} | {w} |" for n, (c, o, w) in all_claims] + [""]
+    if not cases:
+        md += _energy_section(out / "figures", say)
     if sensors:
         try:
             from .sensing.report import paper_section
