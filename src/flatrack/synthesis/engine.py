@@ -1,0 +1,542 @@
+"""The synthesis procedure: does a class C linearizing transformation exist, and which one.
+
+Given system B ``y' = g(y, w)`` and the trivial linear system ``T(n, k)``
+(``x = (x_1, ..., x_k)``, ``x_j' = x_(j+1)``, ``x_k' = u``, each block in R^n),
+a class C transformation is a pair ``y = M(x)``, ``w = rho(x, u)`` with
+``rho(x, .)`` invertible such that (paper eq. 14, 28-33)::
+
+    J(x) f(x, u) = g(M(x), rho(x, u)),    J = dM/dx,  f = (x_2, ..., x_k, u).
+
+Chart mode (the chart ``M`` is given):
+
+1. the Jacobian ``J(x)``;
+2. the rows of ``g`` that do not involve ``w`` must hold identically
+   (the structure of form (32)); a failing row is named with its residual;
+3. the other rows are solved for ``rho(x, u)`` (all solutions are listed);
+4. Condition 1: ``det d rho / d u`` must not vanish identically; where it
+   vanishes or is undefined is reported (the singular set);
+5. ``M^-1`` (given, or found from the rows of ``M`` in the first block and
+   Lie derivatives along ``g``), the flat output ``h`` (its first block) and
+   the feedback in measured coordinates ``d(y, u) = rho(M^-1(y), u)``.
+
+Flat-output mode (a candidate ``h(y)`` is given; paper eq. 17-19): build
+``M^-1 = (h, L_g h, ..., L_g^(k-1) h)``, check that none of these involves
+``w`` and that the map is invertible (Jacobian determinant not identically
+zero), then solve ``L_g^k h (y, w) = u`` for ``w = d(y, u)``.
+
+Identities are decided symbolically (``simplify``); each is first evaluated at
+seeded random points at 30 significant digits, so that a failing identity is
+shown quickly and an identity that holds but that SymPy cannot simplify to 0
+is reported as verified numerically (noted in the result).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import sympy as sp
+
+from .model import Model
+
+__all__ = ["Synthesis", "RowCheck", "synthesize", "is_identically_zero", "zero_set"]
+
+
+@dataclass
+class RowCheck:
+    """One row of ``J f = g(M, rho)`` (chart mode) or one Lie derivative (flat-output mode).
+
+    Attributes
+    ----------
+    index : int
+        Row number (1-based) or Lie derivative order.
+    label : str
+        What the row is, e.g. ``"d(px)/dt"`` or ``"L_g^1 h"``.
+    kind : {"structural", "input", "lie"}
+        ``structural`` rows must hold identically; ``input`` rows determine
+        ``rho``; ``lie`` rows must not depend on ``w``.
+    lhs, rhs, residual : sympy.Expr
+    holds : bool
+    how : str
+        ``"exact"``, ``"symbolic"`` or ``"numeric"``.
+    """
+
+    index: int
+    label: str
+    kind: str
+    lhs: sp.Expr
+    rhs: sp.Expr
+    residual: sp.Expr
+    holds: bool
+    how: str = "symbolic"
+
+
+@dataclass
+class Synthesis:
+    """Result of :func:`synthesize`.
+
+    Attributes
+    ----------
+    model : Model
+    exists : bool
+        Whether a class C linearizing transformation was found for the chart
+        (or the candidate flat output).
+    reason : str or None
+        Why not (names the failing equation), or None.
+    mode : {"chart", "flat_output"}
+    n, k : int
+        ``T(n, k)``.
+    chart : list of sympy.Expr or None
+        ``M(x)``.
+    jacobian : sympy.Matrix or None
+        ``dM/dx`` (chart mode) or ``d(M^-1)/dy`` (flat-output mode).
+    jacobian_of : str
+    rows : list of RowCheck
+    rho : list of sympy.Expr or None
+        ``w = rho(x, u)``.
+    rho_solutions : list of list of sympy.Expr
+        Every solution found (``rho`` is the first).
+    condition1_det : sympy.Expr or None
+        ``det d rho/du`` (in measured coordinates when available).
+    singular_set : str
+        Where Condition 1 fails or the feedback is undefined.
+    chart_singular_set : str
+        Where the chart is not a local diffeomorphism.
+    flat_output : list of sympy.Expr or None
+        ``h(y)``.
+    inverse : list of sympy.Expr or None
+        ``M^-1(y)``.
+    inverse_source : str or None
+        ``"given"``, ``"first block and Lie derivatives"``, ``"solved"`` or
+        ``"Lie derivatives of h"``.
+    feedback : list of sympy.Expr or None
+        ``w = d(y, u)``.
+    notes : list of str
+    seconds : float
+        Wall time of the synthesis, s.
+    """
+
+    model: Model
+    exists: bool = False
+    reason: str | None = None
+    mode: str = "chart"
+    n: int = 0
+    k: int = 0
+    chart: list | None = None
+    jacobian: sp.Matrix | None = None
+    jacobian_of: str = ""
+    rows: list = field(default_factory=list)
+    rho: list | None = None
+    rho_solutions: list = field(default_factory=list)
+    condition1_det: sp.Expr | None = None
+    condition1_det_x: sp.Expr | None = None
+    singular_set: str = ""
+    chart_singular_set: str = ""
+    flat_output: list | None = None
+    inverse: list | None = None
+    inverse_source: str | None = None
+    feedback: list | None = None
+    notes: list = field(default_factory=list)
+    seconds: float = 0.0
+
+    def fail(self, reason: str) -> "Synthesis":
+        self.exists = False
+        self.reason = reason
+        return self
+
+
+# ----------------------------------------------------------------------------- helpers
+
+
+def _sample_point(symbols, rng) -> dict:
+    point = {}
+    for s in sorted(symbols, key=lambda s: s.name):
+        mag = rng.uniform(0.3, 2.0)
+        if s.is_positive or s.is_nonnegative:
+            val = mag
+        elif s.is_negative or s.is_nonpositive:
+            val = -mag
+        else:
+            val = mag * rng.choice((-1.0, 1.0))
+        point[s] = sp.Float(val, 30)
+    return point
+
+
+def _numeric_values(expr: sp.Expr, trials: int = 6, seed: int = 12345) -> list[complex]:
+    rng = np.random.default_rng(seed)
+    symbols = expr.free_symbols
+    values = []
+    for _ in range(trials):
+        try:
+            val = complex(sp.N(expr.xreplace(_sample_point(symbols, rng)), 30))
+        except (TypeError, ValueError, ZeroDivisionError):
+            continue
+        if np.isfinite(val.real) and np.isfinite(val.imag):
+            values.append(val)
+    return values
+
+
+def is_identically_zero(expr: sp.Expr) -> tuple[bool, str]:
+    """Decide ``expr == 0`` identically.
+
+    Returns
+    -------
+    (bool, str)
+        The verdict and how it was reached: ``"exact"`` (already 0),
+        ``"symbolic"`` (simplified to 0), ``"numeric"`` (0 to 1e-15 at every
+        random point but not simplified to 0) or ``"counterexample"``.
+    """
+    expr = sp.sympify(expr)
+    if expr == 0:
+        return True, "exact"
+    values = _numeric_values(expr)
+    # 30-digit evaluation: round-off is ~1e-25, so 1e-15 separates zero from non-zero safely.
+    if any(abs(v) > 1e-15 for v in values):
+        return False, "counterexample"
+    for step in (sp.cancel, sp.simplify):
+        try:
+            if step(sp.together(expr)) == 0:
+                return True, "symbolic"
+        except (sp.PolynomialError, TypeError, ValueError):
+            continue
+    if len(values) >= 3:
+        return True, "numeric"
+    return False, "undecided"
+
+
+def _simp(expr: sp.Expr) -> sp.Expr:
+    expr = sp.sympify(expr)
+    if not expr.free_symbols:
+        return sp.nsimplify(expr) if expr.is_Float else expr
+    out = sp.simplify(expr)
+    return out
+
+
+def zero_set(expr: sp.Expr, constants=()) -> list[str]:
+    """Conditions (text) where ``expr`` vanishes or is undefined.
+
+    Factors the numerator and the denominator of ``expr``; each factor that
+    contains a variable (a symbol not in ``constants``, the parameters) gives
+    one ``"<factor> = 0"``. A sign assumption on a state (``u > 0``) does not
+    hide its boundary ``u = 0``.
+    """
+    constants = set(constants)
+    expr = sp.together(sp.sympify(expr))
+    num, den = sp.fraction(expr)
+    out = []
+    for part, what in ((num, "zero"), (den, "undefined")):
+        try:
+            part = sp.factor(part)
+        except (sp.PolynomialError, TypeError, ValueError):
+            pass
+        for fac in sp.Mul.make_args(part):
+            base = fac.base if fac.is_Pow and fac.exp.is_positive else fac
+            if fac.is_Pow and fac.exp.is_negative:
+                base = fac.base
+            if base.free_symbols - constants:
+                entry = f"{sp.sstr(base)} = 0"
+                if entry not in out:
+                    out.append(entry)
+    return out
+
+
+def _subs(exprs, mapping):
+    return [sp.sympify(e).xreplace(mapping) for e in exprs]
+
+
+def _jacobian(exprs, symbols) -> sp.Matrix:
+    return sp.Matrix(exprs).jacobian(sp.Matrix(symbols))
+
+
+def _solve_for(eqs, unknowns) -> tuple[list[list[sp.Expr]], str]:
+    """All solutions of ``eqs = 0`` for ``unknowns``; linear systems by elimination."""
+    eq_vec = sp.Matrix(eqs)
+    a = eq_vec.jacobian(sp.Matrix(unknowns))
+    if not a.has(*unknowns) and a.shape[0] == a.shape[1]:
+        det = _simp(a.det())
+        if not is_identically_zero(det)[0]:
+            b0 = eq_vec.xreplace({w: 0 for w in unknowns})
+            sol = a.LUsolve(-b0)
+            return [[_simp(s) for s in sol]], "linear in w: unique solution"
+    sols = sp.solve(list(eqs), list(unknowns), dict=True)
+    full = []
+    for s in sols:
+        if all(w in s for w in unknowns):
+            full.append([_simp(s[w]) for w in unknowns])
+    if sols and not full:
+        return [], "the equations leave some of w undetermined"
+    return full, f"{len(full)} solution(s)"
+
+
+def _has_function(exprs) -> bool:
+    return any(sp.sympify(e).atoms(sp.Function) for e in exprs)
+
+
+def _lie_chain(h, y, g, w, count):
+    """``[h, L_g h, ..., L_g^(count-1) h]`` and the first order that involves ``w`` (or None)."""
+    blocks = [[sp.sympify(e) for e in h]]
+    for j in range(1, count):
+        nxt = [_simp((sp.Matrix([e]).jacobian(sp.Matrix(y)) * sp.Matrix(g))[0]) for e in blocks[-1]]
+        if any(e.has(*w) for e in nxt):
+            return blocks, j, nxt
+        blocks.append(nxt)
+    return blocks, None, None
+
+
+def _verify_left_inverse(inverse, chart, x, y) -> tuple[bool, str]:
+    """``M^-1(M(x)) == x`` component-wise."""
+    back = _subs(inverse, dict(zip(y, chart)))
+    hows = []
+    for xi, bi in zip(x, back):
+        ok, how = is_identically_zero(bi - xi)
+        if not ok:
+            return False, how
+        hows.append(how)
+    return True, "numeric" if "numeric" in hows else "symbolic"
+
+
+# ----------------------------------------------------------------------------- procedure
+
+
+def synthesize(model: Model) -> Synthesis:
+    """Run the synthesis procedure for a model (see the module docstring).
+
+    Parameters
+    ----------
+    model : Model
+        From :func:`flatrack.synthesis.load_model`.
+
+    Returns
+    -------
+    Synthesis
+        ``exists`` False with ``reason`` when no class C transformation exists
+        for the given chart (or the candidate flat output does not work).
+    """
+    start = time.perf_counter()
+    res = Synthesis(model=model, mode=model.mode, n=model.n, k=model.k or 0)
+    m = len(model.states)
+    if model.k is None:
+        res.fail(f"T(n, k) needs the linear states in k blocks of n = {model.n}; "
+                 f"{len(model.linear_states)} states do not split")
+    elif len(model.inputs) != model.n:
+        res.fail(f"system B has {len(model.inputs)} inputs and T(n, k) has {model.n}: rho(x, .) cannot be "
+                 "invertible between spaces of different dimension")
+    elif len(model.linear_states) != m:
+        res.fail(f"system B has {m} states and T({model.n}, {model.k}) has {len(model.linear_states)}: "
+                 "no diffeomorphism between them")
+    elif model.mode == "chart":
+        _chart_mode(model, res)
+    else:
+        _flat_mode(model, res)
+    res.seconds = time.perf_counter() - start
+    return res
+
+
+def _chart_mode(model: Model, res: Synthesis) -> None:
+    n, k = model.n, model.k
+    x, u, y, w = model.linear_states, model.linear_inputs, model.states, model.inputs
+    chart = [sp.sympify(e) for e in model.chart]
+    res.chart = chart
+    jac = _jacobian(chart, x).applyfunc(_simp)
+    res.jacobian, res.jacobian_of = jac, "M: J = dM/dx (rows: states of B, columns: states of T(n, k))"
+    det_j = _simp(jac.det())
+    if is_identically_zero(det_j)[0]:
+        res.fail("the chart Jacobian det(dM/dx) is identically 0: M is not a local diffeomorphism")
+        return
+    res.chart_singular_set = "; ".join(zero_set(det_j, list(model.symbolic_params) + list(model.params))) or "none"
+    f = list(x[n:]) + list(u)
+    lhs = [_simp(e) for e in (jac * sp.Matrix(f))]
+    on_chart = dict(zip(y, chart))
+    rhs = [_simp(sp.sympify(gi).xreplace(on_chart)) for gi in model.dynamics]
+
+    failures = []
+    input_rows = []
+    for i, (li, ri, yi) in enumerate(zip(lhs, rhs, y), start=1):
+        label = f"d({yi.name})/dt"
+        if ri.has(*w):
+            input_rows.append(i - 1)
+            continue
+        residual = _simp(li - ri)
+        ok, how = is_identically_zero(residual)
+        res.rows.append(RowCheck(i, label, "structural", li, ri, residual, ok, how))
+        if not ok:
+            failures.append(f"equation {i} ({label}): J f = {sp.sstr(li)} but g(M(x)) = {sp.sstr(ri)}, "
+                            f"residual {sp.sstr(residual)} is not identically 0")
+    if failures:
+        res.fail("; ".join(failures))
+        return
+    if not input_rows:
+        res.fail("no row of g(y, w) involves the input w: nothing determines rho")
+        return
+    eqs = [lhs[i] - rhs[i] for i in input_rows]
+    solutions, how = _solve_for(eqs, w)
+    rows_text = ", ".join(str(i + 1) for i in input_rows)
+    if not solutions:
+        res.fail(f"equations {rows_text} (J f = g(M(x), w)) have no solution for "
+                 f"w = ({', '.join(s.name for s in w)}): {how}")
+        for i in input_rows:
+            res.rows.append(RowCheck(i + 1, f"d({y[i].name})/dt", "input", lhs[i], rhs[i],
+                                     sp.sympify(lhs[i] - rhs[i]), False, "unsolved"))
+        return
+    verified = []
+    for sol in solutions:
+        subs = dict(zip(w, sol))
+        checks = [is_identically_zero(_simp(e.xreplace(subs))) for e in eqs]
+        if all(ok for ok, _ in checks):
+            verified.append((sol, checks))
+    if not verified:
+        res.fail(f"the solutions of equations {rows_text} for w do not satisfy them identically")
+        return
+    res.rho_solutions = [sol for sol, _ in verified]
+    rho, checks = verified[0]
+    for i, (ok, how_) in zip(input_rows, checks):
+        res.rows.append(RowCheck(i + 1, f"d({y[i].name})/dt", "input", lhs[i],
+                                 rhs[i].xreplace(dict(zip(w, rho))), sp.Integer(0), ok, how_))
+    res.rows.sort(key=lambda r: r.index)
+    if len(verified) > 1:
+        res.notes.append(f"{len(verified)} solutions for rho; the first is used, all are listed")
+    res.rho = rho
+    det_x = _simp(_jacobian(rho, u).det())
+    res.condition1_det_x = det_x
+    if is_identically_zero(det_x)[0]:
+        res.fail("Condition 1 fails: det(d rho/du) is identically 0, rho(x, .) is not invertible")
+        return
+    res.exists = True
+
+    inverse, source = _chart_inverse(model, res, chart)
+    if inverse is None:
+        res.notes.append("M^-1 was not found in closed form; give it as [linear] inverse to get the "
+                         "flat output and the feedback in measured coordinates")
+        res.condition1_det = det_x
+        res.singular_set = _singular_text(det_x, "x", model)
+        return
+    res.inverse, res.inverse_source = inverse, source
+    res.flat_output = inverse[:n]
+    to_x = dict(zip(x, inverse))
+    res.feedback = [_simp(e.xreplace(to_x)) for e in rho]
+    res.condition1_det = _simp(_jacobian(res.feedback, u).det())
+    res.singular_set = _singular_text(res.condition1_det, "y", model)
+
+
+def _singular_text(det: sp.Expr, coords: str, model: Model) -> str:
+    conds = zero_set(det, list(model.symbolic_params) + list(model.params))
+    where = "measured coordinates y" if coords == "y" else "coordinates x of T(n, k)"
+    if not conds:
+        return f"none found (det d rho/du = {sp.sstr(det)}, in {where})"
+    return (f"{' or '.join(conds)} (det d rho/du = {sp.sstr(det)} in {where}: Condition 1 fails "
+            f"or the feedback is undefined there)")
+
+
+def _chart_inverse(model: Model, res: Synthesis, chart) -> tuple[list | None, str | None]:
+    n, k = model.n, model.k
+    x, y, w = model.linear_states, model.states, model.inputs
+    if model.inverse is not None:
+        ok, how = _verify_left_inverse(model.inverse, chart, x, y)
+        if not ok:
+            from ..errors import ScenarioError
+
+            raise ScenarioError(model.source, "linear.inverse", "is not the inverse of the chart "
+                                "(M^-1(M(x)) differs from x)")
+        if how == "numeric":
+            res.notes.append("M^-1(M(x)) = x verified numerically at random points")
+        return [sp.sympify(e) for e in model.inverse], "given"
+    x1 = set(x[:n])
+    rows = [i for i, mi in enumerate(chart) if mi.free_symbols & set(x) and mi.free_symbols & set(x) <= x1]
+    candidates = []
+    if len(rows) >= n:
+        try:
+            sols = sp.solve([chart[i] - y[i] for i in rows], list(x[:n]), dict=True)
+        except (NotImplementedError, ValueError, TypeError):
+            sols = []
+        for sol in sols:
+            if all(xi in sol for xi in x[:n]):
+                h = [_simp(sol[xi]) for xi in x[:n]]
+                blocks, bad, _ = _lie_chain(h, y, model.dynamics, w, k)
+                if bad is None:
+                    candidates.append(([e for b in blocks for e in b], "first block and Lie derivatives"))
+    if not candidates and not _has_function(chart):
+        try:
+            sols = sp.solve([c - yi for c, yi in zip(chart, y)], list(x), dict=True)
+        except (NotImplementedError, ValueError, TypeError):
+            sols = []
+        for sol in sols:
+            if all(xi in sol for xi in x):
+                candidates.append(([_simp(sol[xi]) for xi in x], "solved"))
+    for inverse, source in candidates:
+        ok, how = _verify_left_inverse(inverse, chart, x, y)
+        if ok:
+            if how == "numeric":
+                res.notes.append("M^-1(M(x)) = x verified numerically at random points")
+            return inverse, source
+    return None, None
+
+
+def _flat_mode(model: Model, res: Synthesis) -> None:
+    n, k = model.n, model.k
+    x, u, y, w = model.linear_states, model.linear_inputs, model.states, model.inputs
+    h = [sp.sympify(e) for e in model.flat_output]
+    res.flat_output = h
+    if any(e.has(*w) for e in h):
+        res.fail("the candidate flat output depends on the input w; a flat output of type A "
+                 "depends on the state only")
+        return
+    blocks, bad, bad_exprs = _lie_chain(h, y, model.dynamics, w, k)
+    for j, block in enumerate(blocks[1:], start=1):
+        for i, e in enumerate(block):
+            res.rows.append(RowCheck(j, f"L_g^{j} h_{i + 1}", "lie", e, e, sp.Integer(0), True, "exact"))
+    if bad is not None:
+        dep = [f"L_g^{bad} h_{i + 1} = {sp.sstr(e)}" for i, e in enumerate(bad_exprs) if e.has(*w)]
+        for i, e in enumerate(bad_exprs):
+            res.rows.append(RowCheck(bad, f"L_g^{bad} h_{i + 1}", "lie", e, e, e, not e.has(*w), "exact"))
+        res.fail(f"{'; '.join(dep)} depends on the input w at order {bad} < k = {k}: h is not a flat "
+                 f"output for T({n}, {k})")
+        return
+    inverse = [e for b in blocks for e in b]
+    jac = _jacobian(inverse, y).applyfunc(_simp)
+    res.jacobian, res.jacobian_of = jac, "M^-1: d(M^-1)/dy (rows: states of T(n, k), columns: states of B)"
+    det_j = _simp(jac.det())
+    if is_identically_zero(det_j)[0]:
+        res.fail("M^-1 = (h, L_g h, ..., L_g^(k-1) h) is not invertible: its Jacobian determinant is "
+                 "identically 0")
+        return
+    res.chart_singular_set = "; ".join(zero_set(det_j, list(model.symbolic_params) + list(model.params))) or "none"
+    top = [_simp((sp.Matrix([e]).jacobian(sp.Matrix(y)) * sp.Matrix(model.dynamics))[0]) for e in blocks[-1]]
+    for i, e in enumerate(top):
+        res.rows.append(RowCheck(k, f"L_g^{k} h_{i + 1}", "input", e, u[i], e - u[i], True, "exact"))
+    if not any(e.has(*w) for e in top):
+        res.fail(f"L_g^{k} h does not depend on the input w: nothing determines the feedback")
+        return
+    solutions, how = _solve_for([e - ui for e, ui in zip(top, u)], w)
+    if not solutions:
+        res.fail(f"L_g^{k} h (y, w) = u has no solution for w: {how}")
+        return
+    res.rho_solutions = solutions
+    if len(solutions) > 1:
+        res.notes.append(f"{len(solutions)} solutions for the feedback; the first is used, all are listed")
+    res.feedback = solutions[0]
+    det = _simp(_jacobian(res.feedback, u).det())
+    res.condition1_det = det
+    if is_identically_zero(det)[0]:
+        res.fail("Condition 1 fails: det(d d/du) is identically 0")
+        return
+    res.exists = True
+    res.inverse, res.inverse_source = inverse, "Lie derivatives of h"
+    res.singular_set = _singular_text(det, "y", model)
+    # The chart M = (M^-1)^-1 (and with it rho in x) only where SymPy can solve it algebraically.
+    if not _has_function(inverse):
+        try:
+            sols = sp.solve([e - xi for e, xi in zip(inverse, x)], list(y), dict=True)
+        except (NotImplementedError, ValueError, TypeError):
+            sols = []
+        for sol in sols:
+            if all(yi in sol for yi in y):
+                chart = [_simp(sol[yi]) for yi in y]
+                if _verify_left_inverse(inverse, chart, x, y)[0]:
+                    res.chart = chart
+                    res.rho = [_simp(e.xreplace(dict(zip(y, chart)))) for e in res.feedback]
+                    res.condition1_det_x = _simp(_jacobian(res.rho, u).det())
+                    break
+    if res.rho is None:
+        res.notes.append("the chart M = (M^-1)^-1 has no closed form found here; rho(x, u) = d(M(x), u) "
+                         "is given in measured coordinates only")

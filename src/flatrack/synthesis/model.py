@@ -1,0 +1,345 @@
+"""Model files (TOML) for the synthesis engine: parsing and validation.
+
+A model file describes a control system B ``y' = g(y, w)`` and the target
+trivial linear system ``T(n, k)`` together with either a chart map
+``y = M(x)`` or a candidate flat output ``h(y)``; the keys are documented in
+``docs/synthesis.md``. Expressions are parsed by
+:func:`flatrack.expressions.parse_expression` (an AST whitelist; user text is
+never evaluated). Every problem is one :class:`~flatrack.errors.ScenarioError`
+naming the file and the dotted key.
+"""
+
+from __future__ import annotations
+
+import ast
+import math
+import re
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import sympy as sp
+
+from ..errors import ExpressionError, ScenarioError
+from ..expressions import CONSTANTS, FUNCTIONS, parse_expression
+from ..scenario import Section
+
+__all__ = ["Model", "load_model", "model_from_dict", "ASSUMPTIONS"]
+
+#: Sign assumptions a state may carry (``assume = { u = "positive" }``).
+ASSUMPTIONS = ("real", "positive", "negative", "nonzero", "nonnegative", "nonpositive")
+
+_IDENTIFIER = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
+
+
+@dataclass
+class Model:
+    """A validated model: system B, the target ``T(n, k)`` and a chart or a flat output.
+
+    Attributes
+    ----------
+    name : str
+        Identifier used for generated C symbols (``<name>_feedback``).
+    source : str
+        Model file path (or ``"<dict>"``).
+    states, inputs : list of sympy.Symbol
+        ``y`` and ``w`` of system B.
+    dynamics : list of sympy.Expr
+        ``g(y, w)``, one per state, with numeric parameters substituted.
+    linear_states, linear_inputs : list of sympy.Symbol
+        ``x`` (k blocks of n) and ``u`` (n) of ``T(n, k)``.
+    chart : list of sympy.Expr or None
+        ``M(x)``, one per state of B (chart mode).
+    inverse : list of sympy.Expr or None
+        ``M^-1(y)`` if the file gives it (optional in chart mode).
+    flat_output : list of sympy.Expr or None
+        ``h(y)`` (flat-output mode).
+    params : dict
+        Numeric parameters by name (exact rationals of the given numbers).
+    symbolic_params : list of sympy.Symbol
+        Names used in expressions without a value (positive real symbols).
+    """
+
+    name: str
+    source: str
+    states: list
+    inputs: list
+    dynamics: list
+    linear_states: list
+    linear_inputs: list
+    chart: list | None = None
+    inverse: list | None = None
+    flat_output: list | None = None
+    params: dict = field(default_factory=dict)
+    symbolic_params: list = field(default_factory=list)
+    description: str = ""
+    text: dict = field(default_factory=dict)
+
+    @property
+    def mode(self) -> str:
+        """``"chart"`` or ``"flat_output"``."""
+        return "chart" if self.chart is not None else "flat_output"
+
+    @property
+    def n(self) -> int:
+        """Block size of ``T(n, k)`` (number of linear inputs)."""
+        return len(self.linear_inputs)
+
+    @property
+    def k(self) -> int | None:
+        """Number of blocks of ``T(n, k)``, or None if the states do not split into blocks of n."""
+        m = len(self.linear_states)
+        return m // self.n if self.n and m % self.n == 0 else None
+
+    @property
+    def param_values(self) -> dict:
+        """``{Symbol: number}`` for the numeric parameters."""
+        return dict(self.params)
+
+
+def _free_names(text: str) -> set[str]:
+    """Names used as variables in ``text`` (not called functions); syntax errors are left to the parser."""
+    try:
+        tree = ast.parse(text.replace("^", "**").strip(), mode="eval")
+    except SyntaxError:
+        return set()
+    called = {id(node.func) for node in ast.walk(tree) if isinstance(node, ast.Call)}
+    return {node.id for node in ast.walk(tree)
+            if isinstance(node, ast.Name) and id(node) not in called}
+
+
+class _Parser:
+    """Builds the symbol tables while reading one model file."""
+
+    def __init__(self, source: str, data: Mapping, param_overrides: Mapping | None,
+                 keep_symbolic: bool):
+        self.source = source
+        self.top = Section(source, "", data)
+        self.keep_symbolic = keep_symbolic
+        self.param_overrides = dict(param_overrides or {})
+        self.reserved: dict[str, str] = {}
+        self.symbols: dict[str, sp.Symbol] = {}
+        self.param_symbols: dict[str, sp.Symbol] = {}
+        self.param_values: dict[sp.Symbol, sp.Expr] = {}
+        self.symbolic: dict[str, sp.Symbol] = {}
+
+    def names(self, sec: Section, key: str, role: str, assume: Mapping[str, str]) -> list[sp.Symbol]:
+        raw = sec.raw(key)
+        if not isinstance(raw, list) or not raw or not all(isinstance(v, str) for v in raw):
+            raise sec.error(key, "must be a non-empty list of names")
+        out = []
+        for i, name in enumerate(raw):
+            if not _IDENTIFIER.match(name):
+                raise sec.error(f"{key}[{i}]", f"{name!r} is not a valid name (letters, digits, _)")
+            if name in FUNCTIONS or name in CONSTANTS:
+                raise sec.error(f"{key}[{i}]", f"{name!r} is a function or constant name")
+            if name in self.reserved:
+                raise sec.error(f"{key}[{i}]", f"{name!r} is already used as {self.reserved[name]}")
+            self.reserved[name] = role
+            kind = assume.get(name, "real")
+            sym = sp.Symbol(name, real=True, **({kind: True} if kind != "real" else {}))
+            self.symbols[name] = sym
+            out.append(sym)
+        return out
+
+    def assumptions(self, sec: Section) -> dict[str, str]:
+        raw = sec.raw("assume", {})
+        if not isinstance(raw, Mapping):
+            raise sec.error("assume", "must be a table name = \"positive\" | \"negative\" | ...")
+        for name, kind in raw.items():
+            if kind not in ASSUMPTIONS:
+                raise sec.error(f"assume.{name}", f"must be one of {', '.join(ASSUMPTIONS)}; got {kind!r}")
+        return dict(raw)
+
+    def read_params(self, sec: Section) -> None:
+        raw = sec.raw("params", {})
+        if not isinstance(raw, Mapping):
+            raise sec.error("params", "must be a table name = number")
+        values = dict(raw)
+        for name, value in self.param_overrides.items():
+            values[name] = value
+        for name, value in values.items():
+            if not _IDENTIFIER.match(name) or name in FUNCTIONS or name in CONSTANTS:
+                raise sec.error(f"params.{name}", "is not a valid parameter name")
+            if name in self.reserved:
+                raise sec.error(f"params.{name}", f"{name!r} is already used as {self.reserved[name]}")
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise sec.error(f"params.{name}", f"must be a finite number, got {value!r}")
+            self.reserved[name] = "a parameter"
+            sym = sp.Symbol(name, real=True, positive=True) if value > 0 else sp.Symbol(name, real=True)
+            self.param_symbols[name] = sym
+            if not self.keep_symbolic:
+                # Exact rationals keep the symbolic simplification exact; C prints them as p/q.
+                self.param_values[sym] = sp.Rational(repr(float(value))) if isinstance(value, float) \
+                    else sp.Integer(value)
+
+    def expression(self, sec: Section, key: str, text: Any, allowed: Mapping[str, sp.Expr],
+                   context: str) -> sp.Expr:
+        if not isinstance(text, str):
+            raise sec.error(key, f"must be an expression as text, got {text!r}")
+        table = dict(allowed)
+        for name in _free_names(text):
+            if name in table or name in CONSTANTS:
+                continue
+            if name in self.param_symbols:
+                table[name] = self.param_symbols[name]
+            elif name in self.reserved:
+                raise sec.error(key, f"uses {name!r} ({self.reserved[name]}); {context}")
+            elif name in FUNCTIONS:
+                raise sec.error(key, f"uses the function name {name!r} as a variable")
+            else:
+                self.symbolic.setdefault(name, sp.Symbol(name, real=True, positive=True))
+                table[name] = self.symbolic[name]
+        try:
+            return parse_expression(text, table)
+        except ExpressionError as exc:
+            raise sec.error(key, str(exc)) from None
+
+    def expressions(self, sec: Section, key: str, count: int | None, allowed, context: str,
+                    count_text: str = "") -> list[sp.Expr]:
+        raw = sec.raw(key)
+        if not isinstance(raw, list) or not raw:
+            raise sec.error(key, "must be a non-empty list of expressions")
+        if count is not None and len(raw) != count:
+            raise sec.error(key, f"must have {count} expressions ({count_text}), got {len(raw)}")
+        return [self.expression(sec, f"{key}[{i}]", text, allowed, context) for i, text in enumerate(raw)]
+
+
+def model_from_dict(data: Mapping, source: str = "<dict>", *, params: Mapping | None = None,
+                    keep_symbolic: bool = False) -> Model:
+    """Validate a model table (as loaded from TOML) and build the :class:`Model`.
+
+    Parameters
+    ----------
+    data : mapping
+        The whole file as a table.
+    source : str
+        File name for messages.
+    params : mapping, optional
+        Parameter values that replace (or add to) ``[system] params``.
+    keep_symbolic : bool
+        Keep every parameter symbolic (for symbolic comparisons).
+
+    Raises
+    ------
+    ScenarioError
+        One line naming the file and key.
+    """
+    p = _Parser(source, data, params, keep_symbolic)
+    top = p.top
+    name = top.string("name", Path(source).stem if source != "<dict>" else "model")
+    c_name = re.sub(r"[^A-Za-z0-9_]", "_", name)
+    if not c_name or c_name[0].isdigit():
+        c_name = "model_" + c_name
+    description = top.string("description", "")
+
+    sys_sec = top.table("system")
+    lin_sec = top.table("linear")
+    sys_assume = p.assumptions(sys_sec)
+    lin_assume = p.assumptions(lin_sec)
+    states = p.names(sys_sec, "states", "a state of [system]", sys_assume)
+    inputs = p.names(sys_sec, "inputs", "an input of [system]", sys_assume)
+    for name_ in sys_assume:
+        if name_ not in {s.name for s in states + inputs}:
+            raise sys_sec.error(f"assume.{name_}", "is not a state or input of [system]")
+
+    flat_given = lin_sec.has("flat_output")
+    chart_given = lin_sec.has("chart")
+    if flat_given == chart_given:
+        raise lin_sec.error("chart", "give exactly one of chart or flat_output")
+    if flat_given:
+        lin_states_raw = lin_sec.raw("states", None)
+        lin_inputs_raw = lin_sec.raw("inputs", None)
+        n_flat = len(lin_sec.data["flat_output"]) if isinstance(lin_sec.data["flat_output"], list) else 0
+        if lin_inputs_raw is None:
+            lin_sec.data["inputs"] = [f"v{i + 1}" for i in range(max(n_flat, 1))]
+        if lin_states_raw is None:
+            blocks = max(len(states) // max(n_flat, 1), 1)
+            lin_sec.data["states"] = [f"z{j + 1}_{i + 1}" for j in range(blocks) for i in range(max(n_flat, 1))]
+    lin_states = p.names(lin_sec, "states", "a state of [linear]", lin_assume)
+    lin_inputs = p.names(lin_sec, "inputs", "an input of [linear]", lin_assume)
+    for name_ in lin_assume:
+        if name_ not in {s.name for s in lin_states + lin_inputs}:
+            raise lin_sec.error(f"assume.{name_}", "is not a state or input of [linear]")
+    p.read_params(sys_sec)
+
+    y_table = {s.name: s for s in states}
+    yw_table = {s.name: s for s in states + inputs}
+    definitions: dict[str, sp.Expr] = {}
+    if sys_sec.has("definitions"):
+        defs = sys_sec.table("definitions")
+        for def_name, text in defs.data.items():
+            defs.used.add(def_name)
+            if not _IDENTIFIER.match(def_name) or def_name in FUNCTIONS or def_name in CONSTANTS:
+                raise defs.error(def_name, "is not a valid name")
+            if def_name in p.reserved:
+                raise defs.error(def_name, f"{def_name!r} is already used as {p.reserved[def_name]}")
+            table = dict(yw_table)
+            table.update(definitions)
+            definitions[def_name] = p.expression(defs, def_name, text, table,
+                                                 "definitions may use states, inputs, parameters and "
+                                                 "earlier definitions")
+            p.reserved[def_name] = "a definition"
+    dyn_table = dict(yw_table)
+    dyn_table.update(definitions)
+    dynamics = p.expressions(sys_sec, "dynamics", len(states), dyn_table,
+                             "dynamics may use the states and inputs of [system]",
+                             "one per state")
+    sys_sec.finish()
+
+    x_table = {s.name: s for s in lin_states}
+    chart = inverse = flat_output = None
+    if chart_given:
+        chart = p.expressions(lin_sec, "chart", len(states), x_table,
+                              "the chart y = M(x) may use only the states of [linear]",
+                              "one per state of [system]")
+        if lin_sec.has("inverse"):
+            inverse = p.expressions(lin_sec, "inverse", len(lin_states), y_table,
+                                    "the inverse chart x = M^-1(y) may use only the states of [system]",
+                                    "one per state of [linear]")
+    else:
+        flat_output = p.expressions(lin_sec, "flat_output", len(lin_inputs), yw_table,
+                                    "the flat output may use only the states of [system]",
+                                    "one per input of [linear]")
+    lin_sec.finish()
+    top.finish()
+
+    subs = p.param_values
+
+    def num(exprs):
+        return None if exprs is None else [sp.sympify(e).xreplace(subs) for e in exprs]
+
+    symbolic = sorted(p.symbolic.values(), key=lambda s: s.name)
+    if keep_symbolic:
+        symbolic = sorted(list(p.symbolic.values()) + list(p.param_symbols.values()), key=lambda s: s.name)
+    text = {"dynamics": list(sys_sec.data["dynamics"]), "states": [s.name for s in states],
+            "inputs": [s.name for s in inputs]}
+    return Model(name=c_name, source=source, states=states, inputs=inputs, dynamics=num(dynamics),
+                 linear_states=lin_states, linear_inputs=lin_inputs, chart=num(chart),
+                 inverse=num(inverse), flat_output=num(flat_output),
+                 params={s: v for s, v in subs.items()}, symbolic_params=symbolic,
+                 description=description, text=text)
+
+
+def load_model(path: str | Path, *, params: Mapping | None = None, keep_symbolic: bool = False) -> Model:
+    """Load and validate a model TOML file (see :func:`model_from_dict`).
+
+    Raises
+    ------
+    ScenarioError
+        One line naming the file and key for any problem.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ScenarioError(str(path), "", "file not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ScenarioError(str(path), "", f"cannot read ({getattr(exc, 'strerror', None) or exc})") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(str(path), "", f"not valid TOML ({exc})") from None
+    return model_from_dict(data, source=str(path), params=params, keep_symbolic=keep_symbolic)
