@@ -1,0 +1,328 @@
+"""Configuration of sensor-based operation: sensors, estimator, loops, disturbances.
+
+These immutable values are what the scenario sections ``[sensors]``,
+``[estimator]``, ``[loops]`` and ``[disturbances]`` parse into (see
+:mod:`flatrack.sensing.scenario` and ``docs/sensors.md``). All quantities are
+SI: m, s, rad, rad/s; positions and headings in the world frame, heading
+counter-clockwise from the x axis.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+__all__ = ["Faults", "LpsSpec", "GyroSpec", "AccelSpec", "MagSpec", "EncoderSpec", "SensorSuite",
+           "EstimatorSpec", "LoopSpec", "DisturbanceSpec", "SensingConfig", "HEADING_FILTERS",
+           "POSITION_ESTIMATORS", "BETWEEN_MODES"]
+
+HEADING_FILTERS = ("ekf", "complementary", "truth")
+POSITION_ESTIMATORS = ("odometry", "imu", "hold", "truth")
+BETWEEN_MODES = ("hold", "predict")
+
+
+@dataclass(frozen=True)
+class Faults:
+    """Faults of one sensor (applied to each sample it produces).
+
+    Attributes
+    ----------
+    dropout_prob : float
+        Probability that a sample is missing (independent per sample).
+    outages : tuple of (float, float)
+        Time intervals ``[start, end)`` in s during which the sensor delivers nothing.
+    outlier_prob : float
+        Probability that a sample carries an outlier.
+    outlier_std : float
+        Standard deviation of the outlier added to each channel, in the sensor's unit.
+    stuck_from_s : float or None
+        From this time (s) on the sensor repeats its last output (a stuck sensor
+        reports valid-looking but frozen data).
+    """
+
+    dropout_prob: float = 0.0
+    outages: tuple[tuple[float, float], ...] = ()
+    outlier_prob: float = 0.0
+    outlier_std: float = 0.0
+    stuck_from_s: float | None = None
+
+
+@dataclass(frozen=True)
+class LpsSpec:
+    """Local positioning system: position of the robot centre, world frame.
+
+    Attributes
+    ----------
+    rate_hz : float
+        Fix rate, Hz.
+    noise_std : float
+        White noise standard deviation per axis, m.
+    latency_s : float
+        Age of a fix when it arrives, s (rounded to the inner-loop step).
+    faults : Faults
+        ``outlier_std`` in m.
+    """
+
+    enabled: bool = True
+    rate_hz: float = 10.0
+    noise_std: float = 0.02
+    latency_s: float = 0.05
+    faults: Faults = field(default_factory=Faults)
+
+
+@dataclass(frozen=True)
+class GyroSpec:
+    """MEMS rate gyroscope about the vertical axis.
+
+    Each sample is the mean turn rate over the last inner-loop step plus a
+    bias and white noise. The bias starts at ``bias + N(0, bias_std^2)`` and
+    follows a random walk of ``bias_walk`` rad/s per square-root second.
+
+    Attributes
+    ----------
+    rate_hz : float
+        Sample rate, Hz (at most the inner-loop rate).
+    noise_std : float
+        White noise standard deviation per sample, rad/s.
+    bias : float
+        Deterministic initial bias, rad/s.
+    bias_std : float
+        Standard deviation of the random initial bias, rad/s.
+    bias_walk : float
+        Bias random-walk intensity, rad/s/sqrt(s).
+    latency_s : float
+        Sample age, s.
+    faults : Faults
+        ``outlier_std`` in rad/s.
+    """
+
+    rate_hz: float = 200.0
+    noise_std: float = 0.005
+    bias: float = 0.0
+    bias_std: float = 0.005
+    bias_walk: float = 1e-4
+    latency_s: float = 0.0
+    faults: Faults = field(default_factory=Faults)
+
+
+@dataclass(frozen=True)
+class AccelSpec:
+    """Accelerometer, body frame: longitudinal and lateral specific force, m/s^2.
+
+    Longitudinal: rate of the ground speed; lateral: centripetal ``v omega``.
+    Each channel carries white noise and a constant random bias.
+    """
+
+    rate_hz: float = 200.0
+    noise_std: float = 0.05
+    bias_std: float = 0.02
+    latency_s: float = 0.0
+    faults: Faults = field(default_factory=Faults)
+
+
+@dataclass(frozen=True)
+class MagSpec:
+    """Magnetometer in the horizontal plane; the field points along world +x with unit norm.
+
+    The body-frame reading is ``soft_iron @ R(-theta) @ (1, 0) + hard_iron + noise``;
+    the heading is ``atan2(-m_y, m_x)``. Hard- and soft-iron terms are unknown
+    to the estimator (they are a disturbance of the heading measurement).
+
+    Attributes
+    ----------
+    noise_std : float
+        White noise per channel, in units of the field norm (~ rad of heading).
+    hard_iron : (float, float)
+        Constant body-frame offset, field units.
+    soft_iron : ((float, float), (float, float))
+        Body-frame distortion matrix (identity = none).
+    """
+
+    enabled: bool = True
+    rate_hz: float = 50.0
+    noise_std: float = 0.02
+    hard_iron: tuple[float, float] = (0.0, 0.0)
+    soft_iron: tuple[tuple[float, float], tuple[float, float]] = ((1.0, 0.0), (0.0, 1.0))
+    latency_s: float = 0.0
+    faults: Faults = field(default_factory=Faults)
+
+
+@dataclass(frozen=True)
+class EncoderSpec:
+    """Incremental wheel encoders; the count is the wheel angle quantised to ticks.
+
+    Wheel speed = tick increment over the last sample interval x 2 pi / ticks_per_rev.
+    Encoders see wheel rotation, not ground motion: slip and a wrong wheel
+    radius go unnoticed by odometry.
+    """
+
+    rate_hz: float = 200.0
+    ticks_per_rev: int = 1024
+    faults: Faults = field(default_factory=Faults)
+
+
+@dataclass(frozen=True)
+class SensorSuite:
+    """All sensors. ``ideal = True`` (no ``[sensors]`` section): measurements equal the truth."""
+
+    ideal: bool = False
+    seed: int = 0
+    lps: LpsSpec = field(default_factory=LpsSpec)
+    gyro: GyroSpec = field(default_factory=GyroSpec)
+    accel: AccelSpec = field(default_factory=AccelSpec)
+    mag: MagSpec = field(default_factory=MagSpec)
+    encoders: EncoderSpec = field(default_factory=EncoderSpec)
+
+
+@dataclass(frozen=True)
+class EstimatorSpec:
+    """State estimation.
+
+    Attributes
+    ----------
+    heading : {"ekf", "complementary", "truth"}
+        Heading fusion: a two-state EKF (heading, gyro bias) fusing the gyro,
+        the magnetometer heading and the course over ground from consecutive
+        fixes; a complementary filter (gyro integration corrected towards the
+        same measurements with time constants); or the true heading.
+    position : {"odometry", "imu", "hold", "truth"}
+        Prediction between fixes: dead reckoning with the encoder speed and
+        the estimated heading; accelerometer-integrated speed; none (the last
+        fix is held); or the true position.
+    position_gain : float
+        Fraction of the fix innovation applied on each fix, (0, 1].
+    speed_gain : float
+        ``imu`` only: gain correcting the speed from the along-track innovation.
+    gate_m : float
+        Fixes farther than this from the prediction are rejected (outliers), m.
+    heading_gate_sigma : float
+        EKF: heading measurements with ``|innovation| > gate * sigma`` are rejected.
+    complementary_tau_s : float
+        Complementary filter: time constant of the magnetometer/course correction, s.
+    bias_tau_s : float
+        Complementary filter: time constant of the gyro-bias estimate, s.
+    use_magnetometer, use_course : bool
+        Which absolute heading measurements the filter uses.
+    course_min_speed : float
+        Course from fixes is used only above this speed, m/s.
+    initial_heading_std : float
+        Prior standard deviation of the heading (EKF), rad; the estimator starts
+        at the scenario's initial state.
+    velocity : {"state", "estimated"}
+        Velocity in the PD derivative term: controller state ``u`` along the
+        estimated heading, or the estimator's speed along the estimated heading.
+    """
+
+    heading: str = "ekf"
+    position: str = "odometry"
+    position_gain: float = 0.5
+    speed_gain: float = 0.1
+    gate_m: float = 1.0
+    heading_gate_sigma: float = 5.0
+    complementary_tau_s: float = 1.0
+    bias_tau_s: float = 20.0
+    use_magnetometer: bool = True
+    use_course: bool = True
+    course_min_speed: float = 0.2
+    initial_heading_std: float = 0.05
+    velocity: str = "state"
+
+
+@dataclass(frozen=True)
+class LoopSpec:
+    """Multi-rate loop timing.
+
+    Attributes
+    ----------
+    inner_rate_hz : float or None
+        Inner (linearising) loop and estimator rate, Hz; ``None`` = gyro rate.
+        All sensors are sampled on this grid.
+    outer_rate_hz : float or None
+        Outer (PD/PID) loop rate, Hz; ``None`` = positioning rate.
+    between : {"hold", "predict"}
+        Between outer updates the outer-loop acceleration is held (``hold``) or
+        re-evaluated at the inner rate from the estimator's predicted position
+        (``predict``).
+    substeps : int
+        RK4 plant steps per inner step.
+    """
+
+    inner_rate_hz: float | None = None
+    outer_rate_hz: float | None = None
+    between: str = "hold"
+    substeps: int = 2
+
+
+@dataclass(frozen=True)
+class DisturbanceSpec:
+    """The true plant where it differs from the controller's model.
+
+    Numeric fields may also be numpy arrays of shape (R,) in batch simulations
+    (one value per robot).
+
+    Attributes
+    ----------
+    wheel_radius_scale, track_width_scale : float
+        True wheel radius / track width over the controller's nominal value.
+    longitudinal_slip : float
+        Fraction of the wheel rim speed lost at the ground, [0, 0.9].
+    lateral_slip_s : float
+        Sideways speed = ``lateral_slip_s * v * omega`` (m/s; proportional to the
+        centripetal acceleration; positive drifts outward of the turn), s.
+    accel : (float, float)
+        Constant disturbance acceleration, world frame, m/s^2.
+    accel_std : float
+        White disturbance acceleration per axis, m/s^2.
+    accel_time_constant_s : float
+        The disturbance acts on a drift velocity that decays with this time
+        constant (the wheels' grip), s.
+    wheel_speed_max : float
+        Actuator wheel-speed limit, rad/s (inf: none).
+    wheel_accel_max : float
+        Actuator wheel-acceleration limit, rad/s^2 (inf: none).
+    actuator_delay_s : float
+        Delay between command and wheel response, s (rounded to the inner step).
+    """
+
+    wheel_radius_scale: float = 1.0
+    track_width_scale: float = 1.0
+    longitudinal_slip: float = 0.0
+    lateral_slip_s: float = 0.0
+    accel: tuple[float, float] = (0.0, 0.0)
+    accel_std: float = 0.0
+    accel_time_constant_s: float = 1.0
+    wheel_speed_max: float = math.inf
+    wheel_accel_max: float = math.inf
+    actuator_delay_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class SensingConfig:
+    """Everything the sensor-in-the-loop simulator needs beyond the core scenario."""
+
+    sensors: SensorSuite = field(default_factory=lambda: SensorSuite(ideal=True))
+    estimator: EstimatorSpec = field(default_factory=EstimatorSpec)
+    loops: LoopSpec = field(default_factory=LoopSpec)
+    disturbances: DisturbanceSpec = field(default_factory=DisturbanceSpec)
+
+    @classmethod
+    def from_extras(cls, extras: dict) -> "SensingConfig":
+        """Assemble from ``Scenario.extras`` (missing sections take their defaults).
+
+        Without a ``[sensors]`` section the sensors are ideal and the estimator
+        defaults to the truth (unless ``[estimator]`` says otherwise).
+        """
+        sensors = extras.get("sensors", SensorSuite(ideal=True))
+        if "estimator" in extras:
+            estimator = extras["estimator"]
+        elif sensors.ideal:
+            estimator = EstimatorSpec(heading="truth", position="truth")
+        else:
+            estimator = EstimatorSpec()
+        velocity = extras.get("velocity")
+        if velocity is not None and velocity != estimator.velocity:
+            from dataclasses import replace  # noqa: PLC0415
+
+            estimator = replace(estimator, velocity=velocity)
+        return cls(sensors=sensors, estimator=estimator, loops=extras.get("loops", LoopSpec()),
+                   disturbances=extras.get("disturbances", DisturbanceSpec()))
