@@ -17,6 +17,7 @@ only) and needs only ``<math.h>``. Every file starts with the banner
 
 from __future__ import annotations
 
+import keyword
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -100,7 +101,33 @@ def _check_supported(exprs, what):
         raise FlatrackError(f"cannot generate code for {what}: unsupported function {bad[0]}")
 
 
+_C_RESERVED = frozenset("""
+auto break case char const continue default do double else enum extern float for goto if inline int
+long register restrict return short signed sizeof static struct switch typedef union unsigned void
+volatile while _Bool _Complex _Imaginary y v p w x y0 y1 yn j0 j1 jn pow fabs fmax fmin sqrt exp log
+sin cos tan asin acos atan atan2 sinh cosh tanh erf gamma round floor ceil NAN INFINITY
+""".split())
+_PY_RESERVED = frozenset(keyword.kwlist) | {"numpy", "_stack"}
+
+
+def _safe(symbols, reserved) -> dict:
+    """Renaming of symbols whose names clash with a language word or an argument array."""
+    taken = {s.name for s in symbols}
+    out = {}
+    for s in symbols:
+        if s.name in reserved or s.name.startswith("cse_"):
+            new = s.name + "_"
+            while new in taken or new in reserved:
+                new += "_"
+            taken.add(new)
+            out[s] = sp.Symbol(new, **s.assumptions0)
+    return out
+
+
 def _py_function(name, args, exprs, doc, printer) -> list[str]:
+    rename = _safe(args, _PY_RESERVED)
+    args = [rename.get(a, a) for a in args]
+    exprs = [sp.sympify(e).xreplace(rename) for e in exprs]
     replacements, reduced = _cse(exprs)
     used = set().union(*[sp.sympify(e).free_symbols for e in exprs]) if exprs else set()
     lines = [f"def {name}({', '.join(a.name for a in args)}):", f'    """{doc}"""']
@@ -114,7 +141,9 @@ def _py_function(name, args, exprs, doc, printer) -> list[str]:
 
 def _c_function(signature, arrays, exprs, out_name, printer) -> list[str]:
     """Body of one C function; ``arrays`` = [(array name, symbols)]."""
-    replacements, reduced = _cse(exprs)
+    rename = _safe([s for _, syms in arrays for s in syms], _C_RESERVED)
+    arrays = [(array, [rename.get(s, s) for s in syms]) for array, syms in arrays]
+    replacements, reduced = _cse([sp.sympify(e).xreplace(rename) for e in exprs])
     needed = set()
     for e in list(reduced) + [r for _, r in replacements]:
         needed |= sp.sympify(e).free_symbols

@@ -194,7 +194,10 @@ def is_identically_zero(expr: sp.Expr) -> tuple[bool, str]:
     # 30-digit evaluation: round-off is ~1e-25, so 1e-15 separates zero from non-zero safely.
     if any(abs(v) > 1e-15 for v in values):
         return False, "counterexample"
-    for step in (sp.cancel, sp.simplify):
+    steps = [sp.cancel, lambda e: sp.cancel(sp.expand_trig(e))]
+    if sp.count_ops(expr) <= 4 * SIMPLIFY_MAX_OPS:
+        steps.append(sp.simplify)
+    for step in steps:
         try:
             if step(sp.together(expr)) == 0:
                 return True, "symbolic"
@@ -205,12 +208,27 @@ def is_identically_zero(expr: sp.Expr) -> tuple[bool, str]:
     return False, "undecided"
 
 
+#: Above this operation count ``simplify`` is skipped (it can take minutes on large rational
+#: expressions); ``cancel`` (functions as polynomial generators) is used alone.
+SIMPLIFY_MAX_OPS = 80
+
+
 def _simp(expr: sp.Expr) -> sp.Expr:
+    """A simplified form: ``cancel`` first, then ``simplify`` if the expression is small."""
     expr = sp.sympify(expr)
     if not expr.free_symbols:
         return sp.nsimplify(expr) if expr.is_Float else expr
-    out = sp.simplify(expr)
-    return out
+    try:
+        best = sp.cancel(sp.together(expr))
+    except (sp.PolynomialError, TypeError, ValueError):
+        best = expr
+    if sp.count_ops(best) <= SIMPLIFY_MAX_OPS:
+        candidate = sp.simplify(best)
+        # Reject rewrites into new functions (sin(2*q) from sin(q)*cos(q)): they spoil later cancels.
+        if (sp.count_ops(candidate) <= sp.count_ops(best)
+                and candidate.atoms(sp.Function) <= best.atoms(sp.Function)):
+            best = candidate
+    return best
 
 
 def zero_set(expr: sp.Expr, constants=()) -> list[str]:

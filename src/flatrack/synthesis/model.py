@@ -165,15 +165,27 @@ class _Parser:
                 raise sec.error(f"params.{name}", "is not a valid parameter name")
             if name in self.reserved:
                 raise sec.error(f"params.{name}", f"{name!r} is already used as {self.reserved[name]}")
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise sec.error(f"params.{name}", f"must be a finite number, got {value!r}")
+            if isinstance(value, str):
+                # A constant expression such as "1/12" or "pi/2", kept exact.
+                try:
+                    exact = parse_expression(value, {})
+                except ExpressionError as exc:
+                    raise sec.error(f"params.{name}", str(exc)) from None
+                if exact.free_symbols or not exact.is_real or not exact.is_finite:
+                    raise sec.error(f"params.{name}", f"must be a finite real constant, got {value!r}")
+            elif isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise sec.error(f"params.{name}", f"must be a finite number or a constant expression "
+                                                  f"such as \"1/12\", got {value!r}")
+            elif isinstance(value, float):
+                # Exact rationals keep the symbolic simplification exact; C prints them as p/q.
+                exact = sp.Rational(repr(value))
+            else:
+                exact = sp.Integer(value)
             self.reserved[name] = "a parameter"
-            sym = sp.Symbol(name, real=True, positive=True) if value > 0 else sp.Symbol(name, real=True)
+            sym = sp.Symbol(name, real=True, positive=True) if exact > 0 else sp.Symbol(name, real=True)
             self.param_symbols[name] = sym
             if not self.keep_symbolic:
-                # Exact rationals keep the symbolic simplification exact; C prints them as p/q.
-                self.param_values[sym] = sp.Rational(repr(float(value))) if isinstance(value, float) \
-                    else sp.Integer(value)
+                self.param_values[sym] = exact
 
     def expression(self, sec: Section, key: str, text: Any, allowed: Mapping[str, sp.Expr],
                    context: str) -> sp.Expr:
