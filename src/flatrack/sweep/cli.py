@@ -1,0 +1,59 @@
+"""``flatrack sweep SWEEP.toml --out DIR``: run or resume a sweep on a Dask cluster."""
+
+from __future__ import annotations
+
+import sys
+
+__all__ = ["register"]
+
+
+def _handler(args) -> int:
+    from ..errors import FlatrackError
+    from .runner import run_sweep
+    from .spec import load_sweep
+
+    if args.workers is not None and args.workers < 1:
+        raise FlatrackError(f"--workers must be >= 1, got {args.workers}")
+    if args.scheduler and args.workers is not None:
+        raise FlatrackError("--workers applies to the local cluster; an existing --scheduler brings its own workers")
+    spec = load_sweep(args.sweep)
+
+    def say(message: str) -> None:
+        if not args.quiet:
+            print(message, file=sys.stderr, flush=True)
+
+    say(f"{spec.name}: {len(spec.points)} points x {len(spec.seeds)} seeds = {len(spec.runs)} runs -> {args.out}")
+    outcome = run_sweep(spec, args.out, scheduler=args.scheduler, workers=args.workers,
+                        progress=not (args.quiet or args.no_progress), summary=not args.no_summary,
+                        retry_failed=args.retry_failed, say=say)
+    if outcome.skipped:
+        say(f"skipped {outcome.skipped} runs already stored")
+    say(f"{outcome.done} runs ok, {outcome.failed} failed this time; {outcome.total} in the sweep; "
+        f"{outcome.wall_time_s:.1f} s wall")
+    say(f"results: {outcome.results}" + (f"; summary: {outcome.summary}" if outcome.summary else ""))
+    return 0
+
+
+def register(subparsers) -> None:
+    """Add the ``sweep`` subcommand to the ``flatrack`` argument parser."""
+    p = subparsers.add_parser(
+        "sweep", help="run a parameter sweep / Monte Carlo study on a Dask cluster",
+        description="Run a grid or random sweep over scenario parameters (dotted keys such as controller.a, "
+                    "disturbances.wheel_radius_scale, sensors.lps.noise_std) with several seeds per point. "
+                    "Each finished run is stored at once in DIR/runs/ (Parquet, one row per run); rerunning "
+                    "skips stored runs, so an interrupted sweep resumes where it stopped. Failed runs are "
+                    "stored with their error. Writes DIR/results.parquet, DIR/summary.md and PNG plots. "
+                    "See docs/sweeps.md.")
+    p.add_argument("sweep", help="sweep file (.toml)")
+    p.add_argument("--out", required=True, metavar="DIR", help="results directory (created if missing)")
+    p.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+                   help="address of an existing Dask scheduler (default: a local cluster on this machine)")
+    p.add_argument("--workers", type=int, metavar="N",
+                   help="worker processes of the local cluster (default: the number of CPU cores)")
+    p.add_argument("--resume", action="store_true",
+                   help="continue a sweep in DIR (stored runs are always skipped; this states the intent)")
+    p.add_argument("--retry-failed", action="store_true", help="rerun the runs stored as failed")
+    p.add_argument("--no-summary", action="store_true", help="skip summary.md and the plots")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--quiet", "-q", action="store_true", help="print nothing on success")
+    p.set_defaults(func=_handler)

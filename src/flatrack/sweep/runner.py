@@ -1,0 +1,249 @@
+"""Running a sweep on a Dask ``distributed`` cluster.
+
+The runs of one parameter point are grouped in chunks (several seeds); a chunk
+is one task. For sensor-based scenarios the seeds of a chunk are simulated as
+one vectorised batch (:func:`flatrack.sensing.simulate_batch`); other
+scenarios run :func:`flatrack.simulate` once per seed (they are
+deterministic, so their seeds repeat the same run). The client collects
+finished tasks with ``as_completed`` and stores every run at once
+(:class:`~flatrack.sweep.store.ResultStore`); a run that raises is stored
+with ``status = "error"`` and its message, and the sweep goes on.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+from ..errors import FlatrackError
+from .spec import Run, SweepSpec, build_scenario
+from .store import ResultStore
+
+__all__ = ["run_chunk", "run_sweep", "SweepOutcome", "plan_chunks"]
+
+
+def _error_text(exc: BaseException) -> str:
+    text = f"{type(exc).__name__}: {exc}"
+    return text if len(text) <= 2000 else text[:1997] + "..."
+
+
+def _row(run: tuple, params: dict, status: str, error: str, metrics: dict | None, elapsed: float) -> dict:
+    index, rid, point, seed = run
+    row = {"run_index": index, "run_id": rid, "point": point, "seed": seed, "status": status,
+           "error": error, "elapsed_s": elapsed, "params_json": json.dumps(params, sort_keys=True)}
+    for key, value in params.items():
+        row[key] = value
+    if metrics:
+        for key, value in metrics.items():
+            if key not in row:
+                row[key] = value
+    return row
+
+
+def run_chunk(base: dict, source: str, base_dir: str, params: dict, runs: list[tuple]) -> list[dict]:
+    """Simulate the runs of one parameter point; never raises for a failing run.
+
+    Parameters
+    ----------
+    base : dict
+        Base scenario table.
+    source, base_dir : str
+        Scenario file path and its directory (for relative paths inside it).
+    params : dict
+        Dotted-key parameter values of this point.
+    runs : list of (run_index, run_id, point, seed)
+
+    Returns
+    -------
+    list of dict
+        One row per run: identification, parameters, status, error text, metrics.
+    """
+    started = time.perf_counter()
+    try:
+        scenario = build_scenario(base, params, source, Path(base_dir))
+    except Exception as exc:  # noqa: BLE001 - every failure becomes a stored row
+        return [_row(r, params, "error", _error_text(exc), None, 0.0) for r in runs]
+    from ..sensing.scenario import SECTIONS  # noqa: PLC0415
+
+    rows = []
+    if any(name in scenario.extras for name in SECTIONS):
+        from ..sensing.loop import simulate_batch  # noqa: PLC0415
+
+        try:
+            batch = simulate_batch(scenario, [r[3] for r in runs])
+            each = (time.perf_counter() - started) / len(runs)
+            return [_row(r, params, "ok", "", m, each) for r, m in zip(runs, batch.metrics)]
+        except Exception:  # noqa: BLE001 - retry one by one so that only the failing seeds fail
+            pass
+        for r in runs:
+            t0 = time.perf_counter()
+            try:
+                m = simulate_batch(scenario, [r[3]]).metrics[0]
+                rows.append(_row(r, params, "ok", "", m, time.perf_counter() - t0))
+            except Exception as exc:  # noqa: BLE001
+                rows.append(_row(r, params, "error", _error_text(exc), None, time.perf_counter() - t0))
+        return rows
+    from ..simulate import simulate  # noqa: PLC0415
+
+    for r in runs:
+        t0 = time.perf_counter()
+        try:
+            m = simulate(scenario).metrics
+            rows.append(_row(r, params, "ok", "", m, time.perf_counter() - t0))
+        except Exception as exc:  # noqa: BLE001
+            rows.append(_row(r, params, "error", _error_text(exc), None, time.perf_counter() - t0))
+    return rows
+
+
+def plan_chunks(spec: SweepSpec, pending: list[Run], workers: int, max_chunk: int = 25) -> list[list[Run]]:
+    """Group pending runs by point into chunks of at most ``max_chunk`` seeds.
+
+    Chunks are smaller when there are few runs, so that every worker gets
+    several tasks (at least about four each).
+    """
+    size = max(1, min(max_chunk, math.ceil(len(pending) / max(1, 4 * workers))))
+    by_point: dict[int, list[Run]] = {}
+    for run in pending:
+        by_point.setdefault(run.point, []).append(run)
+    chunks = []
+    for runs in by_point.values():
+        for i in range(0, len(runs), size):
+            chunks.append(runs[i:i + size])
+    return chunks
+
+
+@dataclass
+class SweepOutcome:
+    """What a sweep call did."""
+
+    total: int
+    skipped: int
+    done: int
+    failed: int
+    wall_time_s: float
+    results: Path
+    summary: Path | None
+
+
+def _quiet_logs() -> None:
+    for name in ("distributed", "distributed.worker", "distributed.scheduler", "distributed.nanny",
+                 "distributed.core", "distributed.http.proxy"):
+        logging.getLogger(name).setLevel(logging.ERROR)
+
+
+def run_sweep(spec: SweepSpec, out_dir: str | Path, *, scheduler: str | None = None, workers: int | None = None,
+              processes: bool = True, progress: bool = True, summary: bool = True,
+              retry_failed: bool = False, say: Callable[[str], None] | None = None,
+              max_chunk: int = 25) -> SweepOutcome:
+    """Run (or resume) a sweep and write its results store.
+
+    Parameters
+    ----------
+    spec : SweepSpec
+    out_dir : path
+        Results directory (see :mod:`flatrack.sweep.store`).
+    scheduler : str, optional
+        Address ``tcp://HOST:PORT`` of an existing Dask scheduler; default a
+        ``LocalCluster`` on this machine.
+    workers : int, optional
+        Local cluster worker count (one thread each); default the CPU count.
+    processes : bool
+        Local cluster with worker processes (default) or threads.
+    progress : bool
+        Show a progress bar (runs done, failed, remaining, rate) on stderr.
+    retry_failed : bool
+        Rerun runs stored as failed instead of skipping them.
+    """
+    say = say or (lambda message: None)
+    started = time.perf_counter()
+    store = ResultStore(out_dir)
+    store.open({"name": spec.name, "sweep_file": spec.source, "scenario": str(spec.scenario_path),
+                "base_hash": spec.base_hash, "parameters": spec.parameters, "mode": spec.mode,
+                "points": len(spec.points), "seeds": spec.seeds, "runs": len(spec.runs)})
+    finished = store.finished()
+    if retry_failed and finished:
+        old = store.read_runs([r.run_id for r in spec.runs if r.run_id in finished])
+        for rid in old.loc[old["status"] != "ok", "run_id"]:
+            (store.runs_dir / f"{rid}.parquet").unlink(missing_ok=True)
+            finished.discard(rid)
+    pending = [r for r in spec.runs if r.run_id not in finished]
+    skipped = len(spec.runs) - len(pending)
+    done = failed = 0
+    if pending:
+        done, failed = _execute(spec, store, pending, skipped, scheduler, workers, processes, progress,
+                                say, max_chunk)
+    results = store.consolidate([r.run_id for r in spec.runs])
+    summary_path = None
+    if summary:
+        from .summary import write_summary  # noqa: PLC0415
+
+        summary_path = write_summary(spec, store.read_runs([r.run_id for r in spec.runs]), store.dir)
+    return SweepOutcome(total=len(spec.runs), skipped=skipped, done=done, failed=failed,
+                        wall_time_s=time.perf_counter() - started, results=results, summary=summary_path)
+
+
+def _execute(spec, store, pending, skipped, scheduler, workers, processes, progress, say, max_chunk):
+    try:
+        from dask.distributed import Client, LocalCluster, as_completed  # noqa: PLC0415
+    except ImportError as exc:  # pragma: no cover - dask[distributed] is a dependency
+        raise FlatrackError(f"dask.distributed is not available ({exc})") from None
+    from tqdm import tqdm  # noqa: PLC0415
+
+    _quiet_logs()
+    cluster = None
+    if scheduler:
+        try:
+            client = Client(scheduler, timeout="20s")
+        except (OSError, TimeoutError) as exc:
+            raise FlatrackError(f"cannot connect to the Dask scheduler {scheduler}: {exc}") from None
+        n_workers = max(1, len(client.scheduler_info().get("workers", {})))
+        say(f"connected to {scheduler} ({n_workers} workers)")
+    else:
+        n_workers = workers or os.cpu_count() or 1
+        cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=processes,
+                               dashboard_address=None, silence_logs=logging.ERROR)
+        client = Client(cluster)
+        say(f"local Dask cluster: {n_workers} workers")
+    done = failed = 0
+    try:
+        chunks = plan_chunks(spec, pending, n_workers, max_chunk)
+        base_dir = str(spec.scenario_path.parent)
+        futures = {}
+        for chunk in chunks:
+            params = chunk[0].params
+            runs = [(r.index, r.run_id, r.point, r.seed) for r in chunk]
+            fut = client.submit(run_chunk, spec.base, str(spec.scenario_path), base_dir, params, runs,
+                                pure=False)
+            futures[fut] = (params, runs)
+        bar = tqdm(total=len(spec.runs), initial=skipped, unit="run", disable=not progress,
+                   file=sys.stderr, dynamic_ncols=True, desc=spec.name[:30])
+        remaining = len(pending)
+        for fut in as_completed(list(futures)):
+            params, runs = futures.pop(fut)
+            try:
+                rows = fut.result()
+            except Exception as exc:  # noqa: BLE001 - a lost worker or unpicklable result
+                rows = [_row(r, params, "error", _error_text(exc), None, 0.0) for r in runs]
+            for row in rows:
+                store.write(row)
+                if row["status"] == "ok":
+                    done += 1
+                else:
+                    failed += 1
+                remaining -= 1
+            bar.set_postfix(done=done + skipped, failed=failed, remaining=remaining, refresh=False)
+            bar.update(len(rows))
+            fut.release()
+        bar.close()
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+    return done, failed

@@ -1,0 +1,149 @@
+"""Summary of a sweep: error statistics against each swept parameter (PNG and Markdown).
+
+For each parameter and each summary metric: the median over all runs that
+share the parameter value (all seeds and all values of the other
+parameters), with the 5-95 % range. With exactly two swept parameters the
+plot has one median line per value of the other parameter (e.g. steady-state
+error against wheel-radius mismatch, one line per noise level). Random
+sweeps are summarised in eight quantile bins of each parameter and plotted
+as scatter.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .spec import SweepSpec
+
+__all__ = ["write_summary", "parameter_table"]
+
+
+def _numeric(series: pd.Series) -> bool:
+    return pd.api.types.is_numeric_dtype(series)
+
+
+def _slug(text: str) -> str:
+    return "".join(c if c.isalnum() else "_" for c in text).strip("_")
+
+
+def _fmt(x) -> str:
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "n/a"
+    if isinstance(x, float):
+        return f"{x:.4g}"
+    return str(x)
+
+
+def _groups(spec: SweepSpec, ok: pd.DataFrame, param: str):
+    """(label, value, rows) per value of ``param`` (per bin in random mode)."""
+    col = ok[param]
+    if spec.mode == "random" and _numeric(col) and col.nunique() > 8:
+        edges = np.unique(np.quantile(col, np.linspace(0, 1, 9)))
+        bins = pd.cut(col, edges, include_lowest=True)
+        for interval, rows in ok.groupby(bins, observed=True):
+            yield f"{interval.left:.4g} .. {interval.right:.4g}", float(interval.mid), rows
+        return
+    for value, rows in ok.groupby(param, sort=True):
+        yield _fmt(value), value, rows
+
+
+def parameter_table(spec: SweepSpec, df: pd.DataFrame, param: str) -> list[str]:
+    """Markdown table: per value of ``param``, run counts and metric statistics."""
+    metrics = [m for m in spec.summary_metrics if m in df.columns]
+    head = ["value", "runs ok", "failed"] + [f"{m} median [5 %, 95 %]" for m in metrics]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    failed_by_value = {}
+    if "status" in df and param in df:
+        bad = df[df["status"] != "ok"]
+        failed_by_value = bad.groupby(param).size().to_dict() if len(bad) else {}
+    ok = df[df["status"] == "ok"]
+    if not len(ok):
+        return lines + ["| (no successful runs) |" + " |" * (len(head) - 1)]
+    for label, value, rows in _groups(spec, ok, param):
+        cells = [label, str(len(rows)), str(failed_by_value.get(value, 0))]
+        for m in metrics:
+            v = pd.to_numeric(rows[m], errors="coerce").dropna()
+            if len(v):
+                cells.append(f"{np.median(v):.4g} [{np.quantile(v, 0.05):.3g}, {np.quantile(v, 0.95):.3g}]")
+            else:
+                cells.append("n/a")
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
+def _plot(spec: SweepSpec, ok: pd.DataFrame, param: str, path: Path) -> Path | None:
+    import matplotlib  # noqa: PLC0415
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    metrics = [m for m in spec.summary_metrics if m in ok.columns][:3]
+    if not metrics or not _numeric(ok[param]):
+        return None
+    others = [p for p in spec.parameters if p != param and p in ok.columns]
+    fig, axes = plt.subplots(1, len(metrics), figsize=(4.6 * len(metrics), 3.6), squeeze=False)
+    for ax, m in zip(axes[0], metrics):
+        values = pd.to_numeric(ok[m], errors="coerce")
+        if spec.mode == "random":
+            ax.scatter(ok[param], values, s=8, alpha=0.5)
+        elif len(others) == 1 and ok[others[0]].nunique() <= 8:
+            other = others[0]
+            for level, rows in ok.groupby(other, sort=True):
+                stats = rows.groupby(param)[m].median()
+                ax.plot(stats.index, stats.values, marker="o", label=f"{other} = {_fmt(level)}")
+            ax.legend(fontsize=7)
+        else:
+            grouped = pd.DataFrame({"x": ok[param], "y": values}).groupby("x")["y"]
+            med = grouped.median()
+            lo, hi = grouped.quantile(0.05), grouped.quantile(0.95)
+            ax.fill_between(med.index, lo.values, hi.values, alpha=0.25, label="5-95 %")
+            ax.plot(med.index, med.values, marker="o", label="median")
+            ax.legend(fontsize=7)
+        ax.set_xlabel(param)
+        ax.set_ylabel(m)
+        ax.grid(True, alpha=0.3)
+    fig.suptitle(f"{spec.name}: against {param}", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def write_summary(spec: SweepSpec, df: pd.DataFrame, out_dir: str | Path) -> Path:
+    """Write ``summary.md`` and ``summary_<parameter>.png`` into ``out_dir``; return the Markdown path."""
+    out = Path(out_dir)
+    total = len(spec.runs)
+    n_ok = int((df["status"] == "ok").sum()) if len(df) else 0
+    n_failed = int((df["status"] != "ok").sum()) if len(df) else 0
+    md = [f"# Sweep: {spec.name}", "",
+          f"Base scenario `{spec.scenario_path.name}`, {spec.mode} over {', '.join(f'`{p}`' for p in spec.parameters)}; "
+          f"{len(spec.points)} points x {len(spec.seeds)} seeds = {total} runs. "
+          f"Stored: {n_ok} ok, {n_failed} failed, {total - n_ok - n_failed} missing. "
+          "Statistics over all runs sharing a parameter value (seeds and the other parameters).", ""]
+    ok = df[df["status"] == "ok"] if len(df) else df
+    for param in spec.parameters:
+        if param not in df.columns:
+            continue
+        md += [f"## Against `{param}`", ""] + parameter_table(spec, df, param) + [""]
+        if len(ok):
+            png = _plot(spec, ok, param, out / f"summary_{_slug(param)}.png")
+            if png is not None:
+                md += [f"![{param}]({png.name})", ""]
+    if n_failed:
+        bad = df[df["status"] != "ok"].head(10)
+        md += ["## Failed runs", "", "| run id | parameters | seed | error |", "|---|---|---|---|"]
+        for _, row in bad.iterrows():
+            params = json.loads(row["params_json"]) if row.get("params_json") else {}
+            err = str(row["error"]).replace("|", "/").replace("\n", " ")
+            md.append(f"| {row['run_id']} | {params} | {int(row['seed'])} | {err} |")
+        if n_failed > 10:
+            md.append(f"| ... | {n_failed - 10} more | | |")
+        md.append("")
+    path = out / "summary.md"
+    path.write_text("\n".join(md))
+    return path
