@@ -191,3 +191,14 @@ def test_model_scenario_gain_and_mode_errors():
     assert info.value.key == "simulation.mode"
     with pytest.raises(FlatrackError):
         flatrack.simulate(flatrack.scenario_from_dict(kinematic_scenario()), backend="c")
+
+
+def test_dynamic_ddwmr_without_extension_is_not_linearizable():
+    """Five states cannot be T(2, k): the class I extension of example 5 is needed."""
+    data = {"system": {"states": ["px", "py", "theta", "v", "omega"], "inputs": ["tau_sum", "tau_diff"],
+                       "dynamics": ["v*cos(theta)", "v*sin(theta)", "omega", "tau_sum/(m*r)",
+                                    "d*tau_diff/(2*J*r)"],
+                       "params": {"m": 10.0, "J": 0.4, "r": 0.05, "d": 0.26}},
+            "linear": {"flat_output": ["px", "py"]}}
+    res = synthesize(model_from_dict(data, "dynamic_plain.toml"))
+    assert not res.exists and "5 states" in res.reason
