@@ -226,3 +226,49 @@ def test_cli_malformed_is_exit_2_one_line(tmp_path):
     assert "Traceback" not in proc.stderr
     missing = run_synth(str(tmp_path / "missing.toml"))
     assert missing.returncode == 2 and "file not found" in missing.stderr
+
+
+def test_several_solutions_are_listed():
+    data = {"system": {"states": ["y1", "y2"], "inputs": ["w"], "dynamics": ["y2", "w**2"]},
+            "linear": {"states": ["z1", "z2"], "inputs": ["v"], "chart": ["z1", "z2"]}}
+    res = synthesize(model_from_dict(data))
+    assert res.exists
+    v = sym(res.model, "v")
+    sols = sorted((s[0] for s in res.rho_solutions), key=sp.default_sort_key)
+    assert len(sols) == 2
+    assert {sp.simplify(s**2 - v) for s in sols} == {0}
+    assert any("2 solutions" in note for note in res.notes)
+
+
+def test_no_row_with_the_input_is_an_answer():
+    data = {"system": {"states": ["y1", "y2"], "inputs": ["w"], "dynamics": ["y2", "y1"]},
+            "linear": {"states": ["z1", "z2"], "inputs": ["v"], "chart": ["z1", "z2"]}}
+    res = synthesize(model_from_dict(data))
+    assert not res.exists and "equation 2" in res.reason
+
+
+def test_flatrack_main_synth(tmp_path, capsys):
+    from flatrack.cli import main
+
+    assert main(["synth", str(MODELS / "ddwmr_backward.toml"), "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "feedback" in out and "u = 0" in out
+    data = json.loads((tmp_path / "synthesis.json").read_text())
+    assert data["exists"] is True and data["mode"] == "chart"
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[system]\nstates = 3\n[linear]\nstates = [\"z\"]\n")
+    assert main(["synth", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "system.states" in err
+
+
+def test_flatrack_main_run_model_scenario(tmp_path, capsys):
+    from flatrack.cli import main
+
+    code = main(["run", str(MODELS / "dynamic_ddwmr_circle.toml"), "--out", str(tmp_path), "--no-plots",
+                 "--quiet"])
+    assert code == 0
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert metrics["closed_form_max_abs_diff_m"] <= 1e-7
+    header = (tmp_path / "trajectory.csv").read_text().splitlines()[0]
+    assert header.startswith("t,x,y,theta,u,")
