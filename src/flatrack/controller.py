@@ -212,7 +212,11 @@ def control_law(cfg: ControllerConfig, x: float, y: float, theta: float, u: floa
                 u_dot = 0.0
     if not all(map(math.isfinite, (v, omega, u_dot, a_x, a_y))):
         # Overflow from absurd inputs: hold the speed and stop turning rather than emit inf/NaN.
-        return LawOutput(min(max(u, u_lo), u_hi) if math.isfinite(u) else 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+        v_hold = min(max(u, u_lo), u_hi) if math.isfinite(u) else 0.0
+        v_wheels = lim.wheel_speed_max * cfg.robot.wheel_radius  # keep the held speed within the wheel limit
+        if abs(v_hold) > v_wheels:
+            v_hold = math.copysign(v_wheels, v_hold)
+        return LawOutput(v_hold, 0.0, 0.0, 0.0, 0.0, 0.0,
                          e_x if math.isfinite(e_x) else 0.0, e_y if math.isfinite(e_y) else 0.0,
                          True, near_singular)
     return LawOutput(v, omega, u_dot, a_t, a_x, a_y, e_x, e_y, saturated, near_singular)

@@ -1,0 +1,444 @@
+/*
+ * flatrack.h - the embedded core of flatrack: flatness-based trajectory
+ * tracking of a differential-drive robot (Krasavin et al., Sensors 2026).
+ *
+ * This is the one public header of the C library. It gives
+ *
+ *   - the tracking controller step (outer PD/PID loop per axis plus the class C
+ *     linearising inner loop, forward or bidirectional motion, actuator limits
+ *     with anti-windup and the eps rule at u = 0), with exactly the semantics of
+ *     the Python reference flatrack.controller (control_law, TrackingController);
+ *   - reference evaluators p_d, p_d', p_d'' for the paper's trajectory kinds,
+ *     piecewise cubic polynomials (waypoint and sampled references) and a user
+ *     callback;
+ *   - the unicycle plant, the sampled closed-loop simulator (zero-order hold of
+ *     (v, omega), fixed-step RK4, the same arithmetic as
+ *     flatrack.simulate.simulate_sampled) and a multi-threaded batch entry point.
+ *
+ * Conventions
+ *   - Units are SI: m, s, rad, m/s, rad/s, m/s^2. World frame: x, y in m,
+ *     heading theta in rad counter-clockwise from the x axis; omega > 0 turns
+ *     left (counter-clockwise).
+ *   - Every public name starts with ftk_ (types, functions) or FTK_ (macros,
+ *     enum constants).
+ *   - Configuration structs are passed as const pointers and never written; the
+ *     mutable controller state lives in an ftk_state that the caller owns.
+ *   - The library allocates no memory (no malloc), performs no I/O and has no
+ *     global or static mutable state; every buffer is provided by the caller.
+ *   - Every function returns an ftk_status: FTK_OK (0) or a negative error.
+ *     Non-finite or out-of-range inputs are rejected with an error status;
+ *     every output a function writes is finite, also when it fails.
+ *   - ftk_real is double, or float when compiled with -DFTK_USE_FLOAT (the
+ *     library, and every program including this header, must agree).
+ *   - Compiled with -DFTK_NO_THREADS the batch simulator runs on the calling
+ *     thread only (for targets without POSIX threads).
+ *
+ * The header is valid C99 and C++.
+ */
+#ifndef FLATRACK_H
+#define FLATRACK_H
+
+#include <stddef.h>
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+/** Version of this API: major * 10000 + minor * 100 + patch. */
+#define FTK_VERSION 10000
+
+/** Floating-point type of every real quantity (double unless FTK_USE_FLOAT). */
+#ifdef FTK_USE_FLOAT
+typedef float ftk_real;
+#else
+typedef double ftk_real;
+#endif
+
+/** Largest number of worker threads of ftk_simulate_batch. */
+#define FTK_MAX_THREADS 64
+
+/** Status returned by every function. */
+typedef enum ftk_status {
+    /** Success. */
+    FTK_OK = 0,
+    /** A required pointer argument is NULL. */
+    FTK_ERR_NULL = -1,
+    /** An input is NaN or infinite where a finite value is required. */
+    FTK_ERR_NONFINITE = -2,
+    /** An input is outside its documented range (e.g. a gain limit <= 0,
+     *  an unknown enum value, a zero-length polynomial, decreasing breaks). */
+    FTK_ERR_RANGE = -3,
+    /** ftk_step was called with a time before the previous step. */
+    FTK_ERR_TIME = -4,
+    /** The control law overflowed (absurd but finite inputs). The output then
+     *  holds the safe fallback command of the Python reference: speed held at
+     *  the clamped u, no turn, no acceleration, saturated = 1. */
+    FTK_ERR_OVERFLOW = -5,
+    /** The reference could not be evaluated: the callback reported an error or
+     *  returned a non-finite value. */
+    FTK_ERR_REFERENCE = -6,
+    /** A caller-provided output buffer is too small. */
+    FTK_ERR_CAPACITY = -7,
+    /** A worker thread could not be started (batch simulator). */
+    FTK_ERR_THREAD = -8
+} ftk_status;
+
+/** Motion direction rule (the eps rule at the singular speed u = 0). */
+typedef enum ftk_direction {
+    /** u kept in [0, v_max]; omega = (a_y cos th - a_x sin th) / max(u, eps). */
+    FTK_FORWARD = 0,
+    /** u in [-v_max, v_max]; omega = 0 whenever |u| <= eps (paper eq. 55). */
+    FTK_BIDIRECTIONAL = 1
+} ftk_direction;
+
+/** Actuator limits. Use INFINITY (from <math.h>) for "no limit". */
+typedef struct ftk_limits {
+    ftk_real v_max;           /**< largest |v|, m/s, > 0 */
+    ftk_real omega_max;       /**< largest |omega|, rad/s, > 0 */
+    ftk_real a_max;           /**< largest |a_t| (tangential acceleration), m/s^2, > 0 */
+    ftk_real wheel_speed_max; /**< largest wheel angular speed, rad/s, > 0 */
+    ftk_real integral_max;    /**< largest |integral of e| per axis (PID), m s, > 0 */
+} ftk_limits;
+
+/**
+ * Controller configuration (constant during a run; the "model" of the loop).
+ *
+ * Outer loop per axis k in {x, y}:
+ *   a_k = p_d,k'' - kd (v_k - p_d,k') - kp (p_k - p_d,k) - ki * integral(p_k - p_d,k)
+ * Inner loop: a_t = a_x cos th + a_y sin th, omega = (a_y cos th - a_x sin th) / u.
+ */
+typedef struct ftk_config {
+    ftk_real kp;              /**< proportional gain, 1/s^2, finite */
+    ftk_real kd;              /**< derivative gain, 1/s, finite */
+    ftk_real ki;              /**< integral gain, 1/s^3, finite; 0 for PD */
+    ftk_direction direction;  /**< FTK_FORWARD or FTK_BIDIRECTIONAL */
+    ftk_real eps;             /**< singular-speed threshold, m/s, finite, > 0 */
+    ftk_limits limits;        /**< actuator limits */
+    ftk_real wheel_radius;    /**< wheel radius r, m, finite, > 0 */
+    ftk_real track_width;     /**< distance d between the wheels, m, finite, > 0 */
+} ftk_config;
+
+/** One measurement at a control instant. */
+typedef struct ftk_measurement {
+    ftk_real x;          /**< position of the robot centre, m, world frame */
+    ftk_real y;          /**< position of the robot centre, m, world frame */
+    ftk_real theta;      /**< heading, rad, CCW from the x axis */
+    int has_velocity;    /**< nonzero: use (vx, vy) in the derivative term instead of u (cos th, sin th) */
+    ftk_real vx;         /**< measured centre velocity, m/s (read only if has_velocity) */
+    ftk_real vy;         /**< measured centre velocity, m/s (read only if has_velocity) */
+} ftk_measurement;
+
+/**
+ * Reference at one time: ref[2 * k + i] is the k-th time derivative of
+ * coordinate i (i = 0 for x, 1 for y), k = 0, 1, 2, in m/s^k. This is the
+ * row-major layout of the Python array of shape (3, 2).
+ */
+typedef struct ftk_reference_point {
+    ftk_real ref[6];
+} ftk_reference_point;
+
+/** Output of one evaluation of the control law (flatrack.controller.LawOutput). */
+typedef struct ftk_law_output {
+    ftk_real v;          /**< commanded speed along the heading, m/s */
+    ftk_real omega;      /**< commanded turn rate, rad/s, CCW positive */
+    ftk_real u_dot;      /**< rate of the speed state u after anti-windup, m/s^2 */
+    ftk_real a_t;        /**< tangential acceleration after its limit, m/s^2 */
+    ftk_real a_x;        /**< outer-loop acceleration command, x, m/s^2 */
+    ftk_real a_y;        /**< outer-loop acceleration command, y, m/s^2 */
+    ftk_real e_x;        /**< position error p - p_d, x, m */
+    ftk_real e_y;        /**< position error p - p_d, y, m */
+    int saturated;       /**< 1 if some limit was active */
+    int near_singular;   /**< 1 if u < eps (forward) or |u| <= eps (bidirectional) */
+} ftk_law_output;
+
+/** The command of one controller step (flatrack.controller.Command). */
+typedef struct ftk_command {
+    ftk_real v;            /**< speed along the heading, m/s */
+    ftk_real omega;        /**< turn rate, rad/s, CCW positive */
+    ftk_real wheel_left;   /**< left wheel angular speed, rad/s */
+    ftk_real wheel_right;  /**< right wheel angular speed, rad/s */
+    ftk_real a_t;          /**< tangential acceleration of the speed state, m/s^2 */
+    ftk_real a_x;          /**< outer-loop acceleration command, x, m/s^2 */
+    ftk_real a_y;          /**< outer-loop acceleration command, y, m/s^2 */
+    ftk_real e_x;          /**< position error, x, m */
+    ftk_real e_y;          /**< position error, y, m */
+    int saturated;         /**< 1 if some limit was active */
+    int near_singular;     /**< 1 if the speed state is in the singular set */
+} ftk_command;
+
+/**
+ * Mutable state of the stateful controller (flatrack.controller.TrackingController).
+ * Initialise with ftk_reset; treat the fields as read-only.
+ */
+typedef struct ftk_state {
+    ftk_real u;            /**< speed state, m/s (the commanded speed before wheel scaling) */
+    ftk_real ix;           /**< integral of e_x, m s (PID) */
+    ftk_real iy;           /**< integral of e_y, m s (PID) */
+    ftk_real t_last;       /**< time of the previous step, s (valid if has_last) */
+    int has_last;          /**< nonzero once a step was taken since the reset */
+    ftk_real last_u_dot;   /**< u_dot of the previous step, m/s^2 */
+    ftk_real last_e_x;     /**< e_x of the previous step, m */
+    ftk_real last_e_y;     /**< e_y of the previous step, m */
+    int last_saturated;    /**< saturated flag of the previous step */
+} ftk_state;
+
+/* ------------------------------------------------------------------ references */
+
+/** Kinds of reference trajectory. */
+typedef enum ftk_trajectory_kind {
+    FTK_TRAJ_SINUSOID = 1,      /**< params.sinusoid */
+    FTK_TRAJ_FIGURE_EIGHT = 2,  /**< params.figure_eight */
+    FTK_TRAJ_SUPERELLIPSE = 3,  /**< params.superellipse */
+    FTK_TRAJ_POLYNOMIAL = 4,    /**< params.polynomial */
+    FTK_TRAJ_CIRCLE = 5,        /**< params.circle */
+    FTK_TRAJ_PIECEWISE = 6,     /**< params.piecewise (waypoint splines, sampled references) */
+    FTK_TRAJ_CALLBACK = 7       /**< params.callback (any other reference) */
+} ftk_trajectory_kind;
+
+/** x = x0 + speed t, y = y0 + amplitude sin(omega t + phase). */
+typedef struct ftk_sinusoid {
+    ftk_real speed;      /**< m/s */
+    ftk_real amplitude;  /**< m */
+    ftk_real omega;      /**< rad/s */
+    ftk_real phase;      /**< rad */
+    ftk_real x0;         /**< m */
+    ftk_real y0;         /**< m */
+} ftk_sinusoid;
+
+/** x = cx + x_amplitude cos(w t), y = cy + y_amplitude sin(2 w t), w = 2 pi / period. */
+typedef struct ftk_figure_eight {
+    ftk_real x_amplitude;  /**< m */
+    ftk_real y_amplitude;  /**< m */
+    ftk_real period;       /**< s, != 0 */
+    ftk_real cx;           /**< m */
+    ftk_real cy;           /**< m */
+} ftk_figure_eight;
+
+/**
+ * Rounded rectangle in polar form: r = radius (|cos w t|^n + |sin w t|^n)^(-1/n),
+ * phi = w t, w = 2 pi / period; x = cx + r cos phi, y = cy + r sin phi.
+ */
+typedef struct ftk_superellipse {
+    ftk_real radius;    /**< m, > 0 */
+    ftk_real period;    /**< s, > 0 */
+    ftk_real exponent;  /**< n, in [1, 64] */
+    ftk_real cx;        /**< m */
+    ftk_real cy;        /**< m */
+} ftk_superellipse;
+
+/** x = sum_i x[i] t^i, y = sum_i y[i] t^i (ascending powers, SI units). */
+typedef struct ftk_polynomial {
+    const ftk_real *x;  /**< nx coefficients of x, m/s^i */
+    size_t nx;          /**< >= 1 */
+    const ftk_real *y;  /**< ny coefficients of y, m/s^i */
+    size_t ny;          /**< >= 1 */
+} ftk_polynomial;
+
+/** x = cx + radius cos(w t + phase), y = cy + radius sin(w t + phase), w = speed / radius. */
+typedef struct ftk_circle {
+    ftk_real cx;      /**< m */
+    ftk_real cy;      /**< m */
+    ftk_real radius;  /**< m, > 0 */
+    ftk_real speed;   /**< m/s; positive counter-clockwise */
+    ftk_real phase;   /**< polar angle of the start point, rad */
+} ftk_circle;
+
+/**
+ * Piecewise cubic polynomial (the layout of SciPy's PPoly, highest power first).
+ * On segment k (breaks[k] <= t < breaks[k+1]) coordinate i is
+ *   sum_j coeffs[(k * 4 + j) * 2 + i] (t - breaks[k])^(3 - j).
+ * Outside [breaks[0], breaks[n_segments]] the first or last segment is
+ * extrapolated (as PPoly does).
+ */
+typedef struct ftk_piecewise {
+    const ftk_real *breaks;  /**< n_segments + 1 increasing times, s */
+    size_t n_segments;       /**< >= 1 */
+    const ftk_real *coeffs;  /**< n_segments * 4 * 2 coefficients, m/s^(3-j) */
+} ftk_piecewise;
+
+/**
+ * Reference callback: write p_d, p_d', p_d'' at time t (s) into ref (layout
+ * of ftk_reference_point.ref) and return 0, or return nonzero on failure.
+ */
+typedef int (*ftk_reference_fn)(void *user, ftk_real t, ftk_real *ref);
+
+/** A user-supplied reference. */
+typedef struct ftk_callback {
+    ftk_reference_fn fn;  /**< the evaluator, not NULL */
+    void *user;           /**< passed unchanged to fn */
+} ftk_callback;
+
+/** Parameters of each kind (the member named by ftk_trajectory.kind is used). */
+typedef union ftk_trajectory_params {
+    ftk_sinusoid sinusoid;
+    ftk_figure_eight figure_eight;
+    ftk_superellipse superellipse;
+    ftk_polynomial polynomial;
+    ftk_circle circle;
+    ftk_piecewise piecewise;
+    ftk_callback callback;
+} ftk_trajectory_params;
+
+/** A reference trajectory p_d(t) (constant; arrays it points to are not copied). */
+typedef struct ftk_trajectory {
+    ftk_trajectory_kind kind;
+    ftk_trajectory_params params;
+} ftk_trajectory;
+
+/** Check that a trajectory's parameters are finite and in range. */
+ftk_status ftk_trajectory_check(const ftk_trajectory *traj);
+
+/**
+ * Evaluate p_d, p_d', p_d'' at time t (s) into out.
+ * On any error out is set to zeros.
+ */
+ftk_status ftk_reference_eval(const ftk_trajectory *traj, ftk_real t, ftk_reference_point *out);
+
+/* ------------------------------------------------------------------ controller */
+
+/** Check a controller configuration (finite gains, eps > 0, limits > 0, geometry > 0). */
+ftk_status ftk_config_check(const ftk_config *cfg);
+
+/**
+ * Evaluate the two-loop control law once (flatrack.controller.control_law).
+ *
+ * @param cfg    configuration
+ * @param meas   measured position (m), heading (rad), optional velocity (m/s)
+ * @param u      controller speed state, m/s
+ * @param ix     integral of e_x, m s (0 for PD)
+ * @param iy     integral of e_y, m s
+ * @param ref    reference position, velocity, acceleration at this time
+ * @param out    the law's output (always finite)
+ * @return FTK_OK; FTK_ERR_OVERFLOW with the fallback command; FTK_ERR_NONFINITE
+ *         or FTK_ERR_RANGE (out then holds a zero command with saturated = 1).
+ */
+ftk_status ftk_law(const ftk_config *cfg, const ftk_measurement *meas, ftk_real u, ftk_real ix,
+                   ftk_real iy, const ftk_reference_point *ref, ftk_law_output *out);
+
+/**
+ * Start the stateful controller at time t0 (s) with speed state u0 (m/s,
+ * clamped to the speed range of the direction rule) and PID integral
+ * (ix0, iy0) in m s.
+ */
+ftk_status ftk_reset(const ftk_config *cfg, ftk_state *state, ftk_real t0, ftk_real u0, ftk_real ix0,
+                     ftk_real iy0);
+
+/**
+ * One controller step at time t (s) with the reference given by the caller.
+ *
+ * The speed state u and the PID integral are first advanced from the previous
+ * step by explicit Euler over t - t_previous (the integral only while the
+ * previous step was not saturated, and clamped to +-integral_max); then the
+ * law is evaluated. On an error other than FTK_ERR_OVERFLOW the state is left
+ * unchanged and cmd holds a zero command with saturated = 1.
+ */
+ftk_status ftk_step(const ftk_config *cfg, ftk_state *state, ftk_real t, const ftk_measurement *meas,
+                    const ftk_reference_point *ref, ftk_command *cmd);
+
+/** ftk_step with the reference evaluated from traj at time t; ref_out (may be NULL) receives it. */
+ftk_status ftk_step_trajectory(const ftk_config *cfg, ftk_state *state, const ftk_trajectory *traj,
+                               ftk_real t, const ftk_measurement *meas, ftk_command *cmd,
+                               ftk_reference_point *ref_out);
+
+/** Wheel angular speeds (rad/s) from v (m/s) and omega (rad/s): (v -+ omega d / 2) / r. */
+ftk_status ftk_wheel_speeds(const ftk_config *cfg, ftk_real v, ftk_real omega, ftk_real *wheel_left,
+                            ftk_real *wheel_right);
+
+/* ------------------------------------------------------------------ plant and simulator */
+
+/** Robot posture plus speed state. */
+typedef struct ftk_initial {
+    ftk_real x;      /**< m */
+    ftk_real y;      /**< m */
+    ftk_real theta;  /**< rad, CCW */
+    ftk_real u;      /**< initial speed state, m/s (clamped like ftk_reset) */
+} ftk_initial;
+
+/**
+ * Advance the unicycle x' = v cos th, y' = v sin th, th' = omega with
+ * constant (v, omega) by dt (s) using substeps RK4 steps (flatrack.simulate.rk4_unicycle).
+ * pose = {x, y, theta} in m, m, rad, updated in place.
+ */
+ftk_status ftk_unicycle_rk4(ftk_real *pose, ftk_real v, ftk_real omega, ftk_real dt, int substeps);
+
+/** Sampled-simulation settings (flatrack.scenario.SimulationSettings, sampled mode). */
+typedef struct ftk_sim_settings {
+    ftk_real duration;  /**< horizon, s, finite, > 0 */
+    ftk_real rate_hz;   /**< controller rate, Hz, finite, > 0 */
+    int substeps;       /**< RK4 steps per sample, 1..1000 */
+} ftk_sim_settings;
+
+/** Columns of one output row of ftk_simulate (all SI; flags as 0 or 1). */
+enum ftk_sample_column {
+    FTK_COL_T = 0,          /**< time, s */
+    FTK_COL_X,              /**< m */
+    FTK_COL_Y,              /**< m */
+    FTK_COL_THETA,          /**< rad (unwrapped) */
+    FTK_COL_U,              /**< speed state, m/s */
+    FTK_COL_REF,            /**< 6 columns: p_d, p_d', p_d'' (layout of ftk_reference_point) */
+    FTK_COL_V = FTK_COL_REF + 6, /**< m/s */
+    FTK_COL_OMEGA,          /**< rad/s */
+    FTK_COL_A_T,            /**< m/s^2 */
+    FTK_COL_A_X,            /**< m/s^2 */
+    FTK_COL_A_Y,            /**< m/s^2 */
+    FTK_COL_SATURATED,      /**< 0 or 1 */
+    FTK_COL_NEAR_SINGULAR,  /**< 0 or 1 */
+    FTK_SAMPLE_WIDTH        /**< number of columns */
+};
+
+/**
+ * Number of output rows of a sampled run: round(duration * rate_hz) + 1
+ * (round half to even), or 0 if the settings are invalid.
+ */
+size_t ftk_sim_sample_count(const ftk_sim_settings *sim);
+
+/**
+ * Sampled closed-loop simulation (flatrack.simulate.simulate_sampled).
+ *
+ * Sample k is at t_k = k * (1 / rate_hz), k = 0..N, N = round(duration * rate_hz).
+ * At every sample the controller is stepped with the exact pose; for k < N the
+ * plant is integrated over one sample with (v, omega) held.
+ *
+ * @param out       capacity rows of FTK_SAMPLE_WIDTH values (row-major), or NULL
+ * @param capacity  rows available in out (ignored if out is NULL)
+ * @param final     receives the state (x, y, theta, u) at t_N (may be NULL)
+ * @param max_error receives max_k |p - p_d| in m (may be NULL)
+ * @return FTK_OK, or an error (FTK_ERR_CAPACITY if out is too small; the law's
+ *         FTK_ERR_OVERFLOW is not an error here: the fallback command is
+ *         applied and the run goes on, as in the Python reference).
+ */
+ftk_status ftk_simulate(const ftk_config *cfg, const ftk_trajectory *traj, const ftk_sim_settings *sim,
+                        const ftk_initial *initial, ftk_real *out, size_t capacity, ftk_initial *final,
+                        ftk_real *max_error);
+
+/** Result of one robot of a batch. */
+typedef struct ftk_run_summary {
+    ftk_initial final;   /**< state at the end of the horizon */
+    ftk_real max_error;  /**< max over samples of |p - p_d|, m */
+    ftk_real final_error;/**< |p - p_d| at the last sample, m */
+    ftk_status status;   /**< status of this robot's run */
+} ftk_run_summary;
+
+/**
+ * Simulate n robots that track the same reference with their own gains and
+ * initial states; the robots are split into contiguous blocks over n_threads
+ * POSIX threads (1..FTK_MAX_THREADS; 1 runs on the calling thread).
+ *
+ * @param configs    n controller configurations
+ * @param initials   n initial states
+ * @param summaries  n results written by the call
+ * @return FTK_OK if every robot succeeded; otherwise the first failing
+ *         robot's status (see summaries[i].status) or FTK_ERR_THREAD.
+ */
+ftk_status ftk_simulate_batch(const ftk_trajectory *traj, const ftk_sim_settings *sim, size_t n,
+                              const ftk_config *configs, const ftk_initial *initials,
+                              ftk_run_summary *summaries, int n_threads);
+
+/** A short English description of a status (a static string, never NULL). */
+const char *ftk_status_string(ftk_status status);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif /* FLATRACK_H */

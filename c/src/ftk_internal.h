@@ -1,0 +1,72 @@
+/*
+ * Internal declarations shared by the library's translation units.
+ * Not installed; not part of the public API.
+ */
+#ifndef FTK_INTERNAL_H
+#define FTK_INTERNAL_H
+
+#include <math.h>
+
+#include "flatrack.h"
+
+/* Precision-dependent math: the library is built either all double or all float. */
+#ifdef FTK_USE_FLOAT
+#define FTK_COS cosf
+#define FTK_SIN sinf
+#define FTK_POW powf
+#define FTK_SQRT sqrtf
+#define FTK_FABS fabsf
+#define FTK_COPYSIGN copysignf
+#define FTK_NEARBYINT nearbyintf
+#define FTK_R(x) x##f
+#else
+#define FTK_COS cos
+#define FTK_SIN sin
+#define FTK_POW pow
+#define FTK_SQRT sqrt
+#define FTK_FABS fabs
+#define FTK_COPYSIGN copysign
+#define FTK_NEARBYINT nearbyint
+#define FTK_R(x) x
+#endif
+
+#define FTK_PI FTK_R(3.14159265358979323846)
+
+/* isfinite is a macro in C99 <math.h> and a function in C++; both spellings work here. */
+#define FTK_FINITE(x) (isfinite(x))
+
+/* Python's min(max(x, lo), hi): keeps x unless a bound is strictly beyond it. */
+static inline ftk_real ftk_clamp(ftk_real x, ftk_real lo, ftk_real hi)
+{
+    if (lo > x) {
+        x = lo;
+    }
+    if (hi < x) {
+        x = hi;
+    }
+    return x;
+}
+
+/*
+ * The control law with cos(theta), sin(theta) already computed (the simulator
+ * reuses the plant integrator's values; they are bit-identical to computing
+ * them here). Inputs are not validated.
+ */
+ftk_status ftk_law_unchecked(const ftk_config *cfg, ftk_real x, ftk_real y, ftk_real c, ftk_real s,
+                             const ftk_measurement *velocity, ftk_real u, ftk_real ix, ftk_real iy,
+                             const ftk_real *ref, ftk_law_output *out);
+
+/* Advance the controller state to time t (Euler); dt >= 0 is not checked. */
+void ftk_advance_unchecked(const ftk_config *cfg, ftk_state *state, ftk_real t);
+
+/* Speed-state range (lo, hi) of the direction rule, m/s. */
+void ftk_u_bounds(const ftk_config *cfg, ftk_real *lo, ftk_real *hi);
+
+/* Reference evaluation without parameter checks; returns FTK_ERR_REFERENCE if not finite. */
+ftk_status ftk_reference_eval_unchecked(const ftk_trajectory *traj, ftk_real t, ftk_real *ref);
+
+/* Generated from SymPy (c/gen/ftk_superellipse.c): the superellipse's derivatives
+ * about its centre, out[2k + i] = d^k/dt^k of coordinate i, k = 0..2. */
+void ftk_superellipse_derivatives(ftk_real radius, ftk_real w, ftk_real n, ftk_real t, ftk_real *out);
+
+#endif /* FTK_INTERNAL_H */

@@ -1,0 +1,379 @@
+/*
+ * The unicycle plant, the sampled closed-loop simulator and its batch form.
+ *
+ * Same arithmetic as flatrack.simulate (rk4_unicycle, simulate_sampled): the
+ * controller is stepped at t_k = k * (1 / rate_hz) with the exact pose, and
+ * (v, omega) are held while RK4 integrates the plant to the next sample.
+ */
+#if !defined(FTK_NO_THREADS) && !defined(_POSIX_C_SOURCE)
+#define _POSIX_C_SOURCE 200809L
+#endif
+
+#include "ftk_internal.h"
+
+#ifndef FTK_NO_THREADS
+#include <pthread.h>
+#endif
+
+/*
+ * RK4 with theta' = omega constant: the stages differ only in the heading.
+ * (c, s) enter as cos/sin of the initial heading and leave as cos/sin of the
+ * final one, the values the next controller step needs (computing them once
+ * gives the same bits as computing them twice).
+ */
+static void rk4_cached(ftk_real *x, ftk_real *y, ftk_real *theta, ftk_real *c, ftk_real *s, ftk_real v,
+                       ftk_real omega, ftk_real dt, int substeps)
+{
+    const ftk_real h = dt / (ftk_real)substeps;
+    ftk_real c1 = *c, s1 = *s;
+    int i;
+    for (i = 0; i < substeps; ++i) {
+        const ftk_real th2 = *theta + FTK_R(0.5) * h * omega;
+        const ftk_real th4 = *theta + h * omega;
+        const ftk_real c2 = FTK_COS(th2), s2 = FTK_SIN(th2);
+        const ftk_real c4 = FTK_COS(th4), s4 = FTK_SIN(th4);
+        *x += h * v * (c1 + FTK_R(4.0) * c2 + c4) / FTK_R(6.0);
+        *y += h * v * (s1 + FTK_R(4.0) * s2 + s4) / FTK_R(6.0);
+        *theta = th4;
+        c1 = c4;
+        s1 = s4;
+    }
+    *c = c1;
+    *s = s1;
+}
+
+ftk_status ftk_unicycle_rk4(ftk_real *pose, ftk_real v, ftk_real omega, ftk_real dt, int substeps)
+{
+    ftk_real c, s, x, y, theta;
+    if (pose == NULL) {
+        return FTK_ERR_NULL;
+    }
+    if (!FTK_FINITE(pose[0]) || !FTK_FINITE(pose[1]) || !FTK_FINITE(pose[2]) || !FTK_FINITE(v) ||
+        !FTK_FINITE(omega) || !FTK_FINITE(dt)) {
+        return FTK_ERR_NONFINITE;
+    }
+    if (substeps < 1 || substeps > 1000000) {
+        return FTK_ERR_RANGE;
+    }
+    x = pose[0];
+    y = pose[1];
+    theta = pose[2];
+    c = FTK_COS(theta);
+    s = FTK_SIN(theta);
+    rk4_cached(&x, &y, &theta, &c, &s, v, omega, dt, substeps);
+    if (!FTK_FINITE(x) || !FTK_FINITE(y) || !FTK_FINITE(theta)) {
+        return FTK_ERR_OVERFLOW;
+    }
+    pose[0] = x;
+    pose[1] = y;
+    pose[2] = theta;
+    return FTK_OK;
+}
+
+/* Upper bound on samples; keeps k * dt and the row count exact. */
+#define FTK_MAX_SAMPLES FTK_R(1e12)
+
+static ftk_status check_settings(const ftk_sim_settings *sim, size_t *n_intervals)
+{
+    ftk_real product;
+    if (sim == NULL) {
+        return FTK_ERR_NULL;
+    }
+    if (!FTK_FINITE(sim->duration) || !FTK_FINITE(sim->rate_hz)) {
+        return FTK_ERR_NONFINITE;
+    }
+    if (!(sim->duration > 0) || !(sim->rate_hz > 0) || sim->substeps < 1 || sim->substeps > 1000) {
+        return FTK_ERR_RANGE;
+    }
+    product = sim->duration * sim->rate_hz;
+    if (!(product <= FTK_MAX_SAMPLES)) {
+        return FTK_ERR_RANGE;
+    }
+    *n_intervals = (size_t)FTK_NEARBYINT(product);
+    return FTK_OK;
+}
+
+size_t ftk_sim_sample_count(const ftk_sim_settings *sim)
+{
+    size_t n;
+    return check_settings(sim, &n) == FTK_OK ? n + 1 : 0;
+}
+
+static ftk_status check_initial(const ftk_initial *ini)
+{
+    if (ini == NULL) {
+        return FTK_ERR_NULL;
+    }
+    if (!FTK_FINITE(ini->x) || !FTK_FINITE(ini->y) || !FTK_FINITE(ini->theta) || !FTK_FINITE(ini->u)) {
+        return FTK_ERR_NONFINITE;
+    }
+    return FTK_OK;
+}
+
+/* One run with validated inputs; rows (may be NULL) receives n + 1 rows. */
+static ftk_status run(const ftk_config *cfg, const ftk_trajectory *traj, const ftk_sim_settings *sim, size_t n,
+                      const ftk_initial *ini, ftk_real *rows, ftk_initial *final, ftk_real *max_error,
+                      ftk_real *final_error)
+{
+    const ftk_real dt = FTK_R(1.0) / sim->rate_hz;
+    ftk_state state;
+    ftk_law_output out;
+    ftk_real ref[6];
+    ftk_real x = ini->x, y = ini->y, theta = ini->theta;
+    ftk_real c = FTK_COS(theta), s = FTK_SIN(theta);
+    ftk_real worst2 = 0, last2 = 0, lo, hi;
+    ftk_status status;
+    size_t k;
+    int i;
+
+    ftk_u_bounds(cfg, &lo, &hi);
+    state.u = ftk_clamp(ini->u, lo, hi);
+    state.ix = 0;
+    state.iy = 0;
+    state.t_last = 0;
+    state.has_last = 0;
+    state.last_u_dot = 0;
+    state.last_e_x = 0;
+    state.last_e_y = 0;
+    state.last_saturated = 0;
+    for (k = 0; k <= n; ++k) {
+        const ftk_real t = (ftk_real)k * dt;
+        ftk_advance_unchecked(cfg, &state, t);
+        status = ftk_reference_eval_unchecked(traj, t, ref);
+        if (status != FTK_OK) {
+            return status;
+        }
+        /* FTK_ERR_OVERFLOW leaves the fallback command in out: apply it, as the Python reference does. */
+        (void)ftk_law_unchecked(cfg, x, y, c, s, NULL, state.u, state.ix, state.iy, ref, &out);
+        state.t_last = t;
+        state.has_last = 1;
+        state.last_u_dot = out.u_dot;
+        state.last_e_x = out.e_x;
+        state.last_e_y = out.e_y;
+        state.last_saturated = out.saturated;
+        last2 = out.e_x * out.e_x + out.e_y * out.e_y;
+        if (last2 > worst2) {
+            worst2 = last2;
+        }
+        if (rows != NULL) {
+            ftk_real *row = rows + k * FTK_SAMPLE_WIDTH;
+            row[FTK_COL_T] = t;
+            row[FTK_COL_X] = x;
+            row[FTK_COL_Y] = y;
+            row[FTK_COL_THETA] = theta;
+            row[FTK_COL_U] = state.u;
+            for (i = 0; i < 6; ++i) {
+                row[FTK_COL_REF + i] = ref[i];
+            }
+            row[FTK_COL_V] = out.v;
+            row[FTK_COL_OMEGA] = out.omega;
+            row[FTK_COL_A_T] = out.a_t;
+            row[FTK_COL_A_X] = out.a_x;
+            row[FTK_COL_A_Y] = out.a_y;
+            row[FTK_COL_SATURATED] = (ftk_real)out.saturated;
+            row[FTK_COL_NEAR_SINGULAR] = (ftk_real)out.near_singular;
+        }
+        if (k < n) {
+            rk4_cached(&x, &y, &theta, &c, &s, out.v, out.omega, dt, sim->substeps);
+            if (!FTK_FINITE(x) || !FTK_FINITE(y) || !FTK_FINITE(theta) || !FTK_FINITE(state.u)) {
+                return FTK_ERR_OVERFLOW;
+            }
+        }
+    }
+    if (final != NULL) {
+        final->x = x;
+        final->y = y;
+        final->theta = theta;
+        final->u = state.u;
+    }
+    if (max_error != NULL) {
+        *max_error = FTK_SQRT(worst2);
+    }
+    if (final_error != NULL) {
+        *final_error = FTK_SQRT(last2);
+    }
+    return FTK_FINITE(worst2) ? FTK_OK : FTK_ERR_OVERFLOW;
+}
+
+static ftk_status check_run(const ftk_config *cfg, const ftk_trajectory *traj, const ftk_sim_settings *sim,
+                            const ftk_initial *initial, size_t *n)
+{
+    ftk_status status = ftk_config_check(cfg);
+    if (status == FTK_OK) {
+        status = ftk_trajectory_check(traj);
+    }
+    if (status == FTK_OK) {
+        status = check_settings(sim, n);
+    }
+    if (status == FTK_OK) {
+        status = check_initial(initial);
+    }
+    return status;
+}
+
+static void zero_initial(ftk_initial *state)
+{
+    state->x = 0;
+    state->y = 0;
+    state->theta = 0;
+    state->u = 0;
+}
+
+ftk_status ftk_simulate(const ftk_config *cfg, const ftk_trajectory *traj, const ftk_sim_settings *sim,
+                        const ftk_initial *initial, ftk_real *out, size_t capacity, ftk_initial *final,
+                        ftk_real *max_error)
+{
+    ftk_initial end;
+    ftk_real worst = 0;
+    size_t n = 0;
+    ftk_status status = check_run(cfg, traj, sim, initial, &n);
+    zero_initial(&end);
+    if (status == FTK_OK && out != NULL && capacity < n + 1) {
+        status = FTK_ERR_CAPACITY;
+    }
+    if (status == FTK_OK) {
+        status = run(cfg, traj, sim, n, initial, out, &end, &worst, NULL);
+    }
+    if (status != FTK_OK) {
+        zero_initial(&end);
+        worst = 0;
+    }
+    if (final != NULL) {
+        *final = end;
+    }
+    if (max_error != NULL) {
+        *max_error = worst;
+    }
+    return status;
+}
+
+/* ------------------------------------------------------------------ batch */
+
+typedef struct ftk_batch_job {
+    const ftk_trajectory *traj;
+    const ftk_sim_settings *sim;
+    size_t n_intervals;
+    size_t begin;
+    size_t end;
+    const ftk_config *configs;
+    const ftk_initial *initials;
+    ftk_run_summary *summaries;
+} ftk_batch_job;
+
+static void run_block(const ftk_batch_job *job)
+{
+    size_t i, n;
+    for (i = job->begin; i < job->end; ++i) {
+        ftk_run_summary *out = &job->summaries[i];
+        ftk_status status = ftk_config_check(&job->configs[i]);
+        zero_initial(&out->final);
+        out->max_error = 0;
+        out->final_error = 0;
+        if (status == FTK_OK) {
+            status = check_initial(&job->initials[i]);
+        }
+        n = job->n_intervals;
+        if (status == FTK_OK) {
+            status = run(&job->configs[i], job->traj, job->sim, n, &job->initials[i], NULL, &out->final,
+                         &out->max_error, &out->final_error);
+        }
+        if (status != FTK_OK) {
+            zero_initial(&out->final);
+            out->max_error = 0;
+            out->final_error = 0;
+        }
+        out->status = status;
+    }
+}
+
+#ifndef FTK_NO_THREADS
+static void *run_block_thread(void *arg)
+{
+    run_block((const ftk_batch_job *)arg);
+    return NULL;
+}
+#endif
+
+ftk_status ftk_simulate_batch(const ftk_trajectory *traj, const ftk_sim_settings *sim, size_t n,
+                              const ftk_config *configs, const ftk_initial *initials,
+                              ftk_run_summary *summaries, int n_threads)
+{
+    ftk_batch_job jobs[FTK_MAX_THREADS];
+    size_t n_intervals = 0, i, chunk;
+    int j, workers, started = 0;
+    ftk_status status;
+
+    if (traj == NULL || sim == NULL || ((configs == NULL || initials == NULL || summaries == NULL) && n > 0)) {
+        return FTK_ERR_NULL;
+    }
+    if (n_threads < 1 || n_threads > FTK_MAX_THREADS) {
+        return FTK_ERR_RANGE;
+    }
+    status = ftk_trajectory_check(traj);
+    if (status == FTK_OK) {
+        status = check_settings(sim, &n_intervals);
+    }
+    if (status != FTK_OK) {
+        return status;
+    }
+    if (n == 0) {
+        return FTK_OK;
+    }
+    workers = (size_t)n_threads < n ? n_threads : (int)n;
+#ifdef FTK_NO_THREADS
+    workers = 1;
+#endif
+    chunk = (n + (size_t)workers - 1) / (size_t)workers;
+    for (j = 0; j < workers; ++j) {
+        jobs[j].traj = traj;
+        jobs[j].sim = sim;
+        jobs[j].n_intervals = n_intervals;
+        jobs[j].begin = (size_t)j * chunk < n ? (size_t)j * chunk : n;
+        jobs[j].end = jobs[j].begin + chunk < n ? jobs[j].begin + chunk : n;
+        jobs[j].configs = configs;
+        jobs[j].initials = initials;
+        jobs[j].summaries = summaries;
+    }
+#ifndef FTK_NO_THREADS
+    {
+        pthread_t threads[FTK_MAX_THREADS];
+        int thread_failed = 0;
+        /* Block 0 runs on the calling thread; the others on their own threads. */
+        for (j = 1; j < workers; ++j) {
+            if (pthread_create(&threads[j], NULL, run_block_thread, &jobs[j]) != 0) {
+                thread_failed = 1;
+                break;
+            }
+            started = j;
+        }
+        run_block(&jobs[0]);
+        for (j = 1; j <= started; ++j) {
+            pthread_join(threads[j], NULL);
+        }
+        if (thread_failed) {
+            /* Mark the robots whose block never ran. */
+            for (j = started + 1; j < workers; ++j) {
+                for (i = jobs[j].begin; i < jobs[j].end; ++i) {
+                    zero_initial(&summaries[i].final);
+                    summaries[i].max_error = 0;
+                    summaries[i].final_error = 0;
+                    summaries[i].status = FTK_ERR_THREAD;
+                }
+            }
+            return FTK_ERR_THREAD;
+        }
+    }
+#else
+    (void)started;
+    run_block(&jobs[0]);
+    for (j = 1; j < workers; ++j) {
+        run_block(&jobs[j]);
+    }
+#endif
+    for (i = 0; i < n; ++i) {
+        if (summaries[i].status != FTK_OK) {
+            return summaries[i].status;
+        }
+    }
+    return FTK_OK;
+}

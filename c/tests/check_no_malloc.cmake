@@ -1,0 +1,10 @@
+# Fails if the static library LIB has an undefined reference to an allocator function.
+execute_process(COMMAND ${NM} --undefined-only ${LIB} OUTPUT_VARIABLE symbols RESULT_VARIABLE rc)
+if(NOT rc EQUAL 0)
+  message(FATAL_ERROR "nm failed on ${LIB}")
+endif()
+string(REGEX MATCHALL "[ \t](malloc|calloc|realloc|free|aligned_alloc|posix_memalign|_Znwm|_Znam|_ZdlPv|_ZdaPv)(@[^\n]*)?\n" found "${symbols}")
+if(found)
+  message(FATAL_ERROR "${LIB} references the allocator: ${found}")
+endif()
+message(STATUS "${LIB}: no allocator references")

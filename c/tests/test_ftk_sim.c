@@ -1,0 +1,230 @@
+/* Unit tests of ftk_sim.c: RK4 plant, sampled runs against the shared vectors, batch and threads. */
+#include "ftk_test.h"
+
+static const char *const COLUMN_NAMES[] = {"t", "x", "y", "theta", "u", "px", "py", "dpx", "dpy", "ddpx", "ddpy",
+                                           "v", "omega", "a_t", "a_x", "a_y", "saturated", "near_singular"};
+
+static ftk_trajectory paper_polynomial(void)
+{
+    static const ftk_real px[4] = {0.0, 0.15, -1.125e-2, 3.75e-4}, py[4] = {0.0, 0.0, 9e-3, -3e-4};
+    ftk_trajectory traj;
+    memset(&traj, 0, sizeof traj);
+    traj.kind = FTK_TRAJ_POLYNOMIAL;
+    traj.params.polynomial.x = px;
+    traj.params.polynomial.nx = 4;
+    traj.params.polynomial.y = py;
+    traj.params.polynomial.ny = 4;
+    return traj;
+}
+
+static void test_rk4(void)
+{
+    ftk_real pose[3] = {0, 0, 0};
+    /* omega = 0: a straight line, exact. */
+    CHECK_STATUS(ftk_unicycle_rk4(pose, 2.0, 0.0, 0.5, 1), FTK_OK);
+    CHECK(fabs(pose[0] - 1.0) < 1e-15 && pose[1] == 0 && pose[2] == 0);
+    /* A quarter circle of radius 1: RK4 error O(h^4) per unit time. */
+    pose[0] = 0;
+    pose[1] = 0;
+    pose[2] = 0;
+    CHECK_STATUS(ftk_unicycle_rk4(pose, 1.0, 1.0, 1.5707963267948966, 64), FTK_OK);
+    CHECK(fabs(pose[0] - 1.0) < 1e-8 && fabs(pose[1] - 1.0) < 1e-8);
+    CHECK_STATUS(ftk_unicycle_rk4(pose, NAN, 1.0, 0.1, 1), FTK_ERR_NONFINITE);
+    CHECK_STATUS(ftk_unicycle_rk4(pose, 1.0, 1.0, 0.1, 0), FTK_ERR_RANGE);
+    CHECK_STATUS(ftk_unicycle_rk4(NULL, 1.0, 1.0, 0.1, 1), FTK_ERR_NULL);
+}
+
+static void test_settings(void)
+{
+    ftk_sim_settings sim;
+    ftk_config cfg = ftk_test_config();
+    ftk_trajectory traj = paper_polynomial();
+    ftk_initial ini = {0.1, 0.1, 0.5, 0.5};
+    ftk_real rows[10 * FTK_SAMPLE_WIDTH];
+    sim.duration = 1.0;
+    sim.rate_hz = 10.0;
+    sim.substeps = 1;
+    CHECK(ftk_sim_sample_count(&sim) == 11);
+    sim.duration = 0.25; /* 2.5 samples rounds half to even: 2 intervals */
+    CHECK(ftk_sim_sample_count(&sim) == 3);
+    sim.duration = 0.35; /* 3.5 -> 4 */
+    CHECK(ftk_sim_sample_count(&sim) == 5);
+    sim.duration = 1.0;
+    CHECK_STATUS(ftk_simulate(&cfg, &traj, &sim, &ini, rows, 10, NULL, NULL), FTK_ERR_CAPACITY);
+    sim.rate_hz = -1;
+    CHECK(ftk_sim_sample_count(&sim) == 0);
+    CHECK_STATUS(ftk_simulate(&cfg, &traj, &sim, &ini, NULL, 0, NULL, NULL), FTK_ERR_RANGE);
+    sim.rate_hz = 10;
+    sim.substeps = 0;
+    CHECK_STATUS(ftk_simulate(&cfg, &traj, &sim, &ini, NULL, 0, NULL, NULL), FTK_ERR_RANGE);
+    sim.substeps = 1;
+    ini.theta = NAN;
+    CHECK_STATUS(ftk_simulate(&cfg, &traj, &sim, &ini, NULL, 0, NULL, NULL), FTK_ERR_NONFINITE);
+}
+
+/* The paper's case 4 with controller A tracks to the closed form within the sampling error. */
+static void test_closed_form(void)
+{
+    static ftk_real rows[2001 * FTK_SAMPLE_WIDTH];
+    ftk_sim_settings sim;
+    ftk_config cfg = ftk_test_config();
+    ftk_trajectory traj = paper_polynomial();
+    const ftk_initial ini = {0.1, 0.1, 0.5, 0.5};
+    ftk_initial final;
+    ftk_real worst;
+    double e0x, e0y, de0x, de0y, max_dev = 0;
+    const double a = 1.2;
+    size_t k;
+    sim.duration = 20.0;
+    sim.rate_hz = 100.0;
+    sim.substeps = 1;
+    CHECK_STATUS(ftk_simulate(&cfg, &traj, &sim, &ini, rows, 2001, &final, &worst), FTK_OK);
+    e0x = 0.1;
+    e0y = 0.1;
+    de0x = 0.5 * cos(0.5) - 0.15;
+    de0y = 0.5 * sin(0.5);
+    for (k = 0; k < 2001; ++k) {
+        const ftk_real *row = rows + k * FTK_SAMPLE_WIDTH;
+        const double t = row[FTK_COL_T];
+        const double cx = ((a * e0x + de0x) * t + e0x) * exp(-a * t);
+        const double cy = ((a * e0y + de0y) * t + e0y) * exp(-a * t);
+        const double ex = row[FTK_COL_X] - row[FTK_COL_REF];
+        const double ey = row[FTK_COL_Y] - row[FTK_COL_REF + 1];
+        if (fabs(ex - cx) > max_dev) {
+            max_dev = fabs(ex - cx);
+        }
+        if (fabs(ey - cy) > max_dev) {
+            max_dev = fabs(ey - cy);
+        }
+    }
+    /* zero-order hold at 100 Hz: deviation O(1/rate) of the 0.14 m initial error */
+    CHECK(max_dev < 5e-3);
+    printf("case 4, 100 Hz: max |e| = %.6f m, max deviation from the closed form %.3g m\n", (double)worst, max_dev);
+    CHECK(worst > 0.14 && worst < 0.3);
+    CHECK(fabs(final.x - rows[2000 * FTK_SAMPLE_WIDTH + FTK_COL_X]) == 0);
+}
+
+static void test_batch(void)
+{
+    enum { N = 37 };
+    ftk_config configs[N];
+    ftk_initial initials[N];
+    ftk_run_summary one[N], many[N];
+    ftk_sim_settings sim;
+    ftk_trajectory traj = paper_polynomial();
+    int i;
+    sim.duration = 2.0;
+    sim.rate_hz = 200.0;
+    sim.substeps = 1;
+    for (i = 0; i < N; ++i) {
+        const double a = 0.5 + 0.1 * i;
+        configs[i] = ftk_test_config();
+        configs[i].kp = a * a;
+        configs[i].kd = 2 * a;
+        initials[i].x = 0.01 * i;
+        initials[i].y = -0.02 * i;
+        initials[i].theta = 0.1 * i;
+        initials[i].u = 0.3;
+    }
+    CHECK_STATUS(ftk_simulate_batch(&traj, &sim, N, configs, initials, one, 1), FTK_OK);
+    CHECK_STATUS(ftk_simulate_batch(&traj, &sim, N, configs, initials, many, 4), FTK_OK);
+    for (i = 0; i < N; ++i) {
+        ftk_initial final;
+        ftk_real worst;
+        CHECK_STATUS(ftk_simulate(&configs[i], &traj, &sim, &initials[i], NULL, 0, &final, &worst), FTK_OK);
+        /* threads split the robots; each robot's arithmetic is unchanged */
+        CHECK(one[i].final.x == many[i].final.x && one[i].final.y == many[i].final.y &&
+              one[i].final.theta == many[i].final.theta && one[i].final.u == many[i].final.u &&
+              one[i].max_error == many[i].max_error && one[i].final_error == many[i].final_error &&
+              one[i].status == many[i].status);
+        CHECK(one[i].final.x == final.x && one[i].final.y == final.y && one[i].final.theta == final.theta);
+        CHECK(one[i].max_error == worst);
+    }
+    /* one bad robot fails alone */
+    configs[5].eps = -1;
+    CHECK_STATUS(ftk_simulate_batch(&traj, &sim, N, configs, initials, many, 3), FTK_ERR_RANGE);
+    CHECK(many[5].status == FTK_ERR_RANGE && many[4].status == FTK_OK && many[6].status == FTK_OK);
+    CHECK(many[5].final.x == 0 && many[5].max_error == 0);
+    CHECK_STATUS(ftk_simulate_batch(&traj, &sim, N, configs, initials, many, 0), FTK_ERR_RANGE);
+    CHECK_STATUS(ftk_simulate_batch(&traj, &sim, N, configs, initials, many, FTK_MAX_THREADS + 1), FTK_ERR_RANGE);
+    CHECK_STATUS(ftk_simulate_batch(&traj, &sim, 0, NULL, NULL, NULL, 2), FTK_OK);
+    CHECK_STATUS(ftk_simulate_batch(&traj, &sim, 2, configs, NULL, many, 2), FTK_ERR_NULL);
+}
+
+static void test_vectors(const char *dir)
+{
+    static ftk_vec_traj vt;
+    static ftk_real rows[100000];
+    ftk_vec_file vf;
+    int n_cases = 0;
+    ftk_vec_open(&vf, dir, "sim.txt", "sim");
+    for (;;) {
+        const char *tok = ftk_vec_token(&vf);
+        char name[128];
+        size_t n_rows, k;
+        double tol_abs, tol_rel, settings[3], ini[4];
+        int kind, i;
+        ftk_config cfg;
+        ftk_sim_settings sim;
+        ftk_initial initial;
+        ftk_vec_diff diff;
+        if (strcmp(tok, "end") == 0) {
+            break;
+        }
+        if (strcmp(tok, "case") != 0) {
+            fprintf(stderr, "%s: expected 'case', found '%s'\n", vf.path, tok);
+            exit(2);
+        }
+        snprintf(name, sizeof name, "%s", ftk_vec_token(&vf));
+        kind = (int)ftk_vec_number(&vf);
+        n_rows = (size_t)ftk_vec_number(&vf);
+        tol_abs = ftk_vec_number(&vf);
+        tol_rel = ftk_vec_number(&vf);
+        cfg = ftk_vec_config(&vf);
+        ftk_vec_trajectory(&vf, kind, &vt);
+        ftk_vec_expect(&vf, "settings");
+        ftk_vec_numbers(&vf, settings, 3);
+        ftk_vec_expect(&vf, "initial");
+        ftk_vec_numbers(&vf, ini, 4);
+        sim.duration = settings[0];
+        sim.rate_hz = settings[1];
+        sim.substeps = (int)settings[2];
+        initial.x = ini[0];
+        initial.y = ini[1];
+        initial.theta = ini[2];
+        initial.u = ini[3];
+        CHECK(ftk_sim_sample_count(&sim) == n_rows);
+        CHECK(n_rows * FTK_SAMPLE_WIDTH <= sizeof rows / sizeof rows[0]);
+        CHECK_STATUS(ftk_simulate(&cfg, &vt.traj, &sim, &initial, rows, n_rows, NULL, NULL), FTK_OK);
+        memset(&diff, 0, sizeof diff);
+        for (k = 0; k < n_rows; ++k) {
+            double exp[FTK_SAMPLE_WIDTH];
+            ftk_vec_expect(&vf, "row");
+            ftk_vec_numbers(&vf, exp, FTK_SAMPLE_WIDTH);
+            for (i = 0; i < FTK_SAMPLE_WIDTH; ++i) {
+                const int flag = i == FTK_COL_SATURATED || i == FTK_COL_NEAR_SINGULAR;
+                ftk_vec_compare(&diff, k, i, rows[k * FTK_SAMPLE_WIDTH + i], exp[i], flag ? 0 : tol_abs,
+                                flag ? 0 : tol_rel);
+            }
+        }
+        ftk_vec_report(&diff, vf.path, name, COLUMN_NAMES, tol_abs, tol_rel);
+        ++n_cases;
+    }
+    fclose(vf.fh);
+    CHECK(n_cases >= 4);
+    printf("sim vectors: %d cases\n", n_cases);
+}
+
+int main(int argc, char **argv)
+{
+    if (argc < 2) {
+        fprintf(stderr, "usage: test_ftk_sim VECTOR_DIR\n");
+        return 2;
+    }
+    test_rk4();
+    test_settings();
+    test_closed_form();
+    test_batch();
+    test_vectors(argv[1]);
+    return ftk_test_finish("test_ftk_sim");
+}

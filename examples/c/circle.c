@@ -1,0 +1,95 @@
+/*
+ * Track the paper's circle (case 6) with controller A and print the error.
+ *
+ * Reference: centre (1, 4) m, radius 5 m, 5 m/s counter-clockwise, starting
+ * at the polar angle -0.6435 rad (the point (5, 1)); robot at (4, 1) m,
+ * heading 0 rad, u0 = 5 m/s. Controller A: double root a = 1.2 1/s
+ * (kd = 2.4 1/s, kp = 1.44 1/s^2). Sampled at 1 kHz for 20 s, the C core
+ * with zero-order hold and RK4.
+ *
+ * Build: cmake -S c -B c/build && cmake --build c/build && c/build/circle_example
+ */
+#include <math.h>
+#include <stdio.h>
+
+#include "flatrack.h"
+
+int main(void)
+{
+    ftk_config cfg;
+    ftk_trajectory traj;
+    ftk_sim_settings sim;
+    ftk_initial start, final;
+    ftk_state state;
+    ftk_measurement meas;
+    ftk_command cmd;
+    ftk_reference_point ref;
+    ftk_real pose[3], worst = 0, t, error = 0;
+    ftk_status status;
+    const ftk_real dt = (ftk_real)0.001;
+    long k, n;
+
+    cfg.kp = (ftk_real)1.44;
+    cfg.kd = (ftk_real)2.4;
+    cfg.ki = 0;
+    cfg.direction = FTK_FORWARD;
+    cfg.eps = (ftk_real)1e-3;
+    cfg.limits.v_max = (ftk_real)INFINITY;
+    cfg.limits.omega_max = (ftk_real)INFINITY;
+    cfg.limits.a_max = (ftk_real)INFINITY;
+    cfg.limits.wheel_speed_max = (ftk_real)INFINITY;
+    cfg.limits.integral_max = (ftk_real)INFINITY;
+    cfg.wheel_radius = (ftk_real)0.05;
+    cfg.track_width = (ftk_real)0.26;
+
+    traj.kind = FTK_TRAJ_CIRCLE;
+    traj.params.circle.cx = 1;
+    traj.params.circle.cy = 4;
+    traj.params.circle.radius = 5;
+    traj.params.circle.speed = 5;
+    traj.params.circle.phase = (ftk_real)-0.6435011087932844;
+
+    /* 1. The whole closed loop in one call. */
+    sim.duration = 20;
+    sim.rate_hz = 1000;
+    sim.substeps = 1;
+    start.x = 4;
+    start.y = 1;
+    start.theta = 0;
+    start.u = 5;
+    status = ftk_simulate(&cfg, &traj, &sim, &start, NULL, 0, &final, &worst);
+    if (status != FTK_OK) {
+        fprintf(stderr, "ftk_simulate: %s\n", ftk_status_string(status));
+        return 1;
+    }
+    printf("circle, controller A, 20 s at 1 kHz: max |e| = %.4f m\n", (double)worst);
+
+    /* 2. The same loop written out, as on a robot: measure, step, hold, move. */
+    pose[0] = start.x;
+    pose[1] = start.y;
+    pose[2] = start.theta;
+    status = ftk_reset(&cfg, &state, 0, start.u, 0, 0);
+    n = 20000;
+    for (k = 0; k <= n && status == FTK_OK; ++k) {
+        t = (ftk_real)k * dt;
+        meas.x = pose[0];
+        meas.y = pose[1];
+        meas.theta = pose[2];
+        meas.has_velocity = 0;
+        meas.vx = 0;
+        meas.vy = 0;
+        status = ftk_step_trajectory(&cfg, &state, &traj, t, &meas, &cmd, &ref);
+        error = (ftk_real)hypot((double)cmd.e_x, (double)cmd.e_y);
+        if (status == FTK_OK && k < n) {
+            status = ftk_unicycle_rk4(pose, cmd.v, cmd.omega, dt, 1);
+        }
+    }
+    if (status != FTK_OK) {
+        fprintf(stderr, "controller loop: %s\n", ftk_status_string(status));
+        return 1;
+    }
+    printf("final |e| = %.2e m (one-call run: x = %.6f m, y = %.6f m; loop: x = %.6f m, y = %.6f m)\n",
+           (double)error, (double)final.x, (double)final.y, (double)pose[0], (double)pose[1]);
+    /* Steady state of the sampled loop is well below a millimetre. */
+    return error < 1e-3 ? 0 : 1;
+}

@@ -1,0 +1,384 @@
+"""Write the shared test vectors of the C core from the Python reference.
+
+Three files under ``tests/vectors/``, each as JSON (read by the Python tests)
+and as a plain whitespace-separated text twin (read by the C tests, which have
+no JSON parser); both hold the same numbers, printed with ``repr`` so that
+they round-trip exactly:
+
+- ``controller``: stateful controller steps (:class:`flatrack.TrackingController`)
+  at random states, including speeds near ``u = 0``, active limits, PID
+  integrals, measured velocities and the overflow fallback;
+- ``trajectory``: reference evaluations ``p_d, p_d', p_d''`` of every kind
+  with a native C evaluator;
+- ``sim``: short sampled closed-loop runs (:func:`flatrack.simulate.simulate_sampled`).
+
+Usage::
+
+    python scripts/gen_vectors.py           # rewrite tests/vectors/
+    python scripts/gen_vectors.py --check   # exit 1 if the files differ from a fresh run
+
+The output is deterministic (fixed seed); bump ``VERSION`` when the layout changes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+import flatrack
+from flatrack import trajectories as tr
+from flatrack.controller import ControllerConfig, Limits, Measurement, TrackingController
+from flatrack.gains import Gains
+from flatrack.models import DifferentialDrive
+from flatrack.scenario import scenario_from_dict
+from flatrack.simulate import simulate_sampled
+
+VERSION = 1
+SEED = 20261212
+OUT_DIR = Path(__file__).resolve().parents[1] / "tests" / "vectors"
+INF = math.inf
+
+#: Tolerances (absolute + relative to |expected|). The controller and the
+#: piecewise/polynomial evaluators follow the Python operations exactly, so only
+#: rounding differences of libm-identical operations remain (1e-12 leaves
+#: headroom for a different compiler). Closed-form kinds use derivative
+#: formulas that are equal but written differently from SymPy's (1e-10). Runs:
+#: the 1e-9 m agreement the C backend promises.
+TOL = {
+    "controller": {"abs": 1e-12, "rel": 1e-12},
+    "trajectory_exact": {"abs": 1e-12, "rel": 1e-12},
+    "trajectory_formula": {"abs": 1e-10, "rel": 1e-10},
+    "sim": {"abs": 1e-9, "rel": 0.0},
+}
+
+CONTROLLER_INPUTS = ("t", "x", "y", "theta", "has_velocity", "vx", "vy", "px", "py", "dpx", "dpy", "ddpx", "ddpy")
+CONTROLLER_OUTPUTS = ("v", "omega", "wheel_left", "wheel_right", "a_t", "a_x", "a_y", "e_x", "e_y",
+                      "saturated", "near_singular", "u", "ix", "iy")
+CONFIG_FIELDS = ("kp", "kd", "ki", "direction", "eps", "v_max", "omega_max", "a_max", "wheel_speed_max",
+                 "integral_max", "wheel_radius", "track_width")
+SIM_COLUMNS = ("t", "x", "y", "theta", "u", "px", "py", "dpx", "dpy", "ddpx", "ddpy", "v", "omega",
+               "a_t", "a_x", "a_y", "saturated", "near_singular")
+#: Codes of the C enums ftk_direction and ftk_trajectory_kind.
+DIRECTION_CODE = {"forward": 0, "bidirectional": 1}
+KIND_CODE = {"sinusoid": 1, "figure_eight": 2, "superellipse": 3, "polynomial": 4, "circle": 5, "piecewise": 6}
+
+
+def config_dict(cfg: ControllerConfig) -> dict:
+    """The controller configuration as the flat fields of the C ``ftk_config``."""
+    lim = cfg.limits
+    return {"kp": cfg.gains.kp, "kd": cfg.gains.kd, "ki": cfg.gains.ki,
+            "direction": DIRECTION_CODE[cfg.direction], "eps": cfg.eps, "v_max": lim.v_max,
+            "omega_max": lim.omega_max, "a_max": lim.a_max, "wheel_speed_max": lim.wheel_speed_max,
+            "integral_max": lim.integral_max, "wheel_radius": cfg.robot.wheel_radius,
+            "track_width": cfg.robot.track_width}
+
+
+def config_from_dict(d: dict) -> ControllerConfig:
+    """Inverse of :func:`config_dict`."""
+    direction = {v: k for k, v in DIRECTION_CODE.items()}[int(d["direction"])]
+    return ControllerConfig(gains=Gains(kp=d["kp"], kd=d["kd"], ki=d["ki"]), direction=direction, eps=d["eps"],
+                            limits=Limits(v_max=d["v_max"], omega_max=d["omega_max"], a_max=d["a_max"],
+                                          wheel_speed_max=d["wheel_speed_max"], integral_max=d["integral_max"]),
+                            robot=DifferentialDrive(wheel_radius=d["wheel_radius"], track_width=d["track_width"]))
+
+
+class _GivenReference(tr.Trajectory):
+    """A 'trajectory' that returns whatever reference the generator set last (controller vectors)."""
+
+    name = "given reference"
+
+    def __init__(self):
+        self.ref = np.zeros((3, 2))
+
+    def _derivatives(self, t, order):
+        return self.ref[: order + 1].copy()
+
+
+def controller_step_rows(cfg: ControllerConfig, reset: dict, inputs: list[list[float]]) -> list[list[float]]:
+    """Run the Python controller over the step inputs and return the expected outputs."""
+    ref_traj = _GivenReference()
+    ctl = TrackingController(cfg, ref_traj)
+    ctl.reset(reset["t0"], reset["u0"], (reset["ix0"], reset["iy0"]))
+    rows = []
+    for row in inputs:
+        t, x, y, theta, has_vel, vx, vy = row[:7]
+        ref_traj.ref = np.array(row[7:13], float).reshape(3, 2)
+        meas = Measurement(x, y, theta, vx, vy) if has_vel else Measurement(x, y, theta)
+        cmd = ctl.step(t, meas)
+        rows.append([cmd.v, cmd.omega, cmd.wheel_left, cmd.wheel_right, cmd.a_t, cmd.a_x, cmd.a_y, cmd.e_x,
+                     cmd.e_y, float(cmd.saturated), float(cmd.near_singular), ctl.u, ctl.ix, ctl.iy])
+    return rows
+
+
+def _controller_cases(rng: np.random.Generator) -> list[dict]:
+    robot = DifferentialDrive(0.05, 0.26)
+    specs = [
+        ("pd_forward_free", ControllerConfig(Gains.double_root(1.2), robot=robot), 0.5, "wide"),
+        ("pd_forward_paper_b", ControllerConfig(Gains(kp=2.56, kd=3.2), robot=robot), 0.2, "wide"),
+        ("pd_bidirectional_near_zero", ControllerConfig(Gains.double_root(2.0), direction="bidirectional",
+                                                        eps=1e-3, robot=robot), 0.0, "near_zero"),
+        ("pd_forward_near_zero", ControllerConfig(Gains.double_root(1.5), eps=1e-2, robot=robot), 0.0,
+         "near_zero"),
+        ("pd_forward_limits", ControllerConfig(Gains.double_root(3.0), limits=Limits(
+            v_max=0.8, omega_max=1.5, a_max=0.7, wheel_speed_max=14.0), robot=robot), 0.6, "wide"),
+        ("pd_bidirectional_limits", ControllerConfig(Gains.double_root(2.5), direction="bidirectional",
+                                                     limits=Limits(v_max=0.5, omega_max=2.0, a_max=1.0,
+                                                                   wheel_speed_max=9.0), robot=robot),
+         -0.3, "wide"),
+        ("pid_integral_limit", ControllerConfig(Gains.triple_root(1.0), limits=Limits(integral_max=0.05),
+                                                robot=robot), 0.4, "wide"),
+        ("pid_limits", ControllerConfig(Gains.triple_root(1.5), direction="bidirectional", limits=Limits(
+            v_max=1.0, omega_max=3.0, a_max=2.0, wheel_speed_max=25.0, integral_max=0.2), robot=robot),
+         0.1, "wide"),
+        ("pd_measured_velocity", ControllerConfig(Gains.double_root(1.2), robot=robot), 0.5, "velocity"),
+        ("overflow_fallback", ControllerConfig(Gains(kp=1e307, kd=1e307), limits=Limits(v_max=2.0,
+                                                                                         wheel_speed_max=10.0),
+                                               robot=robot), 1.5, "wide"),
+    ]
+    cases = []
+    for name, cfg, u0, style in specs:
+        t = float(rng.uniform(0.0, 5.0))
+        reset = {"t0": t, "u0": u0, "ix0": 0.0, "iy0": 0.0}
+        if cfg.gains.is_pid:
+            reset["ix0"], reset["iy0"] = (float(v) for v in rng.normal(0.0, 0.02, 2))
+        inputs = []
+        for k in range(40):
+            if k:
+                # Irregular sampling, including a repeated instant (dt = 0).
+                t += 0.0 if k == 7 else float(rng.uniform(0.0, 0.05))
+            ref = rng.normal(0.0, 1.0, 6)
+            if style == "near_zero":
+                # Reference at rest near the robot: the speed state hovers around u = 0.
+                ref[2:] *= 1e-3
+                pos = ref[:2] + rng.normal(0.0, 1e-3, 2)
+            else:
+                pos = ref[:2] + rng.normal(0.0, 0.5, 2)
+            theta = float(rng.uniform(-math.pi, math.pi))
+            has_vel = 1.0 if style == "velocity" else 0.0
+            vel = rng.normal(0.0, 0.5, 2) if has_vel else np.zeros(2)
+            inputs.append([t, float(pos[0]), float(pos[1]), theta, has_vel, float(vel[0]), float(vel[1])]
+                          + [float(v) for v in ref])
+        with np.errstate(over="ignore", invalid="ignore"):  # the overflow case overflows on purpose
+            outputs = controller_step_rows(cfg, reset, inputs)
+        cases.append({"name": name, "config": config_dict(cfg), "reset": reset, "inputs": inputs,
+                      "expected": outputs, "tolerance": TOL["controller"]})
+    return cases
+
+
+def trajectory_params(kind: str, traj: tr.Trajectory, spec: dict) -> list[float]:
+    """Flat parameter list of the C evaluator (see the text format in tests/vectors/README.md)."""
+    if kind == "sinusoid":
+        off = spec.get("offset", [0.0, 0.0])
+        return [spec.get("speed", 1.0), spec.get("amplitude", 1.0), spec.get("omega", 0.5),
+                spec.get("phase", 0.0), off[0], off[1]]
+    if kind == "figure_eight":
+        c = spec.get("center", [0.0, 0.0])
+        return [spec.get("x_amplitude", 2.0), spec.get("y_amplitude", 1.0), spec.get("period", 20.0), c[0], c[1]]
+    if kind == "superellipse":
+        c = spec.get("center", [0.0, 0.0])
+        return [spec.get("radius", 2.0), spec.get("period", 10.0), spec.get("exponent", 16.0), c[0], c[1]]
+    if kind == "circle":
+        c = spec.get("center", [0.0, 0.0])
+        return [c[0], c[1], spec["radius"], spec["speed"], spec.get("phase", 0.0)]
+    if kind == "polynomial":
+        cx, cy = traj.coeffs
+        return [float(len(cx)), *map(float, cx), float(len(cy)), *map(float, cy)]
+    if kind == "piecewise":
+        breaks = traj.breaks
+        coeffs = np.ascontiguousarray(np.transpose(traj.coeffs, (1, 0, 2)))  # (K, 4, 2)
+        return [float(len(breaks) - 1), *map(float, breaks), *map(float, coeffs.ravel())]
+    raise ValueError(kind)
+
+
+def _trajectory_cases(rng: np.random.Generator) -> list[dict]:
+    specs = [
+        ("sinusoid_paper", "sinusoid", {"speed": 1.0, "amplitude": 1.0, "omega": 0.5}),
+        ("sinusoid_general", "sinusoid", {"speed": -0.7, "amplitude": 2.5, "omega": 1.3, "phase": 0.4,
+                                          "offset": [1.5, -2.0]}),
+        ("figure_eight_paper", "figure_eight", {}),
+        ("figure_eight_general", "figure_eight", {"x_amplitude": 3.0, "y_amplitude": -1.5, "period": 13.0,
+                                                  "center": [0.5, 0.25]}),
+        ("superellipse_paper", "superellipse", {"radius": 2.0, "period": 10.0, "exponent": 16.0}),
+        ("superellipse_n4", "superellipse", {"radius": 1.5, "period": 7.0, "exponent": 4.0,
+                                             "center": [1.0, -1.0]}),
+        ("superellipse_n2_5", "superellipse", {"radius": 3.0, "period": 12.0, "exponent": 2.5}),
+        ("polynomial_paper", "polynomial", {"x": [0.0, 0.15, -1.125e-2, 3.75e-4], "y": [0.0, 0.0, 9e-3, -3e-4]}),
+        ("polynomial_mixed_degree", "polynomial", {"x": [1.0, -0.5], "y": [0.2, 0.0, 0.1, -0.01, 1e-3, 2e-5]}),
+        ("polynomial_constant", "polynomial", {"x": [3.0], "y": [-1.0]}),
+        ("circle_paper", "circle", {"center": [1.0, 4.0], "radius": 5.0, "speed": 5.0, "phase": -0.6435011087932844}),
+        ("circle_clockwise", "circle", {"center": [-2.0, 0.5], "radius": 0.8, "speed": -1.1, "phase": 2.0}),
+        ("waypoints_natural", "waypoints", {"points": [[0, 0], [1, 0.5], [2, 0.2], [3, 1.0], [2.5, 2.0]],
+                                            "speed": 0.5}),
+        ("waypoints_clamped", "waypoints", {"points": [[0, 0], [2, 1], [4, 0]], "times": [0.0, 4.0, 10.0],
+                                            "boundary": "clamped"}),
+    ]
+    cases = []
+    for name, kind, spec in specs:
+        if kind == "waypoints":
+            traj = tr.waypoints(spec["points"], times=spec.get("times"), speed=spec.get("speed"),
+                                boundary=spec.get("boundary", "natural"))
+            c_kind, t_lo, t_hi = "piecewise", traj.t_span[0], traj.t_span[1]
+        else:
+            traj = scenario_from_dict({"trajectory": {"kind": kind, **spec}, "controller": {"a": 1.0}}).trajectory
+            c_kind, t_lo, t_hi = kind, 0.0, 20.0
+        times = sorted({*map(float, rng.uniform(t_lo, t_hi, 25)), t_lo, t_hi})
+        if c_kind == "piecewise":
+            times = sorted({*times, *map(float, traj.breaks), t_lo - 0.3, t_hi + 0.4})  # breaks and extrapolation
+        expected = [list(map(float, traj.derivatives(t, 2).ravel())) for t in times]
+        exact = c_kind in ("polynomial", "piecewise")
+        cases.append({"name": name, "kind": c_kind, "kind_code": KIND_CODE[c_kind], "spec": spec,
+                      "params": trajectory_params(c_kind, traj, spec), "times": times, "expected": expected,
+                      "tolerance": TOL["trajectory_exact" if exact else "trajectory_formula"]})
+    return cases
+
+
+def _sim_cases() -> list[dict]:
+    base_ctl = {"a": 1.2}
+    specs = [
+        ("polynomial_pd", {"kind": "polynomial", "x": [0.0, 0.15, -1.125e-2, 3.75e-4], "y": [0.0, 0.0, 9e-3, -3e-4]},
+         {"initial": {"x": 0.1, "y": 0.1, "theta": 0.5, "u": 0.5}}, base_ctl, (2.0, 100.0, 1)),
+        ("sinusoid_pd_substeps", {"kind": "sinusoid", "speed": 1.0, "amplitude": 1.0, "omega": 0.5},
+         {"initial": {"x": -0.1, "y": -0.2, "theta": 0.0, "u": 0.2}}, {"kp": 2.56, "kd": 3.2}, (2.0, 50.0, 3)),
+        ("figure_eight_limits", {"kind": "figure_eight"},
+         {"initial": {"x": 1.8, "y": -0.1, "theta": 1.5707963267948966, "u": 0.5}, "v_max": 0.9,
+          "omega_max": 1.2, "a_max": 0.8, "wheel_speed_max": 15.0}, {"a": 2.0}, (2.0, 100.0, 1)),
+        ("superellipse_pid", {"kind": "superellipse", "radius": 2.0, "period": 10.0, "exponent": 16.0},
+         {"initial": {"x": 1.8, "y": -0.3, "theta": 0.95, "u": 1.0}},
+         {"a": 1.5, "type": "pid", "integral_max": 0.1}, (2.0, 100.0, 1)),
+        ("circle_bidirectional", {"kind": "circle", "center": [1.0, 4.0], "radius": 5.0, "speed": 5.0,
+                                  "phase": -0.6435011087932844},
+         {"initial": {"x": 4.0, "y": 1.0, "theta": 0.0, "u": 5.0}}, {"a": 1.2, "direction": "bidirectional"},
+         (2.0, 100.0, 1)),
+        ("waypoints_from_rest", {"kind": "waypoints", "points": [[0, 0], [1, 0.5], [2, 0.2], [3, 1.0]],
+                                 "times": [0.0, 1.0, 2.0, 3.0], "boundary": "clamped"},
+         {"initial": {"x": 0.05, "y": -0.05, "theta": 0.3, "u": 0.0}}, {"a": 2.0, "eps": 1e-2}, (2.0, 100.0, 2)),
+    ]
+    cases = []
+    for name, traj_spec, robot, ctl, (duration, rate, substeps) in specs:
+        scenario = scenario_from_dict({"name": name, "trajectory": traj_spec, "robot": robot, "controller": ctl,
+                                       "simulation": {"mode": "sampled", "duration": duration, "rate_hz": rate,
+                                                      "substeps": substeps}})
+        res = simulate_sampled(scenario)
+        kind = traj_spec["kind"]
+        c_kind = "piecewise" if kind in ("waypoints", "csv") else kind
+        rows = np.column_stack([res.t, res.state, res.reference.reshape(len(res.t), 6),
+                                res.commands["v"], res.commands["omega"], res.commands["a_t"],
+                                res.commands["a_x"], res.commands["a_y"],
+                                res.commands["saturated"].astype(float),
+                                res.commands["near_singular"].astype(float)])
+        ini = scenario.initial
+        cases.append({"name": name, "config": config_dict(scenario.controller), "kind": c_kind,
+                      "kind_code": KIND_CODE[c_kind], "trajectory": traj_spec,
+                      "params": trajectory_params(c_kind, scenario.trajectory, traj_spec),
+                      "settings": {"duration": duration, "rate_hz": rate, "substeps": substeps},
+                      "initial": {"x": ini.x, "y": ini.y, "theta": ini.theta, "u": ini.u},
+                      "columns": list(SIM_COLUMNS), "expected": [list(map(float, r)) for r in rows],
+                      "tolerance": TOL["sim"]})
+    return cases
+
+
+def _num(value: float) -> str:
+    """Exact text of a float that both Python and C strtod read back bit for bit."""
+    value = float(value)
+    if math.isinf(value):
+        return "inf" if value > 0 else "-inf"
+    return repr(value)
+
+
+def _line(*items) -> str:
+    return " ".join(item if isinstance(item, str) else _num(item) for item in items)
+
+
+def controller_text(cases: list[dict]) -> str:
+    out = [f"flatrack-vectors {VERSION} controller", f"# seed {SEED}; generated by scripts/gen_vectors.py"]
+    for c in cases:
+        tol = c["tolerance"]
+        out.append(_line("case", c["name"], float(len(c["inputs"])), tol["abs"], tol["rel"]))
+        out.append(_line("config", *[c["config"][f] for f in CONFIG_FIELDS]))
+        r = c["reset"]
+        out.append(_line("reset", r["t0"], r["u0"], r["ix0"], r["iy0"]))
+        for inp, exp in zip(c["inputs"], c["expected"]):
+            out.append(_line("step", *inp, "expect", *exp))
+    out.append("end")
+    return "\n".join(out) + "\n"
+
+
+def trajectory_text(cases: list[dict]) -> str:
+    out = [f"flatrack-vectors {VERSION} trajectory", f"# seed {SEED}; generated by scripts/gen_vectors.py"]
+    for c in cases:
+        tol = c["tolerance"]
+        out.append(_line("case", c["name"], float(c["kind_code"]), float(len(c["times"])), tol["abs"], tol["rel"]))
+        out.append(_line("params", float(len(c["params"])), *c["params"]))
+        for t, exp in zip(c["times"], c["expected"]):
+            out.append(_line("eval", t, *exp))
+    out.append("end")
+    return "\n".join(out) + "\n"
+
+
+def sim_text(cases: list[dict]) -> str:
+    out = [f"flatrack-vectors {VERSION} sim", f"# seed {SEED}; generated by scripts/gen_vectors.py"]
+    for c in cases:
+        tol = c["tolerance"]
+        out.append(_line("case", c["name"], float(c["kind_code"]), float(len(c["expected"])), tol["abs"], tol["rel"]))
+        out.append(_line("config", *[c["config"][f] for f in CONFIG_FIELDS]))
+        out.append(_line("params", float(len(c["params"])), *c["params"]))
+        s = c["settings"]
+        out.append(_line("settings", s["duration"], s["rate_hz"], float(s["substeps"])))
+        i = c["initial"]
+        out.append(_line("initial", i["x"], i["y"], i["theta"], i["u"]))
+        for row in c["expected"]:
+            out.append(_line("row", *row))
+    out.append("end")
+    return "\n".join(out) + "\n"
+
+
+def _json(kind: str, cases: list[dict], extra: dict) -> str:
+    payload = {"version": VERSION, "kind": kind, "seed": SEED, "generator": "scripts/gen_vectors.py",
+               "flatrack_version": flatrack.__version__, **extra, "cases": cases}
+    return json.dumps(payload, allow_nan=True) + "\n"
+
+
+def generate() -> dict[str, str]:
+    """All vector files by name, as text."""
+    rng = np.random.default_rng(SEED)
+    ctl = _controller_cases(rng)
+    trj = _trajectory_cases(rng)
+    sim = _sim_cases()
+    return {
+        "controller.json": _json("controller", ctl, {"inputs": list(CONTROLLER_INPUTS),
+                                                     "outputs": list(CONTROLLER_OUTPUTS),
+                                                     "config_fields": list(CONFIG_FIELDS)}),
+        "controller.txt": controller_text(ctl),
+        "trajectory.json": _json("trajectory", trj, {"outputs": ["px", "py", "dpx", "dpy", "ddpx", "ddpy"]}),
+        "trajectory.txt": trajectory_text(trj),
+        "sim.json": _json("sim", sim, {"config_fields": list(CONFIG_FIELDS)}),
+        "sim.txt": sim_text(sim),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description="Write the shared C/Python test vectors.")
+    parser.add_argument("--check", action="store_true", help="compare with the files on disk instead")
+    parser.add_argument("--out", type=Path, default=OUT_DIR, help="output folder (default tests/vectors)")
+    args = parser.parse_args(argv)
+    files = generate()
+    if args.check:
+        stale = [n for n, text in files.items()
+                 if not (args.out / n).exists() or (args.out / n).read_text() != text]
+        if stale:
+            print(f"stale vector files: {', '.join(stale)}; run python scripts/gen_vectors.py", file=sys.stderr)
+            return 1
+        return 0
+    args.out.mkdir(parents=True, exist_ok=True)
+    for name, text in files.items():
+        (args.out / name).write_text(text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
