@@ -71,15 +71,28 @@ def closed_form_error_expm(gains: Gains, e0, de0, t) -> np.ndarray:
     """Error ``e(t)`` from the matrix exponential of the companion form (PD or PID).
 
     Independent of :func:`closed_form_error`; the PID integral starts at 0.
+    The state is propagated from one time to the next with ``expm(A dt)``,
+    computed once per distinct step (a uniform grid needs one matrix
+    exponential), so the cost is linear in ``len(t)``.
     """
     t = np.asarray(t, float)
     if gains.is_pid:
         a = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [-gains.ki, -gains.kp, -gains.kd]])
-        out = np.empty((len(t), 2))
-        for axis in range(2):
-            x0 = np.array([0.0, e0[axis], de0[axis]])
-            out[:, axis] = [(expm(a * tk) @ x0)[1] for tk in t]
-        return out
-    a = np.array([[0.0, 1.0], [-gains.kp, -gains.kd]])
-    x0 = np.array([np.asarray(e0, float), np.asarray(de0, float)])
-    return np.array([(expm(a * tk) @ x0)[0] for tk in t])
+        state = np.array([[0.0, 0.0], np.asarray(e0, float), np.asarray(de0, float)])
+        row = 1
+    else:
+        a = np.array([[0.0, 1.0], [-gains.kp, -gains.kd]])
+        state = np.array([np.asarray(e0, float), np.asarray(de0, float)])
+        row = 0
+    out = np.empty((len(t), 2))
+    cache: dict[float, np.ndarray] = {}
+    t_prev = 0.0
+    for k, tk in enumerate(t):
+        step = float(tk - t_prev)
+        key = round(step, 12)
+        if key not in cache:
+            cache[key] = expm(a * step)
+        state = cache[key] @ state
+        out[k] = state[row]
+        t_prev = float(tk)
+    return out
