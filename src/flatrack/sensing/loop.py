@@ -76,6 +76,10 @@ class BatchResult:
     metrics : list of dict
         One metrics dict per robot.
     info : dict
+    measurements : dict
+        The raw sensor outputs at their sample steps: ``lps_step`` (n,),
+        ``lps`` (n, R, 2) m, ``lps_valid`` (n, R); ``gyro_step``, ``gyro`` (rad/s);
+        ``mag_step``, ``mag`` (heading, rad); ``encoder_step``, ``odometry_speed`` (m/s).
     """
 
     t: np.ndarray
@@ -86,6 +90,7 @@ class BatchResult:
     reference: np.ndarray
     metrics: list
     info: dict = field(default_factory=dict)
+    measurements: dict = field(default_factory=dict)
 
     @property
     def error(self) -> np.ndarray:
@@ -270,6 +275,8 @@ def simulate_batch(scenario: Scenario, seeds: Sequence[int] | None = None, *,
     last_raw_fix = None
     fixes_rejected = np.zeros(R, int)
     j_lps = j_gyro = j_acc = j_mag = j_enc = 0
+    rec: dict[str, list] = {name: [] for name in ("lps_step", "lps", "lps_valid", "gyro_step", "gyro",
+                                                  "mag_step", "mag", "encoder_step", "odometry_speed")}
     use_mag = sens.mag.enabled and est.use_magnetometer and not truth_heading
     mag_var = max(sens.mag.noise_std, 1e-4) ** 2
     mag_interval = 1.0 / min(sens.mag.rate_hz, inner)
@@ -300,6 +307,8 @@ def simulate_batch(scenario: Scenario, seeds: Sequence[int] | None = None, *,
                 val = H["wg"][kk] + gyro_bias + sens.gyro.noise_std * gyro_noise[j_gyro, :, 0]
                 val, ok = gyro_ch.apply(j_gyro, tk, val[:, None])
                 gyro_rate = np.where(ok, val[:, 0], gyro_rate)
+                rec["gyro_step"].append(k)
+                rec["gyro"].append(gyro_rate)
                 if j_gyro + 1 < len(gyro_times):
                     step_s = gyro_times[j_gyro + 1] - gyro_times[j_gyro]
                     gyro_bias = gyro_bias + sens.gyro.bias_walk * math.sqrt(step_s) * gyro_noise[j_gyro, :, 1]
@@ -318,6 +327,8 @@ def simulate_batch(scenario: Scenario, seeds: Sequence[int] | None = None, *,
                     wheel = (ticks - last_ticks) * tick / ((k - last_enc_k) * dt)
                     wheel, ok = enc_ch.apply(j_enc, tk, wheel)
                     v_odo = np.where(ok, 0.5 * r_nom * (wheel[:, 0] + wheel[:, 1]), v_odo)
+                    rec["encoder_step"].append(k)
+                    rec["odometry_speed"].append(v_odo)
                 last_ticks, last_enc_k = ticks, k
                 j_enc += 1
 
@@ -342,6 +353,8 @@ def simulate_batch(scenario: Scenario, seeds: Sequence[int] | None = None, *,
             psi = magnetometer_heading(H["theta"][kk], mag_noise[j_mag], sens.mag.noise_std,
                                        sens.mag.hard_iron, sens.mag.soft_iron)
             psi, ok = mag_ch.apply(j_mag, tk, psi[:, None])
+            rec["mag_step"].append(k)
+            rec["mag"].append(psi[:, 0])
             reference = E["theta"][kk] if kk < k else None
             if isinstance(heading, HeadingEKF):
                 heading.update(psi[:, 0], mag_var, ok, reference)
@@ -357,6 +370,9 @@ def simulate_batch(scenario: Scenario, seeds: Sequence[int] | None = None, *,
                 # A sensor that repeats itself exactly is stuck: its fix carries no information.
                 ok = ok & ~np.all(z == last_raw_fix, axis=1)
             last_raw_fix = z.copy()
+            rec["lps_step"].append(k)
+            rec["lps"].append(z)
+            rec["lps_valid"].append(ok)
             if not truth_position:
                 ref_x = E["x"][kk] if kk < k else None
                 ref_y = E["y"][kk] if kk < k else None
@@ -516,6 +532,7 @@ def simulate_batch(scenario: Scenario, seeds: Sequence[int] | None = None, *,
     result = BatchResult(t=t, seeds=seeds, truth=truth, estimate=E, commands=commands, reference=ref,
                          metrics=[], info=info)
     result.info["fixes_rejected"] = fixes_rejected.tolist()
+    result.measurements = {name: np.array(values) for name, values in rec.items()}
     if metrics:
         result.metrics = [_robot_metrics(scenario, result, i, sens, fixes_rejected[i]) for i in range(R)]
     return result
