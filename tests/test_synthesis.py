@@ -272,3 +272,27 @@ def test_flatrack_main_run_model_scenario(tmp_path, capsys):
     assert metrics["closed_form_max_abs_diff_m"] <= 1e-7
     header = (tmp_path / "trajectory.csv").read_text().splitlines()[0]
     assert header.startswith("t,x,y,theta,u,")
+
+
+def test_given_inverse_is_checked():
+    import tomllib
+
+    data = tomllib.loads((MODELS / "ddwmr_forward.toml").read_text())
+    data["linear"]["inverse"] = ["px", "py", "u*cos(theta)", "u*sin(theta)"]
+    res = synthesize(model_from_dict(data, "with_inverse.toml"))
+    assert res.exists and res.inverse_source == "given"
+    assert_same(res.feedback, paper_feedback(res.model))
+    data["linear"]["inverse"] = ["px", "py", "u*sin(theta)", "u*cos(theta)"]
+    with pytest.raises(ScenarioError) as info:
+        synthesize(model_from_dict(data, "with_inverse.toml"))
+    assert info.value.key == "linear.inverse"
+
+
+def test_keywords_are_not_names():
+    import tomllib
+
+    data = tomllib.loads((MODELS / "ddwmr_forward.toml").read_text())
+    data["system"]["inputs"] = ["at", "lambda"]
+    with pytest.raises(ScenarioError) as info:
+        model_from_dict(data, "kw.toml")
+    assert info.value.key == "system.inputs[1]"

@@ -12,6 +12,7 @@ naming the file and the dotted key.
 from __future__ import annotations
 
 import ast
+import keyword
 import math
 import re
 import tomllib
@@ -133,8 +134,8 @@ class _Parser:
         for i, name in enumerate(raw):
             if not _IDENTIFIER.match(name):
                 raise sec.error(f"{key}[{i}]", f"{name!r} is not a valid name (letters, digits, _)")
-            if name in FUNCTIONS or name in CONSTANTS:
-                raise sec.error(f"{key}[{i}]", f"{name!r} is a function or constant name")
+            if name in FUNCTIONS or name in CONSTANTS or keyword.iskeyword(name):
+                raise sec.error(f"{key}[{i}]", f"{name!r} is a function, constant or reserved name")
             if name in self.reserved:
                 raise sec.error(f"{key}[{i}]", f"{name!r} is already used as {self.reserved[name]}")
             self.reserved[name] = role
@@ -161,7 +162,8 @@ class _Parser:
         for name, value in self.param_overrides.items():
             values[name] = value
         for name, value in values.items():
-            if not _IDENTIFIER.match(name) or name in FUNCTIONS or name in CONSTANTS:
+            if (not _IDENTIFIER.match(name) or name in FUNCTIONS or name in CONSTANTS
+                    or keyword.iskeyword(name)):
                 raise sec.error(f"params.{name}", "is not a valid parameter name")
             if name in self.reserved:
                 raise sec.error(f"params.{name}", f"{name!r} is already used as {self.reserved[name]}")
@@ -284,7 +286,8 @@ def model_from_dict(data: Mapping, source: str = "<dict>", *, params: Mapping | 
         defs = sys_sec.table("definitions")
         for def_name, text in defs.data.items():
             defs.used.add(def_name)
-            if not _IDENTIFIER.match(def_name) or def_name in FUNCTIONS or def_name in CONSTANTS:
+            if (not _IDENTIFIER.match(def_name) or def_name in FUNCTIONS or def_name in CONSTANTS
+                    or keyword.iskeyword(def_name)):
                 raise defs.error(def_name, "is not a valid name")
             if def_name in p.reserved:
                 raise defs.error(def_name, f"{def_name!r} is already used as {p.reserved[def_name]}")
