@@ -202,3 +202,23 @@ def test_dynamic_ddwmr_without_extension_is_not_linearizable():
             "linear": {"flat_output": ["px", "py"]}}
     res = synthesize(model_from_dict(data, "dynamic_plain.toml"))
     assert not res.exists and "5 states" in res.reason
+
+
+def test_shipped_kinematic_model_scenario():
+    result = flatrack.simulate(flatrack.load_scenario(MODELS / "ddwmr_forward_polynomial.toml"))
+    assert result.info["linear_system"] == "T(2, 2)"
+    assert result.metrics["closed_form_max_abs_diff_m"] <= 1e-7
+    assert result.metrics["final_error_m"] < 1e-6
+
+
+def test_model_params_override_must_name_a_parameter():
+    data = kinematic_scenario()
+    data["robot"]["model"] = str(MODELS / "dynamic_ddwmr.toml")
+    data["robot"]["model_initial"] = {"px": 0, "py": 0, "theta": 0, "v": 1, "omega": 0, "tau_sum": 0}
+    data["robot"]["model_params"] = {"mass": 12.0}
+    with pytest.raises(ScenarioError) as info:
+        flatrack.scenario_from_dict(data)
+    assert info.value.key == "robot.model_params.mass"
+    data["robot"]["model_params"] = {"m": 12.0}
+    spec = flatrack.scenario_from_dict(data).extras["model"]
+    assert spec.synthesis.model.params[sp.Symbol("m", positive=True, real=True)] == 12

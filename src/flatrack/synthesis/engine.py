@@ -252,11 +252,27 @@ def zero_set(expr: sp.Expr, constants=()) -> list[str]:
             base = fac.base if fac.is_Pow and fac.exp.is_positive else fac
             if fac.is_Pow and fac.exp.is_negative:
                 base = fac.base
-            if base.free_symbols - constants:
+            # A sum of squares plus a constant never vanishes; a positive state (u > 0) is kept
+            # because u = 0 is the boundary of the chart's domain.
+            if base.free_symbols - constants and not (base.is_positive and not base.is_Symbol) \
+                    and not _no_real_root(base):
                 entry = f"{sp.sstr(base)} = 0"
                 if entry not in out:
                     out.append(entry)
     return out
+
+
+def _no_real_root(expr: sp.Expr) -> bool:
+    """True if ``expr`` (in one variable) provably has no real root, e.g. ``3*cos(q) - 4``."""
+    free = list(expr.free_symbols)
+    if len(free) != 1:
+        return False
+    var = free[0]
+    plain = sp.Symbol("_root_var", real=True)
+    try:
+        return sp.solveset(expr.xreplace({var: plain}), plain, sp.S.Reals) is sp.S.EmptySet
+    except (NotImplementedError, ValueError, TypeError):
+        return False
 
 
 def _subs(exprs, mapping):

@@ -77,6 +77,7 @@ class Model:
     symbolic_params: list = field(default_factory=list)
     description: str = ""
     text: dict = field(default_factory=dict)
+    unused_params: list = field(default_factory=list)
 
     @property
     def mode(self) -> str:
@@ -125,6 +126,7 @@ class _Parser:
         self.param_symbols: dict[str, sp.Symbol] = {}
         self.param_values: dict[sp.Symbol, sp.Expr] = {}
         self.symbolic: dict[str, sp.Symbol] = {}
+        self.used_params: set[str] = set()
 
     def names(self, sec: Section, key: str, role: str, assume: Mapping[str, str]) -> list[sp.Symbol]:
         raw = sec.raw(key)
@@ -199,6 +201,7 @@ class _Parser:
                 continue
             if name in self.param_symbols:
                 table[name] = self.param_symbols[name]
+                self.used_params.add(name)
             elif name in self.reserved:
                 raise sec.error(key, f"uses {name!r} ({self.reserved[name]}); {context}")
             elif name in FUNCTIONS:
@@ -335,7 +338,8 @@ def model_from_dict(data: Mapping, source: str = "<dict>", *, params: Mapping | 
                  linear_states=lin_states, linear_inputs=lin_inputs, chart=num(chart),
                  inverse=num(inverse), flat_output=num(flat_output),
                  params={s: v for s, v in subs.items()}, symbolic_params=symbolic,
-                 description=description, text=text)
+                 description=description, text=text,
+                 unused_params=sorted(set(p.param_symbols) - p.used_params))
 
 
 def load_model(path: str | Path, *, params: Mapping | None = None, keep_symbolic: bool = False) -> Model:

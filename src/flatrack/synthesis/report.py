@@ -180,6 +180,10 @@ def derivation_text(res: Synthesis, model_file: str | None = None) -> str:
         for r in res.rows:
             if r.kind == "lie":
                 lines.append(f"      {r.label} = {_s(r.lhs)}{'' if r.holds else '  (depends on the input)'}")
+        top = [r for r in res.rows if r.kind == "input"]
+        if top:
+            lines.append(f"  2. L_g^{res.k} h (y, w) = ({', '.join(s.name for s in m.linear_inputs)}) "
+                         f"solved for w = ({', '.join(s.name for s in m.inputs)})")
     if not res.exists:
         lines.append(f"result: NO class C transformation: {res.reason}")
         return "\n".join(lines) + "\n"

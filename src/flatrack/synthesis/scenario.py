@@ -100,6 +100,9 @@ def parse_robot_model(rob: Section) -> ModelSpec:
     params = dict(params_raw)
     res = synthesize_cached(path, params)
     model = res.model
+    for name in params:
+        if name in model.unused_params:
+            raise rob.error(f"model_params.{name}", f"{path.name} uses no parameter named {name!r}")
     if model.symbolic_params:
         raise rob.error("model_params", "the model's parameters "
                         f"{', '.join(s.name for s in model.symbolic_params)} have no value; give them here "
