@@ -129,13 +129,11 @@ def _py_function(name, args, exprs, doc, printer) -> list[str]:
     args = [rename.get(a, a) for a in args]
     exprs = [sp.sympify(e).xreplace(rename) for e in exprs]
     replacements, reduced = _cse(exprs)
-    used = set().union(*[sp.sympify(e).free_symbols for e in exprs]) if exprs else set()
     lines = [f"def {name}({', '.join(a.name for a in args)}):", f'    """{doc}"""']
     for temp, expr in replacements:
         lines.append(f"    {temp.name} = {printer.doprint(expr)}")
     outs = [printer.doprint(e) for e in reduced]
     lines.append(f"    return _stack({', '.join(outs)})")
-    del used
     return lines
 
 

@@ -26,7 +26,6 @@ from types import SimpleNamespace
 import numpy as np
 import sympy as sp
 
-from ..errors import ScenarioError
 from ..scenario import Section, register_section
 from ..simulate import register_simulator
 from .engine import Synthesis, synthesize

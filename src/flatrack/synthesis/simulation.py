@@ -23,8 +23,6 @@ be of degree ``k`` (state feedback) or ``k + 1`` (integral action). For
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import sympy as sp
 from scipy.integrate import solve_ivp
