@@ -341,3 +341,19 @@ def test_shipped_scenarios_load_and_run_from_the_cli(tmp_path):
 def test_c_backend_is_refused_with_a_clear_error():
     with pytest.raises(flatrack.FlatrackError, match="python backend"):
         flatrack.simulate(scenario(CIRCLE), backend="c")
+
+
+def test_paper_section_writes_figures_and_tables(tmp_path, monkeypatch):
+    from flatrack.sensing import report
+
+    # Fewer seeds than the report's 100 keep the test quick; the code path is the same.
+    monkeypatch.setattr(report, "SEEDS", 4)
+    monkeypatch.setattr(report, "MISMATCH_SEEDS", 2)
+    messages = []
+    md = report.paper_section(tmp_path / "figures", messages.append)
+    assert md.startswith("## Sensor-based operation")
+    assert "10 Hz with 2 cm noise" in md and "Model mismatch" in md and "| 1.05 |" in md
+    for name in ("sensing_error.png", "sensing_mismatch.png"):
+        assert (tmp_path / "figures" / name).stat().st_size > 5000
+        assert f"figures/{name}" in md
+    assert messages

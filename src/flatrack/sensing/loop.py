@@ -266,7 +266,7 @@ def simulate_batch(scenario: Scenario, seeds: Sequence[int] | None = None, *,
     gyro_rate = zeros.copy()
     acc_long = zeros.copy()
     v_odo = u.copy()
-    last_ticks = np.floor((np.stack([phi_l, phi_r], 1) + enc_offset) / tick)
+    last_ticks = (np.floor((phi_l + enc_offset[:, 0]) / tick), np.floor((phi_r + enc_offset[:, 1]) / tick))
     last_enc_k = 0
     last_fix_k = np.zeros(R, int)          # the known initial posture counts as a fix at t = 0
     prev_fix_x, prev_fix_y = zeros + ini.x, zeros + ini.y
@@ -277,6 +277,7 @@ def simulate_batch(scenario: Scenario, seeds: Sequence[int] | None = None, *,
     j_lps = j_gyro = j_acc = j_mag = j_enc = 0
     rec: dict[str, list] = {name: [] for name in ("lps_step", "lps", "lps_valid", "gyro_step", "gyro",
                                                   "mag_step", "mag", "encoder_step", "odometry_speed")}
+    need_accel = est.position == "imu"
     use_mag = sens.mag.enabled and est.use_magnetometer and not truth_heading
     mag_var = max(sens.mag.noise_std, 1e-4) ** 2
     mag_interval = 1.0 / min(sens.mag.rate_hz, inner)
@@ -305,15 +306,18 @@ def simulate_batch(scenario: Scenario, seeds: Sequence[int] | None = None, *,
             if gyro_mask[k]:
                 kk = max(k - lat_gyro, 0)
                 val = H["wg"][kk] + gyro_bias + sens.gyro.noise_std * gyro_noise[j_gyro, :, 0]
-                val, ok = gyro_ch.apply(j_gyro, tk, val[:, None])
-                gyro_rate = np.where(ok, val[:, 0], gyro_rate)
+                if gyro_ch.trivial:
+                    gyro_rate = val
+                else:
+                    val, ok = gyro_ch.apply(j_gyro, tk, val[:, None])
+                    gyro_rate = np.where(ok, val[:, 0], gyro_rate)
                 rec["gyro_step"].append(k)
                 rec["gyro"].append(gyro_rate)
                 if j_gyro + 1 < len(gyro_times):
                     step_s = gyro_times[j_gyro + 1] - gyro_times[j_gyro]
                     gyro_bias = gyro_bias + sens.gyro.bias_walk * math.sqrt(step_s) * gyro_noise[j_gyro, :, 1]
                 j_gyro += 1
-            if acc_mask[k]:
+            if need_accel and acc_mask[k]:
                 kk = max(k - lat_acc, 0)
                 along = (H["vg"][kk] - H["vg"][max(kk - 1, 0)]) / dt
                 lateral = H["vg"][kk] * H["wg"][kk]
@@ -322,14 +326,19 @@ def simulate_batch(scenario: Scenario, seeds: Sequence[int] | None = None, *,
                 acc_long = np.where(ok, val[:, 0], acc_long)
                 j_acc += 1
             if enc_mask[k]:
-                ticks = np.floor((np.stack([phi_l, phi_r], 1) + enc_offset) / tick)
+                ticks_l = np.floor((phi_l + enc_offset[:, 0]) / tick)
+                ticks_r = np.floor((phi_r + enc_offset[:, 1]) / tick)
                 if k > last_enc_k:
-                    wheel = (ticks - last_ticks) * tick / ((k - last_enc_k) * dt)
-                    wheel, ok = enc_ch.apply(j_enc, tk, wheel)
-                    v_odo = np.where(ok, 0.5 * r_nom * (wheel[:, 0] + wheel[:, 1]), v_odo)
+                    scale = tick / ((k - last_enc_k) * dt)
+                    wheel_l, wheel_r = (ticks_l - last_ticks[0]) * scale, (ticks_r - last_ticks[1]) * scale
+                    if enc_ch.trivial:
+                        v_odo = 0.5 * r_nom * (wheel_l + wheel_r)
+                    else:
+                        wheel, ok = enc_ch.apply(j_enc, tk, np.stack([wheel_l, wheel_r], 1))
+                        v_odo = np.where(ok, 0.5 * r_nom * (wheel[:, 0] + wheel[:, 1]), v_odo)
                     rec["encoder_step"].append(k)
                     rec["odometry_speed"].append(v_odo)
-                last_ticks, last_enc_k = ticks, k
+                last_ticks, last_enc_k = (ticks_l, ticks_r), k
                 j_enc += 1
 
         # 2. propagation over [t_(k-1), t_k]
@@ -534,44 +543,49 @@ def simulate_batch(scenario: Scenario, seeds: Sequence[int] | None = None, *,
     result.info["fixes_rejected"] = fixes_rejected.tolist()
     result.measurements = {name: np.array(values) for name, values in rec.items()}
     if metrics:
-        result.metrics = [_robot_metrics(scenario, result, i, sens, fixes_rejected[i]) for i in range(R)]
+        result.metrics = _batch_metrics(scenario, result, sens, fixes_rejected)
     return result
 
 
-def _robot_metrics(scenario: Scenario, res: BatchResult, i: int, sens, rejected: int) -> dict:
+def _batch_metrics(scenario: Scenario, res: BatchResult, sens, rejected: np.ndarray) -> list[dict]:
     t = res.t
-    err = res.error[:, i, :]
-    c = res.commands
-    met = tracking_metrics(t, err, c["v"][:, i], c["omega"][:, i], c["a_x"][:, i], c["a_y"][:, i],
-                           c["saturated"][:, i], c["near_singular"][:, i],
-                           settling_band=scenario.metrics.settling_band,
-                           steady_state_window=scenario.metrics.steady_state_window,
-                           closed_form_diff=None)
-    norm = np.hypot(err[:, 0], err[:, 1])
-    window = met["steady_state_window_s"]
-    ss = t >= t[-1] - window - 1e-12
     dt = np.diff(t)
-    age = res.estimate["fix_age"][:, i]
+    # Robot-major copies: one contiguous row per robot instead of strided columns.
+    err = np.ascontiguousarray(np.moveaxis(res.error, 1, 0))               # (R, N, 2)
+    c = {k: np.ascontiguousarray(v.T) for k, v in res.commands.items()}
+    age = res.estimate["fix_age"].T
+    heading_err = wrap_angle(res.estimate["theta"] - res.truth["theta"]).T
+    pos_err = np.hypot(res.estimate["x"] - res.truth["x"], res.estimate["y"] - res.truth["y"]).T
+    applied = np.maximum(np.abs(c["wheel_left_applied"]), np.abs(c["wheel_right_applied"]))
+    finite = np.ones(err.shape[0], bool)
+    for k in ("v", "omega", "wheel_left", "wheel_right"):
+        finite &= np.all(np.isfinite(c[k]), axis=1)
     nominal = 2.0 / sens.lps.rate_hz if not sens.ideal else np.inf
-    without = age[:-1] > nominal + 1e-9
-    heading_err = wrap_angle(res.estimate["theta"][:, i] - res.truth["theta"][:, i])
-    pos_err = np.hypot(res.estimate["x"][:, i] - res.truth["x"][:, i], res.estimate["y"][:, i] - res.truth["y"][:, i])
-    applied = np.maximum(np.abs(c["wheel_left_applied"][:, i]), np.abs(c["wheel_right_applied"][:, i]))
-    finite = all(bool(np.all(np.isfinite(c[k][:, i]))) for k in ("v", "omega", "wheel_left", "wheel_right"))
-    met.update({
-        "time_without_fix_s": float(np.sum(dt[without])),
-        "longest_fix_gap_s": float(np.max(age)),
-        "fixes_rejected": int(rejected),
-        "peak_error_m": float(np.max(norm[ss])),
-        "heading_rms_error_rad": float(np.sqrt(np.mean(heading_err ** 2))),
-        "heading_max_error_rad": float(np.max(np.abs(heading_err))),
-        "position_estimate_rms_m": float(np.sqrt(np.mean(pos_err ** 2))),
-        "time_actuator_saturated_s": float(np.sum(dt[c["actuator_saturated"][:-1, i]])),
-        "max_wheel_speed_rad_s": float(np.max(applied)),
-        "max_abs_omega_rad_s": float(np.max(np.abs(c["omega"][:, i]))),
-        "outputs_finite": finite,
-    })
-    return met
+    out = []
+    for i in range(err.shape[0]):
+        met = tracking_metrics(t, err[i], c["v"][i], c["omega"][i], c["a_x"][i], c["a_y"][i],
+                               c["saturated"][i], c["near_singular"][i],
+                               settling_band=scenario.metrics.settling_band,
+                               steady_state_window=scenario.metrics.steady_state_window,
+                               closed_form_diff=None)
+        norm = np.hypot(err[i, :, 0], err[i, :, 1])
+        ss = t >= t[-1] - met["steady_state_window_s"] - 1e-12
+        without = age[i, :-1] > nominal + 1e-9
+        met.update({
+            "time_without_fix_s": float(np.sum(dt[without])),
+            "longest_fix_gap_s": float(np.max(age[i])),
+            "fixes_rejected": int(rejected[i]),
+            "peak_error_m": float(np.max(norm[ss])),
+            "heading_rms_error_rad": float(np.sqrt(np.mean(heading_err[i] ** 2))),
+            "heading_max_error_rad": float(np.max(np.abs(heading_err[i]))),
+            "position_estimate_rms_m": float(np.sqrt(np.mean(pos_err[i] ** 2))),
+            "time_actuator_saturated_s": float(np.sum(dt[c["actuator_saturated"][i, :-1]])),
+            "max_wheel_speed_rad_s": float(np.max(applied[i])),
+            "max_abs_omega_rad_s": float(np.max(np.abs(c["omega"][i]))),
+            "outputs_finite": bool(finite[i]),
+        })
+        out.append(met)
+    return out
 
 
 @dataclass

@@ -117,6 +117,9 @@ class Channel:
             self.outlier = None
         self._last: np.ndarray | None = None
         self._frozen: np.ndarray | None = None
+        #: No fault configured: samples pass unchanged (callers may skip :meth:`apply`).
+        self.trivial = (faults.dropout_prob == 0 and not faults.outages and self.outlier is None
+                        and faults.stuck_from_s is None)
 
     def apply(self, j: int, t: float, value: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Faulty version of sample ``j`` taken at time ``t``: ``(value (R, ch), valid (R,))``."""

@@ -1,0 +1,201 @@
+"""The "sensor-based" section of ``flatrack paper``.
+
+The paper's circle (case 6) and cubic polynomial (case 4) cases, controller A,
+with the shipped sensor scenarios (``scenarios/sensing/*_sensors.toml``):
+tracking-error statistics over 100 seeds against the same loop with ideal
+sensors, and a model-mismatch study (wheel radius and track width +-5 %).
+Every study is one vectorised batch (:func:`flatrack.sensing.simulate_batch`).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import replace
+from importlib.resources import files
+from pathlib import Path
+
+import numpy as np
+
+from ..scenario import load_scenario
+from .config import EstimatorSpec, SensingConfig, SensorSuite
+from .loop import simulate_batch
+
+__all__ = ["paper_section", "CASES", "SEEDS", "MISMATCH_SCALES"]
+
+CASES = (("circle (case 6, controller A)", "circle_sensors.toml"),
+         ("cubic polynomial (case 4, controller A)", "polynomial_sensors.toml"))
+SEEDS = 100
+MISMATCH_SCALES = (0.95, 0.975, 1.0, 1.025, 1.05)
+MISMATCH_SEEDS = 10
+STATS = (("max_deviation_m", "max abs(e) [m]"), ("steady_state_mean_error_m", "steady-state mean abs(e) [m]"),
+         ("peak_error_m", "steady-state peak abs(e) [m]"), ("rms_error_m", "RMS abs(e) [m]"),
+         ("heading_rms_error_rad", "heading estimate RMS error [rad]"),
+         ("position_estimate_rms_m", "position estimate RMS error [m]"))
+
+
+def scenario_path(name: str) -> Path:
+    """Path of a shipped sensing scenario."""
+    return Path(str(files("flatrack") / "scenarios" / "sensing" / name))
+
+
+def _sensor_text(sc: SensingConfig, inner: float, outer: float) -> str:
+    s = sc.sensors
+    return (f"local positioning {s.lps.rate_hz:g} Hz with {s.lps.noise_std * 100:g} cm noise per axis and "
+            f"{s.lps.latency_s * 1000:g} ms latency; gyroscope {s.gyro.rate_hz:g} Hz, noise "
+            f"{s.gyro.noise_std:g} rad/s per sample, initial bias std {s.gyro.bias_std:g} rad/s, bias walk "
+            f"{s.gyro.bias_walk:g} rad/s/sqrt(s); accelerometer {s.accel.rate_hz:g} Hz, "
+            f"{s.accel.noise_std:g} m/s^2; magnetometer {s.mag.rate_hz:g} Hz, noise {s.mag.noise_std:g} of the "
+            f"field; encoders {s.encoders.ticks_per_rev} ticks/rev. Heading: {sc.estimator.heading.upper()} "
+            f"(gyro + magnetometer + course from fixes); position: {sc.estimator.position} between fixes, "
+            f"gain {sc.estimator.position_gain:g} per fix. Inner loop {inner:g} Hz; outer loop "
+            f"{outer:g} Hz, `between = \"{sc.loops.between}\"`; derivative term velocity "
+            f"`{sc.estimator.velocity}`.")
+
+
+def _stats_table(label: str, metrics: list[dict], ideal: dict) -> list[str]:
+    lines = [f"| {label} | ideal sensors | mean | median | 95th pct | max |", "|---|---|---|---|---|---|"]
+    for key, name in STATS:
+        v = np.array([m[key] for m in metrics], float)
+        ref = ideal.get(key)
+        ref_text = "-" if ref is None or key.startswith(("heading", "position")) else f"{ref:.4g}"
+        lines.append(f"| {name} | {ref_text} | {np.mean(v):.4g} | {np.median(v):.4g} | "
+                     f"{np.quantile(v, 0.95):.4g} | {np.max(v):.4g} |")
+    return lines
+
+
+def paper_section(out_dir: Path, progress: Callable[[str], None] | None = None) -> str:
+    """Run the sensor-based studies, write the figures into ``out_dir``, return the Markdown.
+
+    Parameters
+    ----------
+    out_dir : Path
+        Directory for the PNG figures (the Markdown links them as ``<out_dir name>/<file>``).
+    progress : callable, optional
+        ``progress(message)`` is called as each study starts.
+
+    Returns
+    -------
+    str
+        The section, starting with a level-2 heading.
+    """
+    import matplotlib  # noqa: PLC0415
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    say = progress or (lambda message: None)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    started = time.perf_counter()
+    seeds = list(range(SEEDS))
+    md = ["## Sensor-based operation", ""]
+    fig, axes = plt.subplots(1, len(CASES), figsize=(11, 3.8))
+    mismatch: dict[str, dict] = {}
+    described = False
+    for ax, (label, filename) in zip(axes, CASES):
+        scenario = load_scenario(scenario_path(filename))
+        sc = SensingConfig.from_extras(scenario.extras)
+        say(f"sensor-based: {label}, {SEEDS} seeds and the mismatch study")
+        # One batch holds the Monte Carlo seeds and the mismatch points (robots are independent).
+        points = [("wheel_radius_scale", s) for s in MISMATCH_SCALES] + \
+                 [("track_width_scale", s) for s in MISMATCH_SCALES if s != 1.0]
+        radius = np.concatenate([np.ones(SEEDS), np.repeat(
+            [s if k == "wheel_radius_scale" else 1.0 for k, s in points], MISMATCH_SEEDS)])
+        width = np.concatenate([np.ones(SEEDS), np.repeat(
+            [s if k == "track_width_scale" else 1.0 for k, s in points], MISMATCH_SEEDS)])
+        everything = simulate_batch(scenario, seeds + list(range(MISMATCH_SEEDS)) * len(points), config=sc,
+                                    disturbance_overrides={"wheel_radius_scale": radius,
+                                                           "track_width_scale": width})
+        batch_metrics = everything.metrics[:SEEDS]
+        err = everything.error_norm[:, :SEEDS]
+        ss = np.array([m["steady_state_mean_error_m"] for m in everything.metrics[SEEDS:]])
+        mismatch[label] = {p: ss.reshape(len(points), MISMATCH_SEEDS)[i] for i, p in enumerate(points)}
+        batch = everything
+        ideal_cfg = replace(sc, sensors=SensorSuite(ideal=True),
+                            estimator=EstimatorSpec(heading="truth", position="truth", velocity=sc.estimator.velocity),
+                            loops=replace(sc.loops, inner_rate_hz=batch.info["inner_rate_hz"],
+                                          outer_rate_hz=batch.info["inner_rate_hz"]))
+        ideal = simulate_batch(scenario, [0], config=ideal_cfg)
+        if not described:
+            md += ["The paper's circle and cubic-polynomial cases (controller A, a = 1.2 1/s) on a robot with "
+                   "realistic sensors (scenario files `scenarios/sensing/circle_sensors.toml` and "
+                   "`polynomial_sensors.toml`): " + _sensor_text(sc, batch.info["inner_rate_hz"],
+                                                                  batch.info["outer_rate_hz"]),
+                   "", f"Statistics over {SEEDS} seeds (each seed draws all sensor noise, biases and encoder "
+                   "phases); the *ideal sensors* column is the same multi-rate loop fed with the true state. "
+                   "Steady state: the last quarter of the run.", ""]
+            described = True
+        md += [f"### {label}", ""] + _stats_table("metric", batch_metrics, ideal.metrics[0]) + [""]
+        t = batch.t
+        ax.fill_between(t, np.quantile(err, 0.05, axis=1), np.quantile(err, 0.95, axis=1), alpha=0.3,
+                        label=f"5-95 % of {SEEDS} seeds")
+        ax.plot(t, np.median(err, axis=1), lw=1.2, label="median, with sensors")
+        ax.plot(t, ideal.error_norm[:, 0], "k--", lw=1.0, label="ideal sensors")
+        ax.set_yscale("log")
+        ax.set_ylim(1e-4, None)
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel("|e| [m]")
+        ax.set_title(label, fontsize=9)
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7)
+
+    fig.tight_layout()
+    name = "sensing_error.png"
+    fig.savefig(out / name, dpi=110)
+    plt.close(fig)
+    link = out.name
+    md += [f"![tracking error with sensors]({link}/{name})", ""]
+
+    md += ["### Model mismatch", "",
+           "The plant's true wheel radius or track width differs from the controller's nominal value "
+           f"(`[disturbances] wheel_radius_scale`, `track_width_scale`); {MISMATCH_SEEDS} seeds per point, "
+           "same sensors. Steady-state mean abs(e) in m, median [5 %, 95 %]:", ""]
+    labels = [label for label, _ in CASES]
+    md += ["| true / nominal | " + " | ".join(f"{lab}: wheel radius | {lab}: track width" for lab in labels) + " |",
+           "|---|" + "---|---|" * len(labels)]
+    for s in MISMATCH_SCALES:
+        cells = [f"{s:g}"]
+        for lab in labels:
+            for kind in ("wheel_radius_scale", "track_width_scale"):
+                key = (kind, s) if (kind, s) in mismatch[lab] else ("wheel_radius_scale", 1.0)
+                v = mismatch[lab][key]
+                cells.append(f"{np.median(v):.3g} [{np.quantile(v, 0.05):.2g}, {np.quantile(v, 0.95):.2g}]")
+        md.append("| " + " | ".join(cells) + " |")
+    circle, poly = (mismatch[lab] for lab in labels)
+    md += ["", "A wheel-radius error scales the true speed against the controller's speed state `u`, which the "
+           "derivative term uses (`velocity = \"state\"`): at the reference speed V the loop settles with an "
+           "along-track error of about kd V delta / kp (delta the relative radius error), linear in delta: "
+           f"{np.median(circle[('wheel_radius_scale', 1.05)]):.2g} m at +5 % on the 5 m/s circle "
+           f"(kd V delta / kp = {2.4 * 5 * 0.05 / 1.44:.2g} m). On the slow polynomial path (at most 0.15 m/s) "
+           f"the same error is {np.median(poly[('wheel_radius_scale', 1.05)]):.2g} m, of the order of the "
+           "sensor-noise floor. A track-width error scales the turn rate only; the heading fusion absorbs most "
+           "of it. This is the sensitivity to model mismatch the paper names (section 6). Odometry does not "
+           "remove it (encoders measure wheel rotation, converted with the nominal radius); the positioning "
+           "fixes correct the position, not the speed bias in the derivative term.", ""]
+
+    fig, axes = plt.subplots(1, len(CASES), figsize=(11, 3.6))
+    for ax, lab in zip(axes, labels):
+        for kind, marker in (("wheel_radius_scale", "o"), ("track_width_scale", "s")):
+            xs = [s for s in MISMATCH_SCALES]
+            vals = [mismatch[lab][(kind, s)] if (kind, s) in mismatch[lab] else mismatch[lab][("wheel_radius_scale", 1.0)]
+                    for s in xs]
+            med = [np.median(v) for v in vals]
+            ax.errorbar([100 * (s - 1) for s in xs], med,
+                        yerr=[[m - np.quantile(v, 0.05) for m, v in zip(med, vals)],
+                              [np.quantile(v, 0.95) - m for m, v in zip(med, vals)]],
+                        marker=marker, capsize=3, label=kind.replace("_scale", "").replace("_", " "))
+        ax.set_xlabel("true / nominal - 1 [%]")
+        ax.set_ylabel("steady-state mean |e| [m]")
+        ax.set_yscale("log")
+        ax.set_title(lab, fontsize=9)
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    name = "sensing_mismatch.png"
+    fig.savefig(out / name, dpi=110)
+    plt.close(fig)
+    md += [f"![model mismatch]({link}/{name})", "",
+           f"Sensor-based section: {time.perf_counter() - started:.1f} s wall. Larger studies: "
+           "`flatrack sweep` (see docs/sweeps.md), e.g. `scenarios/sensing/sweep_circle_mismatch.toml`.", ""]
+    return "\n".join(md)
