@@ -296,3 +296,21 @@ def test_keywords_are_not_names():
     with pytest.raises(ScenarioError) as info:
         model_from_dict(data, "kw.toml")
     assert info.value.key == "system.inputs[1]"
+
+
+def test_cli_symbolic_parameters(tmp_path):
+    from flatrack.cli import main
+
+    assert main(["synth", str(MODELS / "dynamic_ddwmr.toml"), "--symbolic", "--quiet", "--out",
+                 str(tmp_path)]) == 0
+    data = json.loads((tmp_path / "synthesis.json").read_text())
+    assert data["symbolic_params"] == ["J", "d", "m", "r"]
+    names = {n: sp.Symbol(n, real=True) for n in ("jx", "jy", "theta", "v", "omega")}
+    names.update({n: sp.Symbol(n, positive=True) for n in ("J", "d", "m", "r")})
+    from flatrack.expressions import parse_expression
+
+    rate = parse_expression(data["feedback_measured"][0], names)
+    th, v, om = names["theta"], names["v"], names["omega"]
+    expected = names["m"] * names["r"] * (names["jx"] * sp.cos(th) + names["jy"] * sp.sin(th) + v * om**2)
+    assert sp.simplify(rate - expected) == 0
+    assert "const double p[4]" in (tmp_path / "controller.h").read_text()

@@ -25,6 +25,8 @@ def register(subparsers) -> argparse.ArgumentParser:
     parser.add_argument("model", help="model file (TOML)")
     parser.add_argument("--out", metavar="DIR", default=None,
                         help="write synthesis.json, derivation.md and controller.py/.c/.h here")
+    parser.add_argument("--symbolic", action="store_true",
+                        help="keep every parameter symbolic (the generated code then takes them as p[])")
     parser.add_argument("--quiet", action="store_true", help="do not print the derivation")
     parser.set_defaults(func=handler)
     return parser
@@ -35,7 +37,7 @@ def handler(args) -> int:
     from . import derivation_text, load_model, synthesize, write_outputs  # noqa: PLC0415
 
     try:
-        model = load_model(args.model)
+        model = load_model(args.model, keep_symbolic=getattr(args, "symbolic", False))
         result = synthesize(model)
         if not args.quiet:
             sys.stdout.write(derivation_text(result, args.model))
