@@ -163,17 +163,21 @@ def _sample_point(symbols, rng) -> dict:
     return point
 
 
-def _numeric_values(expr: sp.Expr, trials: int = 6, seed: int = 12345) -> list[complex]:
+def _numeric_values(expr: sp.Expr, trials: int = 6, seed: int = 12345) -> list[tuple[complex, float]]:
+    """``(value, scale)`` at seeded random points; ``scale`` is the largest term's magnitude."""
     rng = np.random.default_rng(seed)
     symbols = expr.free_symbols
+    terms = sp.Add.make_args(sp.expand(expr)) if expr.is_Add else (expr,)
     values = []
     for _ in range(trials):
+        point = _sample_point(symbols, rng)
         try:
-            val = complex(sp.N(expr.xreplace(_sample_point(symbols, rng)), 30))
+            val = complex(sp.N(expr.xreplace(point), 30))
+            scale = max(abs(complex(sp.N(t.xreplace(point), 30))) for t in terms)
         except (TypeError, ValueError, ZeroDivisionError):
             continue
-        if np.isfinite(val.real) and np.isfinite(val.imag):
-            values.append(val)
+        if all(np.isfinite(v) for v in (val.real, val.imag, scale)):
+            values.append((val, scale))
     return values
 
 
@@ -191,8 +195,9 @@ def is_identically_zero(expr: sp.Expr) -> tuple[bool, str]:
     if expr == 0:
         return True, "exact"
     values = _numeric_values(expr)
-    # 30-digit evaluation: round-off is ~1e-25, so 1e-15 separates zero from non-zero safely.
-    if any(abs(v) > 1e-15 for v in values):
+    # 30-digit evaluation: round-off is ~1e-25 of the largest term, so 1e-15 of it separates
+    # zero from non-zero safely.
+    if any(abs(v) > 1e-15 * max(1.0, scale) for v, scale in values):
         return False, "counterexample"
     steps = [sp.cancel, lambda e: sp.cancel(sp.expand_trig(e))]
     if sp.count_ops(expr) <= 4 * SIMPLIFY_MAX_OPS:

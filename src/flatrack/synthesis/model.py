@@ -210,9 +210,12 @@ class _Parser:
                 self.symbolic.setdefault(name, sp.Symbol(name, real=True, positive=True))
                 table[name] = self.symbolic[name]
         try:
-            return parse_expression(text, table)
+            expr = parse_expression(text, table)
         except ExpressionError as exc:
             raise sec.error(key, str(exc)) from None
+        # Decimal numbers are taken as the exact decimals written (0.26 -> 13/50), so that
+        # identities are decided exactly.
+        return expr.xreplace({f: sp.Rational(repr(float(f))) for f in expr.atoms(sp.Float)})
 
     def expressions(self, sec: Section, key: str, count: int | None, allowed, context: str,
                     count_text: str = "") -> list[sp.Expr]:
