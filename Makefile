@@ -4,9 +4,10 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test test-python bench clean
+.PHONY: demo test test-python test-c fuzz fuzz-smoke bench clean
 
-$(STAMP): pyproject.toml
+# The C extension is built by pip install (setup.py, cffi): rebuild when the C core changes.
+$(STAMP): pyproject.toml setup.py src/flatrack/_cffi_build.py $(wildcard c/include/*.h c/src/*.[ch] c/gen/*.c)
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
 	$(BIN)/pip install -q -e ".[test,bench]"
@@ -17,10 +18,38 @@ venv: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/flatrack paper --out out/paper
 
-test: test-python
+test: test-python test-c fuzz-smoke
 
 test-python: $(STAMP)
 	$(BIN)/python -m pytest -q
+
+# C core: unit tests under ctest, plain and with AddressSanitizer + UndefinedBehaviorSanitizer.
+test-c:
+	cmake -S c -B c/build -DCMAKE_BUILD_TYPE=Release >/dev/null
+	cmake --build c/build -j2 >/dev/null
+	ctest --test-dir c/build --output-on-failure
+	cmake -S c -B c/build-asan -DFTK_SANITIZE=ON -DCMAKE_BUILD_TYPE=Debug >/dev/null
+	cmake --build c/build-asan -j2 >/dev/null
+	ctest --test-dir c/build-asan --output-on-failure
+
+# libFuzzer on the controller step (clang installed from Debian when missing).
+FUZZ_TIME ?= 60
+FTK_C_SOURCES := c/src/ftk_controller.c c/src/ftk_trajectory.c c/src/ftk_sim.c c/gen/ftk_superellipse.c
+c/build-fuzz/fuzz_step: c/fuzz/fuzz_step.c $(FTK_C_SOURCES) c/include/flatrack.h c/src/ftk_internal.h
+	sh scripts/install_clang.sh
+	mkdir -p c/build-fuzz/corpus
+	clang -g -O1 -std=c99 -Wall -Wextra -Werror -ffp-contract=off -fsanitize=fuzzer,address,undefined \
+	  -fno-sanitize-recover=all -Ic/include -Ic/src c/fuzz/fuzz_step.c $(FTK_C_SOURCES) -lm -lpthread -o $@
+
+fuzz: c/build-fuzz/fuzz_step
+	cd c/build-fuzz && (./fuzz_step -max_total_time=$(FUZZ_TIME) -print_final_stats=1 corpus >fuzz.log 2>&1 \
+	  || { tail -40 fuzz.log; exit 1; }) && grep -E "^(#[0-9]+ +DONE|Done)|stat::number_of_executed" fuzz.log
+
+fuzz-smoke: c/build-fuzz/fuzz_step
+	$(MAKE) --no-print-directory fuzz FUZZ_TIME=20
+
+bench: $(STAMP)
+	$(BIN)/python bench/run.py
 
 clean:
 	rm -rf out build dist *.egg-info src/*.egg-info

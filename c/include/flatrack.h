@@ -331,6 +331,11 @@ ftk_status ftk_reset(const ftk_config *cfg, ftk_state *state, ftk_real t0, ftk_r
  * previous step was not saturated, and clamped to +-integral_max); then the
  * law is evaluated. On an error other than FTK_ERR_OVERFLOW the state is left
  * unchanged and cmd holds a zero command with saturated = 1.
+ *
+ * @return FTK_OK; FTK_ERR_OVERFLOW (fallback command, state advanced);
+ *         FTK_ERR_TIME if t is before the previous step; FTK_ERR_RANGE if the
+ *         elapsed time is so long that advancing u or the integral overflows;
+ *         FTK_ERR_NONFINITE / FTK_ERR_NULL / FTK_ERR_RANGE for bad inputs.
  */
 ftk_status ftk_step(const ftk_config *cfg, ftk_state *state, ftk_real t, const ftk_measurement *meas,
                     const ftk_reference_point *ref, ftk_command *cmd);

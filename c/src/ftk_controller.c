@@ -331,6 +331,15 @@ ftk_status ftk_step(const ftk_config *cfg, ftk_state *state, ftk_real t, const f
     cmd->omega = out.omega;
     cmd->wheel_left = (out.v - out.omega * half) / cfg->wheel_radius;
     cmd->wheel_right = (out.v + out.omega * half) / cfg->wheel_radius;
+    /* The wheel scaling of the law keeps the peak at the limit up to rounding (and up to the
+     * absolute rounding of subnormal products for absurdly small robots): clamp that last bit so
+     * that the command never exceeds the limit. Changes nothing beyond the last ulp otherwise. */
+    if (FTK_FABS(cmd->wheel_left) > cfg->limits.wheel_speed_max) {
+        cmd->wheel_left = FTK_COPYSIGN(cfg->limits.wheel_speed_max, cmd->wheel_left);
+    }
+    if (FTK_FABS(cmd->wheel_right) > cfg->limits.wheel_speed_max) {
+        cmd->wheel_right = FTK_COPYSIGN(cfg->limits.wheel_speed_max, cmd->wheel_right);
+    }
     if (!FTK_FINITE(cmd->wheel_left) || !FTK_FINITE(cmd->wheel_right)) {
         /* A tiny wheel radius can overflow the wheel speeds of a finite command. */
         cmd->wheel_left = 0;

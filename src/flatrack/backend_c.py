@@ -1,0 +1,405 @@
+"""The compiled C core (``c/``) as a simulation backend.
+
+:func:`simulate_c` runs a scenario's sampled closed loop in C and returns a
+:class:`~flatrack.simulate.SimulationResult` laid out exactly like
+:func:`~flatrack.simulate.simulate_sampled`'s; the two agree to 1e-9 m (the
+C code mirrors the Python arithmetic operation for operation).
+
+References: the kinds with a native C evaluator (sinusoid, figure_eight,
+superellipse, polynomial, circle, and the piecewise cubics of waypoints and
+csv) run entirely in C; any other reference (expression, or a trajectory
+object of another type) is evaluated by calling back into its Python
+``derivatives`` from C. ``result.info["reference"]`` says which was used.
+
+A scenario in ``continuous`` mode is run in sampled mode at its ``rate_hz``
+(and ``substeps``); ``result.info["notes"]`` says so.
+
+:func:`simulate_batch` simulates many robots (own gains and initial states)
+that track the scenario's reference, on several threads, and returns only
+their summaries.
+
+The extension module :mod:`flatrack._ftk` is built by cffi during
+``pip install`` (see ``setup.py`` and :mod:`flatrack._cffi_build`).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from .controller import ControllerConfig
+from .errors import FlatrackError
+from .scenario import Scenario
+from .simulate import SimulationResult, _finish
+from .trajectories import PiecewisePolynomialTrajectory, PolynomialTrajectory, Trajectory
+
+__all__ = ["simulate_c", "simulate_batch", "available", "BatchResult", "native_reference", "c_config"]
+
+try:  # the compiled extension; absent only if the package was not installed with pip
+    from ._ftk import ffi, lib
+except ImportError as _exc:  # pragma: no cover - exercised only on broken installs
+    ffi = lib = None
+    _IMPORT_ERROR = _exc
+else:
+    _IMPORT_ERROR = None
+
+#: Time points (fractions of the horizon) where a native evaluator is checked against Python.
+_CHECK_FRACTIONS = (0.0, 0.37, 1.0)
+#: Agreement required between the native evaluator and the Python reference, relative to 1 + |value|.
+_NATIVE_TOLERANCE = 1e-9
+
+
+def available() -> bool:
+    """Whether the compiled C core can be used."""
+    return lib is not None
+
+
+def _require() -> None:
+    if lib is None:
+        raise FlatrackError(f"the C backend is not built ({_IMPORT_ERROR}); reinstall with `pip install -e .`")
+
+
+def _check(status: int, what: str) -> None:
+    if status != lib.FTK_OK:
+        raise FlatrackError(f"C core: {what}: {ffi.string(lib.ftk_status_string(status)).decode()} (status {status})")
+
+
+def c_config(cfg: ControllerConfig):
+    """The C ``ftk_config`` (a cffi ``ftk_config *``) of a controller configuration."""
+    _require()
+    c = ffi.new("ftk_config *")
+    _fill_config(c, cfg)
+    _check(lib.ftk_config_check(c), "controller configuration")
+    return c
+
+
+def _fill_config(c, cfg: ControllerConfig, kp: float | None = None, kd: float | None = None,
+                 ki: float | None = None) -> None:
+    g, lim = cfg.gains, cfg.limits
+    c.kp = g.kp if kp is None else kp
+    c.kd = g.kd if kd is None else kd
+    c.ki = g.ki if ki is None else ki
+    c.direction = lib.FTK_FORWARD if cfg.direction == "forward" else lib.FTK_BIDIRECTIONAL
+    c.eps = cfg.eps
+    c.limits.v_max = lim.v_max
+    c.limits.omega_max = lim.omega_max
+    c.limits.a_max = lim.a_max
+    c.limits.wheel_speed_max = lim.wheel_speed_max
+    c.limits.integral_max = lim.integral_max
+    c.wheel_radius = cfg.robot.wheel_radius
+    c.track_width = cfg.robot.track_width
+
+
+@dataclass
+class _Reference:
+    """A C trajectory plus everything that must stay alive while C uses it."""
+
+    traj: Any
+    source: str  # "native" or "python callback"
+    keep: list = field(default_factory=list)
+    error: list = field(default_factory=list)  # exception raised inside the callback, if any
+
+
+if lib is not None:
+    @ffi.def_extern()
+    def ftk_python_reference(user, t, ref):  # pragma: no cover - called from C
+        holder = ffi.from_handle(user)
+        try:
+            d = np.asarray(holder.trajectory.derivatives(float(t), 2), float).reshape(6)
+            for i in range(6):
+                ref[i] = d[i]
+        except Exception as exc:  # noqa: BLE001 - reported to the caller after C returns
+            holder.error.append(exc)
+            return 1
+        return 0
+
+
+@dataclass
+class _CallbackHolder:
+    trajectory: Trajectory
+    error: list
+
+
+def native_reference(trajectory: Trajectory, spec: dict | None = None):
+    """The native C trajectory for a reference, or ``None`` if there is none.
+
+    Parameters
+    ----------
+    trajectory : Trajectory
+        The Python reference.
+    spec : dict, optional
+        The scenario's ``[trajectory]`` table; needed for the closed-form kinds
+        (sinusoid, figure_eight, superellipse, circle) whose parameters the
+        trajectory object does not keep.
+
+    Returns
+    -------
+    tuple (cdata ``ftk_trajectory *``, list of objects to keep alive) or None
+    """
+    _require()
+    spec = dict(spec or {})
+    kind = spec.get("kind")
+    traj = ffi.new("ftk_trajectory *")
+    keep: list = [traj]
+    p = traj.params
+    if isinstance(trajectory, PolynomialTrajectory):
+        cx, cy = (np.ascontiguousarray(c, dtype=np.float64) for c in trajectory.coeffs)
+        if len(cx) == 0 or len(cy) == 0:
+            return None
+        traj.kind = lib.FTK_TRAJ_POLYNOMIAL
+        bx, by = ffi.from_buffer("double[]", cx), ffi.from_buffer("double[]", cy)
+        p.polynomial.x, p.polynomial.nx, p.polynomial.y, p.polynomial.ny = bx, len(cx), by, len(cy)
+        keep += [cx, cy, bx, by]
+    elif isinstance(trajectory, PiecewisePolynomialTrajectory):
+        breaks = np.ascontiguousarray(trajectory.breaks, dtype=np.float64)
+        coeffs = np.asarray(trajectory.coeffs, dtype=np.float64)
+        if coeffs.shape[0] != 4 or coeffs.ndim != 3:
+            return None
+        coeffs = np.ascontiguousarray(np.transpose(coeffs, (1, 0, 2)))  # (K, 4, 2): segment, power, axis
+        traj.kind = lib.FTK_TRAJ_PIECEWISE
+        bb, bc = ffi.from_buffer("double[]", breaks), ffi.from_buffer("double[]", coeffs)
+        p.piecewise.breaks, p.piecewise.n_segments, p.piecewise.coeffs = bb, len(breaks) - 1, bc
+        keep += [breaks, coeffs, bb, bc]
+    elif kind == "sinusoid":
+        off = spec.get("offset", [0.0, 0.0])
+        traj.kind = lib.FTK_TRAJ_SINUSOID
+        s = p.sinusoid
+        s.speed, s.amplitude, s.omega = spec.get("speed", 1.0), spec.get("amplitude", 1.0), spec.get("omega", 0.5)
+        s.phase, s.x0, s.y0 = spec.get("phase", 0.0), off[0], off[1]
+    elif kind == "figure_eight":
+        c = spec.get("center", [0.0, 0.0])
+        traj.kind = lib.FTK_TRAJ_FIGURE_EIGHT
+        f = p.figure_eight
+        f.x_amplitude, f.y_amplitude = spec.get("x_amplitude", 2.0), spec.get("y_amplitude", 1.0)
+        f.period, f.cx, f.cy = spec.get("period", 20.0), c[0], c[1]
+    elif kind == "superellipse":
+        c = spec.get("center", [0.0, 0.0])
+        traj.kind = lib.FTK_TRAJ_SUPERELLIPSE
+        e = p.superellipse
+        e.radius, e.period, e.exponent = spec.get("radius", 2.0), spec.get("period", 10.0), spec.get("exponent", 16.0)
+        e.cx, e.cy = c[0], c[1]
+    elif kind == "circle":
+        c = spec.get("center", [0.0, 0.0])
+        traj.kind = lib.FTK_TRAJ_CIRCLE
+        q = p.circle
+        q.cx, q.cy, q.radius, q.speed, q.phase = c[0], c[1], spec["radius"], spec["speed"], spec.get("phase", 0.0)
+    else:
+        return None
+    if lib.ftk_trajectory_check(traj) != lib.FTK_OK:
+        return None
+    return traj, keep
+
+
+def _agrees(ref: _Reference, trajectory: Trajectory, duration: float) -> bool:
+    """Whether the native evaluator reproduces the Python reference at a few times."""
+    point = ffi.new("ftk_reference_point *")
+    for frac in _CHECK_FRACTIONS:
+        t = frac * duration
+        if lib.ftk_reference_eval(ref.traj, t, point) != lib.FTK_OK:
+            return False
+        expected = np.asarray(trajectory.derivatives(t, 2), float).reshape(6)
+        got = np.frombuffer(ffi.buffer(point.ref), dtype=np.float64)
+        if np.any(np.abs(got - expected) > _NATIVE_TOLERANCE * (1.0 + np.abs(expected))):
+            return False
+    return True
+
+
+def _reference(scenario: Scenario, reference: str, duration: float) -> _Reference:
+    if reference not in ("auto", "native", "callback"):
+        raise FlatrackError(f"reference must be auto, native or callback, got {reference!r}")
+    if reference != "callback":
+        native = native_reference(scenario.trajectory, scenario.trajectory_spec)
+        if native is not None:
+            ref = _Reference(native[0], "native", native[1])
+            if _agrees(ref, scenario.trajectory, duration):
+                return ref
+        if reference == "native":
+            raise FlatrackError(f"{scenario.name}: no native C evaluator reproduces this reference")
+    holder = _CallbackHolder(scenario.trajectory, [])
+    handle = ffi.new_handle(holder)
+    traj = ffi.new("ftk_trajectory *")
+    traj.kind = lib.FTK_TRAJ_CALLBACK
+    traj.params.callback.fn = lib.ftk_python_reference
+    traj.params.callback.user = handle
+    return _Reference(traj, "python callback", [holder, handle], holder.error)
+
+
+def _settings(scenario: Scenario):
+    sim = ffi.new("ftk_sim_settings *")
+    s = scenario.simulation
+    sim.duration, sim.rate_hz, sim.substeps = s.duration, s.rate_hz, s.substeps
+    return sim
+
+
+def simulate_c(scenario: Scenario, *, reference: str = "auto", **options) -> SimulationResult:
+    """Run the scenario's sampled closed loop in the C core.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Any scenario; ``continuous`` mode is run as ``sampled`` at
+        ``simulation.rate_hz`` (noted in ``result.info["notes"]``).
+    reference : {"auto", "native", "callback"}
+        ``auto``: the native evaluator when one reproduces the Python
+        reference, else a callback into Python; ``native``: fail if there is
+        none; ``callback``: always call back into Python.
+
+    Returns
+    -------
+    SimulationResult
+        The layout of :func:`flatrack.simulate.simulate_sampled`; ``info``
+        has ``backend = "c"`` and ``reference`` (``"native"`` or ``"python callback"``).
+
+    Raises
+    ------
+    FlatrackError
+        Unknown options, the C core rejecting an input, or a reference that
+        cannot be evaluated.
+    """
+    _require()
+    if options:
+        raise FlatrackError(f"backend c: unknown option(s) {', '.join(sorted(options))}")
+    notes = []
+    if scenario.simulation.mode == "continuous":
+        notes.append(f"continuous scenario run in sampled mode at {scenario.simulation.rate_hz:g} Hz "
+                     f"({scenario.simulation.substeps} RK4 substep(s)) by the C backend")
+    cfg = c_config(scenario.controller)
+    sim = _settings(scenario)
+    n_rows = int(lib.ftk_sim_sample_count(sim))
+    if n_rows == 0:
+        raise FlatrackError(f"{scenario.name}: invalid simulation settings for the C core")
+    ref = _reference(scenario, reference, scenario.simulation.duration)
+    ini = ffi.new("ftk_initial *")
+    i0 = scenario.initial
+    ini.x, ini.y, ini.theta, ini.u = i0.x, i0.y, i0.theta, i0.u
+    rows = np.empty((n_rows, lib.FTK_SAMPLE_WIDTH), dtype=np.float64)
+    status = lib.ftk_simulate(cfg, ref.traj, sim, ini, ffi.from_buffer("double[]", rows), n_rows, ffi.NULL,
+                              ffi.NULL)
+    if ref.error:
+        err = ref.error[0]
+        if isinstance(err, FlatrackError):
+            raise err
+        raise FlatrackError(f"{scenario.name}: the reference failed during the C run ({err})") from err
+    _check(status, scenario.name)
+    t = rows[:, lib.FTK_COL_T].copy()
+    state = rows[:, lib.FTK_COL_X:lib.FTK_COL_U + 1].copy()
+    reference_series = rows[:, lib.FTK_COL_REF:lib.FTK_COL_REF + 6].reshape(n_rows, 3, 2).copy()
+    cmds = {name: rows[:, col].copy() for name, col in (
+        ("v", lib.FTK_COL_V), ("omega", lib.FTK_COL_OMEGA), ("a_t", lib.FTK_COL_A_T), ("a_x", lib.FTK_COL_A_X),
+        ("a_y", lib.FTK_COL_A_Y))}
+    cmds["saturated"] = rows[:, lib.FTK_COL_SATURATED] != 0
+    cmds["near_singular"] = rows[:, lib.FTK_COL_NEAR_SINGULAR] != 0
+    info = {"mode": "sampled", "backend": "c", "rate_hz": scenario.simulation.rate_hz,
+            "substeps": scenario.simulation.substeps, "integrator": "RK4 (fixed step, zero-order hold)",
+            "reference": ref.source}
+    run_scenario = scenario
+    if scenario.simulation.mode == "continuous":
+        run_scenario = scenario.replace(simulation=replace(scenario.simulation, mode="sampled"))
+    result = _finish(run_scenario, t, state, reference_series, cmds, info)
+    result.scenario = scenario
+    if notes:
+        result.info["notes"] = notes + list(result.info.get("notes", []))
+    return result
+
+
+@dataclass
+class BatchResult:
+    """Summaries of a batch run (one entry per robot).
+
+    Attributes
+    ----------
+    final_state : ndarray (N, 4)
+        ``x`` (m), ``y`` (m), ``theta`` (rad), ``u`` (m/s) at the end of the horizon.
+    max_error : ndarray (N,)
+        Largest ``|p - p_d|`` over the samples, m.
+    final_error : ndarray (N,)
+        ``|p - p_d|`` at the last sample, m.
+    status : ndarray (N,) of int
+        C status per robot (0 ok).
+    samples : int
+        Samples per robot (controller steps).
+    reference : str
+        ``"native"`` or ``"python callback"``.
+    """
+
+    final_state: np.ndarray
+    max_error: np.ndarray
+    final_error: np.ndarray
+    status: np.ndarray
+    samples: int
+    reference: str
+
+
+def simulate_batch(scenario: Scenario, initial_states, gains=None, *, threads: int | None = None,
+                   duration: float | None = None, reference: str = "auto") -> BatchResult:
+    """Simulate N robots tracking the scenario's reference in one multi-threaded C call.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Reference, controller (direction, eps, limits, robot) and sampling
+        settings (``rate_hz``, ``substeps``, ``duration``).
+    initial_states : array_like, shape (N, 4)
+        ``x`` (m), ``y`` (m), ``theta`` (rad), ``u`` (m/s) per robot.
+    gains : array_like, shape (N, 3), optional
+        ``kp`` (1/s^2), ``kd`` (1/s), ``ki`` (1/s^3) per robot; default the
+        scenario's gains for all.
+    threads : int, optional
+        Worker threads (default: the CPUs available, at most 64).
+    duration : float, optional
+        Horizon in s instead of the scenario's.
+    reference : {"auto", "native", "callback"}
+        See :func:`simulate_c`.
+
+    Returns
+    -------
+    BatchResult
+    """
+    _require()
+    ini = np.ascontiguousarray(initial_states, dtype=np.float64)
+    if ini.ndim != 2 or ini.shape[1] != 4:
+        raise FlatrackError(f"initial_states must have shape (N, 4), got {ini.shape}")
+    n = ini.shape[0]
+    if gains is not None:
+        g = np.asarray(gains, dtype=np.float64)
+        if g.shape != (n, 3):
+            raise FlatrackError(f"gains must have shape ({n}, 3) (kp, kd, ki), got {g.shape}")
+    if threads is None:
+        threads = min(len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1, 64)
+    sim = _settings(scenario)
+    if duration is not None:
+        if not (math.isfinite(duration) and duration > 0):
+            raise FlatrackError(f"duration must be finite and > 0, got {duration}")
+        sim.duration = duration
+    ref = _reference(scenario, reference, float(sim.duration))
+    configs = ffi.new("ftk_config[]", max(n, 1))
+    base = scenario.controller
+    for i in range(n):
+        if gains is None:
+            _fill_config(configs[i], base)
+        else:
+            _fill_config(configs[i], base, kp=g[i, 0], kd=g[i, 1], ki=g[i, 2])
+    initials = ffi.cast("ftk_initial *", ffi.from_buffer("double[]", ini))
+    summaries = ffi.new("ftk_run_summary[]", max(n, 1))
+    if lib.ftk_sim_sample_count(sim) == 0:
+        raise FlatrackError(f"{scenario.name}: invalid simulation settings for the C core")
+    _check(lib.ftk_trajectory_check(ref.traj), f"{scenario.name}: reference")
+    # With the shared inputs valid, any remaining error is per robot (in summaries[i].status).
+    status = lib.ftk_simulate_batch(ref.traj, sim, n, configs, initials, summaries, int(threads))
+    if ref.error:
+        raise FlatrackError(f"{scenario.name}: the reference failed during the C batch ({ref.error[0]})")
+    if status == lib.FTK_ERR_THREAD:
+        _check(status, "batch")
+    final = np.empty((n, 4))
+    max_err = np.empty(n)
+    final_err = np.empty(n)
+    codes = np.empty(n, dtype=int)
+    for i in range(n):
+        s = summaries[i]
+        final[i] = (s.final.x, s.final.y, s.final.theta, s.final.u)
+        max_err[i], final_err[i], codes[i] = s.max_error, s.final_error, s.status
+    return BatchResult(final, max_err, final_err, codes, int(lib.ftk_sim_sample_count(sim)), ref.source)

@@ -1,0 +1,176 @@
+"""The shared test vectors (tests/vectors/*.json): the Python reference and the C core reproduce them.
+
+The same vectors are read by the C unit tests (their .txt twins). Each check
+reports the case, the index and the largest difference. Tolerances are stored
+in the files (see scripts/gen_vectors.py for why each is what it is).
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from flatrack.backend_c import available
+
+ROOT = Path(__file__).resolve().parents[1]
+VECTORS = ROOT / "tests" / "vectors"
+sys.path.insert(0, str(ROOT / "scripts"))
+import gen_vectors  # noqa: E402  (the generator holds the layout definitions)
+
+needs_c = pytest.mark.skipif(not available(), reason="C extension not built")
+
+
+def load(name: str) -> dict:
+    data = json.loads((VECTORS / f"{name}.json").read_text())
+    assert data["version"] == gen_vectors.VERSION and data["seed"] == gen_vectors.SEED
+    return data
+
+
+def compare(case: dict, got: np.ndarray, expected: np.ndarray, columns, exact_columns=()) -> None:
+    """Fail naming the case, index and column of the largest excess over the tolerance."""
+    tol = case["tolerance"]
+    allowed = tol["abs"] + tol["rel"] * np.abs(expected)
+    for c in exact_columns:
+        allowed[:, c] = 0.0
+    diff = np.abs(got - expected)
+    diff[got == expected] = 0.0  # inf == inf
+    excess = np.where(np.isnan(diff), np.inf, diff - allowed)
+    k, c = np.unravel_index(np.argmax(excess), excess.shape)
+    assert excess[k, c] <= 0, (f"case {case['name']}: largest difference {diff[k, c]:.3g} at index {k}, "
+                               f"column {columns[c]} (tolerance {tol['abs']:g} + {tol['rel']:g} |expected|)")
+
+
+CONTROLLER = load("controller")
+TRAJECTORY = load("trajectory")
+SIM = load("sim")
+FLAGS = (CONTROLLER["outputs"].index("saturated"), CONTROLLER["outputs"].index("near_singular"))
+SIM_FLAGS = (gen_vectors.SIM_COLUMNS.index("saturated"), gen_vectors.SIM_COLUMNS.index("near_singular"))
+
+
+def ids(data):
+    return [c["name"] for c in data["cases"]]
+
+
+@pytest.mark.parametrize("case", CONTROLLER["cases"], ids=ids(CONTROLLER))
+def test_controller_python(case):
+    cfg = gen_vectors.config_from_dict(case["config"])
+    with np.errstate(over="ignore", invalid="ignore"):
+        got = np.array(gen_vectors.controller_step_rows(cfg, case["reset"], case["inputs"]))
+    compare(case, got, np.array(case["expected"]), CONTROLLER["outputs"], FLAGS)
+
+
+@needs_c
+@pytest.mark.parametrize("case", CONTROLLER["cases"], ids=ids(CONTROLLER))
+def test_controller_c(case):
+    from flatrack._ftk import ffi, lib
+
+    from flatrack.backend_c import c_config
+
+    cfg = c_config(gen_vectors.config_from_dict(case["config"]))
+    state = ffi.new("ftk_state *")
+    r = case["reset"]
+    assert lib.ftk_reset(cfg, state, r["t0"], r["u0"], r["ix0"], r["iy0"]) == lib.FTK_OK
+    meas, ref, cmd = ffi.new("ftk_measurement *"), ffi.new("ftk_reference_point *"), ffi.new("ftk_command *")
+    rows = []
+    for k, inp in enumerate(case["inputs"]):
+        meas.x, meas.y, meas.theta, meas.has_velocity, meas.vx, meas.vy = inp[1], inp[2], inp[3], int(inp[4]), \
+            inp[5], inp[6]
+        for i in range(6):
+            ref.ref[i] = inp[7 + i]
+        status = lib.ftk_step(cfg, state, inp[0], meas, ref, cmd)
+        assert status in (lib.FTK_OK, lib.FTK_ERR_OVERFLOW), f"case {case['name']}, index {k}: status {status}"
+        rows.append([cmd.v, cmd.omega, cmd.wheel_left, cmd.wheel_right, cmd.a_t, cmd.a_x, cmd.a_y, cmd.e_x, cmd.e_y,
+                     cmd.saturated, cmd.near_singular, state.u, state.ix, state.iy])
+    compare(case, np.array(rows, float), np.array(case["expected"]), CONTROLLER["outputs"], FLAGS)
+
+
+def _python_trajectory(case):
+    from flatrack import trajectories as tr
+    from flatrack.scenario import scenario_from_dict
+
+    spec = case["spec"]
+    if case["kind"] == "piecewise":
+        return tr.waypoints(spec["points"], times=spec.get("times"), speed=spec.get("speed"),
+                            boundary=spec.get("boundary", "natural"))
+    return scenario_from_dict({"trajectory": {"kind": case["kind"], **spec}, "controller": {"a": 1.0}}).trajectory
+
+
+@pytest.mark.parametrize("case", TRAJECTORY["cases"], ids=ids(TRAJECTORY))
+def test_trajectory_python(case):
+    traj = _python_trajectory(case)
+    got = np.array([traj.derivatives(t, 2).ravel() for t in case["times"]])
+    compare(case, got, np.array(case["expected"]), TRAJECTORY["outputs"])
+
+
+@needs_c
+@pytest.mark.parametrize("case", TRAJECTORY["cases"], ids=ids(TRAJECTORY))
+def test_trajectory_c(case):
+    from flatrack._ftk import ffi, lib
+
+    from flatrack.backend_c import native_reference
+
+    traj = _python_trajectory(case)
+    native = native_reference(traj, {"kind": case["kind"], **case["spec"]})
+    assert native is not None, f"case {case['name']}: no native evaluator"
+    assert int(native[0].kind) == case["kind_code"]
+    point = ffi.new("ftk_reference_point *")
+    rows = []
+    for t in case["times"]:
+        assert lib.ftk_reference_eval(native[0], t, point) == lib.FTK_OK
+        rows.append(list(point.ref))
+    compare(case, np.array(rows), np.array(case["expected"]), TRAJECTORY["outputs"])
+
+
+def _sim_scenario(case):
+    from flatrack.scenario import scenario_from_dict
+
+    scenario = scenario_from_dict({"name": case["name"], "trajectory": case["trajectory"],
+                                   "controller": {"a": 1.0},
+                                   "robot": {"initial": case["initial"]},
+                                   "simulation": {"mode": "sampled", **case["settings"]}})
+    return scenario.replace(controller=gen_vectors.config_from_dict(case["config"]))
+
+
+def _rows(result) -> np.ndarray:
+    n = len(result.t)
+    c = result.commands
+    return np.column_stack([result.t, result.state, result.reference.reshape(n, 6), c["v"], c["omega"], c["a_t"],
+                            c["a_x"], c["a_y"], c["saturated"].astype(float), c["near_singular"].astype(float)])
+
+
+@pytest.mark.parametrize("case", SIM["cases"], ids=ids(SIM))
+def test_sim_python(case):
+    from flatrack.simulate import simulate_sampled
+
+    compare(case, _rows(simulate_sampled(_sim_scenario(case))), np.array(case["expected"]),
+            gen_vectors.SIM_COLUMNS, SIM_FLAGS)
+
+
+@needs_c
+@pytest.mark.parametrize("case", SIM["cases"], ids=ids(SIM))
+def test_sim_c(case):
+    from flatrack.backend_c import simulate_c
+
+    result = simulate_c(_sim_scenario(case), reference="native")
+    compare(case, _rows(result), np.array(case["expected"]), gen_vectors.SIM_COLUMNS, SIM_FLAGS)
+
+
+def test_compare_names_case_index_and_difference():
+    case = {"name": "demo", "tolerance": {"abs": 1e-9, "rel": 0.0}}
+    expected = np.zeros((3, 2))
+    got = expected.copy()
+    got[2, 1] = 1e-6
+    with pytest.raises(AssertionError, match=r"case demo: largest difference 1e-06 at index 2, column b"):
+        compare(case, got, expected, ["a", "b"])
+
+
+def test_vector_files_are_current():
+    """Regenerating from the Python reference gives the committed files byte for byte."""
+    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "gen_vectors.py"), "--check"],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
