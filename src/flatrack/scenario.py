@@ -356,6 +356,9 @@ def _gains(sec: Section) -> Gains:
                 else:
                     raise sec.error(f"poles[{i}]", "must be a number or [real, imag]")
             gains = Gains.from_poles(poles)
+    except ScenarioError:
+        # Already names its key; ScenarioError is a ValueError, so it must not be re-wrapped.
+        raise
     except ValueError as exc:
         raise sec.error(given[0], str(exc)) from None
     if pid == "pd" and gains.is_pid:
