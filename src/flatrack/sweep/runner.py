@@ -179,12 +179,12 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, *, scheduler: str | None = N
     if pending:
         done, failed = _execute(spec, store, pending, skipped, scheduler, workers, processes, progress,
                                 say, max_chunk)
-    results = store.consolidate([r.run_id for r in spec.runs])
+    results, rows = store.consolidate([r.run_id for r in spec.runs])
     summary_path = None
     if summary:
         from .summary import write_summary  # noqa: PLC0415
 
-        summary_path = write_summary(spec, store.read_runs([r.run_id for r in spec.runs]), store.dir)
+        summary_path = write_summary(spec, rows, store.dir)
     return SweepOutcome(total=len(spec.runs), skipped=skipped, done=done, failed=failed,
                         wall_time_s=time.perf_counter() - started, results=results, summary=summary_path)
 

@@ -18,6 +18,7 @@ from __future__ import annotations
 import json
 import math
 import os
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pandas as pd
@@ -100,24 +101,28 @@ class ResultStore:
 
     def read_runs(self, run_ids=None) -> pd.DataFrame:
         """All stored rows (or those of ``run_ids``), sorted by ``run_index``."""
-        files = sorted(self.runs_dir.glob("*.parquet"))
+        files = [f for f in sorted(self.runs_dir.glob("*.parquet")) if not f.name.startswith(".")]
         if run_ids is not None:
             wanted = set(run_ids)
             files = [f for f in files if f.stem in wanted]
         if not files:
             return pd.DataFrame(columns=["run_index", "run_id", "point", "seed", "status", "error"])
-        frames = [pq.read_table(f).to_pandas() for f in files if not f.name.startswith(".")]
-        df = pd.concat(frames, ignore_index=True, sort=False)
+        # Reading many small files is latency-bound; pyarrow releases the GIL, so threads help.
+        with ThreadPoolExecutor(max_workers=8) as pool:
+            tables = list(pool.map(pq.read_table, files))
+        # Failed runs have no metric columns: unify the schemas (missing values become null).
+        table = pa.concat_tables(tables, promote_options="default")
+        df = table.to_pandas()
         return df.sort_values("run_index", kind="stable").reset_index(drop=True)
 
-    def consolidate(self, run_ids) -> Path:
-        """Write ``results.parquet`` with the rows of ``run_ids`` (atomically)."""
+    def consolidate(self, run_ids) -> tuple[Path, pd.DataFrame]:
+        """Write ``results.parquet`` with the rows of ``run_ids`` (atomically); return it and the rows."""
         df = self.read_runs(run_ids)
         path = self.dir / "results.parquet"
         tmp = self.dir / f".tmp-results-{os.getpid()}.parquet"
         df.to_parquet(tmp, index=False)
         os.replace(tmp, path)
-        return path
+        return path, df
 
     @staticmethod
     def _atomic_write_text(path: Path, text: str) -> None:
