@@ -232,3 +232,24 @@ seeds = 10
     assert not list((out / "runs").glob(".tmp-*"))
     for col in METRIC_COLUMNS + ["seed", "disturbances.wheel_radius_scale", "run_index"]:
         assert np.array_equal(got[col].to_numpy(), want[col].to_numpy()), col
+
+
+def test_merged_disturbance_batches_equal_per_point_runs(tmp_path):
+    # Sweeps over per-robot disturbances run many points in one batch; the rows must be those of
+    # point-by-point runs (robots are independent), and an invalid point fails alone.
+    from flatrack.sweep.runner import run_chunk, run_merged_chunk
+
+    base_path = write_base(tmp_path)
+    spec = sweep_from_dict({"sweep": {"scenario": "base.toml", "seeds": 2},
+                            "parameters": {"disturbances.wheel_radius_scale": [0.97, 1.03, 3.0]}},
+                           source=str(tmp_path / "s.toml"), base_dir=tmp_path)
+    runs = [(r.index, r.run_id, r.point, r.seed, r.params) for r in spec.runs]
+    merged = run_merged_chunk(spec.base, str(base_path), str(tmp_path), runs)
+    assert [row["status"] for row in merged] == ["ok"] * 4 + ["error"] * 2
+    assert "wheel_radius_scale" in merged[-1]["error"]
+    for point in (0, 1):
+        mine = [r for r in runs if r[2] == point]
+        single = run_chunk(spec.base, str(base_path), str(tmp_path), mine[0][4], [r[:4] for r in mine])
+        for a, b in zip(single, [row for row in merged if row["point"] == point]):
+            for key in ("steady_state_mean_error_m", "max_deviation_m", "heading_rms_error_rad", "run_id"):
+                assert a[key] == b[key]

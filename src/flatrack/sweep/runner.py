@@ -26,7 +26,12 @@ from ..errors import FlatrackError
 from .spec import Run, SweepSpec, build_scenario
 from .store import ResultStore
 
-__all__ = ["run_chunk", "run_sweep", "SweepOutcome", "plan_chunks"]
+__all__ = ["run_chunk", "run_merged_chunk", "run_sweep", "SweepOutcome", "plan_chunks", "MERGEABLE"]
+
+#: Disturbance fields that :func:`flatrack.sensing.simulate_batch` accepts per robot: a sweep over
+#: these only runs many parameter points in one vectorised batch.
+MERGEABLE = ("wheel_radius_scale", "track_width_scale", "longitudinal_slip", "lateral_slip_s", "accel_std",
+             "accel_time_constant_s", "wheel_speed_max", "wheel_accel_max")
 
 
 def _error_text(exc: BaseException) -> str:
@@ -102,13 +107,71 @@ def run_chunk(base: dict, source: str, base_dir: str, params: dict, runs: list[t
     return rows
 
 
-def plan_chunks(spec: SweepSpec, pending: list[Run], workers: int, max_chunk: int = 25) -> list[list[Run]]:
-    """Group pending runs by point into chunks of at most ``max_chunk`` seeds.
+def run_merged_chunk(base: dict, source: str, base_dir: str, runs: list[tuple]) -> list[dict]:
+    """Simulate runs of several points that differ only in :data:`MERGEABLE` disturbances, as one batch.
 
-    Chunks are smaller when there are few runs, so that every worker gets
-    several tasks (at least about four each).
+    ``runs`` is a list of ``(run_index, run_id, point, seed, params)``. Falls back to
+    :func:`run_chunk` per point if the batch fails.
     """
-    size = max(1, min(max_chunk, math.ceil(len(pending) / max(1, 4 * workers))))
+    from ..scenario import Section  # noqa: PLC0415
+    from ..sensing.loop import simulate_batch  # noqa: PLC0415
+    from ..sensing.scenario import parse_disturbances  # noqa: PLC0415
+    from .spec import apply_parameters  # noqa: PLC0415
+
+    started = time.perf_counter()
+    rows: dict[int, dict] = {}
+    valid = []
+    specs = {}
+    for r in runs:
+        key = json.dumps(r[4], sort_keys=True)
+        if key not in specs:
+            try:
+                table = apply_parameters(base, r[4]).get("disturbances", {})
+                specs[key] = parse_disturbances(Section(source, "disturbances", table))
+            except Exception as exc:  # noqa: BLE001
+                specs[key] = exc
+        if isinstance(specs[key], Exception):
+            rows[r[0]] = _row(r[:4], r[4], "error", _error_text(specs[key]), None, 0.0)
+        else:
+            valid.append((r, specs[key]))
+    if valid:
+        try:
+            scenario = build_scenario(base, valid[0][0][4], source, Path(base_dir))
+            fields = sorted({k.split(".", 1)[1] for r, _ in valid for k in r[4]})
+            overrides = {f: [getattr(d, f) for _, d in valid] for f in fields}
+            batch = simulate_batch(scenario, [r[3] for r, _ in valid], disturbance_overrides=overrides)
+            each = (time.perf_counter() - started) / len(runs)
+            for (r, _), m in zip(valid, batch.metrics):
+                rows[r[0]] = _row(r[:4], r[4], "ok", "", m, each)
+        except Exception:  # noqa: BLE001 - redo point by point so that only failing runs fail
+            by_point: dict[int, list] = {}
+            for r, _ in valid:
+                by_point.setdefault(r[2], []).append(r)
+            for point_runs in by_point.values():
+                for row in run_chunk(base, source, base_dir, point_runs[0][4], [r[:4] for r in point_runs]):
+                    rows[row["run_index"]] = row
+    return [rows[r[0]] for r in runs]
+
+
+def mergeable(spec: SweepSpec) -> bool:
+    """True when every swept parameter is a per-robot disturbance of a sensor-based scenario."""
+    return all(p.startswith("disturbances.") and p.split(".", 1)[1] in MERGEABLE for p in spec.parameters)
+
+
+def plan_chunks(spec: SweepSpec, pending: list[Run], workers: int, max_chunk: int = 25,
+                max_merged: int = 50) -> list[list[Run]]:
+    """Group pending runs into tasks.
+
+    Normally a chunk holds seeds of one point (at most ``max_chunk``); when only
+    :data:`MERGEABLE` disturbances are swept, a chunk spans points (at most
+    ``max_merged`` runs). Chunks are smaller when there are few runs, so that
+    every worker gets several tasks (about four each).
+    """
+    share = math.ceil(len(pending) / max(1, 4 * workers))
+    if mergeable(spec):
+        size = max(1, min(max_merged, share))
+        return [pending[i:i + size] for i in range(0, len(pending), size)]
+    size = max(1, min(max_chunk, share))
     by_point: dict[int, list[Run]] = {}
     for run in pending:
         by_point.setdefault(run.point, []).append(run)
@@ -216,21 +279,27 @@ def _execute(spec, store, pending, skipped, scheduler, workers, processes, progr
         chunks = plan_chunks(spec, pending, n_workers, max_chunk)
         base_dir = str(spec.scenario_path.parent)
         futures = {}
+        merged = mergeable(spec)
         for chunk in chunks:
-            params = chunk[0].params
-            runs = [(r.index, r.run_id, r.point, r.seed) for r in chunk]
-            fut = client.submit(run_chunk, spec.base, str(spec.scenario_path), base_dir, params, runs,
-                                pure=False)
-            futures[fut] = (params, runs)
+            if merged:
+                runs = [(r.index, r.run_id, r.point, r.seed, r.params) for r in chunk]
+                fut = client.submit(run_merged_chunk, spec.base, str(spec.scenario_path), base_dir, runs,
+                                    pure=False)
+            else:
+                runs = [(r.index, r.run_id, r.point, r.seed) for r in chunk]
+                fut = client.submit(run_chunk, spec.base, str(spec.scenario_path), base_dir, chunk[0].params,
+                                    runs, pure=False)
+            futures[fut] = chunk
         bar = tqdm(total=len(spec.runs), initial=skipped, unit="run", disable=not progress,
                    file=sys.stderr, dynamic_ncols=True, desc=spec.name[:30])
         remaining = len(pending)
         for fut in as_completed(list(futures)):
-            params, runs = futures.pop(fut)
+            chunk = futures.pop(fut)
             try:
                 rows = fut.result()
             except Exception as exc:  # noqa: BLE001 - a lost worker or unpicklable result
-                rows = [_row(r, params, "error", _error_text(exc), None, 0.0) for r in runs]
+                rows = [_row((r.index, r.run_id, r.point, r.seed), r.params, "error", _error_text(exc), None, 0.0)
+                        for r in chunk]
             for row in rows:
                 store.write(row)
                 if row["status"] == "ok":
