@@ -5,6 +5,7 @@
  * operation, so that the C and Python paths agree to rounding.
  */
 #include "ftk_internal.h"
+#include "ftk_law.h"
 
 const char *ftk_status_string(ftk_status status)
 {
@@ -31,10 +32,27 @@ const char *ftk_status_string(ftk_status status)
     return "unknown status";
 }
 
-/* A limit is valid when it is > 0 (NaN fails the comparison); +inf means none. */
-static int limit_ok(ftk_real value)
+/* 0 * x is 0 for every finite x and NaN for inf or NaN: one test covers many values. */
+#define FTK_ZERO_IF_FINITE(x) (FTK_R(0.0) * (x))
+
+static inline ftk_status config_check(const ftk_config *cfg)
 {
-    return value > 0;
+    const ftk_limits *lim = &cfg->limits;
+    const ftk_real z = FTK_ZERO_IF_FINITE(cfg->kp) + FTK_ZERO_IF_FINITE(cfg->kd) + FTK_ZERO_IF_FINITE(cfg->ki) +
+                       FTK_ZERO_IF_FINITE(cfg->eps) + FTK_ZERO_IF_FINITE(cfg->wheel_radius) +
+                       FTK_ZERO_IF_FINITE(cfg->track_width);
+    if (z != 0) {
+        return FTK_ERR_NONFINITE;
+    }
+    if (cfg->direction != FTK_FORWARD && cfg->direction != FTK_BIDIRECTIONAL) {
+        return FTK_ERR_RANGE;
+    }
+    /* limits must be > 0 (NaN fails the comparison); +inf means none */
+    if (!(cfg->eps > 0) || !(cfg->wheel_radius > 0) || !(cfg->track_width > 0) || !(lim->v_max > 0) ||
+        !(lim->omega_max > 0) || !(lim->a_max > 0) || !(lim->wheel_speed_max > 0) || !(lim->integral_max > 0)) {
+        return FTK_ERR_RANGE;
+    }
+    return FTK_OK;
 }
 
 ftk_status ftk_config_check(const ftk_config *cfg)
@@ -42,21 +60,7 @@ ftk_status ftk_config_check(const ftk_config *cfg)
     if (cfg == NULL) {
         return FTK_ERR_NULL;
     }
-    if (!FTK_FINITE(cfg->kp) || !FTK_FINITE(cfg->kd) || !FTK_FINITE(cfg->ki) || !FTK_FINITE(cfg->eps) ||
-        !FTK_FINITE(cfg->wheel_radius) || !FTK_FINITE(cfg->track_width)) {
-        return FTK_ERR_NONFINITE;
-    }
-    if (cfg->direction != FTK_FORWARD && cfg->direction != FTK_BIDIRECTIONAL) {
-        return FTK_ERR_RANGE;
-    }
-    if (!(cfg->eps > 0) || !(cfg->wheel_radius > 0) || !(cfg->track_width > 0)) {
-        return FTK_ERR_RANGE;
-    }
-    if (!limit_ok(cfg->limits.v_max) || !limit_ok(cfg->limits.omega_max) || !limit_ok(cfg->limits.a_max) ||
-        !limit_ok(cfg->limits.wheel_speed_max) || !limit_ok(cfg->limits.integral_max)) {
-        return FTK_ERR_RANGE;
-    }
-    return FTK_OK;
+    return config_check(cfg);
 }
 
 void ftk_u_bounds(const ftk_config *cfg, ftk_real *lo, ftk_real *hi)
@@ -79,116 +83,16 @@ static void zero_output(ftk_law_output *out)
     out->near_singular = 0;
 }
 
-ftk_status ftk_law_unchecked(const ftk_config *cfg, ftk_real x, ftk_real y, ftk_real c, ftk_real s,
-                             const ftk_measurement *velocity, ftk_real u, ftk_real ix, ftk_real iy,
-                             const ftk_real *ref, ftk_law_output *out)
+static inline ftk_status check_inputs(const ftk_measurement *meas, const ftk_reference_point *ref)
 {
-    const ftk_limits *lim = &cfg->limits;
-    ftk_real vx, vy, e_x, e_y, a_x, a_y, a_t, num, omega, u_lo, u_hi, v, u_dot;
-    int saturated = 0, near_singular;
-
-    if (velocity != NULL) {
-        vx = velocity->vx;
-        vy = velocity->vy;
-    } else {
-        vx = u * c;
-        vy = u * s;
+    const ftk_real *r = ref->ref;
+    ftk_real z = FTK_ZERO_IF_FINITE(meas->x) + FTK_ZERO_IF_FINITE(meas->y) + FTK_ZERO_IF_FINITE(meas->theta) +
+                 FTK_ZERO_IF_FINITE(r[0]) + FTK_ZERO_IF_FINITE(r[1]) + FTK_ZERO_IF_FINITE(r[2]) +
+                 FTK_ZERO_IF_FINITE(r[3]) + FTK_ZERO_IF_FINITE(r[4]) + FTK_ZERO_IF_FINITE(r[5]);
+    if (meas->has_velocity) {
+        z += FTK_ZERO_IF_FINITE(meas->vx) + FTK_ZERO_IF_FINITE(meas->vy);
     }
-    e_x = x - ref[0];
-    e_y = y - ref[1];
-    a_x = ref[4] - cfg->kd * (vx - ref[2]) - cfg->kp * e_x - cfg->ki * ix;
-    a_y = ref[5] - cfg->kd * (vy - ref[3]) - cfg->kp * e_y - cfg->ki * iy;
-
-    a_t = a_x * c + a_y * s;
-    if (FTK_FABS(a_t) > lim->a_max) {
-        a_t = FTK_COPYSIGN(lim->a_max, a_t);
-        saturated = 1;
-    }
-
-    num = a_y * c - a_x * s;
-    if (cfg->direction == FTK_FORWARD) {
-        near_singular = u < cfg->eps;
-        omega = num / (cfg->eps > u ? cfg->eps : u);
-    } else {
-        near_singular = FTK_FABS(u) <= cfg->eps;
-        omega = near_singular ? FTK_R(0.0) : num / u;
-    }
-    if (FTK_FABS(omega) > lim->omega_max) {
-        omega = FTK_COPYSIGN(lim->omega_max, omega);
-        saturated = 1;
-    }
-
-    ftk_u_bounds(cfg, &u_lo, &u_hi);
-    v = ftk_clamp(u, u_lo, u_hi);
-    u_dot = a_t;
-    if ((u >= u_hi && a_t > 0) || (u <= u_lo && a_t < 0)) {
-        u_dot = 0;
-        saturated = 1;
-    }
-
-    if (FTK_FINITE(lim->wheel_speed_max)) {
-        const ftk_real r = cfg->wheel_radius;
-        const ftk_real half = FTK_R(0.5) * cfg->track_width;
-        const ftk_real left = FTK_FABS(v - omega * half);
-        const ftk_real right = FTK_FABS(v + omega * half);
-        const ftk_real peak = (right > left ? right : left) / r;
-        if (peak > lim->wheel_speed_max) {
-            const ftk_real scale = lim->wheel_speed_max / peak;
-            v *= scale;
-            omega *= scale;
-            saturated = 1;
-            if (u_dot * u > 0) {
-                u_dot = 0;
-            }
-        }
-    }
-    if (!FTK_FINITE(v) || !FTK_FINITE(omega) || !FTK_FINITE(u_dot) || !FTK_FINITE(a_x) || !FTK_FINITE(a_y)) {
-        /* Overflow from absurd inputs: hold the speed and stop turning rather than emit inf/NaN. */
-        const ftk_real v_wheels = lim->wheel_speed_max * cfg->wheel_radius; /* held speed within the wheel limit */
-        ftk_real v_hold = FTK_FINITE(u) ? ftk_clamp(u, u_lo, u_hi) : FTK_R(0.0);
-        if (FTK_FABS(v_hold) > v_wheels) {
-            v_hold = FTK_COPYSIGN(v_wheels, v_hold);
-        }
-        out->v = v_hold;
-        out->omega = 0;
-        out->u_dot = 0;
-        out->a_t = 0;
-        out->a_x = 0;
-        out->a_y = 0;
-        out->e_x = FTK_FINITE(e_x) ? e_x : FTK_R(0.0);
-        out->e_y = FTK_FINITE(e_y) ? e_y : FTK_R(0.0);
-        out->saturated = 1;
-        out->near_singular = near_singular;
-        return FTK_ERR_OVERFLOW;
-    }
-    out->v = v;
-    out->omega = omega;
-    out->u_dot = u_dot;
-    out->a_t = a_t;
-    out->a_x = a_x;
-    out->a_y = a_y;
-    out->e_x = e_x;
-    out->e_y = e_y;
-    out->saturated = saturated;
-    out->near_singular = near_singular;
-    return FTK_OK;
-}
-
-static ftk_status check_inputs(const ftk_measurement *meas, const ftk_reference_point *ref)
-{
-    int i;
-    if (!FTK_FINITE(meas->x) || !FTK_FINITE(meas->y) || !FTK_FINITE(meas->theta)) {
-        return FTK_ERR_NONFINITE;
-    }
-    if (meas->has_velocity && (!FTK_FINITE(meas->vx) || !FTK_FINITE(meas->vy))) {
-        return FTK_ERR_NONFINITE;
-    }
-    for (i = 0; i < 6; ++i) {
-        if (!FTK_FINITE(ref->ref[i])) {
-            return FTK_ERR_NONFINITE;
-        }
-    }
-    return FTK_OK;
+    return z == 0 ? FTK_OK : FTK_ERR_NONFINITE;
 }
 
 ftk_status ftk_law(const ftk_config *cfg, const ftk_measurement *meas, ftk_real u, ftk_real ix, ftk_real iy,
@@ -202,7 +106,7 @@ ftk_status ftk_law(const ftk_config *cfg, const ftk_measurement *meas, ftk_real 
     if (cfg == NULL || meas == NULL || ref == NULL) {
         return FTK_ERR_NULL;
     }
-    status = ftk_config_check(cfg);
+    status = config_check(cfg);
     if (status != FTK_OK) {
         return status;
     }
@@ -213,8 +117,8 @@ ftk_status ftk_law(const ftk_config *cfg, const ftk_measurement *meas, ftk_real 
     if (!FTK_FINITE(u) || !FTK_FINITE(ix) || !FTK_FINITE(iy)) {
         return FTK_ERR_NONFINITE;
     }
-    return ftk_law_unchecked(cfg, meas->x, meas->y, FTK_COS(meas->theta), FTK_SIN(meas->theta),
-                             meas->has_velocity ? meas : NULL, u, ix, iy, ref->ref, out);
+    return ftk_law_core(cfg, meas->x, meas->y, FTK_COS(meas->theta), FTK_SIN(meas->theta),
+                        meas->has_velocity ? meas : NULL, u, ix, iy, ref->ref, out);
 }
 
 ftk_status ftk_reset(const ftk_config *cfg, ftk_state *state, ftk_real t0, ftk_real u0, ftk_real ix0,
@@ -276,79 +180,125 @@ static void zero_command(ftk_command *cmd)
     cmd->near_singular = 0;
 }
 
-ftk_status ftk_step(const ftk_config *cfg, ftk_state *state, ftk_real t, const ftk_measurement *meas,
-                    const ftk_reference_point *ref, ftk_command *cmd)
-{
-    ftk_status status;
-    ftk_state next;
-    ftk_law_output out;
-    ftk_real half;
+/* x - x is 0 for finite x and NaN for inf or NaN; summed pairwise, one test covers many values. */
+#define FTK_Z(x) ((x) - (x))
 
-    if (cmd == NULL) {
-        return FTK_ERR_NULL;
-    }
-    zero_command(cmd);
-    if (cfg == NULL || state == NULL || meas == NULL || ref == NULL) {
-        return FTK_ERR_NULL;
-    }
-    status = ftk_config_check(cfg);
+/* The exact status of a step whose fast check failed (or FTK_OK if it was a false alarm). */
+static ftk_status step_input_status(const ftk_config *cfg, const ftk_state *state, ftk_real t,
+                                    const ftk_measurement *meas, const ftk_reference_point *ref)
+{
+    ftk_status status = config_check(cfg);
     if (status != FTK_OK) {
         return status;
-    }
-    if (!FTK_FINITE(t)) {
-        return FTK_ERR_NONFINITE;
     }
     status = check_inputs(meas, ref);
     if (status != FTK_OK) {
         return status;
     }
-    if (!FTK_FINITE(state->u) || !FTK_FINITE(state->ix) || !FTK_FINITE(state->iy) ||
+    if (!FTK_FINITE(t) || !FTK_FINITE(state->u) || !FTK_FINITE(state->ix) || !FTK_FINITE(state->iy) ||
         !FTK_FINITE(state->t_last) || !FTK_FINITE(state->last_u_dot) || !FTK_FINITE(state->last_e_x) ||
         !FTK_FINITE(state->last_e_y)) {
         return FTK_ERR_NONFINITE;
     }
+    return FTK_OK;
+}
+
+ftk_status ftk_step(const ftk_config *cfg, ftk_state *state, ftk_real t, const ftk_measurement *meas,
+                    const ftk_reference_point *ref, ftk_command *cmd)
+{
+    ftk_status status;
+    ftk_law_output out;
+    ftk_real half, u, ix, iy, wl, wr, z;
+    const ftk_real *r;
+    const ftk_limits *lim;
+
+    if (cmd == NULL) {
+        return FTK_ERR_NULL;
+    }
+    if (cfg == NULL || state == NULL || meas == NULL || ref == NULL) {
+        zero_command(cmd);
+        return FTK_ERR_NULL;
+    }
+    r = ref->ref;
+    lim = &cfg->limits;
+    /* Fast validation of every input at once (the slow path finds which one is wrong). */
+    z = ((FTK_Z(cfg->kp) + FTK_Z(cfg->kd)) + (FTK_Z(cfg->ki) + FTK_Z(cfg->eps))) +
+        ((FTK_Z(cfg->wheel_radius) + FTK_Z(cfg->track_width)) + (FTK_Z(t) + FTK_Z(meas->theta))) +
+        ((FTK_Z(meas->x) + FTK_Z(meas->y)) + (FTK_Z(r[0]) + FTK_Z(r[1]))) +
+        ((FTK_Z(r[2]) + FTK_Z(r[3])) + (FTK_Z(r[4]) + FTK_Z(r[5]))) +
+        ((FTK_Z(state->u) + FTK_Z(state->ix)) + (FTK_Z(state->iy) + FTK_Z(state->t_last))) +
+        ((FTK_Z(state->last_u_dot) + FTK_Z(state->last_e_x)) + FTK_Z(state->last_e_y));
+    if (meas->has_velocity) {
+        z += FTK_Z(meas->vx) + FTK_Z(meas->vy);
+    }
+    if (z != 0 || (cfg->direction != FTK_FORWARD && cfg->direction != FTK_BIDIRECTIONAL) ||
+        !((cfg->eps > 0) & (cfg->wheel_radius > 0) & (cfg->track_width > 0) & (lim->v_max > 0) &
+          (lim->omega_max > 0) & (lim->a_max > 0) & (lim->wheel_speed_max > 0) & (lim->integral_max > 0))) {
+        zero_command(cmd);
+        status = step_input_status(cfg, state, t, meas, ref);
+        return status != FTK_OK ? status : FTK_ERR_RANGE;
+    }
     if (state->has_last && t < state->t_last) {
+        zero_command(cmd);
         return FTK_ERR_TIME;
     }
-    next = *state;
-    ftk_advance_unchecked(cfg, &next, t);
-    if (!FTK_FINITE(next.u) || !FTK_FINITE(next.ix) || !FTK_FINITE(next.iy)) {
-        /* u + u_dot dt overflowed (absurd time step): refuse rather than carry inf. */
-        return FTK_ERR_RANGE;
+    /* Euler advance of the speed state and the PID integral (TrackingController._advance). */
+    u = state->u;
+    ix = state->ix;
+    iy = state->iy;
+    if (state->has_last) {
+        const ftk_real dt = t - state->t_last;
+        const ftk_real u_hi = lim->v_max;
+        const ftk_real u_lo = cfg->direction == FTK_FORWARD ? FTK_R(0.0) : -lim->v_max;
+        u = ftk_clamp(u + state->last_u_dot * dt, u_lo, u_hi);
+        if (cfg->ki != 0 && !state->last_saturated) {
+            const ftk_real imax = lim->integral_max;
+            ix = ftk_clamp(ix + state->last_e_x * dt, -imax, imax);
+            iy = ftk_clamp(iy + state->last_e_y * dt, -imax, imax);
+        }
+        if (FTK_Z(u) + FTK_Z(ix) + FTK_Z(iy) != 0) {
+            /* u + u_dot dt overflowed (absurd time step): refuse rather than carry inf. */
+            zero_command(cmd);
+            return FTK_ERR_RANGE;
+        }
     }
-    status = ftk_law_unchecked(cfg, meas->x, meas->y, FTK_COS(meas->theta), FTK_SIN(meas->theta),
-                               meas->has_velocity ? meas : NULL, next.u, next.ix, next.iy, ref->ref, &out);
-    next.t_last = t;
-    next.has_last = 1;
-    next.last_u_dot = out.u_dot;
-    next.last_e_x = out.e_x;
-    next.last_e_y = out.e_y;
-    next.last_saturated = out.saturated;
-    *state = next;
+    status = ftk_law_core(cfg, meas->x, meas->y, FTK_COS(meas->theta), FTK_SIN(meas->theta),
+                          meas->has_velocity ? meas : NULL, u, ix, iy, r, &out);
+    state->u = u;
+    state->ix = ix;
+    state->iy = iy;
+    state->t_last = t;
+    state->has_last = 1;
+    state->last_u_dot = out.u_dot;
+    state->last_e_x = out.e_x;
+    state->last_e_y = out.e_y;
+    state->last_saturated = out.saturated;
 
     half = FTK_R(0.5) * cfg->track_width;
-    cmd->v = out.v;
-    cmd->omega = out.omega;
-    cmd->wheel_left = (out.v - out.omega * half) / cfg->wheel_radius;
-    cmd->wheel_right = (out.v + out.omega * half) / cfg->wheel_radius;
+    wl = (out.v - out.omega * half) / cfg->wheel_radius;
+    wr = (out.v + out.omega * half) / cfg->wheel_radius;
     /* The wheel scaling of the law keeps the peak at the limit up to rounding (and up to the
      * absolute rounding of subnormal products for absurdly small robots): clamp that last bit so
      * that the command never exceeds the limit. Changes nothing beyond the last ulp otherwise. */
-    if (FTK_FABS(cmd->wheel_left) > cfg->limits.wheel_speed_max) {
-        cmd->wheel_left = FTK_COPYSIGN(cfg->limits.wheel_speed_max, cmd->wheel_left);
+    if (FTK_FABS(wl) > lim->wheel_speed_max) {
+        wl = FTK_COPYSIGN(lim->wheel_speed_max, wl);
     }
-    if (FTK_FABS(cmd->wheel_right) > cfg->limits.wheel_speed_max) {
-        cmd->wheel_right = FTK_COPYSIGN(cfg->limits.wheel_speed_max, cmd->wheel_right);
+    if (FTK_FABS(wr) > lim->wheel_speed_max) {
+        wr = FTK_COPYSIGN(lim->wheel_speed_max, wr);
     }
-    if (!FTK_FINITE(cmd->wheel_left) || !FTK_FINITE(cmd->wheel_right)) {
+    if (FTK_Z(wl) + FTK_Z(wr) != 0) {
         /* A tiny wheel radius can overflow the wheel speeds of a finite command. */
-        cmd->wheel_left = 0;
-        cmd->wheel_right = 0;
-        cmd->v = 0;
-        cmd->omega = 0;
+        wl = 0;
+        wr = 0;
+        out.v = 0;
+        out.omega = 0;
         out.saturated = 1;
         status = FTK_ERR_OVERFLOW;
     }
+    cmd->v = out.v;
+    cmd->omega = out.omega;
+    cmd->wheel_left = wl;
+    cmd->wheel_right = wr;
     cmd->a_t = out.a_t;
     cmd->a_x = out.a_x;
     cmd->a_y = out.a_y;

@@ -47,15 +47,6 @@ static inline ftk_real ftk_clamp(ftk_real x, ftk_real lo, ftk_real hi)
     return x;
 }
 
-/*
- * The control law with cos(theta), sin(theta) already computed (the simulator
- * reuses the plant integrator's values; they are bit-identical to computing
- * them here). Inputs are not validated.
- */
-ftk_status ftk_law_unchecked(const ftk_config *cfg, ftk_real x, ftk_real y, ftk_real c, ftk_real s,
-                             const ftk_measurement *velocity, ftk_real u, ftk_real ix, ftk_real iy,
-                             const ftk_real *ref, ftk_law_output *out);
-
 /* Advance the controller state to time t (Euler); dt >= 0 is not checked. */
 void ftk_advance_unchecked(const ftk_config *cfg, ftk_state *state, ftk_real t);
 

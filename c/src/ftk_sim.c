@@ -10,6 +10,7 @@
 #endif
 
 #include "ftk_internal.h"
+#include "ftk_law.h"
 
 #ifndef FTK_NO_THREADS
 #include <pthread.h>
@@ -144,7 +145,7 @@ static ftk_status run(const ftk_config *cfg, const ftk_trajectory *traj, const f
             return status;
         }
         /* FTK_ERR_OVERFLOW leaves the fallback command in out: apply it, as the Python reference does. */
-        (void)ftk_law_unchecked(cfg, x, y, c, s, NULL, state.u, state.ix, state.iy, ref, &out);
+        (void)ftk_law_core(cfg, x, y, c, s, NULL, state.u, state.ix, state.iy, ref, &out);
         state.t_last = t;
         state.has_last = 1;
         state.last_u_dot = out.u_dot;

@@ -1,0 +1,111 @@
+/*
+ * The two-loop control law (flatrack.controller.control_law), as an inline
+ * function shared by the controller step and the simulator so that both
+ * compile it into their loops. Internal; not part of the public API.
+ */
+#ifndef FTK_LAW_H
+#define FTK_LAW_H
+
+#include "ftk_internal.h"
+
+/*
+ * Inputs are not validated. (c, s) = (cos theta, sin theta); velocity is the
+ * measured centre velocity or NULL for u (cos theta, sin theta).
+ */
+static inline ftk_status ftk_law_core(const ftk_config *cfg, ftk_real x, ftk_real y, ftk_real c, ftk_real s,
+                                      const ftk_measurement *velocity, ftk_real u, ftk_real ix, ftk_real iy,
+                                      const ftk_real *ref, ftk_law_output *out)
+{
+    const ftk_limits *lim = &cfg->limits;
+    ftk_real vx, vy, e_x, e_y, a_x, a_y, a_t, num, omega, u_lo, u_hi, v, u_dot;
+    int saturated = 0, near_singular;
+
+    if (velocity != NULL) {
+        vx = velocity->vx;
+        vy = velocity->vy;
+    } else {
+        vx = u * c;
+        vy = u * s;
+    }
+    e_x = x - ref[0];
+    e_y = y - ref[1];
+    a_x = ref[4] - cfg->kd * (vx - ref[2]) - cfg->kp * e_x - cfg->ki * ix;
+    a_y = ref[5] - cfg->kd * (vy - ref[3]) - cfg->kp * e_y - cfg->ki * iy;
+
+    a_t = a_x * c + a_y * s;
+    if (FTK_FABS(a_t) > lim->a_max) {
+        a_t = FTK_COPYSIGN(lim->a_max, a_t);
+        saturated = 1;
+    }
+
+    num = a_y * c - a_x * s;
+    if (cfg->direction == FTK_FORWARD) {
+        near_singular = u < cfg->eps;
+        omega = num / (cfg->eps > u ? cfg->eps : u);
+    } else {
+        near_singular = FTK_FABS(u) <= cfg->eps;
+        omega = near_singular ? FTK_R(0.0) : num / u;
+    }
+    if (FTK_FABS(omega) > lim->omega_max) {
+        omega = FTK_COPYSIGN(lim->omega_max, omega);
+        saturated = 1;
+    }
+
+    u_hi = lim->v_max;
+    u_lo = cfg->direction == FTK_FORWARD ? FTK_R(0.0) : -lim->v_max;
+    v = ftk_clamp(u, u_lo, u_hi);
+    u_dot = a_t;
+    if ((u >= u_hi && a_t > 0) || (u <= u_lo && a_t < 0)) {
+        u_dot = 0;
+        saturated = 1;
+    }
+
+    if (FTK_FINITE(lim->wheel_speed_max)) {
+        const ftk_real r = cfg->wheel_radius;
+        const ftk_real half = FTK_R(0.5) * cfg->track_width;
+        const ftk_real left = FTK_FABS(v - omega * half);
+        const ftk_real right = FTK_FABS(v + omega * half);
+        const ftk_real peak = (right > left ? right : left) / r;
+        if (peak > lim->wheel_speed_max) {
+            const ftk_real scale = lim->wheel_speed_max / peak;
+            v *= scale;
+            omega *= scale;
+            saturated = 1;
+            if (u_dot * u > 0) {
+                u_dot = 0;
+            }
+        }
+    }
+    if (!FTK_FINITE(v) || !FTK_FINITE(omega) || !FTK_FINITE(u_dot) || !FTK_FINITE(a_x) || !FTK_FINITE(a_y)) {
+        /* Overflow from absurd inputs: hold the speed and stop turning rather than emit inf/NaN. */
+        const ftk_real v_wheels = lim->wheel_speed_max * cfg->wheel_radius; /* held speed within the wheel limit */
+        ftk_real v_hold = FTK_FINITE(u) ? ftk_clamp(u, u_lo, u_hi) : FTK_R(0.0);
+        if (FTK_FABS(v_hold) > v_wheels) {
+            v_hold = FTK_COPYSIGN(v_wheels, v_hold);
+        }
+        out->v = v_hold;
+        out->omega = 0;
+        out->u_dot = 0;
+        out->a_t = 0;
+        out->a_x = 0;
+        out->a_y = 0;
+        out->e_x = FTK_FINITE(e_x) ? e_x : FTK_R(0.0);
+        out->e_y = FTK_FINITE(e_y) ? e_y : FTK_R(0.0);
+        out->saturated = 1;
+        out->near_singular = near_singular;
+        return FTK_ERR_OVERFLOW;
+    }
+    out->v = v;
+    out->omega = omega;
+    out->u_dot = u_dot;
+    out->a_t = a_t;
+    out->a_x = a_x;
+    out->a_y = a_y;
+    out->e_x = e_x;
+    out->e_y = e_y;
+    out->saturated = saturated;
+    out->near_singular = near_singular;
+    return FTK_OK;
+}
+
+#endif /* FTK_LAW_H */
