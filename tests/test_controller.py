@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib
 import math
 
 import numpy as np
@@ -313,3 +314,19 @@ def test_sampled_mode_converges_to_continuous_at_first_order():
     # (ratio 2; 1.7..2.3 allows the higher-order terms at 100 Hz).
     assert np.all((ratios > 1.7) & (ratios < 2.3)), (diffs, ratios)
     assert diffs[-1] < 2e-3
+
+
+def test_continuous_mode_reports_a_stalled_discontinuous_run(monkeypatch):
+    # Sliding along the wheel-speed limit makes the ODE right-hand side switch on a moving
+    # surface; the integrator must stop with one clear error instead of crawling for ever.
+    # A small budget keeps the test fast; smooth runs of this length need ~2000 evaluations.
+    simulate_module = importlib.import_module("flatrack.simulate")
+    monkeypatch.setattr(simulate_module, "RHS_BUDGET_MIN", 20_000)
+    monkeypatch.setattr(simulate_module, "RHS_BUDGET_PER_SECOND", 2_000)
+    smooth = make_scenario("circle", initial={"x": 4.0, "y": 1.0, "theta": 0.0, "u": 5.0},
+                           simulation={"duration": 4.0})
+    assert flatrack.simulate(smooth).info["rhs_evaluations"] < 20_000
+    stalled = make_scenario("circle", initial={"x": 4.0, "y": 1.0, "theta": 0.0, "u": 5.0},
+                            robot={"wheel_speed_max": 90.0}, simulation={"duration": 4.0})
+    with pytest.raises(flatrack.FlatrackError, match='stalled at t = .* use simulation.mode = "sampled"'):
+        flatrack.simulate(stalled)

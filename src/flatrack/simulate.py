@@ -210,6 +210,20 @@ def _finish(scenario: Scenario, t, state, ref, cmds, info) -> SimulationResult:
                             closed_form=closed, metrics=met, scenario=scenario, info=info)
 
 
+#: Right-hand-side evaluations allowed in continuous mode: at least RHS_BUDGET_MIN, else
+#: RHS_BUDGET_PER_SECOND per simulated second (smooth runs use a few hundred per second).
+RHS_BUDGET_MIN = 200_000
+RHS_BUDGET_PER_SECOND = 20_000
+
+
+class _Stalled(Exception):
+    """Raised inside the ODE right-hand side when the evaluation budget is spent."""
+
+    def __init__(self, t: float):
+        super().__init__(t)
+        self.t = float(t)
+
+
 def simulate_continuous(scenario: Scenario) -> SimulationResult:
     """The closed loop as one ODE (see the module docstring)."""
     cfg = scenario.controller
@@ -220,8 +234,18 @@ def simulate_continuous(scenario: Scenario) -> SimulationResult:
     s0 = np.array([ini.x, ini.y, ini.theta, min(max(ini.u, lo), hi), 0.0, 0.0])
     pid = cfg.gains.is_pid
     imax = cfg.limits.integral_max
+    # A limit whose anti-windup switches on a moving surface (the wheel-speed limit) makes
+    # the right-hand side discontinuous; the adaptive integrator then crawls with tiny
+    # steps for ever. A smooth run needs a few hundred evaluations per simulated second,
+    # so stop with a clear message far beyond that instead of hanging.
+    budget = int(max(RHS_BUDGET_MIN, RHS_BUDGET_PER_SECOND * sim.duration))
+    evaluations = 0
 
     def rhs(t, s):
+        nonlocal evaluations
+        evaluations += 1
+        if evaluations > budget:
+            raise _Stalled(t)
         ref = traj.derivatives(t, 2)
         out = control_law(cfg, s[0], s[1], s[2], s[3], s[4], s[5], ref)
         c, sn = math.cos(s[2]), math.sin(s[2])
@@ -233,8 +257,14 @@ def simulate_continuous(scenario: Scenario) -> SimulationResult:
 
     n = int(round(sim.duration * sim.output_rate_hz))
     t_eval = np.linspace(0.0, sim.duration, n + 1)
-    sol = solve_ivp(rhs, (0.0, sim.duration), s0, method="DOP853", t_eval=t_eval,
-                    rtol=sim.rtol, atol=sim.atol)
+    try:
+        sol = solve_ivp(rhs, (0.0, sim.duration), s0, method="DOP853", t_eval=t_eval,
+                        rtol=sim.rtol, atol=sim.atol)
+    except _Stalled as stall:
+        raise FlatrackError(
+            f"{scenario.name}: continuous integration stalled at t = {stall.t:.6g} s after {budget} "
+            f"evaluations (an active limit makes the closed loop discontinuous); use "
+            f'simulation.mode = "sampled" or a looser simulation.rtol') from None
     if sol.status != 0:
         raise FlatrackError(f"{scenario.name}: integration failed ({sol.message})")
     s = sol.y.T
