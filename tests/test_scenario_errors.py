@@ -54,6 +54,11 @@ EXPECTED_KEYS = {
     "negative_settling_band.toml": ("metrics.settling_band", "> 0"),
     "negative_double_root.toml": ("controller.a", "must be > 0, got -1.2"),
     "wrong_type_kp.toml": ("controller.kp", "must be a number"),
+    "pd_with_integral_gain.toml": ("controller.type", "is pd"),
+    "four_poles.toml": ("controller.poles", "2 (PD) or 3 (PID)"),
+    "too_many_samples.toml": ("simulation.rate_hz", "5e7 samples"),
+    "duration_beyond_csv.toml": ("simulation.duration", "defined on [0, 2] s"),
+    "unknown_section.toml": ("plot", "unknown key"),
 }
 
 #: Files also run through the installed console script in a child process (each child
