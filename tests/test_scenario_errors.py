@@ -59,6 +59,7 @@ EXPECTED_KEYS = {
     "too_many_samples.toml": ("simulation.rate_hz", "5e7 samples"),
     "duration_beyond_csv.toml": ("simulation.duration", "defined on [0, 2] s"),
     "unknown_section.toml": ("plot", "unknown key"),
+    "superellipse_with_corners.toml": ("trajectory.exponent", "must be >= 2"),
 }
 
 #: Files also run through the installed console script in a child process (each child

@@ -279,7 +279,9 @@ def _trajectory(sec: Section) -> tr.Trajectory:
         elif kind == "superellipse":
             traj = tr.superellipse(radius=sec.number("radius", 2.0, positive=True),
                                    period=sec.number("period", 10.0, positive=True),
-                                   exponent=sec.number("exponent", 16.0, lo=1.0, hi=64.0),
+                                   # Below 2 the curve is not C2 at the axes (corners at 1):
+                                   # the controller needs the reference acceleration.
+                                   exponent=sec.number("exponent", 16.0, lo=2.0, hi=64.0),
                                    center=sec.numbers("center", [0.0, 0.0], length=2))
         elif kind == "polynomial":
             traj = tr.polynomial(sec.numbers("x"), sec.numbers("y"))
