@@ -393,3 +393,18 @@ def test_expression_with_kinks_has_finite_derivatives_off_the_kinks():
     d = traj.derivatives(np.array([1.0, 7.0]), 3)
     np.testing.assert_allclose(d[3, 0], [-6.0, 6.0])  # d3/dt3 |t-5|^3 = 6 sign(t-5)
     np.testing.assert_allclose(d[2, 1], [-2.0, 2.0])
+
+
+def test_csv_spreadsheet_exports_are_read(tmp_path):
+    # A byte-order mark and spaces after the commas, as spreadsheets write them.
+    path = tmp_path / "export.csv"
+    path.write_bytes("\ufefft, x, y\n0, 0.0, 1.0\n1, 0.5, 1.5\n2, 1.0, 2.0\n".encode("utf-8"))
+    traj = tr.from_csv(path)
+    np.testing.assert_allclose(traj.position(np.array([0.0, 1.0, 2.0])), [[0.0, 0.5, 1.0], [1.0, 1.5, 2.0]])
+
+
+def test_csv_that_is_not_text_is_a_clear_error(tmp_path):
+    path = tmp_path / "binary.csv"
+    path.write_bytes(b"t,x,y\n0,\xff\xfe,1\n")
+    with pytest.raises(FlatrackError, match="binary.csv: cannot read"):
+        tr.from_csv(path)

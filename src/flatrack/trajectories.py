@@ -335,10 +335,14 @@ def from_csv(path: str | Path) -> PiecewisePolynomialTrajectory:
     """Read a sampled reference from a CSV file with a header ``t,x,y`` (s, m, m)."""
     path = Path(path)
     try:
-        with path.open(newline="") as fh:
-            rows = list(csv.DictReader(fh))
+        # utf-8-sig: spreadsheet exports often start with a byte-order mark.
+        with path.open(newline="", encoding="utf-8-sig") as fh:
+            rows = list(csv.DictReader(fh, skipinitialspace=True))
     except OSError as exc:
         raise FlatrackError(f"{path}: cannot read ({exc.strerror})") from None
+    except (UnicodeDecodeError, csv.Error) as exc:
+        raise FlatrackError(f"{path}: cannot read ({exc})") from None
+    rows = [{(k or "").strip(): v for k, v in row.items()} for row in rows]
     if not rows or not {"t", "x", "y"} <= set(rows[0]):
         raise FlatrackError(f"{path}: needs a header with columns t, x, y")
     try:
