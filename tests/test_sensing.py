@@ -357,3 +357,29 @@ def test_paper_section_writes_figures_and_tables(tmp_path, monkeypatch):
         assert (tmp_path / "figures" / name).stat().st_size > 5000
         assert f"figures/{name}" in md
     assert messages
+
+
+def test_hold_between_outer_updates_costs_accuracy_on_the_fast_circle():
+    # At 5 m/s the feed-forward acceleration turns 0.1 rad per 10 Hz outer update: holding it is
+    # visibly worse than re-evaluating the outer loop from the predicted position.
+    def median_ss(between):
+        s = scenario(CIRCLE, loops={"inner_rate_hz": 200.0, "outer_rate_hz": 10.0, "between": between},
+                     simulation={"duration": 20.0})
+        return np.median([m["steady_state_mean_error_m"] for m in simulate_batch(s, range(4)).metrics])
+
+    assert median_ss("hold") > 1.5 * median_ss("predict")
+
+
+@pytest.mark.parametrize("heading", ["ekf", "complementary", "truth"])
+@pytest.mark.parametrize("position", ["odometry", "imu", "hold", "truth"])
+def test_every_estimator_combination_tracks(heading, position):
+    data = copy.deepcopy(CIRCLE)
+    data["controller"]["velocity"] = "estimated" if position == "imu" else "state"
+    s = scenario(data, estimator={"heading": heading, "position": position})
+    r = flatrack.simulate(s)
+    assert r.info["heading_estimator"] == heading and r.info["position_estimator"] == position
+    assert r.info["velocity"] == data["controller"]["velocity"]
+    assert r.metrics["outputs_finite"] is True
+    # From 3.6 m off, every combination converges to within 0.5 m in 10 s (hold-only position is
+    # the worst: the outer loop sees positions up to 0.1 s old).
+    assert r.metrics["final_error_m"] < 0.5

@@ -11,7 +11,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from flatrack.errors import FlatrackError, ScenarioError
+from flatrack.errors import FlatrackError
 from flatrack.sweep import ResultStore, load_sweep, run_id, run_sweep, sweep_from_dict
 
 BASE = """

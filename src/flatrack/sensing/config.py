@@ -188,7 +188,7 @@ class EstimatorSpec:
     position : {"odometry", "imu", "hold", "truth"}
         Prediction between fixes: dead reckoning with the encoder speed and
         the estimated heading; accelerometer-integrated speed; none (the last
-        fix is held); or the true position.
+        fix is held: gain 1 and no gate); or the true position.
     position_gain : float
         Fraction of the fix innovation applied on each fix, (0, 1].
     speed_gain : float

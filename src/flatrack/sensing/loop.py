@@ -113,6 +113,8 @@ def _disturbances(spec: DisturbanceSpec, overrides: dict | None, r: int) -> Dist
     for key, value in overrides.items():
         if key not in names:
             raise FlatrackError(f"unknown disturbance {key!r}")
+        if key in ("accel", "actuator_delay_s"):
+            raise FlatrackError(f"disturbance {key!r} cannot vary per robot within a batch")
         arr = np.asarray(value, float)
         if arr.shape not in ((), (r,)):
             raise FlatrackError(f"disturbance {key!r} must be a scalar or have shape ({r},)")
@@ -229,8 +231,7 @@ def simulate_batch(scenario: Scenario, seeds: Sequence[int] | None = None, *,
     drift_x, drift_y = zeros.copy(), zeros.copy()
     tau_d = np.asarray(dist.accel_time_constant_s, float)
     decay = np.exp(-dt / tau_d)
-    acc_dx = np.asarray(dist.accel[0], float) if not isinstance(dist.accel, np.ndarray) else dist.accel[..., 0]
-    acc_dy = np.asarray(dist.accel[1], float) if not isinstance(dist.accel, np.ndarray) else dist.accel[..., 1]
+    acc_dx, acc_dy = (float(c) for c in dist.accel)
     acc_std = np.asarray(dist.accel_std, float)
     w_max = np.asarray(dist.wheel_speed_max, float)
     wa_max = np.asarray(dist.wheel_accel_max, float)
@@ -260,8 +261,13 @@ def simulate_batch(scenario: Scenario, seeds: Sequence[int] | None = None, *,
         heading = ComplementaryHeading(zeros + ini.theta, est.complementary_tau_s, est.bias_tau_s)
     else:
         heading = None
-    pos = PositionEstimator(zeros + ini.x, zeros + ini.y, u.copy(), est.position_gain,
-                            est.speed_gain if est.position == "imu" else 0.0, est.gate_m)
+    if est.position == "hold":
+        # Without prediction the estimate is the last fix itself; a gate around a stale position
+        # would reject the fixes of a moving robot.
+        pos = PositionEstimator(zeros + ini.x, zeros + ini.y, u.copy(), 1.0, 0.0, np.inf)
+    else:
+        pos = PositionEstimator(zeros + ini.x, zeros + ini.y, u.copy(), est.position_gain,
+                                est.speed_gain if est.position == "imu" else 0.0, est.gate_m)
     th_hat = zeros + ini.theta
     gyro_rate = zeros.copy()
     acc_long = zeros.copy()

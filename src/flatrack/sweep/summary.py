@@ -39,35 +39,31 @@ def _fmt(x) -> str:
     return str(x)
 
 
-def _groups(spec: SweepSpec, ok: pd.DataFrame, param: str):
-    """(label, value, rows) per value of ``param`` (per bin in random mode)."""
-    col = ok[param]
+def _groups(spec: SweepSpec, rows: pd.DataFrame, param: str):
+    """(label, rows) per value of ``param`` (per quantile bin in random mode)."""
+    col = rows[param]
     if spec.mode == "random" and _numeric(col) and col.nunique() > 8:
         edges = np.unique(np.quantile(col, np.linspace(0, 1, 9)))
         bins = pd.cut(col, edges, include_lowest=True)
-        for interval, rows in ok.groupby(bins, observed=True):
-            yield f"{interval.left:.4g} .. {interval.right:.4g}", float(interval.mid), rows
+        for interval, group in rows.groupby(bins, observed=True):
+            yield f"{interval.left:.4g} .. {interval.right:.4g}", group
         return
-    for value, rows in ok.groupby(param, sort=True):
-        yield _fmt(value), value, rows
+    for value, group in rows.groupby(param, sort=True):
+        yield _fmt(value), group
 
 
 def parameter_table(spec: SweepSpec, df: pd.DataFrame, param: str) -> list[str]:
-    """Markdown table: per value of ``param``, run counts and metric statistics."""
+    """Markdown table: per value of ``param``, run counts and metric statistics of the successful runs."""
     metrics = [m for m in spec.summary_metrics if m in df.columns]
     head = ["value", "runs ok", "failed"] + [f"{m} median [5 %, 95 %]" for m in metrics]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    failed_by_value = {}
-    if "status" in df and param in df:
-        bad = df[df["status"] != "ok"]
-        failed_by_value = bad.groupby(param).size().to_dict() if len(bad) else {}
-    ok = df[df["status"] == "ok"]
-    if not len(ok):
-        return lines + ["| (no successful runs) |" + " |" * (len(head) - 1)]
-    for label, value, rows in _groups(spec, ok, param):
-        cells = [label, str(len(rows)), str(failed_by_value.get(value, 0))]
+    if not len(df) or param not in df:
+        return lines + ["| (no runs) |" + " |" * (len(head) - 1)]
+    for label, group in _groups(spec, df, param):
+        ok = group[group["status"] == "ok"]
+        cells = [label, str(len(ok)), str(len(group) - len(ok))]
         for m in metrics:
-            v = pd.to_numeric(rows[m], errors="coerce").dropna()
+            v = pd.to_numeric(ok[m], errors="coerce").dropna()
             if len(v):
                 cells.append(f"{np.median(v):.4g} [{np.quantile(v, 0.05):.3g}, {np.quantile(v, 0.95):.3g}]")
             else:
