@@ -253,3 +253,24 @@ def test_merged_disturbance_batches_equal_per_point_runs(tmp_path):
         for a, b in zip(single, [row for row in merged if row["point"] == point]):
             for key in ("steady_state_mean_error_m", "max_deviation_m", "heading_rms_error_rad", "run_id"):
                 assert a[key] == b[key]
+
+
+def test_sweep_on_an_existing_scheduler(tmp_path):
+    # --scheduler tcp://HOST:PORT: the sweep connects to a running cluster instead of starting one.
+    from dask.distributed import LocalCluster
+
+    write_base(tmp_path)
+    spec = load_sweep(write_sweep(tmp_path, """
+[sweep]
+scenario = "base.toml"
+seeds = 2
+[parameters]
+"controller.a" = [1.0, 2.0]
+"""))
+    with LocalCluster(n_workers=1, threads_per_worker=2, processes=False, dashboard_address=None,
+                      protocol="tcp://", host="127.0.0.1") as cluster:
+        outcome = run_sweep(spec, tmp_path / "out", scheduler=cluster.scheduler_address, progress=False,
+                            summary=False)
+        assert cluster.scheduler_address.startswith("tcp://")
+    assert (outcome.done, outcome.failed) == (4, 0)
+    assert len(pd.read_parquet(tmp_path / "out" / "results.parquet")) == 4
