@@ -149,22 +149,6 @@ ftk_status ftk_reset(const ftk_config *cfg, ftk_state *state, ftk_real t0, ftk_r
     return FTK_OK;
 }
 
-void ftk_advance_unchecked(const ftk_config *cfg, ftk_state *state, ftk_real t)
-{
-    ftk_real dt, lo, hi;
-    if (!state->has_last) {
-        return;
-    }
-    dt = t - state->t_last;
-    ftk_u_bounds(cfg, &lo, &hi);
-    state->u = ftk_clamp(state->u + state->last_u_dot * dt, lo, hi);
-    if (cfg->ki != 0 && !state->last_saturated) {
-        const ftk_real imax = cfg->limits.integral_max;
-        state->ix = ftk_clamp(state->ix + state->last_e_x * dt, -imax, imax);
-        state->iy = ftk_clamp(state->iy + state->last_e_y * dt, -imax, imax);
-    }
-}
-
 static void zero_command(ftk_command *cmd)
 {
     cmd->v = 0;

@@ -47,9 +47,6 @@ static inline ftk_real ftk_clamp(ftk_real x, ftk_real lo, ftk_real hi)
     return x;
 }
 
-/* Advance the controller state to time t (Euler); dt >= 0 is not checked. */
-void ftk_advance_unchecked(const ftk_config *cfg, ftk_state *state, ftk_real t);
-
 /* Speed-state range (lo, hi) of the direction rule, m/s. */
 void ftk_u_bounds(const ftk_config *cfg, ftk_real *lo, ftk_real *hi);
 

@@ -108,4 +108,22 @@ static inline ftk_status ftk_law_core(const ftk_config *cfg, ftk_real x, ftk_rea
     return FTK_OK;
 }
 
+/* Advance the controller state to time t by explicit Euler (TrackingController._advance); t >= t_last. */
+static inline void ftk_advance_core(const ftk_config *cfg, ftk_state *state, ftk_real t)
+{
+    ftk_real dt, lo, hi;
+    if (!state->has_last) {
+        return;
+    }
+    dt = t - state->t_last;
+    hi = cfg->limits.v_max;
+    lo = cfg->direction == FTK_FORWARD ? FTK_R(0.0) : -cfg->limits.v_max;
+    state->u = ftk_clamp(state->u + state->last_u_dot * dt, lo, hi);
+    if (cfg->ki != 0 && !state->last_saturated) {
+        const ftk_real imax = cfg->limits.integral_max;
+        state->ix = ftk_clamp(state->ix + state->last_e_x * dt, -imax, imax);
+        state->iy = ftk_clamp(state->iy + state->last_e_y * dt, -imax, imax);
+    }
+}
+
 #endif /* FTK_LAW_H */

@@ -111,89 +111,162 @@ static ftk_status check_initial(const ftk_initial *ini)
     return FTK_OK;
 }
 
+/* One simulated robot: controller state, pose and the cos/sin of its heading. */
+typedef struct ftk_robot {
+    const ftk_config *cfg;
+    ftk_state state;
+    ftk_real x, y, theta, c, s;
+    ftk_real worst2; /* max |e|^2 so far, m^2 */
+    ftk_real last2;  /* |e|^2 at the last sample, m^2 */
+    ftk_status status;
+} ftk_robot;
+
+static void robot_init(ftk_robot *r, const ftk_config *cfg, const ftk_initial *ini)
+{
+    ftk_real lo, hi;
+    ftk_u_bounds(cfg, &lo, &hi);
+    r->cfg = cfg;
+    r->state.u = ftk_clamp(ini->u, lo, hi);
+    r->state.ix = 0;
+    r->state.iy = 0;
+    r->state.t_last = 0;
+    r->state.has_last = 0;
+    r->state.last_u_dot = 0;
+    r->state.last_e_x = 0;
+    r->state.last_e_y = 0;
+    r->state.last_saturated = 0;
+    r->x = ini->x;
+    r->y = ini->y;
+    r->theta = ini->theta;
+    r->c = FTK_COS(ini->theta);
+    r->s = FTK_SIN(ini->theta);
+    r->worst2 = 0;
+    r->last2 = 0;
+    r->status = FTK_OK;
+}
+
+/*
+ * Sample k of a run: step the controller at t with the exact pose (row, if
+ * not NULL, receives the sample), then, unless this is the last sample,
+ * integrate the plant over dt with (v, omega) held.
+ */
+static inline void robot_sample(ftk_robot *r, ftk_real t, const ftk_real *ref, ftk_real dt, int substeps,
+                                int last, ftk_real *row)
+{
+    ftk_law_output out;
+    int i;
+    ftk_advance_core(r->cfg, &r->state, t);
+    /* FTK_ERR_OVERFLOW leaves the fallback command in out: apply it, as the Python reference does. */
+    (void)ftk_law_core(r->cfg, r->x, r->y, r->c, r->s, NULL, r->state.u, r->state.ix, r->state.iy, ref, &out);
+    r->state.t_last = t;
+    r->state.has_last = 1;
+    r->state.last_u_dot = out.u_dot;
+    r->state.last_e_x = out.e_x;
+    r->state.last_e_y = out.e_y;
+    r->state.last_saturated = out.saturated;
+    r->last2 = out.e_x * out.e_x + out.e_y * out.e_y;
+    if (r->last2 > r->worst2) {
+        r->worst2 = r->last2;
+    }
+    if (row != NULL) {
+        row[FTK_COL_T] = t;
+        row[FTK_COL_X] = r->x;
+        row[FTK_COL_Y] = r->y;
+        row[FTK_COL_THETA] = r->theta;
+        row[FTK_COL_U] = r->state.u;
+        for (i = 0; i < 6; ++i) {
+            row[FTK_COL_REF + i] = ref[i];
+        }
+        row[FTK_COL_V] = out.v;
+        row[FTK_COL_OMEGA] = out.omega;
+        row[FTK_COL_A_T] = out.a_t;
+        row[FTK_COL_A_X] = out.a_x;
+        row[FTK_COL_A_Y] = out.a_y;
+        row[FTK_COL_SATURATED] = (ftk_real)out.saturated;
+        row[FTK_COL_NEAR_SINGULAR] = (ftk_real)out.near_singular;
+    }
+    if (!last) {
+        rk4_cached(&r->x, &r->y, &r->theta, &r->c, &r->s, out.v, out.omega, dt, substeps);
+        if (!FTK_FINITE(r->x) || !FTK_FINITE(r->y) || !FTK_FINITE(r->theta) || !FTK_FINITE(r->state.u)) {
+            r->status = FTK_ERR_OVERFLOW;
+        }
+    } else if (!FTK_FINITE(r->worst2)) {
+        r->status = FTK_ERR_OVERFLOW;
+    }
+}
+
+static void robot_result(const ftk_robot *r, ftk_initial *final, ftk_real *max_error, ftk_real *final_error)
+{
+    const int ok = r->status == FTK_OK;
+    if (final != NULL) {
+        final->x = ok ? r->x : FTK_R(0.0);
+        final->y = ok ? r->y : FTK_R(0.0);
+        final->theta = ok ? r->theta : FTK_R(0.0);
+        final->u = ok ? r->state.u : FTK_R(0.0);
+    }
+    if (max_error != NULL) {
+        *max_error = ok ? FTK_SQRT(r->worst2) : FTK_R(0.0);
+    }
+    if (final_error != NULL) {
+        *final_error = ok ? FTK_SQRT(r->last2) : FTK_R(0.0);
+    }
+}
+
 /* One run with validated inputs; rows (may be NULL) receives n + 1 rows. */
 static ftk_status run(const ftk_config *cfg, const ftk_trajectory *traj, const ftk_sim_settings *sim, size_t n,
                       const ftk_initial *ini, ftk_real *rows, ftk_initial *final, ftk_real *max_error,
                       ftk_real *final_error)
 {
     const ftk_real dt = FTK_R(1.0) / sim->rate_hz;
-    ftk_state state;
-    ftk_law_output out;
+    ftk_robot robot;
     ftk_real ref[6];
-    ftk_real x = ini->x, y = ini->y, theta = ini->theta;
-    ftk_real c = FTK_COS(theta), s = FTK_SIN(theta);
-    ftk_real worst2 = 0, last2 = 0, lo, hi;
-    ftk_status status;
     size_t k;
-    int i;
-
-    ftk_u_bounds(cfg, &lo, &hi);
-    state.u = ftk_clamp(ini->u, lo, hi);
-    state.ix = 0;
-    state.iy = 0;
-    state.t_last = 0;
-    state.has_last = 0;
-    state.last_u_dot = 0;
-    state.last_e_x = 0;
-    state.last_e_y = 0;
-    state.last_saturated = 0;
-    for (k = 0; k <= n; ++k) {
+    robot_init(&robot, cfg, ini);
+    for (k = 0; k <= n && robot.status == FTK_OK; ++k) {
         const ftk_real t = (ftk_real)k * dt;
-        ftk_advance_unchecked(cfg, &state, t);
-        status = ftk_reference_eval_unchecked(traj, t, ref);
+        robot.status = ftk_reference_eval_unchecked(traj, t, ref);
+        if (robot.status == FTK_OK) {
+            robot_sample(&robot, t, ref, dt, sim->substeps, k == n, rows != NULL ? rows + k * FTK_SAMPLE_WIDTH : NULL);
+        }
+    }
+    robot_result(&robot, final, max_error, final_error);
+    return robot.status;
+}
+
+/*
+ * Robots of a batch are simulated in lockstep groups: they share each sample's
+ * reference, and the independent robots give the processor work to overlap
+ * (one robot alone is a chain of dependent operations). Each robot's
+ * arithmetic is exactly that of run().
+ */
+#define FTK_GROUP 4
+
+static void run_group(const ftk_trajectory *traj, const ftk_sim_settings *sim, size_t n, ftk_robot *robots,
+                      int count)
+{
+    const ftk_real dt = FTK_R(1.0) / sim->rate_hz;
+    ftk_real ref[6];
+    size_t k;
+    int j, active = count;
+    for (k = 0; k <= n && active > 0; ++k) {
+        const ftk_real t = (ftk_real)k * dt;
+        const ftk_status status = ftk_reference_eval_unchecked(traj, t, ref);
         if (status != FTK_OK) {
-            return status;
-        }
-        /* FTK_ERR_OVERFLOW leaves the fallback command in out: apply it, as the Python reference does. */
-        (void)ftk_law_core(cfg, x, y, c, s, NULL, state.u, state.ix, state.iy, ref, &out);
-        state.t_last = t;
-        state.has_last = 1;
-        state.last_u_dot = out.u_dot;
-        state.last_e_x = out.e_x;
-        state.last_e_y = out.e_y;
-        state.last_saturated = out.saturated;
-        last2 = out.e_x * out.e_x + out.e_y * out.e_y;
-        if (last2 > worst2) {
-            worst2 = last2;
-        }
-        if (rows != NULL) {
-            ftk_real *row = rows + k * FTK_SAMPLE_WIDTH;
-            row[FTK_COL_T] = t;
-            row[FTK_COL_X] = x;
-            row[FTK_COL_Y] = y;
-            row[FTK_COL_THETA] = theta;
-            row[FTK_COL_U] = state.u;
-            for (i = 0; i < 6; ++i) {
-                row[FTK_COL_REF + i] = ref[i];
+            for (j = 0; j < count; ++j) {
+                if (robots[j].status == FTK_OK) {
+                    robots[j].status = status;
+                }
             }
-            row[FTK_COL_V] = out.v;
-            row[FTK_COL_OMEGA] = out.omega;
-            row[FTK_COL_A_T] = out.a_t;
-            row[FTK_COL_A_X] = out.a_x;
-            row[FTK_COL_A_Y] = out.a_y;
-            row[FTK_COL_SATURATED] = (ftk_real)out.saturated;
-            row[FTK_COL_NEAR_SINGULAR] = (ftk_real)out.near_singular;
+            return;
         }
-        if (k < n) {
-            rk4_cached(&x, &y, &theta, &c, &s, out.v, out.omega, dt, sim->substeps);
-            if (!FTK_FINITE(x) || !FTK_FINITE(y) || !FTK_FINITE(theta) || !FTK_FINITE(state.u)) {
-                return FTK_ERR_OVERFLOW;
+        active = 0;
+        for (j = 0; j < count; ++j) {
+            if (robots[j].status == FTK_OK) {
+                robot_sample(&robots[j], t, ref, dt, sim->substeps, k == n, NULL);
+                active += robots[j].status == FTK_OK;
             }
         }
     }
-    if (final != NULL) {
-        final->x = x;
-        final->y = y;
-        final->theta = theta;
-        final->u = state.u;
-    }
-    if (max_error != NULL) {
-        *max_error = FTK_SQRT(worst2);
-    }
-    if (final_error != NULL) {
-        *final_error = FTK_SQRT(last2);
-    }
-    return FTK_FINITE(worst2) ? FTK_OK : FTK_ERR_OVERFLOW;
 }
 
 static ftk_status check_run(const ftk_config *cfg, const ftk_trajectory *traj, const ftk_sim_settings *sim,
@@ -263,27 +336,36 @@ typedef struct ftk_batch_job {
 
 static void run_block(const ftk_batch_job *job)
 {
-    size_t i, n;
-    for (i = job->begin; i < job->end; ++i) {
-        ftk_run_summary *out = &job->summaries[i];
-        ftk_status status = ftk_config_check(&job->configs[i]);
-        zero_initial(&out->final);
-        out->max_error = 0;
-        out->final_error = 0;
-        if (status == FTK_OK) {
-            status = check_initial(&job->initials[i]);
+    ftk_robot robots[FTK_GROUP];
+    size_t members[FTK_GROUP];
+    size_t i = job->begin;
+    int j, count;
+    while (i < job->end) {
+        /* gather up to FTK_GROUP valid robots; invalid ones are answered at once */
+        count = 0;
+        while (i < job->end && count < FTK_GROUP) {
+            ftk_run_summary *out = &job->summaries[i];
+            ftk_status status = ftk_config_check(&job->configs[i]);
+            if (status == FTK_OK) {
+                status = check_initial(&job->initials[i]);
+            }
+            if (status == FTK_OK) {
+                robot_init(&robots[count], &job->configs[i], &job->initials[i]);
+                members[count++] = i;
+            } else {
+                zero_initial(&out->final);
+                out->max_error = 0;
+                out->final_error = 0;
+                out->status = status;
+            }
+            ++i;
         }
-        n = job->n_intervals;
-        if (status == FTK_OK) {
-            status = run(&job->configs[i], job->traj, job->sim, n, &job->initials[i], NULL, &out->final,
-                         &out->max_error, &out->final_error);
+        run_group(job->traj, job->sim, job->n_intervals, robots, count);
+        for (j = 0; j < count; ++j) {
+            ftk_run_summary *out = &job->summaries[members[j]];
+            robot_result(&robots[j], &out->final, &out->max_error, &out->final_error);
+            out->status = robots[j].status;
         }
-        if (status != FTK_OK) {
-            zero_initial(&out->final);
-            out->max_error = 0;
-            out->final_error = 0;
-        }
-        out->status = status;
     }
 }
 
