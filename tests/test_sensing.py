@@ -110,6 +110,18 @@ def test_positioning_noise_latency_and_rate_match_the_configuration():
     assert np.std(arrival) > 0.1
 
 
+def test_positioning_bias_shifts_the_fixes_and_the_track():
+    s = scenario(CIRCLE, sensors={"seed": 1, "lps": {"bias": [0.1, -0.05], "latency_s": 0.0}})
+    b = simulate_batch(s, range(5))
+    steps = b.measurements["lps_step"]
+    resid = b.measurements["lps"] - np.stack([b.truth["x"][steps], b.truth["y"][steps]], axis=-1)
+    # 101 fixes x 5 robots: the mean offset is the bias within 5 noise std / sqrt(505) ~ 0.005 m.
+    assert np.allclose(resid.mean(axis=(0, 1)), [0.1, -0.05], atol=0.005)
+    # The loop tracks the biased position: the true error settles near the bias magnitude.
+    ss = np.median([m["steady_state_mean_error_m"] for m in b.metrics])
+    assert 0.07 < ss < 0.2
+
+
 def test_gyro_noise_and_bias_match_the_configuration():
     s = scenario(CIRCLE, sensors={"seed": 0, "gyro": {"noise_std": 0.01, "bias_std": 0.02, "bias_walk": 0.0}})
     b = simulate_batch(s, range(60))

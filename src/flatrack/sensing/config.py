@@ -59,6 +59,8 @@ class LpsSpec:
         White noise standard deviation per axis, m.
     latency_s : float
         Age of a fix when it arrives, s (rounded to the inner-loop step).
+    bias : (float, float)
+        Constant offset of every fix (e.g. a surveying error of the anchors), m.
     faults : Faults
         ``outlier_std`` in m.
     """
@@ -67,6 +69,7 @@ class LpsSpec:
     rate_hz: float = 10.0
     noise_std: float = 0.02
     latency_s: float = 0.05
+    bias: tuple[float, float] = (0.0, 0.0)
     faults: Faults = field(default_factory=Faults)
 
 

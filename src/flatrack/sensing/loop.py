@@ -379,7 +379,7 @@ def simulate_batch(scenario: Scenario, seeds: Sequence[int] | None = None, *,
         if not ideal and sens.lps.enabled and lps_mask[k]:
             kk = max(k - lat_lps, 0)
             noise = sens.lps.noise_std * lps_noise[j_lps]
-            z = np.stack([H["x"][kk], H["y"][kk]], 1) + noise
+            z = np.stack([H["x"][kk] + sens.lps.bias[0], H["y"][kk] + sens.lps.bias[1]], 1) + noise
             z, ok = lps_ch.apply(j_lps, tk, z)
             if last_raw_fix is not None:
                 # A sensor that repeats itself exactly is stuck: its fix carries no information.

@@ -50,7 +50,7 @@ def parse_sensors(sec: Section) -> SensorSuite:
     s = sec.table("lps", {})
     lps = LpsSpec(enabled=s.boolean("enabled", True), rate_hz=_rate(s, 10.0),
                   noise_std=s.number("noise_std", 0.02, lo=0.0), latency_s=s.number("latency_s", 0.05, lo=0.0, hi=10.0),
-                  faults=_faults(s))
+                  bias=tuple(s.numbers("bias", [0.0, 0.0], length=2)), faults=_faults(s))
     s.finish()
 
     s = sec.table("gyro", {})
