@@ -99,3 +99,11 @@ def test_time_in_saturation_and_near_singular():
 @pytest.mark.parametrize("value, expected", [(None, None), (math.nan, None), (math.inf, None), (3e-10, 3e-10)])
 def test_closed_form_difference_is_null_where_it_does_not_apply(value, expected):
     assert metrics_for(closed_form_diff=value)["closed_form_max_abs_diff_m"] == expected
+
+
+def test_settling_time_is_the_first_sample_inside_for_good():
+    t = np.arange(6) * 0.5
+    err = np.array([0.5, 0.2, 0.001, 0.02, 0.001, 0.0])
+    # Last sample outside 0.01 m is at t = 1.5 s; from t = 2.0 s on it stays inside.
+    assert settling_time(t, err, 0.01) == 2.0
+    assert settling_time(t, err, 0.3) == 0.5
