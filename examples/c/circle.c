@@ -1,9 +1,10 @@
 /*
  * Track the paper's circle (case 6) with controller A and print the error.
  *
- * Reference: centre (1, 4) m, radius 5 m, 5 m/s counter-clockwise, starting
- * at the polar angle -0.6435 rad (the point (5, 1)); robot at (4, 1) m,
- * heading 0 rad, u0 = 5 m/s. Controller A: double root a = 1.2 1/s
+ * Reference (as src/flatrack/scenarios/paper/case6_circle_A.toml): centre
+ * (1, 4) m, radius 5 m, 5 m/s counter-clockwise, starting at the polar angle
+ * -pi/2 (the point (1, -1), moving along +x); robot at (4, 1) m, heading
+ * 0 rad, u0 = 5 m/s. Controller A: double root a = 1.2 1/s
  * (kd = 2.4 1/s, kp = 1.44 1/s^2). Sampled at 1 kHz for 20 s, the C core
  * with zero-order hold and RK4.
  *
@@ -47,7 +48,7 @@ int main(void)
     traj.params.circle.cy = 4;
     traj.params.circle.radius = 5;
     traj.params.circle.speed = 5;
-    traj.params.circle.phase = (ftk_real)-0.6435011087932844;
+    traj.params.circle.phase = (ftk_real)-1.5707963267948966;
 
     /* 1. The whole closed loop in one call. */
     sim.duration = 20;
@@ -90,6 +91,7 @@ int main(void)
     }
     printf("final |e| = %.2e m (one-call run: x = %.6f m, y = %.6f m; loop: x = %.6f m, y = %.6f m)\n",
            (double)error, (double)final.x, (double)final.y, (double)pose[0], (double)pose[1]);
-    /* Steady state of the sampled loop is well below a millimetre. */
-    return error < 1e-3 ? 0 : 1;
+    /* The sampled loop settles to a few nm in double; in float, rounding of the heading and
+     * position (20 rad, 5 m after 20 s: ulps of 2e-6 and 5e-7) leaves about a millimetre. */
+    return error < (sizeof(ftk_real) == sizeof(float) ? 5e-3 : 1e-6) ? 0 : 1;
 }
