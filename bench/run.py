@@ -162,11 +162,7 @@ def bench_case4(quick: bool) -> dict:
     sampled = scenario.replace(simulation=replace(scenario.simulation, mode="sampled", rate_hz=1000.0, substeps=1))
     rows = {}
 
-    # flatrack C sampled 1 kHz: the full SimulationResult (metrics, closed form included) ...
-    t_c, res_c = timed(lambda: simulate_c(sampled), 5 if quick else 21)
-    err_c = _max_dev(scenario, res_c.t, res_c.state[:, :2])
-    rows["flatrack C sampled 1 kHz (simulate_c)"] = {"time_s": t_c, "max_error_vs_closed_form_m": err_c}
-    # ... and the C call alone (buffers prepared once)
+    # The C call alone, with buffers prepared once.
     cfg = c_config(sampled.controller)
     traj, _keep = native_reference(sampled.trajectory, sampled.trajectory_spec)
     sim = ffi.new("ftk_sim_settings *", {"duration": 20.0, "rate_hz": 1000.0, "substeps": 1})
@@ -177,42 +173,53 @@ def bench_case4(quick: bool) -> dict:
 
     def core():
         assert lib.ftk_simulate(cfg, traj, sim, ini, cbuf, n_rows, ffi.NULL, ffi.NULL) == lib.FTK_OK
-
-    t_core, _ = timed(core, 11 if quick else 51)
-    err_core = _max_dev(scenario, buf[:, lib.FTK_COL_T], buf[:, lib.FTK_COL_X:lib.FTK_COL_Y + 1])
-    rows["flatrack C sampled 1 kHz (C call only)"] = {"time_s": t_core, "max_error_vs_closed_form_m": err_core}
-
-    # flatrack Python sampled 1 kHz and continuous
-    t_ps, res_ps = timed(lambda: simulate_sampled(sampled), 2 if quick else 5)
-    rows["flatrack Python sampled 1 kHz"] = {"time_s": t_ps,
-                                            "max_error_vs_closed_form_m": _max_dev(scenario, res_ps.t,
-                                                                                   res_ps.state[:, :2])}
-    t_pc, res_pc = timed(lambda: simulate_continuous(scenario), 2 if quick else 5)
-    rows[f"flatrack Python continuous (DOP853, rtol {scenario.simulation.rtol:g})"] = {
-        "time_s": t_pc, "max_error_vs_closed_form_m": _max_dev(scenario, res_pc.t, res_pc.state[:, :2])}
+        return buf
 
     # python-control over a tolerance ladder, on the 100 Hz output grid
     loop = _python_control_loop(scenario)
     grid = np.linspace(0.0, 20.0, 2001)
     ini0 = scenario.initial
     x0 = [ini0.x, ini0.y, ini0.theta, ini0.u]
+
+    def python_control(rtol):
+        return ct.input_output_response(loop, grid, 0.0, X0=x0, solve_ivp_method="RK45",
+                                        solve_ivp_kwargs={"rtol": rtol, "atol": rtol * 1e-2})
+
+    res_c = simulate_c(sampled)
+    err_c = _max_dev(scenario, res_c.t, res_c.state[:, :2])
     ladder = []
     for rtol in (1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9):
-        def run(rtol=rtol):
-            return ct.input_output_response(loop, grid, 0.0, X0=x0, solve_ivp_method="RK45",
-                                            solve_ivp_kwargs={"rtol": rtol, "atol": rtol * 1e-2})
-        t_run, resp = timed(run, 1 if quick else 3)
+        t_run, resp = timed(lambda rtol=rtol: python_control(rtol), 1 if quick else 3)
         err = _max_dev(scenario, grid, np.asarray(resp.states)[:2].T)
         ladder.append({"rtol": rtol, "atol": rtol * 1e-2, "time_s": t_run, "max_error_vs_closed_form_m": err})
     matched = next((r for r in ladder if r["max_error_vs_closed_form_m"] <= err_c), ladder[-1])
-    # the matched tolerance measured again with more repeats
-    t_m, resp = timed(lambda: ct.input_output_response(loop, grid, 0.0, X0=x0, solve_ivp_method="RK45",
-                                                       solve_ivp_kwargs={"rtol": matched["rtol"],
-                                                                         "atol": matched["atol"]}),
-                      2 if quick else 7)
     name_pc = f"python-control input_output_response (RK45, rtol {matched['rtol']:g})"
-    rows = {name_pc: {"time_s": t_m, "max_error_vs_closed_form_m": matched["max_error_vs_closed_form_m"]},
-            **rows}
+
+    # The variants run round-robin, so that each repeat of each sees the same machine load.
+    variants = {
+        name_pc: (lambda: python_control(matched["rtol"]), 1,
+                  lambda r: (grid, np.asarray(r.states)[:2].T)),
+        "flatrack C sampled 1 kHz (simulate_c)": (lambda: simulate_c(sampled), 1,
+                                                  lambda r: (r.t, r.state[:, :2])),
+        "flatrack C sampled 1 kHz (C call only)": (core, 10,
+                                                   lambda r: (r[:, lib.FTK_COL_T], r[:, lib.FTK_COL_X:lib.FTK_COL_Y + 1])),
+        "flatrack Python sampled 1 kHz": (lambda: simulate_sampled(sampled), 1, lambda r: (r.t, r.state[:, :2])),
+        f"flatrack Python continuous (DOP853, rtol {scenario.simulation.rtol:g})": (
+            lambda: simulate_continuous(scenario), 1, lambda r: (r.t, r.state[:, :2])),
+    }
+    times = {name: [] for name in variants}
+    last = {}
+    for _ in range(2 if quick else 7):
+        for name, (fn, inner, _) in variants.items():
+            start = time.perf_counter()
+            for _i in range(inner):
+                last[name] = fn()
+            times[name].append((time.perf_counter() - start) / inner)
+    rows = {}
+    for name, (_, _, series) in variants.items():
+        t_series, xy = series(last[name])
+        rows[name] = {"time_s": summary(times[name]), "max_error_vs_closed_form_m": _max_dev(scenario, t_series, xy)}
+    t_m = rows[name_pc]["time_s"]
     base = t_m["median"]
     for row in rows.values():
         row["speedup_vs_python_control"] = base / row["time_s"]["median"]
