@@ -137,6 +137,21 @@ def test_store_refuses_a_different_base_scenario(tmp_path):
         ResultStore(tmp_path / "out").open({"base_hash": "bbbb", "scenario": "two.toml"})
 
 
+def test_a_half_written_run_file_is_not_a_finished_run(tmp_path):
+    # A process killed inside pq.write_table leaves only a temporary file: it is not counted as
+    # finished, and it is removed when the store is opened again.
+    store = ResultStore(tmp_path / "out")
+    store.open({"base_hash": "aaaa"})
+    store.write({"run_index": 0, "run_id": "abc", "point": 0, "seed": 0, "status": "ok", "error": "",
+                 "max_deviation_m": 1.5, "settling_time_s": None})
+    (store.runs_dir / ".tmp-def-123.parquet").write_bytes(b"PAR1 truncated")
+    assert store.finished() == {"abc"}
+    ResultStore(tmp_path / "out").open({"base_hash": "aaaa"})
+    assert not list(store.runs_dir.glob(".tmp-*"))
+    row = store.read_runs()
+    assert list(row["run_id"]) == ["abc"] and np.isnan(row["settling_time_s"][0])
+
+
 def test_non_sensing_scenarios_sweep_too(tmp_path):
     (tmp_path / "plain.toml").write_text("""
 [trajectory]
