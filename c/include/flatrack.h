@@ -410,7 +410,9 @@ size_t ftk_sim_sample_count(const ftk_sim_settings *sim);
  * @param max_error receives max_k |p - p_d| in m (may be NULL)
  * @return FTK_OK, or an error (FTK_ERR_CAPACITY if out is too small; the law's
  *         FTK_ERR_OVERFLOW is not an error here: the fallback command is
- *         applied and the run goes on, as in the Python reference).
+ *         applied and the run goes on, as in the Python reference). On an
+ *         error final and max_error are zero and the rows of out from the
+ *         failing sample on are not written.
  */
 ftk_status ftk_simulate(const ftk_config *cfg, const ftk_trajectory *traj, const ftk_sim_settings *sim,
                         const ftk_initial *initial, ftk_real *out, size_t capacity, ftk_initial *final,
