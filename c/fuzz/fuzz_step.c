@@ -2,8 +2,8 @@
  * libFuzzer harness of the controller step (ftk_reset, ftk_step, ftk_law).
  *
  * The input bytes become the configuration (gains, eps, limits, geometry,
- * direction), the measurement, the speed state and integral, two step times
- * and the reference; the first byte chooses how 8-byte groups are read: raw
+ * direction), the measurement, an arbitrary controller state, the speed
+ * state and integral of a reset, step times and the reference; the first byte chooses how 8-byte groups are read: raw
  * IEEE doubles (NaN, inf, subnormals, huge values) or moderate fixed-point
  * values (int16 / 1000) that reach the limit and eps logic.
  *
@@ -22,7 +22,7 @@
 
 #include "flatrack.h"
 
-#define N_VALUES 30
+#define N_VALUES 36
 
 typedef struct reader {
     const uint8_t *data;
@@ -142,6 +142,19 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         require(within(out.v, cfg.limits.v_max) && within(out.omega, cfg.limits.omega_max));
         require(within(out.a_t, cfg.limits.a_max));
     }
+
+    /* an arbitrary state, as a corrupted or hand-made ftk_state would be */
+    state.u = v[29];
+    state.ix = v[30];
+    state.iy = v[31];
+    state.t_last = v[32];
+    state.has_last = (data[1] >> 2) & 1;
+    state.last_u_dot = v[33];
+    state.last_e_x = v[34];
+    state.last_e_y = v[35];
+    state.last_saturated = (data[1] >> 3) & 1;
+    status = ftk_step(&cfg, &state, v[25], &meas, &ref, &cmd);
+    check_command(&cfg, &cmd, status);
 
     status = ftk_reset(&cfg, &state, v[25], v[22], v[23], v[24]);
     if (status != FTK_OK) {
