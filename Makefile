@@ -52,4 +52,4 @@ bench: $(STAMP)
 	$(BIN)/python bench/run.py
 
 clean:
-	rm -rf out build dist *.egg-info src/*.egg-info
+	rm -rf out build dist *.egg-info src/*.egg-info c/build c/build-asan c/build-fuzz
