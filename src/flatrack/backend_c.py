@@ -353,11 +353,15 @@ def simulate_batch(scenario: Scenario, initial_states, gains=None, *, threads: i
     duration : float, optional
         Horizon in s instead of the scenario's.
     reference : {"auto", "native", "callback"}
-        See :func:`simulate_c`.
+        See :func:`simulate_c`. With a Python callback (expression references)
+        the worker threads take turns holding the interpreter lock, so the
+        batch then runs at about single-thread speed.
 
     Returns
     -------
     BatchResult
+        Robots whose own inputs are invalid get a nonzero ``status`` and zero
+        results; the others are unaffected.
     """
     _require()
     ini = np.ascontiguousarray(initial_states, dtype=np.float64)
