@@ -25,7 +25,7 @@ from .gains import Gains
 from .models import DifferentialDrive
 
 __all__ = ["Scenario", "InitialState", "SimulationSettings", "MetricSettings", "Section",
-           "load_scenario", "scenario_from_dict", "register_section", "TRAJECTORY_KINDS",
+           "load_scenario", "scenario_from_dict", "read_toml", "register_section", "TRAJECTORY_KINDS",
            "MODES"]
 
 TRAJECTORY_KINDS = ("sinusoid", "figure_eight", "superellipse", "polynomial", "circle",
@@ -450,6 +450,12 @@ def load_scenario(path: str | Path) -> Scenario:
         One line naming the file and key for any problem.
     """
     path = Path(path)
+    return scenario_from_dict(read_toml(path), source=str(path), base_dir=path.parent)
+
+
+def read_toml(path: str | Path) -> dict:
+    """Read a TOML file; a missing, unreadable or malformed file is a :class:`ScenarioError`."""
+    path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
@@ -457,7 +463,6 @@ def load_scenario(path: str | Path) -> Scenario:
     except (OSError, UnicodeDecodeError) as exc:
         raise ScenarioError(str(path), "", f"cannot read ({getattr(exc, 'strerror', None) or exc})") from None
     try:
-        data = tomllib.loads(text)
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(str(path), "", f"not valid TOML ({exc})") from None
-    return scenario_from_dict(data, source=str(path), base_dir=path.parent)

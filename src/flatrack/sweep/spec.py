@@ -29,7 +29,6 @@ import hashlib
 import itertools
 import json
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -37,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import FlatrackError, ScenarioError
-from ..scenario import Scenario, Section, scenario_from_dict
+from ..scenario import Scenario, Section, read_toml, scenario_from_dict
 
 __all__ = ["SweepSpec", "Run", "load_sweep", "sweep_from_dict", "run_id", "apply_parameters", "DEFAULT_METRICS"]
 
@@ -236,16 +235,9 @@ def sweep_from_dict(data: dict, source: str = "<dict>", base_dir: Path | None = 
     if len(points) * len(seeds) > 10_000_000:
         raise ScenarioError(source, "parameters", f"{len(points) * len(seeds)} runs is more than 1e7")
 
-    try:
-        text = scenario_path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ScenarioError(source, "sweep.scenario", f"file not found: {scenario_path}") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ScenarioError(source, "sweep.scenario", f"cannot read {scenario_path} ({exc})") from None
-    try:
-        base = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(str(scenario_path), "", f"not valid TOML ({exc})") from None
+    if not scenario_path.exists():
+        raise ScenarioError(source, "sweep.scenario", f"file not found: {scenario_path}")
+    base = read_toml(scenario_path)
     spec = SweepSpec(name=name, source=source, scenario_path=scenario_path, base=base, parameters=keys,
                      points=points, seeds=seeds, mode=mode, summary_metrics=tuple(metrics_raw))
     # Fail early on typos: the first point must be a valid scenario (later points that are
@@ -262,14 +254,4 @@ def sweep_from_dict(data: dict, source: str = "<dict>", base_dir: Path | None = 
 def load_sweep(path: str | Path) -> SweepSpec:
     """Load and validate a sweep file."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ScenarioError(str(path), "", "file not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ScenarioError(str(path), "", f"cannot read ({exc})") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(str(path), "", f"not valid TOML ({exc})") from None
-    return sweep_from_dict(data, source=str(path), base_dir=path.parent)
+    return sweep_from_dict(read_toml(path), source=str(path), base_dir=path.parent)

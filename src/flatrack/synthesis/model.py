@@ -15,7 +15,6 @@ import ast
 import keyword
 import math
 import re
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,7 +24,7 @@ import sympy as sp
 
 from ..errors import ExpressionError, ScenarioError
 from ..expressions import CONSTANTS, FUNCTIONS, parse_expression
-from ..scenario import Section
+from ..scenario import Section, read_toml
 
 __all__ = ["Model", "load_model", "model_from_dict", "ASSUMPTIONS"]
 
@@ -354,14 +353,4 @@ def load_model(path: str | Path, *, params: Mapping | None = None, keep_symbolic
         One line naming the file and key for any problem.
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ScenarioError(str(path), "", "file not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ScenarioError(str(path), "", f"cannot read ({getattr(exc, 'strerror', None) or exc})") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(str(path), "", f"not valid TOML ({exc})") from None
-    return model_from_dict(data, source=str(path), params=params, keep_symbolic=keep_symbolic)
+    return model_from_dict(read_toml(path), source=str(path), params=params, keep_symbolic=keep_symbolic)
