@@ -55,6 +55,7 @@ EXPECTED_KEYS = {
     "negative_double_root.toml": ("controller.a", "must be > 0, got -1.2"),
     "wrong_type_kp.toml": ("controller.kp", "must be a number"),
     "pd_with_integral_gain.toml": ("controller.type", "is pd"),
+    "pid_without_integral_gain.toml": ("controller.type", "is pid"),
     "four_poles.toml": ("controller.poles", "2 (PD) or 3 (PID)"),
     "too_many_samples.toml": ("simulation.rate_hz", "5e7 samples"),
     "duration_beyond_csv.toml": ("simulation.duration", "defined on [0, 2] s"),

@@ -365,6 +365,8 @@ def _gains(sec: Section) -> Gains:
         raise sec.error(given[0], str(exc)) from None
     if pid == "pd" and gains.is_pid:
         raise sec.error("type", "is pd but ki or three poles were given")
+    if pid == "pid" and not gains.is_pid:
+        raise sec.error("type", "is pid but no ki (or only two poles) was given")
     if not gains.is_hurwitz:
         raise sec.error(given[0], f"gains {gains.describe()} do not stabilise the error "
                                   f"(Criterion 1: poles {', '.join(f'{p:.3g}' for p in gains.poles)})")
