@@ -10,7 +10,9 @@
  * Asserts, whatever the input: no crash or undefined behaviour (run under
  * ASan/UBSan), every output finite, and on success the outputs within the
  * configured limits: |v| <= v_max (v >= 0 forward), |omega| <= omega_max,
- * |a_t| <= a_max, |wheel speeds| <= wheel_speed_max.
+ * |a_t| <= a_max, |wheel speeds| <= wheel_speed_max; and that the fast path of
+ * a state bound to its (valid) configuration gives exactly the results of the
+ * step that validates every input.
  *
  *   make fuzz        # bounded run, see the Makefile
  */
@@ -84,6 +86,29 @@ static void check_command(const ftk_config *cfg, const ftk_command *cmd, ftk_sta
     }
 }
 
+/* Field by field (the structs have padding); every value is finite, so == is exact equality. */
+static int same_command(const ftk_command *a, const ftk_command *b)
+{
+    return a->v == b->v && a->omega == b->omega && a->wheel_left == b->wheel_left &&
+           a->wheel_right == b->wheel_right && a->a_t == b->a_t && a->a_x == b->a_x && a->a_y == b->a_y &&
+           a->e_x == b->e_x && a->e_y == b->e_y && a->saturated == b->saturated &&
+           a->near_singular == b->near_singular;
+}
+
+/* The state may hold the arbitrary (non-finite) input values: compare the bits. */
+static int same_real(double a, double b)
+{
+    return memcmp(&a, &b, sizeof a) == 0;
+}
+
+static int same_state(const ftk_state *a, const ftk_state *b)
+{
+    return same_real(a->u, b->u) && same_real(a->ix, b->ix) && same_real(a->iy, b->iy) &&
+           same_real(a->t_last, b->t_last) && a->has_last == b->has_last && same_real(a->last_u_dot, b->last_u_dot) &&
+           same_real(a->last_e_x, b->last_e_x) && same_real(a->last_e_y, b->last_e_y) &&
+           a->last_saturated == b->last_saturated;
+}
+
 int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size);
 
 int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
@@ -91,7 +116,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     reader r;
     double v[N_VALUES];
     ftk_config cfg;
-    ftk_state state;
+    ftk_state state, bound;
     ftk_measurement meas;
     ftk_reference_point ref;
     ftk_command cmd;
@@ -153,8 +178,17 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     state.last_e_x = v[34];
     state.last_e_y = v[35];
     state.last_saturated = (data[1] >> 3) & 1;
+    state.config = NULL; /* not bound: ftk_step validates everything */
+    bound = state;
     status = ftk_step(&cfg, &state, v[25], &meas, &ref, &cmd);
     check_command(&cfg, &cmd, status);
+    if (ftk_config_check(&cfg) == FTK_OK) {
+        /* The fast path of a bound state must give exactly the fully validated step's results. */
+        ftk_command cmd_bound;
+        bound.config = &cfg;
+        require(ftk_step(&cfg, &bound, v[25], &meas, &ref, &cmd_bound) == status);
+        require(same_command(&cmd_bound, &cmd) && same_state(&bound, &state));
+    }
 
     status = ftk_reset(&cfg, &state, v[25], v[22], v[23], v[24]);
     if (status != FTK_OK) {

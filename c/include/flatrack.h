@@ -180,6 +180,10 @@ typedef struct ftk_state {
     ftk_real last_e_x;     /**< e_x of the previous step, m */
     ftk_real last_e_y;     /**< e_y of the previous step, m */
     int last_saturated;    /**< saturated flag of the previous step */
+    /** The configuration ftk_reset validated and bound this state to. ftk_step
+     *  with this same configuration object skips re-validating it; so a bound
+     *  configuration must not be changed (call ftk_reset after changing it). */
+    const ftk_config *config;
 } ftk_state;
 
 /* ------------------------------------------------------------------ references */

@@ -146,6 +146,7 @@ ftk_status ftk_reset(const ftk_config *cfg, ftk_state *state, ftk_real t0, ftk_r
     state->last_e_x = 0;
     state->last_e_y = 0;
     state->last_saturated = 0;
+    state->config = cfg;
     return FTK_OK;
 }
 
@@ -187,8 +188,13 @@ static ftk_status step_input_status(const ftk_config *cfg, const ftk_state *stat
     return FTK_OK;
 }
 
-ftk_status ftk_step(const ftk_config *cfg, ftk_state *state, ftk_real t, const ftk_measurement *meas,
-                    const ftk_reference_point *ref, ftk_command *cmd)
+/*
+ * The step with every input validated on every call (a state not bound to
+ * cfg by ftk_reset, or an input that the fast path found not finite).
+ * Pointers are not NULL.
+ */
+static ftk_status step_checked(const ftk_config *cfg, ftk_state *state, ftk_real t, const ftk_measurement *meas,
+                               const ftk_reference_point *ref, ftk_command *cmd)
 {
     ftk_status status;
     ftk_law_output out;
@@ -196,13 +202,6 @@ ftk_status ftk_step(const ftk_config *cfg, ftk_state *state, ftk_real t, const f
     const ftk_real *r;
     const ftk_limits *lim;
 
-    if (cmd == NULL) {
-        return FTK_ERR_NULL;
-    }
-    if (cfg == NULL || state == NULL || meas == NULL || ref == NULL) {
-        zero_command(cmd);
-        return FTK_ERR_NULL;
-    }
     r = ref->ref;
     lim = &cfg->limits;
     /* Fast validation of every input at once (the slow path finds which one is wrong). */
@@ -291,6 +290,95 @@ ftk_status ftk_step(const ftk_config *cfg, ftk_state *state, ftk_real t, const f
     cmd->saturated = out.saturated;
     cmd->near_singular = out.near_singular;
     return status;
+}
+
+/*
+ * The fast path of a step whose state ftk_reset bound to cfg (so cfg was
+ * validated there). The per-call inputs are not tested one by one: every
+ * measurement and reference value enters a_x, a_y or a_t before any clamp, so
+ * a non-finite one makes the combined test of the results below fail; the
+ * time and the stored state (which clamps could hide) are tested directly.
+ * Any failure, and the law's overflow, is handed to step_checked, which
+ * starts again from the untouched state and finds the exact status; otherwise
+ * the arithmetic, and so every result, is that of step_checked.
+ */
+ftk_status ftk_step(const ftk_config *cfg, ftk_state *state, ftk_real t, const ftk_measurement *meas,
+                    const ftk_reference_point *ref, ftk_command *cmd)
+{
+    ftk_law_output out;
+    ftk_real c, s, u, ix, iy, wl, wr, half, sum;
+    const ftk_limits *lim;
+
+    if (cmd == NULL) {
+        return FTK_ERR_NULL;
+    }
+    if (cfg == NULL || state == NULL || meas == NULL || ref == NULL) {
+        zero_command(cmd);
+        return FTK_ERR_NULL;
+    }
+    if (state->config != cfg || (state->has_last && !(t >= state->t_last))) {
+        return step_checked(cfg, state, t, meas, ref, cmd);
+    }
+    /* First, while no other value is live across the call. */
+    c = FTK_COS(meas->theta);
+    s = FTK_SIN(meas->theta);
+    lim = &cfg->limits;
+    u = state->u;
+    ix = state->ix;
+    iy = state->iy;
+    /* A sum of finite values is finite unless it overflows (a false alarm that step_checked
+     * settles); one inf or NaN makes it inf or NaN. */
+    sum = ((t + u) + (ix + iy)) + ((state->t_last + state->last_u_dot) + (state->last_e_x + state->last_e_y));
+    if (state->has_last) {
+        const ftk_real dt = t - state->t_last;
+        const ftk_real u_hi = lim->v_max;
+        const ftk_real u_lo = cfg->direction == FTK_FORWARD ? FTK_R(0.0) : -lim->v_max;
+        u = ftk_clamp(u + state->last_u_dot * dt, u_lo, u_hi);
+        if (cfg->ki != 0 && !state->last_saturated) {
+            const ftk_real imax = lim->integral_max;
+            ix = ftk_clamp(ix + state->last_e_x * dt, -imax, imax);
+            iy = ftk_clamp(iy + state->last_e_y * dt, -imax, imax);
+        }
+    }
+    ftk_law_eval(cfg, meas->x, meas->y, c, s, meas->has_velocity ? meas : NULL, u, ix, iy, ref->ref, &out);
+    half = FTK_R(0.5) * cfg->track_width;
+    wl = (out.v - out.omega * half) / cfg->wheel_radius;
+    wr = (out.v + out.omega * half) / cfg->wheel_radius;
+    sum += ((u + out.omega) + (out.a_t + out.a_x)) + ((out.a_y + wl) + wr);
+    if (FTK_Z(sum) != 0) {
+        return step_checked(cfg, state, t, meas, ref, cmd);
+    }
+    /* As in step_checked: keep the last rounding of the wheel scaling within the limit. Without
+     * the scaling (then saturated is 0) |wl| and |wr| are at most the law's peak, so within it. */
+    if (out.saturated) {
+        if (FTK_FABS(wl) > lim->wheel_speed_max) {
+            wl = FTK_COPYSIGN(lim->wheel_speed_max, wl);
+        }
+        if (FTK_FABS(wr) > lim->wheel_speed_max) {
+            wr = FTK_COPYSIGN(lim->wheel_speed_max, wr);
+        }
+    }
+    state->u = u;
+    state->ix = ix;
+    state->iy = iy;
+    state->t_last = t;
+    state->has_last = 1;
+    state->last_u_dot = out.u_dot;
+    state->last_e_x = out.e_x;
+    state->last_e_y = out.e_y;
+    state->last_saturated = out.saturated;
+    cmd->v = out.v;
+    cmd->omega = out.omega;
+    cmd->wheel_left = wl;
+    cmd->wheel_right = wr;
+    cmd->a_t = out.a_t;
+    cmd->a_x = out.a_x;
+    cmd->a_y = out.a_y;
+    cmd->e_x = out.e_x;
+    cmd->e_y = out.e_y;
+    cmd->saturated = out.saturated;
+    cmd->near_singular = out.near_singular;
+    return FTK_OK;
 }
 
 ftk_status ftk_step_trajectory(const ftk_config *cfg, ftk_state *state, const ftk_trajectory *traj, ftk_real t,

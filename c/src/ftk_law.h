@@ -9,12 +9,14 @@
 #include "ftk_internal.h"
 
 /*
- * Inputs are not validated. (c, s) = (cos theta, sin theta); velocity is the
- * measured centre velocity or NULL for u (cos theta, sin theta).
+ * The law's arithmetic alone: inputs are not validated and a non-finite
+ * result is left in out (ftk_law_core replaces it by the fallback command).
+ * (c, s) = (cos theta, sin theta); velocity is the measured centre velocity
+ * or NULL for u (cos theta, sin theta).
  */
-static inline ftk_status ftk_law_core(const ftk_config *cfg, ftk_real x, ftk_real y, ftk_real c, ftk_real s,
-                                      const ftk_measurement *velocity, ftk_real u, ftk_real ix, ftk_real iy,
-                                      const ftk_real *ref, ftk_law_output *out)
+static inline void ftk_law_eval(const ftk_config *cfg, ftk_real x, ftk_real y, ftk_real c, ftk_real s,
+                                const ftk_measurement *velocity, ftk_real u, ftk_real ix, ftk_real iy,
+                                const ftk_real *ref, ftk_law_output *out)
 {
     const ftk_limits *lim = &cfg->limits;
     ftk_real vx, vy, e_x, e_y, a_x, a_y, a_t, num, omega, u_lo, u_hi, v, u_dot;
@@ -76,25 +78,6 @@ static inline ftk_status ftk_law_core(const ftk_config *cfg, ftk_real x, ftk_rea
             }
         }
     }
-    if (!FTK_FINITE(v) || !FTK_FINITE(omega) || !FTK_FINITE(u_dot) || !FTK_FINITE(a_x) || !FTK_FINITE(a_y)) {
-        /* Overflow from absurd inputs: hold the speed and stop turning rather than emit inf/NaN. */
-        const ftk_real v_wheels = lim->wheel_speed_max * cfg->wheel_radius; /* held speed within the wheel limit */
-        ftk_real v_hold = FTK_FINITE(u) ? ftk_clamp(u, u_lo, u_hi) : FTK_R(0.0);
-        if (FTK_FABS(v_hold) > v_wheels) {
-            v_hold = FTK_COPYSIGN(v_wheels, v_hold);
-        }
-        out->v = v_hold;
-        out->omega = 0;
-        out->u_dot = 0;
-        out->a_t = 0;
-        out->a_x = 0;
-        out->a_y = 0;
-        out->e_x = FTK_FINITE(e_x) ? e_x : FTK_R(0.0);
-        out->e_y = FTK_FINITE(e_y) ? e_y : FTK_R(0.0);
-        out->saturated = 1;
-        out->near_singular = near_singular;
-        return FTK_ERR_OVERFLOW;
-    }
     out->v = v;
     out->omega = omega;
     out->u_dot = u_dot;
@@ -105,6 +88,36 @@ static inline ftk_status ftk_law_core(const ftk_config *cfg, ftk_real x, ftk_rea
     out->e_y = e_y;
     out->saturated = saturated;
     out->near_singular = near_singular;
+}
+
+/* The law (ftk_law_eval) with its overflow rule; inputs are not validated. */
+static inline ftk_status ftk_law_core(const ftk_config *cfg, ftk_real x, ftk_real y, ftk_real c, ftk_real s,
+                                      const ftk_measurement *velocity, ftk_real u, ftk_real ix, ftk_real iy,
+                                      const ftk_real *ref, ftk_law_output *out)
+{
+    const ftk_limits *lim = &cfg->limits;
+    ftk_law_eval(cfg, x, y, c, s, velocity, u, ix, iy, ref, out);
+    if (!FTK_FINITE(out->v) || !FTK_FINITE(out->omega) || !FTK_FINITE(out->u_dot) || !FTK_FINITE(out->a_x) ||
+        !FTK_FINITE(out->a_y)) {
+        /* Overflow from absurd inputs: hold the speed and stop turning rather than emit inf/NaN. */
+        const ftk_real v_wheels = lim->wheel_speed_max * cfg->wheel_radius; /* held speed within the wheel limit */
+        const ftk_real u_hi = lim->v_max;
+        const ftk_real u_lo = cfg->direction == FTK_FORWARD ? FTK_R(0.0) : -lim->v_max;
+        ftk_real v_hold = FTK_FINITE(u) ? ftk_clamp(u, u_lo, u_hi) : FTK_R(0.0);
+        if (FTK_FABS(v_hold) > v_wheels) {
+            v_hold = FTK_COPYSIGN(v_wheels, v_hold);
+        }
+        out->v = v_hold;
+        out->omega = 0;
+        out->u_dot = 0;
+        out->a_t = 0;
+        out->a_x = 0;
+        out->a_y = 0;
+        out->e_x = FTK_FINITE(out->e_x) ? out->e_x : FTK_R(0.0);
+        out->e_y = FTK_FINITE(out->e_y) ? out->e_y : FTK_R(0.0);
+        out->saturated = 1;
+        return FTK_ERR_OVERFLOW;
+    }
     return FTK_OK;
 }
 

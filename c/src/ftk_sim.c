@@ -135,6 +135,7 @@ static void robot_init(ftk_robot *r, const ftk_config *cfg, const ftk_initial *i
     r->state.last_e_x = 0;
     r->state.last_e_y = 0;
     r->state.last_saturated = 0;
+    r->state.config = cfg;
     r->x = ini->x;
     r->y = ini->y;
     r->theta = ini->theta;

@@ -50,7 +50,7 @@ typedef struct ftk_command {
 } ftk_command;
 typedef struct ftk_state {
     ftk_real u; ftk_real ix; ftk_real iy; ftk_real t_last; int has_last; ftk_real last_u_dot;
-    ftk_real last_e_x; ftk_real last_e_y; int last_saturated;
+    ftk_real last_e_x; ftk_real last_e_y; int last_saturated; const ftk_config *config;
 } ftk_state;
 
 typedef enum ftk_trajectory_kind {
