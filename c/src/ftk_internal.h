@@ -32,6 +32,13 @@
 
 #define FTK_PI FTK_R(3.14159265358979323846)
 
+/* Inlining of the simulator's per-sample functions into its loops (a hint elsewhere). */
+#if defined(__GNUC__)
+#define FTK_ALWAYS_INLINE inline __attribute__((always_inline))
+#else
+#define FTK_ALWAYS_INLINE inline
+#endif
+
 /* isfinite is a macro in C99 <math.h> and a function in C++; both spellings work here. */
 #define FTK_FINITE(x) (isfinite(x))
 

@@ -14,7 +14,7 @@
  * (c, s) = (cos theta, sin theta); velocity is the measured centre velocity
  * or NULL for u (cos theta, sin theta).
  */
-static inline void ftk_law_eval(const ftk_config *cfg, ftk_real x, ftk_real y, ftk_real c, ftk_real s,
+static FTK_ALWAYS_INLINE void ftk_law_eval(const ftk_config *cfg, ftk_real x, ftk_real y, ftk_real c, ftk_real s,
                                 const ftk_measurement *velocity, ftk_real u, ftk_real ix, ftk_real iy,
                                 const ftk_real *ref, ftk_law_output *out)
 {
@@ -91,14 +91,18 @@ static inline void ftk_law_eval(const ftk_config *cfg, ftk_real x, ftk_real y, f
 }
 
 /* The law (ftk_law_eval) with its overflow rule; inputs are not validated. */
-static inline ftk_status ftk_law_core(const ftk_config *cfg, ftk_real x, ftk_real y, ftk_real c, ftk_real s,
+static FTK_ALWAYS_INLINE ftk_status ftk_law_core(const ftk_config *cfg, ftk_real x, ftk_real y, ftk_real c, ftk_real s,
                                       const ftk_measurement *velocity, ftk_real u, ftk_real ix, ftk_real iy,
                                       const ftk_real *ref, ftk_law_output *out)
 {
     const ftk_limits *lim = &cfg->limits;
+    ftk_real sum;
     ftk_law_eval(cfg, x, y, c, s, velocity, u, ix, iy, ref, out);
-    if (!FTK_FINITE(out->v) || !FTK_FINITE(out->omega) || !FTK_FINITE(out->u_dot) || !FTK_FINITE(out->a_x) ||
-        !FTK_FINITE(out->a_y)) {
+    /* One test of a sum first: it is finite if every term is (unless it overflows: a false alarm
+     * that the exact test below settles). */
+    sum = ((out->v + out->omega) + (out->u_dot + out->a_x)) + out->a_y;
+    if (sum - sum != 0 && (!FTK_FINITE(out->v) || !FTK_FINITE(out->omega) || !FTK_FINITE(out->u_dot) ||
+                           !FTK_FINITE(out->a_x) || !FTK_FINITE(out->a_y))) {
         /* Overflow from absurd inputs: hold the speed and stop turning rather than emit inf/NaN. */
         const ftk_real v_wheels = lim->wheel_speed_max * cfg->wheel_radius; /* held speed within the wheel limit */
         const ftk_real u_hi = lim->v_max;
@@ -122,7 +126,7 @@ static inline ftk_status ftk_law_core(const ftk_config *cfg, ftk_real x, ftk_rea
 }
 
 /* Advance the controller state to time t by explicit Euler (TrackingController._advance); t >= t_last. */
-static inline void ftk_advance_core(const ftk_config *cfg, ftk_state *state, ftk_real t)
+static FTK_ALWAYS_INLINE void ftk_advance_core(const ftk_config *cfg, ftk_state *state, ftk_real t)
 {
     ftk_real dt, lo, hi;
     if (!state->has_last) {

@@ -43,6 +43,73 @@ static void rk4_cached(ftk_real *x, ftk_real *y, ftk_real *theta, ftk_real *c, f
     *s = s1;
 }
 
+/*
+ * cos(x) - 1 and sin(x) for |x| <= FTK_SERIES_MAX by their Taylor series: the
+ * first omitted terms (x^10 / 10!, x^11 / 11!) are below 1e-18 of the result
+ * there, so both are exact to rounding.
+ */
+#define FTK_SERIES_MAX FTK_R(0.0625)
+
+static FTK_ALWAYS_INLINE void small_angle(ftk_real x, ftk_real *cm1, ftk_real *sn)
+{
+    const ftk_real z = x * x;
+    *cm1 = z * (FTK_R(-0.5) +
+                z * (FTK_R(1.0) / FTK_R(24.0) + z * (FTK_R(-1.0) / FTK_R(720.0) + z * (FTK_R(1.0) / FTK_R(40320.0)))));
+    *sn = x + x * z *
+                  (FTK_R(-1.0) / FTK_R(6.0) +
+                   z * (FTK_R(1.0) / FTK_R(120.0) + z * (FTK_R(-1.0) / FTK_R(5040.0) + z * (FTK_R(1.0) / FTK_R(362880.0)))));
+}
+
+/*
+ * rk4_cached for the simulator: the stage headings theta + h omega / 2 and
+ * theta + h omega are reached by rotating (c, s) by those small angles
+ * (c' = c + (c (cos a - 1) - s sin a), the increment form keeps the rounding
+ * at that of the last addition) instead of by two cos/sin evaluations; for
+ * |h omega| > FTK_SERIES_MAX it evaluates them as rk4_cached does. The
+ * result differs from rk4_cached by rounding only (of order 1e-16 relative
+ * per step); the simulator re-evaluates (c, s) from theta every
+ * FTK_RESYNC samples so that the rounding of the rotations cannot accumulate.
+ */
+static FTK_ALWAYS_INLINE void rk4_rotated(ftk_real *x, ftk_real *y, ftk_real *theta, ftk_real *c, ftk_real *s, ftk_real v,
+                               ftk_real omega, ftk_real h, int substeps)
+{
+    ftk_real c1 = *c, s1 = *s;
+    const ftk_real half_turn = FTK_R(0.5) * h * omega, turn = h * omega;
+    const ftk_real hv6 = h * v / FTK_R(6.0);
+    int i;
+    if (FTK_FABS(turn) <= FTK_SERIES_MAX) {
+        ftk_real cm_half, sn_half, cm_full, sn_full;
+        small_angle(half_turn, &cm_half, &sn_half);
+        small_angle(turn, &cm_full, &sn_full);
+        for (i = 0; i < substeps; ++i) {
+            const ftk_real c2 = c1 + (c1 * cm_half - s1 * sn_half), s2 = s1 + (s1 * cm_half + c1 * sn_half);
+            const ftk_real c4 = c1 + (c1 * cm_full - s1 * sn_full), s4 = s1 + (s1 * cm_full + c1 * sn_full);
+            *x += hv6 * (c1 + FTK_R(4.0) * c2 + c4);
+            *y += hv6 * (s1 + FTK_R(4.0) * s2 + s4);
+            *theta += turn;
+            c1 = c4;
+            s1 = s4;
+        }
+    } else {
+        for (i = 0; i < substeps; ++i) {
+            const ftk_real th2 = *theta + half_turn;
+            const ftk_real th4 = *theta + turn;
+            const ftk_real c2 = FTK_COS(th2), s2 = FTK_SIN(th2);
+            const ftk_real c4 = FTK_COS(th4), s4 = FTK_SIN(th4);
+            *x += hv6 * (c1 + FTK_R(4.0) * c2 + c4);
+            *y += hv6 * (s1 + FTK_R(4.0) * s2 + s4);
+            *theta = th4;
+            c1 = c4;
+            s1 = s4;
+        }
+    }
+    *c = c1;
+    *s = s1;
+}
+
+/* Samples between two evaluations of (cos, sin) of the heading from the heading itself. */
+#define FTK_RESYNC 256u
+
 ftk_status ftk_unicycle_rk4(ftk_real *pose, ftk_real v, ftk_real omega, ftk_real dt, int substeps)
 {
     ftk_real c, s, x, y, theta;
@@ -116,6 +183,7 @@ typedef struct ftk_robot {
     const ftk_config *cfg;
     ftk_state state;
     ftk_real x, y, theta, c, s;
+    unsigned rotations; /* samples since (c, s) were evaluated from theta */
     ftk_real worst2; /* max |e|^2 so far, m^2 */
     ftk_real last2;  /* |e|^2 at the last sample, m^2 */
     ftk_status status;
@@ -141,6 +209,7 @@ static void robot_init(ftk_robot *r, const ftk_config *cfg, const ftk_initial *i
     r->theta = ini->theta;
     r->c = FTK_COS(ini->theta);
     r->s = FTK_SIN(ini->theta);
+    r->rotations = 0;
     r->worst2 = 0;
     r->last2 = 0;
     r->status = FTK_OK;
@@ -151,11 +220,11 @@ static void robot_init(ftk_robot *r, const ftk_config *cfg, const ftk_initial *i
  * not NULL, receives the sample), then, unless this is the last sample,
  * integrate the plant over dt with (v, omega) held.
  */
-static inline void robot_sample(ftk_robot *r, ftk_real t, const ftk_real *ref, ftk_real dt, int substeps,
-                                int last, ftk_real *row)
+static FTK_ALWAYS_INLINE void robot_sample(ftk_robot *r, ftk_real t, const ftk_real *ref, ftk_real h, int substeps,
+                                           int last, ftk_real *row)
 {
+    ftk_real sum;
     ftk_law_output out;
-    int i;
     ftk_advance_core(r->cfg, &r->state, t);
     /* FTK_ERR_OVERFLOW leaves the fallback command in out: apply it, as the Python reference does. */
     (void)ftk_law_core(r->cfg, r->x, r->y, r->c, r->s, NULL, r->state.u, r->state.ix, r->state.iy, ref, &out);
@@ -175,9 +244,12 @@ static inline void robot_sample(ftk_robot *r, ftk_real t, const ftk_real *ref, f
         row[FTK_COL_Y] = r->y;
         row[FTK_COL_THETA] = r->theta;
         row[FTK_COL_U] = r->state.u;
-        for (i = 0; i < 6; ++i) {
-            row[FTK_COL_REF + i] = ref[i];
-        }
+        row[FTK_COL_REF] = ref[0];
+        row[FTK_COL_REF + 1] = ref[1];
+        row[FTK_COL_REF + 2] = ref[2];
+        row[FTK_COL_REF + 3] = ref[3];
+        row[FTK_COL_REF + 4] = ref[4];
+        row[FTK_COL_REF + 5] = ref[5];
         row[FTK_COL_V] = out.v;
         row[FTK_COL_OMEGA] = out.omega;
         row[FTK_COL_A_T] = out.a_t;
@@ -187,8 +259,15 @@ static inline void robot_sample(ftk_robot *r, ftk_real t, const ftk_real *ref, f
         row[FTK_COL_NEAR_SINGULAR] = (ftk_real)out.near_singular;
     }
     if (!last) {
-        rk4_cached(&r->x, &r->y, &r->theta, &r->c, &r->s, out.v, out.omega, dt, substeps);
-        if (!FTK_FINITE(r->x) || !FTK_FINITE(r->y) || !FTK_FINITE(r->theta) || !FTK_FINITE(r->state.u)) {
+        rk4_rotated(&r->x, &r->y, &r->theta, &r->c, &r->s, out.v, out.omega, h, substeps);
+        if (++r->rotations == FTK_RESYNC) {
+            r->rotations = 0;
+            r->c = FTK_COS(r->theta);
+            r->s = FTK_SIN(r->theta);
+        }
+        sum = (r->x + r->y) + (r->theta + r->state.u); /* finite unless a term is not, or it overflows */
+        if (sum - sum != 0 &&
+            (!FTK_FINITE(r->x) || !FTK_FINITE(r->y) || !FTK_FINITE(r->theta) || !FTK_FINITE(r->state.u))) {
             r->status = FTK_ERR_OVERFLOW;
         }
     } else if (!FTK_FINITE(r->worst2)) {
@@ -213,21 +292,97 @@ static void robot_result(const ftk_robot *r, ftk_initial *final, ftk_real *max_e
     }
 }
 
+/*
+ * A reference prepared for a run. A polynomial of degree <= 3 per axis (the
+ * paper's cubics) gets its derivative coefficients formed once, as the
+ * products poly_derivative forms at every call (same order, so the same bits),
+ * padded with leading zeros to four, three and two terms: for t >= 0 a
+ * leading zero leaves Horner's accumulator at +0, so the padded sums are
+ * those of poly_derivative bit for bit. Any other reference is evaluated by
+ * ftk_reference_eval_unchecked.
+ */
+typedef struct ftk_reference_plan {
+    const ftk_trajectory *traj;
+    int cubic;
+    ftk_real p[2][4], d1[2][3], d2[2][2]; /* ascending powers, per axis */
+} ftk_reference_plan;
+
+static void plan_reference(ftk_reference_plan *plan, const ftk_trajectory *traj)
+{
+    const ftk_polynomial *q = &traj->params.polynomial;
+    size_t m, j;
+    int i;
+    plan->traj = traj;
+    plan->cubic = traj->kind == FTK_TRAJ_POLYNOMIAL && q->nx <= 4 && q->ny <= 4;
+    if (!plan->cubic) {
+        return;
+    }
+    for (i = 0; i < 2; ++i) {
+        const ftk_real *c = i == 0 ? q->x : q->y;
+        const size_t n = i == 0 ? q->nx : q->ny;
+        ftk_real padded[4] = {0, 0, 0, 0};
+        for (m = 0; m < n; ++m) {
+            padded[m] = c[m];
+        }
+        for (m = 0; m < 4; ++m) {
+            plan->p[i][m] = padded[m];
+        }
+        for (m = 0; m < 3; ++m) {
+            ftk_real coef = padded[m + 1];
+            for (j = m + 1; j > m; --j) {
+                coef = (ftk_real)j * coef;
+            }
+            plan->d1[i][m] = coef;
+        }
+        for (m = 0; m < 2; ++m) {
+            ftk_real coef = padded[m + 2];
+            for (j = m + 2; j > m; --j) {
+                coef = (ftk_real)j * coef;
+            }
+            plan->d2[i][m] = coef;
+        }
+    }
+}
+
+static FTK_ALWAYS_INLINE ftk_status plan_eval(const ftk_reference_plan *plan, ftk_real t, ftk_real *ref)
+{
+    int i;
+    ftk_real sum;
+    if (!plan->cubic || !(t >= 0)) {
+        return ftk_reference_eval_unchecked(plan->traj, t, ref);
+    }
+    for (i = 0; i < 2; ++i) {
+        const ftk_real *p = plan->p[i], *d1 = plan->d1[i], *d2 = plan->d2[i];
+        ref[i] = (((FTK_R(0.0) * t + p[3]) * t + p[2]) * t + p[1]) * t + p[0];
+        ref[2 + i] = ((FTK_R(0.0) * t + d1[2]) * t + d1[1]) * t + d1[0];
+        ref[4 + i] = (FTK_R(0.0) * t + d2[1]) * t + d2[0];
+    }
+    /* finite unless some value is not (or the sum overflows): then the exact check */
+    sum = ((ref[0] + ref[1]) + (ref[2] + ref[3])) + (ref[4] + ref[5]);
+    if (sum - sum != 0) {
+        return ftk_reference_eval_unchecked(plan->traj, t, ref);
+    }
+    return FTK_OK;
+}
+
 /* One run with validated inputs; rows (may be NULL) receives n + 1 rows. */
 static ftk_status run(const ftk_config *cfg, const ftk_trajectory *traj, const ftk_sim_settings *sim, size_t n,
                       const ftk_initial *ini, ftk_real *rows, ftk_initial *final, ftk_real *max_error,
                       ftk_real *final_error)
 {
     const ftk_real dt = FTK_R(1.0) / sim->rate_hz;
+    const ftk_real h = dt / (ftk_real)sim->substeps;
     ftk_robot robot;
+    ftk_reference_plan plan;
     ftk_real ref[6];
     size_t k;
     robot_init(&robot, cfg, ini);
+    plan_reference(&plan, traj);
     for (k = 0; k <= n && robot.status == FTK_OK; ++k) {
         const ftk_real t = (ftk_real)k * dt;
-        robot.status = ftk_reference_eval_unchecked(traj, t, ref);
+        robot.status = plan_eval(&plan, t, ref);
         if (robot.status == FTK_OK) {
-            robot_sample(&robot, t, ref, dt, sim->substeps, k == n, rows != NULL ? rows + k * FTK_SAMPLE_WIDTH : NULL);
+            robot_sample(&robot, t, ref, h, sim->substeps, k == n, rows != NULL ? rows + k * FTK_SAMPLE_WIDTH : NULL);
         }
     }
     robot_result(&robot, final, max_error, final_error);
@@ -246,12 +401,15 @@ static void run_group(const ftk_trajectory *traj, const ftk_sim_settings *sim, s
                       int count)
 {
     const ftk_real dt = FTK_R(1.0) / sim->rate_hz;
+    const ftk_real h = dt / (ftk_real)sim->substeps;
+    ftk_reference_plan plan;
     ftk_real ref[6];
     size_t k;
     int j, active = count;
+    plan_reference(&plan, traj);
     for (k = 0; k <= n && active > 0; ++k) {
         const ftk_real t = (ftk_real)k * dt;
-        const ftk_status status = ftk_reference_eval_unchecked(traj, t, ref);
+        const ftk_status status = plan_eval(&plan, t, ref);
         if (status != FTK_OK) {
             for (j = 0; j < count; ++j) {
                 if (robots[j].status == FTK_OK) {
@@ -263,7 +421,7 @@ static void run_group(const ftk_trajectory *traj, const ftk_sim_settings *sim, s
         active = 0;
         for (j = 0; j < count; ++j) {
             if (robots[j].status == FTK_OK) {
-                robot_sample(&robots[j], t, ref, dt, sim->substeps, k == n, NULL);
+                robot_sample(&robots[j], t, ref, h, sim->substeps, k == n, NULL);
                 active += robots[j].status == FTK_OK;
             }
         }
