@@ -118,7 +118,7 @@ ftk_status ftk_law(const ftk_config *cfg, const ftk_measurement *meas, ftk_real 
         return FTK_ERR_NONFINITE;
     }
     return ftk_law_core(cfg, meas->x, meas->y, FTK_COS(meas->theta), FTK_SIN(meas->theta),
-                        meas->has_velocity ? meas : NULL, u, ix, iy, ref->ref, out);
+                        meas->has_velocity ? meas : NULL, u, ix, iy, ref->ref, 0, out);
 }
 
 ftk_status ftk_reset(const ftk_config *cfg, ftk_state *state, ftk_real t0, ftk_real u0, ftk_real ix0,
@@ -246,7 +246,7 @@ static ftk_status step_checked(const ftk_config *cfg, ftk_state *state, ftk_real
         }
     }
     status = ftk_law_core(cfg, meas->x, meas->y, FTK_COS(meas->theta), FTK_SIN(meas->theta),
-                          meas->has_velocity ? meas : NULL, u, ix, iy, r, &out);
+                          meas->has_velocity ? meas : NULL, u, ix, iy, r, 0, &out);
     state->u = u;
     state->ix = ix;
     state->iy = iy;
@@ -340,7 +340,7 @@ ftk_status ftk_step(const ftk_config *cfg, ftk_state *state, ftk_real t, const f
             iy = ftk_clamp(iy + state->last_e_y * dt, -imax, imax);
         }
     }
-    ftk_law_eval(cfg, meas->x, meas->y, c, s, meas->has_velocity ? meas : NULL, u, ix, iy, ref->ref, &out);
+    ftk_law_eval(cfg, meas->x, meas->y, c, s, meas->has_velocity ? meas : NULL, u, ix, iy, ref->ref, 0, &out);
     half = FTK_R(0.5) * cfg->track_width;
     wl = (out.v - out.omega * half) / cfg->wheel_radius;
     wr = (out.v + out.omega * half) / cfg->wheel_radius;

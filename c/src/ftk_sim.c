@@ -44,20 +44,17 @@ static void rk4_cached(ftk_real *x, ftk_real *y, ftk_real *theta, ftk_real *c, f
 }
 
 /*
- * cos(x) - 1 and sin(x) for |x| <= FTK_SERIES_MAX by their Taylor series: the
- * first omitted terms (x^10 / 10!, x^11 / 11!) are below 1e-18 of the result
+ * cos(x) - 1 and sin(x) for |x| <= FTK_SERIES_MAX / 2 by their Taylor series:
+ * the first omitted terms (x^8 / 8!, x^9 / 9!) are below 1e-19 of the result
  * there, so both are exact to rounding.
  */
-#define FTK_SERIES_MAX FTK_R(0.0625)
+#define FTK_SERIES_MAX FTK_R(0.03125)
 
 static FTK_ALWAYS_INLINE void small_angle(ftk_real x, ftk_real *cm1, ftk_real *sn)
 {
     const ftk_real z = x * x;
-    *cm1 = z * (FTK_R(-0.5) +
-                z * (FTK_R(1.0) / FTK_R(24.0) + z * (FTK_R(-1.0) / FTK_R(720.0) + z * (FTK_R(1.0) / FTK_R(40320.0)))));
-    *sn = x + x * z *
-                  (FTK_R(-1.0) / FTK_R(6.0) +
-                   z * (FTK_R(1.0) / FTK_R(120.0) + z * (FTK_R(-1.0) / FTK_R(5040.0) + z * (FTK_R(1.0) / FTK_R(362880.0)))));
+    *cm1 = z * (FTK_R(-0.5) + z * (FTK_R(1.0) / FTK_R(24.0) + z * (FTK_R(-1.0) / FTK_R(720.0))));
+    *sn = x + x * z * (FTK_R(-1.0) / FTK_R(6.0) + z * (FTK_R(1.0) / FTK_R(120.0) + z * (FTK_R(-1.0) / FTK_R(5040.0))));
 }
 
 /*
@@ -80,7 +77,9 @@ static FTK_ALWAYS_INLINE void rk4_rotated(ftk_real *x, ftk_real *y, ftk_real *th
     if (FTK_FABS(turn) <= FTK_SERIES_MAX) {
         ftk_real cm_half, sn_half, cm_full, sn_full;
         small_angle(half_turn, &cm_half, &sn_half);
-        small_angle(turn, &cm_full, &sn_full);
+        /* double angle: cos 2a - 1 = 2 (cos a - 1)(cos a + 1), sin 2a = 2 sin a cos a */
+        cm_full = FTK_R(2.0) * cm_half * (cm_half + FTK_R(2.0));
+        sn_full = FTK_R(2.0) * sn_half * (cm_half + FTK_R(1.0));
         for (i = 0; i < substeps; ++i) {
             const ftk_real c2 = c1 + (c1 * cm_half - s1 * sn_half), s2 = s1 + (s1 * cm_half + c1 * sn_half);
             const ftk_real c4 = c1 + (c1 * cm_full - s1 * sn_full), s4 = s1 + (s1 * cm_full + c1 * sn_full);
@@ -189,7 +188,7 @@ typedef struct ftk_robot {
     ftk_status status;
 } ftk_robot;
 
-static void robot_init(ftk_robot *r, const ftk_config *cfg, const ftk_initial *ini)
+static FTK_ALWAYS_INLINE void robot_init(ftk_robot *r, const ftk_config *cfg, const ftk_initial *ini)
 {
     ftk_real lo, hi;
     ftk_u_bounds(cfg, &lo, &hi);
@@ -227,7 +226,7 @@ static FTK_ALWAYS_INLINE void robot_sample(ftk_robot *r, ftk_real t, const ftk_r
     ftk_law_output out;
     ftk_advance_core(r->cfg, &r->state, t);
     /* FTK_ERR_OVERFLOW leaves the fallback command in out: apply it, as the Python reference does. */
-    (void)ftk_law_core(r->cfg, r->x, r->y, r->c, r->s, NULL, r->state.u, r->state.ix, r->state.iy, ref, &out);
+    (void)ftk_law_core(r->cfg, r->x, r->y, r->c, r->s, NULL, r->state.u, r->state.ix, r->state.iy, ref, 1, &out);
     r->state.t_last = t;
     r->state.has_last = 1;
     r->state.last_u_dot = out.u_dot;
@@ -275,7 +274,7 @@ static FTK_ALWAYS_INLINE void robot_sample(ftk_robot *r, ftk_real t, const ftk_r
     }
 }
 
-static void robot_result(const ftk_robot *r, ftk_initial *final, ftk_real *max_error, ftk_real *final_error)
+static FTK_ALWAYS_INLINE void robot_result(const ftk_robot *r, ftk_initial *final, ftk_real *max_error, ftk_real *final_error)
 {
     const int ok = r->status == FTK_OK;
     if (final != NULL) {
@@ -298,7 +297,8 @@ static void robot_result(const ftk_robot *r, ftk_initial *final, ftk_real *max_e
  * products poly_derivative forms at every call (same order, so the same bits),
  * padded with leading zeros to four, three and two terms: for t >= 0 a
  * leading zero leaves Horner's accumulator at +0, so the padded sums are
- * those of poly_derivative bit for bit. Any other reference is evaluated by
+ * those of poly_derivative bit for bit (Horner's first step, 0 t + c, is
+ * folded into the leading coefficient). Any other reference is evaluated by
  * ftk_reference_eval_unchecked.
  */
 typedef struct ftk_reference_plan {
@@ -327,6 +327,8 @@ static void plan_reference(ftk_reference_plan *plan, const ftk_trajectory *traj)
         for (m = 0; m < 4; ++m) {
             plan->p[i][m] = padded[m];
         }
+        /* Horner's first step from 0 is 0 t + c = c + 0 for t >= 0 (-0 becomes +0): done here. */
+        plan->p[i][3] = padded[3] + FTK_R(0.0);
         for (m = 0; m < 3; ++m) {
             ftk_real coef = padded[m + 1];
             for (j = m + 1; j > m; --j) {
@@ -334,6 +336,7 @@ static void plan_reference(ftk_reference_plan *plan, const ftk_trajectory *traj)
             }
             plan->d1[i][m] = coef;
         }
+        plan->d1[i][2] += FTK_R(0.0);
         for (m = 0; m < 2; ++m) {
             ftk_real coef = padded[m + 2];
             for (j = m + 2; j > m; --j) {
@@ -341,6 +344,7 @@ static void plan_reference(ftk_reference_plan *plan, const ftk_trajectory *traj)
             }
             plan->d2[i][m] = coef;
         }
+        plan->d2[i][1] += FTK_R(0.0);
     }
 }
 
@@ -353,9 +357,9 @@ static FTK_ALWAYS_INLINE ftk_status plan_eval(const ftk_reference_plan *plan, ft
     }
     for (i = 0; i < 2; ++i) {
         const ftk_real *p = plan->p[i], *d1 = plan->d1[i], *d2 = plan->d2[i];
-        ref[i] = (((FTK_R(0.0) * t + p[3]) * t + p[2]) * t + p[1]) * t + p[0];
-        ref[2 + i] = ((FTK_R(0.0) * t + d1[2]) * t + d1[1]) * t + d1[0];
-        ref[4 + i] = (FTK_R(0.0) * t + d2[1]) * t + d2[0];
+        ref[i] = ((p[3] * t + p[2]) * t + p[1]) * t + p[0];
+        ref[2 + i] = (d1[2] * t + d1[1]) * t + d1[0];
+        ref[4 + i] = d2[1] * t + d2[0];
     }
     /* finite unless some value is not (or the sum overflows): then the exact check */
     sum = ((ref[0] + ref[1]) + (ref[2] + ref[3])) + (ref[4] + ref[5]);
