@@ -24,6 +24,11 @@ set(FTK_SOURCES
 # -ffp-contract=off: no fused multiply-add, so the arithmetic is that of the Python reference.
 set(FTK_C_FLAGS -std=c99 -Wall -Wextra -Wpedantic -Werror -ffp-contract=off)
 set(FTK_CXX_FLAGS -std=c++11 -Wall -Wextra -Wpedantic -Werror -ffp-contract=off)
+if(CMAKE_C_COMPILER_ID STREQUAL "GNU")
+  # GCC's straight-line (SLP) vectoriser packs the step's scalars into pairs and spills them:
+  # about 10% more instructions and 2 ns per ftk_step.
+  list(APPEND FTK_C_FLAGS -fno-tree-slp-vectorize)
+endif()
 
 if(FTK_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer)

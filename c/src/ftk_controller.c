@@ -99,6 +99,7 @@ ftk_status ftk_law(const ftk_config *cfg, const ftk_measurement *meas, ftk_real 
                    const ftk_reference_point *ref, ftk_law_output *out)
 {
     ftk_status status;
+    ftk_real c, s;
     if (out == NULL) {
         return FTK_ERR_NULL;
     }
@@ -117,8 +118,10 @@ ftk_status ftk_law(const ftk_config *cfg, const ftk_measurement *meas, ftk_real 
     if (!FTK_FINITE(u) || !FTK_FINITE(ix) || !FTK_FINITE(iy)) {
         return FTK_ERR_NONFINITE;
     }
-    return ftk_law_core(cfg, meas->x, meas->y, FTK_COS(meas->theta), FTK_SIN(meas->theta),
-                        meas->has_velocity ? meas : NULL, u, ix, iy, ref->ref, 0, out);
+    c = FTK_COS(meas->theta);
+    s = FTK_SIN(meas->theta);
+    return ftk_law_core(cfg, meas->x, meas->y, c, s,
+                        meas->has_velocity ? meas : NULL, u, ix, iy, ref->ref, out);
 }
 
 ftk_status ftk_reset(const ftk_config *cfg, ftk_state *state, ftk_real t0, ftk_real u0, ftk_real ix0,
@@ -198,7 +201,7 @@ static ftk_status step_checked(const ftk_config *cfg, ftk_state *state, ftk_real
 {
     ftk_status status;
     ftk_law_output out;
-    ftk_real half, u, ix, iy, wl, wr, z;
+    ftk_real half, u, ix, iy, wl, wr, z, c, s;
     const ftk_real *r;
     const ftk_limits *lim;
 
@@ -245,8 +248,10 @@ static ftk_status step_checked(const ftk_config *cfg, ftk_state *state, ftk_real
             return FTK_ERR_RANGE;
         }
     }
-    status = ftk_law_core(cfg, meas->x, meas->y, FTK_COS(meas->theta), FTK_SIN(meas->theta),
-                          meas->has_velocity ? meas : NULL, u, ix, iy, r, 0, &out);
+    c = FTK_COS(meas->theta);
+    s = FTK_SIN(meas->theta);
+    status = ftk_law_core(cfg, meas->x, meas->y, c, s,
+                          meas->has_velocity ? meas : NULL, u, ix, iy, r, &out);
     state->u = u;
     state->ix = ix;
     state->iy = iy;
@@ -340,7 +345,7 @@ ftk_status ftk_step(const ftk_config *cfg, ftk_state *state, ftk_real t, const f
             iy = ftk_clamp(iy + state->last_e_y * dt, -imax, imax);
         }
     }
-    ftk_law_eval(cfg, meas->x, meas->y, c, s, meas->has_velocity ? meas : NULL, u, ix, iy, ref->ref, 0, &out);
+    ftk_law_eval(cfg, meas->x, meas->y, c, s, meas->has_velocity ? meas : NULL, u, ix, iy, ref->ref, &out);
     half = FTK_R(0.5) * cfg->track_width;
     wl = (out.v - out.omega * half) / cfg->wheel_radius;
     wr = (out.v + out.omega * half) / cfg->wheel_radius;

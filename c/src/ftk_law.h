@@ -12,15 +12,14 @@
  * The law's arithmetic alone: inputs are not validated and a non-finite
  * result is left in out (ftk_law_core replaces it by the fallback command).
  * (c, s) = (cos theta, sin theta); velocity is the measured centre velocity
- * or NULL for u (cos theta, sin theta). With reciprocal (a constant at each
- * call site) the turn rate is num * (1 / u) instead of num / u: the same to
- * within one rounding, and in the simulator the reciprocal is formed while the
- * loop still waits for num, so the division leaves its chain of dependent
- * operations.
+ * or NULL for u (cos theta, sin theta). The turn rate is num * (1 / u)
+ * rather than Python's num / u (the same to within one rounding): u is known
+ * early and num late, so the division leaves the chain of dependent
+ * operations of a step and of the simulator's loop.
  */
 static FTK_ALWAYS_INLINE void ftk_law_eval(const ftk_config *cfg, ftk_real x, ftk_real y, ftk_real c, ftk_real s,
                                            const ftk_measurement *velocity, ftk_real u, ftk_real ix, ftk_real iy,
-                                           const ftk_real *ref, int reciprocal, ftk_law_output *out)
+                                           const ftk_real *ref, ftk_law_output *out)
 {
     const ftk_limits *lim = &cfg->limits;
     ftk_real vx, vy, e_x, e_y, a_x, a_y, a_t, num, omega, u_lo, u_hi, v, u_dot;
@@ -48,10 +47,10 @@ static FTK_ALWAYS_INLINE void ftk_law_eval(const ftk_config *cfg, ftk_real x, ft
     if (cfg->direction == FTK_FORWARD) {
         const ftk_real divisor = cfg->eps > u ? cfg->eps : u;
         near_singular = u < cfg->eps;
-        omega = reciprocal ? num * (FTK_R(1.0) / divisor) : num / divisor;
+        omega = num * (FTK_R(1.0) / divisor);
     } else {
         near_singular = FTK_FABS(u) <= cfg->eps;
-        omega = near_singular ? FTK_R(0.0) : reciprocal ? num * (FTK_R(1.0) / u) : num / u;
+        omega = near_singular ? FTK_R(0.0) : num * (FTK_R(1.0) / u);
     }
     if (FTK_FABS(omega) > lim->omega_max) {
         omega = FTK_COPYSIGN(lim->omega_max, omega);
@@ -98,11 +97,11 @@ static FTK_ALWAYS_INLINE void ftk_law_eval(const ftk_config *cfg, ftk_real x, ft
 /* The law (ftk_law_eval) with its overflow rule; inputs are not validated. */
 static FTK_ALWAYS_INLINE ftk_status ftk_law_core(const ftk_config *cfg, ftk_real x, ftk_real y, ftk_real c,
                                                  ftk_real s, const ftk_measurement *velocity, ftk_real u, ftk_real ix,
-                                                 ftk_real iy, const ftk_real *ref, int reciprocal, ftk_law_output *out)
+                                                 ftk_real iy, const ftk_real *ref, ftk_law_output *out)
 {
     const ftk_limits *lim = &cfg->limits;
     ftk_real sum;
-    ftk_law_eval(cfg, x, y, c, s, velocity, u, ix, iy, ref, reciprocal, out);
+    ftk_law_eval(cfg, x, y, c, s, velocity, u, ix, iy, ref, out);
     /* One test of a sum first: it is finite if every term is (unless it overflows: a false alarm
      * that the exact test below settles). */
     sum = ((out->v + out->omega) + (out->u_dot + out->a_x)) + out->a_y;

@@ -226,7 +226,7 @@ static FTK_ALWAYS_INLINE void robot_sample(ftk_robot *r, ftk_real t, const ftk_r
     ftk_law_output out;
     ftk_advance_core(r->cfg, &r->state, t);
     /* FTK_ERR_OVERFLOW leaves the fallback command in out: apply it, as the Python reference does. */
-    (void)ftk_law_core(r->cfg, r->x, r->y, r->c, r->s, NULL, r->state.u, r->state.ix, r->state.iy, ref, 1, &out);
+    (void)ftk_law_core(r->cfg, r->x, r->y, r->c, r->s, NULL, r->state.u, r->state.ix, r->state.iy, ref, &out);
     r->state.t_last = t;
     r->state.has_last = 1;
     r->state.last_u_dot = out.u_dot;

@@ -119,7 +119,8 @@ ffibuilder.set_source(
     '#include "flatrack.h"\n',
     sources=SOURCES,
     include_dirs=[str(_ROOT / "include"), str(_ROOT / "src")],
-    extra_compile_args=["-std=c99", "-O2", "-ffp-contract=off"],
+    # -fno-tree-slp-vectorize: see c/CMakeLists.txt (fewer instructions per controller step)
+    extra_compile_args=["-std=c99", "-O2", "-ffp-contract=off", "-fno-tree-slp-vectorize"],
     libraries=["m", "pthread"],
 )
 
