@@ -9,8 +9,9 @@
    1 kHz, flatrack C sampled at 1 kHz (full ``simulate_c`` result, and the C
    call alone); each with its max error against the closed form
    ``e(t) = (C1 t + C2) exp(-a t)``. Times are given as ratios to
-   python-control at the loosest tolerance whose error does not exceed the C
-   run's (so python-control is at least as accurate as the C run).
+   python-control at the loosest tolerance (half-decade ladder) whose error
+   does not exceed the C run's (so python-control is at least as accurate as
+   the C run).
 3. **Batch throughput** (robot-steps per second) of ``ftk_simulate_batch`` for
    N = 1, 1 000 and 100 000 robots (own gains and initial states) on all CPUs,
    and for N = 100 000 on one thread.
@@ -188,7 +189,10 @@ def bench_case4(quick: bool) -> dict:
     res_c = simulate_c(sampled)
     err_c = _max_dev(scenario, res_c.t, res_c.state[:, :2])
     ladder = []
-    for rtol in (1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9):
+    # Half-decade steps near the C run's accuracy: the baseline is the cheapest python-control run
+    # that is at least as accurate, so a coarse ladder would hand python-control a needlessly tight
+    # (slower) tolerance.
+    for rtol in (1e-3, 5e-4, 2e-4, 1e-4, 5e-5, 2e-5, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9):
         t_run, resp = timed(lambda rtol=rtol: python_control(rtol), 1 if quick else 3)
         err = _max_dev(scenario, grid, np.asarray(resp.states)[:2].T)
         ladder.append({"rtol": rtol, "atol": rtol * 1e-2, "time_s": t_run, "max_error_vs_closed_form_m": err})
@@ -223,10 +227,16 @@ def bench_case4(quick: bool) -> dict:
     base = t_m["median"]
     for row in rows.values():
         row["speedup_vs_python_control"] = base / row["time_s"]["median"]
-    c_row = rows["flatrack C sampled 1 kHz (simulate_c)"]
+    # The target is about the C simulation (the ftk_simulate call, which returns every sample row,
+    # as input_output_response returns its states); simulate_c adds the Python post-processing of
+    # a SimulationResult (closed form, metrics, wheel speeds), reported against the target too.
+    core_row = rows["flatrack C sampled 1 kHz (C call only)"]
+    full_row = rows["flatrack C sampled 1 kHz (simulate_c)"]
     return {"case": "paper case 4, cubic polynomial, controller A (a = 1.2), 20 s", "runs": rows,
-            "python_control_ladder": ladder, "baseline": name_pc,
-            "target_speedup": 50.0, "meets_target": c_row["speedup_vs_python_control"] >= 50.0}
+            "python_control_ladder": ladder, "baseline": name_pc, "target_speedup": 50.0,
+            "target_refers_to": "flatrack C sampled 1 kHz (C call only)",
+            "meets_target": core_row["speedup_vs_python_control"] >= 50.0,
+            "meets_target_including_python_assembly": full_row["speedup_vs_python_control"] >= 50.0}
 
 
 # ----------------------------------------------------------------------------- 3. batch
@@ -302,8 +312,9 @@ def table(res: dict) -> str:
     lines.append("   python-control tolerance ladder (rtol: time, error): " + "; ".join(
         f"{r['rtol']:g}: {r['time_s']['median'] * 1e3:.0f} ms, {r['max_error_vs_closed_form_m']:.1e} m"
         for r in c4["python_control_ladder"]))
-    lines += [f"   target: C >= 50x python-control at equal or better accuracy: "
-              f"{'met' if c4['meets_target'] else 'not met'}", ""]
+    lines += [f"   target: C (the ftk_simulate call) >= 50x python-control at equal or better accuracy: "
+              f"{'met' if c4['meets_target'] else 'not met'}; with the Python assembly of the result "
+              f"(simulate_c): {'met' if c4['meets_target_including_python_assembly'] else 'not met'}", ""]
     b = res["batch"]
     lines += ["3. batch throughput (" + b["reference"] + ")",
               f"   {'robots':>8} {'threads':>7} {'samples':>8} {'time (median [min, max])':>34} "

@@ -5,6 +5,7 @@
 #ifndef FTK_INTERNAL_H
 #define FTK_INTERNAL_H
 
+#include <float.h>
 #include <math.h>
 
 #include "flatrack.h"
@@ -19,6 +20,7 @@
 #define FTK_COPYSIGN copysignf
 #define FTK_NEARBYINT nearbyintf
 #define FTK_R(x) x##f
+#define FTK_REAL_MAX FLT_MAX
 #else
 #define FTK_COS cos
 #define FTK_SIN sin
@@ -28,6 +30,7 @@
 #define FTK_COPYSIGN copysign
 #define FTK_NEARBYINT nearbyint
 #define FTK_R(x) x
+#define FTK_REAL_MAX DBL_MAX
 #endif
 
 #define FTK_PI FTK_R(3.14159265358979323846)

@@ -305,6 +305,7 @@ typedef struct ftk_reference_plan {
     const ftk_trajectory *traj;
     int cubic;
     ftk_real p[2][4], d1[2][3], d2[2][2]; /* ascending powers, per axis */
+    ftk_real t_safe; /* for 0 <= t <= t_safe no value can overflow (s) */
 } ftk_reference_plan;
 
 static void plan_reference(ftk_reference_plan *plan, const ftk_trajectory *traj)
@@ -312,8 +313,10 @@ static void plan_reference(ftk_reference_plan *plan, const ftk_trajectory *traj)
     const ftk_polynomial *q = &traj->params.polynomial;
     size_t m, j;
     int i;
+    ftk_real largest = 1;
     plan->traj = traj;
     plan->cubic = traj->kind == FTK_TRAJ_POLYNOMIAL && q->nx <= 4 && q->ny <= 4;
+    plan->t_safe = 0;
     if (!plan->cubic) {
         return;
     }
@@ -345,27 +348,31 @@ static void plan_reference(ftk_reference_plan *plan, const ftk_trajectory *traj)
             plan->d2[i][m] = coef;
         }
         plan->d2[i][1] += FTK_R(0.0);
+        for (m = 0; m < 4; ++m) {
+            largest = FTK_FABS(plan->p[i][m]) > largest ? FTK_FABS(plan->p[i][m]) : largest;
+            largest = m < 3 && FTK_FABS(plan->d1[i][m]) > largest ? FTK_FABS(plan->d1[i][m]) : largest;
+            largest = m < 2 && FTK_FABS(plan->d2[i][m]) > largest ? FTK_FABS(plan->d2[i][m]) : largest;
+        }
     }
+    /* Every partial Horner sum is at most 4 largest max(1, t)^3 in magnitude: keep that below
+     * a sixteenth of the largest finite value, so the values need no finiteness test. */
+    plan->t_safe = largest <= FTK_R(1e30) ? FTK_POW(FTK_REAL_MAX / (FTK_R(64.0) * largest), FTK_R(1.0) / FTK_R(3.0))
+                                          : FTK_R(-1.0); /* absurd coefficients: always the checked evaluator */
 }
 
 static FTK_ALWAYS_INLINE ftk_status plan_eval(const ftk_reference_plan *plan, ftk_real t, ftk_real *ref)
 {
-    int i;
-    ftk_real sum;
-    if (!plan->cubic || !(t >= 0)) {
+    const ftk_real(*p)[4] = plan->p, (*d1)[3] = plan->d1, (*d2)[2] = plan->d2;
+    if (!plan->cubic || !(t >= 0 && t <= plan->t_safe)) {
         return ftk_reference_eval_unchecked(plan->traj, t, ref);
     }
-    for (i = 0; i < 2; ++i) {
-        const ftk_real *p = plan->p[i], *d1 = plan->d1[i], *d2 = plan->d2[i];
-        ref[i] = ((p[3] * t + p[2]) * t + p[1]) * t + p[0];
-        ref[2 + i] = (d1[2] * t + d1[1]) * t + d1[0];
-        ref[4 + i] = d2[1] * t + d2[0];
-    }
-    /* finite unless some value is not (or the sum overflows): then the exact check */
-    sum = ((ref[0] + ref[1]) + (ref[2] + ref[3])) + (ref[4] + ref[5]);
-    if (sum - sum != 0) {
-        return ftk_reference_eval_unchecked(plan->traj, t, ref);
-    }
+    /* written out per axis (a loop over the axes is vectorised into shuffles) */
+    ref[0] = ((p[0][3] * t + p[0][2]) * t + p[0][1]) * t + p[0][0];
+    ref[1] = ((p[1][3] * t + p[1][2]) * t + p[1][1]) * t + p[1][0];
+    ref[2] = (d1[0][2] * t + d1[0][1]) * t + d1[0][0];
+    ref[3] = (d1[1][2] * t + d1[1][1]) * t + d1[1][0];
+    ref[4] = d2[0][1] * t + d2[0][0];
+    ref[5] = d2[1][1] * t + d2[1][0];
     return FTK_OK;
 }
 
