@@ -44,6 +44,7 @@
 
 /* isfinite is a macro in C99 <math.h> and a function in C++; both spellings work here. */
 #define FTK_FINITE(x) (isfinite(x))
+#define FTK_SIGNBIT(x) (signbit(x))
 
 /* Python's min(max(x, lo), hi): keeps x unless a bound is strictly beyond it. */
 static inline ftk_real ftk_clamp(ftk_real x, ftk_real lo, ftk_real hi)

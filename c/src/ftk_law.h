@@ -34,8 +34,19 @@ static FTK_ALWAYS_INLINE void ftk_law_eval(const ftk_config *cfg, ftk_real x, ft
     }
     e_x = x - ref[0];
     e_y = y - ref[1];
-    a_x = ref[4] - cfg->kd * (vx - ref[2]) - cfg->kp * e_x - cfg->ki * ix;
-    a_y = ref[5] - cfg->kd * (vy - ref[3]) - cfg->kp * e_y - cfg->ki * iy;
+    a_x = ref[4] - cfg->kd * (vx - ref[2]) - cfg->kp * e_x;
+    a_y = ref[5] - cfg->kd * (vy - ref[3]) - cfg->kp * e_y;
+    {
+        /* a - (+0) is a for every a (-0, inf and NaN too): the integral term of PD control (ki = 0,
+         * integral >= 0) is skipped, taking a subtraction off the chain of dependent operations */
+        const ftk_real i_x = cfg->ki * ix, i_y = cfg->ki * iy;
+        if (i_x != 0 || FTK_SIGNBIT(i_x)) {
+            a_x -= i_x;
+        }
+        if (i_y != 0 || FTK_SIGNBIT(i_y)) {
+            a_y -= i_y;
+        }
+    }
 
     a_t = a_x * c + a_y * s;
     if (FTK_FABS(a_t) > lim->a_max) {
