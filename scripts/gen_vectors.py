@@ -44,9 +44,12 @@ OUT_DIR = Path(__file__).resolve().parents[1] / "tests" / "vectors"
 INF = math.inf
 
 #: Tolerances (absolute + relative to |expected|). The controller and the
-#: piecewise/polynomial evaluators follow the Python operations exactly, so only
-#: rounding differences of libm-identical operations remain (1e-12 leaves
-#: headroom for a different compiler). Closed-form kinds use derivative
+#: piecewise/polynomial evaluators follow the Python operations, so only
+#: rounding differences remain: libm-identical operations, and the C turn rate
+#: num * (1 / u) for Python's num / u (one rounding); 1e-12 leaves headroom for
+#: a different compiler. The C simulator also rotates (cos, sin) of the
+#: heading through the RK4 stages (about 1e-13 m over the shipped scenarios,
+#: far inside the 1e-9 of runs). Closed-form kinds use derivative
 #: formulas that are equal but written differently from SymPy's (1e-10). Runs:
 #: the 1e-9 m agreement the C backend promises.
 TOL = {

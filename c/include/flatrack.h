@@ -336,6 +336,11 @@ ftk_status ftk_reset(const ftk_config *cfg, ftk_state *state, ftk_real t0, ftk_r
  * law is evaluated. On an error other than FTK_ERR_OVERFLOW the state is left
  * unchanged and cmd holds a zero command with saturated = 1.
  *
+ * A state bound to cfg by ftk_reset (state->config == cfg) takes a fast path
+ * that does not re-validate cfg and tests the measurement, reference, time and
+ * state with one combined finiteness test; anything it rejects is redone by
+ * the fully validated path, so results and statuses do not depend on the path.
+ *
  * @return FTK_OK; FTK_ERR_OVERFLOW (fallback command, state advanced);
  *         FTK_ERR_TIME if t is before the previous step; FTK_ERR_RANGE if the
  *         elapsed time is so long that advancing u or the integral overflows;
