@@ -67,8 +67,8 @@ static FTK_ALWAYS_INLINE void small_angle(ftk_real x, ftk_real *cm1, ftk_real *s
  * per step); the simulator re-evaluates (c, s) from theta every
  * FTK_RESYNC samples so that the rounding of the rotations cannot accumulate.
  */
-static FTK_ALWAYS_INLINE void rk4_rotated(ftk_real *x, ftk_real *y, ftk_real *theta, ftk_real *c, ftk_real *s, ftk_real v,
-                               ftk_real omega, ftk_real h, int substeps)
+static FTK_ALWAYS_INLINE void rk4_rotated(ftk_real *x, ftk_real *y, ftk_real *theta, ftk_real *c, ftk_real *s,
+                                          ftk_real v, ftk_real omega, ftk_real h, int substeps)
 {
     ftk_real c1 = *c, s1 = *s;
     const ftk_real half_turn = FTK_R(0.5) * h * omega, turn = h * omega;
@@ -219,8 +219,8 @@ static FTK_ALWAYS_INLINE void robot_init(ftk_robot *r, const ftk_config *cfg, co
  * not NULL, receives the sample), then, unless this is the last sample,
  * integrate the plant over dt with (v, omega) held.
  */
-static FTK_ALWAYS_INLINE void robot_sample(ftk_robot *r, ftk_real t, const ftk_real *ref, ftk_real h, int substeps,
-                                           int last, ftk_real *row)
+static FTK_ALWAYS_INLINE void robot_sample(ftk_robot *r, ftk_real t, const ftk_real *ref, ftk_real h,
+                                           int substeps, int last, ftk_real *row)
 {
     ftk_real sum;
     ftk_law_output out;
@@ -274,7 +274,8 @@ static FTK_ALWAYS_INLINE void robot_sample(ftk_robot *r, ftk_real t, const ftk_r
     }
 }
 
-static FTK_ALWAYS_INLINE void robot_result(const ftk_robot *r, ftk_initial *final, ftk_real *max_error, ftk_real *final_error)
+static FTK_ALWAYS_INLINE void robot_result(const ftk_robot *r, ftk_initial *final, ftk_real *max_error,
+                                           ftk_real *final_error)
 {
     const int ok = r->status == FTK_OK;
     if (final != NULL) {
