@@ -196,6 +196,65 @@ static ftk_status step_input_status(const ftk_config *cfg, const ftk_state *stat
  * cfg by ftk_reset, or an input that the fast path found not finite).
  * Pointers are not NULL.
  */
+/* Euler advance of the speed state and the PID integral over t - t_last (TrackingController._advance). */
+static FTK_ALWAYS_INLINE void advance_state(const ftk_config *cfg, const ftk_state *state, ftk_real t,
+                                            ftk_real *u, ftk_real *ix, ftk_real *iy)
+{
+    const ftk_limits *lim = &cfg->limits;
+    const ftk_real dt = t - state->t_last;
+    const ftk_real u_hi = lim->v_max;
+    const ftk_real u_lo = cfg->direction == FTK_FORWARD ? FTK_R(0.0) : -lim->v_max;
+    *u = ftk_clamp(*u + state->last_u_dot * dt, u_lo, u_hi);
+    if (cfg->ki != 0 && !state->last_saturated) {
+        const ftk_real imax = lim->integral_max;
+        *ix = ftk_clamp(*ix + state->last_e_x * dt, -imax, imax);
+        *iy = ftk_clamp(*iy + state->last_e_y * dt, -imax, imax);
+    }
+}
+
+/* Keep the values the next step advances from. */
+static FTK_ALWAYS_INLINE void commit_state(ftk_state *state, ftk_real t, ftk_real u, ftk_real ix, ftk_real iy,
+                                           const ftk_law_output *out)
+{
+    state->u = u;
+    state->ix = ix;
+    state->iy = iy;
+    state->t_last = t;
+    state->has_last = 1;
+    state->last_u_dot = out->u_dot;
+    state->last_e_x = out->e_x;
+    state->last_e_y = out->e_y;
+    state->last_saturated = out->saturated;
+}
+
+/* The wheel scaling of the law keeps the peak at the limit up to rounding (and up to the absolute
+ * rounding of subnormal products for absurdly small robots): clamp that last bit so that the
+ * command never exceeds the limit. Changes nothing beyond the last ulp otherwise. */
+static FTK_ALWAYS_INLINE void clamp_wheels(const ftk_limits *lim, ftk_real *wl, ftk_real *wr)
+{
+    if (FTK_FABS(*wl) > lim->wheel_speed_max) {
+        *wl = FTK_COPYSIGN(lim->wheel_speed_max, *wl);
+    }
+    if (FTK_FABS(*wr) > lim->wheel_speed_max) {
+        *wr = FTK_COPYSIGN(lim->wheel_speed_max, *wr);
+    }
+}
+
+static FTK_ALWAYS_INLINE void write_command(ftk_command *cmd, const ftk_law_output *out, ftk_real wl, ftk_real wr)
+{
+    cmd->v = out->v;
+    cmd->omega = out->omega;
+    cmd->wheel_left = wl;
+    cmd->wheel_right = wr;
+    cmd->a_t = out->a_t;
+    cmd->a_x = out->a_x;
+    cmd->a_y = out->a_y;
+    cmd->e_x = out->e_x;
+    cmd->e_y = out->e_y;
+    cmd->saturated = out->saturated;
+    cmd->near_singular = out->near_singular;
+}
+
 static ftk_status step_checked(const ftk_config *cfg, ftk_state *state, ftk_real t, const ftk_measurement *meas,
                                const ftk_reference_point *ref, ftk_command *cmd)
 {
@@ -233,15 +292,7 @@ static ftk_status step_checked(const ftk_config *cfg, ftk_state *state, ftk_real
     ix = state->ix;
     iy = state->iy;
     if (state->has_last) {
-        const ftk_real dt = t - state->t_last;
-        const ftk_real u_hi = lim->v_max;
-        const ftk_real u_lo = cfg->direction == FTK_FORWARD ? FTK_R(0.0) : -lim->v_max;
-        u = ftk_clamp(u + state->last_u_dot * dt, u_lo, u_hi);
-        if (cfg->ki != 0 && !state->last_saturated) {
-            const ftk_real imax = lim->integral_max;
-            ix = ftk_clamp(ix + state->last_e_x * dt, -imax, imax);
-            iy = ftk_clamp(iy + state->last_e_y * dt, -imax, imax);
-        }
+        advance_state(cfg, state, t, &u, &ix, &iy);
         if (FTK_Z(u) + FTK_Z(ix) + FTK_Z(iy) != 0) {
             /* u + u_dot dt overflowed (absurd time step): refuse rather than carry inf. */
             zero_command(cmd);
@@ -252,28 +303,12 @@ static ftk_status step_checked(const ftk_config *cfg, ftk_state *state, ftk_real
     s = FTK_SIN(meas->theta);
     status = ftk_law_core(cfg, meas->x, meas->y, c, s,
                           meas->has_velocity ? meas : NULL, u, ix, iy, r, &out);
-    state->u = u;
-    state->ix = ix;
-    state->iy = iy;
-    state->t_last = t;
-    state->has_last = 1;
-    state->last_u_dot = out.u_dot;
-    state->last_e_x = out.e_x;
-    state->last_e_y = out.e_y;
-    state->last_saturated = out.saturated;
+    commit_state(state, t, u, ix, iy, &out);
 
     half = FTK_R(0.5) * cfg->track_width;
     wl = (out.v - out.omega * half) / cfg->wheel_radius;
     wr = (out.v + out.omega * half) / cfg->wheel_radius;
-    /* The wheel scaling of the law keeps the peak at the limit up to rounding (and up to the
-     * absolute rounding of subnormal products for absurdly small robots): clamp that last bit so
-     * that the command never exceeds the limit. Changes nothing beyond the last ulp otherwise. */
-    if (FTK_FABS(wl) > lim->wheel_speed_max) {
-        wl = FTK_COPYSIGN(lim->wheel_speed_max, wl);
-    }
-    if (FTK_FABS(wr) > lim->wheel_speed_max) {
-        wr = FTK_COPYSIGN(lim->wheel_speed_max, wr);
-    }
+    clamp_wheels(lim, &wl, &wr);
     if (FTK_Z(wl) + FTK_Z(wr) != 0) {
         /* A tiny wheel radius can overflow the wheel speeds of a finite command. */
         wl = 0;
@@ -283,17 +318,7 @@ static ftk_status step_checked(const ftk_config *cfg, ftk_state *state, ftk_real
         out.saturated = 1;
         status = FTK_ERR_OVERFLOW;
     }
-    cmd->v = out.v;
-    cmd->omega = out.omega;
-    cmd->wheel_left = wl;
-    cmd->wheel_right = wr;
-    cmd->a_t = out.a_t;
-    cmd->a_x = out.a_x;
-    cmd->a_y = out.a_y;
-    cmd->e_x = out.e_x;
-    cmd->e_y = out.e_y;
-    cmd->saturated = out.saturated;
-    cmd->near_singular = out.near_singular;
+    write_command(cmd, &out, wl, wr);
     return status;
 }
 
@@ -335,15 +360,7 @@ ftk_status ftk_step(const ftk_config *cfg, ftk_state *state, ftk_real t, const f
      * settles); one inf or NaN makes it inf or NaN. */
     sum = ((t + u) + (ix + iy)) + ((state->t_last + state->last_u_dot) + (state->last_e_x + state->last_e_y));
     if (state->has_last) {
-        const ftk_real dt = t - state->t_last;
-        const ftk_real u_hi = lim->v_max;
-        const ftk_real u_lo = cfg->direction == FTK_FORWARD ? FTK_R(0.0) : -lim->v_max;
-        u = ftk_clamp(u + state->last_u_dot * dt, u_lo, u_hi);
-        if (cfg->ki != 0 && !state->last_saturated) {
-            const ftk_real imax = lim->integral_max;
-            ix = ftk_clamp(ix + state->last_e_x * dt, -imax, imax);
-            iy = ftk_clamp(iy + state->last_e_y * dt, -imax, imax);
-        }
+        advance_state(cfg, state, t, &u, &ix, &iy);
     }
     ftk_law_eval(cfg, meas->x, meas->y, c, s, meas->has_velocity ? meas : NULL, u, ix, iy, ref->ref, &out);
     half = FTK_R(0.5) * cfg->track_width;
@@ -356,33 +373,10 @@ ftk_status ftk_step(const ftk_config *cfg, ftk_state *state, ftk_real t, const f
     /* As in step_checked: keep the last rounding of the wheel scaling within the limit. Without
      * the scaling (then saturated is 0) |wl| and |wr| are at most the law's peak, so within it. */
     if (out.saturated) {
-        if (FTK_FABS(wl) > lim->wheel_speed_max) {
-            wl = FTK_COPYSIGN(lim->wheel_speed_max, wl);
-        }
-        if (FTK_FABS(wr) > lim->wheel_speed_max) {
-            wr = FTK_COPYSIGN(lim->wheel_speed_max, wr);
-        }
+        clamp_wheels(lim, &wl, &wr);
     }
-    state->u = u;
-    state->ix = ix;
-    state->iy = iy;
-    state->t_last = t;
-    state->has_last = 1;
-    state->last_u_dot = out.u_dot;
-    state->last_e_x = out.e_x;
-    state->last_e_y = out.e_y;
-    state->last_saturated = out.saturated;
-    cmd->v = out.v;
-    cmd->omega = out.omega;
-    cmd->wheel_left = wl;
-    cmd->wheel_right = wr;
-    cmd->a_t = out.a_t;
-    cmd->a_x = out.a_x;
-    cmd->a_y = out.a_y;
-    cmd->e_x = out.e_x;
-    cmd->e_y = out.e_y;
-    cmd->saturated = out.saturated;
-    cmd->near_singular = out.near_singular;
+    commit_state(state, t, u, ix, iy, &out);
+    write_command(cmd, &out, wl, wr);
     return FTK_OK;
 }
 
