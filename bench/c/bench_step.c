@@ -74,18 +74,7 @@ int main(void)
     int i, rep;
     long k;
 
-    cfg.kp = 1.44;
-    cfg.kd = 2.4;
-    cfg.ki = 0;
-    cfg.direction = FTK_FORWARD;
-    cfg.eps = 1e-3;
-    cfg.limits.v_max = INFINITY;
-    cfg.limits.omega_max = INFINITY;
-    cfg.limits.a_max = INFINITY;
-    cfg.limits.wheel_speed_max = INFINITY;
-    cfg.limits.integral_max = INFINITY;
-    cfg.wheel_radius = 0.05;
-    cfg.track_width = 0.26;
+    ftk_config_default(&cfg, 1.44, 2.4);
     for (i = 0; i < N_INPUTS; ++i) {
         int j;
         seed = seed * 6364136223846793005UL + 1442695040888963407UL;

@@ -304,6 +304,13 @@ ftk_status ftk_reference_eval(const ftk_trajectory *traj, ftk_real t, ftk_refere
 ftk_status ftk_config_check(const ftk_config *cfg);
 
 /**
+ * Fill cfg with PD gains kp (1/s^2) and kd (1/s) and the defaults of the Python
+ * ControllerConfig: forward direction, eps = 1e-3 m/s, no limits (INFINITY),
+ * wheel radius 0.05 m, track width 0.26 m. Change fields afterwards as needed.
+ */
+void ftk_config_default(ftk_config *cfg, ftk_real kp, ftk_real kd);
+
+/**
  * Evaluate the two-loop control law once (flatrack.controller.control_law).
  *
  * @param cfg    configuration

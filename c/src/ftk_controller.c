@@ -63,6 +63,22 @@ ftk_status ftk_config_check(const ftk_config *cfg)
     return config_check(cfg);
 }
 
+void ftk_config_default(ftk_config *cfg, ftk_real kp, ftk_real kd)
+{
+    cfg->kp = kp;
+    cfg->kd = kd;
+    cfg->ki = 0;
+    cfg->direction = FTK_FORWARD;
+    cfg->eps = FTK_R(1e-3);
+    cfg->limits.v_max = (ftk_real)INFINITY;
+    cfg->limits.omega_max = (ftk_real)INFINITY;
+    cfg->limits.a_max = (ftk_real)INFINITY;
+    cfg->limits.wheel_speed_max = (ftk_real)INFINITY;
+    cfg->limits.integral_max = (ftk_real)INFINITY;
+    cfg->wheel_radius = FTK_R(0.05);
+    cfg->track_width = FTK_R(0.26);
+}
+
 void ftk_u_bounds(const ftk_config *cfg, ftk_real *lo, ftk_real *hi)
 {
     *hi = cfg->limits.v_max;

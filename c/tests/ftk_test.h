@@ -47,18 +47,7 @@ static inline int ftk_test_finish(const char *name)
 static inline ftk_config ftk_test_config(void)
 {
     ftk_config cfg;
-    cfg.kp = 1.44;
-    cfg.kd = 2.4;
-    cfg.ki = 0;
-    cfg.direction = FTK_FORWARD;
-    cfg.eps = 1e-3;
-    cfg.limits.v_max = INFINITY;
-    cfg.limits.omega_max = INFINITY;
-    cfg.limits.a_max = INFINITY;
-    cfg.limits.wheel_speed_max = INFINITY;
-    cfg.limits.integral_max = INFINITY;
-    cfg.wheel_radius = 0.05;
-    cfg.track_width = 0.26;
+    ftk_config_default(&cfg, 1.44, 2.4);
     return cfg;
 }
 
@@ -114,6 +103,21 @@ static inline void ftk_vec_expect(ftk_vec_file *vf, const char *word)
         fprintf(stderr, "%s: expected '%s', found '%s'\n", vf->path, word, tok);
         exit(2);
     }
+}
+
+/* The next case header "case NAME": copies NAME into name and returns 1, or returns 0 at "end". */
+static inline int ftk_vec_next_case(ftk_vec_file *vf, char *name, size_t name_size)
+{
+    const char *tok = ftk_vec_token(vf);
+    if (strcmp(tok, "end") == 0) {
+        return 0;
+    }
+    if (strcmp(tok, "case") != 0) {
+        fprintf(stderr, "%s: expected 'case', found '%s'\n", vf->path, tok);
+        exit(2);
+    }
+    snprintf(name, name_size, "%s", ftk_vec_token(vf));
+    return 1;
 }
 
 static inline double ftk_vec_number(ftk_vec_file *vf)

@@ -27,6 +27,18 @@ static ftk_measurement meas_at(double x, double y, double theta)
     return m;
 }
 
+static void test_config_default(void)
+{
+    ftk_config cfg;
+    ftk_config_default(&cfg, 2.0, 3.0);
+    CHECK_STATUS(ftk_config_check(&cfg), FTK_OK);
+    CHECK(cfg.kp == 2.0 && cfg.kd == 3.0 && cfg.ki == 0);
+    CHECK(cfg.direction == FTK_FORWARD && cfg.eps == 1e-3);
+    CHECK(isinf(cfg.limits.v_max) && isinf(cfg.limits.omega_max) && isinf(cfg.limits.a_max));
+    CHECK(isinf(cfg.limits.wheel_speed_max) && isinf(cfg.limits.integral_max));
+    CHECK(cfg.wheel_radius == 0.05 && cfg.track_width == 0.26);
+}
+
 static void test_config_check(void)
 {
     ftk_config cfg = ftk_test_config();
@@ -163,21 +175,15 @@ static void test_vectors(const char *dir)
     int n_cases = 0;
     ftk_vec_open(&vf, dir, "controller.txt", "controller");
     for (;;) {
-        const char *tok = ftk_vec_token(&vf);
         char name[128];
         size_t n_steps, k;
         double tol_abs, tol_rel, reset[4];
         ftk_config cfg;
         ftk_state st;
         ftk_vec_diff diff;
-        if (strcmp(tok, "end") == 0) {
+        if (!ftk_vec_next_case(&vf, name, sizeof name)) {
             break;
         }
-        if (strcmp(tok, "case") != 0) {
-            fprintf(stderr, "%s: expected 'case', found '%s'\n", vf.path, tok);
-            exit(2);
-        }
-        snprintf(name, sizeof name, "%s", ftk_vec_token(&vf));
         n_steps = (size_t)ftk_vec_number(&vf);
         tol_abs = ftk_vec_number(&vf);
         tol_rel = ftk_vec_number(&vf);
@@ -241,6 +247,7 @@ static void test_vectors(const char *dir)
 
 int main(int argc, char **argv)
 {
+    test_config_default();
     test_config_check();
     test_law_rejects_bad_inputs();
     test_law_linearises();

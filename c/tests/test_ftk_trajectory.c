@@ -146,20 +146,14 @@ static void test_vectors(const char *dir)
     int n_cases = 0;
     ftk_vec_open(&vf, dir, "trajectory.txt", "trajectory");
     for (;;) {
-        const char *tok = ftk_vec_token(&vf);
         char name[128];
         size_t n_times, k;
         double tol_abs, tol_rel;
         int kind;
         ftk_vec_diff diff;
-        if (strcmp(tok, "end") == 0) {
+        if (!ftk_vec_next_case(&vf, name, sizeof name)) {
             break;
         }
-        if (strcmp(tok, "case") != 0) {
-            fprintf(stderr, "%s: expected 'case', found '%s'\n", vf.path, tok);
-            exit(2);
-        }
-        snprintf(name, sizeof name, "%s", ftk_vec_token(&vf));
         kind = (int)ftk_vec_number(&vf);
         n_times = (size_t)ftk_vec_number(&vf);
         tol_abs = ftk_vec_number(&vf);

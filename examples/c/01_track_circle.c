@@ -30,18 +30,8 @@ int main(void)
     const ftk_real dt = (ftk_real)0.001;
     long k, n;
 
-    cfg.kp = (ftk_real)1.44;
-    cfg.kd = (ftk_real)2.4;
-    cfg.ki = 0;
-    cfg.direction = FTK_FORWARD;
-    cfg.eps = (ftk_real)1e-3;
-    cfg.limits.v_max = (ftk_real)INFINITY;
-    cfg.limits.omega_max = (ftk_real)INFINITY;
-    cfg.limits.a_max = (ftk_real)INFINITY;
-    cfg.limits.wheel_speed_max = (ftk_real)INFINITY;
-    cfg.limits.integral_max = (ftk_real)INFINITY;
-    cfg.wheel_radius = (ftk_real)0.05;
-    cfg.track_width = (ftk_real)0.26;
+    /* Controller A, r = 0.05 m, d = 0.26 m, forward, eps = 1e-3 m/s, no limits. */
+    ftk_config_default(&cfg, (ftk_real)1.44, (ftk_real)2.4);
 
     traj.kind = FTK_TRAJ_CIRCLE;
     traj.params.circle.cx = 1;
