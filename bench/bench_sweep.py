@@ -15,7 +15,6 @@ Usage: ``python bench/bench_sweep.py [--workers N] [--skip-sweep] [--no-write]``
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import tempfile
@@ -25,10 +24,10 @@ from pathlib import Path
 import flatrack
 from flatrack.sensing import simulate_batch
 from flatrack.sweep import load_sweep, run_sweep
+from results_store import store_results
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "src" / "flatrack" / "scenarios" / "sensing"
-RESULTS = ROOT / "bench" / "results.json"
 
 
 def main(argv=None) -> int:
@@ -67,14 +66,7 @@ def main(argv=None) -> int:
                   "python": platform.python_version(), "machine": platform.machine(),
                   "date_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())})
     if not args.no_write:
-        data = {}
-        if RESULTS.is_file():
-            try:
-                data = json.loads(RESULTS.read_text())
-            except json.JSONDecodeError:
-                data = {}
-        data["sweep"] = entry
-        RESULTS.write_text(json.dumps(data, indent=2) + "\n")
+        store_results("sweep", entry)
     return 0
 
 

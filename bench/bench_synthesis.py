@@ -11,7 +11,6 @@ Usage: ``python bench/bench_synthesis.py [--no-write]``
 from __future__ import annotations
 
 import argparse
-import json
 import platform
 import statistics
 import time
@@ -20,10 +19,10 @@ from pathlib import Path
 from sympy.core.cache import clear_cache
 
 from flatrack.synthesis import generate, load_model, synthesize
+from results_store import store_results
 
 ROOT = Path(__file__).resolve().parents[1]
 MODEL = ROOT / "examples" / "models" / "ddwmr_forward.toml"
-RESULTS = ROOT / "bench" / "results.json"
 TARGET_S = 2.0
 
 
@@ -59,14 +58,7 @@ def main(argv=None) -> int:
           f"{'met' if median < TARGET_S else 'NOT met'}); code generation median "
           f"{entry['codegen_median_s']:.3f} s")
     if not args.no_write:
-        data = {}
-        if RESULTS.is_file():
-            try:
-                data = json.loads(RESULTS.read_text())
-            except json.JSONDecodeError:
-                data = {}
-        data["synthesis"] = entry
-        RESULTS.write_text(json.dumps(data, indent=2) + "\n")
+        store_results("synthesis", entry)
     return 0 if median < TARGET_S else 1
 
 

@@ -38,9 +38,9 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+from results_store import store_results
 
 ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "bench" / "results.json"
 CASE4 = ROOT / "src" / "flatrack" / "scenarios" / "paper" / "case4_cubic_polynomial_A.toml"
 BUILD = ROOT / "c" / "build"
 
@@ -350,12 +350,8 @@ def main(argv=None) -> int:
     res["table"] = text
     print(text)
     if not args.no_write:
-        data = json.loads(RESULTS.read_text()) if RESULTS.exists() else {}
-        data["core"] = res
-        tmp = RESULTS.with_suffix(".json.tmp")
-        tmp.write_text(json.dumps(data, indent=2) + "\n")
-        tmp.replace(RESULTS)
-        print(f"\nwrote {RESULTS.relative_to(ROOT)} (key 'core')")
+        path = store_results("core", res)
+        print(f"\nwrote {path.relative_to(ROOT)} (key 'core')")
     return 0
 
 
