@@ -32,6 +32,23 @@ def _as_mapping(results) -> Mapping[str, SimulationResult]:
     return results
 
 
+def _save(fig, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+    return Path(path)
+
+
+def _style_time_panels(axes, ylabels, title: str, legend_size: int) -> None:
+    """Labels, grid, legend and title of a stack of panels sharing the time axis."""
+    for ax, label in zip(axes, ylabels):
+        ax.set_ylabel(label)
+        ax.grid(True, alpha=0.3)
+    axes[-1].set_xlabel("t [s]")
+    axes[0].legend(loc="best", fontsize=legend_size)
+    axes[0].set_title(title)
+
+
 def plot_path(results, path: Path, title: str | None = None) -> Path:
     """Path of the robot centre against the reference, equal axes, m."""
     results = _as_mapping(results)
@@ -47,10 +64,7 @@ def plot_path(results, path: Path, title: str | None = None) -> Path:
     ax.grid(True, alpha=0.3)
     ax.legend(loc="best", fontsize=8)
     ax.set_title(title or "path (o = start)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
-    return Path(path)
+    return _save(fig, path)
 
 
 def plot_errors(results, path: Path, title: str | None = None) -> Path:
@@ -63,18 +77,10 @@ def plot_errors(results, path: Path, title: str | None = None) -> Path:
             if res.closed_form is not None:
                 ax.plot(res.t, res.closed_form[:, axis], color="k", ls="--", lw=0.9,
                         label=f"{label}: closed form" if axis == 0 else None)
-    axes[0].set_ylabel("e_x = x - x_d [m]")
-    axes[1].set_ylabel("e_y = y - y_d [m]")
-    axes[1].set_xlabel("t [s]")
     for ax in axes:
-        ax.grid(True, alpha=0.3)
         ax.axhline(0.0, color="0.5", lw=0.6)
-    axes[0].legend(loc="best", fontsize=7)
-    axes[0].set_title(title or "tracking error")
-    fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
-    return Path(path)
+    _style_time_panels(axes, ("e_x = x - x_d [m]", "e_y = y - y_d [m]"), title or "tracking error", 7)
+    return _save(fig, path)
 
 
 def plot_speed_heading(results, path: Path, title: str | None = None) -> Path:
@@ -84,17 +90,8 @@ def plot_speed_heading(results, path: Path, title: str | None = None) -> Path:
     for (label, res), color in zip(results.items(), _COLORS):
         axes[0].plot(res.t, res.u, color=color, lw=1.5, label=label)
         axes[1].plot(res.t, res.theta, color=color, lw=1.5, label=label)
-    axes[0].set_ylabel("u [m/s]")
-    axes[1].set_ylabel("theta [rad]")
-    axes[1].set_xlabel("t [s]")
-    for ax in axes:
-        ax.grid(True, alpha=0.3)
-    axes[0].legend(loc="best", fontsize=8)
-    axes[0].set_title(title or "speed and heading")
-    fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
-    return Path(path)
+    _style_time_panels(axes, ("u [m/s]", "theta [rad]"), title or "speed and heading", 8)
+    return _save(fig, path)
 
 
 def plot_run(result: SimulationResult, out_dir: Path) -> list[Path]:
