@@ -12,14 +12,16 @@ import math
 import platform
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
 
 import numpy as np
 
+from . import __version__, trajectories
 from .closed_form import initial_error
-from .plotting import plot_comparison
+from .gains import Gains
+from .plotting import plot_comparison, plt
 from .scenario import load_scenario
 from .simulate import SimulationResult, simulate
 
@@ -139,17 +141,12 @@ def _closed_form_lines(results: dict[str, SimulationResult]) -> list[str]:
 
 def _energy_section(out: Path, say) -> list[str]:
     """Convergence rate against radial acceleration on case 4, over the double-root a (section 6)."""
-    import matplotlib.pyplot as plt
-
-    from .gains import Gains
-
     base = load_scenario(paper_scenario_path("case4_cubic_polynomial_A.toml"))
     rates = [0.4, 0.6, 0.8, 1.2, 1.6, 2.4, 3.2, 4.8, 6.0]
     say(f"energy study: case 4 over {len(rates)} values of a")
     rows = []
     for a in rates:
-        res = simulate(base.replace(controller=__import__("dataclasses").replace(
-            base.controller, gains=Gains.double_root(a))))
+        res = simulate(base.replace(controller=replace(base.controller, gains=Gains.double_root(a))))
         rows.append((a, res.metrics))
     fig, ax1 = plt.subplots(figsize=(6.5, 4.0))
     ax1.plot(rates, [m["settling_time_s"] or float("nan") for _, m in rows], "o-", color="tab:blue")
@@ -285,7 +282,7 @@ def reproduce_paper(out: Path, progress: Callable[[str], None] | None = None, ca
         extra = {}
         if case.number == 6:
             alt = load_scenario(paper_scenario_path(case.files["A"]))
-            alt = alt.replace(trajectory=__import__("flatrack").trajectories.circle((1.0, 4.0), 5.0, 5.0, -math.pi / 4))
+            alt = alt.replace(trajectory=trajectories.circle((1.0, 4.0), 5.0, 5.0, -math.pi / 4))
             extra["circle_alt"] = simulate(alt)
         stem = f"case{case.number}"
         say(f"case {case.number}: plotting")
@@ -314,7 +311,7 @@ def reproduce_paper(out: Path, progress: Callable[[str], None] | None = None, ca
         if paper_section is not None:
             say("sensor-based section")
             md += [paper_section(out / "figures", say), ""]
-    md += ["## Run", "", f"flatrack {__import__('flatrack').__version__}, Python {platform.python_version()}, "
+    md += ["## Run", "", f"flatrack {__version__}, Python {platform.python_version()}, "
            f"{platform.machine()}, {time.perf_counter() - started:.1f} s wall.", ""]
     report = out / "report.md"
     report.write_text("\n".join(md))
