@@ -20,7 +20,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 from .simulate import SimulationResult  # noqa: E402
 
-__all__ = ["plot_path", "plot_errors", "plot_speed_heading", "plot_run", "plot_comparison"]
+__all__ = ["save_figure", "plot_path", "plot_errors", "plot_speed_heading", "plot_run", "plot_comparison"]
 
 _COLORS = ("tab:blue", "tab:red", "tab:green", "tab:purple", "tab:orange")
 DPI = 110
@@ -32,7 +32,8 @@ def _as_mapping(results) -> Mapping[str, SimulationResult]:
     return results
 
 
-def _save(fig, path: Path) -> Path:
+def save_figure(fig, path: Path) -> Path:
+    """Lay out, write as PNG at the common resolution, close; returns the path."""
     fig.tight_layout()
     fig.savefig(path, dpi=DPI)
     plt.close(fig)
@@ -64,7 +65,7 @@ def plot_path(results, path: Path, title: str | None = None) -> Path:
     ax.grid(True, alpha=0.3)
     ax.legend(loc="best", fontsize=8)
     ax.set_title(title or "path (o = start)")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_errors(results, path: Path, title: str | None = None) -> Path:
@@ -80,7 +81,7 @@ def plot_errors(results, path: Path, title: str | None = None) -> Path:
     for ax in axes:
         ax.axhline(0.0, color="0.5", lw=0.6)
     _style_time_panels(axes, ("e_x = x - x_d [m]", "e_y = y - y_d [m]"), title or "tracking error", 7)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_speed_heading(results, path: Path, title: str | None = None) -> Path:
@@ -91,7 +92,7 @@ def plot_speed_heading(results, path: Path, title: str | None = None) -> Path:
         axes[0].plot(res.t, res.u, color=color, lw=1.5, label=label)
         axes[1].plot(res.t, res.theta, color=color, lw=1.5, label=label)
     _style_time_panels(axes, ("u [m/s]", "theta [rad]"), title or "speed and heading", 8)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_run(result: SimulationResult, out_dir: Path) -> list[Path]:

@@ -21,7 +21,7 @@ import numpy as np
 from . import __version__, trajectories
 from .closed_form import initial_error
 from .gains import Gains
-from .plotting import plot_comparison, plt
+from .plotting import plot_comparison, plt, save_figure
 from .scenario import load_scenario
 from .simulate import SimulationResult, simulate
 
@@ -160,9 +160,7 @@ def _energy_section(out: Path, say) -> list[str]:
     ax2.legend(loc="upper center", fontsize=8)
     ax1.grid(True, alpha=0.3)
     ax1.set_title("Case 4: convergence rate against radial acceleration")
-    fig.tight_layout()
-    fig.savefig(out / "energy_case4.png", dpi=110)
-    plt.close(fig)
+    save_figure(fig, out / "energy_case4.png")
     lines = ["## Convergence rate and radial acceleration (section 6)", "",
              "The paper argues that faster convergence costs larger radial (centripetal) acceleration of the "
              "robot centre, so more energy and more risk of slip, and that one should pick the slowest rate "

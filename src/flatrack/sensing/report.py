@@ -64,6 +64,11 @@ def _stats_table(label: str, metrics: list[dict], ideal: dict) -> list[str]:
     return lines
 
 
+def _mismatch_values(study: dict, kind: str, scale: float):
+    """Steady-state errors at one mismatch point; the nominal point (scale 1) is shared by both kinds."""
+    return study[(kind, scale)] if (kind, scale) in study else study[("wheel_radius_scale", 1.0)]
+
+
 def paper_section(out_dir: Path, progress: Callable[[str], None] | None = None) -> str:
     """Run the sensor-based studies, write the figures into ``out_dir``, return the Markdown.
 
@@ -82,7 +87,7 @@ def paper_section(out_dir: Path, progress: Callable[[str], None] | None = None) 
     import matplotlib  # noqa: PLC0415
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt  # noqa: PLC0415
+    from ..plotting import plt, save_figure  # noqa: PLC0415 (matplotlib only when the section is made)
 
     say = progress or (lambda message: None)
     out = Path(out_dir)
@@ -140,10 +145,8 @@ def paper_section(out_dir: Path, progress: Callable[[str], None] | None = None) 
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=7)
 
-    fig.tight_layout()
     name = "sensing_error.png"
-    fig.savefig(out / name, dpi=110)
-    plt.close(fig)
+    save_figure(fig, out / name)
     link = out.name
     md += [f"![tracking error with sensors]({link}/{name})", ""]
 
@@ -158,8 +161,7 @@ def paper_section(out_dir: Path, progress: Callable[[str], None] | None = None) 
         cells = [f"{s:g}"]
         for lab in labels:
             for kind in ("wheel_radius_scale", "track_width_scale"):
-                key = (kind, s) if (kind, s) in mismatch[lab] else ("wheel_radius_scale", 1.0)
-                v = mismatch[lab][key]
+                v = _mismatch_values(mismatch[lab], kind, s)
                 cells.append(f"{np.median(v):.3g} [{np.quantile(v, 0.05):.2g}, {np.quantile(v, 0.95):.2g}]")
         md.append("| " + " | ".join(cells) + " |")
     circle, poly = (mismatch[lab] for lab in labels)
@@ -178,8 +180,7 @@ def paper_section(out_dir: Path, progress: Callable[[str], None] | None = None) 
     for ax, lab in zip(axes, labels):
         for kind, marker in (("wheel_radius_scale", "o"), ("track_width_scale", "s")):
             xs = [s for s in MISMATCH_SCALES]
-            vals = [mismatch[lab][(kind, s)] if (kind, s) in mismatch[lab] else mismatch[lab][("wheel_radius_scale", 1.0)]
-                    for s in xs]
+            vals = [_mismatch_values(mismatch[lab], kind, s) for s in xs]
             med = [np.median(v) for v in vals]
             ax.errorbar([100 * (s - 1) for s in xs], med,
                         yerr=[[m - np.quantile(v, 0.05) for m, v in zip(med, vals)],
@@ -191,10 +192,8 @@ def paper_section(out_dir: Path, progress: Callable[[str], None] | None = None) 
         ax.set_title(lab, fontsize=9)
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=7)
-    fig.tight_layout()
     name = "sensing_mismatch.png"
-    fig.savefig(out / name, dpi=110)
-    plt.close(fig)
+    save_figure(fig, out / name)
     md += [f"![model mismatch]({link}/{name})", "",
            f"Sensor-based section: {time.perf_counter() - started:.1f} s wall. Larger studies: "
            "`flatrack sweep` (see docs/sweeps.md), e.g. `scenarios/sensing/sweep_circle_mismatch.toml`.", ""]
