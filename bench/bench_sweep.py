@@ -22,8 +22,8 @@ import time
 from pathlib import Path
 
 import flatrack
-from flatrack.sensing import simulate_batch
-from flatrack.sweep import load_sweep, run_sweep
+from flatrack.simulation.sensing import simulate_batch
+from flatrack.apps.sweep import load_sweep, run_sweep
 from results_store import store_results
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -106,7 +106,7 @@ def bench_step() -> dict:
 
 
 def _closed_form_error(scenario, t):
-    from flatrack.closed_form import closed_form_error, initial_error
+    from flatrack.core.closed_form import closed_form_error, initial_error
 
     ini = scenario.initial
     ref0 = scenario.trajectory.derivatives(0.0, 2)
@@ -156,8 +156,8 @@ def bench_case4(quick: bool) -> dict:
 
     import flatrack
     from flatrack._ftk import ffi, lib
-    from flatrack.backend_c import c_config, native_reference, simulate_c
-    from flatrack.simulate import simulate_continuous, simulate_sampled
+    from flatrack.simulation.backend_c import c_config, native_reference, simulate_c
+    from flatrack.simulation.simulate import simulate_continuous, simulate_sampled
 
     scenario = flatrack.load_scenario(CASE4)
     sampled = scenario.replace(simulation=replace(scenario.simulation, mode="sampled", rate_hz=1000.0, substeps=1))
@@ -245,7 +245,7 @@ def bench_case4(quick: bool) -> dict:
 def bench_batch(quick: bool) -> dict:
     import flatrack
     from flatrack._ftk import ffi, lib
-    from flatrack.backend_c import _fill_config, native_reference
+    from flatrack.simulation.backend_c import _fill_config, native_reference
 
     scenario = flatrack.load_scenario(CASE4)
     traj, _keep = native_reference(scenario.trajectory, scenario.trajectory_spec)
@@ -332,7 +332,7 @@ def main(argv=None) -> int:
     parser.add_argument("--no-write", action="store_true", help="do not update bench/results.json")
     args = parser.parse_args(argv)
     try:
-        from flatrack.backend_c import available
+        from flatrack.simulation.backend_c import available
     except ImportError as exc:
         print(f"bench: flatrack is not installed ({exc}); run make bench", file=sys.stderr)
         return 1

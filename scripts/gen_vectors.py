@@ -10,7 +10,7 @@ they round-trip exactly:
   integrals, measured velocities and the overflow fallback;
 - ``trajectory``: reference evaluations ``p_d, p_d', p_d''`` of every kind
   with a native C evaluator;
-- ``sim``: short sampled closed-loop runs (:func:`flatrack.simulate.simulate_sampled`).
+- ``sim``: short sampled closed-loop runs (:func:`flatrack.simulation.simulate.simulate_sampled`).
 
 Usage::
 
@@ -31,12 +31,12 @@ from pathlib import Path
 import numpy as np
 
 import flatrack
-from flatrack import trajectories as tr
-from flatrack.controller import ControllerConfig, Limits, Measurement, TrackingController
-from flatrack.gains import Gains
-from flatrack.models import DifferentialDrive
-from flatrack.scenario import scenario_from_dict
-from flatrack.simulate import simulate_sampled
+from flatrack.core import trajectories as tr
+from flatrack.control.flatness import ControllerConfig, Limits, Measurement, TrackingController
+from flatrack.core.gains import Gains
+from flatrack.core.robot import DifferentialDrive
+from flatrack.io.scenario import scenario_from_dict
+from flatrack.simulation.simulate import simulate_sampled
 
 VERSION = 1
 SEED = 20261212

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import flatrack
-from flatrack import trajectories as tr
+from flatrack.core import trajectories as tr
 
 DATA_DIR = Path(__file__).parent / "data"
 

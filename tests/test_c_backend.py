@@ -18,8 +18,8 @@ import pytest
 
 import flatrack
 from flatrack import FlatrackError
-from flatrack.backend_c import available, simulate_batch, simulate_c
-from flatrack.simulate import _SIMULATORS, simulate_sampled
+from flatrack.simulation.backend_c import available, simulate_batch, simulate_c
+from flatrack.simulation.simulate import _SIMULATORS, simulate_sampled
 
 pytestmark = pytest.mark.skipif(not available(), reason="C extension not built")
 
@@ -171,7 +171,7 @@ def test_batch_equals_single_runs():
     for i in range(n):
         gi = flatrack.Gains(kp=gains[i, 0], kd=gains[i, 1])
         sc = scenario.replace(controller=replace(scenario.controller, gains=gi),
-                              initial=flatrack.scenario.InitialState(*initial[i]))
+                              initial=flatrack.io.scenario.InitialState(*initial[i]))
         run = simulate_c(sc)
         np.testing.assert_allclose(one.final_state[i], run.state[-1], rtol=0, atol=1e-15)
         assert one.max_error[i] == pytest.approx(run.error_norm.max(), rel=1e-14)
@@ -191,9 +191,9 @@ def test_batch_reports_bad_robots_and_shapes():
 
 def test_cli_run_backend_c(tmp_path):
     path = ROOT / "src" / "flatrack" / "scenarios" / "paper" / "case4_cubic_polynomial_A.toml"
-    proc = subprocess.run([sys.executable, "-m", "flatrack.cli", "run", str(path), "--backend", "c", "--out",
+    proc = subprocess.run([sys.executable, "-m", "flatrack.apps.cli", "run", str(path), "--backend", "c", "--out",
                            str(tmp_path), "--no-plots", "--quiet"], capture_output=True, text=True, timeout=120)
-    if proc.returncode != 0 and "No module named flatrack.cli" in proc.stderr:
+    if proc.returncode != 0 and "No module named flatrack.apps.cli" in proc.stderr:
         pytest.skip("CLI not available")
     assert proc.returncode == 0, proc.stderr
     metrics = (tmp_path / "metrics.json").read_text()

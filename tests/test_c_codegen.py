@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 import sympy
 
-from flatrack import trajectories as tr
-from flatrack.backend_c import available, native_reference
+from flatrack.core import trajectories as tr
+from flatrack.simulation.backend_c import available, native_reference
 
 ROOT = Path(__file__).resolve().parents[1]
 GENERATOR = ROOT / "c" / "gen" / "gen_superellipse.py"

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from flatrack.backend_c import available
+from flatrack.simulation.backend_c import available
 
 ROOT = Path(__file__).resolve().parents[1]
 VECTORS = ROOT / "tests" / "vectors"
@@ -69,7 +69,7 @@ def test_controller_python(case):
 def test_controller_c(case):
     from flatrack._ftk import ffi, lib
 
-    from flatrack.backend_c import c_config
+    from flatrack.simulation.backend_c import c_config
 
     cfg = c_config(gen_vectors.config_from_dict(case["config"]))
     state = ffi.new("ftk_state *")
@@ -90,8 +90,8 @@ def test_controller_c(case):
 
 
 def _python_trajectory(case):
-    from flatrack import trajectories as tr
-    from flatrack.scenario import scenario_from_dict
+    from flatrack.core import trajectories as tr
+    from flatrack.io.scenario import scenario_from_dict
 
     spec = case["spec"]
     if case["kind"] == "piecewise":
@@ -112,7 +112,7 @@ def test_trajectory_python(case):
 def test_trajectory_c(case):
     from flatrack._ftk import ffi, lib
 
-    from flatrack.backend_c import native_reference
+    from flatrack.simulation.backend_c import native_reference
 
     traj = _python_trajectory(case)
     native = native_reference(traj, {"kind": case["kind"], **case["spec"]})
@@ -127,7 +127,7 @@ def test_trajectory_c(case):
 
 
 def _sim_scenario(case):
-    from flatrack.scenario import scenario_from_dict
+    from flatrack.io.scenario import scenario_from_dict
 
     scenario = scenario_from_dict({"name": case["name"], "trajectory": case["trajectory"],
                                    "controller": {"a": 1.0},
@@ -145,7 +145,7 @@ def _rows(result) -> np.ndarray:
 
 @pytest.mark.parametrize("case", SIM["cases"], ids=ids(SIM))
 def test_sim_python(case):
-    from flatrack.simulate import simulate_sampled
+    from flatrack.simulation.simulate import simulate_sampled
 
     compare(case, _rows(simulate_sampled(_sim_scenario(case))), np.array(case["expected"]),
             gen_vectors.SIM_COLUMNS, SIM_FLAGS)
@@ -154,7 +154,7 @@ def test_sim_python(case):
 @needs_c
 @pytest.mark.parametrize("case", SIM["cases"], ids=ids(SIM))
 def test_sim_c(case):
-    from flatrack.backend_c import simulate_c
+    from flatrack.simulation.backend_c import simulate_c
 
     result = simulate_c(_sim_scenario(case), reference="native")
     compare(case, _rows(result), np.array(case["expected"]), gen_vectors.SIM_COLUMNS, SIM_FLAGS)

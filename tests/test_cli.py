@@ -11,9 +11,9 @@ from pathlib import Path
 
 import pytest
 
-from flatrack.cli import main
-from flatrack.metrics import METRIC_KEYS
-from flatrack.report import paper_scenario_path
+from flatrack.apps.cli import main
+from flatrack.core.metrics import METRIC_KEYS
+from flatrack.apps.report import paper_scenario_path
 
 #: Keys and columns other tools rely on (issue contract); must never disappear.
 REQUIRED_METRICS = ("max_deviation_m", "settling_time_s", "settling_band_m", "steady_state_mean_error_m",
@@ -22,7 +22,7 @@ REQUIRED_METRICS = ("max_deviation_m", "settling_time_s", "settling_band_m", "st
                     "time_near_singular_s")
 REQUIRED_COLUMNS = ("t", "x", "y", "theta", "u", "x_ref", "y_ref", "e_x", "e_y", "v", "omega",
                     "wheel_left", "wheel_right")
-FLATRACK = [sys.executable, "-m", "flatrack.cli"]
+FLATRACK = [sys.executable, "-m", "flatrack.apps.cli"]
 
 
 def test_run_writes_the_interface_files(tmp_path, capsys):

@@ -25,7 +25,7 @@ from scipy.integrate import solve_ivp
 
 import flatrack
 from flatrack import Gains
-from flatrack.closed_form import closed_form_error, closed_form_error_expm, initial_error
+from flatrack.core.closed_form import closed_form_error, closed_form_error_expm, initial_error
 
 from conftest import TRAJECTORY_TABLES, make_scenario, trajectory_of_kind
 
@@ -171,7 +171,7 @@ def test_continuous_simulation_matches_closed_form_for_general_pd_gains(kind, na
                              controller=controller, simulation={"duration": DURATION})
     gains = scenario.controller.gains
     initial = far_initial_states(kind, gains, count=1, seed=42)[0]
-    result = flatrack.simulate(scenario.replace(initial=flatrack.scenario.InitialState(**initial)))
+    result = flatrack.simulate(scenario.replace(initial=flatrack.io.scenario.InitialState(**initial)))
     assert_matches_closed_form(result, gains, speed_margin(kind))
 
 

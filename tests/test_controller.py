@@ -11,7 +11,7 @@ import pytest
 import flatrack
 from flatrack import (Command, ControllerConfig, DifferentialDrive, Gains, Limits, Measurement,
                       TrackingController, control_law)
-from flatrack import trajectories as tr
+from flatrack.core import trajectories as tr
 
 from conftest import CUBIC_X, CUBIC_Y, make_scenario
 
@@ -320,7 +320,7 @@ def test_continuous_mode_reports_a_stalled_discontinuous_run(monkeypatch):
     # Sliding along the wheel-speed limit makes the ODE right-hand side switch on a moving
     # surface; the integrator must stop with one clear error instead of crawling for ever.
     # A small budget keeps the test fast; smooth runs of this length need ~2000 evaluations.
-    simulate_module = importlib.import_module("flatrack.simulate")
+    simulate_module = importlib.import_module("flatrack.simulation.simulate")
     monkeypatch.setattr(simulate_module, "RHS_BUDGET_MIN", 20_000)
     monkeypatch.setattr(simulate_module, "RHS_BUDGET_PER_SECOND", 2_000)
     smooth = make_scenario("circle", initial={"x": 4.0, "y": 1.0, "theta": 0.0, "u": 5.0},

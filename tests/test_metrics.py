@@ -13,7 +13,7 @@ import math
 import numpy as np
 import pytest
 
-from flatrack.metrics import METRIC_KEYS, settling_time, tracking_metrics
+from flatrack.core.metrics import METRIC_KEYS, settling_time, tracking_metrics
 
 DT = 1e-3
 T = np.linspace(0.0, 10.0, 10001)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from flatrack import DifferentialDrive
-from flatrack.models import system_q_derivative, unicycle_derivative
+from flatrack.core.robot import system_q_derivative, unicycle_derivative
 
 
 def test_wheel_speed_round_trip():

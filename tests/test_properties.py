@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 
 from flatrack import ControllerConfig, DifferentialDrive, Gains, Limits, Measurement, TrackingController
 from flatrack import control_law
-from flatrack import trajectories as tr
+from flatrack.core import trajectories as tr
 
 from conftest import TRAJECTORY_TABLES, trajectory_of_kind
 

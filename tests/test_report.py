@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import pytest
 
-from flatrack import load_scenario, simulate
-from flatrack.report import CLOSED_FORM_TOLERANCE_M, PAPER_CASES, _assumptions, paper_scenario_path
+from flatrack import load_scenario
+from flatrack import simulate
+from flatrack.apps.report import CLOSED_FORM_TOLERANCE_M, PAPER_CASES, _assumptions, paper_scenario_path
 
 CASE_FILES = [(case.number, label, name) for case in PAPER_CASES for label, name in case.files.items()]
 

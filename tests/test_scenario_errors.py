@@ -131,14 +131,14 @@ def check_cli_error(name: str, status: int, out: str, err: str, out_dir: Path) -
 
 @pytest.mark.parametrize("name", sorted(EXPECTED_KEYS))
 def test_cli_main_returns_2_with_one_line(name, tmp_path, capsys):
-    cli = pytest.importorskip("flatrack.cli")
+    cli = pytest.importorskip("flatrack.apps.cli")
     status = cli.main(["run", str(CORPUS / name), "--out", str(tmp_path / "out")])
     captured = capsys.readouterr()
     check_cli_error(name, status, captured.out, captured.err, tmp_path / "out")
 
 
 def test_console_script_exits_2_with_one_line_and_no_traceback(tmp_path):
-    pytest.importorskip("flatrack.cli")
+    pytest.importorskip("flatrack.apps.cli")
     exe = Path(sys.executable).parent / "flatrack"
     if not exe.exists():
         pytest.skip("the flatrack console script is not installed next to this interpreter")

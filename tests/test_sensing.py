@@ -13,12 +13,12 @@ import pytest
 
 import flatrack
 from flatrack.errors import ScenarioError
-from flatrack.sensing import simulate_batch
-from flatrack.sensing.estimators import ComplementaryHeading, HeadingEKF, PositionEstimator
-from flatrack.sensing.loop import EXTRA_METRIC_KEYS
-from flatrack.sensing.sensors import magnetometer_heading, sample_steps, wrap_angle
-from flatrack.metrics import METRIC_KEYS
-from flatrack.simulate import simulate_sampled
+from flatrack.simulation.sensing import simulate_batch
+from flatrack.simulation.sensing.estimators import ComplementaryHeading, HeadingEKF, PositionEstimator
+from flatrack.simulation.sensing.loop import EXTRA_METRIC_KEYS
+from flatrack.simulation.sensing.sensors import magnetometer_heading, sample_steps, wrap_angle
+from flatrack.core.metrics import METRIC_KEYS
+from flatrack.simulation.simulate import simulate_sampled
 
 CIRCLE = {
     "name": "circle with sensors",
@@ -337,7 +337,7 @@ def test_bad_sections_name_the_key(section, table, key):
 def test_shipped_scenarios_load_and_run_from_the_cli(tmp_path):
     from importlib.resources import files
 
-    from flatrack.cli import main
+    from flatrack.apps.cli import main
 
     path = files("flatrack") / "scenarios" / "sensing" / "circle_sensors.toml"
     assert main(["run", str(path), "--out", str(tmp_path), "--no-plots", "--quiet"]) == 0
@@ -356,7 +356,7 @@ def test_c_backend_is_refused_with_a_clear_error():
 
 
 def test_paper_section_writes_figures_and_tables(tmp_path, monkeypatch):
-    from flatrack.sensing import report
+    from flatrack.apps import sensing_report as report
 
     # Fewer seeds than the report's 100 keep the test quick; the code path is the same.
     monkeypatch.setattr(report, "SEEDS", 4)

@@ -13,12 +13,12 @@ import pytest
 
 import flatrack
 from flatrack import FlatrackError
-from flatrack.metrics import METRIC_KEYS
-from flatrack.scenario import SimulationSettings
+from flatrack.core.metrics import METRIC_KEYS
+from flatrack.io.scenario import SimulationSettings
 
 from conftest import make_scenario
 
-simulate_module = importlib.import_module("flatrack.simulate")
+simulate_module = importlib.import_module("flatrack.simulation.simulate")
 
 ISSUE_EXAMPLE = textwrap.dedent("""\
     name = "cubic polynomial, controller A"
@@ -143,7 +143,7 @@ def write_kind(tmp_path, kind: str) -> str:
     return tables[kind]
 
 
-@pytest.mark.parametrize("kind", flatrack.scenario.TRAJECTORY_KINDS)
+@pytest.mark.parametrize("kind", flatrack.io.scenario.TRAJECTORY_KINDS)
 def test_every_trajectory_kind_loads_from_toml_and_simulates(tmp_path, monkeypatch, kind):
     start = {"circle": "{ x = 1.0, y = -1.0, theta = 3.0, u = 5.0 }",
              "figure_eight": "{ x = 1.8, y = -0.1, theta = 1.5707963, u = 0.5 }",

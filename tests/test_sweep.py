@@ -12,7 +12,7 @@ import pandas as pd
 import pytest
 
 from flatrack.errors import FlatrackError
-from flatrack.sweep import ResultStore, load_sweep, run_id, run_sweep, sweep_from_dict
+from flatrack.apps.sweep import ResultStore, load_sweep, run_id, run_sweep, sweep_from_dict
 
 BASE = """
 name = "sweep base"
@@ -203,7 +203,7 @@ seeds = 10
 "disturbances.wheel_radius_scale" = [0.96, 0.98, 1.0, 1.02]
 """)
     out = tmp_path / "killed"
-    cmd = [sys.executable, "-m", "flatrack.cli", "sweep", str(sweep), "--out", str(out), "--workers", "2",
+    cmd = [sys.executable, "-m", "flatrack.apps.cli", "sweep", str(sweep), "--out", str(out), "--workers", "2",
            "--no-progress", "--no-summary", "--quiet"]
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     proc = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
@@ -252,7 +252,7 @@ seeds = 10
 def test_merged_disturbance_batches_equal_per_point_runs(tmp_path):
     # Sweeps over per-robot disturbances run many points in one batch; the rows must be those of
     # point-by-point runs (robots are independent), and an invalid point fails alone.
-    from flatrack.sweep.runner import run_chunk, run_merged_chunk
+    from flatrack.apps.sweep.runner import run_chunk, run_merged_chunk
 
     base_path = write_base(tmp_path)
     spec = sweep_from_dict({"sweep": {"scenario": "base.toml", "seeds": 2},

@@ -186,7 +186,7 @@ def test_malformed_models_name_file_and_key(patch, key):
 
 def run_synth(*args):
     exe = Path(sys.executable).with_name("flatrack")
-    cmd = [str(exe), "synth", *args] if exe.exists() else [sys.executable, "-m", "flatrack.synthesis.cli",
+    cmd = [str(exe), "synth", *args] if exe.exists() else [sys.executable, "-m", "flatrack.apps.synth_cli",
                                                            "synth", *args]
     return subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=120)
 
@@ -248,7 +248,7 @@ def test_no_row_with_the_input_is_an_answer():
 
 
 def test_flatrack_main_synth(tmp_path, capsys):
-    from flatrack.cli import main
+    from flatrack.apps.cli import main
 
     assert main(["synth", str(MODELS / "ddwmr_backward.toml"), "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out
@@ -263,7 +263,7 @@ def test_flatrack_main_synth(tmp_path, capsys):
 
 
 def test_flatrack_main_run_model_scenario(tmp_path, capsys):
-    from flatrack.cli import main
+    from flatrack.apps.cli import main
 
     code = main(["run", str(MODELS / "dynamic_ddwmr_circle.toml"), "--out", str(tmp_path), "--no-plots",
                  "--quiet"])
@@ -299,7 +299,7 @@ def test_keywords_are_not_names():
 
 
 def test_cli_symbolic_parameters(tmp_path):
-    from flatrack.cli import main
+    from flatrack.apps.cli import main
 
     assert main(["synth", str(MODELS / "dynamic_ddwmr.toml"), "--symbolic", "--quiet", "--out",
                  str(tmp_path)]) == 0
@@ -307,7 +307,7 @@ def test_cli_symbolic_parameters(tmp_path):
     assert data["symbolic_params"] == ["J", "d", "m", "r"]
     names = {n: sp.Symbol(n, real=True) for n in ("jx", "jy", "theta", "v", "omega")}
     names.update({n: sp.Symbol(n, positive=True) for n in ("J", "d", "m", "r")})
-    from flatrack.expressions import parse_expression
+    from flatrack.io.expressions import parse_expression
 
     rate = parse_expression(data["feedback_measured"][0], names)
     th, v, om = names["theta"], names["v"], names["omega"]

@@ -24,9 +24,9 @@ import numpy as np
 import pytest
 
 from flatrack import ExpressionError, FlatrackError
-from flatrack import expressions
-from flatrack import trajectories as tr
-from flatrack.expressions import FUNCTIONS, parse_expression
+from flatrack.io import expressions
+from flatrack.core import trajectories as tr
+from flatrack.io.expressions import FUNCTIONS, parse_expression
 
 from conftest import CUBIC_X, CUBIC_Y, trajectory_of_kind
 

@@ -5,7 +5,7 @@ The same scenario runs in C in examples/c/01_track_circle.c.
 """
 
 import flatrack
-from flatrack.report import paper_scenario_path
+from flatrack.apps.report import paper_scenario_path
 
 scenario = flatrack.load_scenario(paper_scenario_path("case6_circle_A.toml"))
 result = flatrack.simulate(scenario)

@@ -8,8 +8,8 @@ Run: python examples/python/02_robot_loop.py
 import math
 
 from flatrack import ControllerConfig, DifferentialDrive, Gains, Limits, Measurement, TrackingController
-from flatrack import trajectories
-from flatrack.simulate import rk4_unicycle
+from flatrack.core import trajectories
+from flatrack.simulation.simulate import rk4_unicycle
 
 reference = trajectories.figure_eight(x_amplitude=2.0, y_amplitude=1.0, period=20.0)
 config = ControllerConfig(gains=Gains.double_root(1.6), direction="forward", eps=1e-3,

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 import flatrack
-from flatrack.plotting import plot_run
+from flatrack.apps.plotting import plot_run
 
 here = Path(__file__).resolve().parent.parent / "scenarios"
 out = Path(sys.argv[1] if len(sys.argv) > 1 else "out/examples")

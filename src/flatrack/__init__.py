@@ -13,13 +13,13 @@ Quick start::
     print(result.metrics["max_deviation_m"])
 """
 
-from .controller import Command, ControllerConfig, Limits, Measurement, TrackingController, control_law
-from .errors import ExpressionError, FlatrackError, ScenarioError
-from .gains import Gains
-from .models import DifferentialDrive
-from .scenario import Scenario, load_scenario, scenario_from_dict
-from .simulate import SimulationResult, simulate
-from . import trajectories
+from flatrack.control.flatness import Command, ControllerConfig, Limits, Measurement, TrackingController, control_law
+from flatrack.errors import ExpressionError, FlatrackError, ScenarioError
+from flatrack.core.gains import Gains
+from flatrack.core.robot import DifferentialDrive
+from flatrack.io.scenario import Scenario, load_scenario, scenario_from_dict
+from flatrack.simulation.simulate import SimulationResult, simulate
+from flatrack.core import trajectories
 
 __version__ = "0.1.0"
 

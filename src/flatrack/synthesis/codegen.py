@@ -25,8 +25,8 @@ import sympy as sp
 from sympy.printing.c import C99CodePrinter
 from sympy.printing.numpy import NumPyPrinter
 
-from ..errors import FlatrackError
-from .engine import Synthesis
+from flatrack.errors import FlatrackError
+from flatrack.synthesis.engine import Synthesis
 
 __all__ = ["GeneratedCode", "generate", "banner_text", "c_declarations"]
 

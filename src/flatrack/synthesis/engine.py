@@ -38,7 +38,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import sympy as sp
 
-from .model import Model
+from flatrack.synthesis.model import Model
 
 __all__ = ["Synthesis", "RowCheck", "synthesize", "is_identically_zero", "zero_set"]
 
@@ -473,7 +473,7 @@ def _chart_inverse(model: Model, res: Synthesis, chart) -> tuple[list | None, st
     if model.inverse is not None:
         ok, how = _verify_left_inverse(model.inverse, chart, x, y)
         if not ok:
-            from ..errors import ScenarioError
+            from flatrack.errors import ScenarioError
 
             raise ScenarioError(model.source, "linear.inverse", "is not the inverse of the chart "
                                 "(M^-1(M(x)) differs from x)")

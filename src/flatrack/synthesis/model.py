@@ -4,7 +4,7 @@ A model file describes a control system B ``y' = g(y, w)`` and the target
 trivial linear system ``T(n, k)`` together with either a chart map
 ``y = M(x)`` or a candidate flat output ``h(y)``; the keys are documented in
 ``docs/synthesis.md``. Expressions are parsed by
-:func:`flatrack.expressions.parse_expression` (an AST whitelist; user text is
+:func:`flatrack.io.expressions.parse_expression` (an AST whitelist; user text is
 never evaluated). Every problem is one :class:`~flatrack.errors.ScenarioError`
 naming the file and the dotted key.
 """
@@ -22,9 +22,9 @@ from typing import Any
 
 import sympy as sp
 
-from ..errors import ExpressionError, ScenarioError
-from ..expressions import CONSTANTS, FUNCTIONS, parse_expression
-from ..scenario import Section, read_toml
+from flatrack.errors import ExpressionError, ScenarioError
+from flatrack.io.expressions import CONSTANTS, FUNCTIONS, parse_expression
+from flatrack.io.scenario import Section, read_toml
 
 __all__ = ["Model", "load_model", "model_from_dict", "ASSUMPTIONS"]
 

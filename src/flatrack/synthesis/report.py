@@ -1,7 +1,7 @@
 """Reports of a synthesis: ``synthesis.json``, ``derivation.md`` (LaTeX) and plain text.
 
 ``synthesis.json`` keys (expressions are SymPy strings, parseable by
-:func:`flatrack.expressions.parse_expression`):
+:func:`flatrack.io.expressions.parse_expression`):
 
 ``exists`` (bool), ``reason`` (null or text), ``mode`` (``"chart"`` or
 ``"flat_output"``), ``n``, ``k``, ``system`` (states, inputs, dynamics with
@@ -21,7 +21,7 @@ from pathlib import Path
 
 import sympy as sp
 
-from .engine import Synthesis
+from flatrack.synthesis.engine import Synthesis
 
 __all__ = ["to_dict", "to_json", "derivation_markdown", "derivation_text", "write_outputs"]
 
@@ -208,7 +208,7 @@ def write_outputs(res: Synthesis, out_dir: str | Path, model_file: str | None = 
 
     Returns the paths written.
     """
-    from .codegen import generate  # noqa: PLC0415 (keeps report importable on its own)
+    from flatrack.synthesis.codegen import generate  # noqa: PLC0415 (keeps report importable on its own)
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

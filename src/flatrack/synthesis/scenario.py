@@ -1,7 +1,7 @@
 """Scenario integration: ``[robot] model = "file.toml"`` runs a synthesized controller.
 
-Registers the ``"robot.model"`` section parser with :mod:`flatrack.scenario`
-and the ``"model"`` simulator with :mod:`flatrack.simulate`. Keys read from the
+Registers the ``"robot.model"`` section parser with :mod:`flatrack.io.scenario`
+and the ``"model"`` simulator with :func:`flatrack.simulate`. Keys read from the
 ``[robot]`` table of a scenario:
 
 ``model`` (text)
@@ -26,11 +26,11 @@ from types import SimpleNamespace
 import numpy as np
 import sympy as sp
 
-from ..scenario import Section, register_section
-from ..simulate import register_simulator
-from .engine import Synthesis, synthesize
-from .model import load_model
-from .simulation import simulate_model
+from flatrack.io.scenario import Section, register_section
+from flatrack.simulation.simulate import register_simulator
+from flatrack.synthesis.engine import Synthesis, synthesize
+from flatrack.synthesis.model import load_model
+from flatrack.synthesis.simulation import simulate_model
 
 __all__ = ["ModelSpec", "parse_robot_model", "synthesize_cached"]
 

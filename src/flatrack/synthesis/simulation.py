@@ -28,9 +28,9 @@ import sympy as sp
 from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
-from ..errors import FlatrackError, ScenarioError
-from ..metrics import tracking_metrics
-from ..simulate import SimulationResult
+from flatrack.errors import FlatrackError, ScenarioError
+from flatrack.core.metrics import tracking_metrics
+from flatrack.simulation.simulate import SimulationResult
 
 __all__ = ["simulate_model", "error_polynomial", "closed_form_error_k"]
 

@@ -11,7 +11,7 @@
 See ``docs/sensors.md``.
 """
 
-from .config import SensingConfig
-from .loop import BatchResult, SensingResult, simulate_batch, simulate_sensing
+from flatrack.simulation.sensing.config import SensingConfig
+from flatrack.simulation.sensing.loop import BatchResult, SensingResult, simulate_batch, simulate_sensing
 
 __all__ = ["SensingConfig", "BatchResult", "SensingResult", "simulate_batch", "simulate_sensing"]

@@ -8,9 +8,9 @@ __all__ = ["register"]
 
 
 def _handler(args) -> int:
-    from ..errors import FlatrackError
-    from .runner import run_sweep
-    from .spec import load_sweep
+    from flatrack.errors import FlatrackError
+    from flatrack.apps.sweep.runner import run_sweep
+    from flatrack.apps.sweep.spec import load_sweep
 
     if args.workers is not None and args.workers < 1:
         raise FlatrackError(f"--workers must be >= 1, got {args.workers}")

@@ -7,7 +7,7 @@ Two modes (``scenario.simulation.mode``):
   with tight tolerances; output on a uniform grid at ``output_rate_hz``. With
   PD gains and no active limit the simulated error matches the closed form to
   integrator precision.
-- ``"sampled"``: :class:`~flatrack.controller.TrackingController` at
+- ``"sampled"``: :class:`~flatrack.control.flatness.TrackingController` at
   ``rate_hz``; ``(v, omega)`` held between samples (zero-order hold) and the
   unicycle integrated by fixed-step RK4 with ``substeps`` steps per sample.
   Output at every sample.
@@ -28,11 +28,11 @@ from typing import Any
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from .closed_form import closed_form_error, initial_error
-from .controller import ControllerConfig, Measurement, TrackingController, control_law
-from .errors import FlatrackError
-from .metrics import tracking_metrics
-from .scenario import Scenario
+from flatrack.core.closed_form import closed_form_error, initial_error
+from flatrack.control.flatness import ControllerConfig, Measurement, TrackingController, control_law
+from flatrack.errors import FlatrackError
+from flatrack.core.metrics import tracking_metrics
+from flatrack.io.scenario import Scenario
 
 __all__ = ["SimulationResult", "simulate", "simulate_continuous", "simulate_sampled",
            "rk4_unicycle", "register_simulator", "CSV_COLUMNS"]
@@ -63,7 +63,7 @@ class SimulationResult:
     closed_form : ndarray (N, 2) or None
         Closed-form error where it applies, m.
     metrics : dict
-        See :func:`flatrack.metrics.tracking_metrics`.
+        See :func:`flatrack.core.metrics.tracking_metrics`.
     scenario : Scenario
     info : dict
         Run details: mode, backend, integrator statistics, notes.
@@ -334,7 +334,7 @@ def simulate(scenario: Scenario, *, backend: str = "python", **options) -> Simul
         if key in scenario.extras:
             return simulator(scenario, backend=backend, **options)
     if backend == "c":
-        from .backend_c import simulate_c  # noqa: PLC0415 (optional compiled extension)
+        from flatrack.simulation.backend_c import simulate_c  # noqa: PLC0415 (optional compiled extension)
 
         return simulate_c(scenario, **options)
     if backend != "python":

@@ -4,7 +4,7 @@ The paper's circle (case 6) and cubic polynomial (case 4) cases, controller A,
 with the shipped sensor scenarios (``scenarios/sensing/*_sensors.toml``):
 tracking-error statistics over 100 seeds against the same loop with ideal
 sensors, and a model-mismatch study (wheel radius and track width +-5 %).
-Every study is one vectorised batch (:func:`flatrack.sensing.simulate_batch`).
+Every study is one vectorised batch (:func:`flatrack.simulation.sensing.simulate_batch`).
 """
 
 from __future__ import annotations
@@ -17,9 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..scenario import load_scenario
-from .config import EstimatorSpec, SensingConfig, SensorSuite
-from .loop import simulate_batch
+from flatrack.io.scenario import load_scenario
+from flatrack.simulation.sensing.config import EstimatorSpec, SensingConfig, SensorSuite
+from flatrack.simulation.sensing.loop import simulate_batch
 
 __all__ = ["paper_section", "CASES", "SEEDS", "MISMATCH_SCALES"]
 
@@ -87,7 +87,7 @@ def paper_section(out_dir: Path, progress: Callable[[str], None] | None = None) 
     import matplotlib  # noqa: PLC0415
 
     matplotlib.use("Agg")
-    from ..plotting import plt, save_figure  # noqa: PLC0415 (matplotlib only when the section is made)
+    from flatrack.apps.plotting import plt, save_figure  # noqa: PLC0415 (matplotlib only when the section is made)
 
     say = progress or (lambda message: None)
     out = Path(out_dir)

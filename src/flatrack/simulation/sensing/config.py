@@ -2,7 +2,7 @@
 
 These immutable values are what the scenario sections ``[sensors]``,
 ``[estimator]``, ``[loops]`` and ``[disturbances]`` parse into (see
-:mod:`flatrack.sensing.scenario` and ``docs/sensors.md``). All quantities are
+:mod:`flatrack.io.sensing_sections` and ``docs/sensors.md``). All quantities are
 SI: m, s, rad, rad/s; positions and headings in the world frame, heading
 counter-clockwise from the x axis.
 """

@@ -35,8 +35,8 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import FlatrackError, ScenarioError
-from ..scenario import Scenario, Section, read_toml, scenario_from_dict
+from flatrack.errors import FlatrackError, ScenarioError
+from flatrack.io.scenario import Scenario, Section, read_toml, scenario_from_dict
 
 __all__ = ["SweepSpec", "Run", "load_sweep", "sweep_from_dict", "run_id", "apply_parameters", "DEFAULT_METRICS"]
 

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .spec import SweepSpec
+from flatrack.apps.sweep.spec import SweepSpec
 
 __all__ = ["write_summary", "parameter_table"]
 

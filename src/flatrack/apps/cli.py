@@ -13,14 +13,14 @@ import sys
 import time
 from pathlib import Path
 
-from . import __version__
-from .errors import FlatrackError
+from flatrack import __version__
+from flatrack.errors import FlatrackError
 
 EXIT_OK = 0
 EXIT_FAILURE = 1
 EXIT_USAGE = 2
 
-_OPTIONAL_COMMANDS = ("flatrack.synthesis.cli", "flatrack.sweep.cli")
+_OPTIONAL_COMMANDS = ("flatrack.apps.synth_cli", "flatrack.apps.sweep.cli")
 
 METRICS_TABLE = (
     ("max_deviation_m", "max deviation", "m"),
@@ -55,9 +55,9 @@ def format_metrics(metrics: dict) -> str:
 
 
 def _cmd_run(args) -> int:
-    from .plotting import plot_run
-    from .scenario import load_scenario
-    from .simulate import simulate
+    from flatrack.apps.plotting import plot_run
+    from flatrack.io.scenario import load_scenario
+    from flatrack.simulation.simulate import simulate
 
     scenario = load_scenario(args.scenario)
     out = Path(args.out)
@@ -79,7 +79,7 @@ def _cmd_run(args) -> int:
 
 
 def _cmd_paper(args) -> int:
-    from .report import reproduce_paper
+    from flatrack.apps.report import reproduce_paper
 
     out = Path(args.out)
     started = time.perf_counter()

@@ -1,8 +1,8 @@
 """The compiled C core (``c/``) as a simulation backend.
 
 :func:`simulate_c` runs a scenario's sampled closed loop in C and returns a
-:class:`~flatrack.simulate.SimulationResult` laid out exactly like
-:func:`~flatrack.simulate.simulate_sampled`'s; the two agree to 1e-9 m (the
+:class:`~flatrack.simulation.simulate.SimulationResult` laid out exactly like
+:func:`~flatrack.simulation.simulate.simulate_sampled`'s; the two agree to 1e-9 m (the
 C code mirrors the Python arithmetic operation for operation).
 
 References: the kinds with a native C evaluator (sinusoid, figure_eight,
@@ -31,16 +31,16 @@ from typing import Any
 
 import numpy as np
 
-from .controller import ControllerConfig
-from .errors import FlatrackError
-from .scenario import Scenario
-from .simulate import SimulationResult, _finish
-from .trajectories import PiecewisePolynomialTrajectory, PolynomialTrajectory, Trajectory
+from flatrack.control.flatness import ControllerConfig
+from flatrack.errors import FlatrackError
+from flatrack.io.scenario import Scenario
+from flatrack.simulation.simulate import SimulationResult, _finish
+from flatrack.core.trajectories import PiecewisePolynomialTrajectory, PolynomialTrajectory, Trajectory
 
 __all__ = ["simulate_c", "simulate_batch", "available", "BatchResult", "native_reference", "c_config"]
 
 try:  # the compiled extension; absent only if the package was not installed with pip
-    from ._ftk import ffi, lib
+    from flatrack._ftk import ffi, lib
 except ImportError as _exc:  # pragma: no cover - exercised only on broken installs
     ffi = lib = None
     _IMPORT_ERROR = _exc
@@ -251,7 +251,7 @@ def simulate_c(scenario: Scenario, *, reference: str = "auto", **options) -> Sim
     Returns
     -------
     SimulationResult
-        The layout of :func:`flatrack.simulate.simulate_sampled`; ``info``
+        The layout of :func:`flatrack.simulation.simulate.simulate_sampled`; ``info``
         has ``backend = "c"`` and ``reference`` (``"native"`` or ``"python callback"``).
 
     Raises

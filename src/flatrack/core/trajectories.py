@@ -26,8 +26,8 @@ import numpy as np
 import sympy as sp
 from scipy.interpolate import CubicSpline, PPoly
 
-from .errors import ExpressionError, FlatrackError
-from .expressions import parse_expression
+from flatrack.errors import ExpressionError, FlatrackError
+from flatrack.io.expressions import parse_expression
 
 __all__ = [
     "Trajectory", "SymbolicTrajectory", "PolynomialTrajectory", "PiecewisePolynomialTrajectory",
@@ -311,7 +311,7 @@ def parse_component(text: str) -> sp.Expr:
 
 
 def expression(x: str, y: str) -> SymbolicTrajectory:
-    """Reference from math text in ``t`` (parsed safely, see :mod:`flatrack.expressions`).
+    """Reference from math text in ``t`` (parsed safely, see :mod:`flatrack.io.expressions`).
 
     Example: ``expression("2*cos(2*pi*t/20)", "sin(4*pi*t/20)")``.
     """

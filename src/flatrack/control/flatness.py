@@ -42,9 +42,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .gains import Gains
-from .models import DifferentialDrive
-from .trajectories import Trajectory
+from flatrack.core.gains import Gains
+from flatrack.core.robot import DifferentialDrive
+from flatrack.core.trajectories import Trajectory
 
 __all__ = ["Limits", "ControllerConfig", "LawOutput", "control_law", "Measurement", "Command",
            "TrackingController", "DIRECTIONS"]

@@ -2,7 +2,7 @@
 
 One call advances R robots at once (numpy arrays of shape (R,)); robot ``i``
 uses its own random streams from ``seeds[i]`` (see
-:mod:`flatrack.sensing.sensors`), so its run is the same whether it is
+:mod:`flatrack.simulation.sensing.sensors`), so its run is the same whether it is
 simulated alone or in a batch.
 
 Per inner step ``k`` (time ``t_k = k / inner_rate_hz``):
@@ -16,7 +16,7 @@ Per inner step ``k`` (time ``t_k = k / inner_rate_hz``):
    ``between = "predict"``) computes ``a = (a_x, a_y)`` from the estimated
    position and velocity; the inner loop computes ``(a_t, omega)`` from ``a``
    and the estimated heading at every step, exactly as
-   :func:`flatrack.controller.control_law` (same limits, anti-windup and
+   :func:`flatrack.control.flatness.control_law` (same limits, anti-windup and
    singular-speed rule); the speed state ``u`` advances by explicit Euler;
 5. the command becomes wheel speeds with the controller's *nominal* wheel
    radius and track width; the actuators apply delay, acceleration and speed
@@ -36,17 +36,17 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import FlatrackError
-from ..metrics import tracking_metrics
-from ..scenario import Scenario
-from ..simulate import SimulationResult
-from .config import DisturbanceSpec, SensingConfig
-from .estimators import ComplementaryHeading, HeadingEKF, PositionEstimator
-from .sensors import Channel, draw_normal, draw_uniform, magnetometer_heading, robot_generators, sample_steps, wrap_angle
+from flatrack.errors import FlatrackError
+from flatrack.core.metrics import tracking_metrics
+from flatrack.io.scenario import Scenario
+from flatrack.simulation.simulate import SimulationResult
+from flatrack.simulation.sensing.config import DisturbanceSpec, SensingConfig
+from flatrack.simulation.sensing.estimators import ComplementaryHeading, HeadingEKF, PositionEstimator
+from flatrack.simulation.sensing.sensors import Channel, draw_normal, draw_uniform, magnetometer_heading, robot_generators, sample_steps, wrap_angle
 
 __all__ = ["BatchResult", "simulate_batch", "simulate_sensing", "SensingResult", "EXTRA_METRIC_KEYS"]
 
-#: Metrics added to :data:`flatrack.metrics.METRIC_KEYS` by sensor-based runs.
+#: Metrics added to :data:`flatrack.core.metrics.METRIC_KEYS` by sensor-based runs.
 EXTRA_METRIC_KEYS = ("time_without_fix_s", "longest_fix_gap_s", "fixes_rejected", "peak_error_m",
                      "heading_rms_error_rad", "heading_max_error_rad", "position_estimate_rms_m",
                      "time_actuator_saturated_s", "max_wheel_speed_rad_s", "max_abs_omega_rad_s",
@@ -443,7 +443,7 @@ def simulate_batch(scenario: Scenario, seeds: Sequence[int] | None = None, *,
             a_y = ray - kd * (vy - rvy) - kp * e_y - ki * iy
             last_outer_k = k
             sat_prev = np.zeros(R, bool)
-        # inner loop (the law of flatrack.controller.control_law, vectorised)
+        # inner loop (the law of flatrack.control.flatness.control_law, vectorised)
         a_t = a_x * c + a_y * s
         sat = np.abs(a_t) > lim.a_max
         a_t = np.where(sat, np.copysign(lim.a_max, a_t), a_t)
@@ -596,7 +596,7 @@ def _batch_metrics(scenario: Scenario, res: BatchResult, sens, rejected: np.ndar
 
 @dataclass
 class SensingResult(SimulationResult):
-    """A :class:`~flatrack.simulate.SimulationResult` with the estimator's view added.
+    """A :class:`~flatrack.simulation.simulate.SimulationResult` with the estimator's view added.
 
     ``estimates`` holds ``x_hat``, ``y_hat`` (m), ``theta_hat`` (rad),
     ``speed_hat`` (m/s), ``fix_age`` (s), ``actuator_saturated`` and the applied
@@ -647,7 +647,7 @@ def simulate_sensing(scenario: Scenario, *, backend: str = "python", seed: int |
     info["fixes_rejected"] = int(batch.info["fixes_rejected"][0])
     info["closed_form_applies"] = False
     info["notes"] = ["closed form shown for reference only: sensors, sampling and disturbances perturb the loop"]
-    from ..closed_form import closed_form_error, initial_error  # noqa: PLC0415
+    from flatrack.core.closed_form import closed_form_error, initial_error  # noqa: PLC0415
 
     lo, hi = scenario.controller.u_bounds
     ini = scenario.initial

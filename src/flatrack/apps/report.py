@@ -18,12 +18,13 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__, trajectories
-from .closed_form import initial_error
-from .gains import Gains
-from .plotting import plot_comparison, plt, save_figure
-from .scenario import load_scenario
-from .simulate import SimulationResult, simulate
+from flatrack import __version__
+from flatrack.core import trajectories
+from flatrack.core.closed_form import initial_error
+from flatrack.core.gains import Gains
+from flatrack.apps.plotting import plot_comparison, plt, save_figure
+from flatrack.io.scenario import load_scenario
+from flatrack.simulation.simulate import SimulationResult, simulate
 
 __all__ = ["PAPER_CASES", "PaperCase", "paper_scenario_path", "reproduce_paper"]
 
@@ -242,7 +243,7 @@ def reproduce_paper(out: Path, progress: Callable[[str], None] | None = None, ca
     cases : iterable of int, optional
         Case numbers to run (default all, 1-6).
     sensors : bool
-        Include the sensor-based section when ``flatrack.sensing`` is installed.
+        Include the sensor-based section when ``flatrack.simulation.sensing`` is installed.
     """
     out = Path(out)
     (out / "figures").mkdir(parents=True, exist_ok=True)
@@ -303,7 +304,7 @@ def reproduce_paper(out: Path, progress: Callable[[str], None] | None = None, ca
         md += _energy_section(out / "figures", say)
     if sensors:
         try:
-            from .sensing.report import paper_section
+            from flatrack.apps.sensing_report import paper_section
         except ModuleNotFoundError:
             paper_section = None
         if paper_section is not None:

@@ -14,7 +14,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .config import Faults
+from flatrack.simulation.sensing.config import Faults
 
 __all__ = ["STREAMS", "robot_generators", "sample_steps", "Channel", "wrap_angle", "magnetometer_heading"]
 

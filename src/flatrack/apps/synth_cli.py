@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ..errors import FlatrackError
+from flatrack.errors import FlatrackError
 
 __all__ = ["register", "handler"]
 
@@ -34,7 +34,7 @@ def register(subparsers) -> argparse.ArgumentParser:
 
 def handler(args) -> int:
     """Run ``flatrack synth``; returns the exit status."""
-    from . import derivation_text, load_model, synthesize, write_outputs  # noqa: PLC0415
+    from flatrack.synthesis import derivation_text, load_model, synthesize, write_outputs  # noqa: PLC0415
 
     try:
         model = load_model(args.model, keep_symbolic=getattr(args, "symbolic", False))
@@ -52,7 +52,7 @@ def handler(args) -> int:
 
 
 def main(argv=None) -> int:
-    """Stand-alone entry point (``python -m flatrack.synthesis.cli``)."""
+    """Stand-alone entry point (``python -m flatrack.apps.synth_cli``)."""
     parser = argparse.ArgumentParser(prog="flatrack")
     register(parser.add_subparsers(dest="command", required=True))
     args = parser.parse_args(argv)

@@ -18,11 +18,11 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from . import trajectories as tr
-from .controller import DIRECTIONS, ControllerConfig, Limits
-from .errors import FlatrackError, ScenarioError
-from .gains import Gains
-from .models import DifferentialDrive
+from flatrack.core import trajectories as tr
+from flatrack.control.flatness import DIRECTIONS, ControllerConfig, Limits
+from flatrack.errors import FlatrackError, ScenarioError
+from flatrack.core.gains import Gains
+from flatrack.core.robot import DifferentialDrive
 
 __all__ = ["Scenario", "InitialState", "SimulationSettings", "MetricSettings", "Section",
            "load_scenario", "scenario_from_dict", "read_toml", "register_section", "TRAJECTORY_KINDS",
@@ -256,7 +256,7 @@ def _load_extensions() -> None:
     """Import the optional modules that register scenario sections."""
     import importlib
 
-    for module in ("flatrack.sensing.scenario", "flatrack.synthesis.scenario"):
+    for module in ("flatrack.io.sensing_sections", "flatrack.synthesis.scenario"):
         try:
             importlib.import_module(module)
         except ModuleNotFoundError as exc:

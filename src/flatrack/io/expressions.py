@@ -15,7 +15,7 @@ from collections.abc import Iterable, Mapping
 
 import sympy as sp
 
-from .errors import ExpressionError
+from flatrack.errors import ExpressionError
 
 #: Functions an expression may call, by the name used in the text.
 FUNCTIONS: dict[str, object] = {

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .sensors import wrap_angle
+from flatrack.simulation.sensing.sensors import wrap_angle
 
 __all__ = ["HeadingEKF", "ComplementaryHeading", "PositionEstimator"]
 

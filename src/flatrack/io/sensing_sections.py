@@ -1,9 +1,9 @@
 """Scenario sections for sensor-based operation.
 
 Registers the top-level tables ``[sensors]``, ``[estimator]``, ``[loops]`` and
-``[disturbances]`` with :func:`flatrack.scenario.register_section`, and routes
+``[disturbances]`` with :func:`flatrack.io.scenario.register_section`, and routes
 scenarios that use any of them to the sensor-in-the-loop simulator
-(:func:`flatrack.sensing.loop.simulate_sensing`). The schema is documented in
+(:func:`flatrack.simulation.sensing.loop.simulate_sensing`). The schema is documented in
 ``docs/sensors.md``.
 """
 
@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import math
 
-from ..scenario import Section, register_section
-from ..simulate import register_simulator
-from .config import (BETWEEN_MODES, HEADING_FILTERS, POSITION_ESTIMATORS, AccelSpec, DisturbanceSpec,
+from flatrack.io.scenario import Section, register_section
+from flatrack.simulation.simulate import register_simulator
+from flatrack.simulation.sensing.config import (BETWEEN_MODES, HEADING_FILTERS, POSITION_ESTIMATORS, AccelSpec, DisturbanceSpec,
                      EncoderSpec, EstimatorSpec, Faults, GyroSpec, LoopSpec, LpsSpec, MagSpec, SensorSuite)
 
 __all__ = ["parse_sensors", "parse_estimator", "parse_loops", "parse_disturbances", "SECTIONS"]
@@ -140,7 +140,7 @@ def parse_disturbances(sec: Section) -> DisturbanceSpec:
 
 
 def _simulate(scenario, backend: str = "python", **options):
-    from .loop import simulate_sensing  # noqa: PLC0415 (keeps scenario loading light)
+    from flatrack.simulation.sensing.loop import simulate_sensing  # noqa: PLC0415 (keeps scenario loading light)
 
     return simulate_sensing(scenario, backend=backend, **options)
 

@@ -9,8 +9,8 @@
 See ``docs/sweeps.md``.
 """
 
-from .runner import SweepOutcome, run_sweep
-from .spec import SweepSpec, load_sweep, run_id, sweep_from_dict
-from .store import ResultStore
+from flatrack.apps.sweep.runner import SweepOutcome, run_sweep
+from flatrack.apps.sweep.spec import SweepSpec, load_sweep, run_id, sweep_from_dict
+from flatrack.apps.sweep.store import ResultStore
 
 __all__ = ["SweepOutcome", "run_sweep", "SweepSpec", "load_sweep", "run_id", "sweep_from_dict", "ResultStore"]

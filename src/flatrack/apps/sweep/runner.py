@@ -2,11 +2,11 @@
 
 The runs of one parameter point are grouped in chunks (several seeds); a chunk
 is one task. For sensor-based scenarios the seeds of a chunk are simulated as
-one vectorised batch (:func:`flatrack.sensing.simulate_batch`); other
+one vectorised batch (:func:`flatrack.simulation.sensing.simulate_batch`); other
 scenarios run :func:`flatrack.simulate` once per seed (they are
 deterministic, so their seeds repeat the same run). The client collects
 finished tasks with ``as_completed`` and stores every run at once
-(:class:`~flatrack.sweep.store.ResultStore`); a run that raises is stored
+(:class:`~flatrack.apps.sweep.store.ResultStore`); a run that raises is stored
 with ``status = "error"`` and its message, and the sweep goes on.
 """
 
@@ -22,13 +22,13 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..errors import FlatrackError
-from .spec import Run, SweepSpec, build_scenario
-from .store import ResultStore
+from flatrack.errors import FlatrackError
+from flatrack.apps.sweep.spec import Run, SweepSpec, build_scenario
+from flatrack.apps.sweep.store import ResultStore
 
 __all__ = ["run_chunk", "run_merged_chunk", "run_sweep", "SweepOutcome", "plan_chunks", "MERGEABLE"]
 
-#: Disturbance fields that :func:`flatrack.sensing.simulate_batch` accepts per robot: a sweep over
+#: Disturbance fields that :func:`flatrack.simulation.sensing.simulate_batch` accepts per robot: a sweep over
 #: these only runs many parameter points in one vectorised batch.
 MERGEABLE = ("wheel_radius_scale", "track_width_scale", "longitudinal_slip", "lateral_slip_s", "accel_std",
              "accel_time_constant_s", "wheel_speed_max", "wheel_accel_max")
@@ -75,11 +75,11 @@ def run_chunk(base: dict, source: str, base_dir: str, params: dict, runs: list[t
         scenario = build_scenario(base, params, source, Path(base_dir))
     except Exception as exc:  # noqa: BLE001 - every failure becomes a stored row
         return [_row(r, params, "error", _error_text(exc), None, 0.0) for r in runs]
-    from ..sensing.scenario import SECTIONS  # noqa: PLC0415
+    from flatrack.io.sensing_sections import SECTIONS  # noqa: PLC0415
 
     rows = []
     if any(name in scenario.extras for name in SECTIONS):
-        from ..sensing.loop import simulate_batch  # noqa: PLC0415
+        from flatrack.simulation.sensing.loop import simulate_batch  # noqa: PLC0415
 
         try:
             batch = simulate_batch(scenario, [r[3] for r in runs])
@@ -95,7 +95,7 @@ def run_chunk(base: dict, source: str, base_dir: str, params: dict, runs: list[t
             except Exception as exc:  # noqa: BLE001
                 rows.append(_row(r, params, "error", _error_text(exc), None, time.perf_counter() - t0))
         return rows
-    from ..simulate import simulate  # noqa: PLC0415
+    from flatrack.simulation.simulate import simulate  # noqa: PLC0415
 
     for r in runs:
         t0 = time.perf_counter()
@@ -113,10 +113,10 @@ def run_merged_chunk(base: dict, source: str, base_dir: str, runs: list[tuple]) 
     ``runs`` is a list of ``(run_index, run_id, point, seed, params)``. Falls back to
     :func:`run_chunk` per point if the batch fails.
     """
-    from ..scenario import Section  # noqa: PLC0415
-    from ..sensing.loop import simulate_batch  # noqa: PLC0415
-    from ..sensing.scenario import parse_disturbances  # noqa: PLC0415
-    from .spec import apply_parameters  # noqa: PLC0415
+    from flatrack.io.scenario import Section  # noqa: PLC0415
+    from flatrack.simulation.sensing.loop import simulate_batch  # noqa: PLC0415
+    from flatrack.io.sensing_sections import parse_disturbances  # noqa: PLC0415
+    from flatrack.apps.sweep.spec import apply_parameters  # noqa: PLC0415
 
     started = time.perf_counter()
     rows: dict[int, dict] = {}
@@ -211,7 +211,7 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, *, scheduler: str | None = N
     ----------
     spec : SweepSpec
     out_dir : path
-        Results directory (see :mod:`flatrack.sweep.store`).
+        Results directory (see :mod:`flatrack.apps.sweep.store`).
     scheduler : str, optional
         Address ``tcp://HOST:PORT`` of an existing Dask scheduler; default a
         ``LocalCluster`` on this machine.
@@ -245,7 +245,7 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, *, scheduler: str | None = N
     results, rows = store.consolidate([r.run_id for r in spec.runs])
     summary_path = None
     if summary:
-        from .summary import write_summary  # noqa: PLC0415
+        from flatrack.apps.sweep.summary import write_summary  # noqa: PLC0415
 
         summary_path = write_summary(spec, rows, store.dir)
     return SweepOutcome(total=len(spec.runs), skipped=skipped, done=done, failed=failed,

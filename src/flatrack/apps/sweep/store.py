@@ -25,7 +25,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from ..errors import FlatrackError
+from flatrack.errors import FlatrackError
 
 __all__ = ["ResultStore", "row_frame"]
 

@@ -14,7 +14,7 @@ import math
 import numpy as np
 from scipy.linalg import expm
 
-from .gains import Gains
+from flatrack.core.gains import Gains
 
 __all__ = ["initial_error", "closed_form_error", "closed_form_error_expm"]
 
