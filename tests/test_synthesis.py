@@ -39,7 +39,7 @@ def forward():
 
 
 def paper_feedback(model):
-    """Paper eq. (52)-(53) with the sign that makes p'' = a hold (METHOD.md section 3)."""
+    """Paper eq. (52)-(53) with the sign that makes p'' = a hold (docs/method.md, section 2.3)."""
     th, u, ax, ay = (sym(model, n) for n in ("theta", "u", "ax", "ay"))
     return [ax * sp.cos(th) + ay * sp.sin(th), (ay * sp.cos(th) - ax * sp.sin(th)) / u]
 

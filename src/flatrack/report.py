@@ -1,6 +1,6 @@
 """``flatrack paper``: reproduce every simulation case of the paper and write a report.
 
-The cases (METHOD.md section 5) are shipped as scenario files in
+The cases (docs/method.md, section 4) are shipped as scenario files in
 ``flatrack/scenarios/paper/``; the assumptions made where the paper's text is
 ambiguous are the ``ASSUMPTION`` comments of those files and are copied into
 the report verbatim, so the report and the inputs cannot drift apart.

@@ -201,7 +201,7 @@ def figure_eight(x_amplitude: float = 2.0, y_amplitude: float = 1.0, period: flo
     """Paper trajectory 2: ``x = ax cos(w t)``, ``y = ay sin(2 w t)``, ``w = 2 pi / period``.
 
     The doubled frequency in y makes the lemniscate-like figure eight (the
-    paper's text prints ``sin(w t)``, an ellipse; see docs/paper.md).
+    paper's text prints ``sin(w t)``, an ellipse; see docs/method.md, section 5).
     """
     w = 2 * sp.pi / period
     cx, cy = map(float, center)
