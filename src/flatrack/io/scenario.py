@@ -12,7 +12,6 @@ Extensions (sensor-based operation, synthesized models) add sections through
 from __future__ import annotations
 
 import math
-import tomllib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -23,10 +22,10 @@ from flatrack.control.flatness import DIRECTIONS, ControllerConfig, Limits
 from flatrack.errors import FlatrackError, ScenarioError
 from flatrack.core.gains import Gains
 from flatrack.core.robot import DifferentialDrive
+from flatrack.io.tables import Section, read_toml, show_value
 
-__all__ = ["Scenario", "InitialState", "SimulationSettings", "MetricSettings", "Section",
-           "load_scenario", "scenario_from_dict", "read_toml", "register_section", "TRAJECTORY_KINDS",
-           "MODES"]
+__all__ = ["Scenario", "InitialState", "SimulationSettings", "MetricSettings",
+           "load_scenario", "scenario_from_dict", "register_section", "TRAJECTORY_KINDS", "MODES"]
 
 TRAJECTORY_KINDS = ("sinusoid", "figure_eight", "superellipse", "polynomial", "circle",
                     "waypoints", "expression", "csv")
@@ -128,121 +127,6 @@ class Scenario:
         return replace(self, **changes)
 
 
-# ----------------------------------------------------------------------------- validation
-
-
-_MISSING = object()
-
-
-class Section:
-    """Reader for one TOML table that checks types and ranges and finds unknown keys."""
-
-    def __init__(self, source: str, prefix: str, data: Any, base_dir: Path | None = None):
-        self.source = source
-        self.prefix = prefix
-        self.base_dir = base_dir
-        if not isinstance(data, Mapping):
-            raise ScenarioError(source, prefix, f"must be a table, got {type(data).__name__}")
-        self.data = dict(data)
-        self.used: set[str] = set()
-
-    def key(self, name: str) -> str:
-        return f"{self.prefix}.{name}" if self.prefix else name
-
-    def error(self, name: str, message: str) -> ScenarioError:
-        return ScenarioError(self.source, self.key(name), message)
-
-    def has(self, name: str) -> bool:
-        return name in self.data
-
-    def raw(self, name: str, default: Any = _MISSING) -> Any:
-        self.used.add(name)
-        if name not in self.data:
-            if default is _MISSING:
-                raise self.error(name, "is required")
-            return default
-        return self.data[name]
-
-    def number(self, name: str, default: Any = _MISSING, *, lo: float | None = None,
-               hi: float | None = None, positive: bool = False, allow_inf: bool = False,
-               integer: bool = False) -> Any:
-        value = self.raw(name, default)
-        if value is default and default is not _MISSING:
-            return value
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise self.error(name, f"must be a number, got {_show(value)}")
-        value = float(value)
-        if math.isnan(value) or (math.isinf(value) and not allow_inf):
-            raise self.error(name, f"must be finite, got {value}")
-        if integer and value != int(value):
-            raise self.error(name, f"must be a whole number, got {value:g}")
-        if positive and not value > 0:
-            raise self.error(name, f"must be > 0, got {value:g}")
-        if lo is not None and value < lo:
-            raise self.error(name, f"must be >= {lo:g}, got {value:g}")
-        if hi is not None and value > hi:
-            raise self.error(name, f"must be <= {hi:g}, got {value:g}")
-        return int(value) if integer else value
-
-    def string(self, name: str, default: Any = _MISSING, choices: tuple[str, ...] | None = None) -> Any:
-        value = self.raw(name, default)
-        if value is default and default is not _MISSING:
-            return value
-        if not isinstance(value, str):
-            raise self.error(name, f"must be text, got {_show(value)}")
-        if choices is not None and value not in choices:
-            raise self.error(name, f"must be one of {', '.join(choices)}; got {value!r}")
-        return value
-
-    def boolean(self, name: str, default: Any = _MISSING) -> Any:
-        value = self.raw(name, default)
-        if not isinstance(value, bool):
-            raise self.error(name, f"must be true or false, got {_show(value)}")
-        return value
-
-    def numbers(self, name: str, default: Any = _MISSING, *, length: int | None = None,
-                min_length: int = 1) -> Any:
-        value = self.raw(name, default)
-        if value is default and default is not _MISSING:
-            return value
-        if not isinstance(value, list):
-            raise self.error(name, f"must be a list of numbers, got {_show(value)}")
-        if length is not None and len(value) != length:
-            raise self.error(name, f"must have {length} numbers, got {len(value)}")
-        if len(value) < min_length:
-            raise self.error(name, f"must have at least {min_length} numbers")
-        out = []
-        for i, item in enumerate(value):
-            if isinstance(item, bool) or not isinstance(item, (int, float)) or not math.isfinite(item):
-                raise self.error(f"{name}[{i}]", f"must be a finite number, got {_show(item)}")
-            out.append(float(item))
-        return out
-
-    def table(self, name: str, default: Any = _MISSING) -> "Section":
-        value = self.raw(name, {} if default is _MISSING else default)
-        if name not in self.data and default is _MISSING:
-            raise self.error(name, "is required")
-        return Section(self.source, self.key(name), value, self.base_dir)
-
-    def path(self, name: str) -> Path:
-        text = self.string(name)
-        path = Path(text)
-        if not path.is_absolute() and self.base_dir is not None:
-            path = self.base_dir / path
-        return path
-
-    def finish(self) -> None:
-        """Raise for the first key that no reader asked for."""
-        for name in self.data:
-            if name not in self.used:
-                raise self.error(name, "unknown key")
-
-
-def _show(value: Any) -> str:
-    text = repr(value)
-    return text if len(text) <= 40 else text[:37] + "..."
-
-
 SectionParser = Callable[[Section], Any]
 _SECTIONS: dict[str, SectionParser] = {}
 
@@ -298,7 +182,7 @@ def _trajectory(sec: Section) -> tr.Trajectory:
                 if (not isinstance(p, list) or len(p) != 2 or
                         not all(isinstance(c, (int, float)) and not isinstance(c, bool)
                                 and math.isfinite(c) for c in p)):
-                    raise sec.error(f"points[{i}]", f"must be [x, y] with finite numbers, got {_show(p)}")
+                    raise sec.error(f"points[{i}]", f"must be [x, y] with finite numbers, got {show_value(p)}")
                 points.append([float(c) for c in p])
             times = sec.numbers("times", None)
             speed = sec.number("speed", None, positive=True)
@@ -453,18 +337,3 @@ def load_scenario(path: str | Path) -> Scenario:
     """
     path = Path(path)
     return scenario_from_dict(read_toml(path), source=str(path), base_dir=path.parent)
-
-
-def read_toml(path: str | Path) -> dict:
-    """Read a TOML file; a missing, unreadable or malformed file is a :class:`ScenarioError`."""
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ScenarioError(str(path), "", "file not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ScenarioError(str(path), "", f"cannot read ({getattr(exc, 'strerror', None) or exc})") from None
-    try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(str(path), "", f"not valid TOML ({exc})") from None

@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import math
 
-from flatrack.io.scenario import Section, register_section
+from flatrack.io.scenario import register_section
+from flatrack.io.tables import Section
 from flatrack.simulation.simulate import register_simulator
 from flatrack.simulation.sensing.config import (BETWEEN_MODES, HEADING_FILTERS, POSITION_ESTIMATORS, AccelSpec, DisturbanceSpec,
                      EncoderSpec, EstimatorSpec, Faults, GyroSpec, LoopSpec, LpsSpec, MagSpec, SensorSuite)

@@ -24,7 +24,7 @@ import sympy as sp
 
 from flatrack.errors import ExpressionError, ScenarioError
 from flatrack.io.expressions import CONSTANTS, FUNCTIONS, parse_expression
-from flatrack.io.scenario import Section, read_toml
+from flatrack.io.tables import Section, read_toml
 
 __all__ = ["Model", "load_model", "model_from_dict", "ASSUMPTIONS"]
 

@@ -26,7 +26,8 @@ from types import SimpleNamespace
 import numpy as np
 import sympy as sp
 
-from flatrack.io.scenario import Section, register_section
+from flatrack.io.scenario import register_section
+from flatrack.io.tables import Section
 from flatrack.simulation.simulate import register_simulator
 from flatrack.synthesis.engine import Synthesis, synthesize
 from flatrack.synthesis.model import load_model

@@ -113,7 +113,7 @@ def run_merged_chunk(base: dict, source: str, base_dir: str, runs: list[tuple]) 
     ``runs`` is a list of ``(run_index, run_id, point, seed, params)``. Falls back to
     :func:`run_chunk` per point if the batch fails.
     """
-    from flatrack.io.scenario import Section  # noqa: PLC0415
+    from flatrack.io.tables import Section  # noqa: PLC0415
     from flatrack.simulation.sensing.loop import simulate_batch  # noqa: PLC0415
     from flatrack.io.sensing_sections import parse_disturbances  # noqa: PLC0415
     from flatrack.apps.sweep.spec import apply_parameters  # noqa: PLC0415
