@@ -125,8 +125,9 @@ def _python_control_loop(scenario):
     """The closed loop of case 4 as one python-control NonlinearIOSystem (state x, y, theta, u)."""
     import control as ct
 
-    g = scenario.controller.gains
-    kp, kd, eps = g.kp, g.kd, scenario.controller.eps
+    from flatrack.core.law import control_law
+
+    cfg = scenario.controller
     cx = scenario.trajectory.coeffs[0].tolist()
     cy = scenario.trajectory.coeffs[1].tolist()
 
@@ -139,14 +140,9 @@ def _python_control_loop(scenario):
         x, y, th, u = state
         px, dpx, ddpx = poly(cx, t)
         py, dpy, ddpy = poly(cy, t)
-        c, s = math.cos(th), math.sin(th)
-        a_x = ddpx - kd * (u * c - dpx) - kp * (x - px)
-        a_y = ddpy - kd * (u * s - dpy) - kp * (y - py)
-        v = max(u, 0.0)
-        omega = (a_y * c - a_x * s) / max(u, eps)
-        a_t = a_x * c + a_y * s
-        u_dot = 0.0 if (u <= 0.0 and a_t < 0) else a_t
-        return [v * c, v * s, omega, u_dot]
+        out = control_law(cfg, float(x), float(y), float(th), float(u), 0.0, 0.0,
+                          ((px, py), (dpx, dpy), (ddpx, ddpy)))
+        return [out.v * math.cos(th), out.v * math.sin(th), out.omega, out.u_dot]
 
     return ct.nlsys(updfcn, None, inputs=0, outputs=4, states=4, name="flatness_loop_case4")
 
@@ -157,7 +153,8 @@ def bench_case4(quick: bool) -> dict:
     import flatrack
     from flatrack._ftk import ffi, lib
     from flatrack.simulation.backend_c import c_config, native_reference, simulate_c
-    from flatrack.simulation.simulate import simulate_continuous, simulate_sampled
+    from flatrack.simulation.continuous import simulate_continuous
+    from flatrack.simulation.sampled import simulate_sampled
 
     scenario = flatrack.load_scenario(CASE4)
     sampled = scenario.replace(simulation=replace(scenario.simulation, mode="sampled", rate_hz=1000.0, substeps=1))
@@ -165,7 +162,7 @@ def bench_case4(quick: bool) -> dict:
 
     # The C call alone, with buffers prepared once.
     cfg = c_config(sampled.controller)
-    traj, _keep = native_reference(sampled.trajectory, sampled.trajectory_spec)
+    traj, _keep = native_reference(sampled.trajectory)
     sim = ffi.new("ftk_sim_settings *", {"duration": 20.0, "rate_hz": 1000.0, "substeps": 1})
     ini = ffi.new("ftk_initial *", {"x": 0.1, "y": 0.1, "theta": 0.5, "u": 0.5})
     n_rows = int(lib.ftk_sim_sample_count(sim))
@@ -248,7 +245,7 @@ def bench_batch(quick: bool) -> dict:
     from flatrack.simulation.backend_c import _fill_config, native_reference
 
     scenario = flatrack.load_scenario(CASE4)
-    traj, _keep = native_reference(scenario.trajectory, scenario.trajectory_spec)
+    traj, _keep = native_reference(scenario.trajectory)
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
     rng = np.random.default_rng(2026)
     plans = [(1, 20.0, cores), (1000, 2.0, cores), (100_000, 0.2, cores), (100_000, 0.2, 1)]

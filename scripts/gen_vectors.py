@@ -5,12 +5,12 @@ and as a plain whitespace-separated text twin (read by the C tests, which have
 no JSON parser); both hold the same numbers, printed with ``repr`` so that
 they round-trip exactly:
 
-- ``controller``: stateful controller steps (:class:`flatrack.TrackingController`)
+- ``controller``: stateful controller steps (:class:`flatrack.FlatnessController`)
   at random states, including speeds near ``u = 0``, active limits, PID
   integrals, measured velocities and the overflow fallback;
 - ``trajectory``: reference evaluations ``p_d, p_d', p_d''`` of every kind
   with a native C evaluator;
-- ``sim``: short sampled closed-loop runs (:func:`flatrack.simulation.simulate.simulate_sampled`).
+- ``sim``: short sampled closed-loop runs (:func:`flatrack.simulation.sampled.simulate_sampled`).
 
 Usage::
 
@@ -32,11 +32,11 @@ import numpy as np
 
 import flatrack
 from flatrack.core import trajectories as tr
-from flatrack.control.flatness import ControllerConfig, Limits, Measurement, TrackingController
+from flatrack.control.flatness import ControllerConfig, Limits, Measurement, FlatnessController
 from flatrack.core.gains import Gains
 from flatrack.core.robot import DifferentialDrive
 from flatrack.io.scenario import scenario_from_dict
-from flatrack.simulation.simulate import simulate_sampled
+from flatrack.simulation.sampled import simulate_sampled
 
 VERSION = 1
 SEED = 20261212
@@ -105,7 +105,7 @@ class _GivenReference(tr.Trajectory):
 def controller_step_rows(cfg: ControllerConfig, reset: dict, inputs: list[list[float]]) -> list[list[float]]:
     """Run the Python controller over the step inputs and return the expected outputs."""
     ref_traj = _GivenReference()
-    ctl = TrackingController(cfg, ref_traj)
+    ctl = FlatnessController(cfg, ref_traj)
     ctl.reset(reset["t0"], reset["u0"], (reset["ix0"], reset["iy0"]))
     rows = []
     for row in inputs:
@@ -173,21 +173,21 @@ def _controller_cases(rng: np.random.Generator) -> list[dict]:
     return cases
 
 
-def trajectory_params(kind: str, traj: tr.Trajectory, spec: dict) -> list[float]:
-    """Flat parameter list of the C evaluator (see the text format in tests/vectors/README.md)."""
+def trajectory_params(kind: str, traj: tr.Trajectory) -> list[float]:
+    """Flat parameter list of the C evaluator (see the text format in tests/vectors/README.md).
+
+    The closed-form kinds are read from ``traj.spec``, where their factories keep every
+    parameter with its default: the defaults are written once, in the factories.
+    """
+    spec = traj.spec
     if kind == "sinusoid":
-        off = spec.get("offset", [0.0, 0.0])
-        return [spec.get("speed", 1.0), spec.get("amplitude", 1.0), spec.get("omega", 0.5),
-                spec.get("phase", 0.0), off[0], off[1]]
+        return [spec["speed"], spec["amplitude"], spec["omega"], spec["phase"], *spec["offset"]]
     if kind == "figure_eight":
-        c = spec.get("center", [0.0, 0.0])
-        return [spec.get("x_amplitude", 2.0), spec.get("y_amplitude", 1.0), spec.get("period", 20.0), c[0], c[1]]
+        return [spec["x_amplitude"], spec["y_amplitude"], spec["period"], *spec["center"]]
     if kind == "superellipse":
-        c = spec.get("center", [0.0, 0.0])
-        return [spec.get("radius", 2.0), spec.get("period", 10.0), spec.get("exponent", 16.0), c[0], c[1]]
+        return [spec["radius"], spec["period"], spec["exponent"], *spec["center"]]
     if kind == "circle":
-        c = spec.get("center", [0.0, 0.0])
-        return [c[0], c[1], spec["radius"], spec["speed"], spec.get("phase", 0.0)]
+        return [*spec["center"], spec["radius"], spec["speed"], spec["phase"]]
     if kind == "polynomial":
         cx, cy = traj.coeffs
         return [float(len(cx)), *map(float, cx), float(len(cy)), *map(float, cy)]
@@ -223,11 +223,10 @@ def _trajectory_cases(rng: np.random.Generator) -> list[dict]:
     cases = []
     for name, kind, spec in specs:
         if kind == "waypoints":
-            traj = tr.waypoints(spec["points"], times=spec.get("times"), speed=spec.get("speed"),
-                                boundary=spec.get("boundary", "natural"))
+            traj = tr.waypoints(**spec)
             c_kind, t_lo, t_hi = "piecewise", traj.t_span[0], traj.t_span[1]
         else:
-            traj = scenario_from_dict({"trajectory": {"kind": kind, **spec}, "controller": {"a": 1.0}}).trajectory
+            traj = getattr(tr, kind)(**spec)
             c_kind, t_lo, t_hi = kind, 0.0, 20.0
         times = sorted({*map(float, rng.uniform(t_lo, t_hi, 25)), t_lo, t_hi})
         if c_kind == "piecewise":
@@ -235,7 +234,7 @@ def _trajectory_cases(rng: np.random.Generator) -> list[dict]:
         expected = [list(map(float, traj.derivatives(t, 2).ravel())) for t in times]
         exact = c_kind in ("polynomial", "piecewise")
         cases.append({"name": name, "kind": c_kind, "kind_code": KIND_CODE[c_kind], "spec": spec,
-                      "params": trajectory_params(c_kind, traj, spec), "times": times, "expected": expected,
+                      "params": trajectory_params(c_kind, traj), "times": times, "expected": expected,
                       "tolerance": TOL["trajectory_exact" if exact else "trajectory_formula"]})
     return cases
 
@@ -263,6 +262,7 @@ def _sim_cases() -> list[dict]:
     ]
     cases = []
     for name, traj_spec, robot, ctl, (duration, rate, substeps) in specs:
+        robot = {"wheel_radius": 0.05, "track_width": 0.26, **robot}
         scenario = scenario_from_dict({"name": name, "trajectory": traj_spec, "robot": robot, "controller": ctl,
                                        "simulation": {"mode": "sampled", "duration": duration, "rate_hz": rate,
                                                       "substeps": substeps}})
@@ -277,7 +277,7 @@ def _sim_cases() -> list[dict]:
         ini = scenario.initial
         cases.append({"name": name, "config": config_dict(scenario.controller), "kind": c_kind,
                       "kind_code": KIND_CODE[c_kind], "trajectory": traj_spec,
-                      "params": trajectory_params(c_kind, scenario.trajectory, traj_spec),
+                      "params": trajectory_params(c_kind, scenario.trajectory),
                       "settings": {"duration": duration, "rate_hz": rate, "substeps": substeps},
                       "initial": {"x": ini.x, "y": ini.y, "theta": ini.theta, "u": ini.u},
                       "columns": list(SIM_COLUMNS), "expected": [list(map(float, r)) for r in rows],

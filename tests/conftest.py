@@ -36,7 +36,7 @@ def scenario_dict(trajectory: dict | str = "polynomial", initial: dict | None = 
                   robot: dict | None = None, **top) -> dict:
     """A scenario table; ``trajectory`` is a table or a key of :data:`TRAJECTORY_TABLES`."""
     traj = copy.deepcopy(TRAJECTORY_TABLES[trajectory]) if isinstance(trajectory, str) else trajectory
-    rob = dict(robot or {})
+    rob = {"wheel_radius": 0.05, "track_width": 0.26, **(robot or {})}
     rob["initial"] = dict(initial or {"x": 0.1, "y": 0.1, "theta": 0.5, "u": 0.5})
     data = {"name": "test", "trajectory": traj, "robot": rob,
             "controller": dict(controller or {"a": 1.2}),

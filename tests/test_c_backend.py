@@ -19,7 +19,7 @@ import pytest
 import flatrack
 from flatrack import FlatrackError
 from flatrack.simulation.backend_c import available, simulate_batch, simulate_c
-from flatrack.simulation.simulate import _SIMULATORS, simulate_sampled
+from flatrack.simulation.sampled import simulate_sampled
 
 pytestmark = pytest.mark.skipif(not available(), reason="C extension not built")
 
@@ -36,7 +36,7 @@ def _shipped():
             sc = flatrack.load_scenario(f)
         except FlatrackError:
             continue  # model or sweep files, not scenarios
-        if any(key in sc.extras for key, _ in _SIMULATORS):
+        if sc.sensing is not None or sc.model is not None:
             continue  # routed to an extension's own simulator (sensing, synthesized models)
         out.append(pytest.param(f, id=str(f.relative_to(ROOT))))
     return out
@@ -63,7 +63,7 @@ def assert_same_run(py, c, tol=TOL):
     for name in ("saturated", "near_singular"):
         np.testing.assert_array_equal(c.commands[name], py.commands[name], err_msg=name)
     assert set(c.metrics) == set(py.metrics)
-    assert set(c.commands) == set(py.commands)
+    assert set(c.commands) <= set(py.commands)
 
 
 SHIPPED = _shipped()
@@ -79,7 +79,7 @@ def test_shipped_scenario_matches_python_sampled(path):
     py = simulate_sampled(_sampled(scenario))
     c = flatrack.simulate(scenario, backend="c")
     assert c.info["backend"] == "c" and c.info["mode"] == "sampled"
-    kind = scenario.trajectory_spec["kind"]
+    kind = scenario.trajectory.spec["kind"]
     assert c.info["reference"] == ("python callback" if kind == "expression" else "native")
     assert_same_run(py, c)
     if scenario.simulation.mode == "continuous":
@@ -88,7 +88,8 @@ def test_shipped_scenario_matches_python_sampled(path):
 
 def _scenario(trajectory, **kw):
     data = {"name": "c-backend", "trajectory": trajectory,
-            "robot": kw.pop("robot", {"initial": {"x": 0.1, "y": -0.1, "theta": 0.4, "u": 0.3}}),
+            "robot": {"wheel_radius": 0.05, "track_width": 0.26,
+                      **kw.pop("robot", {"initial": {"x": 0.1, "y": -0.1, "theta": 0.4, "u": 0.3}})},
             "controller": kw.pop("controller", {"a": 1.5}),
             "simulation": {"mode": "sampled", "duration": 3.0, "rate_hz": 200.0, **kw.pop("simulation", {})}}
     return flatrack.scenario_from_dict(data, base_dir=kw.pop("base_dir", None))

@@ -39,9 +39,8 @@ def test_generated_source_is_byte_for_byte_current():
 def test_generated_derivatives_equal_python(exponent):
     from flatrack._ftk import ffi, lib
 
-    spec = {"kind": "superellipse", "radius": 2.0, "period": 10.0, "exponent": exponent, "center": [0.5, -1.0]}
     traj = tr.superellipse(2.0, 10.0, exponent, (0.5, -1.0))
-    native, _keep = native_reference(traj, spec)
+    native, _keep = native_reference(traj)
     point = ffi.new("ftk_reference_point *")
     for t in np.linspace(0.013, 9.9, 37):
         assert lib.ftk_reference_eval(native, t, point) == lib.FTK_OK

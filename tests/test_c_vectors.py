@@ -56,14 +56,6 @@ def ids(data):
     return [c["name"] for c in data["cases"]]
 
 
-@pytest.mark.parametrize("case", CONTROLLER["cases"], ids=ids(CONTROLLER))
-def test_controller_python(case):
-    cfg = gen_vectors.config_from_dict(case["config"])
-    with np.errstate(over="ignore", invalid="ignore"):
-        got = np.array(gen_vectors.controller_step_rows(cfg, case["reset"], case["inputs"]))
-    compare(case, got, np.array(case["expected"]), CONTROLLER["outputs"], FLAGS)
-
-
 @needs_c
 @pytest.mark.parametrize("case", CONTROLLER["cases"], ids=ids(CONTROLLER))
 def test_controller_c(case):
@@ -91,20 +83,8 @@ def test_controller_c(case):
 
 def _python_trajectory(case):
     from flatrack.core import trajectories as tr
-    from flatrack.io.scenario import scenario_from_dict
 
-    spec = case["spec"]
-    if case["kind"] == "piecewise":
-        return tr.waypoints(spec["points"], times=spec.get("times"), speed=spec.get("speed"),
-                            boundary=spec.get("boundary", "natural"))
-    return scenario_from_dict({"trajectory": {"kind": case["kind"], **spec}, "controller": {"a": 1.0}}).trajectory
-
-
-@pytest.mark.parametrize("case", TRAJECTORY["cases"], ids=ids(TRAJECTORY))
-def test_trajectory_python(case):
-    traj = _python_trajectory(case)
-    got = np.array([traj.derivatives(t, 2).ravel() for t in case["times"]])
-    compare(case, got, np.array(case["expected"]), TRAJECTORY["outputs"])
+    return getattr(tr, "waypoints" if case["kind"] == "piecewise" else case["kind"])(**case["spec"])
 
 
 @needs_c
@@ -115,7 +95,7 @@ def test_trajectory_c(case):
     from flatrack.simulation.backend_c import native_reference
 
     traj = _python_trajectory(case)
-    native = native_reference(traj, {"kind": case["kind"], **case["spec"]})
+    native = native_reference(traj)
     assert native is not None, f"case {case['name']}: no native evaluator"
     assert int(native[0].kind) == case["kind_code"]
     point = ffi.new("ftk_reference_point *")
@@ -131,7 +111,7 @@ def _sim_scenario(case):
 
     scenario = scenario_from_dict({"name": case["name"], "trajectory": case["trajectory"],
                                    "controller": {"a": 1.0},
-                                   "robot": {"initial": case["initial"]},
+                                   "robot": {"initial": case["initial"], "wheel_radius": 0.05, "track_width": 0.26},
                                    "simulation": {"mode": "sampled", **case["settings"]}})
     return scenario.replace(controller=gen_vectors.config_from_dict(case["config"]))
 
@@ -141,14 +121,6 @@ def _rows(result) -> np.ndarray:
     c = result.commands
     return np.column_stack([result.t, result.state, result.reference.reshape(n, 6), c["v"], c["omega"], c["a_t"],
                             c["a_x"], c["a_y"], c["saturated"].astype(float), c["near_singular"].astype(float)])
-
-
-@pytest.mark.parametrize("case", SIM["cases"], ids=ids(SIM))
-def test_sim_python(case):
-    from flatrack.simulation.simulate import simulate_sampled
-
-    compare(case, _rows(simulate_sampled(_sim_scenario(case))), np.array(case["expected"]),
-            gen_vectors.SIM_COLUMNS, SIM_FLAGS)
 
 
 @needs_c

@@ -99,7 +99,7 @@ def test_bad_input_keeps_earlier_outputs(tmp_path):
     out.mkdir()
     (out / "keep.txt").write_text("earlier result")
     bad = tmp_path / "bad.toml"
-    bad.write_text('[trajectory]\nkind = "circle"\nradius = -1.0\nspeed = 1.0\n[controller]\na = 1.0\n')
+    bad.write_text('[trajectory]\nkind = "circle"\nradius = -1.0\nspeed = 1.0\n[controller]\na = 1.0\n[robot]\nwheel_radius = 0.05\ntrack_width = 0.26\n')
     assert main(["run", str(bad), "--out", str(out)]) == 2
     assert (out / "keep.txt").read_text() == "earlier result"
 

@@ -10,7 +10,7 @@ import pytest
 
 import flatrack
 from flatrack import (Command, ControllerConfig, DifferentialDrive, Gains, Limits, Measurement,
-                      TrackingController, control_law)
+                      FlatnessController, control_law)
 from flatrack.core import trajectories as tr
 
 from conftest import CUBIC_X, CUBIC_Y, make_scenario
@@ -233,7 +233,7 @@ def test_time_near_singular_is_recorded():
 def test_tracking_controller_equals_control_law_with_euler_state():
     traj = tr.polynomial(CUBIC_X, CUBIC_Y)
     cfg = config(gains=Gains(kp=2.0, kd=2.5, ki=0.7))
-    ctl = TrackingController(cfg, traj)
+    ctl = FlatnessController(cfg, traj)
     ctl.reset(t0=0.0, u0=0.5)
     rng = np.random.default_rng(11)
     u, ix, iy = 0.5, 0.0, 0.0
@@ -259,20 +259,20 @@ def test_tracking_controller_pid_integrates_conditionally():
     traj = tr.polynomial([1.0], [0.0])   # a fixed point at (1, 0)
     gains = Gains(kp=1.0, kd=2.0, ki=0.5)
     meas = Measurement(x=0.0, y=0.5, theta=0.0)
-    ctl = TrackingController(config(gains=gains), traj)
+    ctl = FlatnessController(config(gains=gains), traj)
     ctl.reset(0.0, 0.3)
     ctl.step(0.0, meas)
     ctl.step(0.1, meas)
     assert (ctl.ix, ctl.iy) == pytest.approx((-0.1, 0.05))   # integral of e = p - p_d
     # With a limit active on every step the integral must not move.
-    ctl = TrackingController(config(gains=gains, a_max=1e-3), traj)
+    ctl = FlatnessController(config(gains=gains, a_max=1e-3), traj)
     ctl.reset(0.0, 0.3)
     assert ctl.step(0.0, meas).saturated
     ctl.step(0.1, meas)
     ctl.step(0.2, meas)
     assert (ctl.ix, ctl.iy) == (0.0, 0.0)
     # integral_max clamps each axis.
-    ctl = TrackingController(config(gains=gains, integral_max=0.02), traj)
+    ctl = FlatnessController(config(gains=gains, integral_max=0.02), traj)
     ctl.reset(0.0, 0.3, integral=(0.0, 0.0))
     for t in (0.0, 0.1, 0.2):
         ctl.step(t, meas)
@@ -280,7 +280,7 @@ def test_tracking_controller_pid_integrates_conditionally():
 
 
 def test_tracking_controller_reset_and_time_order():
-    ctl = TrackingController(config(v_max=1.0), tr.polynomial([0.0, 0.5], [0.0]))
+    ctl = FlatnessController(config(v_max=1.0), tr.polynomial([0.0, 0.5], [0.0]))
     ctl.reset(0.0, u0=3.0)
     assert ctl.u == 1.0                      # clamped to the speed bounds
     ctl.reset(0.0, u0=-1.0)
@@ -320,7 +320,7 @@ def test_continuous_mode_reports_a_stalled_discontinuous_run(monkeypatch):
     # Sliding along the wheel-speed limit makes the ODE right-hand side switch on a moving
     # surface; the integrator must stop with one clear error instead of crawling for ever.
     # A small budget keeps the test fast; smooth runs of this length need ~2000 evaluations.
-    simulate_module = importlib.import_module("flatrack.simulation.simulate")
+    simulate_module = importlib.import_module("flatrack.simulation.continuous")
     monkeypatch.setattr(simulate_module, "RHS_BUDGET_MIN", 20_000)
     monkeypatch.setattr(simulate_module, "RHS_BUDGET_PER_SECOND", 2_000)
     smooth = make_scenario("circle", initial={"x": 4.0, "y": 1.0, "theta": 0.0, "u": 5.0},

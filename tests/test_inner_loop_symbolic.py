@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from flatrack import ControllerConfig, Gains, control_law
+from flatrack import ControllerConfig, DifferentialDrive, Gains, control_law
 
 t = sp.Symbol("t", real=True)
 ax, ay = sp.symbols("a_x a_y", real=True)
@@ -90,7 +90,7 @@ def test_extracted_text_sign_does_not_linearise():
 def test_implemented_law_satisfies_the_identity_numerically(direction):
     # The code path (control_law, math floats) against the same identity: feeding its
     # (a_t, omega) into system Q gives p'' = (a_x, a_y) up to rounding (1e-12 relative).
-    cfg = ControllerConfig(gains=Gains.double_root(1.3), direction=direction)
+    cfg = ControllerConfig(gains=Gains.double_root(1.3), robot=DifferentialDrive(0.05, 0.26), direction=direction)
     rng = np.random.default_rng(7)
     lo = 0.05 if direction == "forward" else -2.0
     for _ in range(200):

@@ -34,7 +34,7 @@ def test_wheel_speed_values():
 
 
 def test_sign_convention_left_turn_means_right_wheel_faster():
-    robot = DifferentialDrive()
+    robot = DifferentialDrive(0.05, 0.26)
     wl, wr = robot.wheel_speeds(0.5, 1.0)   # omega > 0: counter-clockwise, a left turn
     assert wr > wl
     wl, wr = robot.wheel_speeds(0.5, -1.0)
@@ -47,15 +47,15 @@ def test_sign_convention_left_turn_means_right_wheel_faster():
                                           ("track_width", math.nan), ("track_width", math.inf)])
 def test_robot_geometry_is_validated(field, value):
     with pytest.raises(ValueError, match=field):
-        DifferentialDrive(**{field: value})
+        DifferentialDrive(**{"wheel_radius": 0.05, "track_width": 0.26, field: value})
 
 
 def test_unicycle_and_system_q_right_hand_sides():
     th = 0.7
     np.testing.assert_allclose(unicycle_derivative([1.0, 2.0, th], 2.0, -0.3),
                                [2 * math.cos(th), 2 * math.sin(th), -0.3], atol=1e-15)
-    np.testing.assert_allclose(system_q_derivative([1.0, 2.0, -1.5, th], 0.4, 0.9),
-                               [-1.5 * math.cos(th), -1.5 * math.sin(th), 0.4, 0.9], atol=1e-15)
+    np.testing.assert_allclose(system_q_derivative([1.0, 2.0, th, -1.5], 0.4, 0.9),
+                               [-1.5 * math.cos(th), -1.5 * math.sin(th), 0.9, 0.4], atol=1e-15)
     # Vectorised over a batch of states, shape (3, N) -> (3, N).
     states = np.array([[0.0, 1.0], [0.0, 1.0], [0.0, math.pi / 2]])
     out = unicycle_derivative(states, np.array([1.0, 2.0]), 0.5)

@@ -15,7 +15,7 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from flatrack import ControllerConfig, DifferentialDrive, Gains, Limits, Measurement, TrackingController
+from flatrack import ControllerConfig, DifferentialDrive, Gains, Limits, Measurement, FlatnessController
 from flatrack import control_law
 from flatrack.core import trajectories as tr
 
@@ -81,7 +81,7 @@ def test_control_law_is_finite_for_any_finite_float(cfg, x, y, theta, u, ix, iy,
 @given(cfg=configs(), u0=big, steps=st.lists(st.tuples(st.floats(0.0, 10.0), big, big, big),
                                              min_size=1, max_size=8))
 def test_tracking_controller_commands_are_finite(cfg, u0, steps):
-    ctl = TrackingController(cfg, tr.polynomial([0.0, 1.0, 0.1], [0.5, -0.2, 0.0, 1e-3]))
+    ctl = FlatnessController(cfg, tr.polynomial([0.0, 1.0, 0.1], [0.5, -0.2, 0.0, 1e-3]))
     ctl.reset(0.0, u0)
     t = 0.0
     for dt, x, y, theta in steps:

@@ -29,6 +29,8 @@ EXPECTED_KEYS = {
     "inf_initial_state.toml": ("robot.initial.x", "finite"),
     "negative_radius.toml": ("trajectory.radius", "> 0"),
     "zero_wheel_radius.toml": ("robot.wheel_radius", "> 0"),
+    "missing_robot_geometry.toml": ("robot.wheel_radius", "is required"),
+    "estimated_velocity_without_estimator.toml": ("controller.velocity", "needs an estimator"),
     "negative_speed_limit.toml": ("robot.v_max", "> 0"),
     "bad_expression.toml": ("trajectory.x", "syntax"),
     "unsafe_expression.toml": ("trajectory.y", "not allowed"),
@@ -104,7 +106,7 @@ def test_directory_instead_of_file(tmp_path):
 def test_in_memory_scenarios_report_dict_source():
     with pytest.raises(ScenarioError) as info:
         flatrack.scenario_from_dict({"trajectory": {"kind": "circle", "radius": 1.0, "speed": 1.0},
-                                     "controller": {"a": -1.0}})
+                                     "robot": {"preset": "paper_cases"}, "controller": {"a": -1.0}})
     assert str(info.value) == "<dict>: controller.a: must be > 0, got -1"
 
 

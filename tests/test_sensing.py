@@ -18,7 +18,7 @@ from flatrack.simulation.sensing.estimators import ComplementaryHeading, Heading
 from flatrack.simulation.sensing.loop import EXTRA_METRIC_KEYS
 from flatrack.simulation.sensing.sensors import magnetometer_heading, sample_steps, wrap_angle
 from flatrack.core.metrics import METRIC_KEYS
-from flatrack.simulation.simulate import simulate_sampled
+from flatrack.simulation.sampled import simulate_sampled
 
 CIRCLE = {
     "name": "circle with sensors",
@@ -35,7 +35,7 @@ CIRCLE = {
 POLY = {
     "name": "polynomial",
     "trajectory": {"kind": "polynomial", "x": [0.0, 0.15, -1.125e-2, 3.75e-4], "y": [0.0, 0.0, 9e-3, -3e-4]},
-    "robot": {"initial": {"x": 0.1, "y": 0.1, "theta": 0.5, "u": 0.5}},
+    "robot": {"initial": {"x": 0.1, "y": 0.1, "theta": 0.5, "u": 0.5}, "wheel_radius": 0.05, "track_width": 0.26},
     "controller": {"a": 1.2},
     "simulation": {"duration": 20.0, "mode": "sampled", "rate_hz": 200.0, "substeps": 2},
 }

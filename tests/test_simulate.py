@@ -14,11 +14,12 @@ import pytest
 import flatrack
 from flatrack import FlatrackError
 from flatrack.core.metrics import METRIC_KEYS
-from flatrack.io.scenario import SimulationSettings
+from dataclasses import replace
+
+from flatrack.simulation.scenario import SimulationSettings
 
 from conftest import make_scenario
 
-simulate_module = importlib.import_module("flatrack.simulation.simulate")
 
 ISSUE_EXAMPLE = textwrap.dedent("""\
     name = "cubic polynomial, controller A"
@@ -149,7 +150,7 @@ def test_every_trajectory_kind_loads_from_toml_and_simulates(tmp_path, monkeypat
              "figure_eight": "{ x = 1.8, y = -0.1, theta = 1.5707963, u = 0.5 }",
              "superellipse": "{ x = 1.8, y = -0.3, theta = 0.95, u = 1.0 }"}.get(
         kind, "{ x = 0.1, y = 0.1, theta = 0.5, u = 0.5 }")
-    text = (f'name = "{kind}"\n[trajectory]\n{write_kind(tmp_path, kind)}\n[robot]\ninitial = {start}\n'
+    text = (f'name = "{kind}"\n[trajectory]\n{write_kind(tmp_path, kind)}\n[robot]\nwheel_radius = 0.05\ntrack_width = 0.26\ninitial = {start}\n'
             f'[controller]\na = 1.2\n[simulation]\nduration = 4.0\n')
     # Run from another directory: relative data paths resolve against the scenario file.
     sub = tmp_path / "elsewhere"
@@ -158,7 +159,7 @@ def test_every_trajectory_kind_loads_from_toml_and_simulates(tmp_path, monkeypat
     path = tmp_path / f"{kind}.toml"
     path.write_text(text)
     scenario = flatrack.load_scenario(path)
-    assert scenario.trajectory_spec["kind"] == kind
+    assert scenario.trajectory.spec["kind"] == kind
     result = flatrack.simulate(scenario)
     check_result_consistency(result)
     m = result.metrics
@@ -183,26 +184,32 @@ def test_unknown_backend_is_a_user_error():
         flatrack.simulate(make_scenario("polynomial"), backend="fortran")
 
 
-def test_registered_simulator_receives_scenarios_with_its_extra(monkeypatch):
-    monkeypatch.setattr(simulate_module, "_SIMULATORS", [])
-    calls = []
+def test_a_scenario_built_in_python_runs_like_the_same_scenario_from_toml():
+    """Typed sections: giving ``sensing`` in Python routes to the sensor loop exactly as [sensors] in TOML does."""
+    from flatrack.simulation.sensing.config import SensingConfig
 
-    def fake(scenario, backend="python", **options):
-        calls.append((scenario.name, backend, options))
-        return "routed"
-
-    simulate_module.register_simulator("custom", fake)
     plain = make_scenario("polynomial", simulation={"duration": 0.5})
-    assert isinstance(flatrack.simulate(plain), flatrack.SimulationResult)
-    tagged = plain.replace(extras={"custom": {"x": 1}})
-    assert flatrack.simulate(tagged, backend="python", seed=3) == "routed"
-    assert calls == [("test", "python", {"seed": 3})]
+    assert plain.sensing is None and plain.model is None
+    assert flatrack.simulate(plain).info["mode"] == "continuous"
+    in_python = plain.replace(sensing=SensingConfig())
+    from_toml = make_scenario("polynomial", simulation={"duration": 0.5}, loops={"substeps": 2})
+    a, b = flatrack.simulate(in_python), flatrack.simulate(from_toml)
+    assert a.info["mode"] == b.info["mode"] == "sensors"
+    np.testing.assert_array_equal(a.state, b.state)
+
+
+def test_replace_validates_again():
+    plain = make_scenario("polynomial", simulation={"duration": 0.5})
+    with pytest.raises(ValueError, match="simulation.substeps"):
+        plain.replace(simulation=replace(plain.simulation, substeps=0))
+    with pytest.raises(ValueError, match="robot.initial.x"):
+        plain.replace(initial=replace(plain.initial, x=math.inf))
 
 
 def test_integration_failure_is_reported(monkeypatch):
     class Failed:
         status, message, nfev = -1, "step size too small", 0
 
-    monkeypatch.setattr(simulate_module, "solve_ivp", lambda *a, **k: Failed())
+    monkeypatch.setattr("scipy.integrate.solve_ivp", lambda *a, **k: Failed())
     with pytest.raises(FlatrackError, match="integration failed"):
         flatrack.simulate(make_scenario("polynomial", simulation={"duration": 0.5}))

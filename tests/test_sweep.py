@@ -24,6 +24,8 @@ speed = 5.0
 phase = -1.5707963267948966
 [robot]
 initial = {{ x = 4.0, y = 1.0, theta = 0.0, u = 5.0 }}
+wheel_radius = 0.05
+track_width = 0.26
 [controller]
 a = 1.2
 [simulation]
@@ -160,6 +162,8 @@ x = [0.0, 0.15, -1.125e-2, 3.75e-4]
 y = [0.0, 0.0, 9e-3, -3e-4]
 [robot]
 initial = { x = 0.1, y = 0.1, theta = 0.5, u = 0.5 }
+wheel_radius = 0.05
+track_width = 0.26
 [controller]
 a = 1.2
 [simulation]

@@ -148,7 +148,8 @@ def test_kinematic_model_scenario_matches_the_built_in_controller():
     model_run = flatrack.simulate(flatrack.scenario_from_dict(kinematic_scenario()))
     builtin = flatrack.simulate(flatrack.scenario_from_dict({
         "name": "builtin", "trajectory": kinematic_scenario()["trajectory"],
-        "robot": {"initial": {"x": 0.1, "y": 0.1, "theta": 0.5, "u": 0.5}},
+        "robot": {"initial": {"x": 0.1, "y": 0.1, "theta": 0.5, "u": 0.5}, "wheel_radius": 0.05,
+                  "track_width": 0.26},
         "controller": {"a": 1.2}, "simulation": {"duration": 8.0}}))
     assert model_run.metrics["closed_form_max_abs_diff_m"] <= 1e-7
     np.testing.assert_allclose(model_run.error, builtin.error, atol=1e-7)
@@ -220,5 +221,5 @@ def test_model_params_override_must_name_a_parameter():
         flatrack.scenario_from_dict(data)
     assert info.value.key == "robot.model_params.mass"
     data["robot"]["model_params"] = {"m": 12.0}
-    spec = flatrack.scenario_from_dict(data).extras["model"]
+    spec = flatrack.scenario_from_dict(data).model
     assert spec.synthesis.model.params[sp.Symbol("m", positive=True, real=True)] == 12

@@ -26,6 +26,7 @@ import pytest
 from flatrack import ExpressionError, FlatrackError
 from flatrack.io import expressions
 from flatrack.core import trajectories as tr
+from flatrack.io import references as refs
 from flatrack.io.expressions import FUNCTIONS, parse_expression
 
 from conftest import CUBIC_X, CUBIC_Y, trajectory_of_kind
@@ -124,8 +125,8 @@ def all_kinds(tmp_path) -> dict[str, tr.Trajectory]:
     csv_path.write_text("t,x,y\n" + "".join(f"{float(a)!r},{math.cos(a)!r},{math.sin(2 * a)!r}\n" for a in ts))
     kinds = {k: trajectory_of_kind(k) for k in ANALYTIC_KINDS}
     kinds["waypoints"] = tr.waypoints([[0, 0], [1, 1], [2, 0], [3, -1], [4, 0]], times=[0, 2, 4, 7, 10])
-    kinds["expression"] = tr.expression("2*cos(2*pi*t/20)", "sin(4*pi*t/20)")
-    kinds["csv"] = tr.from_csv(csv_path)
+    kinds["expression"] = refs.expression("2*cos(2*pi*t/20)", "sin(4*pi*t/20)")
+    kinds["csv"] = refs.from_csv(csv_path)
     return kinds
 
 
@@ -239,7 +240,7 @@ def test_csv_reference_interpolates_samples(tmp_path):
     path = tmp_path / "ref.csv"
     # Extra columns are allowed and ignored; column order does not matter.
     path.write_text("y,note,t,x\n" + "".join(f"{math.sin(a)!r},n,{float(a)!r},{0.5 * float(a)!r}\n" for a in ts))
-    traj = tr.from_csv(path)
+    traj = refs.from_csv(path)
     assert traj.t_span == (0.0, 10.0)
     p = traj.position(ts)
     np.testing.assert_allclose(p[0], 0.5 * ts, atol=1e-12)
@@ -266,13 +267,13 @@ def test_csv_bad_content_is_a_clear_error(tmp_path, text, match):
     path = tmp_path / "bad.csv"
     path.write_text(text)
     with pytest.raises(FlatrackError, match=match):
-        tr.from_csv(path)
+        refs.from_csv(path)
 
 
 def test_csv_missing_file_names_the_path(tmp_path):
     path = tmp_path / "nope.csv"
     with pytest.raises(FlatrackError, match="nope.csv: cannot read"):
-        tr.from_csv(path)
+        refs.from_csv(path)
 
 
 # ----------------------------------------------------------------------------- expressions
@@ -280,11 +281,11 @@ def test_csv_missing_file_names_the_path(tmp_path):
 
 def test_expression_equals_the_factory_it_spells():
     t = np.linspace(0, 20, 81)
-    a = tr.expression("2*cos(2*pi*t/20)", "sin(4*pi*t/20)").derivatives(t, 3)
+    a = refs.expression("2*cos(2*pi*t/20)", "sin(4*pi*t/20)").derivatives(t, 3)
     b = tr.figure_eight().derivatives(t, 3)
     np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-13)
     # '^' is accepted as a power.
-    c = tr.expression("t^3/6", "-t**2").derivatives(t, 3)
+    c = refs.expression("t^3/6", "-t**2").derivatives(t, 3)
     np.testing.assert_allclose(c[3, 0], 1.0)
     np.testing.assert_allclose(c[2, 1], -2.0)
 
@@ -364,11 +365,11 @@ def test_non_text_expression_is_rejected():
 def test_expression_trajectory_rejects_other_symbols():
     # 'x' is not a name an expression of t may use.
     with pytest.raises(ExpressionError, match="unknown name 'x'"):
-        tr.expression("x*t", "t")
+        refs.expression("x*t", "t")
 
 
 def test_expression_that_is_not_finite_at_a_time_is_reported():
-    traj = tr.expression("1/(t - 1)", "t")
+    traj = refs.expression("1/(t - 1)", "t")
     traj.derivatives(np.array([0.0, 2.0]), 2)
     with np.errstate(divide="ignore", invalid="ignore"), pytest.raises(FlatrackError, match="not finite"):
         traj.derivatives(np.array([0.0, 1.0]), 2)
@@ -387,7 +388,7 @@ def test_parser_source_never_evaluates_text():
 def test_expression_with_kinks_has_finite_derivatives_off_the_kinks():
     # abs/sign/max differentiate to DiracDelta terms symbolically; off the kink they are
     # zero, so every derivative must evaluate (and match finite differences there).
-    traj = tr.expression("abs(t - 5)**3 + max(t, 2)**2", "sign(t - 5)*t**2")
+    traj = refs.expression("abs(t - 5)**3 + max(t, 2)**2", "sign(t - 5)*t**2")
     t = np.concatenate([np.linspace(0.1, 1.9, 7), np.linspace(2.1, 4.9, 7), np.linspace(5.1, 9.0, 7)])
     fd_check(traj, t)
     d = traj.derivatives(np.array([1.0, 7.0]), 3)
@@ -399,7 +400,7 @@ def test_csv_spreadsheet_exports_are_read(tmp_path):
     # A byte-order mark and spaces after the commas, as spreadsheets write them.
     path = tmp_path / "export.csv"
     path.write_bytes("\ufefft, x, y\n0, 0.0, 1.0\n1, 0.5, 1.5\n2, 1.0, 2.0\n".encode("utf-8"))
-    traj = tr.from_csv(path)
+    traj = refs.from_csv(path)
     np.testing.assert_allclose(traj.position(np.array([0.0, 1.0, 2.0])), [[0.0, 0.5, 1.0], [1.0, 1.5, 2.0]])
 
 
@@ -407,4 +408,4 @@ def test_csv_that_is_not_text_is_a_clear_error(tmp_path):
     path = tmp_path / "binary.csv"
     path.write_bytes(b"t,x,y\n0,\xff\xfe,1\n")
     with pytest.raises(FlatrackError, match="binary.csv: cannot read"):
-        tr.from_csv(path)
+        refs.from_csv(path)

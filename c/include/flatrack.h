@@ -7,7 +7,7 @@
  *   - the tracking controller step (outer PD/PID loop per axis plus the class C
  *     linearising inner loop, forward or bidirectional motion, actuator limits
  *     with anti-windup and the eps rule at u = 0), with exactly the semantics of
- *     the Python reference flatrack.controller (control_law, TrackingController);
+ *     the Python reference flatrack.controller (control_law, FlatnessController);
  *   - reference evaluators p_d, p_d', p_d'' for the paper's trajectory kinds,
  *     piecewise cubic polynomials (waypoint and sampled references) and a user
  *     callback;
@@ -167,7 +167,7 @@ typedef struct ftk_command {
 } ftk_command;
 
 /**
- * Mutable state of the stateful controller (flatrack.controller.TrackingController).
+ * Mutable state of the stateful controller (flatrack.controller.FlatnessController).
  * Initialise with ftk_reset; treat the fields as read-only.
  */
 typedef struct ftk_state {

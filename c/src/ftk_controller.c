@@ -1,7 +1,7 @@
 /*
  * The tracking controller: the two-loop law and the stateful step.
  *
- * Mirrors flatrack.controller (control_law, TrackingController) operation for
+ * Mirrors flatrack.controller (control_law, FlatnessController) operation for
  * operation, so that the C and Python paths agree to rounding.
  */
 #include "ftk_internal.h"
@@ -212,7 +212,7 @@ static ftk_status step_input_status(const ftk_config *cfg, const ftk_state *stat
  * cfg by ftk_reset, or an input that the fast path found not finite).
  * Pointers are not NULL.
  */
-/* Euler advance of the speed state and the PID integral over t - t_last (TrackingController._advance). */
+/* Euler advance of the speed state and the PID integral over t - t_last (FlatnessController._advance). */
 static FTK_ALWAYS_INLINE void advance_state(const ftk_config *cfg, const ftk_state *state, ftk_real t,
                                             ftk_real *u, ftk_real *ix, ftk_real *iy)
 {
@@ -303,7 +303,7 @@ static ftk_status step_checked(const ftk_config *cfg, ftk_state *state, ftk_real
         zero_command(cmd);
         return FTK_ERR_TIME;
     }
-    /* Euler advance of the speed state and the PID integral (TrackingController._advance). */
+    /* Euler advance of the speed state and the PID integral (FlatnessController._advance). */
     u = state->u;
     ix = state->ix;
     iy = state->iy;

@@ -140,7 +140,7 @@ static FTK_ALWAYS_INLINE ftk_status ftk_law_core(const ftk_config *cfg, ftk_real
     return FTK_OK;
 }
 
-/* Advance the controller state to time t by explicit Euler (TrackingController._advance); t >= t_last. */
+/* Advance the controller state to time t by explicit Euler (FlatnessController._advance); t >= t_last. */
 static FTK_ALWAYS_INLINE void ftk_advance_core(const ftk_config *cfg, ftk_state *state, ftk_real t)
 {
     ftk_real dt, lo, hi;

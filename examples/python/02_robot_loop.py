@@ -7,15 +7,15 @@ Run: python examples/python/02_robot_loop.py
 
 import math
 
-from flatrack import ControllerConfig, DifferentialDrive, Gains, Limits, Measurement, TrackingController
+from flatrack import ControllerConfig, DifferentialDrive, Gains, Limits, Measurement, FlatnessController
 from flatrack.core import trajectories
-from flatrack.simulation.simulate import rk4_unicycle
+from flatrack.simulation.plants import rk4_unicycle
 
 reference = trajectories.figure_eight(x_amplitude=2.0, y_amplitude=1.0, period=20.0)
 config = ControllerConfig(gains=Gains.double_root(1.6), direction="forward", eps=1e-3,
                           limits=Limits(v_max=1.5, wheel_speed_max=30.0),
                           robot=DifferentialDrive(wheel_radius=0.05, track_width=0.26))
-controller = TrackingController(config, reference)
+controller = FlatnessController(config, reference)
 controller.reset(t0=0.0, u0=0.5)
 
 x, y, theta = 1.8, -0.1, math.pi / 2

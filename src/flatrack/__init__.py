@@ -11,19 +11,61 @@ Quick start::
     scenario = flatrack.load_scenario("circle.toml")
     result = flatrack.simulate(scenario)
     print(result.metrics["max_deviation_m"])
+
+The package is layered, each importing only those before it: ``core``
+(trajectories, gains, robot geometry, the law, closed form, metrics) <-
+``control`` (controllers) <- ``simulation`` (plants, loops, results) <-
+``io`` (scenario files, expressions, CSV) <- ``synthesis`` <- ``apps`` (command
+line, paper report, sweeps); :mod:`flatrack.api` routes a scenario to its
+simulator. See ``docs/architecture.md``.
 """
 
-from flatrack.control.flatness import Command, ControllerConfig, Limits, Measurement, TrackingController, control_law
-from flatrack.errors import ExpressionError, FlatrackError, ScenarioError
-from flatrack.core.gains import Gains
-from flatrack.core.robot import DifferentialDrive
-from flatrack.io.scenario import Scenario, load_scenario, scenario_from_dict
-from flatrack.simulation.simulate import SimulationResult, simulate
-from flatrack.core import trajectories
+from __future__ import annotations
+
+import importlib
 
 __version__ = "0.1.0"
 
-__all__ = ["Command", "ControllerConfig", "Limits", "Measurement", "TrackingController", "control_law",
-           "ExpressionError", "FlatrackError", "ScenarioError", "Gains", "DifferentialDrive", "Scenario",
-           "load_scenario", "scenario_from_dict", "SimulationResult", "simulate", "trajectories",
-           "__version__"]
+#: Public name -> module that defines it (imported on first use, so `import flatrack` stays light).
+_EXPORTS = {
+    "Command": "flatrack.control.interface",
+    "Measurement": "flatrack.control.interface",
+    "Controller": "flatrack.control.interface",
+    "FlatnessController": "flatrack.control.flatness",
+    "ControllerConfig": "flatrack.core.law",
+    "Limits": "flatrack.core.law",
+    "control_law": "flatrack.core.law",
+    "ExpressionError": "flatrack.errors",
+    "FlatrackError": "flatrack.errors",
+    "ScenarioError": "flatrack.errors",
+    "Gains": "flatrack.core.gains",
+    "DifferentialDrive": "flatrack.core.robot",
+    "Scenario": "flatrack.simulation.scenario",
+    "InitialState": "flatrack.simulation.scenario",
+    "SimulationSettings": "flatrack.simulation.scenario",
+    "MetricSettings": "flatrack.simulation.scenario",
+    "SimulationResult": "flatrack.simulation.result",
+    "KinematicUnicycle": "flatrack.simulation.plants",
+    "Plant": "flatrack.simulation.plants",
+    "load_scenario": "flatrack.api",
+    "scenario_from_dict": "flatrack.api",
+    "simulate": "flatrack.api",
+}
+_MODULES = {"trajectories": "flatrack.core.trajectories"}
+
+__all__ = sorted(_EXPORTS) + sorted(_MODULES) + ["__version__"]
+
+
+def __getattr__(name: str):
+    if name in _EXPORTS:
+        value = getattr(importlib.import_module(_EXPORTS[name]), name)
+    elif name in _MODULES:
+        value = importlib.import_module(_MODULES[name])
+    else:
+        raise AttributeError(f"module 'flatrack' has no attribute {name!r}")
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return __all__

@@ -56,8 +56,8 @@ def format_metrics(metrics: dict) -> str:
 
 def _cmd_run(args) -> int:
     from flatrack.apps.plotting import plot_run
-    from flatrack.io.scenario import load_scenario
-    from flatrack.simulation.simulate import simulate
+    from flatrack.api import load_scenario
+    from flatrack.api import simulate
 
     scenario = load_scenario(args.scenario)
     out = Path(args.out)

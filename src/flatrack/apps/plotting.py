@@ -18,7 +18,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from flatrack.simulation.simulate import SimulationResult  # noqa: E402
+from flatrack.simulation.result import SimulationResult  # noqa: E402
 
 __all__ = ["save_figure", "plot_path", "plot_errors", "plot_speed_heading", "plot_run", "plot_comparison"]
 

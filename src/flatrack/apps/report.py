@@ -23,8 +23,9 @@ from flatrack.core import trajectories
 from flatrack.core.closed_form import initial_error
 from flatrack.core.gains import Gains
 from flatrack.apps.plotting import plot_comparison, plt, save_figure
-from flatrack.io.scenario import load_scenario
-from flatrack.simulation.simulate import SimulationResult, simulate
+from flatrack.api import load_scenario
+from flatrack.api import simulate
+from flatrack.simulation.result import SimulationResult
 
 __all__ = ["PAPER_CASES", "PaperCase", "paper_scenario_path", "reproduce_paper"]
 

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from flatrack.io.scenario import load_scenario
+from flatrack.api import load_scenario
 from flatrack.simulation.sensing.config import EstimatorSpec, SensingConfig, SensorSuite
 from flatrack.simulation.sensing.loop import simulate_batch
 
@@ -100,7 +100,7 @@ def paper_section(out_dir: Path, progress: Callable[[str], None] | None = None) 
     described = False
     for ax, (label, filename) in zip(axes, CASES):
         scenario = load_scenario(scenario_path(filename))
-        sc = SensingConfig.from_extras(scenario.extras)
+        sc = scenario.sensing
         say(f"sensor-based: {label}, {SEEDS} seeds and the mismatch study")
         # One batch holds the Monte Carlo seeds and the mismatch points (robots are independent).
         points = [("wheel_radius_scale", s) for s in MISMATCH_SCALES] + \

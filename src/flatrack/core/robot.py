@@ -7,7 +7,8 @@ from the x axis; ``omega > 0`` turns left (counter-clockwise).
   ``omega = r (phi_R' - phi_L') / d`` with wheel radius ``r`` and track width
   ``d`` (distance between the wheels).
 - Unicycle (eq. 38): ``x' = v cos theta, y' = v sin theta, theta' = omega``.
-- System Q, the class I dynamic extension (eq. 40): state ``(x, y, u, theta)``
+- System Q, the class I dynamic extension (eq. 40): state ``(x, y, theta, u)``
+  (the order used everywhere in flatrack; the paper writes ``(x, y, u, theta)``)
   with ``u' = a_t``; the commanded speed is ``v = u``.
 """
 
@@ -18,12 +19,22 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["DifferentialDrive", "unicycle_derivative", "system_q_derivative"]
+__all__ = ["DifferentialDrive", "ROBOT_PRESETS", "unicycle_derivative", "system_q_derivative"]
+
+#: Documented robot geometries for :meth:`DifferentialDrive.preset` (and ``[robot] preset``):
+#: name -> (wheel radius m, track width m, source).
+ROBOT_PRESETS = {
+    "turtlebot3_burger": (0.033, 0.160, "ROBOTIS TurtleBot3 Burger description (turtlebot3_description, "
+                                        "Apache-2.0): wheel radius 0.033 m, wheels at y = +-0.080 m; "
+                                        "limits 0.22 m/s, 2.84 rad/s"),
+    "paper_cases": (0.05, 0.26, "the geometry flatrack assumes for the paper's cases (the paper gives none; "
+                                "it affects only the wheel speeds reported and the wheel-speed limit)"),
+}
 
 
 @dataclass(frozen=True)
 class DifferentialDrive:
-    """Geometry of a differential-drive robot.
+    """Geometry of a differential-drive robot (both figures required: none is assumed).
 
     Attributes
     ----------
@@ -33,8 +44,16 @@ class DifferentialDrive:
         Distance ``d`` between the two wheel contact points, m (> 0).
     """
 
-    wheel_radius: float = 0.05
-    track_width: float = 0.26
+    wheel_radius: float
+    track_width: float
+
+    @classmethod
+    def preset(cls, name: str) -> "DifferentialDrive":
+        """A documented robot of :data:`ROBOT_PRESETS` (``"turtlebot3_burger"``, ``"paper_cases"``)."""
+        if name not in ROBOT_PRESETS:
+            raise ValueError(f"unknown robot preset {name!r}; known: {', '.join(ROBOT_PRESETS)}")
+        radius, track, _ = ROBOT_PRESETS[name]
+        return cls(radius, track)
 
     def __post_init__(self):
         if not (math.isfinite(self.wheel_radius) and self.wheel_radius > 0):
@@ -74,6 +93,6 @@ def unicycle_derivative(state, v, omega) -> np.ndarray:
 
 
 def system_q_derivative(state, a_t, omega) -> np.ndarray:
-    """Right-hand side of system Q, state ``(x, y, u, theta)``, input ``(a_t, omega)``."""
-    x, y, u, theta = state
-    return np.array([u * np.cos(theta), u * np.sin(theta), a_t + 0.0 * u, omega + 0.0 * theta])
+    """Right-hand side of system Q, state ``(x, y, theta, u)``, input ``(a_t, omega)``."""
+    x, y, theta, u = state
+    return np.array([u * np.cos(theta), u * np.sin(theta), omega + 0.0 * theta, a_t + 0.0 * u])

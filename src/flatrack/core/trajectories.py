@@ -11,8 +11,10 @@ The common interface is :meth:`Trajectory.derivatives`, vectorised over time::
     p, dp, ddp = D                       # each (2,) + shape(t)
 
 Factories: :func:`sinusoid`, :func:`figure_eight`, :func:`superellipse`,
-:func:`polynomial`, :func:`circle`, :func:`waypoints`, :func:`expression`,
-:func:`from_samples` (and :func:`from_csv`).
+:func:`polynomial`, :func:`circle`, :func:`waypoints`, :func:`from_samples`;
+references from math text or CSV files are read by :mod:`flatrack.io.references`.
+Each factory records its parameters, defaults filled in, in ``Trajectory.spec``:
+the defaults live in the factory signatures only.
 """
 
 from __future__ import annotations
@@ -23,19 +25,23 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import sympy as sp
-from scipy.interpolate import CubicSpline, PPoly
 
-from flatrack.errors import ExpressionError, FlatrackError
-from flatrack.io.expressions import parse_expression
+from flatrack._lazy import LazyModule
+from flatrack.errors import FlatrackError
+
+sp = LazyModule("sympy")
 
 __all__ = [
     "Trajectory", "SymbolicTrajectory", "PolynomialTrajectory", "PiecewisePolynomialTrajectory",
-    "sinusoid", "figure_eight", "superellipse", "polynomial", "circle", "waypoints",
-    "expression", "from_samples", "from_csv",
+    "sinusoid", "figure_eight", "superellipse", "polynomial", "circle", "waypoints", "from_samples",
+    "time_symbol", "with_spec",
 ]
 
-T = sp.Symbol("t", real=True)
+
+
+def time_symbol():
+    """The SymPy symbol ``t`` (real) of symbolic references."""
+    return sp.Symbol("t", real=True)
 
 
 class Trajectory:
@@ -55,6 +61,9 @@ class Trajectory:
     name: str = "trajectory"
     max_order: int = 3
     t_span: tuple[float, float] | None = None
+    #: ``{"kind": ..., parameter: value, ...}`` as built by a factory (every default filled in),
+    #: or None for a trajectory built directly; reports and the C backend read it.
+    spec: dict | None = None
 
     def derivatives(self, t, order: int = 2) -> np.ndarray:
         """Position and its time derivatives up to ``order``.
@@ -112,13 +121,14 @@ class SymbolicTrajectory(Trajectory):
         self.x_expr = sp.sympify(x)
         self.y_expr = sp.sympify(y)
         self.exprs: list[tuple[sp.Expr, sp.Expr]] = []
+        t = time_symbol()
         fx, fy = self.x_expr, self.y_expr
         for _ in range(max_order + 1):
             self.exprs.append((fx, fy))
             # abs/sign/min/max differentiate to DiracDelta terms, which NumPy cannot
             # evaluate; they vanish everywhere except on the kinks (a null set).
-            fx, fy = (sp.diff(f, T).replace(sp.DiracDelta, lambda *args: sp.S.Zero) for f in (fx, fy))
-        self._funcs = [sp.lambdify(T, [ex, ey], modules="numpy") for ex, ey in self.exprs]
+            fx, fy = (sp.diff(f, t).replace(sp.DiracDelta, lambda *args: sp.S.Zero) for f in (fx, fy))
+        self._funcs = [sp.lambdify(t, [ex, ey], modules="numpy") for ex, ey in self.exprs]
 
     def _derivatives(self, t: np.ndarray, order: int) -> np.ndarray:
         out = np.empty((order + 1, 2) + t.shape)
@@ -165,7 +175,7 @@ class PiecewisePolynomialTrajectory(Trajectory):
         k for coordinate i (SciPy ``PPoly`` layout, highest power first).
     """
 
-    def __init__(self, splines: tuple[PPoly, PPoly], name: str = "spline"):
+    def __init__(self, splines: tuple, name: str = "spline"):
         self.name = name
         self.max_order = 3
         self._pp = splines
@@ -184,6 +194,12 @@ class PiecewisePolynomialTrajectory(Trajectory):
 # ----------------------------------------------------------------------------- factories
 
 
+def with_spec(traj: Trajectory, kind: str, **params) -> Trajectory:
+    """Record the factory parameters of ``traj`` in ``traj.spec`` and return it."""
+    traj.spec = {"kind": kind, **params}
+    return traj
+
+
 def sinusoid(speed: float = 1.0, amplitude: float = 1.0, omega: float = 0.5,
              phase: float = 0.0, offset: Sequence[float] = (0.0, 0.0)) -> SymbolicTrajectory:
     """Paper trajectory 1: ``x = x0 + speed t``, ``y = y0 + A sin(omega t + phase)``.
@@ -192,8 +208,11 @@ def sinusoid(speed: float = 1.0, amplitude: float = 1.0, omega: float = 0.5,
     offset ``(x0, y0)`` (m).
     """
     x0, y0 = map(float, offset)
-    return SymbolicTrajectory(x0 + speed * T, y0 + amplitude * sp.sin(omega * T + phase),
+    t = time_symbol()
+    traj = SymbolicTrajectory(x0 + speed * t, y0 + amplitude * sp.sin(omega * t + phase),
                               name=f"sinusoid (A={amplitude:g} m, omega={omega:g} rad/s)")
+    return with_spec(traj, "sinusoid", speed=speed, amplitude=amplitude, omega=omega, phase=phase,
+                     offset=[x0, y0])
 
 
 def figure_eight(x_amplitude: float = 2.0, y_amplitude: float = 1.0, period: float = 20.0,
@@ -203,10 +222,13 @@ def figure_eight(x_amplitude: float = 2.0, y_amplitude: float = 1.0, period: flo
     The doubled frequency in y makes the lemniscate-like figure eight (the
     paper's text prints ``sin(w t)``, an ellipse; see docs/method.md, section 5).
     """
+    t = time_symbol()
     w = 2 * sp.pi / period
     cx, cy = map(float, center)
-    return SymbolicTrajectory(cx + x_amplitude * sp.cos(w * T), cy + y_amplitude * sp.sin(2 * w * T),
+    traj = SymbolicTrajectory(cx + x_amplitude * sp.cos(w * t), cy + y_amplitude * sp.sin(2 * w * t),
                               name=f"figure eight ({x_amplitude:g} x {y_amplitude:g} m, T={period:g} s)")
+    return with_spec(traj, "figure_eight", x_amplitude=x_amplitude, y_amplitude=y_amplitude, period=period,
+                     center=[cx, cy])
 
 
 def superellipse(radius: float = 2.0, period: float = 10.0, exponent: float = 16.0,
@@ -216,21 +238,24 @@ def superellipse(radius: float = 2.0, period: float = 10.0, exponent: float = 16
     ``r(t) = R (|cos w t|^n + |sin w t|^n)^(-1/n)``, ``phi = w t``, ``w = 2 pi / period``;
     the exponent n (paper: 16) sets how sharp the corners are.
     """
+    t = time_symbol()
     w = 2 * sp.pi / period
     n = sp.nsimplify(exponent)
-    c, s = sp.cos(w * T), sp.sin(w * T)
+    c, s = sp.cos(w * t), sp.sin(w * t)
     if n.is_integer and int(n) % 2 == 0:
         r = radius * (c ** n + s ** n) ** (-1 / n)
     else:
         r = radius * (sp.Abs(c) ** n + sp.Abs(s) ** n) ** (-1 / n)
     cx, cy = map(float, center)
-    return SymbolicTrajectory(cx + r * c, cy + r * s,
+    traj = SymbolicTrajectory(cx + r * c, cy + r * s,
                               name=f"rounded rectangle (R={radius:g} m, n={exponent:g}, T={period:g} s)")
+    return with_spec(traj, "superellipse", radius=radius, period=period, exponent=exponent, center=[cx, cy])
 
 
 def polynomial(x: Sequence[float], y: Sequence[float]) -> PolynomialTrajectory:
     """Polynomial reference with coefficients in ascending powers of t (SI units)."""
-    return PolynomialTrajectory(x, y, name=f"polynomial (degree {max(len(x), len(y)) - 1})")
+    traj = PolynomialTrajectory(x, y, name=f"polynomial (degree {max(len(x), len(y)) - 1})")
+    return with_spec(traj, "polynomial", x=[float(c) for c in x], y=[float(c) for c in y])
 
 
 def circle(center: Sequence[float] = (0.0, 0.0), radius: float = 1.0, speed: float = 1.0,
@@ -248,13 +273,17 @@ def circle(center: Sequence[float] = (0.0, 0.0), radius: float = 1.0, speed: flo
     phase : float
         Polar angle of the start point seen from the centre, rad.
     """
+    t = time_symbol()
     cx, cy = map(float, center)
     w = speed / radius
-    return SymbolicTrajectory(cx + radius * sp.cos(w * T + phase), cy + radius * sp.sin(w * T + phase),
+    traj = SymbolicTrajectory(cx + radius * sp.cos(w * t + phase), cy + radius * sp.sin(w * t + phase),
                               name=f"circle (R={radius:g} m, {speed:g} m/s)")
+    return with_spec(traj, "circle", center=[cx, cy], radius=radius, speed=speed, phase=phase)
 
 
 def _spline_trajectory(t: np.ndarray, pts: np.ndarray, bc_type, name: str) -> PiecewisePolynomialTrajectory:
+    from scipy.interpolate import CubicSpline  # noqa: PLC0415 (keeps `import flatrack` light)
+
     splines = tuple(CubicSpline(t, pts[:, i], bc_type=bc_type) for i in range(2))
     return PiecewisePolynomialTrajectory(splines, name=name)
 
@@ -299,23 +328,9 @@ def waypoints(points: Sequence[Sequence[float]], times: Sequence[float] | None =
         raise FlatrackError(f"waypoints: boundary must be natural, clamped or not-a-knot, got {boundary!r}")
     if bc == "not-a-knot" and len(pts) < 4:
         bc = "natural"
-    return _spline_trajectory(tt, pts, bc, name=f"waypoint spline ({len(pts)} points)")
-
-
-def parse_component(text: str) -> sp.Expr:
-    """Parse one coordinate of an expression reference: math text in ``t`` only."""
-    expr = parse_expression(text, {"t": T})
-    if not expr.free_symbols <= {T}:
-        raise ExpressionError(f"expression {text!r} may only use t")
-    return expr
-
-
-def expression(x: str, y: str) -> SymbolicTrajectory:
-    """Reference from math text in ``t`` (parsed safely, see :mod:`flatrack.io.expressions`).
-
-    Example: ``expression("2*cos(2*pi*t/20)", "sin(4*pi*t/20)")``.
-    """
-    return SymbolicTrajectory(parse_component(x), parse_component(y), name=f"x = {x}, y = {y}")
+    traj = _spline_trajectory(tt, pts, bc, name=f"waypoint spline ({len(pts)} points)")
+    return with_spec(traj, "waypoints", points=pts.tolist(), times=None if times is None else tt.tolist(),
+                     speed=speed, boundary=boundary)
 
 
 def from_samples(t: Sequence[float], x: Sequence[float], y: Sequence[float]) -> PiecewisePolynomialTrajectory:
@@ -329,24 +344,3 @@ def from_samples(t: Sequence[float], x: Sequence[float], y: Sequence[float]) -> 
     if np.any(np.diff(tt) <= 0):
         raise FlatrackError("samples: t must be strictly increasing")
     return _spline_trajectory(tt, pts, "natural", name=f"sampled ({len(tt)} samples)")
-
-
-def from_csv(path: str | Path) -> PiecewisePolynomialTrajectory:
-    """Read a sampled reference from a CSV file with a header ``t,x,y`` (s, m, m)."""
-    path = Path(path)
-    try:
-        # utf-8-sig: spreadsheet exports often start with a byte-order mark.
-        with path.open(newline="", encoding="utf-8-sig") as fh:
-            rows = list(csv.DictReader(fh, skipinitialspace=True))
-    except OSError as exc:
-        raise FlatrackError(f"{path}: cannot read ({exc.strerror})") from None
-    except (UnicodeDecodeError, csv.Error) as exc:
-        raise FlatrackError(f"{path}: cannot read ({exc})") from None
-    rows = [{(k or "").strip(): v for k, v in row.items()} for row in rows]
-    if not rows or not {"t", "x", "y"} <= set(rows[0]):
-        raise FlatrackError(f"{path}: needs a header with columns t, x, y")
-    try:
-        data = np.array([[float(r["t"]), float(r["x"]), float(r["y"])] for r in rows])
-    except (TypeError, ValueError):
-        raise FlatrackError(f"{path}: every t, x, y value must be a number") from None
-    return from_samples(data[:, 0], data[:, 1], data[:, 2])

@@ -1,23 +1,23 @@
 """Scenario sections for sensor-based operation.
 
-Registers the top-level tables ``[sensors]``, ``[estimator]``, ``[loops]`` and
-``[disturbances]`` with :func:`flatrack.io.scenario.register_section`, and routes
-scenarios that use any of them to the sensor-in-the-loop simulator
-(:func:`flatrack.simulation.sensing.loop.simulate_sensing`). The schema is documented in
-``docs/sensors.md``.
+The top-level tables ``[sensors]``, ``[estimator]``, ``[loops]`` and
+``[disturbances]``, read into a
+:class:`~flatrack.simulation.sensing.config.SensingConfig` by
+:func:`parse_sensing`; a scenario with any of them runs the sensor-in-the-loop
+simulator. The schema is documented in ``docs/sensors.md``.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
-from flatrack.io.scenario import register_section
 from flatrack.io.tables import Section
-from flatrack.simulation.simulate import register_simulator
-from flatrack.simulation.sensing.config import (BETWEEN_MODES, HEADING_FILTERS, POSITION_ESTIMATORS, AccelSpec, DisturbanceSpec,
-                     EncoderSpec, EstimatorSpec, Faults, GyroSpec, LoopSpec, LpsSpec, MagSpec, SensorSuite)
+from flatrack.simulation.sensing.config import (BETWEEN_MODES, HEADING_FILTERS, POSITION_ESTIMATORS, AccelSpec,
+                                                DisturbanceSpec, EncoderSpec, EstimatorSpec, Faults, GyroSpec,
+                                                LoopSpec, LpsSpec, MagSpec, SensingConfig, SensorSuite)
 
-__all__ = ["parse_sensors", "parse_estimator", "parse_loops", "parse_disturbances", "SECTIONS"]
+__all__ = ["parse_sensors", "parse_estimator", "parse_loops", "parse_disturbances", "parse_sensing", "SECTIONS"]
 
 SECTIONS = ("sensors", "estimator", "loops", "disturbances")
 
@@ -140,15 +140,26 @@ def parse_disturbances(sec: Section) -> DisturbanceSpec:
     return spec
 
 
-def _simulate(scenario, backend: str = "python", **options):
-    from flatrack.simulation.sensing.loop import simulate_sensing  # noqa: PLC0415 (keeps scenario loading light)
+def parse_sensing(top: Section, velocity: str | None) -> SensingConfig | None:
+    """The sensing configuration of a scenario table, or None when it has none of :data:`SECTIONS`.
 
-    return simulate_sensing(scenario, backend=backend, **options)
-
-
-register_section("sensors", parse_sensors)
-register_section("estimator", parse_estimator)
-register_section("loops", parse_loops)
-register_section("disturbances", parse_disturbances)
-for _name in SECTIONS:
-    register_simulator(_name, _simulate)
+    Without ``[sensors]`` the sensors are ideal and the estimator defaults to
+    the truth (unless ``[estimator]`` says otherwise); ``velocity`` is the
+    ``[controller] velocity`` key (``"state"`` or ``"estimated"``), if given.
+    """
+    parsers = {"sensors": parse_sensors, "estimator": parse_estimator, "loops": parse_loops,
+               "disturbances": parse_disturbances}
+    given = {name: parsers[name](top.table(name)) for name in SECTIONS if top.has(name)}
+    if not given:
+        return None
+    sensors = given.get("sensors", SensorSuite(ideal=True))
+    if "estimator" in given:
+        estimator = given["estimator"]
+    elif sensors.ideal:
+        estimator = EstimatorSpec(heading="truth", position="truth")
+    else:
+        estimator = EstimatorSpec()
+    if velocity is not None:
+        estimator = replace(estimator, velocity=velocity)
+    return SensingConfig(sensors=sensors, estimator=estimator, loops=given.get("loops", LoopSpec()),
+                         disturbances=given.get("disturbances", DisturbanceSpec()))

@@ -1,8 +1,8 @@
 """The compiled C core (``c/``) as a simulation backend.
 
 :func:`simulate_c` runs a scenario's sampled closed loop in C and returns a
-:class:`~flatrack.simulation.simulate.SimulationResult` laid out exactly like
-:func:`~flatrack.simulation.simulate.simulate_sampled`'s; the two agree to 1e-9 m (the
+:class:`~flatrack.simulation.result.SimulationResult` laid out exactly like
+:func:`~flatrack.simulation.sampled.simulate_sampled`'s; the two agree to 1e-9 m (the
 C code mirrors the Python arithmetic operation for operation).
 
 References: the kinds with a native C evaluator (sinusoid, figure_eight,
@@ -31,10 +31,10 @@ from typing import Any
 
 import numpy as np
 
-from flatrack.control.flatness import ControllerConfig
+from flatrack.core.law import ControllerConfig
 from flatrack.errors import FlatrackError
-from flatrack.io.scenario import Scenario
-from flatrack.simulation.simulate import SimulationResult, _finish
+from flatrack.simulation.result import SimulationResult, build_result
+from flatrack.simulation.scenario import Scenario
 from flatrack.core.trajectories import PiecewisePolynomialTrajectory, PolynomialTrajectory, Trajectory
 
 __all__ = ["simulate_c", "simulate_batch", "available", "BatchResult", "native_reference", "c_config"]
@@ -124,24 +124,22 @@ class _CallbackHolder:
     error: list
 
 
-def native_reference(trajectory: Trajectory, spec: dict | None = None):
+def native_reference(trajectory: Trajectory):
     """The native C trajectory for a reference, or ``None`` if there is none.
 
     Parameters
     ----------
     trajectory : Trajectory
-        The Python reference.
-    spec : dict, optional
-        The scenario's ``[trajectory]`` table; needed for the closed-form kinds
-        (sinusoid, figure_eight, superellipse, circle) whose parameters the
-        trajectory object does not keep.
+        The Python reference; the closed-form kinds (sinusoid, figure_eight,
+        superellipse, circle) are read from ``trajectory.spec``, which their
+        factories fill in with every parameter.
 
     Returns
     -------
     tuple (cdata ``ftk_trajectory *``, list of objects to keep alive) or None
     """
     _require()
-    spec = dict(spec or {})
+    spec = trajectory.spec or {}
     kind = spec.get("kind")
     traj = ffi.new("ftk_trajectory *")
     keep: list = [traj]
@@ -165,28 +163,25 @@ def native_reference(trajectory: Trajectory, spec: dict | None = None):
         p.piecewise.breaks, p.piecewise.n_segments, p.piecewise.coeffs = bb, len(breaks) - 1, bc
         keep += [breaks, coeffs, bb, bc]
     elif kind == "sinusoid":
-        off = spec.get("offset", [0.0, 0.0])
         traj.kind = lib.FTK_TRAJ_SINUSOID
         s = p.sinusoid
-        s.speed, s.amplitude, s.omega = spec.get("speed", 1.0), spec.get("amplitude", 1.0), spec.get("omega", 0.5)
-        s.phase, s.x0, s.y0 = spec.get("phase", 0.0), off[0], off[1]
+        s.speed, s.amplitude, s.omega, s.phase = spec["speed"], spec["amplitude"], spec["omega"], spec["phase"]
+        s.x0, s.y0 = spec["offset"]
     elif kind == "figure_eight":
-        c = spec.get("center", [0.0, 0.0])
         traj.kind = lib.FTK_TRAJ_FIGURE_EIGHT
         f = p.figure_eight
-        f.x_amplitude, f.y_amplitude = spec.get("x_amplitude", 2.0), spec.get("y_amplitude", 1.0)
-        f.period, f.cx, f.cy = spec.get("period", 20.0), c[0], c[1]
+        f.x_amplitude, f.y_amplitude, f.period = spec["x_amplitude"], spec["y_amplitude"], spec["period"]
+        f.cx, f.cy = spec["center"]
     elif kind == "superellipse":
-        c = spec.get("center", [0.0, 0.0])
         traj.kind = lib.FTK_TRAJ_SUPERELLIPSE
         e = p.superellipse
-        e.radius, e.period, e.exponent = spec.get("radius", 2.0), spec.get("period", 10.0), spec.get("exponent", 16.0)
-        e.cx, e.cy = c[0], c[1]
+        e.radius, e.period, e.exponent = spec["radius"], spec["period"], spec["exponent"]
+        e.cx, e.cy = spec["center"]
     elif kind == "circle":
-        c = spec.get("center", [0.0, 0.0])
         traj.kind = lib.FTK_TRAJ_CIRCLE
         q = p.circle
-        q.cx, q.cy, q.radius, q.speed, q.phase = c[0], c[1], spec["radius"], spec["speed"], spec.get("phase", 0.0)
+        q.radius, q.speed, q.phase = spec["radius"], spec["speed"], spec["phase"]
+        q.cx, q.cy = spec["center"]
     else:
         return None
     if lib.ftk_trajectory_check(traj) != lib.FTK_OK:
@@ -212,7 +207,7 @@ def _reference(scenario: Scenario, reference: str, duration: float) -> _Referenc
     if reference not in ("auto", "native", "callback"):
         raise FlatrackError(f"reference must be auto, native or callback, got {reference!r}")
     if reference != "callback":
-        native = native_reference(scenario.trajectory, scenario.trajectory_spec)
+        native = native_reference(scenario.trajectory)
         if native is not None:
             ref = _Reference(native[0], "native", native[1])
             if _agrees(ref, scenario.trajectory, duration):
@@ -251,7 +246,7 @@ def simulate_c(scenario: Scenario, *, reference: str = "auto", **options) -> Sim
     Returns
     -------
     SimulationResult
-        The layout of :func:`flatrack.simulation.simulate.simulate_sampled`; ``info``
+        The layout of :func:`flatrack.simulation.sampled.simulate_sampled`; ``info``
         has ``backend = "c"`` and ``reference`` (``"native"`` or ``"python callback"``).
 
     Raises
@@ -299,7 +294,7 @@ def simulate_c(scenario: Scenario, *, reference: str = "auto", **options) -> Sim
     run_scenario = scenario
     if scenario.simulation.mode == "continuous":
         run_scenario = scenario.replace(simulation=replace(scenario.simulation, mode="sampled"))
-    result = _finish(run_scenario, t, state, reference_series, cmds, info)
+    result = build_result(run_scenario, t, state, reference_series, cmds, info)
     result.scenario = scenario
     if notes:
         result.info["notes"] = notes + list(result.info.get("notes", []))

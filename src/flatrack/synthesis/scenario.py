@@ -1,8 +1,9 @@
 """Scenario integration: ``[robot] model = "file.toml"`` runs a synthesized controller.
 
-Registers the ``"robot.model"`` section parser with :mod:`flatrack.io.scenario`
-and the ``"model"`` simulator with :func:`flatrack.simulate`. Keys read from the
-``[robot]`` table of a scenario:
+:func:`parse_robot_model` is the ``parse_model`` that :func:`flatrack.load_scenario`
+hands to :func:`flatrack.io.scenario.scenario_from_dict`; :func:`flatrack.simulate`
+runs a scenario with a model by :func:`flatrack.synthesis.simulation.simulate_model`.
+Keys read from the ``[robot]`` table of a scenario:
 
 ``model`` (text)
     Model file, relative to the scenario file.
@@ -26,12 +27,9 @@ from types import SimpleNamespace
 import numpy as np
 import sympy as sp
 
-from flatrack.io.scenario import register_section
 from flatrack.io.tables import Section
-from flatrack.simulation.simulate import register_simulator
 from flatrack.synthesis.engine import Synthesis, synthesize
 from flatrack.synthesis.model import load_model
-from flatrack.synthesis.simulation import simulate_model
 
 __all__ = ["ModelSpec", "parse_robot_model", "synthesize_cached"]
 
@@ -51,7 +49,7 @@ def synthesize_cached(path: Path, params: Mapping | None = None) -> Synthesis:
 
 @dataclass
 class ModelSpec:
-    """What ``[robot] model`` parsed to (``scenario.extras["model"]``).
+    """What ``[robot] model`` parsed to (``scenario.model``).
 
     Attributes
     ----------
@@ -120,6 +118,3 @@ def parse_robot_model(rob: Section) -> ModelSpec:
     init.finish()
     return ModelSpec(path=path, synthesis=res, initial=initial, params=params)
 
-
-register_section("robot.model", parse_robot_model)
-register_simulator("model", simulate_model)

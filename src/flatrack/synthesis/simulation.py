@@ -30,7 +30,7 @@ from scipy.linalg import expm
 
 from flatrack.errors import FlatrackError, ScenarioError
 from flatrack.core.metrics import tracking_metrics
-from flatrack.simulation.simulate import SimulationResult
+from flatrack.simulation.result import SimulationResult
 
 __all__ = ["simulate_model", "error_polynomial", "closed_form_error_k"]
 
@@ -108,7 +108,7 @@ def simulate_model(scenario, *, backend: str = "python", **options) -> Simulatio
         ``linear_input_<name>`` for the outer-loop command ``u``. The
         model's whole state is ``result.model_state`` (dict name -> (N,)).
     """
-    spec = scenario.extras["model"]
+    spec = scenario.model
     if backend != "python":
         raise FlatrackError(f"{scenario.source}: synthesized models run with the python backend only")
     if options:

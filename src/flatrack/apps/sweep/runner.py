@@ -75,10 +75,8 @@ def run_chunk(base: dict, source: str, base_dir: str, params: dict, runs: list[t
         scenario = build_scenario(base, params, source, Path(base_dir))
     except Exception as exc:  # noqa: BLE001 - every failure becomes a stored row
         return [_row(r, params, "error", _error_text(exc), None, 0.0) for r in runs]
-    from flatrack.io.sensing_sections import SECTIONS  # noqa: PLC0415
-
     rows = []
-    if any(name in scenario.extras for name in SECTIONS):
+    if scenario.sensing is not None:
         from flatrack.simulation.sensing.loop import simulate_batch  # noqa: PLC0415
 
         try:
@@ -95,7 +93,7 @@ def run_chunk(base: dict, source: str, base_dir: str, params: dict, runs: list[t
             except Exception as exc:  # noqa: BLE001
                 rows.append(_row(r, params, "error", _error_text(exc), None, time.perf_counter() - t0))
         return rows
-    from flatrack.simulation.simulate import simulate  # noqa: PLC0415
+    from flatrack.api import simulate  # noqa: PLC0415
 
     for r in runs:
         t0 = time.perf_counter()

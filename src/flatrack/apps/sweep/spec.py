@@ -36,7 +36,8 @@ from typing import Any
 import numpy as np
 
 from flatrack.errors import FlatrackError, ScenarioError
-from flatrack.io.scenario import Scenario, scenario_from_dict
+from flatrack.api import scenario_from_dict
+from flatrack.simulation.scenario import Scenario
 from flatrack.io.tables import Section, read_toml
 
 __all__ = ["SweepSpec", "Run", "load_sweep", "sweep_from_dict", "run_id", "apply_parameters", "DEFAULT_METRICS"]

@@ -307,25 +307,3 @@ class SensingConfig:
     estimator: EstimatorSpec = field(default_factory=EstimatorSpec)
     loops: LoopSpec = field(default_factory=LoopSpec)
     disturbances: DisturbanceSpec = field(default_factory=DisturbanceSpec)
-
-    @classmethod
-    def from_extras(cls, extras: dict) -> "SensingConfig":
-        """Assemble from ``Scenario.extras`` (missing sections take their defaults).
-
-        Without a ``[sensors]`` section the sensors are ideal and the estimator
-        defaults to the truth (unless ``[estimator]`` says otherwise).
-        """
-        sensors = extras.get("sensors", SensorSuite(ideal=True))
-        if "estimator" in extras:
-            estimator = extras["estimator"]
-        elif sensors.ideal:
-            estimator = EstimatorSpec(heading="truth", position="truth")
-        else:
-            estimator = EstimatorSpec()
-        velocity = extras.get("velocity")
-        if velocity is not None and velocity != estimator.velocity:
-            from dataclasses import replace  # noqa: PLC0415
-
-            estimator = replace(estimator, velocity=velocity)
-        return cls(sensors=sensors, estimator=estimator, loops=extras.get("loops", LoopSpec()),
-                   disturbances=extras.get("disturbances", DisturbanceSpec()))

@@ -1,0 +1,364 @@
+"""The flatness tracking law: the one Python implementation, for one robot or a batch.
+
+Two loops (docs/method.md, "The differential-drive robot"):
+
+- **Outer linear loop** (:func:`outer_loop`), per axis of the linearised plant
+  ``p'' = a``: ``a = p_d'' - kd (v - p_d') - kp (p - p_d) - ki * integral(p - p_d)``,
+  with the centre velocity ``v`` (m/s, world frame) built from the speed state
+  and the measured heading, or measured directly.
+- **Inner nonlinear loop** (:func:`inner_loop`), the class C linearising
+  feedback::
+
+      a_t   = a_x cos theta + a_y sin theta
+      omega = (a_y cos theta - a_x sin theta) / u
+
+  with the speed state ``u' = a_t`` (class I dynamic extension); the command
+  is ``v = u``.
+
+Direction and the singular speed ``u = 0``:
+
+- ``"forward"``: ``u`` is kept in ``[0, v_max]`` and the division uses
+  ``max(u, eps)``; ``near_singular`` means ``u < eps``.
+- ``"bidirectional"``: ``u`` in ``[-v_max, v_max]``; ``omega = 0`` and
+  ``near_singular`` whenever ``|u| <= eps``.
+
+Limits are applied in the order ``a_max``, ``omega_max``, the speed bounds of
+``u`` (anti-windup: ``u`` stops integrating at a bound while ``a_t`` pushes
+outward), ``wheel_speed_max`` (``(v, omega)`` scaled together so the path
+curvature is kept; ``u`` stops speeding up). Each active limit is reported by
+its own flag. When an input is so extreme that a result overflows, the law
+holds the speed (within the wheel limit), stops turning and sets ``held``.
+
+Every function here accepts Python floats (one robot; evaluated with
+:mod:`math`, fast enough for an ODE right-hand side) or numpy arrays of shape
+``(R,)`` (a batch of robots, evaluated with numpy); the arithmetic is the same
+operation for operation, so one robot gives the same bits alone or in a batch.
+The C core (``c/src/ftk_law.h``) implements exactly these semantics.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import numpy as np
+
+from flatrack.core.gains import Gains
+from flatrack.core.robot import DifferentialDrive
+
+__all__ = ["Limits", "ControllerConfig", "DIRECTIONS", "OuterOutput", "InnerOutput", "LawOutput", "outer_loop", "inner_loop", "control_law",
+           "LIMIT_FLAGS"]
+
+DIRECTIONS = ("forward", "bidirectional")
+INF = math.inf
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Actuator limits; ``inf`` means none.
+
+    Attributes
+    ----------
+    v_max : float
+        Largest ``|v|``, m/s.
+    omega_max : float
+        Largest ``|omega|``, rad/s.
+    a_max : float
+        Largest ``|a_t|`` (tangential acceleration), m/s^2.
+    wheel_speed_max : float
+        Largest wheel angular speed, rad/s.
+    integral_max : float
+        Largest ``|integral of e|`` per axis for PID, m s.
+    """
+
+    v_max: float = INF
+    omega_max: float = INF
+    a_max: float = INF
+    wheel_speed_max: float = INF
+    integral_max: float = INF
+
+    def __post_init__(self):
+        for name in ("v_max", "omega_max", "a_max", "wheel_speed_max", "integral_max"):
+            value = getattr(self, name)
+            if math.isnan(value) or value <= 0:
+                raise ValueError(f"limit {name} must be > 0 (inf for none), got {value}")
+
+    @property
+    def any(self) -> bool:
+        return any(math.isfinite(getattr(self, n)) for n in
+                   ("v_max", "omega_max", "a_max", "wheel_speed_max", "integral_max"))
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Everything the controller needs; immutable (the *model* of the loop).
+
+    Attributes
+    ----------
+    gains : Gains
+        Outer-loop gains (same on both axes).
+    robot : DifferentialDrive
+        Wheel radius and track width of the robot (required: no geometry is
+        assumed; see :meth:`DifferentialDrive.preset` for documented robots).
+    direction : {"forward", "bidirectional"}
+        Motion direction rule, see the module docstring.
+    eps : float
+        Speed threshold for the singular set ``u = 0``, m/s (> 0).
+    limits : Limits
+        Actuator limits.
+    """
+
+    gains: Gains
+    robot: DifferentialDrive
+    direction: str = "forward"
+    eps: float = 1e-3
+    limits: Limits = field(default_factory=Limits)
+
+    def __post_init__(self):
+        if self.direction not in DIRECTIONS:
+            raise ValueError(f"direction must be one of {DIRECTIONS}, got {self.direction!r}")
+        if not (math.isfinite(self.eps) and self.eps > 0):
+            raise ValueError(f"eps must be finite and > 0, got {self.eps}")
+
+    @property
+    def u_bounds(self) -> tuple[float, float]:
+        """Range of the speed state ``u`` in m/s."""
+        hi = self.limits.v_max
+        return (0.0 if self.direction == "forward" else -hi, hi)
+
+
+#: Names of the per-limit flags of :class:`InnerOutput` and of a command, in order.
+LIMIT_FLAGS = ("accel_limited", "turn_rate_limited", "speed_limited", "wheel_limited", "held")
+
+
+class _ScalarOps:
+    """Arithmetic on Python floats (one robot)."""
+
+    cos = staticmethod(math.cos)
+    sin = staticmethod(math.sin)
+    abs = staticmethod(abs)
+    copysign = staticmethod(math.copysign)
+    isfinite = staticmethod(math.isfinite)
+
+    @staticmethod
+    def where(cond, a, b):
+        return a if cond else b
+
+    @staticmethod
+    def clip(x, lo, hi):
+        # max first so that a NaN x propagates as it does through np.clip
+        return min(max(x, lo), hi)
+
+    @staticmethod
+    def maximum(a, b):
+        return max(a, b)
+
+
+class _ArrayOps:
+    """Arithmetic on numpy arrays of shape (R,) (a batch of robots)."""
+
+    cos = staticmethod(np.cos)
+    sin = staticmethod(np.sin)
+    abs = staticmethod(np.abs)
+    copysign = staticmethod(np.copysign)
+    isfinite = staticmethod(np.isfinite)
+    where = staticmethod(np.where)
+    clip = staticmethod(np.clip)
+    maximum = staticmethod(np.maximum)
+
+
+def _ops(*values):
+    return _ArrayOps if any(isinstance(v, np.ndarray) for v in values) else _ScalarOps
+
+
+class OuterOutput(NamedTuple):
+    """Outer-loop result (floats or arrays (R,))."""
+
+    a_x: float  #: acceleration command, x, m/s^2
+    a_y: float  #: acceleration command, y, m/s^2
+    e_x: float  #: position error p - p_d, x, m
+    e_y: float  #: position error, y, m
+
+
+class InnerOutput(NamedTuple):
+    """Inner-loop result (floats or arrays (R,)); the flags are bool (or bool arrays)."""
+
+    v: float                   #: commanded speed along the heading, m/s
+    omega: float               #: commanded turn rate, rad/s (CCW positive)
+    u_dot: float               #: rate of the speed state after anti-windup, m/s^2
+    a_t: float                 #: tangential acceleration after its limit, m/s^2
+    accel_limited: bool        #: |a_t| was clamped to a_max
+    turn_rate_limited: bool    #: |omega| was clamped to omega_max
+    speed_limited: bool        #: u at a speed bound with a_t pushing outward (u held)
+    wheel_limited: bool        #: (v, omega) scaled down to the wheel-speed limit
+    held: bool                 #: a result overflowed: speed held, turning stopped
+    near_singular: bool        #: u within eps of the singular speed 0
+
+
+class LawOutput(NamedTuple):
+    """One evaluation of the whole law (all SI units; floats or arrays (R,))."""
+
+    v: float
+    omega: float
+    u_dot: float
+    a_t: float
+    a_x: float
+    a_y: float
+    e_x: float
+    e_y: float
+    saturated: bool      #: some limit was active (any of the per-limit flags)
+    near_singular: bool
+    accel_limited: bool
+    turn_rate_limited: bool
+    speed_limited: bool
+    wheel_limited: bool
+    held: bool
+
+
+def outer_loop(gains, x, y, vx, vy, ix, iy, ref) -> OuterOutput:
+    """The outer PD/PID law on both axes.
+
+    Parameters
+    ----------
+    gains : flatrack.core.gains.Gains
+    x, y : float or ndarray (R,)
+        Measured position of the axle midpoint, m (world frame).
+    vx, vy : float or ndarray (R,)
+        Velocity of the axle midpoint used in the derivative term, m/s.
+    ix, iy : float or ndarray (R,)
+        Integral of the position error per axis, m s (0 for PD).
+    ref : sequence, shape (3, 2)
+        Reference position (m), velocity (m/s) and acceleration (m/s^2).
+
+    Returns
+    -------
+    OuterOutput
+    """
+    e_x = x - ref[0][0]
+    e_y = y - ref[0][1]
+    a_x = ref[2][0] - gains.kd * (vx - ref[1][0]) - gains.kp * e_x
+    a_y = ref[2][1] - gains.kd * (vy - ref[1][1]) - gains.kp * e_y
+    if gains.ki != 0.0:
+        # PD control skips the term: subtracting +0 would still cost an operation in C.
+        a_x = a_x - gains.ki * ix
+        a_y = a_y - gains.ki * iy
+    return OuterOutput(a_x, a_y, e_x, e_y)
+
+
+def inner_loop(cfg, theta, u, a_x, a_y) -> InnerOutput:
+    """The linearising inner loop with limits, anti-windup and the singular-speed rule.
+
+    Parameters
+    ----------
+    cfg : flatrack.control.flatness.ControllerConfig
+        Direction, eps (m/s), limits and the robot geometry (wheel limit).
+    theta : float or ndarray (R,)
+        Heading, rad (CCW from x).
+    u : float or ndarray (R,)
+        Speed state, m/s.
+    a_x, a_y : float or ndarray (R,)
+        Outer-loop acceleration command, m/s^2.
+
+    Returns
+    -------
+    InnerOutput
+    """
+    ops = _ops(theta, u, a_x, a_y)
+    lim = cfg.limits
+    c, s = ops.cos(theta), ops.sin(theta)
+    a_t = a_x * c + a_y * s
+    accel_limited = ops.abs(a_t) > lim.a_max
+    a_t = ops.where(accel_limited, ops.copysign(lim.a_max, a_t), a_t)
+
+    num = a_y * c - a_x * s
+    if cfg.direction == "forward":
+        near_singular = u < cfg.eps
+        omega = num / ops.maximum(u, cfg.eps)
+    else:
+        near_singular = ops.abs(u) <= cfg.eps
+        omega = ops.where(near_singular, 0.0, num / ops.where(near_singular, 1.0, u))
+    turn_rate_limited = ops.abs(omega) > lim.omega_max
+    omega = ops.where(turn_rate_limited, ops.copysign(lim.omega_max, omega), omega)
+
+    u_lo, u_hi = cfg.u_bounds
+    v = ops.clip(u, u_lo, u_hi)
+    speed_limited = ((u >= u_hi) & (a_t > 0)) | ((u <= u_lo) & (a_t < 0))
+    u_dot = ops.where(speed_limited, 0.0, a_t)
+
+    wheel_limited = False if ops is _ScalarOps else np.zeros(np.shape(v), bool)
+    if math.isfinite(lim.wheel_speed_max):
+        r, half = cfg.robot.wheel_radius, 0.5 * cfg.robot.track_width
+        peak = ops.maximum(ops.abs(v - omega * half), ops.abs(v + omega * half)) / r
+        wheel_limited = peak > lim.wheel_speed_max
+        scale = ops.where(wheel_limited, lim.wheel_speed_max / ops.where(wheel_limited, peak, 1.0), 1.0)
+        v = v * scale
+        omega = omega * scale
+        u_dot = ops.where(wheel_limited & (u_dot * u > 0), 0.0, u_dot)
+
+    finite = ops.isfinite(v) & ops.isfinite(omega) & ops.isfinite(u_dot) & ops.isfinite(a_x) & ops.isfinite(a_y)
+    held = ~finite if ops is _ArrayOps else not finite
+    if ops is _ArrayOps and not held.any():
+        return InnerOutput(v, omega, u_dot, a_t, accel_limited, turn_rate_limited, speed_limited,
+                           wheel_limited, held, near_singular)
+    if ops is _ScalarOps and not held:
+        return InnerOutput(v, omega, u_dot, a_t, accel_limited, turn_rate_limited, speed_limited,
+                           wheel_limited, False, near_singular)
+    # Overflow from absurd inputs: hold the speed (within the wheel limit) and stop turning
+    # rather than emit inf/NaN.
+    v_hold = ops.where(ops.isfinite(u), ops.clip(u, u_lo, u_hi), 0.0)
+    v_wheels = lim.wheel_speed_max * cfg.robot.wheel_radius
+    v_hold = ops.where(ops.abs(v_hold) > v_wheels, ops.copysign(v_wheels, v_hold), v_hold)
+    return InnerOutput(ops.where(held, v_hold, v), ops.where(held, 0.0, omega), ops.where(held, 0.0, u_dot),
+                       ops.where(held, 0.0, a_t), accel_limited, turn_rate_limited, speed_limited,
+                       wheel_limited, held, near_singular)
+
+
+def control_law(cfg, x, y, theta, u, ix, iy, ref, velocity=None) -> LawOutput:
+    """Evaluate both loops once (what the continuous-mode ODE and the stateful controller use).
+
+    Parameters
+    ----------
+    cfg : flatrack.control.flatness.ControllerConfig
+    x, y : float or ndarray (R,)
+        Measured position of the axle midpoint, m (world frame).
+    theta : float or ndarray (R,)
+        Measured heading, rad (CCW from x).
+    u : float or ndarray (R,)
+        Speed state, m/s.
+    ix, iy : float or ndarray (R,)
+        Integral of the position error, m s (0 for PD).
+    ref : sequence, shape (3, 2)
+        Reference position, velocity and acceleration at this time.
+    velocity : (vx, vy), optional
+        Measured centre velocity (m/s) for the derivative term instead of
+        ``u (cos theta, sin theta)``.
+
+    Returns
+    -------
+    LawOutput
+        Where an outer-loop output overflowed, the errors are reported as 0.
+    """
+    ops = _ops(x, y, theta, u)
+    if velocity is None:
+        vx, vy = u * ops.cos(theta), u * ops.sin(theta)
+    else:
+        vx, vy = velocity
+    outer = outer_loop(cfg.gains, x, y, vx, vy, ix, iy, ref)
+    inner = inner_loop(cfg, theta, u, outer.a_x, outer.a_y)
+    return compose(outer, inner)
+
+
+def compose(outer: OuterOutput, inner: InnerOutput) -> LawOutput:
+    """The :class:`LawOutput` of an outer and an inner evaluation (held outputs zeroed)."""
+    ops = _ops(inner.v)
+    held = inner.held
+    a_x, a_y, e_x, e_y = outer
+    if (ops is _ArrayOps and held.any()) or (ops is _ScalarOps and held):
+        a_x, a_y = ops.where(held, 0.0, a_x), ops.where(held, 0.0, a_y)
+        e_x = ops.where(held & ~ops.isfinite(e_x) if ops is _ArrayOps else not math.isfinite(e_x), 0.0, e_x)
+        e_y = ops.where(held & ~ops.isfinite(e_y) if ops is _ArrayOps else not math.isfinite(e_y), 0.0, e_y)
+    saturated = inner.accel_limited | inner.turn_rate_limited | inner.speed_limited | inner.wheel_limited | held
+    return LawOutput(inner.v, inner.omega, inner.u_dot, inner.a_t, a_x, a_y, e_x, e_y, saturated,
+                     inner.near_singular, inner.accel_limited, inner.turn_rate_limited, inner.speed_limited,
+                     inner.wheel_limited, held)

@@ -1,0 +1,187 @@
+"""The result of a simulation run: time series, metrics, CSV and JSON output.
+
+Produced by the simulators of this package (continuous, sampled, C backend,
+sensor loop); :func:`build_result` assembles one from a run's time series,
+adding wheel speeds, the closed-form error and the metrics.
+
+The simulators: :mod:`flatrack.simulation.continuous` (one ODE, DOP853),
+:mod:`flatrack.simulation.sampled` (controller at ``rate_hz``, zero-order
+hold, a plant), :mod:`flatrack.simulation.backend_c` (the sampled loop in C)
+and :mod:`flatrack.simulation.sensing` (the sensor-in-the-loop multi-rate
+loop). :func:`flatrack.simulate` picks one for a scenario.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from flatrack.core.closed_form import closed_form_error, initial_error
+from flatrack.core.metrics import tracking_metrics
+from flatrack.simulation.scenario import Scenario
+
+__all__ = ["SimulationResult", "build_result", "CSV_COLUMNS"]
+
+#: Columns of ``trajectory.csv``, in order (SI units; wheel speeds in rad/s).
+CSV_COLUMNS = ("t", "x", "y", "theta", "u", "x_ref", "y_ref", "vx_ref", "vy_ref", "ax_ref", "ay_ref",
+               "e_x", "e_y", "e_x_closed_form", "e_y_closed_form", "v", "omega", "wheel_left",
+               "wheel_right", "a_t", "a_x", "a_y", "saturated", "near_singular")
+
+
+@dataclass
+class SimulationResult:
+    """Time series and metrics of one run.
+
+    Attributes
+    ----------
+    t : ndarray (N,)
+        Time, s.
+    state : ndarray (N, 4)
+        ``x`` (m), ``y`` (m), ``theta`` (rad, CCW, unwrapped), ``u`` (m/s).
+    reference : ndarray (N, 3, 2)
+        ``p_d``, ``p_d'``, ``p_d''`` (m, m/s, m/s^2).
+    error : ndarray (N, 2)
+        ``p - p_d``, m.
+    commands : dict of ndarray (N,)
+        ``v`` (m/s), ``omega`` (rad/s), ``wheel_left``, ``wheel_right`` (rad/s),
+        ``a_t``, ``a_x``, ``a_y`` (m/s^2), ``saturated``, ``near_singular`` (bool).
+    closed_form : ndarray (N, 2) or None
+        Closed-form error where it applies, m.
+    metrics : dict
+        See :func:`flatrack.core.metrics.tracking_metrics`.
+    scenario : Scenario
+    info : dict
+        Run details: mode, backend, integrator statistics, notes.
+    """
+
+    t: np.ndarray
+    state: np.ndarray
+    reference: np.ndarray
+    error: np.ndarray
+    commands: dict
+    closed_form: np.ndarray | None
+    metrics: dict
+    scenario: Scenario
+    info: dict = field(default_factory=dict)
+
+    @property
+    def x(self) -> np.ndarray:
+        return self.state[:, 0]
+
+    @property
+    def y(self) -> np.ndarray:
+        return self.state[:, 1]
+
+    @property
+    def theta(self) -> np.ndarray:
+        return self.state[:, 2]
+
+    @property
+    def u(self) -> np.ndarray:
+        return self.state[:, 3]
+
+    @property
+    def error_norm(self) -> np.ndarray:
+        """``|p - p_d|`` in m, shape (N,)."""
+        return np.hypot(self.error[:, 0], self.error[:, 1])
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """All time series by :data:`CSV_COLUMNS` name."""
+        ref, cf = self.reference, self.closed_form
+        nan = np.full(len(self.t), np.nan)
+        cols = {
+            "t": self.t, "x": self.x, "y": self.y, "theta": self.theta, "u": self.u,
+            "x_ref": ref[:, 0, 0], "y_ref": ref[:, 0, 1], "vx_ref": ref[:, 1, 0], "vy_ref": ref[:, 1, 1],
+            "ax_ref": ref[:, 2, 0], "ay_ref": ref[:, 2, 1], "e_x": self.error[:, 0], "e_y": self.error[:, 1],
+            "e_x_closed_form": cf[:, 0] if cf is not None else nan,
+            "e_y_closed_form": cf[:, 1] if cf is not None else nan,
+        }
+        for name in ("v", "omega", "wheel_left", "wheel_right", "a_t", "a_x", "a_y"):
+            cols[name] = self.commands[name]
+        cols["saturated"] = self.commands["saturated"].astype(int)
+        cols["near_singular"] = self.commands["near_singular"].astype(int)
+        return cols
+
+    def write_csv(self, path: str | Path) -> None:
+        """Write ``trajectory.csv`` (header row, :data:`CSV_COLUMNS`, SI units)."""
+        cols = self.columns()
+        names = list(cols)
+        data = np.column_stack([np.asarray(cols[n], float) for n in names])
+        with Path(path).open("w", newline="") as fh:
+            writer = csv.writer(fh)
+            writer.writerow(names)
+            for row in data:
+                writer.writerow(["" if math.isnan(v) else repr(float(v)) for v in row])
+
+    def write_metrics(self, path: str | Path) -> None:
+        """Write ``metrics.json``: the metrics plus the scenario name and run info."""
+        payload = dict(self.metrics)
+        payload["scenario"] = self.scenario.name
+        payload["info"] = self.info
+        Path(path).write_text(json.dumps(payload, indent=2, default=_json_default) + "\n")
+
+
+def _json_default(obj: Any):
+    if isinstance(obj, (np.floating, np.integer)):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    return str(obj)
+
+
+def build_result(scenario: Scenario, t, state, ref, cmds, info) -> SimulationResult:
+    """Assemble a :class:`SimulationResult` from a run's time series.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    t : ndarray (N,)
+        Time, s.
+    state : ndarray (N, 4)
+        ``x``, ``y`` (m), ``theta`` (rad), ``u`` (m/s).
+    ref : ndarray (N, 3, 2)
+        Reference position, velocity, acceleration.
+    cmds : dict of ndarray (N,)
+        ``v``, ``omega``, ``a_t``, ``a_x``, ``a_y``, ``saturated``, ``near_singular``
+        (and any per-limit flags).
+    info : dict
+        Run details; ``mode`` decides whether the closed-form match is measured.
+    """
+    cfg = scenario.controller
+    error = state[:, :2] - ref[:, 0, :]
+    wl, wr = cfg.robot.wheel_speeds(cmds["v"], cmds["omega"])
+    commands = {"v": cmds["v"], "omega": cmds["omega"], "wheel_left": np.asarray(wl, float),
+                "wheel_right": np.asarray(wr, float), "a_t": cmds["a_t"], "a_x": cmds["a_x"],
+                "a_y": cmds["a_y"], "saturated": cmds["saturated"], "near_singular": cmds["near_singular"]}
+    commands.update({k: v for k, v in cmds.items() if k not in commands})
+    closed = None
+    cf_diff = None
+    notes = []
+    ini = scenario.initial
+    lo, hi = cfg.u_bounds
+    u0 = min(max(ini.u, lo), hi)
+    e0, de0 = initial_error((ini.x, ini.y), ini.theta, u0, ref[0])
+    closed = closed_form_error(cfg.gains, e0, de0, t - t[0])
+    applies = not cmds["saturated"].any() and not cmds["near_singular"].any()
+    if info.get("mode") == "continuous" and applies:
+        cf_diff = float(np.max(np.abs(error - closed)))
+    elif info.get("mode") != "continuous":
+        notes.append("closed form shown for reference; sampled mode matches it only to O(1/rate_hz)")
+    else:
+        notes.append("closed form does not apply: a limit or the singular speed |u| < eps was active")
+    info["closed_form_applies"] = cf_diff is not None
+    if notes:
+        info["notes"] = notes
+    met = tracking_metrics(t, error, commands["v"], commands["omega"], commands["a_x"], commands["a_y"],
+                           commands["saturated"], commands["near_singular"],
+                           settling_band=scenario.metrics.settling_band,
+                           steady_state_window=scenario.metrics.steady_state_window,
+                           closed_form_diff=cf_diff)
+    return SimulationResult(t=t, state=state, reference=ref, error=error, commands=commands,
+                            closed_form=closed, metrics=met, scenario=scenario, info=info)

@@ -1,0 +1,170 @@
+"""What a simulation run is given: the :class:`Scenario` value and its settings.
+
+A scenario names the reference trajectory, the robot's initial state, the
+controller (gains, limits, robot geometry), the simulation settings and,
+optionally, the sensor-in-the-loop configuration or a synthesized model. It
+is the same value whether built in Python or loaded from TOML
+(:func:`flatrack.load_scenario`), and it validates itself on construction and
+on every :meth:`Scenario.replace`, so no simulator sees an inconsistent one.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+from flatrack.core.law import ControllerConfig
+from flatrack.core.robot import DifferentialDrive
+from flatrack.core.trajectories import Trajectory
+from flatrack.simulation.sensing.config import SensingConfig
+
+__all__ = ["Scenario", "InitialState", "SimulationSettings", "MetricSettings", "MODES", "MAX_SUBSTEPS",
+           "MAX_SAMPLES"]
+
+MODES = ("continuous", "sampled")
+#: Largest number of RK4 substeps per controller sample (the C core's FTK_MAX_SUBSTEPS).
+MAX_SUBSTEPS = 1000
+#: Largest number of samples (controller steps or output rows) of one run.
+MAX_SAMPLES = 5e7
+_MAX_SAMPLES_TEXT = f"{MAX_SAMPLES:.0e}".replace("e+0", "e").replace("e+", "e")
+
+
+@dataclass(frozen=True)
+class InitialState:
+    """Initial state of system Q: position (m), heading (rad, CCW), speed state u (m/s)."""
+
+    x: float = 0.0
+    y: float = 0.0
+    theta: float = 0.0
+    u: float = 0.0
+
+
+@dataclass(frozen=True)
+class SimulationSettings:
+    """How to simulate.
+
+    Attributes
+    ----------
+    duration : float
+        Horizon, s.
+    mode : {"continuous", "sampled"}
+        ``continuous``: the closed loop as one ODE (DOP853, ``rtol``/``atol``).
+        ``sampled``: the controller at ``rate_hz`` with zero-order hold of
+        ``(v, omega)``, the plant integrated by fixed-step RK4 with
+        ``substeps`` steps per sample.
+    rate_hz : float
+        Controller rate in sampled mode, Hz.
+    substeps : int
+        RK4 steps per controller sample.
+    rtol, atol : float
+        Integrator tolerances in continuous mode (atol in m, rad, m/s).
+    output_rate_hz : float
+        Output grid in continuous mode, Hz.
+    """
+
+    duration: float = 20.0
+    mode: str = "continuous"
+    rate_hz: float = 1000.0
+    substeps: int = 1
+    rtol: float = 1e-11
+    atol: float = 1e-12
+    output_rate_hz: float = 100.0
+
+
+@dataclass(frozen=True)
+class MetricSettings:
+    """Metric settings: settling band (m) and steady-state window (s, None = last quarter)."""
+
+    settling_band: float = 0.01
+    steady_state_window: float | None = None
+
+
+def _check_number(key: str, value, *, positive: bool = False, integer: bool = False) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ValueError(f"{key}: must be a finite number, got {value!r}")
+    if positive and not value > 0:
+        raise ValueError(f"{key}: must be > 0, got {value!r}")
+    if integer and value != int(value):
+        raise ValueError(f"{key}: must be a whole number, got {value!r}")
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A complete, validated simulation scenario (immutable).
+
+    Attributes
+    ----------
+    name : str
+    trajectory : Trajectory
+        The reference ``p_d(t)`` of the axle midpoint.
+    initial : InitialState
+    controller : ControllerConfig
+        Gains, direction, eps, limits; ``controller.robot`` is the robot
+        geometry the controller assumes.
+    simulation : SimulationSettings
+    metrics : MetricSettings
+    sensing : SensingConfig or None
+        Sensors, estimator, loop rates and disturbances: present, the run is
+        the sensor-in-the-loop simulation.
+    model : object or None
+        A synthesized model (:class:`flatrack.synthesis.scenario.ModelSpec`)
+        to simulate instead of the differential-drive robot.
+    source : str
+        File path, or ``"<python>"``.
+    raw : dict
+        The TOML table it was loaded from (empty when built in Python).
+
+    Raises
+    ------
+    ValueError
+        Inconsistent settings (sample counts over :data:`MAX_SAMPLES`, a
+        duration outside the reference's time span, ...), naming the key.
+    """
+
+    name: str
+    trajectory: Trajectory
+    initial: InitialState
+    controller: ControllerConfig
+    simulation: SimulationSettings = field(default_factory=SimulationSettings)
+    metrics: MetricSettings = field(default_factory=MetricSettings)
+    sensing: SensingConfig | None = None
+    model: Any = None
+    source: str = "<python>"
+    raw: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        if not isinstance(self.controller, ControllerConfig):
+            raise ValueError(f"controller: must be a ControllerConfig, got {type(self.controller).__name__}")
+        if not isinstance(self.trajectory, Trajectory):
+            raise ValueError(f"trajectory: must be a Trajectory, got {type(self.trajectory).__name__}")
+        ini = self.initial
+        for name in ("x", "y", "theta", "u"):
+            _check_number(f"robot.initial.{name}", getattr(ini, name))
+        sim = self.simulation
+        if sim.mode not in MODES:
+            raise ValueError(f"simulation.mode: must be one of {', '.join(MODES)}, got {sim.mode!r}")
+        for name in ("duration", "rate_hz", "rtol", "atol", "output_rate_hz"):
+            _check_number(f"simulation.{name}", getattr(sim, name), positive=True)
+        _check_number("simulation.substeps", sim.substeps, positive=True, integer=True)
+        if sim.substeps > MAX_SUBSTEPS:
+            raise ValueError(f"simulation.substeps: must be <= {MAX_SUBSTEPS}, got {sim.substeps}")
+        if sim.mode == "sampled" and sim.duration * sim.rate_hz > MAX_SAMPLES:
+            raise ValueError(f"simulation.rate_hz: duration * rate_hz exceeds {_MAX_SAMPLES_TEXT} samples")
+        if sim.duration * sim.output_rate_hz > MAX_SAMPLES:
+            raise ValueError(f"simulation.output_rate_hz: duration * output_rate_hz exceeds {_MAX_SAMPLES_TEXT} samples")
+        span = self.trajectory.t_span
+        if span is not None and (sim.duration > span[1] + 1e-9 or span[0] > 1e-9):
+            raise ValueError(f"simulation.duration: the reference is defined on [{span[0]:g}, {span[1]:g}] s; "
+                             f"duration {sim.duration:g} s leaves it")
+        if self.sensing is not None and not isinstance(self.sensing, SensingConfig):
+            raise ValueError(f"sensing: must be a SensingConfig, got {type(self.sensing).__name__}")
+
+    @property
+    def robot(self) -> DifferentialDrive:
+        """The robot geometry the controller assumes."""
+        return self.controller.robot
+
+    def replace(self, **changes) -> "Scenario":
+        """A copy with fields replaced (validated again)."""
+        return replace(self, **changes)
