@@ -34,12 +34,14 @@ test-c:
 
 # libFuzzer on the controller step (clang installed from Debian when missing).
 FUZZ_TIME ?= 60
-FTK_C_SOURCES := c/src/ftk_controller.c c/src/ftk_trajectory.c c/src/ftk_sim.c c/gen/ftk_superellipse.c
-c/build-fuzz/fuzz_step: c/fuzz/fuzz_step.c $(FTK_C_SOURCES) c/include/flatrack.h c/src/ftk_internal.h
+# The core library's sources (the batch, c/src/ftk_batch.c, is not fuzzed and needs no threads here).
+FTK_C_SOURCES := c/src/ftk_controller.c c/src/ftk_trajectory.c c/src/ftk_sim.c c/src/ftk_status.c \
+  c/gen/ftk_superellipse.c
+c/build-fuzz/fuzz_step: c/fuzz/fuzz_step.c $(FTK_C_SOURCES) c/include/flatrack.h $(wildcard c/src/*.h)
 	sh scripts/install_clang.sh
 	mkdir -p c/build-fuzz/corpus
 	clang -g -O1 -std=c99 -Wall -Wextra -Werror -ffp-contract=off -fsanitize=fuzzer,address,undefined \
-	  -fno-sanitize-recover=all -Ic/include -Ic/src c/fuzz/fuzz_step.c $(FTK_C_SOURCES) -lm -lpthread -o $@
+	  -fno-sanitize-recover=all -Ic/include -Ic/src c/fuzz/fuzz_step.c $(FTK_C_SOURCES) -lm -o $@
 
 fuzz: c/build-fuzz/fuzz_step
 	cd c/build-fuzz && (./fuzz_step -max_total_time=$(FUZZ_TIME) -print_final_stats=1 corpus >fuzz.log 2>&1 \

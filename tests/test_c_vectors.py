@@ -83,7 +83,7 @@ def test_controller_c(case):
         for i in range(6):
             ref.ref[i] = inp[7 + i]
         status = lib.ftk_step(cfg, state, inp[0], meas, ref, cmd)
-        assert status in (lib.FTK_OK, lib.FTK_ERR_OVERFLOW), f"case {case['name']}, index {k}: status {status}"
+        assert status in (lib.FTK_OK, lib.FTK_FALLBACK), f"case {case['name']}, index {k}: status {status}"
         rows.append([cmd.v, cmd.omega, cmd.wheel_left, cmd.wheel_right, cmd.a_t, cmd.a_x, cmd.a_y, cmd.e_x, cmd.e_y,
                      cmd.saturated, cmd.near_singular, state.u, state.ix, state.iy])
     compare(case, np.array(rows, float), np.array(case["expected"]), CONTROLLER["outputs"], FLAGS)

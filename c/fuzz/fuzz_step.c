@@ -71,7 +71,9 @@ static void check_command(const ftk_config *cfg, const ftk_command *cmd, ftk_sta
     require(isfinite(cmd->v) && isfinite(cmd->omega) && isfinite(cmd->wheel_left) && isfinite(cmd->wheel_right));
     require(isfinite(cmd->a_t) && isfinite(cmd->a_x) && isfinite(cmd->a_y));
     require(isfinite(cmd->e_x) && isfinite(cmd->e_y));
-    if (status == FTK_OK || status == FTK_ERR_OVERFLOW) {
+    /* a documented status: >= 0 a valid command (FTK_OK or FTK_FALLBACK), < 0 an error */
+    require(strcmp(ftk_status_string(status), "unknown status") != 0);
+    if (status >= 0) {
         require(within(cmd->v, cfg->limits.v_max));
         require(within(cmd->omega, cfg->limits.omega_max));
         require(within(cmd->a_t, cfg->limits.a_max));
@@ -124,6 +126,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     ftk_status status;
     int i;
 
+    require(FTK_ABI_CHECK() == FTK_OK);
     if (size < 2) {
         return 0;
     }
@@ -163,7 +166,8 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     status = ftk_law(&cfg, &meas, v[22], v[23], v[24], &ref, &out);
     require(isfinite(out.v) && isfinite(out.omega) && isfinite(out.u_dot) && isfinite(out.a_t));
     require(isfinite(out.a_x) && isfinite(out.a_y) && isfinite(out.e_x) && isfinite(out.e_y));
-    if (status == FTK_OK || status == FTK_ERR_OVERFLOW) {
+    require(status == FTK_OK || status == FTK_FALLBACK || status == FTK_ERR_NONFINITE || status == FTK_ERR_RANGE);
+    if (status >= 0) {
         require(within(out.v, cfg.limits.v_max) && within(out.omega, cfg.limits.omega_max));
         require(within(out.a_t, cfg.limits.a_max));
     }

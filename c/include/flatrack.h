@@ -25,13 +25,21 @@
  *     mutable controller state lives in an ftk_state that the caller owns.
  *   - The library allocates no memory (no malloc), performs no I/O and has no
  *     global or static mutable state; every buffer is provided by the caller.
- *   - Every function returns an ftk_status: FTK_OK (0) or a negative error.
+ *   - Every function returns an ftk_status, except three that return a value
+ *     instead: ftk_sim_sample_count (a row count, 0 for invalid settings),
+ *     ftk_status_string and ftk_version (static strings, never NULL).
+ *     A status >= 0 means the outputs are valid: FTK_OK, or FTK_FALLBACK (the
+ *     safe fallback command of an overflowing law). A status < 0 is an error.
  *     Non-finite or out-of-range inputs are rejected with an error status;
  *     every output a function writes is finite, also when it fails.
  *   - ftk_real is double, or float when compiled with -DFTK_USE_FLOAT (the
- *     library, and every program including this header, must agree).
- *   - Compiled with -DFTK_NO_THREADS the batch simulator runs on the calling
- *     thread only (for targets without POSIX threads).
+ *     library, and every program including this header, must agree; a program
+ *     checks that with FTK_ABI_CHECK()).
+ *   - Two libraries: the core (everything but ftk_simulate_batch) uses no
+ *     threads; ftk_simulate_batch is in its own translation unit
+ *     (src/ftk_batch.c, CMake target flatrack_batch), which uses POSIX
+ *     threads, or runs on the calling thread only when compiled with
+ *     -DFTK_NO_THREADS (for targets without POSIX threads).
  *
  * The header is valid C99 and C++.
  */
@@ -44,8 +52,13 @@
 extern "C" {
 #endif
 
-/** Version of this API: major * 10000 + minor * 100 + patch. */
-#define FTK_VERSION 10000
+/** Version of this API (of this header): FTK_VERSION is major * 10000 +
+ *  minor * 100 + patch; ftk_version() gives the library's as "major.minor.patch",
+ *  and FTK_ABI_CHECK() compares the two. */
+#define FTK_VERSION_MAJOR 2
+#define FTK_VERSION_MINOR 0
+#define FTK_VERSION_PATCH 0
+#define FTK_VERSION (FTK_VERSION_MAJOR * 10000 + FTK_VERSION_MINOR * 100 + FTK_VERSION_PATCH)
 
 /** Floating-point type of every real quantity (double unless FTK_USE_FLOAT). */
 #ifdef FTK_USE_FLOAT
@@ -57,10 +70,25 @@ typedef double ftk_real;
 /** Largest number of worker threads of ftk_simulate_batch. */
 #define FTK_MAX_THREADS 64
 
-/** Status returned by every function. */
+/** Largest number of RK4 steps per sample (ftk_sim_settings.substeps,
+ *  ftk_unicycle_rk4); the limit of substeps in Python scenario files too. */
+#define FTK_MAX_SUBSTEPS 1000
+
+/**
+ * Status of a call: >= 0 the outputs are valid, < 0 an error.
+ * Every function returns one except ftk_sim_sample_count, ftk_status_string
+ * and ftk_version.
+ */
 typedef enum ftk_status {
     /** Success. */
     FTK_OK = 0,
+    /** Not an error: the control law overflowed (absurd but finite inputs) and
+     *  the output is the safe fallback command of the Python reference: the
+     *  speed held at the clamped u (within the wheel limit), no turn, no
+     *  acceleration, saturated = 1 (ftk_law, ftk_step); or, when only the
+     *  wheel speeds overflow (a tiny wheel radius), a stop: v = omega = 0 and
+     *  zero wheel speeds (ftk_step). ftk_step advances the state as usual. */
+    FTK_FALLBACK = 1,
     /** A required pointer argument is NULL. */
     FTK_ERR_NULL = -1,
     /** An input is NaN or infinite where a finite value is required. */
@@ -70,9 +98,10 @@ typedef enum ftk_status {
     FTK_ERR_RANGE = -3,
     /** ftk_step was called with a time before the previous step. */
     FTK_ERR_TIME = -4,
-    /** The control law overflowed (absurd but finite inputs). The output then
-     *  holds the safe fallback command of the Python reference: speed held at
-     *  the clamped u, no turn, no acceleration, saturated = 1. */
+    /** A result overflowed (absurd but finite inputs) and no valid value
+     *  exists: the wheel speeds of ftk_wheel_speeds, the pose of
+     *  ftk_unicycle_rk4, the simulated state of ftk_simulate. The outputs are
+     *  zero or left unchanged, as each function documents. */
     FTK_ERR_OVERFLOW = -5,
     /** The reference could not be evaluated: the callback reported an error or
      *  returned a non-finite value. */
@@ -80,7 +109,10 @@ typedef enum ftk_status {
     /** A caller-provided output buffer is too small. */
     FTK_ERR_CAPACITY = -7,
     /** A worker thread could not be started (batch simulator). */
-    FTK_ERR_THREAD = -8
+    FTK_ERR_THREAD = -8,
+    /** The program and the library disagree on the API version or on ftk_real
+     *  (FTK_USE_FLOAT); see ftk_abi_check. */
+    FTK_ERR_ABI = -9
 } ftk_status;
 
 /** Motion direction rule (the eps rule at the singular speed u = 0). */
@@ -307,8 +339,12 @@ ftk_status ftk_config_check(const ftk_config *cfg);
  * Fill cfg with PD gains kp (1/s^2) and kd (1/s) and the defaults of the Python
  * ControllerConfig: forward direction, eps = 1e-3 m/s, no limits (INFINITY),
  * wheel radius 0.05 m, track width 0.26 m. Change fields afterwards as needed.
+ *
+ * @return ftk_config_check of the filled configuration (FTK_OK, or
+ *         FTK_ERR_NONFINITE if kp or kd is not finite: cfg is filled all the
+ *         same); FTK_ERR_NULL if cfg is NULL.
  */
-void ftk_config_default(ftk_config *cfg, ftk_real kp, ftk_real kd);
+ftk_status ftk_config_default(ftk_config *cfg, ftk_real kp, ftk_real kd);
 
 /**
  * Evaluate the two-loop control law once (flatrack.controller.control_law).
@@ -320,8 +356,9 @@ void ftk_config_default(ftk_config *cfg, ftk_real kp, ftk_real kd);
  * @param iy     integral of e_y, m s
  * @param ref    reference position, velocity, acceleration at this time
  * @param out    the law's output (always finite)
- * @return FTK_OK; FTK_ERR_OVERFLOW with the fallback command; FTK_ERR_NONFINITE
- *         or FTK_ERR_RANGE (out then holds a zero command with saturated = 1).
+ * @return FTK_OK; FTK_FALLBACK (out holds the fallback command); FTK_ERR_NULL,
+ *         FTK_ERR_NONFINITE or FTK_ERR_RANGE (out, if not NULL, then holds a
+ *         zero command with saturated = 1).
  */
 ftk_status ftk_law(const ftk_config *cfg, const ftk_measurement *meas, ftk_real u, ftk_real ix,
                    ftk_real iy, const ftk_reference_point *ref, ftk_law_output *out);
@@ -340,15 +377,15 @@ ftk_status ftk_reset(const ftk_config *cfg, ftk_state *state, ftk_real t0, ftk_r
  * The speed state u and the PID integral are first advanced from the previous
  * step by explicit Euler over t - t_previous (the integral only while the
  * previous step was not saturated, and clamped to +-integral_max); then the
- * law is evaluated. On an error other than FTK_ERR_OVERFLOW the state is left
- * unchanged and cmd holds a zero command with saturated = 1.
+ * law is evaluated. On an error (status < 0) the state is left unchanged and
+ * cmd (if not NULL) holds a zero command with saturated = 1.
  *
  * A state bound to cfg by ftk_reset (state->config == cfg) takes a fast path
  * that does not re-validate cfg and tests the measurement, reference, time and
  * state with one combined finiteness test; anything it rejects is redone by
  * the fully validated path, so results and statuses do not depend on the path.
  *
- * @return FTK_OK; FTK_ERR_OVERFLOW (fallback command, state advanced);
+ * @return FTK_OK; FTK_FALLBACK (fallback command, state advanced);
  *         FTK_ERR_TIME if t is before the previous step; FTK_ERR_RANGE if the
  *         elapsed time is so long that advancing u or the integral overflows;
  *         FTK_ERR_NONFINITE / FTK_ERR_NULL / FTK_ERR_RANGE for bad inputs.
@@ -361,7 +398,13 @@ ftk_status ftk_step_trajectory(const ftk_config *cfg, ftk_state *state, const ft
                                ftk_real t, const ftk_measurement *meas, ftk_command *cmd,
                                ftk_reference_point *ref_out);
 
-/** Wheel angular speeds (rad/s) from v (m/s) and omega (rad/s): (v -+ omega d / 2) / r. */
+/**
+ * Wheel angular speeds (rad/s) from v (m/s) and omega (rad/s): (v -+ omega d / 2) / r.
+ * No wheel limit is applied. On an error both outputs (if not NULL) are 0.
+ *
+ * @return FTK_OK; FTK_ERR_OVERFLOW if a wheel speed overflows; FTK_ERR_NULL,
+ *         FTK_ERR_NONFINITE or FTK_ERR_RANGE for bad inputs.
+ */
 ftk_status ftk_wheel_speeds(const ftk_config *cfg, ftk_real v, ftk_real omega, ftk_real *wheel_left,
                             ftk_real *wheel_right);
 
@@ -379,6 +422,10 @@ typedef struct ftk_initial {
  * Advance the unicycle x' = v cos th, y' = v sin th, th' = omega with
  * constant (v, omega) by dt (s) using substeps RK4 steps (flatrack.simulate.rk4_unicycle).
  * pose = {x, y, theta} in m, m, rad, updated in place.
+ *
+ * @return FTK_OK; FTK_ERR_RANGE unless 1 <= substeps <= FTK_MAX_SUBSTEPS;
+ *         FTK_ERR_OVERFLOW if the pose overflows; FTK_ERR_NULL or
+ *         FTK_ERR_NONFINITE for bad inputs. On an error pose is unchanged.
  */
 ftk_status ftk_unicycle_rk4(ftk_real *pose, ftk_real v, ftk_real omega, ftk_real dt, int substeps);
 
@@ -386,7 +433,7 @@ ftk_status ftk_unicycle_rk4(ftk_real *pose, ftk_real v, ftk_real omega, ftk_real
 typedef struct ftk_sim_settings {
     ftk_real duration;  /**< horizon, s, finite, > 0 */
     ftk_real rate_hz;   /**< controller rate, Hz, finite, > 0 */
-    int substeps;       /**< RK4 steps per sample, 1..1000 */
+    int substeps;       /**< RK4 steps per sample, 1..FTK_MAX_SUBSTEPS */
 } ftk_sim_settings;
 
 /** Columns of one output row of ftk_simulate (all SI; flags as 0 or 1). */
@@ -424,9 +471,10 @@ size_t ftk_sim_sample_count(const ftk_sim_settings *sim);
  * @param capacity  rows available in out (ignored if out is NULL)
  * @param final     receives the state (x, y, theta, u) at t_N (may be NULL)
  * @param max_error receives max_k |p - p_d| in m (may be NULL)
- * @return FTK_OK, or an error (FTK_ERR_CAPACITY if out is too small; the law's
- *         FTK_ERR_OVERFLOW is not an error here: the fallback command is
- *         applied and the run goes on, as in the Python reference). On an
+ * @return FTK_OK, or an error: FTK_ERR_CAPACITY if out is too small,
+ *         FTK_ERR_OVERFLOW if the simulated state overflows, FTK_ERR_REFERENCE,
+ *         or a rejected input. (A law's FTK_FALLBACK is applied and the run
+ *         goes on, as in the Python reference; it is not reported.) On an
  *         error final and max_error are zero and the rows of out from the
  *         failing sample on are not written.
  */
@@ -445,7 +493,12 @@ typedef struct ftk_run_summary {
 /**
  * Simulate n robots that track the same reference with their own gains and
  * initial states; the robots are split into contiguous blocks over n_threads
- * POSIX threads (1..FTK_MAX_THREADS; 1 runs on the calling thread).
+ * POSIX threads (1..FTK_MAX_THREADS; 1 runs on the calling thread). Each
+ * robot's results are those of ftk_simulate.
+ *
+ * Defined in src/ftk_batch.c (CMake target flatrack_batch, which links the
+ * core and POSIX threads); compiled with -DFTK_NO_THREADS it runs every block
+ * on the calling thread.
  *
  * @param configs    n controller configurations
  * @param initials   n initial states
@@ -457,8 +510,29 @@ ftk_status ftk_simulate_batch(const ftk_trajectory *traj, const ftk_sim_settings
                               const ftk_config *configs, const ftk_initial *initials,
                               ftk_run_summary *summaries, int n_threads);
 
+/* ------------------------------------------------------------------ library */
+
 /** A short English description of a status (a static string, never NULL). */
 const char *ftk_status_string(ftk_status status);
+
+/** The library's version, "major.minor.patch" (a static string; the FTK_VERSION the
+ *  library was compiled with). */
+const char *ftk_version(void);
+
+/**
+ * Check that a program and the library agree: the program's FTK_VERSION has
+ * the library's major version and is not newer than the library's, and the
+ * program's sizeof(ftk_real) is the library's (both built with or both without
+ * FTK_USE_FLOAT). Call it through FTK_ABI_CHECK(), once at start-up.
+ *
+ * @param version    the program's FTK_VERSION
+ * @param real_size  the program's sizeof(ftk_real), bytes
+ * @return FTK_OK, or FTK_ERR_ABI if they disagree.
+ */
+ftk_status ftk_abi_check(int version, size_t real_size);
+
+/** ftk_abi_check with the including program's FTK_VERSION and sizeof(ftk_real). */
+#define FTK_ABI_CHECK() ftk_abi_check(FTK_VERSION, sizeof(ftk_real))
 
 #ifdef __cplusplus
 }

@@ -7,31 +7,6 @@
 #include "ftk_internal.h"
 #include "ftk_law.h"
 
-const char *ftk_status_string(ftk_status status)
-{
-    switch (status) {
-    case FTK_OK:
-        return "ok";
-    case FTK_ERR_NULL:
-        return "a required pointer is NULL";
-    case FTK_ERR_NONFINITE:
-        return "an input is not finite";
-    case FTK_ERR_RANGE:
-        return "an input is out of range";
-    case FTK_ERR_TIME:
-        return "step time is before the previous step";
-    case FTK_ERR_OVERFLOW:
-        return "the control law overflowed; the fallback command was returned";
-    case FTK_ERR_REFERENCE:
-        return "the reference could not be evaluated";
-    case FTK_ERR_CAPACITY:
-        return "an output buffer is too small";
-    case FTK_ERR_THREAD:
-        return "a worker thread could not be started";
-    }
-    return "unknown status";
-}
-
 /* 0 * x is 0 for every finite x and NaN for inf or NaN: one test covers many values. */
 #define FTK_ZERO_IF_FINITE(x) (FTK_R(0.0) * (x))
 
@@ -63,8 +38,11 @@ ftk_status ftk_config_check(const ftk_config *cfg)
     return config_check(cfg);
 }
 
-void ftk_config_default(ftk_config *cfg, ftk_real kp, ftk_real kd)
+ftk_status ftk_config_default(ftk_config *cfg, ftk_real kp, ftk_real kd)
 {
+    if (cfg == NULL) {
+        return FTK_ERR_NULL;
+    }
     cfg->kp = kp;
     cfg->kd = kd;
     cfg->ki = 0;
@@ -77,6 +55,7 @@ void ftk_config_default(ftk_config *cfg, ftk_real kp, ftk_real kd)
     cfg->limits.integral_max = (ftk_real)INFINITY;
     cfg->wheel_radius = FTK_R(0.05);
     cfg->track_width = FTK_R(0.26);
+    return config_check(cfg);
 }
 
 void ftk_u_bounds(const ftk_config *cfg, ftk_real *lo, ftk_real *hi)
@@ -332,7 +311,7 @@ static ftk_status step_checked(const ftk_config *cfg, ftk_state *state, ftk_real
         out.v = 0;
         out.omega = 0;
         out.saturated = 1;
-        status = FTK_ERR_OVERFLOW;
+        status = FTK_FALLBACK;
     }
     write_command(cmd, &out, wl, wr);
     return status;

@@ -105,7 +105,7 @@ static FTK_ALWAYS_INLINE void ftk_law_eval(const ftk_config *cfg, ftk_real x, ft
     out->near_singular = near_singular;
 }
 
-/* The law (ftk_law_eval) with its overflow rule; inputs are not validated. */
+/* The law (ftk_law_eval) with its overflow rule (FTK_FALLBACK); inputs are not validated. */
 static FTK_ALWAYS_INLINE ftk_status ftk_law_core(const ftk_config *cfg, ftk_real x, ftk_real y, ftk_real c,
                                                  ftk_real s, const ftk_measurement *velocity, ftk_real u, ftk_real ix,
                                                  ftk_real iy, const ftk_real *ref, ftk_law_output *out)
@@ -135,7 +135,7 @@ static FTK_ALWAYS_INLINE ftk_status ftk_law_core(const ftk_config *cfg, ftk_real
         out->e_x = FTK_FINITE(out->e_x) ? out->e_x : FTK_R(0.0);
         out->e_y = FTK_FINITE(out->e_y) ? out->e_y : FTK_R(0.0);
         out->saturated = 1;
-        return FTK_ERR_OVERFLOW;
+        return FTK_FALLBACK;
     }
     return FTK_OK;
 }

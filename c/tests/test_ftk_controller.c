@@ -30,13 +30,17 @@ static ftk_measurement meas_at(double x, double y, double theta)
 static void test_config_default(void)
 {
     ftk_config cfg;
-    ftk_config_default(&cfg, 2.0, 3.0);
+    CHECK_STATUS(ftk_config_default(&cfg, 2.0, 3.0), FTK_OK);
     CHECK_STATUS(ftk_config_check(&cfg), FTK_OK);
     CHECK(cfg.kp == 2.0 && cfg.kd == 3.0 && cfg.ki == 0);
     CHECK(cfg.direction == FTK_FORWARD && cfg.eps == 1e-3);
     CHECK(isinf(cfg.limits.v_max) && isinf(cfg.limits.omega_max) && isinf(cfg.limits.a_max));
     CHECK(isinf(cfg.limits.wheel_speed_max) && isinf(cfg.limits.integral_max));
     CHECK(cfg.wheel_radius == 0.05 && cfg.track_width == 0.26);
+    /* the status is that of ftk_config_check; the configuration is filled all the same */
+    CHECK_STATUS(ftk_config_default(&cfg, NAN, 3.0), FTK_ERR_NONFINITE);
+    CHECK(isnan(cfg.kp) && cfg.kd == 3.0 && cfg.wheel_radius == 0.05);
+    CHECK_STATUS(ftk_config_default(NULL, 2.0, 3.0), FTK_ERR_NULL);
 }
 
 static void test_config_check(void)
@@ -141,11 +145,43 @@ static void test_overflow_fallback(void)
     ftk_reference_point ref = ref_at_origin();
     ftk_measurement m = meas_at(1e300, -1e300, 0.4);
     ftk_law_output out;
+    ftk_command cmd;
+    ftk_state st;
     cfg.kp = 1e300;
     cfg.limits.v_max = 2.0;
-    CHECK_STATUS(ftk_law(&cfg, &m, 3.0, 0, 0, &ref, &out), FTK_ERR_OVERFLOW);
+    CHECK_STATUS(ftk_law(&cfg, &m, 3.0, 0, 0, &ref, &out), FTK_FALLBACK);
+    CHECK(FTK_FALLBACK > 0); /* not an error: the output is a valid command */
     CHECK(out.v == 2.0 && out.omega == 0 && out.u_dot == 0 && out.saturated);
     CHECK(isfinite(out.e_x) && isfinite(out.e_y));
+    /* the step too: fallback command, state advanced (bound fast path and checked path alike) */
+    CHECK_STATUS(ftk_reset(&cfg, &st, 0.0, 3.0, 0, 0), FTK_OK);
+    CHECK_STATUS(ftk_step(&cfg, &st, 0.0, &m, &ref, &cmd), FTK_FALLBACK);
+    CHECK(cmd.v == 2.0 && cmd.omega == 0 && cmd.saturated && st.has_last && st.last_u_dot == 0);
+    st.config = NULL;
+    CHECK_STATUS(ftk_step(&cfg, &st, 0.5, &m, &ref, &cmd), FTK_FALLBACK);
+    CHECK(cmd.v == 2.0 && cmd.omega == 0 && st.t_last == 0.5);
+}
+
+/* A finite command whose wheel speeds overflow (a tiny wheel radius): the stop command. */
+static void test_wheel_overflow(void)
+{
+    ftk_config cfg = ftk_test_config();
+    ftk_reference_point ref = ref_at_origin();
+    ftk_measurement m = meas_at(0.0, 0.0, 0.0);
+    ftk_command cmd;
+    ftk_state st;
+    ftk_real wl = 1, wr = 1;
+    cfg.wheel_radius = 1e-320;
+    CHECK_STATUS(ftk_reset(&cfg, &st, 0.0, 0.5, 0, 0), FTK_OK);
+    CHECK_STATUS(ftk_step(&cfg, &st, 0.0, &m, &ref, &cmd), FTK_FALLBACK);
+    CHECK(cmd.v == 0 && cmd.omega == 0 && cmd.wheel_left == 0 && cmd.wheel_right == 0 && cmd.saturated);
+    CHECK(st.has_last && st.t_last == 0.0);
+    /* ftk_wheel_speeds has no fallback: there the overflow is an error */
+    CHECK_STATUS(ftk_wheel_speeds(&cfg, 0.5, 0.0, &wl, &wr), FTK_ERR_OVERFLOW);
+    CHECK(wl == 0 && wr == 0);
+    cfg = ftk_test_config();
+    CHECK_STATUS(ftk_wheel_speeds(&cfg, 0.5, 0.0, &wl, &wr), FTK_OK);
+    CHECK(fabs(wl - 10.0) < 1e-12 && fabs(wr - 10.0) < 1e-12);
 }
 
 static void test_step_time_and_state(void)
@@ -165,8 +201,6 @@ static void test_step_time_and_state(void)
     CHECK_STATUS(ftk_step(&cfg, &st, 1.25, &m, &ref, &cmd), FTK_OK);
     CHECK(fabs(st.u - (saved.u + saved.last_u_dot * 0.25)) < 1e-15);
     CHECK_STATUS(ftk_reset(&cfg, &st, NAN, 0.5, 0, 0), FTK_ERR_NONFINITE);
-    CHECK(strlen(ftk_status_string(FTK_ERR_TIME)) > 0);
-    CHECK(strcmp(ftk_status_string((ftk_status)-99), "unknown status") == 0);
 }
 
 static void test_vectors(const char *dir)
@@ -213,7 +247,7 @@ static void test_vectors(const char *dir)
                 ref.ref[i] = in[7 + i];
             }
             status = ftk_step(&cfg, &st, in[0], &m, &ref, &cmd);
-            if (status != FTK_OK && status != FTK_ERR_OVERFLOW) {
+            if (status < 0) {
                 fprintf(stderr, "case %s, index %zu: ftk_step failed: %s\n", name, k, ftk_status_string(status));
                 ++ftk_test_failures;
             }
@@ -254,6 +288,7 @@ int main(int argc, char **argv)
     test_eps_rule();
     test_limits();
     test_overflow_fallback();
+    test_wheel_overflow();
     test_step_time_and_state();
     if (argc > 1) {
         test_vectors(argv[1]);

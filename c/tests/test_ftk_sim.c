@@ -1,4 +1,4 @@
-/* Unit tests of ftk_sim.c: RK4 plant, sampled runs against the shared vectors, batch and threads. */
+/* Unit tests of ftk_sim.c: RK4 plant, settings, sampled runs against the closed form and the shared vectors. */
 #include "ftk_test.h"
 
 static const char *const COLUMN_NAMES[] = {"t", "x", "y", "theta", "u", "px", "py", "dpx", "dpy", "ddpx", "ddpy",
@@ -31,6 +31,14 @@ static void test_rk4(void)
     CHECK(fabs(pose[0] - 1.0) < 1e-8 && fabs(pose[1] - 1.0) < 1e-8);
     CHECK_STATUS(ftk_unicycle_rk4(pose, NAN, 1.0, 0.1, 1), FTK_ERR_NONFINITE);
     CHECK_STATUS(ftk_unicycle_rk4(pose, 1.0, 1.0, 0.1, 0), FTK_ERR_RANGE);
+    CHECK_STATUS(ftk_unicycle_rk4(pose, 1.0, 1.0, 0.1, FTK_MAX_SUBSTEPS + 1), FTK_ERR_RANGE);
+    CHECK_STATUS(ftk_unicycle_rk4(pose, 1.0, 1.0, 0.1, FTK_MAX_SUBSTEPS), FTK_OK);
+    /* a pose that overflows is an error and leaves the pose as it was */
+    pose[0] = 1e308;
+    pose[1] = 0;
+    pose[2] = 0;
+    CHECK_STATUS(ftk_unicycle_rk4(pose, 1e308, 0.0, 10.0, 1), FTK_ERR_OVERFLOW);
+    CHECK(pose[0] == 1e308 && pose[1] == 0 && pose[2] == 0);
     CHECK_STATUS(ftk_unicycle_rk4(NULL, 1.0, 1.0, 0.1, 1), FTK_ERR_NULL);
 }
 
@@ -57,6 +65,11 @@ static void test_settings(void)
     sim.rate_hz = 10;
     sim.substeps = 0;
     CHECK_STATUS(ftk_simulate(&cfg, &traj, &sim, &ini, NULL, 0, NULL, NULL), FTK_ERR_RANGE);
+    sim.substeps = FTK_MAX_SUBSTEPS + 1;
+    CHECK(ftk_sim_sample_count(&sim) == 0);
+    CHECK_STATUS(ftk_simulate(&cfg, &traj, &sim, &ini, NULL, 0, NULL, NULL), FTK_ERR_RANGE);
+    sim.substeps = FTK_MAX_SUBSTEPS;
+    CHECK(ftk_sim_sample_count(&sim) == 11);
     sim.substeps = 1;
     ini.theta = NAN;
     CHECK_STATUS(ftk_simulate(&cfg, &traj, &sim, &ini, NULL, 0, NULL, NULL), FTK_ERR_NONFINITE);
@@ -102,53 +115,6 @@ static void test_closed_form(void)
     printf("case 4, 100 Hz: max |e| = %.6f m, max deviation from the closed form %.3g m\n", (double)worst, max_dev);
     CHECK(worst > 0.14 && worst < 0.3);
     CHECK(fabs(final.x - rows[2000 * FTK_SAMPLE_WIDTH + FTK_COL_X]) == 0);
-}
-
-static void test_batch(void)
-{
-    enum { N = 37 };
-    ftk_config configs[N];
-    ftk_initial initials[N];
-    ftk_run_summary one[N], many[N];
-    ftk_sim_settings sim;
-    ftk_trajectory traj = paper_polynomial();
-    int i;
-    sim.duration = 2.0;
-    sim.rate_hz = 200.0;
-    sim.substeps = 1;
-    for (i = 0; i < N; ++i) {
-        const double a = 0.5 + 0.1 * i;
-        configs[i] = ftk_test_config();
-        configs[i].kp = a * a;
-        configs[i].kd = 2 * a;
-        initials[i].x = 0.01 * i;
-        initials[i].y = -0.02 * i;
-        initials[i].theta = 0.1 * i;
-        initials[i].u = 0.3;
-    }
-    CHECK_STATUS(ftk_simulate_batch(&traj, &sim, N, configs, initials, one, 1), FTK_OK);
-    CHECK_STATUS(ftk_simulate_batch(&traj, &sim, N, configs, initials, many, 4), FTK_OK);
-    for (i = 0; i < N; ++i) {
-        ftk_initial final;
-        ftk_real worst;
-        CHECK_STATUS(ftk_simulate(&configs[i], &traj, &sim, &initials[i], NULL, 0, &final, &worst), FTK_OK);
-        /* threads split the robots; each robot's arithmetic is unchanged */
-        CHECK(one[i].final.x == many[i].final.x && one[i].final.y == many[i].final.y &&
-              one[i].final.theta == many[i].final.theta && one[i].final.u == many[i].final.u &&
-              one[i].max_error == many[i].max_error && one[i].final_error == many[i].final_error &&
-              one[i].status == many[i].status);
-        CHECK(one[i].final.x == final.x && one[i].final.y == final.y && one[i].final.theta == final.theta);
-        CHECK(one[i].max_error == worst);
-    }
-    /* one bad robot fails alone */
-    configs[5].eps = -1;
-    CHECK_STATUS(ftk_simulate_batch(&traj, &sim, N, configs, initials, many, 3), FTK_ERR_RANGE);
-    CHECK(many[5].status == FTK_ERR_RANGE && many[4].status == FTK_OK && many[6].status == FTK_OK);
-    CHECK(many[5].final.x == 0 && many[5].max_error == 0);
-    CHECK_STATUS(ftk_simulate_batch(&traj, &sim, N, configs, initials, many, 0), FTK_ERR_RANGE);
-    CHECK_STATUS(ftk_simulate_batch(&traj, &sim, N, configs, initials, many, FTK_MAX_THREADS + 1), FTK_ERR_RANGE);
-    CHECK_STATUS(ftk_simulate_batch(&traj, &sim, 0, NULL, NULL, NULL, 2), FTK_OK);
-    CHECK_STATUS(ftk_simulate_batch(&traj, &sim, 2, configs, NULL, many, 2), FTK_ERR_NULL);
 }
 
 static void test_vectors(const char *dir)
@@ -218,7 +184,6 @@ int main(int argc, char **argv)
     test_rk4();
     test_settings();
     test_closed_form();
-    test_batch();
     test_vectors(argv[1]);
     return ftk_test_finish("test_ftk_sim");
 }

@@ -30,6 +30,13 @@ int main(void)
     const ftk_real dt = (ftk_real)0.001;
     long k, n;
 
+    /* This program and the library must agree on the API version and on ftk_real. */
+    status = FTK_ABI_CHECK();
+    if (status != FTK_OK) {
+        fprintf(stderr, "flatrack %s: %s\n", ftk_version(), ftk_status_string(status));
+        return 1;
+    }
+
     /* Controller A, r = 0.05 m, d = 0.26 m, forward, eps = 1e-3 m/s, no limits. */
     ftk_config_default(&cfg, (ftk_real)1.44, (ftk_real)2.4);
 
@@ -55,13 +62,14 @@ int main(void)
     }
     printf("circle, controller A, 20 s at 1 kHz: max |e| = %.4f m\n", (double)worst);
 
-    /* 2. The same loop written out, as on a robot: measure, step, hold, move. */
+    /* 2. The same loop written out, as on a robot: measure, step, hold, move. A status >= 0
+     *    is a command to drive (FTK_FALLBACK: the safe fallback command); < 0 an error. */
     pose[0] = start.x;
     pose[1] = start.y;
     pose[2] = start.theta;
     status = ftk_reset(&cfg, &state, 0, start.u, 0, 0);
     n = 20000;
-    for (k = 0; k <= n && status == FTK_OK; ++k) {
+    for (k = 0; k <= n && status >= 0; ++k) {
         t = (ftk_real)k * dt;
         meas.x = pose[0];
         meas.y = pose[1];
@@ -71,11 +79,11 @@ int main(void)
         meas.vy = 0;
         status = ftk_step_trajectory(&cfg, &state, &traj, t, &meas, &cmd, &ref);
         error = (ftk_real)hypot((double)cmd.e_x, (double)cmd.e_y);
-        if (status == FTK_OK && k < n) {
+        if (status >= 0 && k < n) {
             status = ftk_unicycle_rk4(pose, cmd.v, cmd.omega, dt, 1);
         }
     }
-    if (status != FTK_OK) {
+    if (status < 0) {
         fprintf(stderr, "controller loop: %s\n", ftk_status_string(status));
         return 1;
     }

@@ -15,17 +15,20 @@ from cffi import FFI
 
 # Paths relative to the project root (setuptools runs this from there).
 _ROOT = Path("c")
-SOURCES = [str(_ROOT / "src" / n) for n in ("ftk_controller.c", "ftk_trajectory.c", "ftk_sim.c")] + [
-    str(_ROOT / "gen" / "ftk_superellipse.c")]
+# The core library's sources and the batch simulator (ftk_batch.c, POSIX threads).
+SOURCES = [str(_ROOT / "src" / n) for n in ("ftk_controller.c", "ftk_trajectory.c", "ftk_sim.c", "ftk_status.c",
+                                            "ftk_batch.c")] + [str(_ROOT / "gen" / "ftk_superellipse.c")]
 
 CDEF = """
 typedef double ftk_real;
 #define FTK_MAX_THREADS 64
+#define FTK_MAX_SUBSTEPS ...
 #define FTK_VERSION ...
 
 typedef enum ftk_status {
-    FTK_OK = 0, FTK_ERR_NULL = -1, FTK_ERR_NONFINITE = -2, FTK_ERR_RANGE = -3, FTK_ERR_TIME = -4,
-    FTK_ERR_OVERFLOW = -5, FTK_ERR_REFERENCE = -6, FTK_ERR_CAPACITY = -7, FTK_ERR_THREAD = -8
+    FTK_OK = 0, FTK_FALLBACK = 1, FTK_ERR_NULL = -1, FTK_ERR_NONFINITE = -2, FTK_ERR_RANGE = -3,
+    FTK_ERR_TIME = -4, FTK_ERR_OVERFLOW = -5, FTK_ERR_REFERENCE = -6, FTK_ERR_CAPACITY = -7,
+    FTK_ERR_THREAD = -8, FTK_ERR_ABI = -9
 } ftk_status;
 typedef enum ftk_direction { FTK_FORWARD = 0, FTK_BIDIRECTIONAL = 1 } ftk_direction;
 
@@ -108,6 +111,8 @@ ftk_status ftk_simulate_batch(const ftk_trajectory *traj, const ftk_sim_settings
                               const ftk_config *configs, const ftk_initial *initials,
                               ftk_run_summary *summaries, int n_threads);
 const char *ftk_status_string(ftk_status status);
+const char *ftk_version(void);
+ftk_status ftk_abi_check(int version, size_t real_size);
 
 extern "Python" int ftk_python_reference(void *user, ftk_real t, ftk_real *ref);
 """

@@ -47,6 +47,37 @@ except ImportError as _exc:  # pragma: no cover - exercised only on broken insta
 else:
     _IMPORT_ERROR = None
 
+#: The C API this module is written for (FTK_VERSION of c/include/flatrack.h: major * 10000 + minor * 100 + patch).
+_C_API_VERSION = 20000
+
+
+def _check_library() -> None:
+    """Raise FlatrackError unless the compiled C core is the one this module expects.
+
+    The library's ``ftk_version()`` must be the FTK_VERSION it was compiled
+    with, and ``ftk_abi_check`` must accept :data:`_C_API_VERSION` and this
+    binding's ``ftk_real`` (double): a stale or differently built extension
+    (another C API version, ``FTK_USE_FLOAT``) is refused here rather than
+    misread later.
+    """
+    try:
+        header = int(lib.FTK_VERSION)
+        library = ffi.string(lib.ftk_version()).decode()
+        status = lib.ftk_abi_check(_C_API_VERSION, ffi.sizeof("ftk_real"))
+    except AttributeError as exc:  # an extension built from an older C core
+        raise FlatrackError(f"the compiled C core (flatrack._ftk) is out of date ({exc}); "
+                            "rebuild it with `pip install -e .`") from exc
+    expected = f"{header // 10000}.{header // 100 % 100}.{header % 100}"
+    if library != expected or status < 0:
+        raise FlatrackError(
+            f"the compiled C core (flatrack._ftk) does not match this flatrack: library version {library}, "
+            f"header version {expected}, expected C API {_C_API_VERSION} with a {ffi.sizeof('ftk_real')}-byte "
+            f"ftk_real ({ffi.string(lib.ftk_status_string(status)).decode()}); rebuild it with `pip install -e .`")
+
+
+if lib is not None:
+    _check_library()
+
 #: Time points (fractions of the horizon) where a native evaluator is checked against Python.
 _CHECK_FRACTIONS = (0.0, 0.37, 1.0)
 #: Agreement required between the native evaluator and the Python reference, relative to 1 + |value|.
@@ -64,7 +95,8 @@ def _require() -> None:
 
 
 def _check(status: int, what: str) -> None:
-    if status != lib.FTK_OK:
+    """Raise FlatrackError for an error status (< 0); FTK_OK and FTK_FALLBACK (>= 0) are success."""
+    if status < 0:
         raise FlatrackError(f"C core: {what}: {ffi.string(lib.ftk_status_string(status)).decode()} (status {status})")
 
 
@@ -319,7 +351,7 @@ class BatchResult:
     final_error : ndarray (N,)
         ``|p - p_d|`` at the last sample, m.
     status : ndarray (N,) of int
-        C status per robot (0 ok).
+        C status per robot (0 ok, negative an error; see ``ftk_status`` in ``c/include/flatrack.h``).
     samples : int
         Samples per robot (controller steps).
     reference : str
