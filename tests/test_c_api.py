@@ -5,10 +5,10 @@ from __future__ import annotations
 import pytest
 
 from flatrack import FlatrackError
-from flatrack import backend_c
-from flatrack.backend_c import available
+from flatrack.simulation import backend_c
+from flatrack.simulation.backend_c import available
 from flatrack.errors import ScenarioError
-from flatrack.scenario import scenario_from_dict
+from flatrack.api import scenario_from_dict
 
 pytestmark = pytest.mark.skipif(not available(), reason="C extension not built")
 
@@ -22,7 +22,7 @@ def ftk():
 
 def _scenario(substeps):
     return scenario_from_dict({"trajectory": {"kind": "circle", "radius": 1.0, "speed": 0.5},
-                               "controller": {"a": 1.0},
+                               "robot": {"preset": "paper_cases"}, "controller": {"a": 1.0},
                                "simulation": {"mode": "sampled", "duration": 1.0, "substeps": substeps}})
 
 
@@ -87,6 +87,9 @@ def test_library_mismatch_is_a_clear_error(ftk, monkeypatch):
 def test_substep_limit_is_the_c_limit(ftk):
     ffi, lib = ftk
     assert lib.FTK_MAX_SUBSTEPS == 1000
+    from flatrack.simulation.scenario import MAX_SUBSTEPS
+
+    assert MAX_SUBSTEPS == lib.FTK_MAX_SUBSTEPS
     # the largest number of substeps a scenario file may ask for is the C core's
     assert _scenario(lib.FTK_MAX_SUBSTEPS).simulation.substeps == lib.FTK_MAX_SUBSTEPS
     with pytest.raises(ScenarioError, match="substeps"):
