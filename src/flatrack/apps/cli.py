@@ -7,20 +7,19 @@ with status 2; nothing already written is removed.
 from __future__ import annotations
 
 import argparse
-import importlib
 import json
 import sys
 import time
 from pathlib import Path
 
 from flatrack import __version__
+from flatrack.apps import synth_cli
+from flatrack.apps.sweep import cli as sweep_cli
 from flatrack.errors import FlatrackError
 
 EXIT_OK = 0
 EXIT_FAILURE = 1
 EXIT_USAGE = 2
-
-_OPTIONAL_COMMANDS = ("flatrack.apps.synth_cli", "flatrack.apps.sweep.cli")
 
 METRICS_TABLE = (
     ("max_deviation_m", "max deviation", "m"),
@@ -126,14 +125,9 @@ def build_parser() -> argparse.ArgumentParser:
     paper.add_argument("--quiet", "-q", action="store_true", help="no progress output")
     paper.set_defaults(func=_cmd_paper)
 
-    for module in _OPTIONAL_COMMANDS:
-        try:
-            mod = importlib.import_module(module)
-        except ModuleNotFoundError as exc:
-            if exc.name is not None and module.startswith(exc.name):
-                continue
-            raise
-        mod.register(sub)
+    # Each command module registers its own subcommand; their heavy imports wait for the handler.
+    synth_cli.register(sub)
+    sweep_cli.register(sub)
     return parser
 
 

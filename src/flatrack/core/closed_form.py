@@ -12,7 +12,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.linalg import expm
 
 from flatrack.core.gains import Gains
 
@@ -75,6 +74,8 @@ def closed_form_error_expm(gains: Gains, e0, de0, t) -> np.ndarray:
     computed once per distinct step (a uniform grid needs one matrix
     exponential), so the cost is linear in ``len(t)``.
     """
+    from scipy.linalg import expm  # noqa: PLC0415 (keeps `import flatrack` light)
+
     t = np.asarray(t, float)
     if gains.is_pid:
         a = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [-gains.ki, -gains.kp, -gains.kd]])

@@ -25,7 +25,6 @@ from flatrack.core.gains import Gains
 from flatrack.core.law import DIRECTIONS, ControllerConfig, Limits
 from flatrack.core.robot import ROBOT_PRESETS, DifferentialDrive
 from flatrack.errors import FlatrackError, ScenarioError
-from flatrack.io import references
 from flatrack.io.sensing_sections import parse_sensing
 from flatrack.io.tables import Section, read_toml, show_value
 from flatrack.simulation.scenario import (MAX_SUBSTEPS, MODES, InitialState, MetricSettings, Scenario,
@@ -71,6 +70,8 @@ def _waypoints(sec: Section) -> tr.Trajectory:
 
 
 def _expression(sec: Section) -> tr.Trajectory:
+    from flatrack.io import references  # noqa: PLC0415 (SymPy only for expression references)
+
     parts = {}
     for axis in ("x", "y"):
         text = sec.string(axis)
@@ -83,6 +84,8 @@ def _expression(sec: Section) -> tr.Trajectory:
 
 
 def _csv(sec: Section) -> tr.Trajectory:
+    from flatrack.io import references  # noqa: PLC0415
+
     path = sec.path("file")
     try:
         return references.from_csv(path)

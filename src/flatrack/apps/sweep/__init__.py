@@ -9,8 +9,16 @@
 See ``docs/sweeps.md``.
 """
 
-from flatrack.apps.sweep.runner import SweepOutcome, run_sweep
-from flatrack.apps.sweep.spec import SweepSpec, load_sweep, run_id, sweep_from_dict
-from flatrack.apps.sweep.store import ResultStore
+import importlib
 
-__all__ = ["SweepOutcome", "run_sweep", "SweepSpec", "load_sweep", "run_id", "sweep_from_dict", "ResultStore"]
+_EXPORTS = {"SweepOutcome": "runner", "run_sweep": "runner", "SweepSpec": "spec", "load_sweep": "spec",
+            "run_id": "spec", "sweep_from_dict": "spec", "ResultStore": "store"}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name):
+    # Loaded on first use: `flatrack --help` must not import Dask, pandas and pyarrow.
+    if name not in _EXPORTS:
+        raise AttributeError(name)
+    return getattr(importlib.import_module(f"flatrack.apps.sweep.{_EXPORTS[name]}"), name)
