@@ -27,7 +27,7 @@ import numpy as np
 
 from flatrack.core.robot import DifferentialDrive
 
-__all__ = ["PlantState", "Plant", "KinematicUnicycle", "rk4_unicycle"]
+__all__ = ["PlantState", "Plant", "PlantSpec", "KinematicUnicycle", "rk4_unicycle"]
 
 
 @dataclass(frozen=True)
@@ -73,6 +73,22 @@ class Plant(Protocol):
 
     def advance(self, command, dt: float) -> PlantState:
         """Apply ``command.wheel_left`` / ``wheel_right`` (rad/s) for ``dt`` seconds; the true state after."""
+
+
+@runtime_checkable
+class PlantSpec(Protocol):
+    """What a scenario's ``plant`` field holds: how to build the plant of a run.
+
+    A scenario without one runs on the kinematic unicycle with the
+    controller's geometry (sampled runs) or with the ``[disturbances]`` of its
+    sensing configuration (sensor-in-the-loop runs).
+    """
+
+    #: Short name used in reports (``"kinematic"``, ``"mujoco"``, ...).
+    kind: str
+
+    def make(self, scenario, *, robots: int | None = None, seeds=None) -> Plant:
+        """A fresh plant for ``scenario``: one robot, or ``robots`` robots with their noise ``seeds``."""
 
 
 def rk4_unicycle(x, y, theta, v, omega, dt: float, substeps: int = 1, side=0.0, drift_x=0.0, drift_y=0.0):

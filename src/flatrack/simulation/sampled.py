@@ -38,7 +38,8 @@ def simulate_sampled(scenario: Scenario, *, controller=None, plant=None) -> Simu
     controller : Controller, optional
         Default: the scenario's flatness tracker.
     plant : Plant, optional
-        Default: the kinematic unicycle with the controller's robot geometry.
+        Default: the scenario's ``plant`` if it has one, else the kinematic
+        unicycle with the controller's robot geometry.
 
     Returns
     -------
@@ -48,7 +49,9 @@ def simulate_sampled(scenario: Scenario, *, controller=None, plant=None) -> Simu
     ini = scenario.initial
     ctl = controller if controller is not None else FlatnessController(scenario.controller, scenario.trajectory)
     robot = scenario.controller.robot
-    plant = plant if plant is not None else KinematicUnicycle.from_robot(robot, substeps=sim.substeps)
+    if plant is None:
+        plant = (scenario.plant.make(scenario) if scenario.plant is not None
+                 else KinematicUnicycle.from_robot(robot, substeps=sim.substeps))
     dt = 1.0 / sim.rate_hz
     n = int(round(sim.duration * sim.rate_hz))
     t = np.arange(n + 1) * dt

@@ -110,6 +110,9 @@ class Scenario:
     model : object or None
         A synthesized model (:class:`flatrack.synthesis.scenario.ModelSpec`)
         to simulate instead of the differential-drive robot.
+    plant : PlantSpec or None
+        The simulated robot (:class:`flatrack.simulation.plants.PlantSpec`);
+        None: the kinematic unicycle.
     source : str
         File path, or ``"<python>"``.
     raw : dict
@@ -130,6 +133,7 @@ class Scenario:
     metrics: MetricSettings = field(default_factory=MetricSettings)
     sensing: SensingConfig | None = None
     model: Any = None
+    plant: Any = None
     source: str = "<python>"
     raw: dict = field(default_factory=dict)
 

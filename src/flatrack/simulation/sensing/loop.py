@@ -173,7 +173,8 @@ def simulate_batch(scenario: Scenario, seeds: Sequence[int] | None = None, *,
     controller : Controller, optional
         Any batch-capable controller (default the scenario's flatness tracker).
     plant : Plant, optional
-        Default: the kinematic unicycle with the disturbances of the configuration.
+        Default: the scenario's ``plant`` if it has one, else the kinematic
+        unicycle with the disturbances of the configuration.
 
     Returns
     -------
@@ -204,7 +205,9 @@ def simulate_batch(scenario: Scenario, seeds: Sequence[int] | None = None, *,
     ctl = controller if controller is not None else FlatnessController(cfg, scenario.trajectory)
     ctl.reset(0.0, ini.u, robots=R)
     u0 = np.asarray(ctl.speed_state, float)
-    plant = plant if plant is not None else _plant(scenario, dist, seeds, sc.loops.substeps)
+    if plant is None:
+        plant = (scenario.plant.make(scenario, robots=R, seeds=seeds) if scenario.plant is not None
+                 else _plant(scenario, dist, seeds, sc.loops.substeps))
     wheel0 = u0 / cfg.robot.wheel_radius
     zeros = np.zeros(R)
     state = plant.reset(zeros + ini.x, zeros + ini.y, zeros + ini.theta, wheel0.copy(), wheel0.copy(),
