@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 import flatrack
+import flatrack.io.scenario
 from flatrack import FlatrackError
 from flatrack.core.metrics import METRIC_KEYS
 from dataclasses import replace
