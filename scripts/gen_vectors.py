@@ -34,11 +34,12 @@ import flatrack
 from flatrack.core import trajectories as tr
 from flatrack.control.flatness import ControllerConfig, Limits, Measurement, FlatnessController
 from flatrack.core.gains import Gains
+from flatrack.core.law import LIMIT_FLAGS
 from flatrack.core.robot import DifferentialDrive
 from flatrack.io.scenario import scenario_from_dict
 from flatrack.simulation.sampled import simulate_sampled
 
-VERSION = 1
+VERSION = 2
 SEED = 20261212
 OUT_DIR = Path(__file__).resolve().parents[1] / "tests" / "vectors"
 INF = math.inf
@@ -61,14 +62,22 @@ TOL = {
 
 CONTROLLER_INPUTS = ("t", "x", "y", "theta", "has_velocity", "vx", "vy", "px", "py", "dpx", "dpy", "ddpx", "ddpy")
 CONTROLLER_OUTPUTS = ("v", "omega", "wheel_left", "wheel_right", "a_t", "a_x", "a_y", "e_x", "e_y",
-                      "saturated", "near_singular", "u", "ix", "iy")
+                      "saturated", "near_singular", "u", "ix", "iy", "limits")
 CONFIG_FIELDS = ("kp", "kd", "ki", "direction", "eps", "v_max", "omega_max", "a_max", "wheel_speed_max",
                  "integral_max", "wheel_radius", "track_width")
 SIM_COLUMNS = ("t", "x", "y", "theta", "u", "px", "py", "dpx", "dpy", "ddpx", "ddpy", "v", "omega",
-               "a_t", "a_x", "a_y", "saturated", "near_singular")
+               "a_t", "a_x", "a_y", "saturated", "near_singular", "limits")
 #: Codes of the C enums ftk_direction and ftk_trajectory_kind.
 DIRECTION_CODE = {"forward": 0, "bidirectional": 1}
 KIND_CODE = {"sinusoid": 1, "figure_eight": 2, "superellipse": 3, "polynomial": 4, "circle": 5, "piecewise": 6}
+
+
+def limit_bits(flags) -> float:
+    """The C ``FTK_LIMIT_*`` bit set of per-limit flags (bit i for ``LIMIT_FLAGS[i]``), as a number.
+
+    ``flags`` maps each name of :data:`flatrack.core.law.LIMIT_FLAGS` to a bool or a bool array.
+    """
+    return sum(np.asarray(flags[name], bool).astype(float) * (1 << i) for i, name in enumerate(LIMIT_FLAGS))
 
 
 def config_dict(cfg: ControllerConfig) -> dict:
@@ -114,7 +123,8 @@ def controller_step_rows(cfg: ControllerConfig, reset: dict, inputs: list[list[f
         meas = Measurement(x, y, theta, vx, vy) if has_vel else Measurement(x, y, theta)
         cmd = ctl.step(t, meas)
         rows.append([cmd.v, cmd.omega, cmd.wheel_left, cmd.wheel_right, cmd.a_t, cmd.a_x, cmd.a_y, cmd.e_x,
-                     cmd.e_y, float(cmd.saturated), float(cmd.near_singular), ctl.u, ctl.ix, ctl.iy])
+                     cmd.e_y, float(cmd.saturated), float(cmd.near_singular), ctl.u, ctl.ix, ctl.iy,
+                     float(limit_bits({name: getattr(cmd, name) for name in LIMIT_FLAGS}))])
     return rows
 
 
@@ -273,7 +283,7 @@ def _sim_cases() -> list[dict]:
                                 res.commands["v"], res.commands["omega"], res.commands["a_t"],
                                 res.commands["a_x"], res.commands["a_y"],
                                 res.commands["saturated"].astype(float),
-                                res.commands["near_singular"].astype(float)])
+                                res.commands["near_singular"].astype(float), limit_bits(res.commands)])
         ini = scenario.initial
         cases.append({"name": name, "config": config_dict(scenario.controller), "kind": c_kind,
                       "kind_code": KIND_CODE[c_kind], "trajectory": traj_spec,

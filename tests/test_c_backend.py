@@ -18,6 +18,7 @@ import pytest
 
 import flatrack
 from flatrack import FlatrackError
+from flatrack.core.law import LIMIT_FLAGS
 from flatrack.simulation.backend_c import available, simulate_batch, simulate_c
 from flatrack.simulation.sampled import simulate_sampled
 
@@ -60,10 +61,10 @@ def assert_same_run(py, c, tol=TOL):
         diff = np.abs(c.commands[name] - py.commands[name])
         k = int(np.argmax(diff))
         assert diff[k] <= tol * (1 + abs(py.commands[name][k])), f"{name}: largest difference {diff[k]:.3g} at {k}"
-    for name in ("saturated", "near_singular"):
+    for name in ("saturated", "near_singular") + LIMIT_FLAGS:
         np.testing.assert_array_equal(c.commands[name], py.commands[name], err_msg=name)
     assert set(c.metrics) == set(py.metrics)
-    assert set(c.commands) <= set(py.commands)
+    assert set(c.commands) == set(py.commands)
 
 
 SHIPPED = _shipped()

@@ -48,8 +48,8 @@ def compare(case: dict, got: np.ndarray, expected: np.ndarray, columns, exact_co
 CONTROLLER = load("controller")
 TRAJECTORY = load("trajectory")
 SIM = load("sim")
-FLAGS = (CONTROLLER["outputs"].index("saturated"), CONTROLLER["outputs"].index("near_singular"))
-SIM_FLAGS = (gen_vectors.SIM_COLUMNS.index("saturated"), gen_vectors.SIM_COLUMNS.index("near_singular"))
+FLAGS = tuple(CONTROLLER["outputs"].index(n) for n in ("saturated", "near_singular", "limits"))
+SIM_FLAGS = tuple(gen_vectors.SIM_COLUMNS.index(n) for n in ("saturated", "near_singular", "limits"))
 
 
 def ids(data):
@@ -77,7 +77,7 @@ def test_controller_c(case):
         status = lib.ftk_step(cfg, state, inp[0], meas, ref, cmd)
         assert status in (lib.FTK_OK, lib.FTK_FALLBACK), f"case {case['name']}, index {k}: status {status}"
         rows.append([cmd.v, cmd.omega, cmd.wheel_left, cmd.wheel_right, cmd.a_t, cmd.a_x, cmd.a_y, cmd.e_x, cmd.e_y,
-                     cmd.saturated, cmd.near_singular, state.u, state.ix, state.iy])
+                     cmd.saturated, cmd.near_singular, state.u, state.ix, state.iy, cmd.limits])
     compare(case, np.array(rows, float), np.array(case["expected"]), CONTROLLER["outputs"], FLAGS)
 
 
@@ -120,7 +120,8 @@ def _rows(result) -> np.ndarray:
     n = len(result.t)
     c = result.commands
     return np.column_stack([result.t, result.state, result.reference.reshape(n, 6), c["v"], c["omega"], c["a_t"],
-                            c["a_x"], c["a_y"], c["saturated"].astype(float), c["near_singular"].astype(float)])
+                            c["a_x"], c["a_y"], c["saturated"].astype(float), c["near_singular"].astype(float),
+                            gen_vectors.limit_bits(c)])
 
 
 @needs_c

@@ -84,8 +84,9 @@ static void check_command(const ftk_config *cfg, const ftk_command *cmd, ftk_sta
             require(cmd->v >= 0);
         }
     } else {
-        require(cmd->v == 0 && cmd->omega == 0 && cmd->saturated);
+        require(cmd->v == 0 && cmd->omega == 0 && cmd->saturated && cmd->limits == FTK_LIMIT_HELD);
     }
+    require(cmd->saturated == (cmd->limits != 0) && cmd->limits < 2 * FTK_LIMIT_HELD);
 }
 
 /* Field by field (the structs have padding); every value is finite, so == is exact equality. */
@@ -94,7 +95,7 @@ static int same_command(const ftk_command *a, const ftk_command *b)
     return a->v == b->v && a->omega == b->omega && a->wheel_left == b->wheel_left &&
            a->wheel_right == b->wheel_right && a->a_t == b->a_t && a->a_x == b->a_x && a->a_y == b->a_y &&
            a->e_x == b->e_x && a->e_y == b->e_y && a->saturated == b->saturated &&
-           a->near_singular == b->near_singular;
+           a->near_singular == b->near_singular && a->limits == b->limits;
 }
 
 /* The state may hold the arbitrary (non-finite) input values: compare the bits. */

@@ -55,7 +55,7 @@ extern "C" {
 /** Version of this API (of this header): FTK_VERSION is major * 10000 +
  *  minor * 100 + patch; ftk_version() gives the library's as "major.minor.patch",
  *  and FTK_ABI_CHECK() compares the two. */
-#define FTK_VERSION_MAJOR 2
+#define FTK_VERSION_MAJOR 3
 #define FTK_VERSION_MINOR 0
 #define FTK_VERSION_PATCH 0
 #define FTK_VERSION (FTK_VERSION_MAJOR * 10000 + FTK_VERSION_MINOR * 100 + FTK_VERSION_PATCH)
@@ -169,6 +169,18 @@ typedef struct ftk_reference_point {
     ftk_real ref[6];
 } ftk_reference_point;
 
+/**
+ * Bits of ftk_law_output.limits and ftk_command.limits: which limit was active
+ * (the per-limit flags of the Python Command, flatrack.core.law.LIMIT_FLAGS).
+ */
+#define FTK_LIMIT_ACCEL 1u      /**< |a_t| clamped to a_max (accel_limited) */
+#define FTK_LIMIT_TURN_RATE 2u  /**< |omega| clamped to omega_max (turn_rate_limited) */
+#define FTK_LIMIT_SPEED 4u      /**< u at a speed bound with a_t pushing outward: u held (speed_limited) */
+#define FTK_LIMIT_WHEEL 8u      /**< (v, omega) scaled down to the wheel-speed limit (wheel_limited) */
+/** A result overflowed: the fallback command (FTK_FALLBACK), speed held and no turn (held); also set,
+ *  alone, in the zero command that an error status leaves in the output. */
+#define FTK_LIMIT_HELD 16u
+
 /** Output of one evaluation of the control law (flatrack.controller.LawOutput). */
 typedef struct ftk_law_output {
     ftk_real v;          /**< commanded speed along the heading, m/s */
@@ -179,8 +191,9 @@ typedef struct ftk_law_output {
     ftk_real a_y;        /**< outer-loop acceleration command, y, m/s^2 */
     ftk_real e_x;        /**< position error p - p_d, x, m */
     ftk_real e_y;        /**< position error p - p_d, y, m */
-    int saturated;       /**< 1 if some limit was active */
+    int saturated;       /**< 1 if some limit was active (limits != 0) */
     int near_singular;   /**< 1 if u < eps (forward) or |u| <= eps (bidirectional) */
+    unsigned limits;     /**< FTK_LIMIT_* bits of the active limits */
 } ftk_law_output;
 
 /** The command of one controller step (flatrack.controller.Command). */
@@ -194,8 +207,9 @@ typedef struct ftk_command {
     ftk_real a_y;          /**< outer-loop acceleration command, y, m/s^2 */
     ftk_real e_x;          /**< position error, x, m */
     ftk_real e_y;          /**< position error, y, m */
-    int saturated;         /**< 1 if some limit was active */
+    int saturated;         /**< 1 if some limit was active (limits != 0) */
     int near_singular;     /**< 1 if the speed state is in the singular set */
+    unsigned limits;       /**< FTK_LIMIT_* bits of the active limits */
 } ftk_command;
 
 /**
@@ -451,6 +465,7 @@ enum ftk_sample_column {
     FTK_COL_A_Y,            /**< m/s^2 */
     FTK_COL_SATURATED,      /**< 0 or 1 */
     FTK_COL_NEAR_SINGULAR,  /**< 0 or 1 */
+    FTK_COL_LIMITS,         /**< FTK_LIMIT_* bits of the command, as a number (0..31) */
     FTK_SAMPLE_WIDTH        /**< number of columns */
 };
 

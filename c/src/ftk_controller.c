@@ -76,6 +76,7 @@ static void zero_output(ftk_law_output *out)
     out->e_y = 0;
     out->saturated = 1;
     out->near_singular = 0;
+    out->limits = FTK_LIMIT_HELD;
 }
 
 static inline ftk_status check_inputs(const ftk_measurement *meas, const ftk_reference_point *ref)
@@ -161,6 +162,7 @@ static void zero_command(ftk_command *cmd)
     cmd->e_y = 0;
     cmd->saturated = 1;
     cmd->near_singular = 0;
+    cmd->limits = FTK_LIMIT_HELD;
 }
 
 /* x - x is 0 for finite x and NaN for inf or NaN; summed pairwise, one test covers many values. */
@@ -248,6 +250,7 @@ static FTK_ALWAYS_INLINE void write_command(ftk_command *cmd, const ftk_law_outp
     cmd->e_y = out->e_y;
     cmd->saturated = out->saturated;
     cmd->near_singular = out->near_singular;
+    cmd->limits = out->limits;
 }
 
 static ftk_status step_checked(const ftk_config *cfg, ftk_state *state, ftk_real t, const ftk_measurement *meas,
@@ -311,6 +314,7 @@ static ftk_status step_checked(const ftk_config *cfg, ftk_state *state, ftk_real
         out.v = 0;
         out.omega = 0;
         out.saturated = 1;
+        out.limits |= FTK_LIMIT_HELD;
         status = FTK_FALLBACK;
     }
     write_command(cmd, &out, wl, wr);

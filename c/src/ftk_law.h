@@ -23,7 +23,8 @@ static FTK_ALWAYS_INLINE void ftk_law_eval(const ftk_config *cfg, ftk_real x, ft
 {
     const ftk_limits *lim = &cfg->limits;
     ftk_real vx, vy, e_x, e_y, a_x, a_y, a_t, num, omega, u_lo, u_hi, v, u_dot;
-    int saturated = 0, near_singular;
+    unsigned limits = 0;
+    int near_singular;
 
     if (velocity != NULL) {
         vx = velocity->vx;
@@ -51,7 +52,7 @@ static FTK_ALWAYS_INLINE void ftk_law_eval(const ftk_config *cfg, ftk_real x, ft
     a_t = a_x * c + a_y * s;
     if (FTK_FABS(a_t) > lim->a_max) {
         a_t = FTK_COPYSIGN(lim->a_max, a_t);
-        saturated = 1;
+        limits |= FTK_LIMIT_ACCEL;
     }
 
     num = a_y * c - a_x * s;
@@ -65,7 +66,7 @@ static FTK_ALWAYS_INLINE void ftk_law_eval(const ftk_config *cfg, ftk_real x, ft
     }
     if (FTK_FABS(omega) > lim->omega_max) {
         omega = FTK_COPYSIGN(lim->omega_max, omega);
-        saturated = 1;
+        limits |= FTK_LIMIT_TURN_RATE;
     }
 
     u_hi = lim->v_max;
@@ -74,7 +75,7 @@ static FTK_ALWAYS_INLINE void ftk_law_eval(const ftk_config *cfg, ftk_real x, ft
     u_dot = a_t;
     if ((u >= u_hi && a_t > 0) || (u <= u_lo && a_t < 0)) {
         u_dot = 0;
-        saturated = 1;
+        limits |= FTK_LIMIT_SPEED;
     }
 
     if (FTK_FINITE(lim->wheel_speed_max)) {
@@ -87,7 +88,7 @@ static FTK_ALWAYS_INLINE void ftk_law_eval(const ftk_config *cfg, ftk_real x, ft
             const ftk_real scale = lim->wheel_speed_max / peak;
             v *= scale;
             omega *= scale;
-            saturated = 1;
+            limits |= FTK_LIMIT_WHEEL;
             if (u_dot * u > 0) {
                 u_dot = 0;
             }
@@ -101,8 +102,9 @@ static FTK_ALWAYS_INLINE void ftk_law_eval(const ftk_config *cfg, ftk_real x, ft
     out->a_y = a_y;
     out->e_x = e_x;
     out->e_y = e_y;
-    out->saturated = saturated;
+    out->saturated = limits != 0;
     out->near_singular = near_singular;
+    out->limits = limits;
 }
 
 /* The law (ftk_law_eval) with its overflow rule (FTK_FALLBACK); inputs are not validated. */
@@ -135,6 +137,7 @@ static FTK_ALWAYS_INLINE ftk_status ftk_law_core(const ftk_config *cfg, ftk_real
         out->e_x = FTK_FINITE(out->e_x) ? out->e_x : FTK_R(0.0);
         out->e_y = FTK_FINITE(out->e_y) ? out->e_y : FTK_R(0.0);
         out->saturated = 1;
+        out->limits |= FTK_LIMIT_HELD;
         return FTK_FALLBACK;
     }
     return FTK_OK;

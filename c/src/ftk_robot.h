@@ -156,6 +156,7 @@ static FTK_ALWAYS_INLINE void robot_sample(ftk_robot *r, ftk_real t, const ftk_r
         row[FTK_COL_A_Y] = out.a_y;
         row[FTK_COL_SATURATED] = (ftk_real)out.saturated;
         row[FTK_COL_NEAR_SINGULAR] = (ftk_real)out.near_singular;
+        row[FTK_COL_LIMITS] = (ftk_real)out.limits;
     }
     if (!last) {
         rk4_rotated(&r->x, &r->y, &r->theta, &r->c, &r->s, out.v, out.omega, h, substeps);

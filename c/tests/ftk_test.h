@@ -59,7 +59,10 @@ typedef struct ftk_vec_file {
     char token[256];
 } ftk_vec_file;
 
-/* Open DIR/NAME and check its header "flatrack-vectors 1 KIND". Exits on failure. */
+/* Format version of the vector files (scripts/gen_vectors.py VERSION). */
+#define FTK_VEC_VERSION 2
+
+/* Open DIR/NAME and check its header "flatrack-vectors FTK_VEC_VERSION KIND". Exits on failure. */
 static inline void ftk_vec_open(ftk_vec_file *vf, const char *dir, const char *name, const char *kind)
 {
     char magic[64], got_kind[64];
@@ -71,8 +74,8 @@ static inline void ftk_vec_open(ftk_vec_file *vf, const char *dir, const char *n
         exit(2);
     }
     if (fscanf(vf->fh, "%63s %d %63s", magic, &version, got_kind) != 3 || strcmp(magic, "flatrack-vectors") != 0 ||
-        version != 1 || strcmp(got_kind, kind) != 0) {
-        fprintf(stderr, "%s: not a version 1 '%s' vector file\n", vf->path, kind);
+        version != FTK_VEC_VERSION || strcmp(got_kind, kind) != 0) {
+        fprintf(stderr, "%s: not a version %d '%s' vector file\n", vf->path, FTK_VEC_VERSION, kind);
         exit(2);
     }
 }

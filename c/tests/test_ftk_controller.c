@@ -2,7 +2,7 @@
 #include "ftk_test.h"
 
 static const char *const OUTPUT_NAMES[] = {"v", "omega", "wheel_left", "wheel_right", "a_t", "a_x", "a_y", "e_x",
-                                           "e_y", "saturated", "near_singular", "u", "ix", "iy"};
+                                           "e_y", "saturated", "near_singular", "u", "ix", "iy", "limits"};
 
 static ftk_reference_point ref_at_origin(void)
 {
@@ -133,6 +133,29 @@ static void test_limits(void)
     CHECK_STATUS(ftk_law(&cfg, &m, 1.0, 0, 0, &ref, &out), FTK_OK);
     CHECK(out.saturated);
     CHECK(fabs(out.omega) <= 0.5 && fabs(out.a_t) <= 0.2 && fabs(out.v) <= 1.0);
+    /* each limit is reported by its own bit: with only one limit set, only its bit */
+    {
+        ftk_config one = ftk_test_config();
+        const double u = 0.8;
+        one.limits.a_max = 1e-3;
+        CHECK_STATUS(ftk_law(&one, &m, u, 0, 0, &ref, &out), FTK_OK);
+        CHECK(out.limits == FTK_LIMIT_ACCEL && out.saturated);
+        one = ftk_test_config();
+        one.limits.omega_max = 1e-3;
+        CHECK_STATUS(ftk_law(&one, &m, u, 0, 0, &ref, &out), FTK_OK);
+        CHECK(out.limits == FTK_LIMIT_TURN_RATE);
+        one = ftk_test_config();
+        one.limits.v_max = u; /* at the bound: limited only while a_t pushes outward */
+        CHECK_STATUS(ftk_law(&one, &m, u, 0, 0, &ref, &out), FTK_OK);
+        CHECK(out.limits == (out.a_t > 0 ? FTK_LIMIT_SPEED : 0u));
+        one = ftk_test_config();
+        one.limits.wheel_speed_max = 1.0;
+        CHECK_STATUS(ftk_law(&one, &m, u, 0, 0, &ref, &out), FTK_OK);
+        CHECK(out.limits == FTK_LIMIT_WHEEL);
+        one = ftk_test_config();
+        CHECK_STATUS(ftk_law(&one, &m, u, 0, 0, &ref, &out), FTK_OK);
+        CHECK(out.limits == 0 && !out.saturated);
+    }
     CHECK_STATUS(ftk_reset(&cfg, &st, 0.0, 5.0, 0, 0), FTK_OK);
     CHECK(st.u == 1.0); /* clamped to v_max */
     CHECK_STATUS(ftk_step(&cfg, &st, 0.0, &m, &ref, &cmd), FTK_OK);
@@ -152,6 +175,7 @@ static void test_overflow_fallback(void)
     CHECK_STATUS(ftk_law(&cfg, &m, 3.0, 0, 0, &ref, &out), FTK_FALLBACK);
     CHECK(FTK_FALLBACK > 0); /* not an error: the output is a valid command */
     CHECK(out.v == 2.0 && out.omega == 0 && out.u_dot == 0 && out.saturated);
+    CHECK((out.limits & FTK_LIMIT_HELD) != 0);
     CHECK(isfinite(out.e_x) && isfinite(out.e_y));
     /* the step too: fallback command, state advanced (bound fast path and checked path alike) */
     CHECK_STATUS(ftk_reset(&cfg, &st, 0.0, 3.0, 0, 0), FTK_OK);
@@ -175,6 +199,7 @@ static void test_wheel_overflow(void)
     CHECK_STATUS(ftk_reset(&cfg, &st, 0.0, 0.5, 0, 0), FTK_OK);
     CHECK_STATUS(ftk_step(&cfg, &st, 0.0, &m, &ref, &cmd), FTK_FALLBACK);
     CHECK(cmd.v == 0 && cmd.omega == 0 && cmd.wheel_left == 0 && cmd.wheel_right == 0 && cmd.saturated);
+    CHECK((cmd.limits & FTK_LIMIT_HELD) != 0);
     CHECK(st.has_last && st.t_last == 0.0);
     /* ftk_wheel_speeds has no fallback: there the overflow is an error */
     CHECK_STATUS(ftk_wheel_speeds(&cfg, 0.5, 0.0, &wl, &wr), FTK_ERR_OVERFLOW);
@@ -196,7 +221,7 @@ static void test_step_time_and_state(void)
     saved = st;
     CHECK_STATUS(ftk_step(&cfg, &st, 0.5, &m, &ref, &cmd), FTK_ERR_TIME);
     CHECK(memcmp(&saved, &st, sizeof st) == 0); /* state untouched on error */
-    CHECK(cmd.v == 0 && cmd.saturated);
+    CHECK(cmd.v == 0 && cmd.saturated && cmd.limits == FTK_LIMIT_HELD);
     /* u advances by explicit Euler with the previous u_dot */
     CHECK_STATUS(ftk_step(&cfg, &st, 1.25, &m, &ref, &cmd), FTK_OK);
     CHECK(fabs(st.u - (saved.u + saved.last_u_dot * 0.25)) < 1e-15);
@@ -227,7 +252,7 @@ static void test_vectors(const char *dir)
         CHECK_STATUS(ftk_reset(&cfg, &st, reset[0], reset[1], reset[2], reset[3]), FTK_OK);
         memset(&diff, 0, sizeof diff);
         for (k = 0; k < n_steps; ++k) {
-            double in[13], exp[14], got[14];
+            double in[13], exp[15], got[15];
             ftk_measurement m;
             ftk_reference_point ref;
             ftk_command cmd;
@@ -236,7 +261,7 @@ static void test_vectors(const char *dir)
             ftk_vec_expect(&vf, "step");
             ftk_vec_numbers(&vf, in, 13);
             ftk_vec_expect(&vf, "expect");
-            ftk_vec_numbers(&vf, exp, 14);
+            ftk_vec_numbers(&vf, exp, 15);
             m.x = in[1];
             m.y = in[2];
             m.theta = in[3];
@@ -265,10 +290,12 @@ static void test_vectors(const char *dir)
             got[11] = st.u;
             got[12] = st.ix;
             got[13] = st.iy;
-            for (i = 0; i < 14; ++i) {
+            got[14] = cmd.limits;
+            CHECK(cmd.saturated == (cmd.limits != 0));
+            for (i = 0; i < 15; ++i) {
                 /* flags must match exactly */
-                ftk_vec_compare(&diff, k, i, got[i], exp[i], (i == 9 || i == 10) ? 0 : tol_abs,
-                                (i == 9 || i == 10) ? 0 : tol_rel);
+                const int flag = i == 9 || i == 10 || i == 14;
+                ftk_vec_compare(&diff, k, i, got[i], exp[i], flag ? 0 : tol_abs, flag ? 0 : tol_rel);
             }
         }
         ftk_vec_report(&diff, vf.path, name, OUTPUT_NAMES, tol_abs, tol_rel);

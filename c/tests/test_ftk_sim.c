@@ -2,7 +2,8 @@
 #include "ftk_test.h"
 
 static const char *const COLUMN_NAMES[] = {"t", "x", "y", "theta", "u", "px", "py", "dpx", "dpy", "ddpx", "ddpy",
-                                           "v", "omega", "a_t", "a_x", "a_y", "saturated", "near_singular"};
+                                           "v", "omega", "a_t", "a_x", "a_y", "saturated", "near_singular",
+                                           "limits"};
 
 static ftk_trajectory paper_polynomial(void)
 {
@@ -162,7 +163,7 @@ static void test_vectors(const char *dir)
             ftk_vec_expect(&vf, "row");
             ftk_vec_numbers(&vf, exp, FTK_SAMPLE_WIDTH);
             for (i = 0; i < FTK_SAMPLE_WIDTH; ++i) {
-                const int flag = i == FTK_COL_SATURATED || i == FTK_COL_NEAR_SINGULAR;
+                const int flag = i == FTK_COL_SATURATED || i == FTK_COL_NEAR_SINGULAR || i == FTK_COL_LIMITS;
                 ftk_vec_compare(&diff, k, i, rows[k * FTK_SAMPLE_WIDTH + i], exp[i], flag ? 0 : tol_abs,
                                 flag ? 0 : tol_rel);
             }

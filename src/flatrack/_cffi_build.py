@@ -45,11 +45,11 @@ typedef struct ftk_measurement {
 typedef struct ftk_reference_point { ftk_real ref[6]; } ftk_reference_point;
 typedef struct ftk_law_output {
     ftk_real v; ftk_real omega; ftk_real u_dot; ftk_real a_t; ftk_real a_x; ftk_real a_y; ftk_real e_x;
-    ftk_real e_y; int saturated; int near_singular;
+    ftk_real e_y; int saturated; int near_singular; unsigned limits;
 } ftk_law_output;
 typedef struct ftk_command {
     ftk_real v; ftk_real omega; ftk_real wheel_left; ftk_real wheel_right; ftk_real a_t; ftk_real a_x;
-    ftk_real a_y; ftk_real e_x; ftk_real e_y; int saturated; int near_singular;
+    ftk_real a_y; ftk_real e_x; ftk_real e_y; int saturated; int near_singular; unsigned limits;
 } ftk_command;
 typedef struct ftk_state {
     ftk_real u; ftk_real ix; ftk_real iy; ftk_real t_last; int has_last; ftk_real last_u_dot;
@@ -98,8 +98,14 @@ ftk_status ftk_unicycle_rk4(ftk_real *pose, ftk_real v, ftk_real omega, ftk_real
 typedef struct ftk_sim_settings { ftk_real duration; ftk_real rate_hz; int substeps; } ftk_sim_settings;
 enum ftk_sample_column {
     FTK_COL_T = 0, FTK_COL_X, FTK_COL_Y, FTK_COL_THETA, FTK_COL_U, FTK_COL_REF, FTK_COL_V = 11, FTK_COL_OMEGA,
-    FTK_COL_A_T, FTK_COL_A_X, FTK_COL_A_Y, FTK_COL_SATURATED, FTK_COL_NEAR_SINGULAR, FTK_SAMPLE_WIDTH
+    FTK_COL_A_T, FTK_COL_A_X, FTK_COL_A_Y, FTK_COL_SATURATED, FTK_COL_NEAR_SINGULAR, FTK_COL_LIMITS,
+    FTK_SAMPLE_WIDTH
 };
+#define FTK_LIMIT_ACCEL ...
+#define FTK_LIMIT_TURN_RATE ...
+#define FTK_LIMIT_SPEED ...
+#define FTK_LIMIT_WHEEL ...
+#define FTK_LIMIT_HELD ...
 size_t ftk_sim_sample_count(const ftk_sim_settings *sim);
 ftk_status ftk_simulate(const ftk_config *cfg, const ftk_trajectory *traj, const ftk_sim_settings *sim,
                         const ftk_initial *initial, ftk_real *out, size_t capacity, ftk_initial *final,

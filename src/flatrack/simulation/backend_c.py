@@ -31,13 +31,13 @@ from typing import Any
 
 import numpy as np
 
-from flatrack.core.law import ControllerConfig
+from flatrack.core.law import LIMIT_FLAGS, ControllerConfig
 from flatrack.errors import FlatrackError
 from flatrack.simulation.result import SimulationResult, build_result
 from flatrack.simulation.scenario import Scenario
 from flatrack.core.trajectories import PiecewisePolynomialTrajectory, PolynomialTrajectory, Trajectory
 
-__all__ = ["simulate_c", "simulate_batch", "available", "BatchResult", "native_reference", "c_config"]
+__all__ = ["simulate_c", "simulate_batch", "available", "BatchResult", "native_reference", "c_config", "limit_flags"]
 
 try:  # the compiled extension; absent only if the package was not installed with pip
     from flatrack._ftk import ffi, lib
@@ -48,7 +48,7 @@ else:
     _IMPORT_ERROR = None
 
 #: The C API this module is written for (FTK_VERSION of c/include/flatrack.h: major * 10000 + minor * 100 + patch).
-_C_API_VERSION = 20000
+_C_API_VERSION = 30000
 
 
 def _check_library() -> None:
@@ -77,6 +77,9 @@ def _check_library() -> None:
 
 if lib is not None:
     _check_library()
+
+#: The C bit of each per-limit flag, in the order of LIMIT_FLAGS.
+_LIMIT_MASKS = ("FTK_LIMIT_ACCEL", "FTK_LIMIT_TURN_RATE", "FTK_LIMIT_SPEED", "FTK_LIMIT_WHEEL", "FTK_LIMIT_HELD")
 
 #: Time points (fractions of the horizon) where a native evaluator is checked against Python.
 _CHECK_FRACTIONS = (0.0, 0.37, 1.0)
@@ -255,6 +258,12 @@ def _reference(scenario: Scenario, reference: str, duration: float) -> _Referenc
     return _Reference(traj, "python callback", [holder, handle], holder.error)
 
 
+def limit_flags(bits) -> dict[str, np.ndarray]:
+    """The per-limit flags (:data:`flatrack.core.law.LIMIT_FLAGS`) of an array of ``FTK_LIMIT_*`` bit sets."""
+    bits = np.asarray(bits).astype(np.uint32)
+    return {name: (bits & getattr(lib, mask)) != 0 for name, mask in zip(LIMIT_FLAGS, _LIMIT_MASKS)}
+
+
 def _settings(scenario: Scenario):
     sim = ffi.new("ftk_sim_settings *")
     s = scenario.simulation
@@ -320,6 +329,7 @@ def simulate_c(scenario: Scenario, *, reference: str = "auto", **options) -> Sim
         ("a_y", lib.FTK_COL_A_Y))}
     cmds["saturated"] = rows[:, lib.FTK_COL_SATURATED] != 0
     cmds["near_singular"] = rows[:, lib.FTK_COL_NEAR_SINGULAR] != 0
+    cmds.update(limit_flags(rows[:, lib.FTK_COL_LIMITS]))
     info = {"mode": "sampled", "backend": "c", "rate_hz": scenario.simulation.rate_hz,
             "substeps": scenario.simulation.substeps, "integrator": "RK4 (fixed step, zero-order hold)",
             "reference": ref.source}
