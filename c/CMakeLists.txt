@@ -23,6 +23,8 @@ set(FTK_SOURCES
   ${FTK_ROOT}/src/ftk_trajectory.c
   ${FTK_ROOT}/src/ftk_sim.c
   ${FTK_ROOT}/src/ftk_status.c
+  ${FTK_ROOT}/src/ftk_estimators.c
+  ${FTK_ROOT}/src/ftk_sensing.c
   ${FTK_ROOT}/gen/ftk_superellipse.c)
 # The batch simulator (flatrack_batch): ftk_simulate_batch on POSIX threads, linked to the core.
 set(FTK_BATCH_SOURCES ${FTK_ROOT}/src/ftk_batch.c)

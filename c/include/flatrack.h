@@ -525,6 +525,310 @@ ftk_status ftk_simulate_batch(const ftk_trajectory *traj, const ftk_sim_settings
                               const ftk_config *configs, const ftk_initial *initials,
                               ftk_run_summary *summaries, int n_threads);
 
+/* ------------------------------------------------------------------ sensor-in-the-loop simulation */
+
+/*
+ * The multi-rate sensor loop of flatrack.simulation.sensing (simulate_batch):
+ * per inner step k (t_k = k / inner_rate_hz) the interval sensors (gyro,
+ * accelerometer, encoders) report the last step, the estimator propagates
+ * heading and position, the absolute sensors (magnetometer, positioning fix,
+ * with their latency) correct it, the outer loop runs at outer_rate_hz (or
+ * every step with predict_between), the inner loop every step, and the
+ * actuators and the kinematic plant (true geometry, slip, drift, delay,
+ * wheel limits) apply the command over the step. Same arithmetic as the
+ * Python stages, so that a robot's run agrees with Python to rounding.
+ *
+ * Random numbers are not drawn here: every noise sample, initial bias,
+ * encoder phase and fault of a run is drawn by the caller (the Python side
+ * draws them from each robot's seed) and handed in as ftk_sensing_draws; the
+ * faults arrive as a validity flag (dropouts, outages) and an additive
+ * outlier per sample, only a stuck sensor is simulated here (stuck_from_s).
+ * Arrays are addressed through strides, so one (samples, robots, channels)
+ * or (robots, samples, channels) array serves a whole batch.
+ */
+
+/** Heading estimator (EstimatorSpec.heading). */
+typedef enum ftk_heading_filter {
+    FTK_HEADING_EKF = 0,            /**< two-state EKF (heading, gyro bias) */
+    FTK_HEADING_COMPLEMENTARY = 1,  /**< gyro integration pulled towards absolute headings */
+    FTK_HEADING_TRUTH = 2           /**< the true heading */
+} ftk_heading_filter;
+
+/** Position prediction between fixes (EstimatorSpec.position). */
+typedef enum ftk_position_mode {
+    FTK_POSITION_ODOMETRY = 0,  /**< encoder speed along the estimated heading */
+    FTK_POSITION_IMU = 1,       /**< accelerometer-integrated speed */
+    FTK_POSITION_HOLD = 2,      /**< the last fix held (gain 1, no gate) */
+    FTK_POSITION_TRUTH = 3      /**< the true position */
+} ftk_position_mode;
+
+/** Heading EKF on (heading, gyro bias) (flatrack HeadingEKF). Angles rad, rates rad/s. */
+typedef struct ftk_heading_ekf {
+    ftk_real theta;       /**< heading estimate, rad (unwrapped) */
+    ftk_real bias;        /**< gyro bias estimate, rad/s */
+    ftk_real p00;         /**< covariance of the heading, rad^2 */
+    ftk_real p01;         /**< covariance heading-bias, rad^2/s */
+    ftk_real p11;         /**< covariance of the bias, rad^2/s^2 */
+    ftk_real q_gyro;      /**< gyro white-noise variance per sample, rad^2/s^2 */
+    ftk_real q_walk;      /**< bias random-walk intensity squared, rad^2/s^3 */
+    ftk_real gate_sigma;  /**< measurements beyond this many standard deviations are rejected */
+} ftk_heading_ekf;
+
+/** Complementary heading filter (flatrack ComplementaryHeading). */
+typedef struct ftk_complementary {
+    ftk_real theta;     /**< heading estimate, rad (unwrapped) */
+    ftk_real bias;      /**< gyro bias estimate, rad/s */
+    ftk_real tau;       /**< crossover time constant, s, > 0 */
+    ftk_real bias_tau;  /**< time constant of the bias integral, s, > 0 */
+} ftk_complementary;
+
+/** Position estimate between and at fixes (flatrack PositionEstimator). */
+typedef struct ftk_position_estimate {
+    ftk_real x, y;        /**< position, m, world frame */
+    ftk_real speed;       /**< speed along the heading, m/s */
+    ftk_real gain;        /**< fraction of a fix innovation applied, (0, 1] */
+    ftk_real speed_gain;  /**< speed correction from the along-track innovation (imu mode), >= 0 */
+    ftk_real gate;        /**< fixes farther than this from the prediction are rejected, m (INFINITY: none) */
+} ftk_position_estimate;
+
+/** Angle wrapped to [-pi, pi) (rad), as Python's (a + pi) % (2 pi) - pi; out = 0 if a is not finite. */
+ftk_status ftk_wrap_angle(ftk_real a, ftk_real *out);
+
+/**
+ * Start an EKF at heading theta0 (rad) with prior standard deviations theta_std
+ * (rad) and bias_std (rad/s, at least 1e-6 is used), gyro white noise per
+ * sample gyro_noise_std (rad/s), bias walk (rad/s/sqrt(s)) and gate_sigma.
+ */
+ftk_status ftk_ekf_init(ftk_heading_ekf *f, ftk_real theta0, ftk_real theta_std, ftk_real bias_std,
+                        ftk_real gyro_noise_std, ftk_real bias_walk, ftk_real gate_sigma);
+/** Propagate over dt (s) with the measured turn rate (rad/s). */
+ftk_status ftk_ekf_predict(ftk_heading_ekf *f, ftk_real gyro_rate, ftk_real dt);
+/**
+ * Fuse an absolute heading measured (rad) of variance (rad^2). The innovation
+ * is wrap(measured - reference), reference being the estimate at the time the
+ * measurement refers to (f->theta for a current one); it is applied to the
+ * current estimate. *accepted (may be NULL) is 1 unless the gate rejected it.
+ */
+ftk_status ftk_ekf_update(ftk_heading_ekf *f, ftk_real measured, ftk_real variance, ftk_real reference,
+                          int *accepted);
+/** Start a complementary filter at theta0 (rad) with time constants tau and bias_tau (s, > 0). */
+ftk_status ftk_complementary_init(ftk_complementary *f, ftk_real theta0, ftk_real tau, ftk_real bias_tau);
+/** Propagate over dt (s) with the measured turn rate (rad/s). */
+ftk_status ftk_complementary_predict(ftk_complementary *f, ftk_real gyro_rate, ftk_real dt);
+/** Pull towards measured (rad) by min(1, interval / tau) of wrap(measured - reference); interval in s. */
+ftk_status ftk_complementary_update(ftk_complementary *f, ftk_real measured, ftk_real interval, ftk_real reference);
+/** Dead reckoning over dt (s) at speed (m/s) along theta_mid (rad); p->speed becomes speed. */
+ftk_status ftk_position_predict(ftk_position_estimate *p, ftk_real speed, ftk_real theta_mid, ftk_real dt);
+/**
+ * Correct with a fix (zx, zy) (m): the innovation is taken against (ref_x,
+ * ref_y), the estimate the (delayed) fix refers to, and applied to the
+ * current estimate; beyond the gate the fix is rejected (*accepted = 0). With
+ * speed_gain > 0 and interval > 0 (s) the speed is corrected by speed_gain
+ * times the along-track innovation (along theta, rad) over interval.
+ */
+ftk_status ftk_position_correct(ftk_position_estimate *p, ftk_real zx, ftk_real zy, ftk_real ref_x, ftk_real ref_y,
+                                ftk_real theta, ftk_real interval, int *accepted);
+
+/** One sensor's timing and noise (unused fields of a sensor are ignored). */
+typedef struct ftk_sensor_spec {
+    int enabled;            /**< nonzero: it delivers samples (only lps and mag can be switched off) */
+    ftk_real rate_hz;       /**< sample rate, Hz, > 0 (sampled on the inner-loop grid) */
+    ftk_real noise_std;     /**< white noise per channel (m, rad/s, m/s^2, field units) */
+    ftk_real latency_s;     /**< age of a sample, s, >= 0 (rounded to inner steps); not for encoders */
+    ftk_real stuck_from_s;  /**< from this time on the sensor repeats its last output, s (INFINITY: never) */
+} ftk_sensor_spec;
+
+/** The sensor suite (SensorSuite). Draws of disabled or unused sensors are not read. */
+typedef struct ftk_sensor_suite {
+    int ideal;                 /**< nonzero: measurements are the truth (both estimators read the plant) */
+    ftk_sensor_spec lps;       /**< positioning system, m */
+    ftk_sensor_spec gyro;      /**< rate gyro, rad/s */
+    ftk_sensor_spec accel;     /**< accelerometer, m/s^2 (read only by FTK_POSITION_IMU) */
+    ftk_sensor_spec mag;       /**< magnetometer, units of the field norm */
+    ftk_sensor_spec encoders;  /**< wheel encoders (rate and stuck_from_s) */
+    ftk_real lps_bias[2];      /**< constant offset of every fix, m */
+    ftk_real gyro_bias_walk;   /**< bias random walk, rad/s/sqrt(s) */
+    ftk_real mag_hard_iron[2]; /**< body-frame offset, field units */
+    ftk_real mag_soft_iron[4]; /**< body-frame distortion [[a, b], [c, d]] row-major */
+    int encoder_ticks_per_rev; /**< counts per wheel revolution, >= 1 */
+} ftk_sensor_suite;
+
+/** State estimation (EstimatorSpec). */
+typedef struct ftk_estimator_spec {
+    ftk_heading_filter heading;
+    ftk_position_mode position;
+    ftk_real position_gain;        /**< fraction of a fix innovation applied, (0, 1] */
+    ftk_real speed_gain;           /**< imu mode: speed correction gain, >= 0 */
+    ftk_real gate_m;               /**< fix gate, m, > 0 */
+    ftk_real heading_gate_sigma;   /**< EKF gate, standard deviations, > 0 */
+    ftk_real complementary_tau_s;  /**< s, > 0 */
+    ftk_real bias_tau_s;           /**< s, > 0 */
+    int use_magnetometer;          /**< fuse the magnetometer heading */
+    int use_course;                /**< fuse the course over ground from consecutive fixes */
+    ftk_real course_min_speed;     /**< course used only above this speed, m/s */
+    ftk_real initial_heading_std;  /**< EKF prior of the heading, rad */
+    ftk_real gyro_bias_std;        /**< EKF prior of the bias, rad/s (hypot of the gyro's bias and bias_std) */
+    int estimated_velocity;        /**< derivative term with the estimator's speed (else the speed state u) */
+} ftk_estimator_spec;
+
+/** Everything a sensor-in-the-loop run needs beyond the controller and the reference. */
+typedef struct ftk_sensing_config {
+    ftk_sensor_suite sensors;
+    ftk_estimator_spec estimator;
+    ftk_real duration;             /**< horizon, s, > 0 */
+    ftk_real inner_rate_hz;        /**< inner loop, estimator and sensor grid, Hz, > 0 */
+    ftk_real outer_rate_hz;        /**< outer loop, Hz, > 0 */
+    int predict_between;           /**< nonzero: the outer loop runs every inner step ("predict") */
+    int substeps;                  /**< RK4 steps per inner step, 1..FTK_MAX_SUBSTEPS */
+    ftk_real disturbance_accel[2]; /**< constant disturbance acceleration, world frame, m/s^2 */
+    ftk_real actuator_delay_s;     /**< command-to-wheel dead time, s, >= 0 (rounded to inner steps) */
+} ftk_sensing_config;
+
+/** The true robot of one run (all ftk_real: an (R, 8) array of them casts to ftk_plant_params[R]). */
+typedef struct ftk_plant_params {
+    ftk_real wheel_radius;           /**< true wheel radius, m, > 0 */
+    ftk_real track_width;            /**< true track width, m, > 0 */
+    ftk_real longitudinal_slip;      /**< fraction of the rim speed lost, [0, 1) */
+    ftk_real lateral_slip_s;         /**< sideways speed per unit v omega, s */
+    ftk_real accel_std;              /**< white disturbance acceleration per axis, m/s^2, >= 0 */
+    ftk_real accel_time_constant_s;  /**< drift time constant, s, > 0 */
+    ftk_real wheel_speed_max;        /**< actuator wheel-speed limit, rad/s, > 0 (INFINITY: none) */
+    ftk_real wheel_accel_max;        /**< actuator wheel-acceleration limit, rad/s^2, > 0 (INFINITY: none) */
+} ftk_plant_params;
+
+/** Read-only samples: robot i, sample j, channel c at data[i * robot_stride + j * sample_stride + c]. */
+typedef struct ftk_draws {
+    const ftk_real *data;  /**< NULL: absent (zero outliers, or draws of an unused sensor) */
+    size_t sample_stride;
+    size_t robot_stride;
+} ftk_draws;
+
+/** Read-only flags, addressed like ftk_draws (NULL: all set). */
+typedef struct ftk_flag_draws {
+    const unsigned char *data;
+    size_t sample_stride;
+    size_t robot_stride;
+} ftk_flag_draws;
+
+/** Everything random of a run, drawn by the caller (see ftk_sensing_check for the sample counts). */
+typedef struct ftk_sensing_draws {
+    ftk_draws lps_noise;            /**< standard normal, 2 channels, one sample per fix */
+    ftk_draws lps_outlier;          /**< added to a fix, m, 2 channels */
+    ftk_flag_draws lps_valid;       /**< 0: the fix is missing */
+    ftk_draws gyro_noise;           /**< standard normal, 2 channels: white noise, bias-walk increment */
+    ftk_draws gyro_bias;            /**< initial bias, rad/s (one value per robot: sample_stride unused) */
+    ftk_draws gyro_outlier;         /**< rad/s, 1 channel */
+    ftk_flag_draws gyro_valid;
+    ftk_draws accel_noise;          /**< standard normal, 2 channels (longitudinal, lateral) */
+    ftk_draws accel_bias;           /**< constant bias, m/s^2, 2 channels (one per robot) */
+    ftk_draws accel_outlier;        /**< m/s^2, 2 channels */
+    ftk_flag_draws accel_valid;
+    ftk_draws mag_noise;            /**< standard normal, 2 channels (body x, y) */
+    ftk_draws mag_outlier;          /**< added to the heading from the reading, rad, 1 channel */
+    ftk_flag_draws mag_valid;
+    ftk_draws encoder_offset;       /**< phase of each wheel within a tick, rad, 2 channels (one per robot) */
+    ftk_draws encoder_outlier;      /**< added to the wheel speeds, rad/s, 2 channels */
+    ftk_flag_draws encoder_valid;
+    ftk_draws disturbance_noise;    /**< standard normal, 2 channels, one per inner step (read if accel_std > 0) */
+} ftk_sensing_draws;
+
+/** Output series: robot i, sample k (channel c) at data[i * robot_stride + k * sample_stride + c]. */
+typedef struct ftk_series {
+    ftk_real *data;  /**< NULL: not recorded */
+    size_t sample_stride;
+    size_t robot_stride;
+} ftk_series;
+
+/** Output flags (0 or 1, or FTK_LIMIT_* bits), addressed like ftk_series. */
+typedef struct ftk_flag_series {
+    unsigned char *data;
+    size_t sample_stride;
+    size_t robot_stride;
+} ftk_flag_series;
+
+/**
+ * What a run records (the Python Recorder); every series is optional. Per
+ * inner step (N + 1 samples): the true state, the estimate, the command and
+ * the wheel speeds the actuators applied over the step that follows it.
+ * Measurements at their own samples: lps (2 channels) and lps_valid per fix
+ * sample, gyro per gyro sample, mag per magnetometer sample (only when it is
+ * fused), odometry (encoder speed, m/s) per encoder sample after the first.
+ */
+typedef struct ftk_sensing_record {
+    ftk_series x, y, theta;          /**< true pose, m, m, rad */
+    ftk_series u;                    /**< controller speed state, m/s */
+    ftk_series true_v, true_omega;   /**< true body speeds over the step ending at the sample, m/s, rad/s */
+    ftk_series x_hat, y_hat, theta_hat, speed_hat; /**< the estimate, m, m, rad, m/s */
+    ftk_series fix_age;              /**< time since the last accepted fix arrived, s */
+    ftk_series v, omega, wheel_left, wheel_right, a_t, a_x, a_y; /**< the command (nominal geometry) */
+    ftk_series wheel_left_applied, wheel_right_applied;          /**< rad/s */
+    ftk_flag_series saturated;       /**< a controller or actuator limit was active */
+    ftk_flag_series near_singular;
+    ftk_flag_series actuator_saturated;
+    ftk_flag_series limits;          /**< FTK_LIMIT_* bits of the command */
+    ftk_series lps;                  /**< fixes as delivered, m, 2 channels */
+    ftk_flag_series lps_valid;       /**< the fix is usable (present, not stuck) */
+    ftk_series gyro, mag, odometry;  /**< rad/s, rad, m/s */
+} ftk_sensing_record;
+
+/** Sizes of a run (ftk_sensing_check). */
+typedef struct ftk_sensing_sizes {
+    size_t steps;      /**< N: inner steps; N + 1 samples are recorded */
+    size_t lps;        /**< positioning samples (draws lps_*) */
+    size_t gyro;       /**< gyro samples */
+    size_t accel;      /**< accelerometer samples */
+    size_t mag;        /**< magnetometer samples */
+    size_t encoders;   /**< encoder samples (odometry holds one fewer) */
+    size_t workspace;  /**< ftk_real of workspace per robot */
+} ftk_sensing_sizes;
+
+/** Result of one robot's sensor-in-the-loop run. */
+typedef struct ftk_sensing_summary {
+    size_t fixes_rejected;  /**< fixes that were missing, stuck or beyond the gate */
+    ftk_status status;      /**< FTK_OK, or FTK_ERR_OVERFLOW if the true state stopped being finite */
+} ftk_sensing_summary;
+
+/** Check a sensing configuration and give its sizes (sizes may be NULL). */
+ftk_status ftk_sensing_check(const ftk_sensing_config *scfg, ftk_sensing_sizes *sizes);
+
+/**
+ * One robot's sensor-in-the-loop run (the core; no threads).
+ *
+ * @param cfg        the controller (its geometry is the nominal one the controller and odometry use)
+ * @param traj       the reference
+ * @param scfg       sensors, estimator, loops, shared disturbances
+ * @param initial    initial pose and speed state (the wheels start at u / nominal radius)
+ * @param plant      the true robot
+ * @param draws      the run's random numbers (robot 0 of the strided arrays)
+ * @param record     what to record (may be NULL; robot 0 of its series)
+ * @param workspace  at least ftk_sensing_check().workspace values
+ * @param summary    receives the result (may be NULL)
+ * @return FTK_OK; a rejected input; FTK_ERR_CAPACITY (workspace too small);
+ *         FTK_ERR_REFERENCE; FTK_ERR_OVERFLOW (the true state stopped being
+ *         finite: the run stops there).
+ */
+ftk_status ftk_simulate_sensing(const ftk_config *cfg, const ftk_trajectory *traj, const ftk_sensing_config *scfg,
+                                const ftk_initial *initial, const ftk_plant_params *plant,
+                                const ftk_sensing_draws *draws, const ftk_sensing_record *record, ftk_real *workspace,
+                                size_t workspace_size, ftk_sensing_summary *summary);
+
+/**
+ * ftk_simulate_sensing for n robots that share the controller, reference,
+ * configuration and initial state and have their own plants, draws (robot i
+ * of each strided array) and record series, on n_threads POSIX threads
+ * (1..FTK_MAX_THREADS). workspace holds n * ftk_sensing_check().workspace
+ * values (workspace_size counts them all). Defined in src/ftk_batch.c.
+ *
+ * @return FTK_OK if every robot succeeded; otherwise the first failing
+ *         robot's status (see summaries[i].status), or an error of the
+ *         shared inputs, or FTK_ERR_THREAD.
+ */
+ftk_status ftk_simulate_sensing_batch(const ftk_config *cfg, const ftk_trajectory *traj,
+                                      const ftk_sensing_config *scfg, const ftk_initial *initial, size_t n,
+                                      const ftk_plant_params *plants, const ftk_sensing_draws *draws,
+                                      const ftk_sensing_record *record, ftk_real *workspace, size_t workspace_size,
+                                      ftk_sensing_summary *summaries, int n_threads);
+
 /* ------------------------------------------------------------------ library */
 
 /** A short English description of a status (a static string, never NULL). */

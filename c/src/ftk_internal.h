@@ -19,6 +19,11 @@
 #define FTK_FABS fabsf
 #define FTK_COPYSIGN copysignf
 #define FTK_NEARBYINT nearbyintf
+#define FTK_FMOD fmodf
+#define FTK_FLOOR floorf
+#define FTK_HYPOT hypotf
+#define FTK_ATAN2 atan2f
+#define FTK_EXP expf
 #define FTK_R(x) x##f
 #define FTK_REAL_MAX FLT_MAX
 #else
@@ -29,6 +34,11 @@
 #define FTK_FABS fabs
 #define FTK_COPYSIGN copysign
 #define FTK_NEARBYINT nearbyint
+#define FTK_FMOD fmod
+#define FTK_FLOOR floor
+#define FTK_HYPOT hypot
+#define FTK_ATAN2 atan2
+#define FTK_EXP exp
 #define FTK_R(x) x
 #define FTK_REAL_MAX DBL_MAX
 #endif
@@ -45,6 +55,7 @@
 /* isfinite is a macro in C99 <math.h> and a function in C++; both spellings work here. */
 #define FTK_FINITE(x) (isfinite(x))
 #define FTK_SIGNBIT(x) (signbit(x))
+#define FTK_ISNAN(x) (isnan(x))
 
 /* Python's min(max(x, lo), hi): keeps x unless a bound is strictly beyond it. */
 static inline ftk_real ftk_clamp(ftk_real x, ftk_real lo, ftk_real hi)

@@ -9,30 +9,16 @@
 #include "ftk_internal.h"
 
 /*
- * The law's arithmetic alone: inputs are not validated and a non-finite
- * result is left in out (ftk_law_core replaces it by the fallback command).
- * (c, s) = (cos theta, sin theta); velocity is the measured centre velocity
- * or NULL for u (cos theta, sin theta). The turn rate is num * (1 / u)
- * rather than Python's num / u (the same to within one rounding): u is known
- * early and num late, so the division leaves the chain of dependent
- * operations of a step and of the simulator's loop.
+ * The outer loop (flatrack.core.law.outer_loop): the acceleration command
+ * and the position error from the measured position, the velocity (vx, vy)
+ * of the derivative term and the PID integral. Written into out->a_x, a_y,
+ * e_x, e_y.
  */
-static FTK_ALWAYS_INLINE void ftk_law_eval(const ftk_config *cfg, ftk_real x, ftk_real y, ftk_real c, ftk_real s,
-                                           const ftk_measurement *velocity, ftk_real u, ftk_real ix, ftk_real iy,
-                                           const ftk_real *ref, ftk_law_output *out)
+static FTK_ALWAYS_INLINE void ftk_outer_eval(const ftk_config *cfg, ftk_real x, ftk_real y, ftk_real vx,
+                                             ftk_real vy, ftk_real ix, ftk_real iy, const ftk_real *ref,
+                                             ftk_law_output *out)
 {
-    const ftk_limits *lim = &cfg->limits;
-    ftk_real vx, vy, e_x, e_y, a_x, a_y, a_t, num, omega, u_lo, u_hi, v, u_dot;
-    unsigned limits = 0;
-    int near_singular;
-
-    if (velocity != NULL) {
-        vx = velocity->vx;
-        vy = velocity->vy;
-    } else {
-        vx = u * c;
-        vy = u * s;
-    }
+    ftk_real e_x, e_y, a_x, a_y;
     e_x = x - ref[0];
     e_y = y - ref[1];
     a_x = ref[4] - cfg->kd * (vx - ref[2]) - cfg->kp * e_x;
@@ -48,6 +34,30 @@ static FTK_ALWAYS_INLINE void ftk_law_eval(const ftk_config *cfg, ftk_real x, ft
             a_y -= i_y;
         }
     }
+    out->a_x = a_x;
+    out->a_y = a_y;
+    out->e_x = e_x;
+    out->e_y = e_y;
+}
+
+/*
+ * The inner loop (flatrack.core.law.inner_loop) from the outer output in
+ * out->a_x, a_y: limits, anti-windup and the singular-speed rule; writes the
+ * rest of out. Inputs are not validated and a non-finite result is left in
+ * out (ftk_inner_core replaces it by the fallback command). (c, s) = (cos
+ * theta, sin theta). The turn rate is num * (1 / u) rather than Python's
+ * num / u (the same to within one rounding): u is known early and num late,
+ * so the division leaves the chain of dependent operations of a step and of
+ * the simulator's loop.
+ */
+static FTK_ALWAYS_INLINE void ftk_inner_eval(const ftk_config *cfg, ftk_real c, ftk_real s, ftk_real u,
+                                             ftk_law_output *out)
+{
+    const ftk_limits *lim = &cfg->limits;
+    const ftk_real a_x = out->a_x, a_y = out->a_y;
+    ftk_real a_t, num, omega, u_lo, u_hi, v, u_dot;
+    unsigned limits = 0;
+    int near_singular;
 
     a_t = a_x * c + a_y * s;
     if (FTK_FABS(a_t) > lim->a_max) {
@@ -98,23 +108,42 @@ static FTK_ALWAYS_INLINE void ftk_law_eval(const ftk_config *cfg, ftk_real x, ft
     out->omega = omega;
     out->u_dot = u_dot;
     out->a_t = a_t;
-    out->a_x = a_x;
-    out->a_y = a_y;
-    out->e_x = e_x;
-    out->e_y = e_y;
     out->saturated = limits != 0;
     out->near_singular = near_singular;
     out->limits = limits;
 }
 
-/* The law (ftk_law_eval) with its overflow rule (FTK_FALLBACK); inputs are not validated. */
-static FTK_ALWAYS_INLINE ftk_status ftk_law_core(const ftk_config *cfg, ftk_real x, ftk_real y, ftk_real c,
-                                                 ftk_real s, const ftk_measurement *velocity, ftk_real u, ftk_real ix,
-                                                 ftk_real iy, const ftk_real *ref, ftk_law_output *out)
+/*
+ * The law's arithmetic alone (both loops): inputs are not validated and a
+ * non-finite result is left in out (ftk_law_core replaces it by the fallback
+ * command). velocity is the measured centre velocity or NULL for
+ * u (cos theta, sin theta).
+ */
+static FTK_ALWAYS_INLINE void ftk_law_eval(const ftk_config *cfg, ftk_real x, ftk_real y, ftk_real c, ftk_real s,
+                                           const ftk_measurement *velocity, ftk_real u, ftk_real ix, ftk_real iy,
+                                           const ftk_real *ref, ftk_law_output *out)
+{
+    ftk_real vx, vy;
+    if (velocity != NULL) {
+        vx = velocity->vx;
+        vy = velocity->vy;
+    } else {
+        vx = u * c;
+        vy = u * s;
+    }
+    ftk_outer_eval(cfg, x, y, vx, vy, ix, iy, ref, out);
+    ftk_inner_eval(cfg, c, s, u, out);
+}
+
+/*
+ * The overflow rule of the law: if a result is not finite, hold the speed
+ * (within the wheel limit), stop turning and return FTK_FALLBACK
+ * (flatrack.core.law: held); FTK_OK otherwise. u is the speed state.
+ */
+static FTK_ALWAYS_INLINE ftk_status ftk_law_fallback(const ftk_config *cfg, ftk_real u, ftk_law_output *out)
 {
     const ftk_limits *lim = &cfg->limits;
     ftk_real sum;
-    ftk_law_eval(cfg, x, y, c, s, velocity, u, ix, iy, ref, out);
     /* One test of a sum first: it is finite if every term is (unless it overflows: a false alarm
      * that the exact test below settles). */
     sum = ((out->v + out->omega) + (out->u_dot + out->a_x)) + out->a_y;
@@ -141,6 +170,15 @@ static FTK_ALWAYS_INLINE ftk_status ftk_law_core(const ftk_config *cfg, ftk_real
         return FTK_FALLBACK;
     }
     return FTK_OK;
+}
+
+/* The law (ftk_law_eval) with its overflow rule (FTK_FALLBACK); inputs are not validated. */
+static FTK_ALWAYS_INLINE ftk_status ftk_law_core(const ftk_config *cfg, ftk_real x, ftk_real y, ftk_real c,
+                                                 ftk_real s, const ftk_measurement *velocity, ftk_real u, ftk_real ix,
+                                                 ftk_real iy, const ftk_real *ref, ftk_law_output *out)
+{
+    ftk_law_eval(cfg, x, y, c, s, velocity, u, ix, iy, ref, out);
+    return ftk_law_fallback(cfg, u, out);
 }
 
 /* Advance the controller state to time t by explicit Euler (FlatnessController._advance); t >= t_last. */

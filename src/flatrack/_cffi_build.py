@@ -17,7 +17,8 @@ from cffi import FFI
 _ROOT = Path("c")
 # The core library's sources and the batch simulator (ftk_batch.c, POSIX threads).
 SOURCES = [str(_ROOT / "src" / n) for n in ("ftk_controller.c", "ftk_trajectory.c", "ftk_sim.c", "ftk_status.c",
-                                            "ftk_batch.c")] + [str(_ROOT / "gen" / "ftk_superellipse.c")]
+                                            "ftk_estimators.c", "ftk_sensing.c", "ftk_batch.c")] + \
+    [str(_ROOT / "gen" / "ftk_superellipse.c")]
 
 CDEF = """
 typedef double ftk_real;
@@ -116,6 +117,89 @@ typedef struct ftk_run_summary {
 ftk_status ftk_simulate_batch(const ftk_trajectory *traj, const ftk_sim_settings *sim, size_t n,
                               const ftk_config *configs, const ftk_initial *initials,
                               ftk_run_summary *summaries, int n_threads);
+typedef enum ftk_heading_filter {
+    FTK_HEADING_EKF = 0, FTK_HEADING_COMPLEMENTARY = 1, FTK_HEADING_TRUTH = 2
+} ftk_heading_filter;
+typedef enum ftk_position_mode {
+    FTK_POSITION_ODOMETRY = 0, FTK_POSITION_IMU = 1, FTK_POSITION_HOLD = 2, FTK_POSITION_TRUTH = 3
+} ftk_position_mode;
+typedef struct ftk_heading_ekf {
+    ftk_real theta; ftk_real bias; ftk_real p00; ftk_real p01; ftk_real p11; ftk_real q_gyro; ftk_real q_walk;
+    ftk_real gate_sigma;
+} ftk_heading_ekf;
+typedef struct ftk_complementary { ftk_real theta; ftk_real bias; ftk_real tau; ftk_real bias_tau; } ftk_complementary;
+typedef struct ftk_position_estimate {
+    ftk_real x, y; ftk_real speed; ftk_real gain; ftk_real speed_gain; ftk_real gate;
+} ftk_position_estimate;
+ftk_status ftk_wrap_angle(ftk_real a, ftk_real *out);
+ftk_status ftk_ekf_init(ftk_heading_ekf *f, ftk_real theta0, ftk_real theta_std, ftk_real bias_std,
+                        ftk_real gyro_noise_std, ftk_real bias_walk, ftk_real gate_sigma);
+ftk_status ftk_ekf_predict(ftk_heading_ekf *f, ftk_real gyro_rate, ftk_real dt);
+ftk_status ftk_ekf_update(ftk_heading_ekf *f, ftk_real measured, ftk_real variance, ftk_real reference,
+                          int *accepted);
+ftk_status ftk_complementary_init(ftk_complementary *f, ftk_real theta0, ftk_real tau, ftk_real bias_tau);
+ftk_status ftk_complementary_predict(ftk_complementary *f, ftk_real gyro_rate, ftk_real dt);
+ftk_status ftk_complementary_update(ftk_complementary *f, ftk_real measured, ftk_real interval, ftk_real reference);
+ftk_status ftk_position_predict(ftk_position_estimate *p, ftk_real speed, ftk_real theta_mid, ftk_real dt);
+ftk_status ftk_position_correct(ftk_position_estimate *p, ftk_real zx, ftk_real zy, ftk_real ref_x, ftk_real ref_y,
+                                ftk_real theta, ftk_real interval, int *accepted);
+typedef struct ftk_sensor_spec {
+    int enabled; ftk_real rate_hz; ftk_real noise_std; ftk_real latency_s; ftk_real stuck_from_s;
+} ftk_sensor_spec;
+typedef struct ftk_sensor_suite {
+    int ideal; ftk_sensor_spec lps; ftk_sensor_spec gyro; ftk_sensor_spec accel; ftk_sensor_spec mag;
+    ftk_sensor_spec encoders; ftk_real lps_bias[2]; ftk_real gyro_bias_walk; ftk_real mag_hard_iron[2];
+    ftk_real mag_soft_iron[4]; int encoder_ticks_per_rev;
+} ftk_sensor_suite;
+typedef struct ftk_estimator_spec {
+    ftk_heading_filter heading; ftk_position_mode position; ftk_real position_gain; ftk_real speed_gain;
+    ftk_real gate_m; ftk_real heading_gate_sigma; ftk_real complementary_tau_s; ftk_real bias_tau_s;
+    int use_magnetometer; int use_course; ftk_real course_min_speed; ftk_real initial_heading_std;
+    ftk_real gyro_bias_std; int estimated_velocity;
+} ftk_estimator_spec;
+typedef struct ftk_sensing_config {
+    ftk_sensor_suite sensors; ftk_estimator_spec estimator; ftk_real duration; ftk_real inner_rate_hz;
+    ftk_real outer_rate_hz; int predict_between; int substeps; ftk_real disturbance_accel[2];
+    ftk_real actuator_delay_s;
+} ftk_sensing_config;
+typedef struct ftk_plant_params {
+    ftk_real wheel_radius; ftk_real track_width; ftk_real longitudinal_slip; ftk_real lateral_slip_s;
+    ftk_real accel_std; ftk_real accel_time_constant_s; ftk_real wheel_speed_max; ftk_real wheel_accel_max;
+} ftk_plant_params;
+typedef struct ftk_draws { const ftk_real *data; size_t sample_stride; size_t robot_stride; } ftk_draws;
+typedef struct ftk_flag_draws { const unsigned char *data; size_t sample_stride; size_t robot_stride; } ftk_flag_draws;
+typedef struct ftk_sensing_draws {
+    ftk_draws lps_noise; ftk_draws lps_outlier; ftk_flag_draws lps_valid;
+    ftk_draws gyro_noise; ftk_draws gyro_bias; ftk_draws gyro_outlier; ftk_flag_draws gyro_valid;
+    ftk_draws accel_noise; ftk_draws accel_bias; ftk_draws accel_outlier; ftk_flag_draws accel_valid;
+    ftk_draws mag_noise; ftk_draws mag_outlier; ftk_flag_draws mag_valid;
+    ftk_draws encoder_offset; ftk_draws encoder_outlier; ftk_flag_draws encoder_valid;
+    ftk_draws disturbance_noise;
+} ftk_sensing_draws;
+typedef struct ftk_series { ftk_real *data; size_t sample_stride; size_t robot_stride; } ftk_series;
+typedef struct ftk_flag_series { unsigned char *data; size_t sample_stride; size_t robot_stride; } ftk_flag_series;
+typedef struct ftk_sensing_record {
+    ftk_series x, y, theta; ftk_series u; ftk_series true_v, true_omega;
+    ftk_series x_hat, y_hat, theta_hat, speed_hat; ftk_series fix_age;
+    ftk_series v, omega, wheel_left, wheel_right, a_t, a_x, a_y; ftk_series wheel_left_applied, wheel_right_applied;
+    ftk_flag_series saturated; ftk_flag_series near_singular; ftk_flag_series actuator_saturated;
+    ftk_flag_series limits; ftk_series lps; ftk_flag_series lps_valid; ftk_series gyro, mag, odometry;
+} ftk_sensing_record;
+typedef struct ftk_sensing_sizes {
+    size_t steps; size_t lps; size_t gyro; size_t accel; size_t mag; size_t encoders; size_t workspace;
+} ftk_sensing_sizes;
+typedef struct ftk_sensing_summary { size_t fixes_rejected; ftk_status status; } ftk_sensing_summary;
+ftk_status ftk_sensing_check(const ftk_sensing_config *scfg, ftk_sensing_sizes *sizes);
+ftk_status ftk_simulate_sensing(const ftk_config *cfg, const ftk_trajectory *traj, const ftk_sensing_config *scfg,
+                                const ftk_initial *initial, const ftk_plant_params *plant,
+                                const ftk_sensing_draws *draws, const ftk_sensing_record *record, ftk_real *workspace,
+                                size_t workspace_size, ftk_sensing_summary *summary);
+ftk_status ftk_simulate_sensing_batch(const ftk_config *cfg, const ftk_trajectory *traj,
+                                      const ftk_sensing_config *scfg, const ftk_initial *initial, size_t n,
+                                      const ftk_plant_params *plants, const ftk_sensing_draws *draws,
+                                      const ftk_sensing_record *record, ftk_real *workspace, size_t workspace_size,
+                                      ftk_sensing_summary *summaries, int n_threads);
+
 const char *ftk_status_string(ftk_status status);
 const char *ftk_version(void);
 ftk_status ftk_abi_check(int version, size_t real_size);

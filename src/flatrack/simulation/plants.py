@@ -223,6 +223,10 @@ class KinematicUnicycle:
             step_max = p["wheel_accel_max"] * dt
             nl = s.wheel_left + clip(wheel_left - s.wheel_left, -step_max, step_max)
             nr = s.wheel_right + clip(wheel_right - s.wheel_right, -step_max, step_max)
+            if self._batch:
+                # Robots without the limit keep their wheel speeds exactly (s + (w - s) may round).
+                finite = np.isfinite(step_max)
+                nl, nr = np.where(finite, nl, wheel_left), np.where(finite, nr, wheel_right)
             limited = (nl != wheel_left) | (nr != wheel_right)
             wheel_left, wheel_right = nl, nr
         if np.any(np.isfinite(self.wheel_speed_max)):

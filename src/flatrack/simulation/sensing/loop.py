@@ -43,6 +43,7 @@ import numpy as np
 
 from flatrack.control.flatness import FlatnessController
 from flatrack.control.interface import Measurement
+from flatrack.core.law import LIMIT_FLAGS
 from flatrack.core.metrics import tracking_metrics
 from flatrack.errors import FlatrackError
 from flatrack.simulation.plants import KinematicUnicycle
@@ -50,7 +51,7 @@ from flatrack.simulation.result import SimulationResult
 from flatrack.simulation.scenario import Scenario
 from flatrack.simulation.sensing.config import DisturbanceSpec, SensingConfig
 from flatrack.simulation.sensing.sensors import sample_steps, wrap_angle
-from flatrack.simulation.sensing.stages import Estimator, Recorder, Sensors
+from flatrack.simulation.sensing.stages import Estimator, Recorder, Sensors, draw_sensors
 
 __all__ = ["BatchResult", "simulate_batch", "simulate_sensing", "SensingResult", "EXTRA_METRIC_KEYS"]
 
@@ -154,7 +155,8 @@ def _plant(scenario: Scenario, dist: DisturbanceSpec, seeds, substeps: int) -> K
 
 def simulate_batch(scenario: Scenario, seeds: Sequence[int] | None = None, *,
                    config: SensingConfig | None = None, disturbance_overrides: dict | None = None,
-                   metrics: bool = True, controller=None, plant=None) -> BatchResult:
+                   metrics: bool = True, controller=None, plant=None, backend: str = "python",
+                   threads: int | None = None) -> BatchResult:
     """Simulate R robots with sensors, estimator, multi-rate loops and disturbances.
 
     Parameters
@@ -175,11 +177,21 @@ def simulate_batch(scenario: Scenario, seeds: Sequence[int] | None = None, *,
     plant : Plant, optional
         Default: the scenario's ``plant`` if it has one, else the kinematic
         unicycle with the disturbances of the configuration.
+    backend : {"python", "c", "auto"}
+        ``"c"`` and ``"auto"``: the compiled C loop
+        (:mod:`flatrack.simulation.sensing.backend_c`; the same runs to 1e-9 m)
+        where it applies -- the scenario's flatness controller on the
+        kinematic plant -- and the Python loop otherwise, with the reason in
+        ``info["notes"]``.
+    threads : int, optional
+        Worker threads of the C loop (default: the CPUs available).
 
     Returns
     -------
     BatchResult
     """
+    if backend not in ("python", "c", "auto"):
+        raise FlatrackError(f"unknown backend {backend!r} (python, c or auto)")
     sc = config or scenario.sensing or SensingConfig()
     if seeds is None:
         seeds = [sc.sensors.seed]
@@ -195,12 +207,54 @@ def simulate_batch(scenario: Scenario, seeds: Sequence[int] | None = None, *,
         raise FlatrackError(f"{scenario.name}: duration {duration:g} s is shorter than one inner step")
     if n * R > 5e7:
         raise FlatrackError(f"{scenario.name}: {n} steps x {R} robots is too large a batch")
-    dt = 1.0 / inner
-    t = np.arange(n + 1) * dt
+    t = np.arange(n + 1) * (1.0 / inner)
+    notes: list[str] = []
+    run = None
+    if backend != "python":
+        from flatrack.simulation.sensing import backend_c as c_loop  # noqa: PLC0415 (compiled extension)
+
+        reason = c_loop.unsupported(scenario, controller, plant)
+        if reason is None:
+            try:
+                truth, estimate, commands, measured, rejected, extra = c_loop.run_batch(
+                    scenario, sc, dist, seeds, t, inner, outer, threads)
+                run = (truth, estimate, commands, measured, rejected, "flatness", "KinematicUnicycle")
+            except FlatrackError as exc:
+                reason = str(exc)
+        if run is None:
+            notes.append(f"sensor loop run in Python: {reason}")
+    if run is None:
+        run = _python_loop(scenario, sc, dist, seeds, t, inner, outer, controller, plant)
+        extra = {}
+    truth, estimate, commands, measured, rejected, ctl_name, plant_name = run
+    info = {"mode": "sensors", "backend": "python" if not extra else "c", "inner_rate_hz": inner,
+            "outer_rate_hz": outer, "between": sc.loops.between, "substeps": sc.loops.substeps,
+            "heading_estimator": "truth" if sc.sensors.ideal or sc.estimator.heading == "truth"
+            else sc.estimator.heading,
+            "position_estimator": "truth" if sc.sensors.ideal or sc.estimator.position == "truth"
+            else sc.estimator.position,
+            "velocity": sc.estimator.velocity, "ideal_sensors": sc.sensors.ideal,
+            "integrator": "RK4 (fixed step), wheel speeds held over each inner step",
+            "controller": ctl_name, "plant": plant_name, **extra}
+    if notes:
+        info["notes"] = notes
+    result = BatchResult(t=t, seeds=seeds, truth=truth, estimate=estimate, commands=commands,
+                         reference=np.moveaxis(scenario.trajectory.derivatives(t, 2), -1, 0), metrics=[],
+                         info=info)
+    result.info["fixes_rejected"] = rejected.tolist()
+    result.measurements = measured
+    if metrics:
+        result.metrics = _batch_metrics(scenario, result, sc.sensors, rejected)
+    return result
+
+
+def _python_loop(scenario: Scenario, sc: SensingConfig, dist: DisturbanceSpec, seeds, t, inner: float,
+                 outer: float, controller, plant):
+    """The staged loop in Python; returns the recorded series, the fixes rejected and the parts' names."""
+    R, n, dt = len(seeds), len(t) - 1, 1.0 / inner
     outer_mask = sample_steps(outer, inner, n)
     if sc.loops.between == "predict":
         outer_mask[:] = True
-
     cfg, ini = scenario.controller, scenario.initial
     ctl = controller if controller is not None else FlatnessController(cfg, scenario.trajectory)
     ctl.reset(0.0, ini.u, robots=R)
@@ -213,7 +267,7 @@ def simulate_batch(scenario: Scenario, seeds: Sequence[int] | None = None, *,
     state = plant.reset(zeros + ini.x, zeros + ini.y, zeros + ini.theta, wheel0.copy(), wheel0.copy(),
                         dt=dt, steps=n)
     rec = Recorder(n + 1, R)
-    sensors = Sensors(sc, seeds, t, inner, cfg.robot.wheel_radius,
+    sensors = Sensors(sc, draw_sensors(sc, seeds, t, inner), inner, cfg.robot.wheel_radius,
                       (state.wheel_angle_left, state.wheel_angle_right))
     estimator = Estimator(sc, (ini.x, ini.y, ini.theta, u0), inner)
     use_estimated_velocity = sc.estimator.velocity == "estimated"
@@ -236,23 +290,10 @@ def simulate_batch(scenario: Scenario, seeds: Sequence[int] | None = None, *,
         # The actuators' output at the last sample is recorded too; the motion after it is not.
         state = plant.advance(command, dt)
         rec.control(k, command, speed_state, state)
-
-    info = {"mode": "sensors", "backend": "python", "inner_rate_hz": inner, "outer_rate_hz": outer,
-            "between": sc.loops.between, "substeps": sc.loops.substeps,
-            "heading_estimator": "truth" if estimator.truth_heading else sc.estimator.heading,
-            "position_estimator": "truth" if estimator.truth_position else sc.estimator.position,
-            "velocity": sc.estimator.velocity, "ideal_sensors": sc.sensors.ideal,
-            "integrator": "RK4 (fixed step), wheel speeds held over each inner step",
-            "controller": getattr(ctl, "name", type(ctl).__name__), "plant": type(plant).__name__}
     truth = {k: rec.truth[k] for k in ("x", "y", "theta", "u")}
-    result = BatchResult(t=t, seeds=seeds, truth=truth, estimate=rec.estimate, commands=rec.commands,
-                         reference=np.moveaxis(scenario.trajectory.derivatives(t, 2), -1, 0), metrics=[],
-                         info=info)
-    result.info["fixes_rejected"] = estimator.fixes_rejected.tolist()
-    result.measurements = {name: np.array(values) for name, values in rec.measurements.items()}
-    if metrics:
-        result.metrics = _batch_metrics(scenario, result, sc.sensors, estimator.fixes_rejected)
-    return result
+    measured = {name: np.array(values) for name, values in rec.measurements.items()}
+    return (truth, rec.estimate, rec.commands, measured, estimator.fixes_rejected,
+            getattr(ctl, "name", type(ctl).__name__), type(plant).__name__)
 
 
 def _batch_metrics(scenario: Scenario, res: BatchResult, sens, rejected: np.ndarray) -> list[dict]:
@@ -321,24 +362,22 @@ def simulate_sensing(scenario: Scenario, *, backend: str = "python", seed: int |
     Parameters
     ----------
     scenario : Scenario
-    backend : {"python"}
-        Sensor-based runs have only the Python implementation.
+    backend : {"python", "c", "auto"}
+        ``"c"`` / ``"auto"``: the compiled C loop where it applies (see
+        :func:`simulate_batch`; ``info["backend"]`` says which ran).
     seed : int, optional
         Overrides ``[sensors] seed``.
     """
-    if backend != "python":
-        raise FlatrackError(f"{scenario.name}: sensor-based scenarios run on the python backend only "
-                            f"(got backend {backend!r})")
     if options:
         raise FlatrackError(f"unknown simulation option(s): {', '.join(sorted(options))}")
     sc = scenario.sensing or SensingConfig()
     seeds = [sc.sensors.seed if seed is None else int(seed)]
-    batch = simulate_batch(scenario, seeds, config=sc)
+    batch = simulate_batch(scenario, seeds, config=sc, backend=backend, threads=1)
     take = {k: v[:, 0] for k, v in batch.truth.items()}
     state = np.column_stack([take["x"], take["y"], take["theta"], take["u"]])
     cmds = {k: v[:, 0] for k, v in batch.commands.items()}
     commands = {k: cmds[k] for k in ("v", "omega", "wheel_left", "wheel_right", "a_t", "a_x", "a_y",
-                                     "saturated", "near_singular")}
+                                     "saturated", "near_singular") + LIMIT_FLAGS}
     estimates = {"x_hat": batch.estimate["x"][:, 0], "y_hat": batch.estimate["y"][:, 0],
                  "theta_hat": batch.estimate["theta"][:, 0], "speed_hat": batch.estimate["speed"][:, 0],
                  "fix_age": batch.estimate["fix_age"][:, 0],

@@ -16,7 +16,8 @@ import numpy as np
 
 from flatrack.simulation.sensing.config import Faults
 
-__all__ = ["STREAMS", "robot_generators", "sample_steps", "Channel", "wrap_angle", "magnetometer_heading"]
+__all__ = ["STREAMS", "robot_generators", "sample_steps", "Channel", "draw_faults", "wrap_angle",
+           "magnetometer_heading"]
 
 #: Stream index of each noise source in ``SeedSequence(seed).spawn(len(STREAMS))``.
 STREAMS = ("lps", "gyro", "accel", "mag", "encoders", "disturbance")
@@ -85,36 +86,54 @@ def magnetometer_heading(theta, noise: np.ndarray, noise_std: float, hard_iron, 
     return np.arctan2(-my, mx)
 
 
+def draw_faults(faults: Faults, gens: list[np.random.Generator], sample_times: np.ndarray,
+                channels: int) -> tuple[np.ndarray, np.ndarray | None]:
+    """One sensor's faults over its samples, drawn after the sensor's own noise.
+
+    Parameters
+    ----------
+    faults : Faults
+    gens : list of Generator
+        The sensor's per-robot generators (enabling a fault does not change the noise drawn before).
+    sample_times : ndarray (n,)
+        Times of the sensor's samples, s.
+    channels : int
+        Values per sample.
+
+    Returns
+    -------
+    valid : ndarray of bool (n, R)
+        False for a dropout or a sample inside an outage.
+    outlier : ndarray (n, R, channels) or None
+        The outlier added to each sample (0 where none), in the sensor's unit; None without outliers.
+    """
+    n, r = len(sample_times), len(gens)
+    drop = draw_uniform(gens, n) if faults.dropout_prob > 0 else np.ones((n, r))
+    valid = drop >= faults.dropout_prob
+    for start, end in faults.outages:
+        inside = (sample_times >= start) & (sample_times < end)
+        valid[inside, :] = False
+    outlier = None
+    if faults.outlier_prob > 0 and faults.outlier_std > 0:
+        hit = draw_uniform(gens, n) < faults.outlier_prob
+        outlier = np.where(hit[:, :, None], faults.outlier_std * draw_normal(gens, n, channels), 0.0)
+    return valid, outlier
+
+
 class Channel:
     """Applies one sensor's faults to its successive samples.
 
     Parameters
     ----------
     faults : Faults
-    gens : list of Generator
-        The sensor's per-robot generators; the fault draws are taken after
-        the sensor's own noise so that enabling a fault does not change it.
-    sample_times : ndarray (n,)
-        Times of the sensor's samples, s.
-    channels : int
-        Values per sample.
+    valid, outlier : ndarray
+        The fault draws of :func:`draw_faults`.
     """
 
-    def __init__(self, faults: Faults, gens: list[np.random.Generator], sample_times: np.ndarray,
-                 channels: int):
-        n = len(sample_times)
-        r = len(gens)
+    def __init__(self, faults: Faults, valid: np.ndarray, outlier: np.ndarray | None):
         self.faults = faults
-        drop = draw_uniform(gens, n) if faults.dropout_prob > 0 else np.ones((n, r))
-        self.valid = drop >= faults.dropout_prob
-        for start, end in faults.outages:
-            inside = (sample_times >= start) & (sample_times < end)
-            self.valid[inside, :] = False
-        if faults.outlier_prob > 0 and faults.outlier_std > 0:
-            hit = draw_uniform(gens, n) < faults.outlier_prob
-            self.outlier = np.where(hit[:, :, None], faults.outlier_std * draw_normal(gens, n, channels), 0.0)
-        else:
-            self.outlier = None
+        self.valid = valid
+        self.outlier = outlier
         self._last: np.ndarray | None = None
         self._frozen: np.ndarray | None = None
         #: No fault configured: samples pass unchanged (callers may skip :meth:`apply`).

@@ -23,22 +23,24 @@ The controller and the plant are the shared ones
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, field
 
 import numpy as np
 
+from flatrack.core.law import LIMIT_FLAGS
 from flatrack.simulation.sensing.config import SensingConfig
 from flatrack.simulation.sensing.estimators import ComplementaryHeading, HeadingEKF, PositionEstimator
-from flatrack.simulation.sensing.sensors import (Channel, draw_normal, draw_uniform, magnetometer_heading,
-                                                 robot_generators, sample_steps)
+from flatrack.simulation.sensing.sensors import (Channel, draw_faults, draw_normal, draw_uniform,
+                                                 magnetometer_heading, robot_generators, sample_steps)
 
-__all__ = ["Recorder", "Sensors", "Estimator", "MEASUREMENT_NAMES"]
+__all__ = ["Recorder", "Sensors", "Estimator", "SensorDraws", "draw_sensors", "sensors_used", "MEASUREMENT_NAMES"]
 
 #: Raw sensor outputs kept by the recorder, at their sample steps.
 MEASUREMENT_NAMES = ("lps_step", "lps", "lps_valid", "gyro_step", "gyro", "mag_step", "mag", "encoder_step",
                      "odometry_speed")
 _COMMANDS = ("v", "omega", "wheel_left", "wheel_right", "a_t", "a_x", "a_y", "wheel_left_applied",
              "wheel_right_applied")
-_FLAGS = ("saturated", "near_singular", "actuator_saturated")
+_FLAGS = ("saturated", "near_singular", "actuator_saturated") + LIMIT_FLAGS
 
 
 class Recorder:
@@ -49,7 +51,8 @@ class Recorder:
     sample, m/s, rad/s). ``estimate``: ``x``, ``y``, ``theta``, ``speed``,
     ``fix_age`` (s). ``commands``: commanded and applied wheel speeds and the
     law's outputs, and the flags ``saturated``, ``near_singular``,
-    ``actuator_saturated``. ``measurements``: lists of raw sensor outputs.
+    ``actuator_saturated`` and the controller's per-limit flags
+    (:data:`flatrack.core.law.LIMIT_FLAGS`). ``measurements``: lists of raw sensor outputs.
     """
 
     def __init__(self, samples: int, robots: int):
@@ -70,7 +73,7 @@ class Recorder:
         """The controller's command at step ``k`` and the wheel speeds the actuators applied."""
         c = self.commands
         self.truth["u"][k] = speed_state
-        for name in ("v", "omega", "wheel_left", "wheel_right", "a_t", "a_x", "a_y", "near_singular"):
+        for name in ("v", "omega", "wheel_left", "wheel_right", "a_t", "a_x", "a_y", "near_singular") + LIMIT_FLAGS:
             c[name][k] = getattr(command, name)
         c["wheel_left_applied"][k], c["wheel_right_applied"][k] = applied.wheel_left, applied.wheel_right
         c["actuator_saturated"][k] = applied.actuator_saturated
@@ -81,16 +84,100 @@ class Recorder:
             self.measurements[name].append(value)
 
 
+@dataclass
+class SensorDraws:
+    """Every random number of the sensors of a batch run, drawn up front (the Python and C loops both read it).
+
+    Arrays are ``(samples, R, channels)`` (``(samples, R)`` for the validity flags, ``(R, ...)`` per
+    robot); a sensor the run does not read (switched off, ideal sensors, or the accelerometer
+    without ``position = "imu"``) has no draws (``None``): its stream is independent, so skipping it
+    changes no other number.
+
+    Attributes
+    ----------
+    masks : dict of ndarray of bool (N + 1,)
+        Inner steps at which each sensor samples (:func:`~flatrack.simulation.sensing.sensors.sample_steps`).
+    times : dict of ndarray
+        Their times, s.
+    used : dict of bool
+        Which sensors the run reads.
+    lps_noise, gyro_noise, accel_noise, mag_noise : ndarray (n, R, 2) or None
+        Standard normal draws (gyro: white noise and the bias-walk increment).
+    gyro_bias : ndarray (R,) or None
+        Initial gyro bias, rad/s.
+    accel_bias : ndarray (R, 2) or None
+        Accelerometer bias, m/s^2.
+    encoder_offset : ndarray (R, 2) or None
+        Phase of each wheel within a tick, rad.
+    faults : dict of (valid, outlier)
+        Per sensor, from :func:`~flatrack.simulation.sensing.sensors.draw_faults`.
+    generators : dict of list of Generator
+        The robots' streams (the ``"disturbance"`` ones are still untouched).
+    """
+
+    masks: dict
+    times: dict
+    used: dict
+    lps_noise: np.ndarray | None = None
+    gyro_noise: np.ndarray | None = None
+    gyro_bias: np.ndarray | None = None
+    accel_noise: np.ndarray | None = None
+    accel_bias: np.ndarray | None = None
+    mag_noise: np.ndarray | None = None
+    encoder_offset: np.ndarray | None = None
+    faults: dict = field(default_factory=dict)
+    generators: dict = field(default_factory=dict)
+
+
+def sensors_used(config: SensingConfig) -> dict[str, bool]:
+    """Which sensors a run reads: the estimator decides (ideal sensors read none)."""
+    sens, est = config.sensors, config.estimator
+    real = not sens.ideal
+    truth_heading = sens.ideal or est.heading == "truth"
+    return {"lps": real and sens.lps.enabled, "gyro": real, "accel": real and est.position == "imu",
+            "mag": sens.mag.enabled and est.use_magnetometer and not truth_heading, "encoders": real}
+
+
+def draw_sensors(config: SensingConfig, seeds, t: np.ndarray, inner_rate_hz: float) -> SensorDraws:
+    """All sensor draws of a batch run on the inner-loop grid ``t`` (s) from the robots' ``seeds``."""
+    sens = config.sensors
+    n = len(t) - 1
+    gens = robot_generators(seeds)
+    specs = {"lps": sens.lps, "gyro": sens.gyro, "accel": sens.accel, "mag": sens.mag, "encoders": sens.encoders}
+    masks = {name: sample_steps(spec.rate_hz, inner_rate_hz, n) for name, spec in specs.items()}
+    times = {name: t[mask] for name, mask in masks.items()}
+    d = SensorDraws(masks=masks, times=times, used=sensors_used(config), generators=gens)
+    channels = {"lps": 2, "gyro": 1, "accel": 2, "mag": 1, "encoders": 2}
+    # The order of the draws from each robot's stream is part of the seed's meaning.
+    for name in specs:
+        if not d.used[name]:
+            continue
+        g, count = gens[name], len(times[name])
+        if name == "lps":
+            d.lps_noise = draw_normal(g, count, 2)
+        elif name == "gyro":
+            d.gyro_noise = draw_normal(g, count, 2)  # [..., 0] white, [..., 1] bias walk
+            d.gyro_bias = sens.gyro.bias + sens.gyro.bias_std * draw_normal(g, 1, 1)[0, :, 0]
+        elif name == "accel":
+            d.accel_noise = draw_normal(g, count, 2)
+            d.accel_bias = sens.accel.bias_std * draw_normal(g, 1, 2)[0]
+        elif name == "mag":
+            d.mag_noise = draw_normal(g, count, 2)
+        else:
+            tick = 2.0 * math.pi / sens.encoders.ticks_per_rev
+            d.encoder_offset = tick * draw_uniform(g, 2).T  # unknown phase within a tick
+        d.faults[name] = draw_faults(specs[name].faults, g, times[name], channels[name])
+    return d
+
+
 class Sensors:
     """The sensor suite of a batch run: schedules, noise and faults drawn up front.
 
     Parameters
     ----------
     config : SensingConfig
-    seeds : ndarray (R,)
-        One seed per robot (its streams: :data:`flatrack.simulation.sensing.sensors.STREAMS`).
-    t : ndarray (N,)
-        Inner-loop sample times, s.
+    draws : SensorDraws
+        From :func:`draw_sensors` (each robot's own streams).
     inner_rate_hz : float
     wheel_radius : float
         The controller's nominal wheel radius (odometry), m.
@@ -98,42 +185,36 @@ class Sensors:
         Initial wheel angles, rad.
     """
 
-    def __init__(self, config: SensingConfig, seeds, t: np.ndarray, inner_rate_hz: float, wheel_radius: float,
+    def __init__(self, config: SensingConfig, draws: SensorDraws, inner_rate_hz: float, wheel_radius: float,
                  wheel_angles):
-        sens, est = config.sensors, config.estimator
+        sens = config.sensors
         self.sens, self.ideal = sens, sens.ideal
         self.dt = 1.0 / inner_rate_hz
         self.r_nom = wheel_radius
-        n = len(t) - 1
-        gens = robot_generators(seeds)
-        self.masks, times = {}, {}
-        for name, spec in (("lps", sens.lps), ("gyro", sens.gyro), ("accel", sens.accel), ("mag", sens.mag),
-                           ("encoders", sens.encoders)):
-            self.masks[name] = sample_steps(spec.rate_hz, inner_rate_hz, n)
-            times[name] = t[self.masks[name]]
-        # The order of the draws from each robot's stream is part of the seed's meaning.
-        self.lps_noise = draw_normal(gens["lps"], len(times["lps"]), 2)
-        self.lps_channel = Channel(sens.lps.faults, gens["lps"], times["lps"], 2)
-        self.gyro_noise = draw_normal(gens["gyro"], len(times["gyro"]), 2)  # [..., 0] white, [..., 1] bias walk
-        self.gyro_bias = sens.gyro.bias + sens.gyro.bias_std * draw_normal(gens["gyro"], 1, 1)[0, :, 0]
-        self.gyro_channel = Channel(sens.gyro.faults, gens["gyro"], times["gyro"], 1)
-        self.gyro_times = times["gyro"]
-        self.acc_noise = draw_normal(gens["accel"], len(times["accel"]), 2)
-        self.acc_bias = sens.accel.bias_std * draw_normal(gens["accel"], 1, 2)[0]
-        self.acc_channel = Channel(sens.accel.faults, gens["accel"], times["accel"], 2)
-        self.mag_noise = draw_normal(gens["mag"], len(times["mag"]), 2)
-        self.mag_channel = Channel(sens.mag.faults, gens["mag"], times["mag"], 1)
+        self.masks = draws.masks
+        faults = {name: draws.faults.get(name, (None, None)) for name in ("lps", "gyro", "accel", "mag", "encoders")}
+        self.lps_noise = draws.lps_noise
+        self.lps_channel = Channel(sens.lps.faults, *faults["lps"])
+        self.gyro_noise = draws.gyro_noise
+        self.gyro_bias = draws.gyro_bias
+        self.gyro_channel = Channel(sens.gyro.faults, *faults["gyro"])
+        self.gyro_times = draws.times["gyro"]
+        self.acc_noise = draws.accel_noise
+        self.acc_bias = draws.accel_bias
+        self.acc_channel = Channel(sens.accel.faults, *faults["accel"])
+        self.mag_noise = draws.mag_noise
+        self.mag_channel = Channel(sens.mag.faults, *faults["mag"])
         self.tick = 2.0 * math.pi / sens.encoders.ticks_per_rev
-        self.enc_offset = self.tick * draw_uniform(gens["encoders"], 2).T  # unknown phase within a tick
-        self.enc_channel = Channel(sens.encoders.faults, gens["encoders"], times["encoders"], 2)
+        self.enc_offset = draws.encoder_offset
+        self.enc_channel = Channel(sens.encoders.faults, *faults["encoders"])
         self.latency = {name: int(round(spec.latency_s * inner_rate_hz)) for name, spec in
                         (("lps", sens.lps), ("gyro", sens.gyro), ("accel", sens.accel), ("mag", sens.mag))}
-        self.need_accel = est.position == "imu"
+        self.need_accel = draws.used["accel"]
         self.count = dict.fromkeys(("lps", "gyro", "accel", "mag", "encoders"), 0)
-        zeros = np.zeros(len(seeds))
+        zeros = np.zeros(len(wheel_angles[0]))
         self.gyro_rate, self.acc_long = zeros.copy(), zeros.copy()
         self.v_odo = zeros.copy()
-        self._ticks = self._encoder_ticks(*wheel_angles)
+        self._ticks = self._encoder_ticks(*wheel_angles) if draws.used["encoders"] else None
         self._last_enc_k = 0
         self._last_raw_fix = None
 

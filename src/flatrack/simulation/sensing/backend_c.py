@@ -1,0 +1,255 @@
+"""The sensor-in-the-loop batch on the compiled C core (``ftk_simulate_sensing_batch``).
+
+The C loop (``c/src/ftk_sensing.c``) repeats the Python stages operation for
+operation; the random numbers are not drawn in C: :func:`run_batch` draws
+them exactly as the Python loop does (:func:`~flatrack.simulation.sensing.stages.draw_sensors`
+from each robot's seed, and the plant's disturbance stream) and hands the
+arrays to C, so that both consume the same numbers and a robot's run agrees
+with the Python loop to rounding (1e-9 m is promised and tested).
+
+It applies to the scenario's own flatness controller and the kinematic
+plant built from ``[disturbances]``; :func:`unsupported` says why not
+otherwise, and :func:`flatrack.simulation.sensing.loop.simulate_batch` then
+runs the Python loop and notes it in ``info["notes"]``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+
+from flatrack.core.law import LIMIT_FLAGS
+from flatrack.errors import FlatrackError
+from flatrack.simulation import backend_c as core
+from flatrack.simulation.sensing.config import DisturbanceSpec, SensingConfig
+from flatrack.simulation.sensing.sensors import draw_normal
+from flatrack.simulation.sensing.stages import MEASUREMENT_NAMES, draw_sensors
+
+__all__ = ["unsupported", "run_batch", "default_threads"]
+
+#: Slack (s) at the ends of a reference's time span, as FlatnessController allows.
+_SPAN_SLACK = 1e-9
+_HEADING = {"ekf": "FTK_HEADING_EKF", "complementary": "FTK_HEADING_COMPLEMENTARY", "truth": "FTK_HEADING_TRUTH"}
+_POSITION = {"odometry": "FTK_POSITION_ODOMETRY", "imu": "FTK_POSITION_IMU", "hold": "FTK_POSITION_HOLD",
+             "truth": "FTK_POSITION_TRUTH"}
+#: Fields of ftk_plant_params, in order (all ftk_real: an (R, 8) array casts to them).
+_PLANT = ("wheel_radius", "track_width", "longitudinal_slip", "lateral_slip_s", "accel_std", "accel_time_constant_s",
+          "wheel_speed_max", "wheel_accel_max")
+_SERIES = {("truth", "x"): "x", ("truth", "y"): "y", ("truth", "theta"): "theta", ("truth", "u"): "u",
+           ("estimate", "x"): "x_hat", ("estimate", "y"): "y_hat", ("estimate", "theta"): "theta_hat",
+           ("estimate", "speed"): "speed_hat", ("estimate", "fix_age"): "fix_age"}
+_COMMANDS = ("v", "omega", "wheel_left", "wheel_right", "a_t", "a_x", "a_y", "wheel_left_applied",
+             "wheel_right_applied")
+_FLAGS = ("saturated", "near_singular", "actuator_saturated")
+
+
+def default_threads() -> int:
+    """Worker threads of a C batch: the CPUs this process may use (at most 64)."""
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return max(1, min(cpus, 64))
+
+
+def unsupported(scenario, controller=None, plant=None) -> str | None:
+    """Why the C loop cannot run this batch, or None if it can."""
+    if not core.available():
+        return "the C extension is not built"
+    if controller is not None:
+        return f"controller {getattr(controller, 'name', type(controller).__name__)!r} given"
+    if plant is not None or scenario.plant is not None:
+        kind = getattr(plant if plant is not None else scenario.plant, "kind", None)
+        return f"plant {kind or type(plant).__name__!r} (the C loop has the kinematic plant only)"
+    span = scenario.trajectory.t_span
+    if span is not None and not (span[0] - _SPAN_SLACK <= 0.0 and scenario.simulation.duration <= span[1] + _SPAN_SLACK):
+        return "the run leaves the reference's time span"
+    return None
+
+
+def _sensor(spec, name: str, enabled: bool = True):
+    out = {"enabled": int(enabled), "rate_hz": spec.rate_hz, "noise_std": getattr(spec, "noise_std", 0.0),
+           "latency_s": getattr(spec, "latency_s", 0.0)}
+    stuck = spec.faults.stuck_from_s
+    out["stuck_from_s"] = math.inf if stuck is None else stuck
+    return out
+
+
+def _fill_config(c, scenario, sc: SensingConfig, dist: DisturbanceSpec, inner: float, outer: float) -> None:
+    lib = core.lib
+    sens, est, loops = sc.sensors, sc.estimator, sc.loops
+    s = c.sensors
+    s.ideal = int(sens.ideal)
+    for name, spec, enabled in (("lps", sens.lps, sens.lps.enabled), ("gyro", sens.gyro, True),
+                                ("accel", sens.accel, True), ("mag", sens.mag, sens.mag.enabled),
+                                ("encoders", sens.encoders, True)):
+        target = getattr(s, name)
+        for key, value in _sensor(spec, name, enabled).items():
+            setattr(target, key, value)
+    s.lps_bias = list(sens.lps.bias)
+    s.gyro_bias_walk = sens.gyro.bias_walk
+    s.mag_hard_iron = list(sens.mag.hard_iron)
+    s.mag_soft_iron = [v for row in sens.mag.soft_iron for v in row]
+    s.encoder_ticks_per_rev = sens.encoders.ticks_per_rev
+    e = c.estimator
+    e.heading = getattr(lib, _HEADING[est.heading])
+    e.position = getattr(lib, _POSITION[est.position])
+    for key in ("position_gain", "speed_gain", "gate_m", "heading_gate_sigma", "complementary_tau_s", "bias_tau_s",
+                "course_min_speed", "initial_heading_std"):
+        setattr(e, key, getattr(est, key))
+    e.use_magnetometer, e.use_course = int(est.use_magnetometer), int(est.use_course)
+    e.gyro_bias_std = math.hypot(sens.gyro.bias, sens.gyro.bias_std)  # the prior the Python EKF starts from
+    e.estimated_velocity = int(est.velocity == "estimated")
+    c.duration = scenario.simulation.duration
+    c.inner_rate_hz, c.outer_rate_hz = inner, outer
+    c.predict_between = int(loops.between == "predict")
+    c.substeps = loops.substeps
+    c.disturbance_accel = [float(a) for a in dist.accel]
+    c.actuator_delay_s = float(dist.actuator_delay_s)
+
+
+def _plants(scenario, dist: DisturbanceSpec, r: int) -> np.ndarray:
+    """ftk_plant_params of each robot: the true geometry and the disturbances (per robot where given)."""
+    robot = scenario.controller.robot
+    values = {"wheel_radius": robot.wheel_radius * np.asarray(dist.wheel_radius_scale, float),
+              "track_width": robot.track_width * np.asarray(dist.track_width_scale, float)}
+    for key in _PLANT[2:]:
+        values[key] = np.asarray(getattr(dist, key), float)
+    return np.ascontiguousarray(np.column_stack([np.broadcast_to(values[k], (r,)) for k in _PLANT]), dtype=np.float64)
+
+
+class _Binder:
+    """Points ftk_draws / ftk_series fields at numpy arrays, keeping the arrays alive."""
+
+    def __init__(self):
+        self.keep: list = []
+
+    def real(self, target, array: np.ndarray | None, sample_stride: int, robot_stride: int, const: bool) -> None:
+        if array is None:
+            return
+        array = np.ascontiguousarray(array, dtype=np.float64)
+        self.keep.append(array)
+        target.data = core.ffi.cast("const double *" if const else "double *", core.ffi.from_buffer(array))
+        target.sample_stride, target.robot_stride = sample_stride, robot_stride
+
+    def flags(self, target, array: np.ndarray | None, sample_stride: int, robot_stride: int, const: bool) -> None:
+        if array is None:
+            return
+        array = np.ascontiguousarray(array)
+        assert array.dtype == np.bool_ or array.dtype == np.uint8
+        self.keep.append(array)
+        kind = "const unsigned char *" if const else "unsigned char *"
+        target.data = core.ffi.cast(kind, core.ffi.from_buffer(array.view(np.uint8)))
+        target.sample_stride, target.robot_stride = sample_stride, robot_stride
+
+
+def _bind_draws(b: _Binder, d, draws, disturbance, r: int) -> None:
+    """The strided views of the draws: (samples, R, channels) arrays, (R, ...) per robot."""
+    for name, noise in (("lps", draws.lps_noise), ("gyro", draws.gyro_noise), ("accel", draws.accel_noise),
+                        ("mag", draws.mag_noise)):
+        b.real(getattr(d, f"{name}_noise"), noise, 2 * r, 2, True)
+    b.real(d.gyro_bias, draws.gyro_bias, 0, 1, True)
+    b.real(d.accel_bias, draws.accel_bias, 0, 2, True)
+    b.real(d.encoder_offset, draws.encoder_offset, 0, 2, True)
+    b.real(d.disturbance_noise, disturbance, 2 * r, 2, True)
+    for name, prefix, channels in (("lps", "lps", 2), ("gyro", "gyro", 1), ("accel", "accel", 2), ("mag", "mag", 1),
+                                   ("encoders", "encoder", 2)):
+        valid, outlier = draws.faults.get(name, (None, None))
+        b.flags(getattr(d, f"{prefix}_valid"), valid, r, 1, True)
+        b.real(getattr(d, f"{prefix}_outlier"), outlier, channels * r, channels, True)
+
+
+def _bind_record(b: _Binder, rec, n_samples: int, r: int, draws) -> dict:
+    """Output arrays (N, R) and the measurement arrays; returns them by name."""
+    out: dict = {}
+    names = [v for v in _SERIES.values()] + ["true_v", "true_omega"] + list(_COMMANDS)
+    for name in names:
+        out[name] = np.empty((n_samples, r))
+        b.real(getattr(rec, name), out[name], r, 1, False)
+    for name in _FLAGS + ("limits",):
+        out[name] = np.zeros((n_samples, r), np.uint8)
+        b.flags(getattr(rec, name), out[name], r, 1, False)
+    counts = {k: len(v) for k, v in draws.times.items()}
+    used = draws.used
+    if used["lps"]:
+        out["lps"] = np.empty((counts["lps"], r, 2))
+        b.real(rec.lps, out["lps"], 2 * r, 2, False)
+        out["lps_valid"] = np.zeros((counts["lps"], r), np.uint8)
+        b.flags(rec.lps_valid, out["lps_valid"], r, 1, False)
+    if used["gyro"]:
+        out["gyro"] = np.empty((counts["gyro"], r))
+        b.real(rec.gyro, out["gyro"], r, 1, False)
+    if used["mag"]:
+        out["mag"] = np.empty((counts["mag"], r))
+        b.real(rec.mag, out["mag"], r, 1, False)
+    if used["encoders"]:
+        out["odometry"] = np.empty((max(counts["encoders"] - 1, 0), r))
+        b.real(rec.odometry, out["odometry"], r, 1, False)
+    return out
+
+
+def _measurements(out: dict, draws) -> dict:
+    """The raw sensor outputs in the layout of the Python loop's BatchResult.measurements."""
+    m = {name: np.array([]) for name in MEASUREMENT_NAMES}
+    steps = {name: np.nonzero(mask)[0] for name, mask in draws.masks.items()}
+    if draws.used["lps"]:
+        m.update(lps_step=steps["lps"], lps=out["lps"], lps_valid=out["lps_valid"].astype(bool))
+    if draws.used["gyro"]:
+        m.update(gyro_step=steps["gyro"], gyro=out["gyro"])
+    if draws.used["mag"]:
+        m.update(mag_step=steps["mag"], mag=out["mag"])
+    if draws.used["encoders"] and len(steps["encoders"]) > 1:
+        m.update(encoder_step=steps["encoders"][1:], odometry_speed=out["odometry"])
+    return m
+
+
+def run_batch(scenario, sc: SensingConfig, dist: DisturbanceSpec, seeds: np.ndarray, t: np.ndarray, inner: float,
+              outer: float, threads: int | None = None):
+    """Simulate the robots of ``seeds`` in C; returns ``(truth, estimate, commands, measurements, rejected, info)``.
+
+    Raises FlatrackError if the C core rejects an input or a robot's state stops being finite
+    (the caller then runs the Python loop).
+    """
+    ffi, lib = core.ffi, core.lib
+    r, n_samples = len(seeds), len(t)
+    scfg = ffi.new("ftk_sensing_config *")
+    _fill_config(scfg, scenario, sc, dist, inner, outer)
+    sizes = ffi.new("ftk_sensing_sizes *")
+    core._check(lib.ftk_sensing_check(scfg, sizes), f"{scenario.name}: sensing configuration")
+    draws = draw_sensors(sc, seeds, t, inner)
+    counts = {k: len(v) for k, v in draws.times.items()}
+    if sizes.steps != n_samples - 1 or any(getattr(sizes, k) != counts[k] for k in counts):
+        raise FlatrackError(f"{scenario.name}: the C and Python sensor schedules disagree")
+    plants = _plants(scenario, dist, r)
+    disturbance = None
+    if np.any(plants[:, _PLANT.index("accel_std")] > 0):
+        disturbance = draw_normal(draws.generators["disturbance"], n_samples, 2)
+    b = _Binder()
+    d = ffi.new("ftk_sensing_draws *")
+    _bind_draws(b, d, draws, disturbance, r)
+    rec = ffi.new("ftk_sensing_record *")
+    out = _bind_record(b, rec, n_samples, r, draws)
+    cfg = core.c_config(scenario.controller)
+    ref = core._reference(scenario, "auto", scenario.simulation.duration)
+    ini = ffi.new("ftk_initial *")
+    i0 = scenario.initial
+    ini.x, ini.y, ini.theta, ini.u = i0.x, i0.y, i0.theta, i0.u
+    workspace = np.empty(max(r * sizes.workspace, 1))
+    summaries = ffi.new("ftk_sensing_summary[]", r)
+    threads = default_threads() if threads is None else int(threads)
+    status = lib.ftk_simulate_sensing_batch(cfg, ref.traj, scfg, ini, r,
+                                            ffi.cast("ftk_plant_params *", ffi.from_buffer(plants)), d, rec,
+                                            ffi.cast("double *", ffi.from_buffer(workspace)), len(workspace),
+                                            summaries, max(1, min(threads, r, 64)))
+    if ref.error:
+        err = ref.error[0]
+        raise err if isinstance(err, FlatrackError) else FlatrackError(
+            f"{scenario.name}: the reference failed during the C run ({err})")
+    core._check(status, f"{scenario.name}: C sensor loop")
+    truth = {key: out[name] for (group, key), name in _SERIES.items() if group == "truth"}
+    estimate = {key: out[name] for (group, key), name in _SERIES.items() if group == "estimate"}
+    commands = {name: out[name] for name in _COMMANDS}
+    commands.update({name: out[name].astype(bool) for name in _FLAGS})
+    commands.update(core.limit_flags(out["limits"]))
+    rejected = np.array([summaries[i].fixes_rejected for i in range(r)], dtype=int)
+    info = {"reference": ref.source, "threads": max(1, min(threads, r, 64))}
+    return truth, estimate, commands, _measurements(out, draws), rejected, info
