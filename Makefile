@@ -36,6 +36,7 @@ test-c:
 FUZZ_TIME ?= 60
 # The core library's sources (the batch, c/src/ftk_batch.c, is not fuzzed and needs no threads here).
 FTK_C_SOURCES := c/src/ftk_controller.c c/src/ftk_trajectory.c c/src/ftk_sim.c c/src/ftk_status.c \
+  c/src/ftk_estimators.c c/src/ftk_sensing.c \
   c/gen/ftk_superellipse.c
 c/build-fuzz/fuzz_step: c/fuzz/fuzz_step.c $(FTK_C_SOURCES) c/include/flatrack.h $(wildcard c/src/*.h)
 	sh scripts/install_clang.sh

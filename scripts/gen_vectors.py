@@ -1,6 +1,6 @@
 """Write the shared test vectors of the C core from the Python reference.
 
-Three files under ``tests/vectors/``, each as JSON (read by the Python tests)
+Four files under ``tests/vectors/``, each as JSON (read by the Python tests)
 and as a plain whitespace-separated text twin (read by the C tests, which have
 no JSON parser); both hold the same numbers, printed with ``repr`` so that
 they round-trip exactly:
@@ -10,7 +10,10 @@ they round-trip exactly:
   integrals, measured velocities and the overflow fallback;
 - ``trajectory``: reference evaluations ``p_d, p_d', p_d''`` of every kind
   with a native C evaluator;
-- ``sim``: short sampled closed-loop runs (:func:`flatrack.simulation.sampled.simulate_sampled`).
+- ``sim``: short sampled closed-loop runs (:func:`flatrack.simulation.sampled.simulate_sampled`);
+- ``sensing``: short runs of the sensor-in-the-loop multi-rate loop (the Python loop of
+  :func:`flatrack.simulation.sensing.simulate_batch`), with every random number of the run
+  (noise, biases, encoder phases, faults) so that the C loop reads the same numbers.
 
 Usage::
 
@@ -58,6 +61,7 @@ TOL = {
     "trajectory_exact": {"abs": 1e-12, "rel": 1e-12},
     "trajectory_formula": {"abs": 1e-10, "rel": 1e-10},
     "sim": {"abs": 1e-9, "rel": 0.0},
+    "sensing": {"abs": 1e-9, "rel": 1e-9},
 }
 
 CONTROLLER_INPUTS = ("t", "x", "y", "theta", "has_velocity", "vx", "vy", "px", "py", "dpx", "dpy", "ddpx", "ddpy")
@@ -67,6 +71,14 @@ CONFIG_FIELDS = ("kp", "kd", "ki", "direction", "eps", "v_max", "omega_max", "a_
                  "integral_max", "wheel_radius", "track_width")
 SIM_COLUMNS = ("t", "x", "y", "theta", "u", "px", "py", "dpx", "dpy", "ddpx", "ddpy", "v", "omega",
                "a_t", "a_x", "a_y", "saturated", "near_singular", "limits")
+SENSING_COLUMNS = ("x", "y", "theta", "u", "x_hat", "y_hat", "theta_hat", "speed_hat", "fix_age", "v", "omega",
+                   "wheel_left", "wheel_right", "a_t", "a_x", "a_y", "wheel_left_applied", "wheel_right_applied",
+                   "saturated", "near_singular", "actuator_saturated", "limits")
+#: Draw arrays of a sensing case (the ftk_sensing_draws members), with their channels.
+SENSING_DRAWS = (("lps_noise", 2), ("lps_outlier", 2), ("gyro_noise", 2), ("gyro_bias", 1), ("gyro_outlier", 1),
+                 ("accel_noise", 2), ("accel_bias", 2), ("accel_outlier", 2), ("mag_noise", 2), ("mag_outlier", 1),
+                 ("encoder_offset", 2), ("encoder_outlier", 2), ("disturbance_noise", 2))
+SENSING_VALID = ("lps_valid", "gyro_valid", "accel_valid", "mag_valid", "encoder_valid")
 #: Codes of the C enums ftk_direction and ftk_trajectory_kind.
 DIRECTION_CODE = {"forward": 0, "bidirectional": 1}
 KIND_CODE = {"sinusoid": 1, "figure_eight": 2, "superellipse": 3, "polynomial": 4, "circle": 5, "piecewise": 6}
@@ -295,6 +307,131 @@ def _sim_cases() -> list[dict]:
     return cases
 
 
+_SENSING_BASE = {
+    "name": "sensing",
+    "trajectory": {"kind": "circle", "center": [1.0, 4.0], "radius": 5.0, "speed": 2.0, "phase": -math.pi / 2},
+    "robot": {"initial": {"x": 4.2, "y": 0.8, "theta": 0.1, "u": 1.5}, "wheel_radius": 0.05, "track_width": 0.26},
+    "controller": {"a": 1.2},
+    "simulation": {"duration": 0.75},
+    "sensors": {"lps": {"rate_hz": 10.0, "noise_std": 0.02, "latency_s": 0.05}, "mag": {"rate_hz": 50.0}},
+    "loops": {"inner_rate_hz": 200.0, "outer_rate_hz": 10.0, "between": "predict", "substeps": 2},
+}
+
+
+def _sensing_specs() -> list[tuple[str, dict, int]]:
+    """(name, changes to the base scenario, seed) of every sensing case."""
+    return [
+        ("ekf_odometry_faults", {"sensors": {"lps": {"rate_hz": 20.0, "dropout_prob": 0.2, "outlier_prob": 0.2,
+                                                     "outlier_std": 0.5},
+                                             "gyro": {"dropout_prob": 0.1, "outlier_prob": 0.1, "outlier_std": 0.1},
+                                             "mag": {"outlier_prob": 0.2, "outlier_std": 0.5,
+                                                     "hard_iron": [0.05, -0.02],
+                                                     "soft_iron": [[1.05, 0.02], [-0.01, 0.97]]},
+                                             "encoders": {"dropout_prob": 0.1, "outlier_prob": 0.1,
+                                                          "outlier_std": 3.0}}}, 5),
+        ("complementary_imu_hold_latency", {"estimator": {"heading": "complementary", "position": "imu",
+                                                          "speed_gain": 0.2},
+                                            "sensors": {"accel": {"latency_s": 0.01, "dropout_prob": 0.1,
+                                                                  "outlier_prob": 0.1, "outlier_std": 1.0},
+                                                        "gyro": {"latency_s": 0.005, "bias": 0.01},
+                                                        "mag": {"latency_s": 0.02, "rate_hz": 30.0}},
+                                            "loops": {"between": "hold", "outer_rate_hz": 20.0}}, 7),
+        ("stuck_outage_estimated_velocity", {"sensors": {"lps": {"rate_hz": 20.0, "stuck_from_s": 0.5,
+                                                                 "outages": [[0.2, 0.35]]},
+                                                         "gyro": {"stuck_from_s": 0.6, "rate_hz": 100.0},
+                                                         "mag": {"stuck_from_s": 0.3},
+                                                         "encoders": {"stuck_from_s": 0.55, "rate_hz": 50.0,
+                                                                      "ticks_per_rev": 64}},
+                                             "controller": {"a": 1.2, "velocity": "estimated"}}, 3),
+        ("hold_position_pid_limits", {"estimator": {"position": "hold", "use_course": False},
+                                      "controller": {"a": 1.5, "type": "pid", "integral_max": 0.05},
+                                      "robot": {"v_max": 1.6, "omega_max": 0.8, "a_max": 1.0,
+                                                "wheel_speed_max": 30.0},
+                                      "loops": {"between": "hold"}}, 2),
+        ("truth_estimators_disturbed_plant", {"estimator": {"heading": "truth", "position": "truth"},
+                                              "disturbances": {"wheel_radius_scale": 1.03, "track_width_scale": 0.97,
+                                                               "longitudinal_slip": 0.05, "lateral_slip_s": 0.02,
+                                                               "accel": [0.1, -0.05], "accel_std": 0.3,
+                                                               "accel_time_constant_s": 0.5,
+                                                               "wheel_speed_max": 45.0, "wheel_accel_max": 60.0,
+                                                               "actuator_delay_s": 0.02}}, 9),
+        ("ideal_sensors_bidirectional_polynomial", {
+            "trajectory": {"kind": "polynomial", "x": [0.0, 0.15, -1.125e-2, 3.75e-4], "y": [0.0, 0.0, 9e-3, -3e-4]},
+            "robot": {"initial": {"x": 0.1, "y": 0.1, "theta": 0.5, "u": 0.3}},
+            "controller": {"a": 1.2, "direction": "bidirectional"},
+            "sensors": None, "estimator": None, "disturbances": {}}, 0),
+    ]
+
+
+def _merge(base: dict, changes: dict) -> dict:
+    out = json.loads(json.dumps(base))
+    for key, value in changes.items():
+        if value is None:
+            out.pop(key, None)
+        elif isinstance(value, dict) and isinstance(out.get(key), dict) and key != "trajectory":
+            out[key] = _merge(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
+def _sensing_draw_arrays(scenario, sc, seed: int, t, inner: float) -> dict:
+    """Robot 0's draws of a run by ftk_sensing_draws member: (samples, channels) arrays."""
+    from flatrack.simulation.sensing.backend_c import PLANT_FIELDS  # noqa: PLC0415
+    from flatrack.simulation.sensing.sensors import draw_normal  # noqa: PLC0415
+    from flatrack.simulation.sensing.stages import draw_sensors  # noqa: PLC0415
+
+    d = draw_sensors(sc, [seed], t, inner)
+    arrays = {"lps_noise": d.lps_noise, "gyro_noise": d.gyro_noise, "accel_noise": d.accel_noise,
+              "mag_noise": d.mag_noise, "gyro_bias": None if d.gyro_bias is None else d.gyro_bias[None, :, None],
+              "accel_bias": None if d.accel_bias is None else d.accel_bias[None],
+              "encoder_offset": None if d.encoder_offset is None else d.encoder_offset[None]}
+    for name, prefix in (("lps", "lps"), ("gyro", "gyro"), ("accel", "accel"), ("mag", "mag"), ("encoders", "encoder")):
+        valid, outlier = d.faults.get(name, (None, None))
+        arrays[f"{prefix}_outlier"] = outlier
+        arrays[f"{prefix}_valid"] = None if valid is None else valid.astype(float)[:, :, None]
+    if sc.disturbances.accel_std > 0:
+        arrays["disturbance_noise"] = draw_normal(d.generators["disturbance"], len(t), 2)
+    assert PLANT_FIELDS[4] == "accel_std"
+    return {k: None if v is None else np.asarray(v, float)[:, 0, :] for k, v in arrays.items()}
+
+
+def _sensing_cases() -> list[dict]:
+    from flatrack.simulation.sensing import simulate_batch  # noqa: PLC0415
+    from flatrack.simulation.sensing.backend_c import CONFIG_FIELDS, config_values, plant_values  # noqa: PLC0415
+    from flatrack.simulation.sensing.loop import _rates  # noqa: PLC0415
+
+    cases = []
+    for name, changes, seed in _sensing_specs():
+        data = _merge(_SENSING_BASE, changes)
+        data["name"] = name
+        scenario = scenario_from_dict(data)
+        sc = scenario.sensing
+        res = simulate_batch(scenario, [seed], backend="python")
+        inner, outer = _rates(scenario, sc)
+        values = config_values(scenario, sc, sc.disturbances, inner, outer)
+        c = res.commands
+        limits = limit_bits({k: c[k][:, 0] for k in LIMIT_FLAGS})
+        cols = [res.truth["x"], res.truth["y"], res.truth["theta"], res.truth["u"], res.estimate["x"],
+                res.estimate["y"], res.estimate["theta"], res.estimate["speed"], res.estimate["fix_age"]]
+        cols += [c[k] for k in ("v", "omega", "wheel_left", "wheel_right", "a_t", "a_x", "a_y", "wheel_left_applied",
+                                "wheel_right_applied")]
+        cols += [c[k].astype(float) for k in ("saturated", "near_singular", "actuator_saturated")]
+        rows = np.column_stack([col[:, 0] for col in cols] + [limits])
+        draws = _sensing_draw_arrays(scenario, sc, seed, res.t, inner)
+        kind = scenario.trajectory.spec["kind"]
+        ini = scenario.initial
+        cases.append({"name": name, "seed": seed, "scenario": data, "config": config_dict(scenario.controller),
+                      "kind": kind, "kind_code": KIND_CODE[kind], "params": trajectory_params(kind, scenario.trajectory),
+                      "sensing": [float(values[f]) for f in CONFIG_FIELDS],
+                      "initial": {"x": ini.x, "y": ini.y, "theta": ini.theta, "u": ini.u},
+                      "plant": [float(v) for v in plant_values(scenario, sc.disturbances, 1)[0]],
+                      "draws": {k: v.tolist() for k, v in draws.items() if v is not None},
+                      "fixes_rejected": int(res.info["fixes_rejected"][0]), "columns": list(SENSING_COLUMNS),
+                      "expected": [list(map(float, r)) for r in rows], "tolerance": TOL["sensing"]})
+    return cases
+
+
 def _num(value: float) -> str:
     """Exact text of a float that both Python and C strtod read back bit for bit."""
     value = float(value)
@@ -350,10 +487,42 @@ def sim_text(cases: list[dict]) -> str:
     return "\n".join(out) + "\n"
 
 
+def sensing_text(cases: list[dict]) -> str:
+    out = [f"flatrack-vectors {VERSION} sensing", f"# seed {SEED}; generated by scripts/gen_vectors.py"]
+    for c in cases:
+        tol = c["tolerance"]
+        out.append(_line("case", c["name"], float(c["kind_code"]), float(len(c["expected"])), tol["abs"], tol["rel"]))
+        out.append(_line("config", *[c["config"][f] for f in CONFIG_FIELDS]))
+        out.append(_line("params", float(len(c["params"])), *c["params"]))
+        out.append(_line("sensing", float(len(c["sensing"])), *c["sensing"]))
+        i = c["initial"]
+        out.append(_line("initial", i["x"], i["y"], i["theta"], i["u"]))
+        out.append(_line("plant", *c["plant"]))
+        for name, _ in SENSING_DRAWS:
+            if name in c["draws"]:
+                rows = c["draws"][name]
+                out.append(_line("draws", name, float(len(rows)), float(len(rows[0])), *[v for r in rows for v in r]))
+        for name in SENSING_VALID:
+            if name in c["draws"]:
+                rows = c["draws"][name]
+                out.append(_line("valid", name, float(len(rows)), *[r[0] for r in rows]))
+        out.append(_line("rejected", float(c["fixes_rejected"])))
+        for row in c["expected"]:
+            out.append(_line("row", *row))
+    out.append("end")
+    return "\n".join(out) + "\n"
+
+
 def _json(kind: str, cases: list[dict], extra: dict) -> str:
     payload = {"version": VERSION, "kind": kind, "seed": SEED, "generator": "scripts/gen_vectors.py",
                "flatrack_version": flatrack.__version__, **extra, "cases": cases}
     return json.dumps(payload, allow_nan=True) + "\n"
+
+
+def _sensing_fields():
+    from flatrack.simulation.sensing.backend_c import CONFIG_FIELDS as fields  # noqa: PLC0415
+
+    return fields
 
 
 def generate() -> dict[str, str]:
@@ -362,6 +531,7 @@ def generate() -> dict[str, str]:
     ctl = _controller_cases(rng)
     trj = _trajectory_cases(rng)
     sim = _sim_cases()
+    sensing = _sensing_cases()
     return {
         "controller.json": _json("controller", ctl, {"inputs": list(CONTROLLER_INPUTS),
                                                      "outputs": list(CONTROLLER_OUTPUTS),
@@ -371,6 +541,9 @@ def generate() -> dict[str, str]:
         "trajectory.txt": trajectory_text(trj),
         "sim.json": _json("sim", sim, {"config_fields": list(CONFIG_FIELDS)}),
         "sim.txt": sim_text(sim),
+        "sensing.json": _json("sensing", sensing, {"config_fields": list(CONFIG_FIELDS),
+                                                   "sensing_fields": list(_sensing_fields())}),
+        "sensing.txt": sensing_text(sensing),
     }
 
 

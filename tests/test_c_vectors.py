@@ -48,6 +48,7 @@ def compare(case: dict, got: np.ndarray, expected: np.ndarray, columns, exact_co
 CONTROLLER = load("controller")
 TRAJECTORY = load("trajectory")
 SIM = load("sim")
+SENSING = load("sensing")
 FLAGS = tuple(CONTROLLER["outputs"].index(n) for n in ("saturated", "near_singular", "limits"))
 SIM_FLAGS = tuple(gen_vectors.SIM_COLUMNS.index(n) for n in ("saturated", "near_singular", "limits"))
 
@@ -131,6 +132,40 @@ def test_sim_c(case):
 
     result = simulate_c(_sim_scenario(case), reference="native")
     compare(case, _rows(result), np.array(case["expected"]), gen_vectors.SIM_COLUMNS, SIM_FLAGS)
+
+
+def _sensing_rows(res) -> np.ndarray:
+    from flatrack.core.law import LIMIT_FLAGS
+
+    c = res.commands
+    cols = [res.truth[k] for k in ("x", "y", "theta", "u")]
+    cols += [res.estimate[k] for k in ("x", "y", "theta", "speed", "fix_age")]
+    cols += [c[k] for k in ("v", "omega", "wheel_left", "wheel_right", "a_t", "a_x", "a_y", "wheel_left_applied",
+                            "wheel_right_applied")]
+    cols += [c[k].astype(float) for k in ("saturated", "near_singular", "actuator_saturated")]
+    cols.append(gen_vectors.limit_bits({k: c[k] for k in LIMIT_FLAGS}))
+    return np.column_stack([np.asarray(col, float).reshape(len(res.t), -1)[:, 0] for col in cols])
+
+
+@needs_c
+@pytest.mark.parametrize("case", SENSING["cases"], ids=ids(SENSING))
+def test_sensing_c(case):
+    from flatrack.io.scenario import scenario_from_dict
+    from flatrack.simulation.sensing import simulate_batch
+
+    res = simulate_batch(scenario_from_dict(case["scenario"]), [case["seed"]], backend="c")
+    assert res.info["backend"] == "c"
+    assert res.info["fixes_rejected"] == [case["fixes_rejected"]]
+    flags = tuple(gen_vectors.SENSING_COLUMNS.index(n) for n in ("saturated", "near_singular", "actuator_saturated",
+                                                                   "limits"))
+    compare(case, _sensing_rows(res), np.array(case["expected"]), gen_vectors.SENSING_COLUMNS, flags)
+
+
+def test_sensing_config_fields_are_complete():
+    from flatrack.simulation.sensing.backend_c import CONFIG_FIELDS
+
+    assert SENSING["sensing_fields"] == list(CONFIG_FIELDS)
+    assert all(len(case["sensing"]) == len(CONFIG_FIELDS) for case in SENSING["cases"])
 
 
 def test_compare_names_case_index_and_difference():

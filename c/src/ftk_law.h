@@ -44,14 +44,15 @@ static FTK_ALWAYS_INLINE void ftk_outer_eval(const ftk_config *cfg, ftk_real x, 
  * The inner loop (flatrack.core.law.inner_loop) from the outer output in
  * out->a_x, a_y: limits, anti-windup and the singular-speed rule; writes the
  * rest of out. Inputs are not validated and a non-finite result is left in
- * out (ftk_inner_core replaces it by the fallback command). (c, s) = (cos
- * theta, sin theta). The turn rate is num * (1 / u) rather than Python's
- * num / u (the same to within one rounding): u is known early and num late,
- * so the division leaves the chain of dependent operations of a step and of
- * the simulator's loop.
+ * out (ftk_law_fallback replaces it by the fallback command). (c, s) = (cos
+ * theta, sin theta). Unless exact, the turn rate is num * (1 / u) rather
+ * than Python's num / u (the same to within one rounding): u is known early
+ * and num late, so the division leaves the chain of dependent operations of
+ * a step and of the simulator's loop. The sensor loop divides exactly as
+ * Python does: near u = 0 the loop amplifies a difference of one rounding.
  */
-static FTK_ALWAYS_INLINE void ftk_inner_eval(const ftk_config *cfg, ftk_real c, ftk_real s, ftk_real u,
-                                             ftk_law_output *out)
+static FTK_ALWAYS_INLINE void ftk_inner_eval_as(const ftk_config *cfg, ftk_real c, ftk_real s, ftk_real u,
+                                                ftk_law_output *out, int exact)
 {
     const ftk_limits *lim = &cfg->limits;
     const ftk_real a_x = out->a_x, a_y = out->a_y;
@@ -69,10 +70,10 @@ static FTK_ALWAYS_INLINE void ftk_inner_eval(const ftk_config *cfg, ftk_real c, 
     if (cfg->direction == FTK_FORWARD) {
         const ftk_real divisor = cfg->eps > u ? cfg->eps : u;
         near_singular = u < cfg->eps;
-        omega = num * (FTK_R(1.0) / divisor);
+        omega = exact ? num / divisor : num * (FTK_R(1.0) / divisor);
     } else {
         near_singular = FTK_FABS(u) <= cfg->eps;
-        omega = near_singular ? FTK_R(0.0) : num * (FTK_R(1.0) / u);
+        omega = near_singular ? FTK_R(0.0) : (exact ? num / u : num * (FTK_R(1.0) / u));
     }
     if (FTK_FABS(omega) > lim->omega_max) {
         omega = FTK_COPYSIGN(lim->omega_max, omega);
@@ -111,6 +112,12 @@ static FTK_ALWAYS_INLINE void ftk_inner_eval(const ftk_config *cfg, ftk_real c, 
     out->saturated = limits != 0;
     out->near_singular = near_singular;
     out->limits = limits;
+}
+
+static FTK_ALWAYS_INLINE void ftk_inner_eval(const ftk_config *cfg, ftk_real c, ftk_real s, ftk_real u,
+                                             ftk_law_output *out)
+{
+    ftk_inner_eval_as(cfg, c, s, u, out, 0);
 }
 
 /*

@@ -773,7 +773,7 @@ static void stage_control(ftk_sensing_robot *r, const ftk_sensing_clock *clk, co
     law->a_y = r->outer.a_y;
     law->e_x = r->outer.e_x;
     law->e_y = r->outer.e_y;
-    ftk_inner_eval(cfg, c, s, r->u, law);
+    ftk_inner_eval_as(cfg, c, s, r->u, law, 1);
     (void)ftk_law_fallback(cfg, r->u, law);
     /* The integral must not wind up on an error the held outputs did not act on. */
     r->outer.e_x = law->e_x;

@@ -27,15 +27,13 @@ from flatrack.simulation.sensing.config import DisturbanceSpec, SensingConfig
 from flatrack.simulation.sensing.sensors import draw_normal
 from flatrack.simulation.sensing.stages import MEASUREMENT_NAMES, draw_sensors
 
-__all__ = ["unsupported", "run_batch", "default_threads"]
+__all__ = ["unsupported", "run_batch", "default_threads", "config_values", "plant_values", "CONFIG_FIELDS",
+           "PLANT_FIELDS"]
 
 #: Slack (s) at the ends of a reference's time span, as FlatnessController allows.
 _SPAN_SLACK = 1e-9
-_HEADING = {"ekf": "FTK_HEADING_EKF", "complementary": "FTK_HEADING_COMPLEMENTARY", "truth": "FTK_HEADING_TRUTH"}
-_POSITION = {"odometry": "FTK_POSITION_ODOMETRY", "imu": "FTK_POSITION_IMU", "hold": "FTK_POSITION_HOLD",
-             "truth": "FTK_POSITION_TRUTH"}
 #: Fields of ftk_plant_params, in order (all ftk_real: an (R, 8) array casts to them).
-_PLANT = ("wheel_radius", "track_width", "longitudinal_slip", "lateral_slip_s", "accel_std", "accel_time_constant_s",
+PLANT_FIELDS = _PLANT = ("wheel_radius", "track_width", "longitudinal_slip", "lateral_slip_s", "accel_std", "accel_time_constant_s",
           "wheel_speed_max", "wheel_accel_max")
 _SERIES = {("truth", "x"): "x", ("truth", "y"): "y", ("truth", "theta"): "theta", ("truth", "u"): "u",
            ("estimate", "x"): "x_hat", ("estimate", "y"): "y_hat", ("estimate", "theta"): "theta_hat",
@@ -66,48 +64,72 @@ def unsupported(scenario, controller=None, plant=None) -> str | None:
     return None
 
 
-def _sensor(spec, name: str, enabled: bool = True):
-    out = {"enabled": int(enabled), "rate_hz": spec.rate_hz, "noise_std": getattr(spec, "noise_std", 0.0),
-           "latency_s": getattr(spec, "latency_s", 0.0)}
-    stuck = spec.faults.stuck_from_s
-    out["stuck_from_s"] = math.inf if stuck is None else stuck
-    return out
+#: The flat fields of ftk_sensing_config in order (dotted paths into the struct; the vector files use it).
+CONFIG_FIELDS = (("sensors.ideal",)
+                 + tuple(f"sensors.{sensor}.{key}" for sensor in ("lps", "gyro", "accel", "mag", "encoders")
+                         for key in ("enabled", "rate_hz", "noise_std", "latency_s", "stuck_from_s"))
+                 + ("sensors.lps_bias[0]", "sensors.lps_bias[1]", "sensors.gyro_bias_walk", "sensors.mag_hard_iron[0]",
+                    "sensors.mag_hard_iron[1]", "sensors.mag_soft_iron[0]", "sensors.mag_soft_iron[1]",
+                    "sensors.mag_soft_iron[2]", "sensors.mag_soft_iron[3]", "sensors.encoder_ticks_per_rev")
+                 + tuple(f"estimator.{key}" for key in (
+                     "heading", "position", "position_gain", "speed_gain", "gate_m", "heading_gate_sigma",
+                     "complementary_tau_s", "bias_tau_s", "use_magnetometer", "use_course", "course_min_speed",
+                     "initial_heading_std", "gyro_bias_std", "estimated_velocity"))
+                 + ("duration", "inner_rate_hz", "outer_rate_hz", "predict_between", "substeps",
+                    "disturbance_accel[0]", "disturbance_accel[1]", "actuator_delay_s"))
+#: Codes of the C enums ftk_heading_filter and ftk_position_mode.
+HEADING_CODE = {"ekf": 0, "complementary": 1, "truth": 2}
+POSITION_CODE = {"odometry": 0, "imu": 1, "hold": 2, "truth": 3}
 
 
-def _fill_config(c, scenario, sc: SensingConfig, dist: DisturbanceSpec, inner: float, outer: float) -> None:
-    lib = core.lib
+def config_values(scenario, sc: SensingConfig, dist: DisturbanceSpec, inner: float, outer: float) -> dict:
+    """The ftk_sensing_config of a run as numbers by :data:`CONFIG_FIELDS` path."""
     sens, est, loops = sc.sensors, sc.estimator, sc.loops
-    s = c.sensors
-    s.ideal = int(sens.ideal)
+    v: dict = {"sensors.ideal": int(sens.ideal)}
     for name, spec, enabled in (("lps", sens.lps, sens.lps.enabled), ("gyro", sens.gyro, True),
                                 ("accel", sens.accel, True), ("mag", sens.mag, sens.mag.enabled),
                                 ("encoders", sens.encoders, True)):
-        target = getattr(s, name)
-        for key, value in _sensor(spec, name, enabled).items():
-            setattr(target, key, value)
-    s.lps_bias = list(sens.lps.bias)
-    s.gyro_bias_walk = sens.gyro.bias_walk
-    s.mag_hard_iron = list(sens.mag.hard_iron)
-    s.mag_soft_iron = [v for row in sens.mag.soft_iron for v in row]
-    s.encoder_ticks_per_rev = sens.encoders.ticks_per_rev
-    e = c.estimator
-    e.heading = getattr(lib, _HEADING[est.heading])
-    e.position = getattr(lib, _POSITION[est.position])
+        stuck = spec.faults.stuck_from_s
+        v.update({f"sensors.{name}.enabled": int(enabled), f"sensors.{name}.rate_hz": spec.rate_hz,
+                  f"sensors.{name}.noise_std": getattr(spec, "noise_std", 0.0),
+                  f"sensors.{name}.latency_s": getattr(spec, "latency_s", 0.0),
+                  f"sensors.{name}.stuck_from_s": math.inf if stuck is None else stuck})
+    for i in range(2):
+        v[f"sensors.lps_bias[{i}]"] = sens.lps.bias[i]
+        v[f"sensors.mag_hard_iron[{i}]"] = sens.mag.hard_iron[i]
+        v[f"disturbance_accel[{i}]"] = float(dist.accel[i])
+    for i, value in enumerate(c for row in sens.mag.soft_iron for c in row):
+        v[f"sensors.mag_soft_iron[{i}]"] = value
+    v["sensors.gyro_bias_walk"] = sens.gyro.bias_walk
+    v["sensors.encoder_ticks_per_rev"] = sens.encoders.ticks_per_rev
+    v["estimator.heading"] = HEADING_CODE[est.heading]
+    v["estimator.position"] = POSITION_CODE[est.position]
     for key in ("position_gain", "speed_gain", "gate_m", "heading_gate_sigma", "complementary_tau_s", "bias_tau_s",
                 "course_min_speed", "initial_heading_std"):
-        setattr(e, key, getattr(est, key))
-    e.use_magnetometer, e.use_course = int(est.use_magnetometer), int(est.use_course)
-    e.gyro_bias_std = math.hypot(sens.gyro.bias, sens.gyro.bias_std)  # the prior the Python EKF starts from
-    e.estimated_velocity = int(est.velocity == "estimated")
-    c.duration = scenario.simulation.duration
-    c.inner_rate_hz, c.outer_rate_hz = inner, outer
-    c.predict_between = int(loops.between == "predict")
-    c.substeps = loops.substeps
-    c.disturbance_accel = [float(a) for a in dist.accel]
-    c.actuator_delay_s = float(dist.actuator_delay_s)
+        v[f"estimator.{key}"] = getattr(est, key)
+    v["estimator.use_magnetometer"], v["estimator.use_course"] = int(est.use_magnetometer), int(est.use_course)
+    v["estimator.gyro_bias_std"] = math.hypot(sens.gyro.bias, sens.gyro.bias_std)  # the Python EKF's prior
+    v["estimator.estimated_velocity"] = int(est.velocity == "estimated")
+    v.update({"duration": scenario.simulation.duration, "inner_rate_hz": inner, "outer_rate_hz": outer,
+              "predict_between": int(loops.between == "predict"), "substeps": loops.substeps,
+              "actuator_delay_s": float(dist.actuator_delay_s)})
+    return v
 
 
-def _plants(scenario, dist: DisturbanceSpec, r: int) -> np.ndarray:
+def _fill_config(c, values: dict) -> None:
+    for path, value in values.items():
+        target, name = c, path
+        while "." in name:
+            head, name = name.split(".", 1)
+            target = getattr(target, head)
+        if name.endswith("]"):
+            field, index = name[:-1].split("[")
+            getattr(target, field)[int(index)] = value
+        else:
+            setattr(target, name, value)
+
+
+def plant_values(scenario, dist: DisturbanceSpec, r: int) -> np.ndarray:
     """ftk_plant_params of each robot: the true geometry and the disturbances (per robot where given)."""
     robot = scenario.controller.robot
     values = {"wheel_radius": robot.wheel_radius * np.asarray(dist.wheel_radius_scale, float),
@@ -212,14 +234,14 @@ def run_batch(scenario, sc: SensingConfig, dist: DisturbanceSpec, seeds: np.ndar
     ffi, lib = core.ffi, core.lib
     r, n_samples = len(seeds), len(t)
     scfg = ffi.new("ftk_sensing_config *")
-    _fill_config(scfg, scenario, sc, dist, inner, outer)
+    _fill_config(scfg, config_values(scenario, sc, dist, inner, outer))
     sizes = ffi.new("ftk_sensing_sizes *")
     core._check(lib.ftk_sensing_check(scfg, sizes), f"{scenario.name}: sensing configuration")
     draws = draw_sensors(sc, seeds, t, inner)
     counts = {k: len(v) for k, v in draws.times.items()}
     if sizes.steps != n_samples - 1 or any(getattr(sizes, k) != counts[k] for k in counts):
         raise FlatrackError(f"{scenario.name}: the C and Python sensor schedules disagree")
-    plants = _plants(scenario, dist, r)
+    plants = plant_values(scenario, dist, r)
     disturbance = None
     if np.any(plants[:, _PLANT.index("accel_std")] > 0):
         disturbance = draw_normal(draws.generators["disturbance"], n_samples, 2)

@@ -1,0 +1,355 @@
+/* Unit tests of ftk_sensing.c: configuration checks and sizes, and the shared sensing vectors
+ * (short runs of the Python sensor loop with every random number of the run). */
+#include "ftk_test.h"
+
+static const char *const COLUMN_NAMES[] = {
+    "x", "y", "theta", "u", "x_hat", "y_hat", "theta_hat", "speed_hat", "fix_age", "v", "omega", "wheel_left",
+    "wheel_right", "a_t", "a_x", "a_y", "wheel_left_applied", "wheel_right_applied", "saturated", "near_singular",
+    "actuator_saturated", "limits"};
+#define N_COLUMNS 22
+#define MAX_ROWS 2048
+
+static const char *const DRAW_NAMES[] = {"lps_noise", "lps_outlier", "gyro_noise", "gyro_bias", "gyro_outlier",
+                                         "accel_noise", "accel_bias", "accel_outlier", "mag_noise", "mag_outlier",
+                                         "encoder_offset", "encoder_outlier", "disturbance_noise"};
+static const char *const VALID_NAMES[] = {"lps_valid", "gyro_valid", "accel_valid", "mag_valid", "encoder_valid"};
+#define N_DRAWS 13
+#define N_VALID 5
+
+/* One case's random numbers: (samples, channels) arrays of robot 0. */
+typedef struct vec_draws {
+    double real[N_DRAWS][MAX_ROWS * 2];
+    size_t samples[N_DRAWS];
+    int present[N_DRAWS];
+    unsigned char valid[N_VALID][MAX_ROWS];
+    int valid_present[N_VALID];
+} vec_draws;
+
+static ftk_draws *draw_member(ftk_sensing_draws *d, int i)
+{
+    ftk_draws *members[N_DRAWS];
+    members[0] = &d->lps_noise;
+    members[1] = &d->lps_outlier;
+    members[2] = &d->gyro_noise;
+    members[3] = &d->gyro_bias;
+    members[4] = &d->gyro_outlier;
+    members[5] = &d->accel_noise;
+    members[6] = &d->accel_bias;
+    members[7] = &d->accel_outlier;
+    members[8] = &d->mag_noise;
+    members[9] = &d->mag_outlier;
+    members[10] = &d->encoder_offset;
+    members[11] = &d->encoder_outlier;
+    members[12] = &d->disturbance_noise;
+    return members[i];
+}
+
+static ftk_flag_draws *valid_member(ftk_sensing_draws *d, int i)
+{
+    ftk_flag_draws *members[N_VALID];
+    members[0] = &d->lps_valid;
+    members[1] = &d->gyro_valid;
+    members[2] = &d->accel_valid;
+    members[3] = &d->mag_valid;
+    members[4] = &d->encoder_valid;
+    return members[i];
+}
+
+static void sensor_from(ftk_sensor_spec *s, const double *v)
+{
+    s->enabled = v[0] != 0;
+    s->rate_hz = v[1];
+    s->noise_std = v[2];
+    s->latency_s = v[3];
+    s->stuck_from_s = v[4];
+}
+
+/* The 58 values in the order of flatrack.simulation.sensing.backend_c.CONFIG_FIELDS. */
+static void config_from(ftk_sensing_config *c, const double *v)
+{
+    ftk_sensor_suite *s = &c->sensors;
+    ftk_estimator_spec *e = &c->estimator;
+    int i;
+    s->ideal = v[0] != 0;
+    sensor_from(&s->lps, v + 1);
+    sensor_from(&s->gyro, v + 6);
+    sensor_from(&s->accel, v + 11);
+    sensor_from(&s->mag, v + 16);
+    sensor_from(&s->encoders, v + 21);
+    s->lps_bias[0] = v[26];
+    s->lps_bias[1] = v[27];
+    s->gyro_bias_walk = v[28];
+    s->mag_hard_iron[0] = v[29];
+    s->mag_hard_iron[1] = v[30];
+    for (i = 0; i < 4; ++i) {
+        s->mag_soft_iron[i] = v[31 + i];
+    }
+    s->encoder_ticks_per_rev = (int)v[35];
+    e->heading = (ftk_heading_filter)(int)v[36];
+    e->position = (ftk_position_mode)(int)v[37];
+    e->position_gain = v[38];
+    e->speed_gain = v[39];
+    e->gate_m = v[40];
+    e->heading_gate_sigma = v[41];
+    e->complementary_tau_s = v[42];
+    e->bias_tau_s = v[43];
+    e->use_magnetometer = v[44] != 0;
+    e->use_course = v[45] != 0;
+    e->course_min_speed = v[46];
+    e->initial_heading_std = v[47];
+    e->gyro_bias_std = v[48];
+    e->estimated_velocity = v[49] != 0;
+    c->duration = v[50];
+    c->inner_rate_hz = v[51];
+    c->outer_rate_hz = v[52];
+    c->predict_between = v[53] != 0;
+    c->substeps = (int)v[54];
+    c->disturbance_accel[0] = v[55];
+    c->disturbance_accel[1] = v[56];
+    c->actuator_delay_s = v[57];
+}
+
+static int index_of(const char *const *names, int n, const char *name)
+{
+    int i;
+    for (i = 0; i < n; ++i) {
+        if (strcmp(names[i], name) == 0) {
+            return i;
+        }
+    }
+    fprintf(stderr, "unknown draw '%s'\n", name);
+    exit(2);
+}
+
+/* "draws NAME SAMPLES CHANNELS v..." and "valid NAME SAMPLES v..." lines up to "rejected". */
+static size_t read_draws(ftk_vec_file *vf, vec_draws *vd, ftk_sensing_draws *d)
+{
+    memset(d, 0, sizeof *d);
+    memset(vd->present, 0, sizeof vd->present);
+    memset(vd->valid_present, 0, sizeof vd->valid_present);
+    for (;;) {
+        const char *tok = ftk_vec_token(vf);
+        if (strcmp(tok, "draws") == 0) {
+            const int i = index_of(DRAW_NAMES, N_DRAWS, ftk_vec_token(vf));
+            const size_t n = (size_t)ftk_vec_number(vf), ch = (size_t)ftk_vec_number(vf);
+            ftk_draws *m = draw_member(d, i);
+            if (n * ch > MAX_ROWS * 2) {
+                fprintf(stderr, "%s: too many draws\n", vf->path);
+                exit(2);
+            }
+            ftk_vec_numbers(vf, vd->real[i], n * ch);
+            m->data = vd->real[i];
+            m->sample_stride = ch;
+            vd->present[i] = 1;
+            vd->samples[i] = n;
+        } else if (strcmp(tok, "valid") == 0) {
+            const int i = index_of(VALID_NAMES, N_VALID, ftk_vec_token(vf));
+            const size_t n = (size_t)ftk_vec_number(vf);
+            size_t j;
+            for (j = 0; j < n; ++j) {
+                vd->valid[i][j] = ftk_vec_number(vf) != 0;
+            }
+            valid_member(d, i)->data = vd->valid[i];
+            valid_member(d, i)->sample_stride = 1;
+            vd->valid_present[i] = 1;
+        } else if (strcmp(tok, "rejected") == 0) {
+            return (size_t)ftk_vec_number(vf);
+        } else {
+            fprintf(stderr, "%s: unexpected '%s'\n", vf->path, tok);
+            exit(2);
+        }
+    }
+}
+
+/* Every recorded series of robot 0 at sample stride 1. */
+static void bind_record(ftk_sensing_record *rec, double (*cols)[MAX_ROWS], unsigned char (*flags)[MAX_ROWS])
+{
+    ftk_series *s[] = {&rec->x, &rec->y, &rec->theta, &rec->u, &rec->x_hat, &rec->y_hat, &rec->theta_hat,
+                       &rec->speed_hat, &rec->fix_age, &rec->v, &rec->omega, &rec->wheel_left, &rec->wheel_right,
+                       &rec->a_t, &rec->a_x, &rec->a_y, &rec->wheel_left_applied, &rec->wheel_right_applied};
+    ftk_flag_series *f[] = {&rec->saturated, &rec->near_singular, &rec->actuator_saturated, &rec->limits};
+    size_t i;
+    memset(rec, 0, sizeof *rec);
+    for (i = 0; i < sizeof s / sizeof s[0]; ++i) {
+        s[i]->data = cols[i];
+        s[i]->sample_stride = 1;
+    }
+    for (i = 0; i < sizeof f / sizeof f[0]; ++i) {
+        f[i]->data = flags[i];
+        f[i]->sample_stride = 1;
+    }
+}
+
+static void run_case(ftk_vec_file *vf, const char *name, int *cases)
+{
+    static vec_draws vd;
+    static ftk_vec_traj vt;
+    static double cols[18][MAX_ROWS];
+    static unsigned char flags[4][MAX_ROWS];
+    static ftk_real workspace[1 << 16];
+    double values[58], ini[4], plant_v[8];
+    ftk_sensing_config scfg;
+    ftk_sensing_sizes sizes;
+    ftk_sensing_draws draws;
+    ftk_sensing_record rec;
+    ftk_sensing_summary summary;
+    ftk_plant_params plant;
+    ftk_initial initial;
+    ftk_config cfg;
+    ftk_vec_diff diff;
+    size_t n_rows, k, rejected;
+    double tol_abs, tol_rel;
+    int kind, i;
+    kind = (int)ftk_vec_number(vf);
+    n_rows = (size_t)ftk_vec_number(vf);
+    tol_abs = ftk_vec_number(vf);
+    tol_rel = ftk_vec_number(vf);
+    cfg = ftk_vec_config(vf);
+    ftk_vec_trajectory(vf, kind, &vt);
+    ftk_vec_expect(vf, "sensing");
+    CHECK((size_t)ftk_vec_number(vf) == 58);
+    ftk_vec_numbers(vf, values, 58);
+    config_from(&scfg, values);
+    ftk_vec_expect(vf, "initial");
+    ftk_vec_numbers(vf, ini, 4);
+    initial.x = ini[0];
+    initial.y = ini[1];
+    initial.theta = ini[2];
+    initial.u = ini[3];
+    ftk_vec_expect(vf, "plant");
+    ftk_vec_numbers(vf, plant_v, 8);
+    memcpy(&plant, plant_v, sizeof plant);
+    rejected = read_draws(vf, &vd, &draws);
+    CHECK_STATUS(ftk_sensing_check(&scfg, &sizes), FTK_OK);
+    CHECK(sizes.steps + 1 == n_rows && n_rows <= MAX_ROWS && sizes.workspace <= sizeof workspace / sizeof workspace[0]);
+    /* the C schedules give the sample counts the Python draws were made for */
+    CHECK(!vd.present[0] || vd.samples[0] == sizes.lps);
+    CHECK(!vd.present[2] || vd.samples[2] == sizes.gyro);
+    CHECK(!vd.present[5] || vd.samples[5] == sizes.accel);
+    CHECK(!vd.present[8] || vd.samples[8] == sizes.mag);
+    CHECK(!vd.present[11] || vd.samples[11] == sizes.encoders);
+    bind_record(&rec, cols, flags);
+    CHECK_STATUS(ftk_simulate_sensing(&cfg, &vt.traj, &scfg, &initial, &plant, &draws, &rec, workspace,
+                                      sizes.workspace, &summary), FTK_OK);
+    CHECK(summary.fixes_rejected == rejected);
+    memset(&diff, 0, sizeof diff);
+    for (k = 0; k < n_rows; ++k) {
+        double exp[N_COLUMNS], got[N_COLUMNS];
+        ftk_vec_expect(vf, "row");
+        ftk_vec_numbers(vf, exp, N_COLUMNS);
+        for (i = 0; i < 18; ++i) {
+            got[i] = cols[i][k];
+        }
+        for (i = 0; i < 4; ++i) {
+            got[18 + i] = flags[i][k];
+        }
+        for (i = 0; i < N_COLUMNS; ++i) {
+            const int flag = i >= 18;
+            ftk_vec_compare(&diff, k, i, got[i], exp[i], flag ? 0 : tol_abs, flag ? 0 : tol_rel);
+        }
+    }
+    ftk_vec_report(&diff, vf->path, name, COLUMN_NAMES, tol_abs, tol_rel);
+    /* too small a workspace, and a missing draw the configuration needs, are refused */
+    CHECK_STATUS(ftk_simulate_sensing(&cfg, &vt.traj, &scfg, &initial, &plant, &draws, NULL, workspace,
+                                      sizes.workspace - 1, NULL), FTK_ERR_CAPACITY);
+    if (!scfg.sensors.ideal) {
+        const ftk_real *keep = draws.gyro_noise.data;
+        draws.gyro_noise.data = NULL;
+        CHECK_STATUS(ftk_simulate_sensing(&cfg, &vt.traj, &scfg, &initial, &plant, &draws, NULL, workspace,
+                                          sizes.workspace, &summary), FTK_ERR_NULL);
+        draws.gyro_noise.data = keep;
+    }
+    ++*cases;
+}
+
+static void test_vectors(const char *dir)
+{
+    ftk_vec_file vf;
+    int n_cases = 0;
+    char name[128];
+    ftk_vec_open(&vf, dir, "sensing.txt", "sensing");
+    while (ftk_vec_next_case(&vf, name, sizeof name)) {
+        run_case(&vf, name, &n_cases);
+    }
+    fclose(vf.fh);
+    CHECK(n_cases >= 5);
+    printf("sensing vectors: %d cases\n", n_cases);
+}
+
+static ftk_sensing_config plain_config(void)
+{
+    ftk_sensing_config c;
+    double v[58];
+    int i;
+    for (i = 0; i < 58; ++i) {
+        v[i] = 0;
+    }
+    for (i = 0; i < 5; ++i) {
+        v[1 + 5 * i] = 1;      /* enabled */
+        v[2 + 5 * i] = 50;     /* rate_hz */
+        v[5 + 5 * i] = INFINITY; /* never stuck */
+    }
+    v[31] = v[34] = 1; /* soft iron: identity */
+    v[35] = 1024;
+    v[38] = 0.5;
+    v[40] = 1;
+    v[41] = 5;
+    v[42] = 1;
+    v[43] = 20;
+    v[50] = 1;
+    v[51] = 200;
+    v[52] = 10;
+    v[54] = 2;
+    config_from(&c, v);
+    return c;
+}
+
+static void test_check_and_sizes(void)
+{
+    ftk_sensing_config c = plain_config();
+    ftk_sensing_sizes s;
+    CHECK_STATUS(ftk_sensing_check(&c, &s), FTK_OK);
+    /* 1 s at 200 Hz: 201 samples; a 50 Hz sensor samples every fourth step from step 0 */
+    CHECK(s.steps == 200 && s.gyro == 51 && s.lps == 51 && s.encoders == 51 && s.workspace > 0);
+    c.sensors.gyro.rate_hz = 400; /* faster than the inner loop: every step */
+    CHECK_STATUS(ftk_sensing_check(&c, &s), FTK_OK);
+    CHECK(s.gyro == 201);
+    c.sensors.lps.rate_hz = 0;
+    CHECK_STATUS(ftk_sensing_check(&c, &s), FTK_ERR_RANGE);
+    CHECK(s.steps == 0);
+    c = plain_config();
+    c.sensors.mag.noise_std = NAN;
+    CHECK_STATUS(ftk_sensing_check(&c, NULL), FTK_ERR_NONFINITE);
+    c = plain_config();
+    c.substeps = 0;
+    CHECK_STATUS(ftk_sensing_check(&c, NULL), FTK_ERR_RANGE);
+    c = plain_config();
+    c.estimator.heading = (ftk_heading_filter)9;
+    CHECK_STATUS(ftk_sensing_check(&c, NULL), FTK_ERR_RANGE);
+    c = plain_config();
+    c.duration = 1e-4; /* shorter than one inner step */
+    CHECK_STATUS(ftk_sensing_check(&c, NULL), FTK_ERR_RANGE);
+    CHECK_STATUS(ftk_sensing_check(NULL, NULL), FTK_ERR_NULL);
+    /* a longer latency needs a longer history */
+    c = plain_config();
+    {
+        size_t before;
+        CHECK_STATUS(ftk_sensing_check(&c, &s), FTK_OK);
+        before = s.workspace;
+        c.sensors.lps.latency_s = 0.5;
+        c.actuator_delay_s = 0.05;
+        CHECK_STATUS(ftk_sensing_check(&c, &s), FTK_OK);
+        CHECK(s.workspace >= before + 100 * 8 + 2 * 10);
+    }
+}
+
+int main(int argc, char **argv)
+{
+    if (argc < 2) {
+        fprintf(stderr, "usage: test_ftk_sensing VECTOR_DIR\n");
+        return 2;
+    }
+    test_check_and_sizes();
+    test_vectors(argv[1]);
+    return ftk_test_finish("test_ftk_sensing");
+}
