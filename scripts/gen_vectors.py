@@ -78,6 +78,13 @@ SENSING_COLUMNS = ("x", "y", "theta", "u", "x_hat", "y_hat", "theta_hat", "speed
 SENSING_DRAWS = (("lps_noise", 2), ("lps_outlier", 2), ("gyro_noise", 2), ("gyro_bias", 1), ("gyro_outlier", 1),
                  ("accel_noise", 2), ("accel_bias", 2), ("accel_outlier", 2), ("mag_noise", 2), ("mag_outlier", 1),
                  ("encoder_offset", 2), ("encoder_outlier", 2), ("disturbance_noise", 2))
+#: The ftk_sensing_metrics fields, in order (metrics dict keys).
+SENSING_METRICS = ("max_deviation_m", "settling_time_s", "steady_state_mean_error_m", "rms_error_m", "iae_m_s",
+                   "ise_m2_s", "final_error_m", "peak_radial_accel_m_s2", "mean_radial_accel_m_s2",
+                   "control_effort_m2_s3", "time_saturated_s", "time_near_singular_s", "duration_s",
+                   "time_without_fix_s", "longest_fix_gap_s", "peak_error_m", "heading_rms_error_rad",
+                   "heading_max_error_rad", "position_estimate_rms_m", "time_actuator_saturated_s",
+                   "max_wheel_speed_rad_s", "max_abs_omega_rad_s", "outputs_finite")
 SENSING_VALID = ("lps_valid", "gyro_valid", "accel_valid", "mag_valid", "encoder_valid")
 #: Codes of the C enums ftk_direction and ftk_trajectory_kind.
 DIRECTION_CODE = {"forward": 0, "bidirectional": 1}
@@ -408,6 +415,7 @@ def _sensing_cases() -> list[dict]:
         scenario = scenario_from_dict(data)
         sc = scenario.sensing
         res = simulate_batch(scenario, [seed], backend="python")
+        assert res.info["backend"] == "python"
         inner, outer = _rates(scenario, sc)
         values = config_values(scenario, sc, sc.disturbances, inner, outer)
         c = res.commands
@@ -428,6 +436,8 @@ def _sensing_cases() -> list[dict]:
                       "plant": [float(v) for v in plant_values(scenario, sc.disturbances, 1)[0]],
                       "draws": {k: v.tolist() for k, v in draws.items() if v is not None},
                       "fixes_rejected": int(res.info["fixes_rejected"][0]), "columns": list(SENSING_COLUMNS),
+                      "metrics": [-1.0 if res.metrics[0][k] is None else float(res.metrics[0][k])
+                                  for k in SENSING_METRICS],
                       "expected": [list(map(float, r)) for r in rows], "tolerance": TOL["sensing"]})
     return cases
 
@@ -507,6 +517,7 @@ def sensing_text(cases: list[dict]) -> str:
                 rows = c["draws"][name]
                 out.append(_line("valid", name, float(len(rows)), *[r[0] for r in rows]))
         out.append(_line("rejected", float(c["fixes_rejected"])))
+        out.append(_line("metrics", float(len(c["metrics"])), *c["metrics"]))
         for row in c["expected"]:
             out.append(_line("row", *row))
     out.append("end")

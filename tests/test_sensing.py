@@ -350,9 +350,14 @@ def test_shipped_scenarios_load_and_run_from_the_cli(tmp_path):
     assert flatrack.simulate(flatrack.load_scenario(poly)).metrics["outputs_finite"] is True
 
 
-def test_c_backend_is_refused_with_a_clear_error():
-    with pytest.raises(flatrack.FlatrackError, match="python backend"):
-        flatrack.simulate(scenario(CIRCLE), backend="c")
+def test_c_backend_runs_the_sensor_loop_in_c():
+    # The C sensor loop (tests/test_sensing_c.py compares it with this Python loop in detail).
+    from flatrack.simulation.backend_c import available
+
+    result = flatrack.simulate(scenario(CIRCLE), backend="c")
+    assert result.info["backend"] == ("c" if available() else "python")
+    with pytest.raises(flatrack.FlatrackError, match="backend"):
+        flatrack.simulate(scenario(CIRCLE), backend="fortran")
 
 
 def test_paper_section_writes_figures_and_tables(tmp_path, monkeypatch):

@@ -682,6 +682,8 @@ typedef struct ftk_sensing_config {
     int substeps;                  /**< RK4 steps per inner step, 1..FTK_MAX_SUBSTEPS */
     ftk_real disturbance_accel[2]; /**< constant disturbance acceleration, world frame, m/s^2 */
     ftk_real actuator_delay_s;     /**< command-to-wheel dead time, s, >= 0 (rounded to inner steps) */
+    ftk_real settling_band_m;      /**< metrics: band of the settling time, m, >= 0 */
+    ftk_real steady_state_window_s;/**< metrics: final window of the steady-state figures, s, >= 0 */
 } ftk_sensing_config;
 
 /** The true robot of one run (all ftk_real: an (R, 8) array of them casts to ftk_plant_params[R]). */
@@ -782,10 +784,45 @@ typedef struct ftk_sensing_sizes {
     size_t workspace;  /**< ftk_real of workspace per robot */
 } ftk_sensing_sizes;
 
+/**
+ * Metrics of one robot's run, computed as the run goes (those of
+ * flatrack.core.metrics.tracking_metrics and of the sensor loop's batch
+ * metrics). e = p - p_d is the true tracking error; integrals use the
+ * trapezoid rule on the inner-loop grid; a flag's time counts each sample
+ * for the interval after it; "steady state" is the samples with
+ * t >= t_N - steady_state_window_s (- 1e-12).
+ */
+typedef struct ftk_sensing_metrics {
+    ftk_real max_deviation_m;            /**< max |e| */
+    ftk_real settling_time_s;            /**< first time after which |e| stays within the band; -1: never */
+    ftk_real steady_state_mean_error_m;  /**< mean |e| over the steady state */
+    ftk_real rms_error_m;                /**< sqrt(integral |e|^2 / duration) */
+    ftk_real iae_m_s;                    /**< integral |e| */
+    ftk_real ise_m2_s;                   /**< integral |e|^2 */
+    ftk_real final_error_m;              /**< |e| at the last sample */
+    ftk_real peak_radial_accel_m_s2;     /**< max |v omega| of the command */
+    ftk_real mean_radial_accel_m_s2;     /**< mean |v omega| */
+    ftk_real control_effort_m2_s3;       /**< integral a_x^2 + a_y^2 */
+    ftk_real time_saturated_s;           /**< a controller or actuator limit active */
+    ftk_real time_near_singular_s;       /**< the speed state in the singular set */
+    ftk_real duration_s;                 /**< t_N */
+    ftk_real time_without_fix_s;         /**< fix age above two nominal fix periods (never with ideal sensors) */
+    ftk_real longest_fix_gap_s;          /**< largest fix age */
+    ftk_real peak_error_m;               /**< max |e| over the steady state */
+    ftk_real heading_rms_error_rad;      /**< RMS of wrap(theta_hat - theta) */
+    ftk_real heading_max_error_rad;      /**< max |wrap(theta_hat - theta)| */
+    ftk_real position_estimate_rms_m;    /**< RMS of |p_hat - p| */
+    ftk_real time_actuator_saturated_s;  /**< an actuator limit active */
+    ftk_real max_wheel_speed_rad_s;      /**< largest applied wheel speed */
+    ftk_real max_abs_omega_rad_s;        /**< largest commanded |omega| */
+    int outputs_finite;                  /**< every command (v, omega, wheel speeds) was finite */
+} ftk_sensing_metrics;
+
 /** Result of one robot's sensor-in-the-loop run. */
 typedef struct ftk_sensing_summary {
-    size_t fixes_rejected;  /**< fixes that were missing, stuck or beyond the gate */
-    ftk_status status;      /**< FTK_OK, or FTK_ERR_OVERFLOW if the true state stopped being finite */
+    size_t fixes_rejected;        /**< fixes that were missing, stuck or beyond the gate */
+    ftk_status status;            /**< FTK_OK, or FTK_ERR_OVERFLOW if the true state stopped being finite */
+    ftk_sensing_metrics metrics;  /**< valid if status is FTK_OK (zeros otherwise) */
 } ftk_sensing_summary;
 
 /** Check a sensing configuration and give its sizes (sizes may be NULL). */

@@ -247,7 +247,7 @@ static void sensing_block(const ftk_sensing_job *job)
                                        job->workspace + i * job->per_robot);
                 members[count++] = i;
             } else {
-                job->summaries[i].fixes_rejected = 0;
+                memset(&job->summaries[i], 0, sizeof job->summaries[i]);
                 job->summaries[i].status = status;
             }
             ++i;
@@ -256,6 +256,7 @@ static void sensing_block(const ftk_sensing_job *job)
         for (j = 0; j < count; ++j) {
             job->summaries[members[j]].fixes_rejected = robots[j].rejected;
             job->summaries[members[j]].status = robots[j].status;
+            ftk_sensing_robot_metrics(&robots[j], &job->summaries[members[j]].metrics);
         }
     }
 }
@@ -290,7 +291,7 @@ static ftk_status run_sensing_jobs(ftk_sensing_job *jobs, int workers)
     if (failed) {
         for (j = started + 1; j < workers; ++j) {
             for (i = jobs[j].begin; i < jobs[j].end; ++i) {
-                jobs[j].summaries[i].fixes_rejected = 0;
+                memset(&jobs[j].summaries[i], 0, sizeof jobs[j].summaries[i]);
                 jobs[j].summaries[i].status = FTK_ERR_THREAD;
             }
         }

@@ -14,7 +14,12 @@
 static FTK_ALWAYS_INLINE ftk_real ftk_wrap(ftk_real a)
 {
     const ftk_real two_pi = FTK_R(2.0) * FTK_PI;
-    ftk_real m = FTK_FMOD(a + FTK_PI, two_pi);
+    const ftk_real shifted = a + FTK_PI;
+    ftk_real m;
+    if (shifted >= 0 && shifted < two_pi) {
+        return shifted - FTK_PI; /* fmod(x, y) is x itself for 0 <= x < y: the common case, without the call */
+    }
+    m = FTK_FMOD(shifted, two_pi);
     if (m != 0) {
         if (m < 0) {
             m += two_pi;

@@ -90,12 +90,14 @@ static ftk_status check_config(const ftk_sensing_config *c)
         }
     }
     if (!FTK_FINITE(c->duration) || !FTK_FINITE(c->inner_rate_hz) || !FTK_FINITE(c->outer_rate_hz) ||
-        !FTK_FINITE(c->actuator_delay_s) || FTK_ISNAN(e->gate_m) || FTK_ISNAN(e->heading_gate_sigma) ||
+        !FTK_FINITE(c->actuator_delay_s) || !FTK_FINITE(c->settling_band_m) ||
+        !FTK_FINITE(c->steady_state_window_s) || FTK_ISNAN(e->gate_m) || FTK_ISNAN(e->heading_gate_sigma) ||
         !FTK_FINITE(e->complementary_tau_s) || !FTK_FINITE(e->bias_tau_s)) {
         return FTK_ERR_NONFINITE;
     }
     if (!(c->duration > 0) || !(c->inner_rate_hz > 0) || !(c->outer_rate_hz > 0) || c->inner_rate_hz > FTK_R(1e9) ||
-        c->substeps < 1 || c->substeps > FTK_MAX_SUBSTEPS || c->actuator_delay_s < 0 ||
+        c->substeps < 1 || c->substeps > FTK_MAX_SUBSTEPS || c->actuator_delay_s < 0 || c->settling_band_m < 0 ||
+        c->steady_state_window_s < 0 ||
         s->encoder_ticks_per_rev < 1 || s->gyro_bias_walk < 0 || (unsigned)e->heading > FTK_HEADING_TRUTH ||
         (unsigned)e->position > FTK_POSITION_TRUTH || !(e->position_gain > 0) || e->position_gain > 1 ||
         e->speed_gain < 0 || !(e->gate_m > 0) || !(e->heading_gate_sigma > 0) || !(e->complementary_tau_s > 0) ||
@@ -170,7 +172,13 @@ static void derive(ftk_sensing_plan *p)
     back = p->lat_gyro > back ? p->lat_gyro : back;
     back = p->lat_accel + 1 > back ? p->lat_accel + 1 : back;
     back = p->lat_mag > back ? p->lat_mag : back;
-    p->history = back + 2;
+    /* a power of two, so that the ring index is a mask */
+    p->history = 1;
+    while (p->history < back + 2) {
+        p->history *= 2;
+    }
+    p->ss_start = (ftk_real)p->n * p->dt - c->steady_state_window_s - FTK_R(1e-12);
+    p->fix_age_limit = s->ideal ? (ftk_real)INFINITY : FTK_R(2.0) / s->lps.rate_hz + FTK_R(1e-9);
 }
 
 ftk_status ftk_sensing_prepare(ftk_sensing_plan *plan, const ftk_config *cfg, const ftk_trajectory *traj,
@@ -432,6 +440,9 @@ void ftk_sensing_robot_init(ftk_sensing_robot *r, const ftk_sensing_plan *plan, 
     r->x = ini->x;
     r->y = ini->y;
     r->theta = ini->theta;
+    r->c = FTK_COS(ini->theta);
+    r->s = FTK_SIN(ini->theta);
+    r->sums.finite = 1;
     r->keep = FTK_R(1.0) - plant->longitudinal_slip;
     r->plain = plant->longitudinal_slip == 0 && plant->lateral_slip_s == 0 && plant->accel_std == 0 &&
                c->disturbance_accel[0] == 0 && c->disturbance_accel[1] == 0;
@@ -456,7 +467,7 @@ void ftk_sensing_robot_init(ftk_sensing_robot *r, const ftk_sensing_plan *plan, 
 
 static FTK_ALWAYS_INLINE ftk_real *hist(const ftk_sensing_robot *r, size_t k)
 {
-    return r->ring + (k % r->plan->history) * FTK_H_WIDTH;
+    return r->ring + (k & (r->plan->history - 1)) * FTK_H_WIDTH;
 }
 
 static FTK_ALWAYS_INLINE size_t delayed(size_t k, size_t latency)
@@ -601,7 +612,19 @@ static void stage_propagate(ftk_sensing_robot *r, const ftk_sensing_clock *clk)
     } else if (mode == FTK_POSITION_ODOMETRY || mode == FTK_POSITION_IMU) {
         const ftk_real mid = FTK_R(0.5) * (th_old + r->theta_hat);
         const ftk_real speed = mode == FTK_POSITION_ODOMETRY ? r->v_odo : r->pos.speed + r->acc_long * plan->dt;
-        ftk_position_predict_core(&r->pos, speed, FTK_COS(mid), FTK_SIN(mid), plan->dt);
+        const ftk_real turn = mid - th_old;
+        ftk_real c, s;
+        if (FTK_FABS(turn) <= FTK_R(0.5) * FTK_SERIES_MAX) {
+            /* (cos, sin) of mid: those of the last heading estimate rotated by the small turn since */
+            ftk_real cm1, sn;
+            small_angle(turn, &cm1, &sn);
+            c = r->c_hat + (r->c_hat * cm1 - r->s_hat * sn);
+            s = r->s_hat + (r->s_hat * cm1 + r->c_hat * sn);
+        } else {
+            c = FTK_COS(mid);
+            s = FTK_SIN(mid);
+        }
+        ftk_position_predict_core(&r->pos, speed, c, s, plan->dt);
     }
 }
 
@@ -625,7 +648,8 @@ static void stage_magnetometer(ftk_sensing_robot *r, const ftk_sensing_clock *cl
     const ftk_real *m = s->mag_soft_iron;
     const size_t j = r->j[CH_MAG], kk = delayed(clk->k, plan->lat_mag);
     const ftk_real th = hist(r, kk)[FTK_H_THETA];
-    const ftk_real bx = FTK_COS(th), by = -FTK_SIN(th); /* the world +x field seen in the body frame */
+    /* the world +x field seen in the body frame (the plant's cached cos/sin when there is no latency) */
+    const ftk_real bx = kk == clk->k ? r->c : FTK_COS(th), by = kk == clk->k ? -r->s : -FTK_SIN(th);
     const ftk_real mx = m[0] * bx + m[1] * by + s->mag_hard_iron[0] + s->mag.noise_std * DRAW(r->draws.mag_noise, j, 0);
     const ftk_real my = m[2] * bx + m[3] * by + s->mag_hard_iron[1] + s->mag.noise_std * DRAW(r->draws.mag_noise, j, 1);
     ftk_real psi = FTK_ATAN2(-my, mx);
@@ -747,6 +771,8 @@ static void stage_control(ftk_sensing_robot *r, const ftk_sensing_clock *clk, co
     const ftk_real t = clk->t, c = FTK_COS(r->theta_hat), s = FTK_SIN(r->theta_hat);
     ftk_real lo, hi;
     ftk_u_bounds(cfg, &lo, &hi);
+    r->c_hat = c;
+    r->s_hat = s;
     if (r->has_last) {
         r->u = ftk_clamp(r->u + r->u_dot * (t - r->t_last), lo, hi);
     }
@@ -818,28 +844,57 @@ static void actuate(ftk_sensing_robot *r, ftk_real wl, ftk_real wr)
     r->actuator_saturated = limited;
 }
 
-/* RK4 with constant (v, omega), sideways slip and drift (flatrack rk4_unicycle); (c, s) of the heading cached. */
+/*
+ * RK4 with constant (v, omega), sideways slip and drift (flatrack rk4_unicycle). The stage headings
+ * theta + h omega / 2 and theta + h omega are reached by rotating the cached (cos, sin) of the heading
+ * by those small angles, as the sampled simulator does (rk4_rotated in ftk_robot.h: exact to rounding
+ * for |h omega| <= FTK_SERIES_MAX, libm above; re-evaluated from the heading every FTK_RESYNC steps).
+ */
 static void integrate(ftk_sensing_robot *r, ftk_real side, ftk_real drift_x, ftk_real drift_y)
 {
     const ftk_real h = r->plan->h, v = r->v, omega = r->omega;
-    ftk_real c1 = FTK_COS(r->theta), s1 = FTK_SIN(r->theta), x = r->x, y = r->y, theta = r->theta;
+    const ftk_real half_turn = FTK_R(0.5) * h * omega, turn = h * omega;
+    ftk_real c1 = r->c, s1 = r->s, x = r->x, y = r->y, theta = r->theta;
+    ftk_real cm_half = 0, sn_half = 0, cm_full = 0, sn_full = 0;
+    const int series = FTK_FABS(turn) <= FTK_SERIES_MAX;
     int i;
+    if (series) {
+        small_angle(half_turn, &cm_half, &sn_half);
+        /* double angle: cos 2a - 1 = 2 (cos a - 1)(cos a + 1), sin 2a = 2 sin a cos a */
+        cm_full = FTK_R(2.0) * cm_half * (cm_half + FTK_R(2.0));
+        sn_full = FTK_R(2.0) * sn_half * (cm_half + FTK_R(1.0));
+    }
     for (i = 0; i < r->plan->scfg->substeps; ++i) {
-        const ftk_real th2 = theta + FTK_R(0.5) * h * omega;
-        const ftk_real th4 = theta + h * omega;
-        const ftk_real c2 = FTK_COS(th2), s2 = FTK_SIN(th2);
-        const ftk_real c4 = FTK_COS(th4), s4 = FTK_SIN(th4);
-        const ftk_real cm = (c1 + FTK_R(4.0) * c2 + c4) / FTK_R(6.0);
-        const ftk_real sm = (s1 + FTK_R(4.0) * s2 + s4) / FTK_R(6.0);
+        ftk_real c2, s2, c4, s4, cm, sm;
+        if (series) {
+            c2 = c1 + (c1 * cm_half - s1 * sn_half);
+            s2 = s1 + (s1 * cm_half + c1 * sn_half);
+            c4 = c1 + (c1 * cm_full - s1 * sn_full);
+            s4 = s1 + (s1 * cm_full + c1 * sn_full);
+        } else {
+            c2 = FTK_COS(theta + half_turn);
+            s2 = FTK_SIN(theta + half_turn);
+            c4 = FTK_COS(theta + turn);
+            s4 = FTK_SIN(theta + turn);
+        }
+        cm = (c1 + FTK_R(4.0) * c2 + c4) / FTK_R(6.0);
+        sm = (s1 + FTK_R(4.0) * s2 + s4) / FTK_R(6.0);
         x = x + h * (v * cm - side * sm + drift_x);
         y = y + h * (v * sm + side * cm + drift_y);
-        theta = th4;
+        theta = theta + turn;
         c1 = c4;
         s1 = s4;
     }
     r->x = x;
     r->y = y;
     r->theta = theta;
+    if (++r->rotations == FTK_RESYNC) {
+        r->rotations = 0;
+        c1 = FTK_COS(theta);
+        s1 = FTK_SIN(theta);
+    }
+    r->c = c1;
+    r->s = s1;
 }
 
 /* Stage 5: the actuators apply the command and the plant moves over the step (KinematicUnicycle.advance). */
@@ -873,6 +928,105 @@ static void stage_plant(ftk_sensing_robot *r, const ftk_sensing_clock *clk, ftk_
     if (!FTK_FINITE(r->x + r->y + r->theta + r->angle_l + r->angle_r)) {
         r->status = FTK_ERR_OVERFLOW;
     }
+}
+
+/* Stage 6: the metrics of the sample (the truth at t_k, the estimate, the command and the actuators). */
+static void stage_metrics(ftk_sensing_robot *r, const ftk_sensing_clock *clk, const ftk_real *truth,
+                          const ftk_real *ref, const ftk_law_output *law, ftk_real wl, ftk_real wr, int saturated)
+{
+    const ftk_sensing_plan *plan = r->plan;
+    ftk_metrics_sum *m = &r->sums;
+    const ftk_real t = clk->t;
+    const ftk_real ex = truth[FTK_H_X] - ref[0], ey = truth[FTK_H_Y] - ref[1];
+    const ftk_real dx = r->pos.x - truth[FTK_H_X], dy = r->pos.y - truth[FTK_H_Y];
+    const ftk_real err2 = ex * ex + ey * ey, err = FTK_SQRT(err2); /* |e|, the square root without hypot's care */
+    const ftk_real effort = law->a_x * law->a_x + law->a_y * law->a_y;
+    const ftk_real radial = FTK_FABS(law->v * law->omega);
+    const ftk_real heading = ftk_wrap(r->theta_hat - truth[FTK_H_THETA]);
+    const ftk_real position2 = dx * dx + dy * dy;
+    const ftk_real age = (ftk_real)(clk->k - r->last_fix_k) * plan->dt;
+    const ftk_real wheel = FTK_FABS(r->wl) > FTK_FABS(r->wr) ? FTK_FABS(r->wl) : FTK_FABS(r->wr);
+    if (clk->k > 0) {
+        const ftk_real dt = t - m->prev_t;
+        m->iae += FTK_R(0.5) * (err + m->prev_err) * dt;
+        m->ise += FTK_R(0.5) * (err2 + m->prev_err * m->prev_err) * dt;
+        m->effort += FTK_R(0.5) * (effort + m->prev_effort) * dt;
+        m->t_saturated += m->prev_saturated ? dt : FTK_R(0.0);
+        m->t_singular += m->prev_singular ? dt : FTK_R(0.0);
+        m->t_without_fix += m->prev_without_fix ? dt : FTK_R(0.0);
+        m->t_actuator += m->prev_actuator ? dt : FTK_R(0.0);
+    } else {
+        m->first_err = err;
+    }
+    m->max_err = err > m->max_err ? err : m->max_err;
+    if (err > plan->scfg->settling_band_m) {
+        m->last_outside = clk->k;
+        m->has_outside = 1;
+    }
+    if (t >= plan->ss_start) {
+        m->ss_sum += err;
+        m->ss_peak = m->ss_count == 0 || err > m->ss_peak ? err : m->ss_peak;
+        ++m->ss_count;
+    }
+    m->radial_max = radial > m->radial_max ? radial : m->radial_max;
+    m->radial_sum += radial;
+    m->heading_sq += heading * heading;
+    m->heading_max = FTK_FABS(heading) > m->heading_max ? FTK_FABS(heading) : m->heading_max;
+    m->position_sq += position2;
+    m->longest_gap = age > m->longest_gap ? age : m->longest_gap;
+    m->wheel_max = wheel > m->wheel_max ? wheel : m->wheel_max;
+    m->omega_max = FTK_FABS(law->omega) > m->omega_max ? FTK_FABS(law->omega) : m->omega_max;
+    m->finite = m->finite && FTK_FINITE(law->v + law->omega + wl + wr);
+    m->prev_err = err;
+    m->prev_effort = effort;
+    m->prev_t = t;
+    m->prev_saturated = saturated;
+    m->prev_singular = law->near_singular;
+    m->prev_without_fix = age > plan->fix_age_limit;
+    m->prev_actuator = r->actuator_saturated;
+    m->last_err = err;
+    ++m->samples;
+}
+
+void ftk_sensing_robot_metrics(const ftk_sensing_robot *r, ftk_sensing_metrics *out)
+{
+    const ftk_metrics_sum *m = &r->sums;
+    const ftk_real duration = (ftk_real)r->plan->n * r->plan->dt;
+    const ftk_real samples = (ftk_real)(m->samples > 0 ? m->samples : 1);
+    const ftk_real ss = (ftk_real)(m->ss_count > 0 ? m->ss_count : 1);
+    memset(out, 0, sizeof *out);
+    if (r->status != FTK_OK) {
+        return;
+    }
+    out->max_deviation_m = m->max_err;
+    if (!m->has_outside) {
+        out->settling_time_s = 0;
+    } else if (m->last_outside == r->plan->n) {
+        out->settling_time_s = -1;
+    } else {
+        out->settling_time_s = (ftk_real)(m->last_outside + 1) * r->plan->dt;
+    }
+    out->steady_state_mean_error_m = m->ss_sum / ss;
+    out->rms_error_m = duration > 0 ? FTK_SQRT(m->ise / duration) : m->first_err;
+    out->iae_m_s = m->iae;
+    out->ise_m2_s = m->ise;
+    out->final_error_m = m->last_err;
+    out->peak_radial_accel_m_s2 = m->radial_max;
+    out->mean_radial_accel_m_s2 = m->radial_sum / samples;
+    out->control_effort_m2_s3 = m->effort;
+    out->time_saturated_s = m->t_saturated;
+    out->time_near_singular_s = m->t_singular;
+    out->duration_s = duration;
+    out->time_without_fix_s = m->t_without_fix;
+    out->longest_fix_gap_s = m->longest_gap;
+    out->peak_error_m = m->ss_peak;
+    out->heading_rms_error_rad = FTK_SQRT(m->heading_sq / samples);
+    out->heading_max_error_rad = m->heading_max;
+    out->position_estimate_rms_m = FTK_SQRT(m->position_sq / samples);
+    out->time_actuator_saturated_s = m->t_actuator;
+    out->max_wheel_speed_rad_s = m->wheel_max;
+    out->max_abs_omega_rad_s = m->omega_max;
+    out->outputs_finite = m->finite;
 }
 
 void ftk_sensing_robot_step(ftk_sensing_robot *r, const ftk_sensing_clock *clk, const ftk_real *ref)
@@ -919,6 +1073,7 @@ void ftk_sensing_robot_step(ftk_sensing_robot *r, const ftk_sensing_clock *clk, 
     PUT(r->rec.wheel_right_applied, k, r->wr);
     PUT(r->rec.actuator_saturated, k, (unsigned char)r->actuator_saturated);
     PUT(r->rec.saturated, k, (unsigned char)(law.saturated || r->actuator_saturated));
+    stage_metrics(r, clk, h, ref, &law, wl, wr, law.saturated || r->actuator_saturated);
 }
 
 /* ------------------------------------------------------------------ the single run */
@@ -935,7 +1090,7 @@ ftk_status ftk_simulate_sensing(const ftk_config *cfg, const ftk_trajectory *tra
     ftk_status status;
     size_t k;
     if (summary != NULL) {
-        summary->fixes_rejected = 0;
+        memset(summary, 0, sizeof *summary);
         summary->status = FTK_ERR_NULL;
     }
     status = ftk_sensing_prepare(&plan, cfg, traj, scfg, initial);
@@ -960,6 +1115,7 @@ ftk_status ftk_simulate_sensing(const ftk_config *cfg, const ftk_trajectory *tra
         status = robot.status;
         if (summary != NULL) {
             summary->fixes_rejected = robot.rejected;
+            ftk_sensing_robot_metrics(&robot, &summary->metrics);
         }
     }
     if (summary != NULL) {

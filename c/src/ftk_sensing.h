@@ -30,10 +30,12 @@ typedef struct ftk_sensing_plan {
     ftk_real dt, h;                 /* inner step and RK4 step, s */
     ftk_real ratio[FTK_SCHED_COUNT]; /* rate / inner rate, or -1 for "every step" */
     size_t lat_lps, lat_gyro, lat_accel, lat_mag, delay; /* in inner steps */
-    size_t history;                 /* steps kept in the history ring */
+    size_t history;                 /* steps kept in the history ring (a power of two) */
     ftk_real fix_interval, mag_interval, mag_var, tick, course_span_max, course_noise_floor;
     int truth_heading, truth_position, use_mag, fixes, need_accel;
     ftk_real u0;                    /* initial speed state (clamped), m/s */
+    ftk_real ss_start;              /* metrics: first time of the steady-state window, s */
+    ftk_real fix_age_limit;         /* metrics: a fix older than this counts as missing, s */
 } ftk_sensing_plan;
 
 /* Which schedules sample at the current step (shared by the robots of a run). */
@@ -50,13 +52,25 @@ typedef struct ftk_channel {
     int has_last, has_frozen;
 } ftk_channel;
 
+/* The metrics of a run as it goes (ftk_sensing_metrics). */
+typedef struct ftk_metrics_sum {
+    ftk_real max_err, ss_sum, ss_peak, iae, ise, effort, radial_max, radial_sum, t_saturated, t_singular;
+    ftk_real t_without_fix, longest_gap, heading_sq, heading_max, position_sq, t_actuator, wheel_max, omega_max;
+    ftk_real prev_err, prev_effort, prev_t, last_err, first_err;
+    size_t ss_count, last_outside, samples;
+    int prev_saturated, prev_singular, prev_without_fix, prev_actuator, has_outside, finite;
+} ftk_metrics_sum;
+
 typedef struct ftk_sensing_robot {
     const ftk_sensing_plan *plan;
     const ftk_plant_params *plant;
     ftk_sensing_draws draws;   /* this robot's: data offset to it */
     ftk_sensing_record rec;    /* this robot's: data offset to it (all NULL if nothing is recorded) */
     ftk_real *ring;            /* plan->history * FTK_H_WIDTH values, then 2 * delay */
-    /* plant */
+    ftk_metrics_sum sums;
+    /* plant: pose, cos/sin of the heading (rotated through the RK4 stages, see ftk_robot.h) */
+    unsigned rotations;
+    ftk_real c, s;
     ftk_real x, y, theta, v, omega, wl, wr, angle_l, angle_r, drift_x, drift_y, wl0, wr0;
     ftk_real keep, decay, gain_drift; /* 1 - slip, exp(-dt / tau), tau */
     int plain, actuator_saturated;
@@ -71,6 +85,7 @@ typedef struct ftk_sensing_robot {
     ftk_complementary comp;
     ftk_position_estimate pos;
     ftk_real theta_hat, prev_fix[2];
+    ftk_real c_hat, s_hat; /* cos and sin of the heading estimate the controller used last */
     size_t last_fix_k, prev_fix_k, rejected;
     int prev_fix_valid;
     /* controller */
@@ -101,5 +116,8 @@ void ftk_sensing_robot_step(ftk_sensing_robot *r, const ftk_sensing_clock *clk, 
 
 /* Workspace values per robot. */
 size_t ftk_sensing_workspace(const ftk_sensing_plan *plan);
+
+/* The metrics of a finished run. */
+void ftk_sensing_robot_metrics(const ftk_sensing_robot *r, ftk_sensing_metrics *out);
 
 #endif /* FTK_SENSING_H */

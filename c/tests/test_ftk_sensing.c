@@ -9,6 +9,41 @@ static const char *const COLUMN_NAMES[] = {
 #define N_COLUMNS 22
 #define MAX_ROWS 2048
 
+static const char *const METRIC_NAMES[] = {
+    "max_deviation_m", "settling_time_s", "steady_state_mean_error_m", "rms_error_m", "iae_m_s", "ise_m2_s",
+    "final_error_m", "peak_radial_accel_m_s2", "mean_radial_accel_m_s2", "control_effort_m2_s3", "time_saturated_s",
+    "time_near_singular_s", "duration_s", "time_without_fix_s", "longest_fix_gap_s", "peak_error_m",
+    "heading_rms_error_rad", "heading_max_error_rad", "position_estimate_rms_m", "time_actuator_saturated_s",
+    "max_wheel_speed_rad_s", "max_abs_omega_rad_s", "outputs_finite"};
+#define N_METRICS 23
+
+static void metrics_values(const ftk_sensing_metrics *m, double *v)
+{
+    v[0] = m->max_deviation_m;
+    v[1] = m->settling_time_s;
+    v[2] = m->steady_state_mean_error_m;
+    v[3] = m->rms_error_m;
+    v[4] = m->iae_m_s;
+    v[5] = m->ise_m2_s;
+    v[6] = m->final_error_m;
+    v[7] = m->peak_radial_accel_m_s2;
+    v[8] = m->mean_radial_accel_m_s2;
+    v[9] = m->control_effort_m2_s3;
+    v[10] = m->time_saturated_s;
+    v[11] = m->time_near_singular_s;
+    v[12] = m->duration_s;
+    v[13] = m->time_without_fix_s;
+    v[14] = m->longest_fix_gap_s;
+    v[15] = m->peak_error_m;
+    v[16] = m->heading_rms_error_rad;
+    v[17] = m->heading_max_error_rad;
+    v[18] = m->position_estimate_rms_m;
+    v[19] = m->time_actuator_saturated_s;
+    v[20] = m->max_wheel_speed_rad_s;
+    v[21] = m->max_abs_omega_rad_s;
+    v[22] = m->outputs_finite;
+}
+
 static const char *const DRAW_NAMES[] = {"lps_noise", "lps_outlier", "gyro_noise", "gyro_bias", "gyro_outlier",
                                          "accel_noise", "accel_bias", "accel_outlier", "mag_noise", "mag_outlier",
                                          "encoder_offset", "encoder_outlier", "disturbance_noise"};
@@ -64,7 +99,7 @@ static void sensor_from(ftk_sensor_spec *s, const double *v)
     s->stuck_from_s = v[4];
 }
 
-/* The 58 values in the order of flatrack.simulation.sensing.backend_c.CONFIG_FIELDS. */
+/* The 60 values in the order of flatrack.simulation.sensing.backend_c.CONFIG_FIELDS. */
 static void config_from(ftk_sensing_config *c, const double *v)
 {
     ftk_sensor_suite *s = &c->sensors;
@@ -107,6 +142,8 @@ static void config_from(ftk_sensing_config *c, const double *v)
     c->disturbance_accel[0] = v[55];
     c->disturbance_accel[1] = v[56];
     c->actuator_delay_s = v[57];
+    c->settling_band_m = v[58];
+    c->steady_state_window_s = v[59];
 }
 
 static int index_of(const char *const *names, int n, const char *name)
@@ -187,7 +224,7 @@ static void run_case(ftk_vec_file *vf, const char *name, int *cases)
     static double cols[18][MAX_ROWS];
     static unsigned char flags[4][MAX_ROWS];
     static ftk_real workspace[1 << 16];
-    double values[58], ini[4], plant_v[8];
+    double values[60], ini[4], plant_v[8], expected_metrics[N_METRICS], got_metrics[N_METRICS];
     ftk_sensing_config scfg;
     ftk_sensing_sizes sizes;
     ftk_sensing_draws draws;
@@ -207,8 +244,8 @@ static void run_case(ftk_vec_file *vf, const char *name, int *cases)
     cfg = ftk_vec_config(vf);
     ftk_vec_trajectory(vf, kind, &vt);
     ftk_vec_expect(vf, "sensing");
-    CHECK((size_t)ftk_vec_number(vf) == 58);
-    ftk_vec_numbers(vf, values, 58);
+    CHECK((size_t)ftk_vec_number(vf) == 60);
+    ftk_vec_numbers(vf, values, 60);
     config_from(&scfg, values);
     ftk_vec_expect(vf, "initial");
     ftk_vec_numbers(vf, ini, 4);
@@ -220,6 +257,9 @@ static void run_case(ftk_vec_file *vf, const char *name, int *cases)
     ftk_vec_numbers(vf, plant_v, 8);
     memcpy(&plant, plant_v, sizeof plant);
     rejected = read_draws(vf, &vd, &draws);
+    ftk_vec_expect(vf, "metrics");
+    CHECK((size_t)ftk_vec_number(vf) == N_METRICS);
+    ftk_vec_numbers(vf, expected_metrics, N_METRICS);
     CHECK_STATUS(ftk_sensing_check(&scfg, &sizes), FTK_OK);
     CHECK(sizes.steps + 1 == n_rows && n_rows <= MAX_ROWS && sizes.workspace <= sizeof workspace / sizeof workspace[0]);
     /* the C schedules give the sample counts the Python draws were made for */
@@ -249,6 +289,14 @@ static void run_case(ftk_vec_file *vf, const char *name, int *cases)
         }
     }
     ftk_vec_report(&diff, vf->path, name, COLUMN_NAMES, tol_abs, tol_rel);
+    /* the metrics computed as the run went equal the Python ones from the recorded series (sums in another
+     * order: to rounding) */
+    metrics_values(&summary.metrics, got_metrics);
+    memset(&diff, 0, sizeof diff);
+    for (i = 0; i < N_METRICS; ++i) {
+        ftk_vec_compare(&diff, 0, i, got_metrics[i], expected_metrics[i], tol_abs, tol_rel);
+    }
+    ftk_vec_report(&diff, vf->path, name, METRIC_NAMES, tol_abs, tol_rel);
     /* too small a workspace, and a missing draw the configuration needs, are refused */
     CHECK_STATUS(ftk_simulate_sensing(&cfg, &vt.traj, &scfg, &initial, &plant, &draws, NULL, workspace,
                                       sizes.workspace - 1, NULL), FTK_ERR_CAPACITY);
@@ -279,9 +327,9 @@ static void test_vectors(const char *dir)
 static ftk_sensing_config plain_config(void)
 {
     ftk_sensing_config c;
-    double v[58];
+    double v[60];
     int i;
-    for (i = 0; i < 58; ++i) {
+    for (i = 0; i < 60; ++i) {
         v[i] = 0;
     }
     for (i = 0; i < 5; ++i) {
@@ -300,6 +348,8 @@ static ftk_sensing_config plain_config(void)
     v[51] = 200;
     v[52] = 10;
     v[54] = 2;
+    v[58] = 0.01;
+    v[59] = 0.25;
     config_from(&c, v);
     return c;
 }

@@ -160,7 +160,7 @@ typedef struct ftk_estimator_spec {
 typedef struct ftk_sensing_config {
     ftk_sensor_suite sensors; ftk_estimator_spec estimator; ftk_real duration; ftk_real inner_rate_hz;
     ftk_real outer_rate_hz; int predict_between; int substeps; ftk_real disturbance_accel[2];
-    ftk_real actuator_delay_s;
+    ftk_real actuator_delay_s; ftk_real settling_band_m; ftk_real steady_state_window_s;
 } ftk_sensing_config;
 typedef struct ftk_plant_params {
     ftk_real wheel_radius; ftk_real track_width; ftk_real longitudinal_slip; ftk_real lateral_slip_s;
@@ -188,7 +188,18 @@ typedef struct ftk_sensing_record {
 typedef struct ftk_sensing_sizes {
     size_t steps; size_t lps; size_t gyro; size_t accel; size_t mag; size_t encoders; size_t workspace;
 } ftk_sensing_sizes;
-typedef struct ftk_sensing_summary { size_t fixes_rejected; ftk_status status; } ftk_sensing_summary;
+typedef struct ftk_sensing_metrics {
+    ftk_real max_deviation_m; ftk_real settling_time_s; ftk_real steady_state_mean_error_m; ftk_real rms_error_m;
+    ftk_real iae_m_s; ftk_real ise_m2_s; ftk_real final_error_m; ftk_real peak_radial_accel_m_s2;
+    ftk_real mean_radial_accel_m_s2; ftk_real control_effort_m2_s3; ftk_real time_saturated_s;
+    ftk_real time_near_singular_s; ftk_real duration_s; ftk_real time_without_fix_s; ftk_real longest_fix_gap_s;
+    ftk_real peak_error_m; ftk_real heading_rms_error_rad; ftk_real heading_max_error_rad;
+    ftk_real position_estimate_rms_m; ftk_real time_actuator_saturated_s; ftk_real max_wheel_speed_rad_s;
+    ftk_real max_abs_omega_rad_s; int outputs_finite;
+} ftk_sensing_metrics;
+typedef struct ftk_sensing_summary {
+    size_t fixes_rejected; ftk_status status; ftk_sensing_metrics metrics;
+} ftk_sensing_summary;
 ftk_status ftk_sensing_check(const ftk_sensing_config *scfg, ftk_sensing_sizes *sizes);
 ftk_status ftk_simulate_sensing(const ftk_config *cfg, const ftk_trajectory *traj, const ftk_sensing_config *scfg,
                                 const ftk_initial *initial, const ftk_plant_params *plant,

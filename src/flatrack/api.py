@@ -18,7 +18,7 @@ from flatrack.simulation.scenario import Scenario
 
 __all__ = ["load_scenario", "scenario_from_dict", "simulate", "BACKENDS"]
 
-BACKENDS = ("python", "c")
+BACKENDS = ("python", "c", "auto")
 
 
 def _parse_model(rob):
@@ -50,9 +50,13 @@ def simulate(scenario: Scenario, *, backend: str = "python", **options) -> Simul
     ----------
     scenario : Scenario
         From :func:`load_scenario`, :func:`scenario_from_dict` or built in Python.
-    backend : {"python", "c"}
+    backend : {"python", "c", "auto"}
         ``"c"`` runs the sampled loop in the compiled C core (the same results
-        to 1e-9 m; a continuous scenario is run sampled at its ``rate_hz``).
+        to 1e-9 m; a continuous scenario is run sampled at its ``rate_hz``),
+        and the sensor loop in C where it applies (the scenario's flatness
+        controller on the kinematic plant; otherwise Python, with a note).
+        ``"auto"``: the C core for sensor scenarios where it applies, Python
+        for everything else (a continuous scenario stays continuous).
     **options
         Passed to the simulator: ``seed`` for sensor-based runs, ``reference``
         for the C backend, ``controller`` and ``plant`` for sampled runs.
@@ -68,11 +72,13 @@ def simulate(scenario: Scenario, *, backend: str = "python", **options) -> Simul
     if scenario.model is not None:
         from flatrack.synthesis.simulation import simulate_model  # noqa: PLC0415
 
-        return simulate_model(scenario, backend=backend, **options)
+        return simulate_model(scenario, backend="python" if backend == "auto" else backend, **options)
     if scenario.sensing is not None:
         from flatrack.simulation.sensing.loop import simulate_sensing  # noqa: PLC0415
 
         return simulate_sensing(scenario, backend=backend, **options)
+    if backend == "auto":
+        backend = "python"
     if backend == "c":
         from flatrack.simulation.backend_c import simulate_c  # noqa: PLC0415 (compiled extension)
 

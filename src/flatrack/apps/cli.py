@@ -108,8 +108,9 @@ def build_parser() -> argparse.ArgumentParser:
                                      "form, speed and heading). See docs/scenarios.md for the schema.")
     run.add_argument("scenario", help="scenario file (.toml)")
     run.add_argument("--out", required=True, metavar="DIR", help="output directory (created if missing)")
-    run.add_argument("--backend", choices=("python", "c"), default="python",
-                     help="python (default) or c: the compiled core, sampled mode (default: %(default)s)")
+    run.add_argument("--backend", choices=("auto", "python", "c"), default="auto",
+                     help="auto: the compiled C core for sensor scenarios (where it applies), python for the "
+                          "others; python; or c: the compiled core (sampled mode) (default: %(default)s)")
     run.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     run.add_argument("--quiet", "-q", action="store_true", help="print nothing on success")
     run.set_defaults(func=_cmd_run)

@@ -69,7 +69,7 @@ def _mismatch_values(study: dict, kind: str, scale: float):
     return study[(kind, scale)] if (kind, scale) in study else study[("wheel_radius_scale", 1.0)]
 
 
-def paper_section(out_dir: Path, progress: Callable[[str], None] | None = None) -> str:
+def paper_section(out_dir: Path, progress: Callable[[str], None] | None = None, backend: str = "auto") -> str:
     """Run the sensor-based studies, write the figures into ``out_dir``, return the Markdown.
 
     Parameters
@@ -78,6 +78,8 @@ def paper_section(out_dir: Path, progress: Callable[[str], None] | None = None) 
         Directory for the PNG figures (the Markdown links them as ``<out_dir name>/<file>``).
     progress : callable, optional
         ``progress(message)`` is called as each study starts.
+    backend : {"auto", "python", "c"}
+        Sensor loop (:func:`flatrack.simulation.sensing.simulate_batch`): ``auto`` runs it in C.
 
     Returns
     -------
@@ -111,7 +113,7 @@ def paper_section(out_dir: Path, progress: Callable[[str], None] | None = None) 
             [s if k == "track_width_scale" else 1.0 for k, s in points], MISMATCH_SEEDS)])
         everything = simulate_batch(scenario, seeds + list(range(MISMATCH_SEEDS)) * len(points), config=sc,
                                     disturbance_overrides={"wheel_radius_scale": radius,
-                                                           "track_width_scale": width})
+                                                           "track_width_scale": width}, backend=backend)
         batch_metrics = everything.metrics[:SEEDS]
         err = everything.error_norm[:, :SEEDS]
         ss = np.array([m["steady_state_mean_error_m"] for m in everything.metrics[SEEDS:]])
@@ -121,7 +123,7 @@ def paper_section(out_dir: Path, progress: Callable[[str], None] | None = None) 
                             estimator=EstimatorSpec(heading="truth", position="truth", velocity=sc.estimator.velocity),
                             loops=replace(sc.loops, inner_rate_hz=batch.info["inner_rate_hz"],
                                           outer_rate_hz=batch.info["inner_rate_hz"]))
-        ideal = simulate_batch(scenario, [0], config=ideal_cfg)
+        ideal = simulate_batch(scenario, [0], config=ideal_cfg, backend=backend)
         if not described:
             md += ["The paper's circle and cubic-polynomial cases (controller A, a = 1.2 1/s) on a robot with "
                    "realistic sensors (scenario files `scenarios/sensing/circle_sensors.toml` and "

@@ -25,7 +25,7 @@ def _handler(args) -> int:
     say(f"{spec.name}: {len(spec.points)} points x {len(spec.seeds)} seeds = {len(spec.runs)} runs -> {args.out}")
     outcome = run_sweep(spec, args.out, scheduler=args.scheduler, workers=args.workers,
                         progress=not (args.quiet or args.no_progress), summary=not args.no_summary,
-                        retry_failed=args.retry_failed, say=say)
+                        retry_failed=args.retry_failed, say=say, backend=args.backend)
     if outcome.skipped:
         say(f"skipped {outcome.skipped} runs already stored")
     say(f"{outcome.done} runs ok, {outcome.failed} failed this time; {outcome.total} in the sweep; "
@@ -52,6 +52,9 @@ def register(subparsers) -> None:
                    help="worker processes of the local cluster (default: the number of CPU cores)")
     p.add_argument("--resume", action="store_true",
                    help="continue a sweep in DIR (stored runs are always skipped; this states the intent)")
+    p.add_argument("--backend", choices=("auto", "python", "c"), default="auto",
+                   help="auto: sensor scenarios on the compiled C loop where it applies, the rest in Python; "
+                        "python; or c (default: %(default)s)")
     p.add_argument("--retry-failed", action="store_true", help="rerun the runs stored as failed")
     p.add_argument("--no-summary", action="store_true", help="skip summary.md and the plots")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")

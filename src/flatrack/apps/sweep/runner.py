@@ -52,7 +52,8 @@ def _row(run: tuple, params: dict, status: str, error: str, metrics: dict | None
     return row
 
 
-def run_chunk(base: dict, source: str, base_dir: str, params: dict, runs: list[tuple]) -> list[dict]:
+def run_chunk(base: dict, source: str, base_dir: str, params: dict, runs: list[tuple],
+              backend: str = "auto") -> list[dict]:
     """Simulate the runs of one parameter point; never raises for a failing run.
 
     Parameters
@@ -64,6 +65,8 @@ def run_chunk(base: dict, source: str, base_dir: str, params: dict, runs: list[t
     params : dict
         Dotted-key parameter values of this point.
     runs : list of (run_index, run_id, point, seed)
+    backend : {"auto", "python", "c"}
+        See :func:`flatrack.simulate`; a worker runs the C loop on one thread (one worker per core).
 
     Returns
     -------
@@ -80,7 +83,7 @@ def run_chunk(base: dict, source: str, base_dir: str, params: dict, runs: list[t
         from flatrack.simulation.sensing.loop import simulate_batch  # noqa: PLC0415
 
         try:
-            batch = simulate_batch(scenario, [r[3] for r in runs])
+            batch = simulate_batch(scenario, [r[3] for r in runs], backend=backend, threads=1)
             each = (time.perf_counter() - started) / len(runs)
             return [_row(r, params, "ok", "", m, each) for r, m in zip(runs, batch.metrics)]
         except Exception:  # noqa: BLE001 - retry one by one so that only the failing seeds fail
@@ -88,7 +91,7 @@ def run_chunk(base: dict, source: str, base_dir: str, params: dict, runs: list[t
         for r in runs:
             t0 = time.perf_counter()
             try:
-                m = simulate_batch(scenario, [r[3]]).metrics[0]
+                m = simulate_batch(scenario, [r[3]], backend=backend, threads=1).metrics[0]
                 rows.append(_row(r, params, "ok", "", m, time.perf_counter() - t0))
             except Exception as exc:  # noqa: BLE001
                 rows.append(_row(r, params, "error", _error_text(exc), None, time.perf_counter() - t0))
@@ -98,14 +101,14 @@ def run_chunk(base: dict, source: str, base_dir: str, params: dict, runs: list[t
     for r in runs:
         t0 = time.perf_counter()
         try:
-            m = simulate(scenario).metrics
+            m = simulate(scenario, backend=backend).metrics
             rows.append(_row(r, params, "ok", "", m, time.perf_counter() - t0))
         except Exception as exc:  # noqa: BLE001
             rows.append(_row(r, params, "error", _error_text(exc), None, time.perf_counter() - t0))
     return rows
 
 
-def run_merged_chunk(base: dict, source: str, base_dir: str, runs: list[tuple]) -> list[dict]:
+def run_merged_chunk(base: dict, source: str, base_dir: str, runs: list[tuple], backend: str = "auto") -> list[dict]:
     """Simulate runs of several points that differ only in :data:`MERGEABLE` disturbances, as one batch.
 
     ``runs`` is a list of ``(run_index, run_id, point, seed, params)``. Falls back to
@@ -137,7 +140,8 @@ def run_merged_chunk(base: dict, source: str, base_dir: str, runs: list[tuple]) 
             scenario = build_scenario(base, valid[0][0][4], source, Path(base_dir))
             fields = sorted({k.split(".", 1)[1] for r, _ in valid for k in r[4]})
             overrides = {f: [getattr(d, f) for _, d in valid] for f in fields}
-            batch = simulate_batch(scenario, [r[3] for r, _ in valid], disturbance_overrides=overrides)
+            batch = simulate_batch(scenario, [r[3] for r, _ in valid], disturbance_overrides=overrides,
+                                   backend=backend, threads=1)
             each = (time.perf_counter() - started) / len(runs)
             for (r, _), m in zip(valid, batch.metrics):
                 rows[r[0]] = _row(r[:4], r[4], "ok", "", m, each)
@@ -146,7 +150,8 @@ def run_merged_chunk(base: dict, source: str, base_dir: str, runs: list[tuple]) 
             for r, _ in valid:
                 by_point.setdefault(r[2], []).append(r)
             for point_runs in by_point.values():
-                for row in run_chunk(base, source, base_dir, point_runs[0][4], [r[:4] for r in point_runs]):
+                for row in run_chunk(base, source, base_dir, point_runs[0][4], [r[:4] for r in point_runs],
+                                     backend):
                     rows[row["run_index"]] = row
     return [rows[r[0]] for r in runs]
 
@@ -202,7 +207,7 @@ def _quiet_logs() -> None:
 def run_sweep(spec: SweepSpec, out_dir: str | Path, *, scheduler: str | None = None, workers: int | None = None,
               processes: bool = True, progress: bool = True, summary: bool = True,
               retry_failed: bool = False, say: Callable[[str], None] | None = None,
-              max_chunk: int = 25) -> SweepOutcome:
+              max_chunk: int = 25, backend: str = "auto") -> SweepOutcome:
     """Run (or resume) a sweep and write its results store.
 
     Parameters
@@ -221,6 +226,9 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, *, scheduler: str | None = N
         Show a progress bar (runs done, failed, remaining, rate) on stderr.
     retry_failed : bool
         Rerun runs stored as failed instead of skipping them.
+    backend : {"auto", "python", "c"}
+        Simulator of the runs (see :func:`flatrack.simulate`): ``auto`` runs sensor scenarios on
+        the C loop where it applies.
     """
     say = say or (lambda message: None)
     started = time.perf_counter()
@@ -239,7 +247,7 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, *, scheduler: str | None = N
     done = failed = 0
     if pending:
         done, failed = _execute(spec, store, pending, skipped, scheduler, workers, processes, progress,
-                                say, max_chunk)
+                                say, max_chunk, backend)
     results, rows = store.consolidate([r.run_id for r in spec.runs])
     summary_path = None
     if summary:
@@ -250,7 +258,7 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, *, scheduler: str | None = N
                         wall_time_s=time.perf_counter() - started, results=results, summary=summary_path)
 
 
-def _execute(spec, store, pending, skipped, scheduler, workers, processes, progress, say, max_chunk):
+def _execute(spec, store, pending, skipped, scheduler, workers, processes, progress, say, max_chunk, backend):
     try:
         from dask.distributed import Client, LocalCluster, as_completed  # noqa: PLC0415
     except ImportError as exc:  # pragma: no cover - dask[distributed] is a dependency
@@ -281,12 +289,12 @@ def _execute(spec, store, pending, skipped, scheduler, workers, processes, progr
         for chunk in chunks:
             if merged:
                 runs = [(r.index, r.run_id, r.point, r.seed, r.params) for r in chunk]
-                fut = client.submit(run_merged_chunk, spec.base, str(spec.scenario_path), base_dir, runs,
+                fut = client.submit(run_merged_chunk, spec.base, str(spec.scenario_path), base_dir, runs, backend,
                                     pure=False)
             else:
                 runs = [(r.index, r.run_id, r.point, r.seed) for r in chunk]
                 fut = client.submit(run_chunk, spec.base, str(spec.scenario_path), base_dir, chunk[0].params,
-                                    runs, pure=False)
+                                    runs, backend, pure=False)
             futures[fut] = chunk
         bar = tqdm(total=len(spec.runs), initial=skipped, unit="run", disable=not progress,
                    file=sys.stderr, dynamic_ncols=True, desc=spec.name[:30])

@@ -76,7 +76,8 @@ CONFIG_FIELDS = (("sensors.ideal",)
                      "complementary_tau_s", "bias_tau_s", "use_magnetometer", "use_course", "course_min_speed",
                      "initial_heading_std", "gyro_bias_std", "estimated_velocity"))
                  + ("duration", "inner_rate_hz", "outer_rate_hz", "predict_between", "substeps",
-                    "disturbance_accel[0]", "disturbance_accel[1]", "actuator_delay_s"))
+                    "disturbance_accel[0]", "disturbance_accel[1]", "actuator_delay_s", "settling_band_m",
+                    "steady_state_window_s"))
 #: Codes of the C enums ftk_heading_filter and ftk_position_mode.
 HEADING_CODE = {"ekf": 0, "complementary": 1, "truth": 2}
 POSITION_CODE = {"odometry": 0, "imu": 1, "hold": 2, "truth": 3}
@@ -110,9 +111,13 @@ def config_values(scenario, sc: SensingConfig, dist: DisturbanceSpec, inner: flo
     v["estimator.use_magnetometer"], v["estimator.use_course"] = int(est.use_magnetometer), int(est.use_course)
     v["estimator.gyro_bias_std"] = math.hypot(sens.gyro.bias, sens.gyro.bias_std)  # the Python EKF's prior
     v["estimator.estimated_velocity"] = int(est.velocity == "estimated")
+    # The metrics' window as tracking_metrics takes it: a quarter of the run unless given.
+    t_end = int(round(scenario.simulation.duration * inner)) * (1.0 / inner)
+    window = scenario.metrics.steady_state_window
     v.update({"duration": scenario.simulation.duration, "inner_rate_hz": inner, "outer_rate_hz": outer,
               "predict_between": int(loops.between == "predict"), "substeps": loops.substeps,
-              "actuator_delay_s": float(dist.actuator_delay_s)})
+              "actuator_delay_s": float(dist.actuator_delay_s), "settling_band_m": scenario.metrics.settling_band,
+              "steady_state_window_s": t_end / 4.0 if window is None else float(min(window, t_end))})
     return v
 
 
@@ -145,6 +150,17 @@ class _Binder:
     def __init__(self):
         self.keep: list = []
 
+    def robot_major(self, target, array: np.ndarray | None, channels: int, flags: bool = False) -> None:
+        """A (samples, R, channels) draw array, copied robot-major: each robot reads its samples in order."""
+        if array is None:
+            return
+        array = np.ascontiguousarray(np.swapaxes(array.reshape(array.shape[0], array.shape[1], -1), 0, 1))
+        samples = array.shape[1]
+        if flags:
+            self.flags(target, array, 1, samples, True)
+        else:
+            self.real(target, array, channels, samples * channels, True)
+
     def real(self, target, array: np.ndarray | None, sample_stride: int, robot_stride: int, const: bool) -> None:
         if array is None:
             return
@@ -164,20 +180,20 @@ class _Binder:
         target.sample_stride, target.robot_stride = sample_stride, robot_stride
 
 
-def _bind_draws(b: _Binder, d, draws, disturbance, r: int) -> None:
-    """The strided views of the draws: (samples, R, channels) arrays, (R, ...) per robot."""
+def _bind_draws(b: _Binder, d, draws, disturbance) -> None:
+    """The draws for C: the (samples, R, channels) arrays robot-major, the (R, ...) ones as they are."""
     for name, noise in (("lps", draws.lps_noise), ("gyro", draws.gyro_noise), ("accel", draws.accel_noise),
                         ("mag", draws.mag_noise)):
-        b.real(getattr(d, f"{name}_noise"), noise, 2 * r, 2, True)
+        b.robot_major(getattr(d, f"{name}_noise"), noise, 2)
     b.real(d.gyro_bias, draws.gyro_bias, 0, 1, True)
     b.real(d.accel_bias, draws.accel_bias, 0, 2, True)
     b.real(d.encoder_offset, draws.encoder_offset, 0, 2, True)
-    b.real(d.disturbance_noise, disturbance, 2 * r, 2, True)
+    b.robot_major(d.disturbance_noise, disturbance, 2)
     for name, prefix, channels in (("lps", "lps", 2), ("gyro", "gyro", 1), ("accel", "accel", 2), ("mag", "mag", 1),
                                    ("encoders", "encoder", 2)):
         valid, outlier = draws.faults.get(name, (None, None))
-        b.flags(getattr(d, f"{prefix}_valid"), valid, r, 1, True)
-        b.real(getattr(d, f"{prefix}_outlier"), outlier, channels * r, channels, True)
+        b.robot_major(getattr(d, f"{prefix}_valid"), valid, 1, flags=True)
+        b.robot_major(getattr(d, f"{prefix}_outlier"), outlier, channels)
 
 
 def _bind_record(b: _Binder, rec, n_samples: int, r: int, draws) -> dict:
@@ -224,17 +240,41 @@ def _measurements(out: dict, draws) -> dict:
     return m
 
 
-def run_batch(scenario, sc: SensingConfig, dist: DisturbanceSpec, seeds: np.ndarray, t: np.ndarray, inner: float,
-              outer: float, threads: int | None = None):
-    """Simulate the robots of ``seeds`` in C; returns ``(truth, estimate, commands, measurements, rejected, info)``.
+def _metrics(m, rejected: int, band: float, window: float) -> dict:
+    """The metrics dict of one robot (the keys and order of the Python loop's) from ftk_sensing_metrics."""
+    settling = float(m.settling_time_s)
+    return {"max_deviation_m": float(m.max_deviation_m), "settling_time_s": None if settling < 0 else settling,
+            "settling_band_m": float(band), "steady_state_mean_error_m": float(m.steady_state_mean_error_m),
+            "steady_state_window_s": float(window), "rms_error_m": float(m.rms_error_m), "iae_m_s": float(m.iae_m_s),
+            "ise_m2_s": float(m.ise_m2_s), "final_error_m": float(m.final_error_m),
+            "closed_form_max_abs_diff_m": None, "peak_radial_accel_m_s2": float(m.peak_radial_accel_m_s2),
+            "mean_radial_accel_m_s2": float(m.mean_radial_accel_m_s2),
+            "control_effort_m2_s3": float(m.control_effort_m2_s3), "time_saturated_s": float(m.time_saturated_s),
+            "time_near_singular_s": float(m.time_near_singular_s), "duration_s": float(m.duration_s),
+            "time_without_fix_s": float(m.time_without_fix_s), "longest_fix_gap_s": float(m.longest_fix_gap_s),
+            "fixes_rejected": int(rejected), "peak_error_m": float(m.peak_error_m),
+            "heading_rms_error_rad": float(m.heading_rms_error_rad),
+            "heading_max_error_rad": float(m.heading_max_error_rad),
+            "position_estimate_rms_m": float(m.position_estimate_rms_m),
+            "time_actuator_saturated_s": float(m.time_actuator_saturated_s),
+            "max_wheel_speed_rad_s": float(m.max_wheel_speed_rad_s),
+            "max_abs_omega_rad_s": float(m.max_abs_omega_rad_s), "outputs_finite": bool(m.outputs_finite)}
 
-    Raises FlatrackError if the C core rejects an input or a robot's state stops being finite
-    (the caller then runs the Python loop).
+
+def run_batch(scenario, sc: SensingConfig, dist: DisturbanceSpec, seeds: np.ndarray, t: np.ndarray, inner: float,
+              outer: float, threads: int | None = None, series: bool = True):
+    """Simulate the robots of ``seeds`` in C.
+
+    Returns ``(truth, estimate, commands, measurements, rejected, metrics, info)``: the recorded
+    series (empty dicts unless ``series``), the fixes rejected (R,), the metrics dict of each robot
+    (computed in C as the run goes) and run details. Raises FlatrackError if the C core rejects an
+    input or a robot's state stops being finite (the caller then runs the Python loop).
     """
     ffi, lib = core.ffi, core.lib
     r, n_samples = len(seeds), len(t)
     scfg = ffi.new("ftk_sensing_config *")
-    _fill_config(scfg, config_values(scenario, sc, dist, inner, outer))
+    values = config_values(scenario, sc, dist, inner, outer)
+    _fill_config(scfg, values)
     sizes = ffi.new("ftk_sensing_sizes *")
     core._check(lib.ftk_sensing_check(scfg, sizes), f"{scenario.name}: sensing configuration")
     draws = draw_sensors(sc, seeds, t, inner)
@@ -247,9 +287,9 @@ def run_batch(scenario, sc: SensingConfig, dist: DisturbanceSpec, seeds: np.ndar
         disturbance = draw_normal(draws.generators["disturbance"], n_samples, 2)
     b = _Binder()
     d = ffi.new("ftk_sensing_draws *")
-    _bind_draws(b, d, draws, disturbance, r)
+    _bind_draws(b, d, draws, disturbance)
     rec = ffi.new("ftk_sensing_record *")
-    out = _bind_record(b, rec, n_samples, r, draws)
+    out = _bind_record(b, rec, n_samples, r, draws) if series else {}
     cfg = core.c_config(scenario.controller)
     ref = core._reference(scenario, "auto", scenario.simulation.duration)
     ini = ffi.new("ftk_initial *")
@@ -267,11 +307,15 @@ def run_batch(scenario, sc: SensingConfig, dist: DisturbanceSpec, seeds: np.ndar
         raise err if isinstance(err, FlatrackError) else FlatrackError(
             f"{scenario.name}: the reference failed during the C run ({err})")
     core._check(status, f"{scenario.name}: C sensor loop")
+    rejected = np.array([summaries[i].fixes_rejected for i in range(r)], dtype=int)
+    band, window = values["settling_band_m"], values["steady_state_window_s"]
+    metrics = [_metrics(summaries[i].metrics, rejected[i], band, window) for i in range(r)]
+    info = {"reference": ref.source, "threads": max(1, min(threads, r, 64))}
+    if not series:
+        return {}, {}, {}, {}, rejected, metrics, info
     truth = {key: out[name] for (group, key), name in _SERIES.items() if group == "truth"}
     estimate = {key: out[name] for (group, key), name in _SERIES.items() if group == "estimate"}
     commands = {name: out[name] for name in _COMMANDS}
     commands.update({name: out[name].astype(bool) for name in _FLAGS})
     commands.update(core.limit_flags(out["limits"]))
-    rejected = np.array([summaries[i].fixes_rejected for i in range(r)], dtype=int)
-    info = {"reference": ref.source, "threads": max(1, min(threads, r, 64))}
-    return truth, estimate, commands, _measurements(out, draws), rejected, info
+    return truth, estimate, commands, _measurements(out, draws), rejected, metrics, info

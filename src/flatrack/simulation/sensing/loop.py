@@ -156,7 +156,7 @@ def _plant(scenario: Scenario, dist: DisturbanceSpec, seeds, substeps: int) -> K
 def simulate_batch(scenario: Scenario, seeds: Sequence[int] | None = None, *,
                    config: SensingConfig | None = None, disturbance_overrides: dict | None = None,
                    metrics: bool = True, controller=None, plant=None, backend: str = "python",
-                   threads: int | None = None) -> BatchResult:
+                   threads: int | None = None, series: bool = True) -> BatchResult:
     """Simulate R robots with sensors, estimator, multi-rate loops and disturbances.
 
     Parameters
@@ -185,6 +185,10 @@ def simulate_batch(scenario: Scenario, seeds: Sequence[int] | None = None, *,
         ``info["notes"]``.
     threads : int, optional
         Worker threads of the C loop (default: the CPUs available).
+    series : bool
+        Keep the time series (``truth``, ``estimate``, ``commands``,
+        ``measurements``). With ``False`` the C loop records none (its metrics
+        are computed as it goes) and these dicts are empty: what a sweep needs.
 
     Returns
     -------
@@ -216,8 +220,8 @@ def simulate_batch(scenario: Scenario, seeds: Sequence[int] | None = None, *,
         reason = c_loop.unsupported(scenario, controller, plant)
         if reason is None:
             try:
-                truth, estimate, commands, measured, rejected, extra = c_loop.run_batch(
-                    scenario, sc, dist, seeds, t, inner, outer, threads)
+                truth, estimate, commands, measured, rejected, c_metrics, extra = c_loop.run_batch(
+                    scenario, sc, dist, seeds, t, inner, outer, threads, series)
                 run = (truth, estimate, commands, measured, rejected, "flatness", "KinematicUnicycle")
             except FlatrackError as exc:
                 reason = str(exc)
@@ -225,7 +229,7 @@ def simulate_batch(scenario: Scenario, seeds: Sequence[int] | None = None, *,
             notes.append(f"sensor loop run in Python: {reason}")
     if run is None:
         run = _python_loop(scenario, sc, dist, seeds, t, inner, outer, controller, plant)
-        extra = {}
+        extra, c_metrics = {}, None
     truth, estimate, commands, measured, rejected, ctl_name, plant_name = run
     info = {"mode": "sensors", "backend": "python" if not extra else "c", "inner_rate_hz": inner,
             "outer_rate_hz": outer, "between": sc.loops.between, "substeps": sc.loops.substeps,
@@ -244,7 +248,8 @@ def simulate_batch(scenario: Scenario, seeds: Sequence[int] | None = None, *,
     result.info["fixes_rejected"] = rejected.tolist()
     result.measurements = measured
     if metrics:
-        result.metrics = _batch_metrics(scenario, result, sc.sensors, rejected)
+        result.metrics = c_metrics if c_metrics is not None else _batch_metrics(scenario, result, sc.sensors,
+                                                                                 rejected)
     return result
 
 

@@ -108,8 +108,7 @@ def draw_faults(faults: Faults, gens: list[np.random.Generator], sample_times: n
         The outlier added to each sample (0 where none), in the sensor's unit; None without outliers.
     """
     n, r = len(sample_times), len(gens)
-    drop = draw_uniform(gens, n) if faults.dropout_prob > 0 else np.ones((n, r))
-    valid = drop >= faults.dropout_prob
+    valid = draw_uniform(gens, n) >= faults.dropout_prob if faults.dropout_prob > 0 else np.ones((n, r), bool)
     for start, end in faults.outages:
         inside = (sample_times >= start) & (sample_times < end)
         valid[inside, :] = False
