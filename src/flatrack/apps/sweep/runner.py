@@ -24,7 +24,6 @@ from pathlib import Path
 
 from flatrack.errors import FlatrackError
 from flatrack.apps.sweep.spec import Run, SweepSpec, build_scenario
-from flatrack.apps.sweep.store import ResultStore
 
 __all__ = ["run_chunk", "run_merged_chunk", "run_sweep", "SweepOutcome", "plan_chunks", "MERGEABLE"]
 
@@ -83,7 +82,7 @@ def run_chunk(base: dict, source: str, base_dir: str, params: dict, runs: list[t
         from flatrack.simulation.sensing.loop import simulate_batch  # noqa: PLC0415
 
         try:
-            batch = simulate_batch(scenario, [r[3] for r in runs], backend=backend, threads=1)
+            batch = simulate_batch(scenario, [r[3] for r in runs], backend=backend, threads=1, series=False)
             each = (time.perf_counter() - started) / len(runs)
             return [_row(r, params, "ok", "", m, each) for r, m in zip(runs, batch.metrics)]
         except Exception:  # noqa: BLE001 - retry one by one so that only the failing seeds fail
@@ -91,7 +90,7 @@ def run_chunk(base: dict, source: str, base_dir: str, params: dict, runs: list[t
         for r in runs:
             t0 = time.perf_counter()
             try:
-                m = simulate_batch(scenario, [r[3]], backend=backend, threads=1).metrics[0]
+                m = simulate_batch(scenario, [r[3]], backend=backend, threads=1, series=False).metrics[0]
                 rows.append(_row(r, params, "ok", "", m, time.perf_counter() - t0))
             except Exception as exc:  # noqa: BLE001
                 rows.append(_row(r, params, "error", _error_text(exc), None, time.perf_counter() - t0))
@@ -141,7 +140,7 @@ def run_merged_chunk(base: dict, source: str, base_dir: str, runs: list[tuple], 
             fields = sorted({k.split(".", 1)[1] for r, _ in valid for k in r[4]})
             overrides = {f: [getattr(d, f) for _, d in valid] for f in fields}
             batch = simulate_batch(scenario, [r[3] for r, _ in valid], disturbance_overrides=overrides,
-                                   backend=backend, threads=1)
+                                   backend=backend, threads=1, series=False)
             each = (time.perf_counter() - started) / len(runs)
             for (r, _), m in zip(valid, batch.metrics):
                 rows[r[0]] = _row(r[:4], r[4], "ok", "", m, each)
@@ -230,6 +229,8 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, *, scheduler: str | None = N
         Simulator of the runs (see :func:`flatrack.simulate`): ``auto`` runs sensor scenarios on
         the C loop where it applies.
     """
+    from flatrack.apps.sweep.store import ResultStore  # noqa: PLC0415 (pandas and pyarrow: not in the workers)
+
     say = say or (lambda message: None)
     started = time.perf_counter()
     store = ResultStore(out_dir)
