@@ -330,3 +330,115 @@ def test_continuous_mode_reports_a_stalled_discontinuous_run(monkeypatch):
                             robot={"wheel_speed_max": 90.0}, simulation={"duration": 4.0})
     with pytest.raises(flatrack.FlatrackError, match='stalled at t = .* use simulation.mode = "sampled"'):
         flatrack.simulate(stalled)
+
+
+# ----------------------------------------------------------------------------- the controller interface
+
+
+def _state(ctl):
+    return (ctl.u, ctl.ix, ctl.iy, ctl._t_last, ctl._u_dot, ctl._outer, ctl._t_outer, ctl._saturated_since_outer)
+
+
+@pytest.mark.parametrize("direction", ["forward", "bidirectional"])
+def test_a_refused_step_leaves_the_controller_exactly_as_it_was(direction):
+    from flatrack.core import trajectories as tr
+
+    ctl = FlatnessController(config(direction, gains=Gains.triple_root(1.0)), tr.circle((1, 4), 5.0, 5.0))
+    ctl.reset(0.0, 0.5)
+    ctl.step(0.0, Measurement(4.0, 1.0, 0.0))
+    ctl.step(0.01, Measurement(4.01, 1.0, 0.01))
+    before = _state(ctl)
+    for bad_t in (math.nan, math.inf, -math.inf, 0.005):   # non-finite, or before the previous step
+        with pytest.raises(ValueError):
+            ctl.step(bad_t, Measurement(4.0, 1.0, 0.0))
+        assert _state(ctl) == before
+    with pytest.raises(TypeError):
+        ctl.step(0.02, (4.0, 1.0, 0.0))
+    assert _state(ctl) == before
+    after = ctl.step(0.02, Measurement(4.02, 1.0, 0.02))
+    # The next good call behaves as if the refused ones never happened.
+    twin = FlatnessController(ctl.config, ctl.trajectory)
+    twin.reset(0.0, 0.5)
+    twin.step(0.0, Measurement(4.0, 1.0, 0.0))
+    twin.step(0.01, Measurement(4.01, 1.0, 0.01))
+    assert twin.step(0.02, Measurement(4.02, 1.0, 0.02)) == after
+
+
+@pytest.mark.parametrize("field", ["x", "y", "theta", "vx", "wheel_left"])
+@pytest.mark.parametrize("value", [math.nan, math.inf])
+def test_a_non_finite_measurement_is_refused(field, value):
+    values = {"x": 0.0, "y": 0.0, "theta": 0.0, "vx": 0.1, "vy": 0.1, "wheel_left": 1.0, "wheel_right": 1.0}
+    values[field] = value
+    with pytest.raises(ValueError, match=field):
+        Measurement(**values)
+
+
+def test_a_velocity_needs_both_components():
+    with pytest.raises(ValueError, match="vx and vy"):
+        Measurement(0.0, 0.0, 0.0, vx=0.1)
+    with pytest.raises(ValueError, match="wheel_left and wheel_right"):
+        Measurement(0.0, 0.0, 0.0, wheel_right=1.0)
+
+
+def test_reset_refuses_non_finite_values():
+    from flatrack.core import trajectories as tr
+
+    ctl = FlatnessController(config(), tr.circle((0, 0), 1.0, 1.0))
+    for kwargs in ({"u0": math.nan}, {"t0": math.inf}, {"integral": (0.0, math.nan)}):
+        with pytest.raises(ValueError):
+            ctl.reset(**kwargs)
+
+
+def test_the_robot_geometry_is_never_assumed():
+    with pytest.raises(TypeError):
+        ControllerConfig(Gains.double_root(1.2))  # noqa: the robot is a required argument
+    tb3 = DifferentialDrive.preset("turtlebot3_burger")
+    assert (tb3.wheel_radius, tb3.track_width) == (0.033, 0.160)
+
+
+def test_a_spline_reference_refuses_steps_outside_its_span():
+    from flatrack.core import trajectories as tr
+
+    ctl = FlatnessController(config(), tr.waypoints([[0, 0], [1, 0], [2, 1]], times=[0.0, 1.0, 2.0]))
+    ctl.reset(0.0, 0.5)
+    ctl.step(2.0, Measurement(2.0, 1.0, 0.0))
+    with pytest.raises(ValueError, match="outside"):
+        ctl.step(2.5, Measurement(2.0, 1.0, 0.0))
+
+
+def test_command_reports_each_limit():
+    from flatrack.core import trajectories as tr
+
+    ctl = FlatnessController(config(a_max=0.1, omega_max=0.2), tr.circle((1, 4), 5.0, 5.0))
+    ctl.reset(0.0, 0.5)
+    cmd = ctl.step(0.0, Measurement(4.0, 1.0, 0.0))
+    assert cmd.accel_limited and cmd.turn_rate_limited and not cmd.wheel_limited and not cmd.held
+    assert cmd.saturated
+
+
+@pytest.mark.parametrize("direction", ["forward", "bidirectional"])
+def test_a_batch_controller_steps_each_robot_like_a_single_one(direction):
+    """The batch form (arrays (R,)) equals R single-robot controllers, bit for bit, multi-rate included."""
+    from flatrack.core import trajectories as tr
+
+    cfg = config(direction, gains=Gains.triple_root(1.5), v_max=3.0, wheel_speed_max=60.0)
+    traj = tr.circle((1, 4), 5.0, 2.0)
+    rng = np.random.default_rng(3)
+    R, steps = 4, 60
+    poses = rng.normal(size=(steps, R, 3)) * [0.3, 0.3, 0.2] + [4.0, 1.0, 1.5]
+    u0 = np.array([0.0, 0.4, 1.0, 2.5])
+    batch = FlatnessController(cfg, traj)
+    batch.reset(0.0, u0, robots=R)
+    singles = [FlatnessController(cfg, traj) for _ in range(R)]
+    for i, c in enumerate(singles):
+        c.reset(0.0, u0[i])
+    for k in range(steps):
+        t, outer = 0.01 * k, k % 5 == 0
+        p = poses[k]
+        got = batch.step(t, Measurement(p[:, 0].copy(), p[:, 1].copy(), p[:, 2].copy()), outer_update=outer)
+        for i, c in enumerate(singles):
+            want = c.step(t, Measurement(*p[i]), outer_update=outer)
+            for name in ("v", "omega", "wheel_left", "wheel_right", "a_t", "a_x", "a_y", "e_x", "e_y",
+                         "saturated", "near_singular", "wheel_limited", "speed_limited"):
+                assert float(getattr(got, name)[i]) == float(getattr(want, name)), (k, i, name)
+        assert np.array_equal(batch.u, [c.u for c in singles])

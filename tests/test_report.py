@@ -35,3 +35,19 @@ def test_assumptions_are_read_from_the_scenario_files():
     texts = _assumptions(paper_scenario_path("case2_figure_eight_A.toml"))
     assert len(texts) == 2 and "sin(2 w t)" in texts[0]
     assert _assumptions(paper_scenario_path("case4_cubic_polynomial_A.toml")) == []
+
+
+def test_claim_verdicts_are_computed_from_the_numbers():
+    from types import SimpleNamespace
+
+    from flatrack.apps.report import _closed_form_claim, double_root
+    from flatrack.core.gains import Gains
+
+    def run(diff):
+        return SimpleNamespace(metrics={"closed_form_max_abs_diff_m": diff})
+
+    assert _closed_form_claim({"A": run(1e-11)})[2].startswith("agree")
+    assert _closed_form_claim({"A": run(1e-11), "B": run(3e-6)})[2].startswith("differ")
+    assert _closed_form_claim({"A": run(None)})[2].startswith("differ")  # no closed form: no agreement claimed
+    assert double_root(Gains.double_root(6.0)) == 6.0
+    assert double_root(Gains(kp=2.0, kd=3.0)) is None

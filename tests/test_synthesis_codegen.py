@@ -126,7 +126,9 @@ def test_generated_code_has_banner_and_no_allocation(built):
     assert code.python.startswith(f"# {banner}")
     for word in ("malloc", "calloc", "realloc", "static "):
         assert word not in code.c_source
-    assert "cse_" in code.c_source or name == "ddwmr_forward" or len(res.feedback) == 2
+    # Every feedback component is written exactly once to the output array.
+    for i in range(len(res.feedback)):
+        assert code.c_source.count(f"w[{i}] = ") == 1, (name, i)
 
 
 def test_shipped_generated_code_is_up_to_date(tmp_path):

@@ -31,6 +31,16 @@ __all__ = ["PAPER_CASES", "PaperCase", "paper_scenario_path", "reproduce_paper"]
 
 #: Tolerance of the closed-form check, m: integrator precision (DOP853, rtol 1e-11) over 20 s.
 CLOSED_FORM_TOLERANCE_M = 1e-8
+#: The paper's steady-state claim for the circle, m.
+PAPER_STEADY_STATE_BOUND_M = 0.01
+#: The paper's settling-time figure for the circle, s.
+PAPER_CIRCLE_SETTLING_S = 120.0
+
+
+def double_root(gains) -> float | None:
+    """``a`` (1/s) when the PD gains are the double root ``(s + a)^2``, else None."""
+    a = gains.kd / 2
+    return a if not gains.is_pid and abs(gains.kp - a * a) <= 1e-12 * max(1.0, a * a) else None
 
 
 @dataclass(frozen=True)
@@ -122,8 +132,8 @@ def _closed_form_lines(results: dict[str, SimulationResult]) -> list[str]:
                                 min(max(sc.initial.u, lo), hi), res.reference[0])
         diff = res.metrics["closed_form_max_abs_diff_m"]
         verdict = ("**pass**" if diff is not None and diff <= CLOSED_FORM_TOLERANCE_M else "**FAIL**")
-        if abs(g.kd ** 2 - 4 * g.kp) <= 1e-12 * g.kd ** 2:
-            a = g.kd / 2
+        a = double_root(g)
+        if a is not None:
             forms = ", ".join(f"e_{ax}(t) = ({a * e0[i] + de0[i]:.4f} t {'+' if e0[i] >= 0 else '-'} "
                               f"{abs(e0[i]):.4f}) exp(-{a:g} t)" for i, ax in enumerate("xy"))
         else:
@@ -176,58 +186,91 @@ def _energy_section(out: Path, say) -> list[str]:
     return lines
 
 
-def _claims(case: PaperCase, results: dict[str, SimulationResult], extra: dict) -> list[tuple[str, str, str]]:
-    rows = []
+def _closed_form_claim(results: dict[str, SimulationResult]) -> tuple[str, str, str]:
     cf = max((r.metrics["closed_form_max_abs_diff_m"] or math.inf) for r in results.values())
+    verdict = (f"agree (within {CLOSED_FORM_TOLERANCE_M:g} m): the inner loop linearises the plant exactly, so only "
+               "integrator error remains" if cf <= CLOSED_FORM_TOLERANCE_M else
+               f"differ: {cf:.1e} m exceeds the {CLOSED_FORM_TOLERANCE_M:g} m tolerance")
+    return ("simulated error coincides with the closed form (eq. 62-63)",
+            f"max abs(sim - closed form) = {cf:.1e} m over all runs of the case", verdict)
+
+
+def _case4_claim(res: SimulationResult) -> tuple[str, str, str]:
+    sc = res.scenario
+    a = double_root(sc.controller.gains)
+    e0, de0 = initial_error((sc.initial.x, sc.initial.y), sc.initial.theta, sc.initial.u, res.reference[0])
+    printed = (np.array([0.07, 0.12]), np.array([0.1, -0.1]))   # eq. 69-70 as extracted: C1 and C2 per axis
+    c1 = a * e0 + de0
+    same = bool(np.allclose(c1, printed[0], atol=5e-3) and np.allclose(e0, printed[1], atol=5e-3))
+    return ("eq. 69-70 (as extracted): e1*(t) = exp(-1.2 t)(0.07 t + 0.1), e2*(t) = exp(-1.2 t)(0.12 t - 0.1)",
+            f"eq. 63 with the stated initial state: e_x(t) = ({c1[0]:.4f} t + {e0[0]:.1f}) exp(-{a:g} t), "
+            f"e_y(t) = ({c1[1]:.4f} t + {e0[1]:.1f}) exp(-{a:g} t)",
+            "agree" if same else
+            f"differ: the printed constants do not follow from eq. 63 and the stated (x0, y0, u0, theta0) = "
+            f"({sc.initial.x:g}, {sc.initial.y:g}, {sc.initial.u:g}, {sc.initial.theta:g}) (C2 = e(0) = "
+            f"({e0[0]:.2g}, {e0[1]:.2g}) m); the extracted text lost signs and digits, so we use eq. 63 and "
+            "check the simulation against it")
+
+
+def _circle_claims(results: dict[str, SimulationResult], extra: dict) -> list[tuple[str, str, str]]:
+    a_res = results["A"]
+    m = a_res.metrics
+    a = double_root(a_res.scenario.controller.gains)
+    over = float(np.max(a_res.error_norm[1:] - a_res.error_norm[0])) if len(a_res.t) > 1 else 0.0
+    alt = extra.get("circle_alt")
+    alt_text = ""
+    if alt is not None:
+        alt_text = (f"; with the reference starting at the circle point nearest the robot (phase -pi/4), "
+                    f"max abs(e) = {alt.metrics['max_deviation_m']:.3f} m, settling {alt.metrics['settling_time_s']:.2f} s")
+    rows = [("maximum transient deviation 0.28 m",
+             f"max abs(e) = {m['max_deviation_m']:.3f} m (the initial offset); growth beyond it "
+             f"{max(over, 0.0):.1e} m{alt_text}",
+             "agree" if abs(m["max_deviation_m"] - 0.28) <= 0.01 else
+             "differ: the reference phase and exact initial posture are garbled in the text; with e'(0) = 0 "
+             "the error decays monotonically from its initial value, so no 0.28 m transient appears")]
+    settle = m["settling_time_s"]
+    if settle is not None and a is not None:
+        # With e'(0) = 0 the error is e0 (a t + 1) exp(-a t): the settling time scales as 1/a.
+        needed = a * settle / PAPER_CIRCLE_SETTLING_S
+        verdict = ("agree" if abs(settle - PAPER_CIRCLE_SETTLING_S) <= 0.1 * PAPER_CIRCLE_SETTLING_S else
+                   f"differ: the error dynamics are fixed by the gains: (C1 t + C2) exp(-{a:g} t) falls below the "
+                   f"band in {settle:.2f} s; {PAPER_CIRCLE_SETTLING_S:g} s would need a of about {needed:.2g} 1/s. "
+                   "The figure likely comes from the compared controllers of refs. [53,54], not from this method")
+        rows.append((f"settling time about {PAPER_CIRCLE_SETTLING_S:g} s",
+                     f"{_fmt(settle, 's')} (band {m['settling_band_m']:g} m, controller A, a = {a:g}); "
+                     f"controller B: {_fmt(results['B'].metrics['settling_time_s'], 's')}", verdict))
+    ss = m["steady_state_mean_error_m"]
+    rows.append((f"steady-state mean tracking error below {PAPER_STEADY_STATE_BOUND_M:g} m",
+                 f"{ss:.1e} m (last {m['steady_state_window_s']:g} s)",
+                 "agree (ours is at integrator precision: the kinematic model has no disturbance)"
+                 if ss < PAPER_STEADY_STATE_BOUND_M else f"differ: {ss:.3g} m"))
+    return rows
+
+
+def _energy_claim(results: dict[str, SimulationResult]) -> tuple[str, str, str]:
+    a, b = results["A"].metrics, results["B"].metrics
+    fast, slow = (("B", "A") if b["settling_time_s"] is not None and
+                  (a["settling_time_s"] is None or b["settling_time_s"] < a["settling_time_s"]) else ("A", "B"))
+    f, s = results[fast].metrics, results[slow].metrics
+    return ("faster convergence costs larger radial acceleration (section 6, energy)",
+            f"faster controller {fast}: peak {f['peak_radial_accel_m_s2']:.3g} vs "
+            f"{s['peak_radial_accel_m_s2']:.3g} m/s^2, mean {f['mean_radial_accel_m_s2']:.3g} vs "
+            f"{s['mean_radial_accel_m_s2']:.3g} m/s^2",
+            "agree" if f["peak_radial_accel_m_s2"] >= s["peak_radial_accel_m_s2"] else
+            "not on this case: the slower loop lets the robot swing wider before it converges")
+
+
+def _claims(case: PaperCase, results: dict[str, SimulationResult], extra: dict) -> list[tuple[str, str, str]]:
+    """Each paper claim with our figure and a verdict computed from the numbers."""
+    rows = []
     if case.number in (1, 2, 3, 4, 5):
-        rows.append(("simulated error coincides with the closed form (eq. 62-63)",
-                     f"max abs(sim - closed form) = {cf:.1e} m over all runs of the case",
-                     "agree: the inner loop linearises the plant exactly, so only integrator error remains"))
+        rows.append(_closed_form_claim(results))
     if case.number == 4:
-        res = results["A"]
-        sc = res.scenario
-        e0, de0 = initial_error((sc.initial.x, sc.initial.y), sc.initial.theta, sc.initial.u, res.reference[0])
-        c1 = 1.2 * e0 + de0
-        rows.append(("eq. 69-70 (as extracted): e1*(t) = exp(-1.2 t)(0.07 t + 0.1), e2*(t) = exp(-1.2 t)(0.12 t - 0.1)",
-                     f"eq. 63 with the stated initial state: e_x(t) = ({c1[0]:.4f} t + {e0[0]:.1f}) exp(-1.2 t), "
-                     f"e_y(t) = ({c1[1]:.4f} t + {e0[1]:.1f}) exp(-1.2 t)",
-                     "the printed constants do not follow from eq. 63 and the stated (x0, y0, u0, theta0) = "
-                     "(0.1, 0.1, 0.5, 0.5) (C2 = e(0) must be +0.1 on both axes); the extracted text lost signs "
-                     "and digits, so we use eq. 63 and check the simulation against it"))
+        rows.append(_case4_claim(results["A"]))
     if case.number == 6:
-        a_res = results["A"]
-        m = a_res.metrics
-        over = float(np.max(a_res.error_norm[1:] - a_res.error_norm[0])) if len(a_res.t) > 1 else 0.0
-        alt = extra.get("circle_alt")
-        alt_text = ""
-        if alt is not None:
-            alt_text = (f"; with the reference starting at the circle point nearest the robot (phase -pi/4), "
-                        f"max abs(e) = {alt.metrics['max_deviation_m']:.3f} m, settling {alt.metrics['settling_time_s']:.2f} s")
-        rows.append(("maximum transient deviation 0.28 m",
-                     f"max abs(e) = {m['max_deviation_m']:.3f} m (the initial offset); growth beyond it "
-                     f"{max(over, 0.0):.1e} m{alt_text}",
-                     "the reference phase and exact initial posture are garbled in the text; with e'(0) = 0 "
-                     "the error decays monotonically from its initial value, so no 0.28 m transient appears"))
-        rows.append(("settling time about 120 s",
-                     f"{_fmt(m['settling_time_s'], 's')} (band {m['settling_band_m']:g} m, controller A, a = 1.2); "
-                     f"controller B: {_fmt(results['B'].metrics['settling_time_s'], 's')}",
-                     "the error dynamics are fixed by the gains: (C1 t + C2) exp(-1.2 t) falls below 1 cm within "
-                     "seconds for any initial offset of metres; 120 s would need a of about 0.07 1/s. The figure "
-                     "likely comes from the compared controllers of refs. [53,54], not from this method"))
-        rows.append(("steady-state mean tracking error below 0.01 m",
-                     f"{m['steady_state_mean_error_m']:.1e} m (last {m['steady_state_window_s']:g} s)",
-                     "agree (ours is at integrator precision: the kinematic model has no disturbance)"))
+        rows += _circle_claims(results, extra)
     if "A" in results and "B" in results:
-        a, b = results["A"].metrics, results["B"].metrics
-        fast, slow = (("B", "A") if b["settling_time_s"] is not None and
-                      (a["settling_time_s"] is None or b["settling_time_s"] < a["settling_time_s"]) else ("A", "B"))
-        f, s = results[fast].metrics, results[slow].metrics
-        rows.append(("faster convergence costs larger radial acceleration (section 6, energy)",
-                     f"faster controller {fast}: peak {f['peak_radial_accel_m_s2']:.3g} vs "
-                     f"{s['peak_radial_accel_m_s2']:.3g} m/s^2, mean {f['mean_radial_accel_m_s2']:.3g} vs "
-                     f"{s['mean_radial_accel_m_s2']:.3g} m/s^2",
-                     "agree" if f["peak_radial_accel_m_s2"] >= s["peak_radial_accel_m_s2"] else
-                     "not on this case: the slower loop lets the robot swing wider before it converges"))
+        rows.append(_energy_claim(results))
     return rows
 
 
@@ -299,7 +342,7 @@ def reproduce_paper(out: Path, progress: Callable[[str], None] | None = None, ca
     md += ["## Summary", ""] + summary + [""] + body
     if all_claims:
         md += ["## The paper's claims and our figures", "",
-               "| case | paper's claim | our figure | why they differ |", "|---|---|---|---|"]
+               "| case | paper's claim | our figure | verdict (computed from the figures) |", "|---|---|---|---|"]
         md += [f"| {n} | {c} | {o} | {w} |" for n, (c, o, w) in all_claims] + [""]
     if not cases:
         md += _energy_section(out / "figures", say)

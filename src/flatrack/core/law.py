@@ -235,6 +235,10 @@ def outer_loop(gains, x, y, vx, vy, ix, iy, ref) -> OuterOutput:
     -------
     OuterOutput
     """
+    if isinstance(ref, np.ndarray) and _ops(x, y, vx, vy) is _ScalarOps:
+        # Python floats throughout one robot's evaluation: faster, and overflow gives inf
+        # without numpy's warnings.
+        ref = ref.tolist()
     e_x = x - ref[0][0]
     e_y = y - ref[0][1]
     a_x = ref[2][0] - gains.kd * (vx - ref[1][0]) - gains.kp * e_x
