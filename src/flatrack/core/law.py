@@ -47,7 +47,7 @@ import numpy as np
 from flatrack.core.gains import Gains
 from flatrack.core.robot import DifferentialDrive
 
-__all__ = ["Limits", "ControllerConfig", "DIRECTIONS", "OuterOutput", "InnerOutput", "LawOutput", "outer_loop", "inner_loop", "control_law",
+__all__ = ["Limits", "ControllerConfig", "DIRECTIONS", "chain_outer_loop", "OuterOutput", "InnerOutput", "LawOutput", "outer_loop", "inner_loop", "control_law",
            "LIMIT_FLAGS"]
 
 DIRECTIONS = ("forward", "bidirectional")
@@ -366,3 +366,26 @@ def compose(outer: OuterOutput, inner: InnerOutput) -> LawOutput:
     return LawOutput(inner.v, inner.omega, inner.u_dot, inner.a_t, a_x, a_y, e_x, e_y, saturated,
                      inner.near_singular, inner.accel_limited, inner.turn_rate_limited, inner.speed_limited,
                      inner.wheel_limited, held)
+
+
+def chain_outer_loop(coeffs, errors, ref_top, integral=None):
+    """The outer loop of a chain of k integrators per axis (a synthesized T(n, k) system).
+
+    ``u = p_d^(k) - sum_{i=1..k} c_i e^(k-i) - c_(k+1) * integral(e)``: for k = 2 with
+    ``c = (kd, kp)`` it is :func:`outer_loop`'s law without limits.
+
+    Parameters
+    ----------
+    coeffs : sequence of float
+        ``c[1..k]`` (index 0 unused, the leading 1 of the error polynomial), and ``c[k+1]``
+        for integral action.
+    errors : ndarray (k, n)
+        ``e, e', ..., e^(k-1)`` of the flat output (SI units of the flat output).
+    ref_top : ndarray (n,)
+        ``p_d^(k)``, the k-th derivative of the reference.
+    integral : ndarray (n,), optional
+        ``integral(e)``; None without integral action.
+    """
+    k = len(errors)
+    u = ref_top - sum(coeffs[i] * errors[k - i] for i in range(1, k + 1))
+    return u if integral is None else u - coeffs[k + 1] * integral

@@ -29,6 +29,7 @@ from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
 from flatrack.errors import FlatrackError, ScenarioError
+from flatrack.core.law import chain_outer_loop
 from flatrack.core.metrics import tracking_metrics
 from flatrack.simulation.result import SimulationResult
 
@@ -108,22 +109,10 @@ def simulate_model(scenario, *, backend: str = "python", **options) -> Simulatio
         ``linear_input_<name>`` for the outer-loop command ``u``. The
         model's whole state is ``result.model_state`` (dict name -> (N,)).
     """
-    spec = scenario.model
-    if backend != "python":
-        raise FlatrackError(f"{scenario.source}: synthesized models run with the python backend only")
-    if options:
-        raise FlatrackError(f"unknown simulation options for a model scenario: {', '.join(options)}")
-    sim = scenario.simulation
-    if sim.mode != "continuous":
-        raise ScenarioError(scenario.source, "simulation.mode",
-                            "synthesized models are simulated in continuous mode only")
+    _check_model_run(scenario, backend, options)
+    spec, sim, traj = scenario.model, scenario.simulation, scenario.trajectory
     res = spec.synthesis
     k, n = res.k, res.n
-    traj = scenario.trajectory
-    if traj.max_order < k:
-        raise ScenarioError(scenario.source, "trajectory",
-                            f"the model needs reference derivatives up to order {k}; "
-                            f"this trajectory gives {traj.max_order}")
     coeffs, integral = error_polynomial(scenario, k)
     # Outer-loop gains: c[i] multiplies e_(k - i + 1), i = 1..k; c[k + 1] the integral.
     c = np.asarray(coeffs, float)
@@ -134,9 +123,7 @@ def simulate_model(scenario, *, backend: str = "python", **options) -> Simulatio
         z = np.asarray(fns.inverse(*y), float).reshape(k, n)
         ref = traj.derivatives(t, k)
         e = z - ref[:k]
-        u = ref[k] - sum(c[i] * e[k - i] for i in range(1, k + 1))
-        if integral:
-            u = u - c[k + 1] * integ
+        u = chain_outer_loop(c, e, ref[k], integ if integral else None)
         w = np.asarray(fns.feedback(*y, *u), float)
         return z, e, u, w
 
@@ -179,6 +166,23 @@ def simulate_model(scenario, *, backend: str = "python", **options) -> Simulatio
     speed_state = model_state.get("u", model_state.get("v", nan))
     state = np.column_stack([z_all[:, 0, 0], z_all[:, 0, 1], theta, speed_state])
 
+    commands = _model_commands(res, k, z_all, u_all, w_all)
+
+    met = tracking_metrics(t_eval, error, commands["v"], commands["omega"], commands["a_x"],
+                           commands["a_y"], commands["saturated"], commands["near_singular"],
+                           settling_band=scenario.metrics.settling_band,
+                           steady_state_window=scenario.metrics.steady_state_window,
+                           closed_form_diff=cf_diff)
+    info = _model_info(scenario, sol, coeffs, integral)
+    result = SimulationResult(t=t_eval, state=state, reference=ref, error=error, commands=commands,
+                              closed_form=closed, metrics=met, scenario=scenario, info=info)
+    result.model_state = model_state
+    return result
+
+
+def _model_commands(res, k: int, z_all, u_all, w_all) -> dict:
+    """The flat output's motion as commands (v, omega, a_x, a_y, a_t) plus the model's inputs."""
+    nan = np.full(len(z_all), np.nan)
     vel = z_all[:, 1, :] if k >= 2 else nan[:, None] * np.ones((1, 2))
     acc = z_all[:, 2, :] if k >= 3 else (u_all if k == 2 else nan[:, None] * np.ones((1, 2)))
     speed = np.hypot(vel[:, 0], vel[:, 1])
@@ -188,17 +192,35 @@ def simulate_model(scenario, *, backend: str = "python", **options) -> Simulatio
     finite = np.all(np.isfinite(w_all), axis=1)
     commands = {"v": speed, "omega": turn, "wheel_left": nan.copy(), "wheel_right": nan.copy(),
                 "a_t": tangential, "a_x": acc[:, 0], "a_y": acc[:, 1],
-                "saturated": np.zeros(len(t_eval), bool), "near_singular": ~finite}
+                "saturated": np.zeros(len(z_all), bool), "near_singular": ~finite}
     for i, sym in enumerate(res.model.inputs):
         commands[f"input_{sym.name}"] = w_all[:, i]
     for i, sym in enumerate(res.model.linear_inputs):
         commands[f"linear_input_{sym.name}"] = u_all[:, i]
 
-    met = tracking_metrics(t_eval, error, commands["v"], commands["omega"], commands["a_x"],
-                           commands["a_y"], commands["saturated"], commands["near_singular"],
-                           settling_band=scenario.metrics.settling_band,
-                           steady_state_window=scenario.metrics.steady_state_window,
-                           closed_form_diff=cf_diff)
+    return commands
+
+
+def _check_model_run(scenario, backend: str, options: dict) -> None:
+    """Refuse what a synthesized-model run cannot do, naming the key."""
+    if backend != "python":
+        raise FlatrackError(f"{scenario.source}: synthesized models run with the python backend only")
+    if options:
+        raise FlatrackError(f"unknown simulation options for a model scenario: {', '.join(options)}")
+    if scenario.simulation.mode != "continuous":
+        raise ScenarioError(scenario.source, "simulation.mode",
+                            "synthesized models are simulated in continuous mode only")
+    k = scenario.model.synthesis.k
+    if scenario.trajectory.max_order < k:
+        raise ScenarioError(scenario.source, "trajectory",
+                            f"the model needs reference derivatives up to order {k}; "
+                            f"this trajectory gives {scenario.trajectory.max_order}")
+
+
+def _model_info(scenario, sol, coeffs, integral: bool) -> dict:
+    sim, spec = scenario.simulation, scenario.model
+    res = spec.synthesis
+    n, k = res.n, res.k
     info = {"mode": "continuous", "backend": "python", "integrator": "DOP853", "rtol": sim.rtol,
             "atol": sim.atol, "rhs_evaluations": int(sol.nfev), "model": spec.path.name,
             "linear_system": f"T({n}, {k})", "flat_output": [sp.sstr(e) for e in res.flat_output],
@@ -207,7 +229,4 @@ def simulate_model(scenario, *, backend: str = "python", **options) -> Simulatio
             "closed_form_applies": True,
             "notes": ["state columns theta and u are the model's theta and u (or v) states where it has "
                       "them; v, omega, a_x, a_y describe the flat output's motion"]}
-    result = SimulationResult(t=t_eval, state=state, reference=ref, error=error, commands=commands,
-                              closed_form=closed, metrics=met, scenario=scenario, info=info)
-    result.model_state = model_state
-    return result
+    return info
