@@ -214,3 +214,13 @@ def test_integration_failure_is_reported(monkeypatch):
     monkeypatch.setattr("scipy.integrate.solve_ivp", lambda *a, **k: Failed())
     with pytest.raises(FlatrackError, match="integration failed"):
         flatrack.simulate(make_scenario("polynomial", simulation={"duration": 0.5}))
+
+
+@pytest.mark.parametrize("theta", [1e15, -3e8, 7.0, 4.0])
+def test_a_large_initial_heading_is_wrapped(theta):
+    from flatrack.simulation.scenario import InitialState
+
+    wrapped = InitialState(theta=theta).theta
+    assert -math.pi <= wrapped <= math.pi
+    assert math.cos(wrapped) == pytest.approx(math.cos(theta), abs=1e-9)
+    assert InitialState(theta=0.5).theta == 0.5 and InitialState(theta=math.pi).theta == math.pi

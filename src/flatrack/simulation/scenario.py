@@ -32,12 +32,22 @@ _MAX_SAMPLES_TEXT = f"{MAX_SAMPLES:.0e}".replace("e+0", "e").replace("e+", "e")
 
 @dataclass(frozen=True)
 class InitialState:
-    """Initial state of system Q: position (m), heading (rad, CCW), speed state u (m/s)."""
+    """Initial state of system Q: position (m), heading (rad, CCW), speed state u (m/s).
+
+    A heading outside [-pi, pi] is wrapped into it (IEEE remainder, exact): at large
+    angles the integrators lose the heading's fraction to rounding, differently in
+    Python and C.
+    """
 
     x: float = 0.0
     y: float = 0.0
     theta: float = 0.0
     u: float = 0.0
+
+    def __post_init__(self):
+        theta = self.theta
+        if isinstance(theta, (int, float)) and math.isfinite(theta) and abs(theta) > math.pi:
+            object.__setattr__(self, "theta", math.remainder(theta, 2.0 * math.pi))
 
 
 @dataclass(frozen=True)
