@@ -34,9 +34,9 @@ _MAX_SAMPLES_TEXT = f"{MAX_SAMPLES:.0e}".replace("e+0", "e").replace("e+", "e")
 class InitialState:
     """Initial state of system Q: position (m), heading (rad, CCW), speed state u (m/s).
 
-    A heading outside [-pi, pi] is wrapped into it (IEEE remainder, exact): at large
-    angles the integrators lose the heading's fraction to rounding, differently in
-    Python and C.
+    A heading outside [-pi, pi] is wrapped into it (through sin and cos, whose argument
+    reduction is exact, unlike a remainder by the rounded 2 pi): at large angles the
+    integrators lose the heading's fraction to rounding, differently in Python and C.
     """
 
     x: float = 0.0
@@ -47,7 +47,7 @@ class InitialState:
     def __post_init__(self):
         theta = self.theta
         if isinstance(theta, (int, float)) and math.isfinite(theta) and abs(theta) > math.pi:
-            object.__setattr__(self, "theta", math.remainder(theta, 2.0 * math.pi))
+            object.__setattr__(self, "theta", math.atan2(math.sin(theta), math.cos(theta)))
 
 
 @dataclass(frozen=True)
