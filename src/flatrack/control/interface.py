@@ -71,15 +71,18 @@ class Measurement:
         for first, second in (("vx", "vy"), ("wheel_left", "wheel_right")):
             if (getattr(self, first) is None) != (getattr(self, second) is None):
                 raise ValueError(f"measurement: give both {first} and {second} or neither")
-        for f in fields(self):
-            value = getattr(self, f.name)
+        for name in _MEASUREMENT_FIELDS:
+            value = getattr(self, name)
             if value is not None:
-                _finite(f.name, value)
+                _finite(name, value)
 
     @property
     def velocity(self):
         """``(vx, vy)`` in m/s, or None."""
         return None if self.vx is None else (self.vx, self.vy)
+
+
+_MEASUREMENT_FIELDS = tuple(f.name for f in fields(Measurement))
 
 
 @dataclass(frozen=True)

@@ -169,7 +169,10 @@ class _ArrayOps:
 
 
 def _ops(*values):
-    return _ArrayOps if any(isinstance(v, np.ndarray) for v in values) else _ScalarOps
+    for v in values:
+        if isinstance(v, np.ndarray):
+            return _ArrayOps
+    return _ScalarOps
 
 
 class OuterOutput(NamedTuple):

@@ -153,6 +153,19 @@ class PolynomialTrajectory(Trajectory):
                          for k in range(4)] for c in self.coeffs]
 
     def _derivatives(self, t: np.ndarray, order: int) -> np.ndarray:
+        if t.ndim == 0:
+            # One time (a controller step): Horner on Python floats, the same operations as on arrays.
+            tf = float(t)
+            rows = []
+            for k in range(order + 1):
+                row = []
+                for i in range(2):
+                    acc = 0.0
+                    for c in self._horner[i][k]:
+                        acc = acc * tf + c
+                    row.append(acc)
+                rows.append(row)
+            return np.array(rows)
         out = np.empty((order + 1, 2) + t.shape)
         for i in range(2):
             for k in range(order + 1):

@@ -167,6 +167,8 @@ class KinematicUnicycle:
         self.wheel_accel_max = np.asarray(wheel_accel_max, float)
         self.actuator_delay_s = float(actuator_delay_s)
         self.seeds = seeds
+        self._limit_accel = bool(np.any(np.isfinite(self.wheel_accel_max)))
+        self._limit_speed = bool(np.any(np.isfinite(self.wheel_speed_max)))
         self._plain = (not np.any(self.slip_keep != 1.0) and not np.any(self.lateral_slip_s)
                        and self.accel == (0.0, 0.0) and not np.any(self.accel_std > 0))
 
@@ -219,13 +221,13 @@ class KinematicUnicycle:
         p, s = self._p, self.state
         clip = np.clip if self._batch else (lambda z, lo, hi: min(max(z, lo), hi))
         limited = False
-        if np.any(np.isfinite(self.wheel_accel_max)):
+        if self._limit_accel:
             step_max = p["wheel_accel_max"] * dt
             nl = s.wheel_left + clip(wheel_left - s.wheel_left, -step_max, step_max)
             nr = s.wheel_right + clip(wheel_right - s.wheel_right, -step_max, step_max)
             limited = (nl != wheel_left) | (nr != wheel_right)
             wheel_left, wheel_right = nl, nr
-        if np.any(np.isfinite(self.wheel_speed_max)):
+        if self._limit_speed:
             w_max = p["wheel_speed_max"]
             nl, nr = clip(wheel_left, -w_max, w_max), clip(wheel_right, -w_max, w_max)
             limited = limited | (nl != wheel_left) | (nr != wheel_right)
