@@ -57,7 +57,7 @@ EXPECTED_KEYS = {
     "pd_with_integral_gain.toml": ("controller.type", "is pd"),
     "pid_without_integral_gain.toml": ("controller.type", "is pid"),
     "four_poles.toml": ("controller.poles", "2 (PD) or 3 (PID)"),
-    "too_many_samples.toml": ("simulation.rate_hz", "5e7 samples"),
+    "too_many_samples.toml": ("simulation.rate_hz", "2e6 samples"),
     "duration_beyond_csv.toml": ("simulation.duration", "defined on [0, 2] s"),
     "unknown_section.toml": ("plot", "unknown key"),
     "superellipse_with_corners.toml": ("trajectory.exponent", "must be >= 2"),

@@ -303,10 +303,11 @@ def scenario_from_dict(data: Mapping, source: str = "<dict>", base_dir: Path | N
         atol=sim.number("atol", 1e-12, lo=1e-16, hi=1e-2),
         output_rate_hz=sim.number("output_rate_hz", 100.0, positive=True, hi=1e5))
     sim.finish()
-    if simulation.mode == "sampled" and simulation.duration * simulation.rate_hz > 5e7:
-        raise sim.error("rate_hz", "duration * rate_hz exceeds 5e7 samples")
-    if simulation.duration * simulation.output_rate_hz > 5e7:
-        raise sim.error("output_rate_hz", "duration * output_rate_hz exceeds 5e7 samples")
+    from flatrack.io.limits import MAX_SAMPLES_PER_RUN as cap, count_text  # noqa: PLC0415
+    if simulation.mode == "sampled" and simulation.duration * simulation.rate_hz > cap:
+        raise sim.error("rate_hz", f"duration * rate_hz exceeds {count_text(cap)} samples (the cap per run)")
+    if simulation.duration * simulation.output_rate_hz > cap:
+        raise sim.error("output_rate_hz", f"duration * output_rate_hz exceeds {count_text(cap)} samples (the cap per run)")
     span = trajectory.t_span
     if span is not None and (simulation.duration > span[1] + 1e-9 or span[0] > 1e-9):
         raise ScenarioError(source, "simulation.duration",

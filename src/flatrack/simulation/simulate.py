@@ -18,12 +18,10 @@ Use :func:`simulate`; the result is a :class:`SimulationResult`.
 from __future__ import annotations
 
 import csv
-import json
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from scipy.integrate import solve_ivp
@@ -32,6 +30,7 @@ from flatrack.core.closed_form import closed_form_error, initial_error
 from flatrack.control.flatness import ControllerConfig, Measurement, TrackingController, control_law
 from flatrack.errors import FlatrackError
 from flatrack.core.metrics import tracking_metrics
+from flatrack.io.json_out import write_json
 from flatrack.io.scenario import Scenario
 
 __all__ = ["SimulationResult", "simulate", "simulate_continuous", "simulate_sampled",
@@ -129,19 +128,11 @@ class SimulationResult:
                 writer.writerow(["" if math.isnan(v) else repr(float(v)) for v in row])
 
     def write_metrics(self, path: str | Path) -> None:
-        """Write ``metrics.json``: the metrics plus the scenario name and run info."""
+        """Write ``metrics.json``: the metrics plus the scenario name and run info (strict JSON, NaN -> null)."""
         payload = dict(self.metrics)
         payload["scenario"] = self.scenario.name
         payload["info"] = self.info
-        Path(path).write_text(json.dumps(payload, indent=2, default=_json_default) + "\n")
-
-
-def _json_default(obj: Any):
-    if isinstance(obj, (np.floating, np.integer)):
-        return obj.item()
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    return str(obj)
+        write_json(path, payload)      # strict JSON: non-finite numbers are written as null
 
 
 # ----------------------------------------------------------------------------- integrators

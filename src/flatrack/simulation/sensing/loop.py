@@ -38,6 +38,7 @@ import numpy as np
 
 from flatrack.errors import FlatrackError
 from flatrack.core.metrics import tracking_metrics
+from flatrack.io import limits
 from flatrack.io.scenario import Scenario
 from flatrack.simulation.simulate import SimulationResult
 from flatrack.simulation.sensing.config import DisturbanceSpec, SensingConfig
@@ -169,8 +170,9 @@ def simulate_batch(scenario: Scenario, seeds: Sequence[int] | None = None, *,
     n = int(round(duration * inner))
     if n < 1:
         raise FlatrackError(f"{scenario.name}: duration {duration:g} s is shorter than one inner step")
-    if n * R > 5e7:
-        raise FlatrackError(f"{scenario.name}: {n} steps x {R} robots is too large a batch")
+    if n > limits.MAX_SAMPLES_PER_RUN or n * R > limits.MAX_BATCH_STEPS:
+        raise FlatrackError(f"{scenario.name}: {n} steps x {R} robots is too large a batch (caps: "
+                            f"{limits.MAX_SAMPLES_PER_RUN} steps per run, {limits.MAX_BATCH_STEPS} per batch)")
     dt = 1.0 / inner
     t = np.arange(n + 1) * dt
     ref = np.moveaxis(scenario.trajectory.derivatives(t, 2), -1, 0)   # (N, 3, 2)
