@@ -13,6 +13,7 @@ import pytest
 
 from flatrack.errors import FlatrackError
 from flatrack.apps.sweep import ResultStore, load_sweep, run_id, run_sweep, sweep_from_dict
+from flatrack.apps.sweep.store import temp_path
 
 BASE = """
 name = "sweep base"
@@ -139,12 +140,13 @@ def test_store_refuses_a_different_base_scenario(tmp_path):
 
 def test_a_half_written_run_file_is_not_a_finished_run(tmp_path):
     # A process killed inside pq.write_table leaves only a temporary file: it is not counted as
-    # finished, and it is removed when the store is opened again.
+    # finished, and it is removed when the store is opened again (its writer, pid 99999999, is gone).
     store = ResultStore(tmp_path / "out")
     store.open({"base_hash": "aaaa"})
     store.write({"run_index": 0, "run_id": "abc", "point": 0, "seed": 0, "status": "ok", "error": "",
                  "max_deviation_m": 1.5, "settling_time_s": None})
-    (store.runs_dir / ".tmp-def-123.parquet").write_bytes(b"PAR1 truncated")
+    dead = temp_path(store.runs_dir / "def.parquet").name.replace(f".tmp-{os.getpid()}-", ".tmp-99999999-")
+    (store.runs_dir / dead).write_bytes(b"PAR1 truncated")
     assert store.finished() == {"abc"}
     ResultStore(tmp_path / "out").open({"base_hash": "aaaa"})
     assert not list(store.runs_dir.glob(".tmp-*"))

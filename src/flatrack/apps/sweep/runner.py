@@ -19,10 +19,11 @@ import os
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from flatrack.errors import FlatrackError
+from flatrack.io.json_out import dumps as json_dumps
 from flatrack.apps.sweep.spec import Run, SweepSpec, build_scenario
 from flatrack.apps.sweep.store import ResultStore
 
@@ -42,7 +43,7 @@ def _error_text(exc: BaseException) -> str:
 def _row(run: tuple, params: dict, status: str, error: str, metrics: dict | None, elapsed: float) -> dict:
     index, rid, point, seed = run
     row = {"run_index": index, "run_id": rid, "point": point, "seed": seed, "status": status,
-           "error": error, "elapsed_s": elapsed, "params_json": json.dumps(params, sort_keys=True)}
+           "error": error, "elapsed_s": elapsed, "params_json": json_dumps(params, sort_keys=True)}
     for key, value in params.items():
         row[key] = value
     if metrics:
@@ -193,6 +194,8 @@ class SweepOutcome:
     wall_time_s: float
     results: Path
     summary: Path | None
+    notes: list = field(default_factory=list)    #: what the store repaired, one line each
+    damaged: int = 0                             #: damaged run files moved aside (their runs redone)
 
 
 def _quiet_logs() -> None:
@@ -230,26 +233,33 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, *, scheduler: str | None = N
     store.open({"name": spec.name, "sweep_file": spec.source, "scenario": str(spec.scenario_path),
                 "base_hash": spec.base_hash, "parameters": spec.parameters, "mode": spec.mode,
                 "points": len(spec.points), "seeds": spec.seeds, "runs": len(spec.runs)})
-    finished = store.finished()
+    for note in store.notes:
+        say(note)
+    statuses = store.statuses()          # runs whose file read back whole (damaged ones were moved aside)
+    finished = set(statuses)
     if retry_failed and finished:
-        old = store.read_runs([r.run_id for r in spec.runs if r.run_id in finished])
-        for rid in old.loc[old["status"] != "ok", "run_id"]:
-            (store.runs_dir / f"{rid}.parquet").unlink(missing_ok=True)
-            finished.discard(rid)
+        for r in spec.runs:
+            if statuses.get(r.run_id, "ok") != "ok":
+                (store.runs_dir / f"{r.run_id}.parquet").unlink(missing_ok=True)
+                finished.discard(r.run_id)
     pending = [r for r in spec.runs if r.run_id not in finished]
     skipped = len(spec.runs) - len(pending)
     done = failed = 0
     if pending:
         done, failed = _execute(spec, store, pending, skipped, scheduler, workers, processes, progress,
                                 say, max_chunk)
+    seen = len(store.notes)
     results, rows = store.consolidate([r.run_id for r in spec.runs])
+    for note in store.notes[seen:]:
+        say(note)
     summary_path = None
     if summary:
         from flatrack.apps.sweep.summary import write_summary  # noqa: PLC0415
 
         summary_path = write_summary(spec, rows, store.dir)
     return SweepOutcome(total=len(spec.runs), skipped=skipped, done=done, failed=failed,
-                        wall_time_s=time.perf_counter() - started, results=results, summary=summary_path)
+                        wall_time_s=time.perf_counter() - started, results=results, summary=summary_path,
+                        notes=list(store.notes), damaged=len(store.damaged))
 
 
 def _execute(spec, store, pending, skipped, scheduler, workers, processes, progress, say, max_chunk):

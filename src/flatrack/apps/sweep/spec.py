@@ -29,6 +29,7 @@ import hashlib
 import itertools
 import json
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -37,7 +38,9 @@ import numpy as np
 
 from flatrack.errors import FlatrackError, ScenarioError
 from flatrack.io.scenario import Scenario, scenario_from_dict
-from flatrack.io.tables import Section, read_toml
+from flatrack.io import limits
+from flatrack.io.limits import count_text
+from flatrack.io.tables import Section, read_toml, show_value
 
 __all__ = ["SweepSpec", "Run", "load_sweep", "sweep_from_dict", "run_id", "apply_parameters", "DEFAULT_METRICS"]
 
@@ -134,19 +137,62 @@ def build_scenario(base: dict, params: dict, source: str, base_dir: Path) -> Sce
     return scenario_from_dict(apply_parameters(base, params), source=source, base_dir=base_dir)
 
 
-def _values_grid(sec: Section, key: str) -> list:
+#: The kind of each sweep value; all values of one parameter must be of one kind, so that
+#: every run file stores the parameter in a column of one type.
+_KINDS = ((bool, "booleans"), ((int, float), "numbers"), (str, "text"), (list, "lists"), (dict, "tables"))
+
+
+def _kind(value: Any) -> str | None:
+    for types, kind in _KINDS:
+        if isinstance(value, types):
+            return kind
+    return None
+
+
+def _check_values(sec: Section, key: str, values: list) -> None:
+    """One kind of value per parameter: all numbers, or all text, or all booleans (or all lists/tables)."""
+    kinds = []
+    for i, value in enumerate(values):
+        kind = _kind(value)
+        if kind is None:
+            raise sec.error(f"{key}[{i}]", f"{show_value(value)} cannot be swept (give numbers, text, "
+                                          "booleans, lists or tables)")
+        if kind not in kinds:
+            kinds.append(kind)
+    if len(kinds) > 1:
+        raise sec.error(key, f"mixes {' and '.join(kinds)}; all values of a parameter must be numbers, "
+                             "or all text, or all booleans")
+
+
+def _check_count(sec: Section, key: str, count: int) -> None:
+    if count > limits.MAX_VALUES_PER_PARAMETER:
+        raise sec.error(key, f"{count_text(count)} values is more than the cap of "
+                             f"{count_text(limits.MAX_VALUES_PER_PARAMETER)} per parameter")
+
+
+def _axis(sec: Section, key: str) -> tuple[int, Callable[[], list]]:
+    """Validate one grid axis; return its length and a function that builds its values.
+
+    The length is known (and checked) before any value is built: a ``linspace``
+    count is only a number until every size check has passed.
+    """
     raw = sec.raw(key)
     if isinstance(raw, list):
         if not raw:
             raise sec.error(key, "needs at least one value")
-        return [_plain(v) for v in raw]
+        _check_count(sec, key, len(raw))
+        _check_values(sec, key, raw)
+        return len(raw), lambda: [_plain(v) for v in raw]
     if isinstance(raw, dict) and set(raw) == {"linspace"}:
         spec = raw["linspace"]
         if (not isinstance(spec, list) or len(spec) != 3 or
-                not all(isinstance(c, (int, float)) and not isinstance(c, bool) for c in spec)
+                not all(isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c) for c in spec)
                 or spec[2] != int(spec[2]) or spec[2] < 1):
-            raise sec.error(key, "linspace must be [start, stop, count] with a whole count >= 1")
-        return [float(v) for v in np.linspace(float(spec[0]), float(spec[1]), int(spec[2]))]
+            raise sec.error(key, "linspace must be [start, stop, count] with finite numbers and a whole count >= 1")
+        count = int(spec[2])
+        _check_count(sec, key, count)
+        start, stop = float(spec[0]), float(spec[1])
+        return count, lambda: [float(v) for v in np.linspace(start, stop, count)]
     raise sec.error(key, "in grid mode give a list of values or { linspace = [start, stop, count] }")
 
 
@@ -155,12 +201,15 @@ def _plain(value: Any) -> Any:
     return [_plain(v) for v in value] if isinstance(value, list) else value
 
 
-def _draws(sec: Section, key: str, count: int, rng: np.random.Generator) -> list:
+def _check_draw(sec: Section, key: str) -> None:
+    """Validate a random-mode parameter before anything is drawn."""
     raw = sec.raw(key)
     if isinstance(raw, list):
         if not raw:
             raise sec.error(key, "needs at least one value")
-        return [_plain(raw[i]) for i in rng.integers(0, len(raw), count)]
+        _check_count(sec, key, len(raw))
+        _check_values(sec, key, raw)
+        return
     if not isinstance(raw, dict) or len(raw) != 1:
         raise sec.error(key, "give one of uniform, loguniform, normal = [a, b], or a list of choices")
     (kind, args), = raw.items()
@@ -171,17 +220,29 @@ def _draws(sec: Section, key: str, count: int, rng: np.random.Generator) -> list
     if kind == "uniform":
         if not b > a:
             raise sec.error(f"{key}.uniform", "needs lo < hi")
-        values = rng.uniform(a, b, count)
     elif kind == "loguniform":
         if not (b > a > 0):
             raise sec.error(f"{key}.loguniform", "needs 0 < lo < hi")
-        values = np.exp(rng.uniform(math.log(a), math.log(b), count))
     elif kind == "normal":
         if b < 0:
             raise sec.error(f"{key}.normal", "needs std >= 0")
-        values = rng.normal(a, b, count)
     else:
         raise sec.error(key, f"unknown distribution {kind!r} (uniform, loguniform, normal, or a list)")
+
+
+def _draws(sec: Section, key: str, count: int, rng: np.random.Generator) -> list:
+    """``count`` draws of a parameter checked by :func:`_check_draw`."""
+    raw = sec.raw(key)
+    if isinstance(raw, list):
+        return [_plain(raw[i]) for i in rng.integers(0, len(raw), count)]
+    (kind, args), = raw.items()
+    a, b = float(args[0]), float(args[1])
+    if kind == "uniform":
+        values = rng.uniform(a, b, count)
+    elif kind == "loguniform":
+        values = np.exp(rng.uniform(math.log(a), math.log(b), count))
+    else:
+        values = rng.normal(a, b, count)
     return [float(v) for v in values]
 
 
@@ -201,10 +262,10 @@ def sweep_from_dict(data: dict, source: str = "<dict>", base_dir: Path | None = 
         seeds = [int(s) for s in seeds_raw]
         sw.raw("seed_start", 0)
     else:
-        count = sw.number("seeds", 1, lo=1, hi=1e6, integer=True)
+        count = sw.number("seeds", 1, lo=1, hi=limits.MAX_SEEDS, integer=True)
         start = sw.number("seed_start", 0, lo=0, hi=2 ** 62, integer=True)
         seeds = list(range(start, start + count))
-    points_n = sw.number("points", None, lo=1, hi=1e7, integer=True)
+    points_n = sw.number("points", None, lo=1, hi=limits.MAX_SWEEP_RUNS, integer=True)
     random_seed = sw.number("random_seed", 0, lo=0, hi=2 ** 62, integer=True)
     metrics_raw = sw.raw("summary_metrics", list(DEFAULT_METRICS))
     if not isinstance(metrics_raw, list) or not metrics_raw or not all(isinstance(m, str) for m in metrics_raw):
@@ -220,21 +281,37 @@ def sweep_from_dict(data: dict, source: str = "<dict>", base_dir: Path | None = 
             raise params.error(key, "must be a dotted key into the scenario, e.g. controller.a")
         if key.split(".")[0] in ("name", "description") or key == "trajectory.kind":
             raise params.error(key, "cannot be swept")
+    # Every size is computed from the counts (exact integers) and checked against the caps
+    # of flatrack.io.limits before any point, value or draw is built.
     if mode == "grid":
         if points_n is not None:
             raise ScenarioError(source, "sweep.points", "is for random mode; grid mode uses all combinations")
-        axes = [_values_grid(params, k) for k in keys]
-        points = [dict(zip(keys, combo)) for combo in itertools.product(*axes)]
+        axes = [_axis(params, k) for k in keys]
+        n_points = math.prod(count for count, _ in axes)
     else:
         if points_n is None:
             raise ScenarioError(source, "sweep.points", "is required in random mode")
+        for k in keys:
+            _check_draw(params, k)
+        n_points = points_n
+        if n_points * len(keys) > limits.MAX_DRAWS:
+            raise ScenarioError(source, "sweep.points", f"{n_points} points x {len(keys)} parameters is "
+                                f"{count_text(n_points * len(keys))} draws, more than the cap of "
+                                f"{count_text(limits.MAX_DRAWS)}")
+    params.finish()
+    top.finish()
+    n_runs = n_points * len(seeds)
+    if n_runs > limits.MAX_SWEEP_RUNS:
+        raise ScenarioError(source, "parameters", f"{n_points} points x {len(seeds)} seeds is "
+                            f"{count_text(n_runs)} runs, more than the cap of "
+                            f"{count_text(limits.MAX_SWEEP_RUNS)} per sweep")
+    if mode == "grid":
+        columns = [build() for _, build in axes]
+        points = [dict(zip(keys, combo)) for combo in itertools.product(*columns)]
+    else:
         rng = np.random.default_rng(random_seed)
         columns = [_draws(params, k, points_n, rng) for k in keys]
         points = [dict(zip(keys, vals)) for vals in zip(*columns)]
-    params.finish()
-    top.finish()
-    if len(points) * len(seeds) > 10_000_000:
-        raise ScenarioError(source, "parameters", f"{len(points) * len(seeds)} runs is more than 1e7")
 
     if not scenario_path.exists():
         raise ScenarioError(source, "sweep.scenario", f"file not found: {scenario_path}")

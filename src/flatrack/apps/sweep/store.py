@@ -5,19 +5,44 @@ Layout of the output directory::
     DIR/sweep.json            what was swept (and the base scenario's hash)
     DIR/runs/<run_id>.parquet one row per finished run, written atomically
     DIR/results.parquet       all rows of the sweep, in run order (rewritten at the end)
+    DIR/damaged/              run files that did not read back whole (moved aside, redone)
     DIR/summary.md, DIR/*.png summary table and plots
 
 A run file is written to a temporary name in the same directory and moved in
 place with :func:`os.replace`, so a process killed at any moment leaves either
 the complete file or none; rerunning the sweep skips the runs whose file
 exists, so no row is lost or duplicated.
+
+The store heals (see ``docs/limits.md``, "Results store"):
+
+- **Verified on read.** A run file counts as finished only if it reads back
+  whole: one row whose ``run_id`` is the file's name and whose base-scenario
+  hash (Parquet schema metadata ``flatrack.base_hash``) is this sweep's. A
+  truncated, empty or garbage file is moved to ``DIR/damaged/`` and its run is
+  redone; the caller is told how many (:attr:`ResultStore.notes`).
+- **The base check does not depend on sweep.json.** Every run file carries the
+  hash of its base scenario, so a damaged, emptied or deleted ``sweep.json``
+  cannot let rows of two base scenarios mix: a run file with another hash
+  stops the sweep with one line. A damaged ``sweep.json`` is rewritten. Run
+  files written before the hash existed are trusted only while ``sweep.json``
+  vouches for them; otherwise they are moved aside and redone.
+- **Temporary files are private.** Their names carry the writer's pid, a random
+  token and a host tag (``.tmp-<pid>-<token>-<host>-<name>``). A writer removes
+  its own temporary files, and another's only when that process is gone (same
+  host) or the file is older than :data:`STALE_TEMP_S`; a second writer on the
+  same directory never deletes the first one's files in flight.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
+import re
+import secrets
+import socket
+import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -26,8 +51,58 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from flatrack.errors import FlatrackError
+from flatrack.io.json_out import dumps as json_dumps
 
-__all__ = ["ResultStore", "row_frame"]
+__all__ = ["ResultStore", "row_frame", "temp_path", "is_stale_temp", "STALE_TEMP_S", "BASE_HASH_KEY"]
+
+#: A temporary file of another live writer is removed only after this many seconds (6 h);
+#: writing one run file takes milliseconds, consolidating a million rows about a minute.
+STALE_TEMP_S = 6 * 3600
+
+#: Parquet schema-metadata key holding the base scenario's hash in every run file.
+BASE_HASH_KEY = b"flatrack.base_hash"
+
+_HOST = hashlib.sha256(socket.gethostname().encode()).hexdigest()[:8]
+_TEMP = re.compile(r"^\.tmp-(?P<pid>\d+)-(?P<token>[0-9a-f]{12})-(?P<host>[0-9a-f]{8})-")
+_SLICE = 10_000                  # run files read and concatenated at a time
+_ID_COLUMNS = ("run_index", "run_id", "point", "seed", "status", "error")
+
+
+def temp_path(final: Path) -> Path:
+    """A private temporary name next to ``final``: ``.tmp-<pid>-<token>-<host>-<name>``."""
+    final = Path(final)
+    return final.with_name(f".tmp-{os.getpid()}-{secrets.token_hex(6)}-{_HOST}-{final.name}")
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError):
+        return pid < 2 ** 31          # exists but is not ours / an impossible pid
+    except OSError:
+        return False
+    return True
+
+
+def is_stale_temp(path: Path, now: float | None = None, max_age: float = STALE_TEMP_S) -> bool:
+    """True for a temporary file whose writer is gone (same host) or that is older than ``max_age`` s.
+
+    Files of this process, of a live process, of another host, or with a name
+    not made by :func:`temp_path` count as in flight until they are ``max_age`` old.
+    """
+    try:
+        age = (time.time() if now is None else now) - path.stat().st_mtime
+    except OSError:
+        return False
+    if age > max_age:
+        return True
+    match = _TEMP.match(path.name)
+    if match is None or match["host"] != _HOST:
+        return False
+    pid = int(match["pid"])
+    return pid != os.getpid() and not _pid_alive(pid)
 
 
 def _cell(value):
@@ -42,7 +117,7 @@ def _cell(value):
         return value
     if hasattr(value, "item"):
         return float(value.item())
-    return json.dumps(value, sort_keys=True)
+    return json_dumps(value, sort_keys=True)
 
 
 def row_frame(row: dict) -> pd.DataFrame:
@@ -59,73 +134,230 @@ def row_frame(row: dict) -> pd.DataFrame:
 
 
 class ResultStore:
-    """Per-run Parquet files in ``DIR/runs`` and the consolidated ``DIR/results.parquet``."""
+    """Per-run Parquet files in ``DIR/runs`` and the consolidated ``DIR/results.parquet``.
+
+    Attributes
+    ----------
+    notes : list of str
+        What :meth:`open` and :meth:`read_runs` repaired (damaged run files moved
+        aside, a damaged ``sweep.json`` rewritten), one line each, for the progress output.
+    damaged : list of Path
+        Where the damaged run files were moved.
+    """
 
     def __init__(self, directory: str | Path):
         self.dir = Path(directory)
         self.runs_dir = self.dir / "runs"
+        self.damaged_dir = self.dir / "damaged"
+        self.base_hash: str | None = None
+        self._vouched = False           # sweep.json names this base: legacy run files without a hash are trusted
+        self._status: dict[str, str] = {}
+        self.notes: list[str] = []
+        self.damaged: list[Path] = []
+
+    # ------------------------------------------------------------------ opening
 
     def open(self, manifest: dict) -> None:
-        """Create the directory; refuse results of a sweep over a different base scenario."""
+        """Create the directory; verify every stored run; refuse results of a different base scenario."""
         try:
             self.runs_dir.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise FlatrackError(f"cannot create {self.runs_dir}: {exc.strerror or exc}") from None
+        self.base_hash = manifest.get("base_hash")
         path = self.dir / "sweep.json"
-        if path.exists():
+        old, problem = self._read_manifest(path)
+        if old is not None and old.get("base_hash") not in (None, self.base_hash):
+            raise FlatrackError(f"{self.dir} holds results of a sweep over a different base scenario "
+                                f"({old.get('scenario')}); use another --out directory")
+        self._vouched = old is not None and old.get("base_hash") == self.base_hash
+        now = time.time()
+        for folder in (self.runs_dir, self.dir):
+            for tmp in folder.glob(".tmp-*"):
+                if is_stale_temp(tmp, now):
+                    tmp.unlink(missing_ok=True)   # left by a killed process; its run is simply redone
+        self._status = self._verify_all()
+        if problem:
+            self.notes.append(f"{path} was {problem}; rewritten (every run file carries the base-scenario hash)")
+        self._atomic_write_text(path, json_dumps(manifest, indent=2) + "\n")
+
+    @staticmethod
+    def _read_manifest(path: Path) -> tuple[dict | None, str | None]:
+        """``(manifest, None)``, ``(None, what is wrong)``, or ``(None, None)`` when there is none."""
+        try:
+            text = path.read_text()
+        except FileNotFoundError:
+            return None, None
+        except (OSError, UnicodeDecodeError) as exc:
+            return None, f"unreadable ({exc})"
+        try:
+            data = json.loads(text)
+        except ValueError:
+            return None, "empty" if not text.strip() else "not valid JSON"
+        if not isinstance(data, dict):
+            return None, f"not a JSON object (a {type(data).__name__})"
+        if not isinstance(data.get("base_hash"), str):
+            return None, "missing its base_hash"
+        return data, None
+
+    # ------------------------------------------------------------------ verification
+
+    def _run_files(self) -> list[Path]:
+        if not self.runs_dir.is_dir():
+            return []
+        return [p for p in sorted(self.runs_dir.glob("*.parquet")) if not p.name.startswith(".")]
+
+    def _check(self, path: Path) -> tuple[str, pa.Table | None, str]:
+        """``("ok", table, "")``, ``("damaged", None, why)`` or ``("foreign", None, hash)`` for one run file."""
+        try:
+            table = pq.read_table(path)
+        except Exception as exc:  # noqa: BLE001 - whatever a damaged file raises, it is damaged
+            return "damaged", None, f"{type(exc).__name__}: {exc}"
+        names = set(table.column_names)
+        if table.num_rows != 1 or not {"run_id", "run_index", "status"} <= names:
+            return "damaged", None, "not one run row"
+        if table.column("run_id")[0].as_py() != path.stem:
+            return "damaged", None, "run_id differs from the file name"
+        stored = (table.schema.metadata or {}).get(BASE_HASH_KEY)
+        if stored is None:
+            if self.base_hash is not None and not self._vouched:
+                return "damaged", None, "no base-scenario hash and no sweep.json to vouch for it"
+        elif self.base_hash is not None and stored.decode() != self.base_hash:
+            return "foreign", None, stored.decode()
+        return "ok", table, ""
+
+    def _set_aside(self, path: Path, why: str) -> None:
+        """Move a damaged run file to ``DIR/damaged/`` (delete it if that fails)."""
+        self.damaged_dir.mkdir(exist_ok=True)
+        target = self.damaged_dir / f"{path.stem}-{secrets.token_hex(4)}{path.suffix}"
+        try:
+            os.replace(path, target)
+        except FileNotFoundError:
+            return                      # another writer moved it first
+        except OSError:
             try:
-                old = json.loads(path.read_text())
-            except (OSError, ValueError):
-                old = {}
-            if old.get("base_hash") not in (None, manifest["base_hash"]):
-                raise FlatrackError(f"{self.dir} holds results of a sweep over a different base scenario "
-                                    f"({old.get('scenario')}); use another --out directory")
-        for stale in self.runs_dir.glob(".tmp-*"):
-            stale.unlink(missing_ok=True)      # left by a killed process; its run is simply redone
-        self._atomic_write_text(path, json.dumps(manifest, indent=2, default=str) + "\n")
+                path.unlink(missing_ok=True)
+            except OSError as exc:
+                raise FlatrackError(f"{path} is damaged ({why}) and cannot be removed: "
+                                    f"{exc.strerror or exc}") from None
+            target = path
+        self.damaged.append(target)
+
+    def _verify(self, files: list[Path], keep: bool = False) -> dict[Path, tuple[str, object, str]]:
+        """Check ``files``; move the damaged ones aside; raise for a run of another base scenario.
+
+        Returns ``path -> (verdict, payload, why)`` where the payload of a good file
+        is its table (``keep``) or its status.
+        """
+        stats = {}
+        for f in files:
+            try:
+                st = f.stat()
+                stats[f] = (st.st_ino, st.st_size, st.st_mtime_ns)
+            except OSError:
+                stats[f] = None
+
+        def check(f):
+            verdict, table, why = self._check(f)
+            if verdict == "ok" and not keep:
+                return verdict, table.column("status")[0].as_py(), why
+            return verdict, table, why
+
+        # Reading many small files is latency-bound; pyarrow releases the GIL, so threads help.
+        with ThreadPoolExecutor(max_workers=8) as pool:
+            checked = dict(zip(files, pool.map(check, files)))
+        moved = 0
+        for f, (verdict, _, why) in checked.items():
+            if verdict == "foreign":
+                raise FlatrackError(f"{f} holds a run of a sweep over a different base scenario (hash {why}, "
+                                    f"this one {self.base_hash}); use another --out directory")
+            if verdict == "damaged":
+                try:
+                    st = f.stat()
+                    same = stats[f] == (st.st_ino, st.st_size, st.st_mtime_ns)
+                except OSError:
+                    same = False
+                if same:                # not replaced by a good file since it was read
+                    self._set_aside(f, why)
+                    moved += 1
+        if moved:
+            self.notes.append(f"{moved} damaged run file{'s' if moved != 1 else ''} (truncated, empty or "
+                              f"unreadable) moved to {self.damaged_dir}; "
+                              f"{'their runs are' if moved != 1 else 'its run is'} redone")
+        return checked
+
+    def _verify_all(self) -> dict[str, str]:
+        checked = self._verify(self._run_files())
+        return {f.stem: status for f, (verdict, status, _) in checked.items() if verdict == "ok"}
 
     def finished(self) -> set[str]:
-        """Run ids with a stored row."""
-        if not self.runs_dir.is_dir():
-            return set()
-        return {p.stem for p in self.runs_dir.glob("*.parquet") if not p.name.startswith(".")}
+        """Run ids with a stored row that reads back whole (damaged files are moved aside)."""
+        self._status = self._verify_all()
+        return set(self._status)
+
+    def statuses(self) -> dict[str, str]:
+        """``run_id -> status`` of the runs verified by the last :meth:`open` or :meth:`finished`."""
+        return dict(self._status)
+
+    # ------------------------------------------------------------------ writing and reading
 
     def write(self, row: dict) -> Path:
-        """Store one run's row atomically (temporary file + os.replace)."""
+        """Store one run's row atomically (temporary file + os.replace), with the base-scenario hash."""
         final = self.runs_dir / f"{row['run_id']}.parquet"
-        tmp = self.runs_dir / f".tmp-{row['run_id']}-{os.getpid()}.parquet"
+        tmp = temp_path(final)
         table = pa.Table.from_pandas(row_frame(row), preserve_index=False)
-        pq.write_table(table, tmp)
-        os.replace(tmp, final)
+        if self.base_hash is not None:
+            table = table.replace_schema_metadata({**(table.schema.metadata or {}),
+                                                   BASE_HASH_KEY: self.base_hash.encode()})
+        try:
+            pq.write_table(table, tmp)
+            os.replace(tmp, final)
+        finally:
+            tmp.unlink(missing_ok=True)
         return final
 
     def read_runs(self, run_ids=None) -> pd.DataFrame:
-        """All stored rows (or those of ``run_ids``), sorted by ``run_index``."""
-        files = [f for f in sorted(self.runs_dir.glob("*.parquet")) if not f.name.startswith(".")]
+        """All stored rows (or those of ``run_ids``), sorted by ``run_index``; damaged files are moved aside."""
+        files = self._run_files()
         if run_ids is not None:
             wanted = set(run_ids)
             files = [f for f in files if f.stem in wanted]
-        if not files:
-            return pd.DataFrame(columns=["run_index", "run_id", "point", "seed", "status", "error"])
-        # Reading many small files is latency-bound; pyarrow releases the GIL, so threads help.
-        with ThreadPoolExecutor(max_workers=8) as pool:
-            tables = list(pool.map(pq.read_table, files))
-        # Failed runs have no metric columns: unify the schemas (missing values become null).
-        table = pa.concat_tables(tables, promote_options="default")
-        df = table.to_pandas()
+        # In slices, so that a million one-row tables never sit in memory at once.
+        parts = []
+        for i in range(0, len(files), _SLICE):
+            checked = self._verify(files[i:i + _SLICE], keep=True)
+            tables = [table for verdict, table, _ in checked.values() if verdict == "ok"]
+            if tables:
+                parts.append(self._concat(tables))
+        if not parts:
+            return pd.DataFrame(columns=list(_ID_COLUMNS))
+        df = self._concat(parts).to_pandas()
         return df.sort_values("run_index", kind="stable").reset_index(drop=True)
+
+    def _concat(self, tables: list) -> pa.Table:
+        # Failed runs have no metric columns: unify the schemas (missing values become null).
+        try:
+            return pa.concat_tables([t.replace_schema_metadata(None) for t in tables], promote_options="default")
+        except (pa.ArrowInvalid, pa.ArrowTypeError) as exc:
+            raise FlatrackError(f"{self.runs_dir}: the run files disagree on a column's type ({exc}); "
+                                "move the runs of the other sweep out or use another --out directory") from None
 
     def consolidate(self, run_ids) -> tuple[Path, pd.DataFrame]:
         """Write ``results.parquet`` with the rows of ``run_ids`` (atomically); return it and the rows."""
         df = self.read_runs(run_ids)
         path = self.dir / "results.parquet"
-        tmp = self.dir / f".tmp-results-{os.getpid()}.parquet"
-        df.to_parquet(tmp, index=False)
-        os.replace(tmp, path)
+        tmp = temp_path(path)
+        try:
+            df.to_parquet(tmp, index=False)
+            os.replace(tmp, path)
+        finally:
+            tmp.unlink(missing_ok=True)
         return path, df
 
     @staticmethod
     def _atomic_write_text(path: Path, text: str) -> None:
-        tmp = path.with_name(f".tmp-{path.name}-{os.getpid()}")
-        tmp.write_text(text)
-        os.replace(tmp, path)
+        tmp = temp_path(path)
+        try:
+            tmp.write_text(text)
+            os.replace(tmp, path)
+        finally:
+            tmp.unlink(missing_ok=True)
