@@ -9,9 +9,14 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import os
 import sys
+import tempfile
 import time
+import warnings
 from pathlib import Path
+
+import numpy as np
 
 from flatrack import __version__
 from flatrack.errors import FlatrackError
@@ -54,18 +59,67 @@ def format_metrics(metrics: dict) -> str:
     return "\n".join(lines)
 
 
+def prepare_out(path: str | Path, option: str = "--out") -> Path:
+    """Create the output directory and check that it can be written, before any work starts.
+
+    A path that is a file, cannot be created or is not writable is one
+    :class:`FlatrackError` line naming the option and the path (exit status 2).
+    """
+    out = Path(path)
+    if out.exists() and not out.is_dir():
+        raise FlatrackError(f"{option} {out}: is a file, not a directory")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise FlatrackError(f"{option} {out}: cannot create the directory ({exc.strerror or exc})") from None
+    try:
+        with tempfile.TemporaryFile(dir=out, prefix=".flatrack-write-test-"):
+            pass
+    except OSError as exc:
+        raise FlatrackError(f"{option} {out}: the directory is not writable ({exc.strerror or exc})") from None
+    return out
+
+
+def sampling_warnings(scenario, info: dict) -> list[str]:
+    """Warnings about the run: a sampled controller slower than the gains' stability bound."""
+    mode = info.get("mode")
+    rate = info.get("rate_hz") if mode == "sampled" else info.get("outer_rate_hz") if mode == "sensors" else None
+    if rate is None:
+        return []
+    gains = scenario.controller.gains
+    bound = gains.min_sample_rate()
+    if not rate < bound:
+        return []
+    key = "simulation.rate_hz" if mode == "sampled" else "loops.outer_rate_hz"
+    return [f"{scenario.source}: {key}: the controller runs at {rate:g} Hz, below 2 x the largest "
+            f"closed-loop pole |p| = {bound / 2:.4g} 1/s ({gains.describe()}); the sampled loop may be "
+            f"unstable: use a rate of at least {bound:.4g} Hz"]
+
+
 def _cmd_run(args) -> int:
     from flatrack.apps.plotting import plot_run
+    from flatrack.errors import ScenarioError
     from flatrack.io.scenario import load_scenario
     from flatrack.simulation.simulate import simulate
 
     scenario = load_scenario(args.scenario)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = prepare_out(args.out)
     started = time.perf_counter()
-    result = simulate(scenario, backend=args.backend)
+    try:
+        result = simulate(scenario, backend=args.backend)
+    except ScenarioError:
+        raise
+    except FlatrackError as exc:
+        raise FlatrackError(f"{args.scenario}: simulation: {exc}") from None
+    except (ArithmeticError, ValueError, RuntimeError, MemoryError) as exc:
+        raise FlatrackError(f"{args.scenario}: simulation: {type(exc).__name__}: {exc}") from None
     elapsed = time.perf_counter() - started
     result.info["wall_time_s"] = round(elapsed, 4)
+    warns = sampling_warnings(scenario, result.info)
+    if warns:
+        result.info["warnings"] = result.info.get("warnings", []) + warns
+        for text in warns:
+            print(f"flatrack: warning: {text}", file=sys.stderr)
     result.write_metrics(out / "metrics.json")
     result.write_csv(out / "trajectory.csv")
     figures = [] if args.no_plots else plot_run(result, out)
@@ -88,6 +142,7 @@ def _cmd_paper(args) -> int:
         if not args.quiet:
             print(f"[{time.perf_counter() - started:6.1f} s] {message}", flush=True)
 
+    prepare_out(out)
     report = reproduce_paper(out, progress=progress, cases=args.case, sensors=not args.no_sensors)
     progress(f"report written to {report}")
     return EXIT_OK
@@ -144,8 +199,14 @@ def main(argv: list[str] | None = None) -> int:
     if getattr(args, "func", None) is None:
         parser.print_help()
         return EXIT_USAGE
+    # Numerical warnings (overflow, division by zero in a user's expression) are not output:
+    # a failing run is one error line. Child processes (sweep workers) inherit the filter.
+    os.environ["PYTHONWARNINGS"] = ",".join(filter(None, [os.environ.get("PYTHONWARNINGS"),
+                                                          "ignore::RuntimeWarning"]))
     try:
-        return int(args.func(args) or 0)
+        with warnings.catch_warnings(), np.errstate(all="ignore"):
+            warnings.simplefilter("ignore", RuntimeWarning)
+            return int(args.func(args) or 0)
     except FlatrackError as exc:
         print(f"flatrack: error: {exc}", file=sys.stderr)
         return EXIT_USAGE

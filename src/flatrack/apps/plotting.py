@@ -20,16 +20,25 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 from flatrack.simulation.simulate import SimulationResult  # noqa: E402
 
-__all__ = ["save_figure", "plot_path", "plot_errors", "plot_speed_heading", "plot_run", "plot_comparison"]
+__all__ = ["plain_text", "save_figure", "plot_path", "plot_errors", "plot_speed_heading", "plot_run", "plot_comparison"]
 
 _COLORS = ("tab:blue", "tab:red", "tab:green", "tab:purple", "tab:orange")
 DPI = 110
 
 
+def plain_text(text) -> str:
+    """``text`` shown as typed in a figure: every ``$`` escaped, so that no name starts mathtext.
+
+    A scenario named ``"$\\frac{a$"`` would otherwise be parsed as TeX math and stop the
+    figure with a parse error after the other outputs are written.
+    """
+    return str(text).replace("\\$", "$").replace("$", "\\$")
+
+
 def _as_mapping(results) -> Mapping[str, SimulationResult]:
     if isinstance(results, SimulationResult):
-        return {results.scenario.name: results}
-    return results
+        return {plain_text(results.scenario.name): results}
+    return {plain_text(label): res for label, res in results.items()}
 
 
 def save_figure(fig, path: Path) -> Path:
@@ -47,7 +56,7 @@ def _style_time_panels(axes, ylabels, title: str, legend_size: int) -> None:
         ax.grid(True, alpha=0.3)
     axes[-1].set_xlabel("t [s]")
     axes[0].legend(loc="best", fontsize=legend_size)
-    axes[0].set_title(title)
+    axes[0].set_title(plain_text(title))
 
 
 def plot_path(results, path: Path, title: str | None = None) -> Path:
@@ -64,7 +73,7 @@ def plot_path(results, path: Path, title: str | None = None) -> Path:
     ax.set_aspect("equal", adjustable="datalim")
     ax.grid(True, alpha=0.3)
     ax.legend(loc="best", fontsize=8)
-    ax.set_title(title or "path (o = start)")
+    ax.set_title(plain_text(title or "path (o = start)"))
     return save_figure(fig, path)
 
 

@@ -86,6 +86,16 @@ class Gains:
         """Criterion 1 of the paper: every pole in the open left half plane."""
         return bool(np.all(self.poles.real < 0))
 
+    def min_sample_rate(self) -> float:
+        """A conservative lowest controller rate, Hz: twice the largest ``|pole|`` (1/s).
+
+        With a zero-order hold on the double integrator ``p'' = a``, the PD loop
+        with the double root ``a`` is stable only for a sample period ``T < 1/a``
+        (Jury test); below ``2 max|pole|`` samples per second the sampled loop no
+        longer behaves like the continuous design (and may be unstable).
+        """
+        return 2.0 * float(np.max(np.abs(self.poles)))
+
     def disturbance_margin(self, w_max: float = 1e3, n: int = 20001) -> float:
         """Criterion 2 of the paper: ``min_w |G(i w) - w^2|`` over ``w`` in [0, w_max] rad/s.
 

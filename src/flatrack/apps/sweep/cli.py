@@ -17,6 +17,9 @@ def _handler(args) -> int:
     if args.scheduler and args.workers is not None:
         raise FlatrackError("--workers applies to the local cluster; an existing --scheduler brings its own workers")
     spec = load_sweep(args.sweep)
+    from flatrack.apps.cli import prepare_out  # noqa: PLC0415
+
+    prepare_out(args.out)
 
     def say(message: str) -> None:
         if not args.quiet:

@@ -64,7 +64,7 @@ BASE_HASH_KEY = b"flatrack.base_hash"
 
 _HOST = hashlib.sha256(socket.gethostname().encode()).hexdigest()[:8]
 _TEMP = re.compile(r"^\.tmp-(?P<pid>\d+)-(?P<token>[0-9a-f]{12})-(?P<host>[0-9a-f]{8})-")
-_SLICE = 10_000                  # run files read and concatenated at a time
+_SLICE = 2_000                   # run files read and concatenated at a time (about 100 MB)
 _ID_COLUMNS = ("run_index", "run_id", "point", "seed", "status", "error")
 
 
@@ -209,7 +209,8 @@ class ResultStore:
     def _check(self, path: Path) -> tuple[str, pa.Table | None, str]:
         """``("ok", table, "")``, ``("damaged", None, why)`` or ``("foreign", None, hash)`` for one run file."""
         try:
-            table = pq.read_table(path)
+            with pq.ParquetFile(path) as pf:
+                table = pf.read(use_threads=False)
         except Exception as exc:  # noqa: BLE001 - whatever a damaged file raises, it is damaged
             return "damaged", None, f"{type(exc).__name__}: {exc}"
         names = set(table.column_names)
@@ -262,8 +263,9 @@ class ResultStore:
                 return verdict, table.column("status")[0].as_py(), why
             return verdict, table, why
 
-        # Reading many small files is latency-bound; pyarrow releases the GIL, so threads help.
-        with ThreadPoolExecutor(max_workers=8) as pool:
+        # Reading many small files is latency-bound; pyarrow releases the GIL, so a few threads help
+        # (about 0.5 ms per run file on two cores).
+        with ThreadPoolExecutor(max_workers=4) as pool:
             checked = dict(zip(files, pool.map(check, files)))
         moved = 0
         for f, (verdict, _, why) in checked.items():

@@ -78,6 +78,8 @@ def _plot(spec: SweepSpec, ok: pd.DataFrame, param: str, path: Path) -> Path | N
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt  # noqa: PLC0415
 
+    from flatrack.apps.plotting import plain_text  # noqa: PLC0415
+
     metrics = [m for m in spec.summary_metrics if m in ok.columns][:3]
     if not metrics or not _numeric(ok[param]):
         return None
@@ -91,7 +93,7 @@ def _plot(spec: SweepSpec, ok: pd.DataFrame, param: str, path: Path) -> Path | N
             other = others[0]
             for level, rows in ok.groupby(other, sort=True):
                 stats = rows.groupby(param)[m].median()
-                ax.plot(stats.index, stats.values, marker="o", label=f"{other} = {_fmt(level)}")
+                ax.plot(stats.index, stats.values, marker="o", label=plain_text(f"{other} = {_fmt(level)}"))
             ax.legend(fontsize=7)
         else:
             grouped = pd.DataFrame({"x": ok[param], "y": values}).groupby("x")["y"]
@@ -100,10 +102,10 @@ def _plot(spec: SweepSpec, ok: pd.DataFrame, param: str, path: Path) -> Path | N
             ax.fill_between(med.index, lo.values, hi.values, alpha=0.25, label="5-95 %")
             ax.plot(med.index, med.values, marker="o", label="median")
             ax.legend(fontsize=7)
-        ax.set_xlabel(param)
-        ax.set_ylabel(m)
+        ax.set_xlabel(plain_text(param))
+        ax.set_ylabel(plain_text(m))
         ax.grid(True, alpha=0.3)
-    fig.suptitle(f"{spec.name}: against {param}", fontsize=9)
+    fig.suptitle(plain_text(f"{spec.name}: against {param}"), fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
