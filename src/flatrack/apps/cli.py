@@ -73,7 +73,7 @@ def prepare_out(path: str | Path, option: str = "--out") -> Path:
     except OSError as exc:
         raise FlatrackError(f"{option} {out}: cannot create the directory ({exc.strerror or exc})") from None
     try:
-        with tempfile.TemporaryFile(dir=out, prefix=".flatrack-write-test-"):
+        with tempfile.NamedTemporaryFile(dir=out, prefix=".flatrack-write-test-"):
             pass
     except OSError as exc:
         raise FlatrackError(f"{option} {out}: the directory is not writable ({exc.strerror or exc})") from None

@@ -25,7 +25,6 @@ def _handler(args) -> int:
         if not args.quiet:
             print(message, file=sys.stderr, flush=True)
 
-    say(f"{spec.name}: {len(spec.points)} points x {len(spec.seeds)} seeds = {len(spec.runs)} runs -> {args.out}")
     outcome = run_sweep(spec, args.out, scheduler=args.scheduler, workers=args.workers,
                         progress=not (args.quiet or args.no_progress), summary=not args.no_summary,
                         retry_failed=args.retry_failed, say=say)

@@ -233,6 +233,8 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, *, scheduler: str | None = N
     store.open({"name": spec.name, "sweep_file": spec.source, "scenario": str(spec.scenario_path),
                 "base_hash": spec.base_hash, "parameters": spec.parameters, "mode": spec.mode,
                 "points": len(spec.points), "seeds": spec.seeds, "runs": len(spec.runs)})
+    # Said once the store is verified: a refused directory is then the only line of output.
+    say(f"{spec.name}: {len(spec.points)} points x {len(spec.seeds)} seeds = {len(spec.runs)} runs -> {out_dir}")
     for note in store.notes:
         say(note)
     statuses = store.statuses()          # runs whose file read back whole (damaged ones were moved aside)

@@ -178,7 +178,10 @@ class ResultStore:
         self._status = self._verify_all()
         if problem:
             self.notes.append(f"{path} was {problem}; rewritten (every run file carries the base-scenario hash)")
-        self._atomic_write_text(path, json_dumps(manifest, indent=2) + "\n")
+        try:
+            self._atomic_write_text(path, json_dumps(manifest, indent=2) + "\n")
+        except OSError as exc:
+            raise FlatrackError(f"cannot write {path}: {exc.strerror or exc}") from None
 
     @staticmethod
     def _read_manifest(path: Path) -> tuple[dict | None, str | None]:
