@@ -610,3 +610,18 @@ def test_two_cli_writers_on_one_out(reference, tmp_path):
     store = ResultStore(out)
     store.open(manifest(spec))
     assert len(store.statuses()) == 6 and not store.notes
+
+
+# ----------------------------------------------------------------------------- class 8: summary figures
+
+@pytest.mark.parametrize("name", ["$\\frac{a$", "$x^$", "costs $5"])
+def test_mathtext_in_a_sweep_name_does_not_stop_the_summary(reference, tmp_path, name):
+    import dataclasses
+
+    from flatrack.apps.sweep.summary import write_summary
+
+    spec, out, df = reference
+    renamed = dataclasses.replace(spec, name=name, runs=list(spec.runs))
+    md = write_summary(renamed, df, tmp_path)
+    assert md.read_text().startswith(f"# Sweep: {name}")
+    assert (tmp_path / "summary_controller_a.png").stat().st_size > 1000
