@@ -309,12 +309,12 @@ class ResultStore:
         """Store one run's row atomically (temporary file + os.replace), with the base-scenario hash."""
         final = self.runs_dir / f"{row['run_id']}.parquet"
         tmp = temp_path(final)
-        table = pa.Table.from_pandas(row_frame(row), preserve_index=False)
-        if self.base_hash is not None:
-            table = table.replace_schema_metadata({**(table.schema.metadata or {}),
-                                                   BASE_HASH_KEY: self.base_hash.encode()})
+        # No pandas metadata and no column statistics (useless for one row): about 8 kB a file
+        # instead of 23 kB.
+        table = pa.Table.from_pandas(row_frame(row), preserve_index=False).replace_schema_metadata(
+            None if self.base_hash is None else {BASE_HASH_KEY: self.base_hash.encode()})
         try:
-            pq.write_table(table, tmp)
+            pq.write_table(table, tmp, write_statistics=False)
             os.replace(tmp, final)
         finally:
             tmp.unlink(missing_ok=True)
