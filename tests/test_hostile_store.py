@@ -35,7 +35,7 @@ import pytest
 
 from flatrack.apps.sweep import ResultStore, load_sweep, run_sweep, sweep_from_dict
 from flatrack.apps.sweep.store import BASE_HASH_KEY, STALE_TEMP_S, is_stale_temp, temp_path
-from flatrack.errors import FlatrackError, ScenarioError
+from flatrack.errors import FlatrackError
 from flatrack.io import limits
 from flatrack.io.scenario import scenario_from_dict
 

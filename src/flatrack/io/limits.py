@@ -35,10 +35,16 @@ MAX_SEEDS = 1_000_000
 
 
 def count_text(n: float) -> str:
-    """A count as a short number: ``2000000`` -> ``"2e6"``, ``100000`` -> ``"1e5"``, ``1234`` -> ``"1234"``."""
-    n = float(n)
-    if n >= 1e5:
-        mantissa, exponent = f"{n:.3e}".split("e")
+    """A count, exactly and briefly: ``2000000`` -> ``"2e6"``, ``1500000`` -> ``"1.5e6"``, ``100001`` -> ``"100001"``."""
+    if n != int(n):
+        return f"{n:g}"
+    n = int(n)
+    if abs(n) >= 10 ** 15:                  # far from every cap: three digits are enough
+        mantissa, exponent = f"{n:.2e}".split("e")
+        return f"{mantissa.rstrip('0').rstrip('.')}e{int(exponent)}"
+    if abs(n) >= 100_000:
+        mantissa, exponent = f"{n:.2e}".split("e")
         mantissa = mantissa.rstrip("0").rstrip(".")
-        return f"{mantissa}e{int(exponent)}"
-    return f"{n:g}"
+        if int(float(mantissa) * 10 ** 3) * 10 ** (int(exponent) - 3) == n:
+            return f"{mantissa}e{int(exponent)}"
+    return str(n)

@@ -295,14 +295,14 @@ def sweep_from_dict(data: dict, source: str = "<dict>", base_dir: Path | None = 
             _check_draw(params, k)
         n_points = points_n
         if n_points * len(keys) > limits.MAX_DRAWS:
-            raise ScenarioError(source, "sweep.points", f"{n_points} points x {len(keys)} parameters is "
+            raise ScenarioError(source, "sweep.points", f"{count_text(n_points)} points x {len(keys)} parameters is "
                                 f"{count_text(n_points * len(keys))} draws, more than the cap of "
                                 f"{count_text(limits.MAX_DRAWS)}")
     params.finish()
     top.finish()
     n_runs = n_points * len(seeds)
     if n_runs > limits.MAX_SWEEP_RUNS:
-        raise ScenarioError(source, "parameters", f"{n_points} points x {len(seeds)} seeds is "
+        raise ScenarioError(source, "parameters", f"{count_text(n_points)} points x {len(seeds)} seeds is "
                             f"{count_text(n_runs)} runs, more than the cap of "
                             f"{count_text(limits.MAX_SWEEP_RUNS)} per sweep")
     if mode == "grid":
