@@ -201,8 +201,8 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_USAGE
     # Numerical warnings (overflow, division by zero in a user's expression) are not output:
     # a failing run is one error line. Child processes (sweep workers) inherit the filter.
-    os.environ["PYTHONWARNINGS"] = ",".join(filter(None, [os.environ.get("PYTHONWARNINGS"),
-                                                          "ignore::RuntimeWarning"]))
+    saved = os.environ.get("PYTHONWARNINGS")
+    os.environ["PYTHONWARNINGS"] = ",".join(filter(None, [saved, "ignore::RuntimeWarning"]))
     try:
         with warnings.catch_warnings(), np.errstate(all="ignore"):
             warnings.simplefilter("ignore", RuntimeWarning)
@@ -216,6 +216,11 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as exc:
         print(f"flatrack: error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
         return EXIT_FAILURE
+    finally:
+        if saved is None:
+            os.environ.pop("PYTHONWARNINGS", None)
+        else:
+            os.environ["PYTHONWARNINGS"] = saved
 
 
 if __name__ == "__main__":  # pragma: no cover
