@@ -14,7 +14,6 @@ loop). :func:`flatrack.simulate` picks one for a scenario.
 from __future__ import annotations
 
 import csv
-import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,6 +24,7 @@ import numpy as np
 from flatrack.core.closed_form import closed_form_error, initial_error
 from flatrack.core.metrics import tracking_metrics
 from flatrack.simulation.scenario import Scenario
+from flatrack.strict_json import write_json
 
 __all__ = ["SimulationResult", "build_result", "CSV_COLUMNS"]
 
@@ -120,19 +120,11 @@ class SimulationResult:
                 writer.writerow(["" if math.isnan(v) else repr(float(v)) for v in row])
 
     def write_metrics(self, path: str | Path) -> None:
-        """Write ``metrics.json``: the metrics plus the scenario name and run info."""
+        """Write ``metrics.json``: the metrics plus the scenario name and run info (strict JSON, NaN -> null)."""
         payload = dict(self.metrics)
         payload["scenario"] = self.scenario.name
         payload["info"] = self.info
-        Path(path).write_text(json.dumps(payload, indent=2, default=_json_default) + "\n")
-
-
-def _json_default(obj: Any):
-    if isinstance(obj, (np.floating, np.integer)):
-        return obj.item()
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    return str(obj)
+        write_json(path, payload)
 
 
 def build_result(scenario: Scenario, t, state, ref, cmds, info) -> SimulationResult:

@@ -17,12 +17,14 @@ def _handler(args) -> int:
     if args.scheduler and args.workers is not None:
         raise FlatrackError("--workers applies to the local cluster; an existing --scheduler brings its own workers")
     spec = load_sweep(args.sweep)
+    from flatrack.apps.cli import prepare_out  # noqa: PLC0415
+
+    prepare_out(args.out)
 
     def say(message: str) -> None:
         if not args.quiet:
             print(message, file=sys.stderr, flush=True)
 
-    say(f"{spec.name}: {len(spec.points)} points x {len(spec.seeds)} seeds = {len(spec.runs)} runs -> {args.out}")
     outcome = run_sweep(spec, args.out, scheduler=args.scheduler, workers=args.workers,
                         progress=not (args.quiet or args.no_progress), summary=not args.no_summary,
                         retry_failed=args.retry_failed, say=say)
