@@ -18,6 +18,8 @@ Factories: :func:`sinusoid`, :func:`figure_eight`, :func:`superellipse`,
 from __future__ import annotations
 
 import csv
+import io
+from array import array
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,13 +29,18 @@ import sympy as sp
 from scipy.interpolate import CubicSpline, PPoly
 
 from flatrack.errors import ExpressionError, FlatrackError
+from flatrack.io.expressions import derivatives as bounded_derivatives
 from flatrack.io.expressions import parse_expression
+from flatrack.io.files import CSV_MAX_BYTES, read_text
 
 __all__ = [
     "Trajectory", "SymbolicTrajectory", "PolynomialTrajectory", "PiecewisePolynomialTrajectory",
     "sinusoid", "figure_eight", "superellipse", "polynomial", "circle", "waypoints",
-    "expression", "from_samples", "from_csv",
+    "expression", "from_samples", "from_csv", "first_nonfinite", "CSV_MAX_ROWS",
 ]
+
+#: Most data rows of a CSV reference.
+CSV_MAX_ROWS = 1_000_000
 
 T = sp.Symbol("t", real=True)
 
@@ -102,8 +109,10 @@ class Trajectory:
 class SymbolicTrajectory(Trajectory):
     """A trajectory given by SymPy expressions ``x(t), y(t)``.
 
-    Derivatives are taken symbolically once and compiled with
-    :func:`sympy.lambdify` to NumPy functions.
+    Derivatives are taken symbolically once, within the bounds of
+    :func:`flatrack.io.expressions.derivatives` (an expression whose derivatives
+    would be too large is an :class:`~flatrack.errors.ExpressionError`), and
+    compiled with :func:`sympy.lambdify` to NumPy functions.
     """
 
     def __init__(self, x: sp.Expr, y: sp.Expr, name: str = "expression", max_order: int = 3):
@@ -111,21 +120,24 @@ class SymbolicTrajectory(Trajectory):
         self.max_order = max_order
         self.x_expr = sp.sympify(x)
         self.y_expr = sp.sympify(y)
-        self.exprs: list[tuple[sp.Expr, sp.Expr]] = []
-        fx, fy = self.x_expr, self.y_expr
-        for _ in range(max_order + 1):
-            self.exprs.append((fx, fy))
-            # abs/sign/min/max differentiate to DiracDelta terms, which NumPy cannot
-            # evaluate; they vanish everywhere except on the kinks (a null set).
-            fx, fy = (sp.diff(f, T).replace(sp.DiracDelta, lambda *args: sp.S.Zero) for f in (fx, fy))
+        # abs/sign/min/max differentiate to DiracDelta terms, which NumPy cannot evaluate;
+        # bounded_derivatives drops them (they vanish everywhere except on the kinks).
+        dx = bounded_derivatives(self.x_expr, T, max_order)
+        dy = bounded_derivatives(self.y_expr, T, max_order)
+        self.exprs: list[tuple[sp.Expr, sp.Expr]] = list(zip(dx, dy))
         self._funcs = [sp.lambdify(T, [ex, ey], modules="numpy") for ex, ey in self.exprs]
 
-    def _derivatives(self, t: np.ndarray, order: int) -> np.ndarray:
+    def _raw_derivatives(self, t: np.ndarray, order: int) -> np.ndarray:
         out = np.empty((order + 1, 2) + t.shape)
-        for k in range(order + 1):
-            fx, fy = self._funcs[k](t)
-            out[k, 0] = fx
-            out[k, 1] = fy
+        with np.errstate(all="ignore"):
+            for k in range(order + 1):
+                fx, fy = self._funcs[k](t)
+                out[k, 0] = fx
+                out[k, 1] = fy
+        return out
+
+    def _derivatives(self, t: np.ndarray, order: int) -> np.ndarray:
+        out = self._raw_derivatives(t, order)
         if not np.all(np.isfinite(out)):
             raise FlatrackError(f"trajectory {self.name!r} is not finite at some requested time")
         return out
@@ -302,11 +314,17 @@ def waypoints(points: Sequence[Sequence[float]], times: Sequence[float] | None =
     return _spline_trajectory(tt, pts, bc, name=f"waypoint spline ({len(pts)} points)")
 
 
-def parse_component(text: str) -> sp.Expr:
-    """Parse one coordinate of an expression reference: math text in ``t`` only."""
+def parse_component(text: str, max_order: int = 3) -> sp.Expr:
+    """Parse one coordinate of an expression reference: math text in ``t`` only.
+
+    The derivatives up to ``max_order`` are taken here (bounded and cached, see
+    :func:`flatrack.io.expressions.derivatives`), so that an expression too complex to
+    differentiate is reported for its own coordinate.
+    """
     expr = parse_expression(text, {"t": T})
     if not expr.free_symbols <= {T}:
         raise ExpressionError(f"expression {text!r} may only use t")
+    bounded_derivatives(expr, T, max_order)
     return expr
 
 
@@ -332,21 +350,71 @@ def from_samples(t: Sequence[float], x: Sequence[float], y: Sequence[float]) -> 
 
 
 def from_csv(path: str | Path) -> PiecewisePolynomialTrajectory:
-    """Read a sampled reference from a CSV file with a header ``t,x,y`` (s, m, m)."""
+    """Read a sampled reference from a CSV file with a header ``t,x,y`` (s, m, m).
+
+    The file is read by :func:`flatrack.io.files.read_text` (a regular file of at most
+    :data:`~flatrack.io.files.CSV_MAX_BYTES`); at most :data:`CSV_MAX_ROWS` data rows; each
+    column name once (a repeated ``x`` is refused, not silently overridden); other columns
+    are ignored.
+    """
     path = Path(path)
+    # utf-8-sig: spreadsheet exports often start with a byte-order mark.
+    text = read_text(path, CSV_MAX_BYTES, encoding="utf-8-sig",
+                     not_found="cannot read (No such file or directory)")
     try:
-        # utf-8-sig: spreadsheet exports often start with a byte-order mark.
-        with path.open(newline="", encoding="utf-8-sig") as fh:
-            rows = list(csv.DictReader(fh, skipinitialspace=True))
-    except OSError as exc:
-        raise FlatrackError(f"{path}: cannot read ({exc.strerror})") from None
-    except (UnicodeDecodeError, csv.Error) as exc:
+        reader = csv.reader(io.StringIO(text, newline=""), skipinitialspace=True)
+        header = [name.strip() for name in next(reader, [])]
+        seen = set()
+        for name in header:
+            if name in seen and name:
+                raise FlatrackError(f"{path}: column {name!r} appears more than once in the header")
+            seen.add(name)
+        if not {"t", "x", "y"} <= seen:
+            raise FlatrackError(f"{path}: needs a header with columns t, x, y")
+        cols = [header.index(c) for c in ("t", "x", "y")]
+        width = max(cols) + 1
+        values = array("d")
+        rows = 0
+        for row in reader:
+            if not row:
+                continue
+            rows += 1
+            if rows > CSV_MAX_ROWS:
+                raise FlatrackError(f"{path}: more than {CSV_MAX_ROWS} rows")
+            if len(row) < width:
+                raise FlatrackError(f"{path}: row {rows + 1} has fewer columns than the header")
+            try:
+                values.extend(float(row[c]) for c in cols)
+            except ValueError:
+                raise FlatrackError(f"{path}: every t, x, y value must be a number "
+                                    f"(row {rows + 1})") from None
+    except csv.Error as exc:
         raise FlatrackError(f"{path}: cannot read ({exc})") from None
-    rows = [{(k or "").strip(): v for k, v in row.items()} for row in rows]
-    if not rows or not {"t", "x", "y"} <= set(rows[0]):
-        raise FlatrackError(f"{path}: needs a header with columns t, x, y")
-    try:
-        data = np.array([[float(r["t"]), float(r["x"]), float(r["y"])] for r in rows])
-    except (TypeError, ValueError):
-        raise FlatrackError(f"{path}: every t, x, y value must be a number") from None
+    if not rows:
+        raise FlatrackError(f"{path}: needs a header with columns t, x, y and at least two rows")
+    data = np.frombuffer(values, dtype=float).reshape(-1, 3)
     return from_samples(data[:, 0], data[:, 1], data[:, 2])
+
+
+def first_nonfinite(traj: Trajectory, t_end: float, t_start: float = 0.0, samples: int = 1001,
+                    order: int | None = None) -> tuple[float, int, int] | None:
+    """The first of ``samples`` evenly spaced times in ``[t_start, t_end]`` where the reference or
+    one of its derivatives (up to ``order``, default ``min(2, max_order)``) is not finite.
+
+    Returns
+    -------
+    (t, axis, k) or None
+        Time in s, coordinate (0 = x, 1 = y) and derivative order of the first non-finite
+        value; None when every value is finite.
+    """
+    order = min(2, traj.max_order) if order is None else order
+    t = np.linspace(float(t_start), float(t_end), int(samples))
+    raw = getattr(traj, "_raw_derivatives", None)
+    with np.errstate(all="ignore"):
+        values = raw(t, order) if raw is not None else traj.derivatives(t, order)
+    bad = ~np.isfinite(values)
+    if not bad.any():
+        return None
+    first = int(np.argmax(bad.any(axis=(0, 1))))
+    k, axis = np.argwhere(bad[:, :, first])[0]
+    return float(t[first]), int(axis), int(k)

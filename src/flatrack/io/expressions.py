@@ -1,21 +1,51 @@
-"""Safe parsing of math expressions given as text.
+"""Safe, bounded parsing of math expressions given as text.
 
 User text (scenario expressions, model files) is never passed to ``eval``,
 ``sympify`` or ``parse_expr``: it is parsed by Python's :mod:`ast` and only a
 whitelist of node types, functions and names is turned into a SymPy
 expression. Anything else is an :class:`~flatrack.errors.ExpressionError`
 naming what is not allowed.
+
+The compiler is also bounded, so that no text of at most :data:`MAX_LENGTH`
+characters can make it (or the derivatives taken later) run for long or use
+much memory, and every expression it returns is real and finite:
+
+- size: at most :data:`MAX_LENGTH` characters (checked before parsing),
+  :data:`MAX_NODES` syntax nodes, :data:`MAX_DEPTH` levels of nesting and
+  :data:`MAX_FUNCTION_DEPTH` levels of nested functions (and powers with a
+  variable exponent);
+- constants: every literal and every constant subexpression is evaluated in
+  floating point *before* SymPy builds it (a power of constants is checked
+  before it is computed), and must be a finite real number ``c`` with ``c = 0``
+  or ``1/MAX_CONSTANT <= |c| <= MAX_CONSTANT``; integers and the numerator and
+  denominator of fractions have at most :data:`MAX_DIGITS` digits; a numeric
+  exponent is at most :data:`MAX_EXPONENT` in magnitude;
+- reality: ``I``, ``zoo``, ``nan``, ``oo`` and complex constants (``sqrt(-1)``,
+  ``log(-1)``, ``asin(2)``), division by zero and ``0**-1`` are refused;
+- derivatives (:func:`derivatives`): before each differentiation the size of the
+  result is bounded from the tree (:func:`derivative_size_bound`) and refused
+  above :data:`MAX_DERIVATIVE_NODES`; a wall-time budget
+  :data:`DERIVATIVE_TIME_BUDGET_S` is checked after each order.
+
+The numbers are listed in ``docs/limits.md``.
 """
 
 from __future__ import annotations
 
 import ast
+import functools
 import math
+import time
 from collections.abc import Iterable, Mapping
 
 import sympy as sp
 
 from flatrack.errors import ExpressionError
+
+__all__ = ["FUNCTIONS", "CONSTANTS", "parse_expression", "parse_tree", "free_names", "derivatives",
+           "derivative_size_bound", "check_real_finite", "MAX_LENGTH", "MAX_DEPTH", "MAX_NODES",
+           "MAX_FUNCTION_DEPTH", "MAX_EXPONENT", "MAX_CONSTANT", "MAX_DIGITS", "MAX_DERIVATIVE_NODES",
+           "DERIVATIVE_TIME_BUDGET_S"]
 
 #: Functions an expression may call, by the name used in the text.
 FUNCTIONS: dict[str, object] = {
@@ -29,8 +59,36 @@ FUNCTIONS: dict[str, object] = {
 #: Named constants an expression may use.
 CONSTANTS: dict[str, sp.Expr] = {"pi": sp.pi, "e": sp.E}
 
+#: Longest expression text, characters (checked before the text is parsed).
 MAX_LENGTH = 2000
+#: Deepest nesting of the syntax tree.
 MAX_DEPTH = 60
+#: Most syntax-tree nodes in one expression.
+MAX_NODES = 400
+#: Deepest nesting of function calls and of powers whose exponent is not a constant.
+MAX_FUNCTION_DEPTH = 8
+#: Largest magnitude of a numeric exponent.
+MAX_EXPONENT = 64
+#: Largest magnitude of a constant (and 1 / the smallest non-zero one).
+MAX_CONSTANT = 1e300
+#: Most digits of an integer, or of the numerator or denominator of a fraction.
+MAX_DIGITS = 300
+#: Largest estimated tree size of a derivative (nodes).
+MAX_DERIVATIVE_NODES = 50_000
+#: Wall-time budget for taking the derivatives of one expression, s.
+DERIVATIVE_TIME_BUDGET_S = 10.0
+
+#: Floating-point counterparts of :data:`FUNCTIONS` for checking constant subexpressions: a
+#: domain error (ValueError) means "not real", OverflowError "too large".
+_FLOAT_FUNCTIONS: dict[str, object] = {
+    "sin": math.sin, "cos": math.cos, "tan": math.tan,
+    "asin": math.asin, "acos": math.acos, "atan": math.atan, "atan2": math.atan2,
+    "sinh": math.sinh, "cosh": math.cosh, "tanh": math.tanh,
+    "exp": math.exp, "log": math.log, "sqrt": math.sqrt, "abs": abs,
+    "sign": lambda x: float((x > 0) - (x < 0)), "min": min, "max": max,
+}
+
+_NOT_REAL = (sp.S.ImaginaryUnit, sp.S.ComplexInfinity, sp.S.NaN, sp.S.Infinity, sp.S.NegativeInfinity)
 
 _BINOPS = {
     ast.Add: lambda a, b: a + b,
@@ -40,10 +98,119 @@ _BINOPS = {
     ast.Pow: lambda a, b: a ** b,
 }
 
+_FLOAT_BINOPS = {
+    ast.Add: lambda a, b: a + b,
+    ast.Sub: lambda a, b: a - b,
+    ast.Mult: lambda a, b: a * b,
+    ast.Div: lambda a, b: a / b,
+    ast.Pow: math.pow,
+}
+
+
+def parse_tree(text: str) -> ast.Expression:
+    """The syntax tree of ``text``, after the length check (no SymPy involved).
+
+    Raises
+    ------
+    ExpressionError
+        Not text, longer than :data:`MAX_LENGTH`, empty, invalid syntax, or more than
+        :data:`MAX_NODES` nodes.
+    """
+    if not isinstance(text, str):
+        raise ExpressionError(f"expression must be text, got {type(text).__name__}")
+    if len(text) > MAX_LENGTH:
+        raise ExpressionError(f"expression longer than {MAX_LENGTH} characters ({len(text)})")
+    if not text.strip():
+        raise ExpressionError("expression is empty")
+    try:
+        tree = ast.parse(text.replace("^", "**").strip(), mode="eval")
+    except SyntaxError as exc:
+        raise ExpressionError(f"invalid syntax in {_show(text)} at column {exc.offset}") from None
+    except (RecursionError, MemoryError, ValueError):
+        raise ExpressionError(f"expression {_show(text)} is nested too deeply") from None
+    count = 0
+    for _ in ast.walk(tree):
+        count += 1
+        if count > MAX_NODES:
+            raise ExpressionError(f"expression {_show(text)} has more than {MAX_NODES} terms and operators")
+    return tree
+
+
+def free_names(text: str) -> set[str]:
+    """Names used as variables in ``text`` (not called functions); the length is checked first.
+
+    Syntax errors give the empty set (they are reported by :func:`parse_expression`).
+    """
+    try:
+        tree = parse_tree(text)
+    except ExpressionError:
+        if isinstance(text, str) and len(text) > MAX_LENGTH:
+            raise
+        return set()
+    called = {id(node.func) for node in ast.walk(tree) if isinstance(node, ast.Call)}
+    return {node.id for node in ast.walk(tree)
+            if isinstance(node, ast.Name) and id(node) not in called}
+
+
+def _show(text: str) -> str:
+    return repr(text) if len(text) <= 80 else repr(text[:77] + "...")
+
+
+def _digits(n: int) -> int:
+    n = abs(n)
+    # Exact enough (off by one at most near powers of 10) and without converting to text.
+    return 1 if n == 0 else int(n.bit_length() * 0.30103) + 1
+
+
+def _number_problem(value: sp.Expr) -> str | None:
+    """Why a SymPy number breaks the constant policy, or None."""
+    if value in (sp.S.NaN, sp.S.Infinity, sp.S.NegativeInfinity, sp.S.ComplexInfinity):
+        return "is not finite"
+    if value.is_Integer or value.is_Rational:
+        p, q = int(value.p), int(value.q)
+        if _digits(p) > MAX_DIGITS or _digits(q) > MAX_DIGITS:
+            return f"has more than {MAX_DIGITS} digits"
+        return None
+    if value.is_Float:
+        mag = abs(float(value))
+        if not math.isfinite(mag) or mag > MAX_CONSTANT:
+            return f"exceeds {MAX_CONSTANT:g} in magnitude"
+        if mag and mag < 1 / MAX_CONSTANT:
+            return f"is smaller than {1 / MAX_CONSTANT:g} in magnitude"
+        return None
+    return "is not a real number"
+
+
+def _float_problem(value: float | complex) -> str | None:
+    if isinstance(value, complex):
+        return "is not a real number"
+    if math.isnan(value):
+        return "is not a number (nan)"
+    if math.isinf(value) or abs(value) > MAX_CONSTANT:
+        return f"exceeds {MAX_CONSTANT:g} in magnitude"
+    if value and abs(value) < 1 / MAX_CONSTANT:
+        return f"is smaller than {1 / MAX_CONSTANT:g} in magnitude"
+    return None
+
+
+def check_real_finite(expr: sp.Expr, what: str = "expression") -> None:
+    """Raise :class:`ExpressionError` if ``expr`` contains ``I``, ``zoo``, ``nan``, ``oo`` or a
+    number outside the constant policy."""
+    for atom in _NOT_REAL:
+        if expr.has(atom):
+            kind = {sp.S.ImaginaryUnit: "is not real (contains the imaginary unit)",
+                    sp.S.ComplexInfinity: "is not finite (division by zero)",
+                    sp.S.NaN: "is not a number (nan)"}.get(atom, "is not finite (infinity)")
+            raise ExpressionError(f"{what} {kind}")
+    for number in expr.atoms(sp.Number):
+        problem = _number_problem(number)
+        if problem:
+            raise ExpressionError(f"{what}: constant {problem}")
+
 
 def parse_expression(text: str, symbols: Mapping[str, sp.Symbol] | Iterable[str] = (),
                      *, functions: Mapping[str, object] | None = None) -> sp.Expr:
-    """Parse ``text`` into a SymPy expression, allowing only whitelisted syntax.
+    """Parse ``text`` into a SymPy expression, allowing only whitelisted syntax, within bounds.
 
     Parameters
     ----------
@@ -58,71 +225,265 @@ def parse_expression(text: str, symbols: Mapping[str, sp.Symbol] | Iterable[str]
     Returns
     -------
     sympy.Expr
+        Real and finite: no ``I``, ``zoo``, ``nan`` or ``oo``, every constant within the
+        policy of the module docstring.
 
     Raises
     ------
     ExpressionError
-        On syntax errors, unknown names or functions, or disallowed syntax
-        (attributes, subscripts, lambdas, comparisons, strings, ...).
+        On syntax errors, unknown names or functions, disallowed syntax
+        (attributes, subscripts, lambdas, comparisons, strings, ...), an expression
+        beyond the size bounds, or a constant that is not a finite real number in range.
     """
-    if not isinstance(text, str):
-        raise ExpressionError(f"expression must be text, got {type(text).__name__}")
-    if len(text) > MAX_LENGTH:
-        raise ExpressionError(f"expression longer than {MAX_LENGTH} characters")
-    if not text.strip():
-        raise ExpressionError("expression is empty")
+    tree = parse_tree(text)
     if isinstance(symbols, Mapping):
         table = dict(symbols)
     else:
         table = {name: sp.Symbol(name, real=True) for name in symbols}
     funcs = FUNCTIONS if functions is None else functions
-    source = text.replace("^", "**")
-    try:
-        tree = ast.parse(source.strip(), mode="eval")
-    except SyntaxError as exc:
-        raise ExpressionError(f"invalid syntax in {text!r} at column {exc.offset}") from None
+    shown = _show(text)
 
-    def build(node: ast.AST, depth: int) -> sp.Expr:
+    def refuse_constant(node: ast.AST, problem: str) -> ExpressionError:
+        try:
+            part = ast.unparse(node)
+        except Exception:  # noqa: BLE001 - only for the message
+            part = "a constant"
+        if len(part) > 40:
+            part = part[:37] + "..."
+        return ExpressionError(f"constant {part!r} {problem} in {shown}")
+
+    def value_of(expr: sp.Expr, node: ast.AST) -> float | None:
+        """Float value of a constant SymPy result reached by cancellation (t - t), else None."""
+        if expr.free_symbols:
+            return None
+        if expr.is_Number:
+            problem = _number_problem(expr)
+            if problem:
+                raise refuse_constant(node, problem)
+            return float(expr)
+        check_real_finite(expr, f"constant {ast.unparse(node)!r} in {shown}")
+        try:
+            value = complex(expr.evalf(20))
+        except (TypeError, ValueError, OverflowError):
+            raise refuse_constant(node, "is not a finite real number") from None
+        if abs(value.imag) > 1e-12 * max(1.0, abs(value.real)):
+            raise refuse_constant(node, "is not a real number")
+        return value.real
+
+    def build(node: ast.AST, depth: int, fdepth: int) -> tuple[sp.Expr, float | None]:
+        """SymPy expression of ``node`` and, when it is constant, its float value."""
         if depth > MAX_DEPTH:
-            raise ExpressionError(f"expression {text!r} is nested too deeply")
+            raise ExpressionError(f"expression {shown} is nested too deeply (more than {MAX_DEPTH} levels)")
         if isinstance(node, ast.Expression):
-            return build(node.body, depth + 1)
+            return build(node.body, depth + 1, fdepth)
         if isinstance(node, ast.Constant):
             value = node.value
             if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ExpressionError(f"only numbers are allowed as constants in {text!r}")
+                raise ExpressionError(f"only numbers are allowed as constants in {shown}")
             if isinstance(value, float) and not math.isfinite(value):
-                raise ExpressionError(f"non-finite number in {text!r}")
-            return sp.Integer(value) if isinstance(value, int) else sp.Float(repr(value), 17)
+                raise ExpressionError(f"non-finite number in {shown}")
+            if isinstance(value, int):
+                if _digits(value) > MAX_DIGITS:
+                    raise refuse_constant(node, f"has more than {MAX_DIGITS} digits")
+                return sp.Integer(value), float(value)
+            problem = _float_problem(value)
+            if problem:
+                raise refuse_constant(node, problem)
+            return sp.Float(repr(value), 17), value
         if isinstance(node, ast.Name):
             if node.id in table:
-                return table[node.id]
+                return table[node.id], None
             if node.id in CONSTANTS:
-                return CONSTANTS[node.id]
+                return CONSTANTS[node.id], float(CONSTANTS[node.id])
             allowed = ", ".join(sorted(table)) or "none"
-            raise ExpressionError(f"unknown name {node.id!r} in {text!r} (allowed: {allowed}, pi, e)")
+            raise ExpressionError(f"unknown name {node.id!r} in {shown} (allowed: {allowed}, pi, e)")
         if isinstance(node, ast.BinOp) and type(node.op) in _BINOPS:
-            left, right = build(node.left, depth + 1), build(node.right, depth + 1)
-            if isinstance(node.op, ast.Pow) and right.is_number and abs(float(right)) > 64:
-                raise ExpressionError(f"exponent larger than 64 in {text!r}")
-            return _BINOPS[type(node.op)](left, right)
+            is_pow = isinstance(node.op, ast.Pow)
+            (left, lval) = build(node.left, depth + 1, fdepth)
+            exp_is_constant = is_pow and not _has_name(node.right, table)
+            inner = fdepth + 1 if is_pow and not exp_is_constant else fdepth
+            if inner > MAX_FUNCTION_DEPTH:
+                raise ExpressionError(f"expression {shown} nests functions and powers more than "
+                                      f"{MAX_FUNCTION_DEPTH} deep")
+            (right, rval) = build(node.right, depth + 1, inner)
+            if is_pow and rval is not None and abs(rval) > MAX_EXPONENT:
+                raise ExpressionError(f"exponent larger than {MAX_EXPONENT} in {shown}")
+            if isinstance(node.op, ast.Div) and (rval == 0 or right == sp.S.Zero):
+                raise ExpressionError(f"division by zero in {shown}")
+            if is_pow and (lval == 0 or left == sp.S.Zero) and rval is not None and rval < 0:
+                raise ExpressionError(f"0 to a negative power (division by zero) in {shown}")
+            value = None
+            if lval is not None and rval is not None:
+                # Checked in floating point before SymPy computes it (9**64**64 would not end).
+                try:
+                    value = _FLOAT_BINOPS[type(node.op)](lval, rval)
+                except ZeroDivisionError:
+                    raise ExpressionError(f"division by zero in {shown}") from None
+                except OverflowError:
+                    raise refuse_constant(node, f"exceeds {MAX_CONSTANT:g} in magnitude") from None
+                except ValueError:
+                    raise refuse_constant(node, "is not a real number") from None
+                problem = _float_problem(value)
+                if problem:
+                    raise refuse_constant(node, problem)
+            result = _BINOPS[type(node.op)](left, right)
+            if result.is_Number:
+                problem = _number_problem(result)
+                if problem:
+                    raise refuse_constant(node, problem)
+            elif is_pow:
+                # (t*10**300)**64 has a coefficient of 19200 digits: refused before it grows further.
+                for number in result.atoms(sp.Number):
+                    problem = _number_problem(number)
+                    if problem:
+                        raise refuse_constant(node, problem)
+            if value is None:
+                value = value_of(result, node)
+            return result, value
         if isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.UAdd, ast.USub)):
-            operand = build(node.operand, depth + 1)
-            return -operand if isinstance(node.op, ast.USub) else operand
+            operand, val = build(node.operand, depth + 1, fdepth)
+            if isinstance(node.op, ast.USub):
+                return -operand, (None if val is None else -val)
+            return operand, val
         if isinstance(node, ast.Call):
             if not isinstance(node.func, ast.Name) or node.func.id not in funcs:
                 name = node.func.id if isinstance(node.func, ast.Name) else ast.unparse(node.func)
                 raise ExpressionError(
-                    f"function {name!r} is not allowed in {text!r} "
+                    f"function {name!r} is not allowed in {shown} "
                     f"(allowed: {', '.join(sorted(funcs))})")
             if node.keywords:
-                raise ExpressionError(f"keyword arguments are not allowed in {text!r}")
-            args = [build(arg, depth + 1) for arg in node.args]
+                raise ExpressionError(f"keyword arguments are not allowed in {shown}")
+            if fdepth + 1 > MAX_FUNCTION_DEPTH:
+                raise ExpressionError(f"expression {shown} nests functions and powers more than "
+                                      f"{MAX_FUNCTION_DEPTH} deep")
+            built = [build(arg, depth + 1, fdepth + 1) for arg in node.args]
+            args = [b[0] for b in built]
+            vals = [b[1] for b in built]
+            fname = node.func.id
+            value = None
+            if vals and all(v is not None for v in vals) and fname in _FLOAT_FUNCTIONS \
+                    and funcs.get(fname) is FUNCTIONS.get(fname):
+                try:
+                    value = _FLOAT_FUNCTIONS[fname](*vals)
+                except TypeError:
+                    raise ExpressionError(f"wrong number of arguments to {fname} in {shown}") from None
+                except OverflowError:
+                    raise refuse_constant(node, f"exceeds {MAX_CONSTANT:g} in magnitude") from None
+                except (ValueError, ZeroDivisionError):
+                    raise refuse_constant(node, "is not a finite real number") from None
+                problem = _float_problem(value)
+                if problem:
+                    raise refuse_constant(node, problem)
             try:
-                return funcs[node.func.id](*args)
+                result = funcs[fname](*args)
             except TypeError:
-                raise ExpressionError(
-                    f"wrong number of arguments to {node.func.id} in {text!r}") from None
-        raise ExpressionError(f"{type(node).__name__} syntax is not allowed in {text!r}")
+                raise ExpressionError(f"wrong number of arguments to {fname} in {shown}") from None
+            except (ValueError, ZeroDivisionError, ArithmeticError) as exc:
+                raise ExpressionError(f"{fname} cannot be applied in {shown} ({exc})") from None
+            if result.is_Number and _number_problem(result):  # atan2(0, 0) is nan
+                raise refuse_constant(node, _number_problem(result))
+            if value is None:
+                value = value_of(result, node)
+            return result, value
+        raise ExpressionError(f"{type(node).__name__} syntax is not allowed in {shown}")
 
-    return build(tree, 0)
+    def _has_name(node: ast.AST, names) -> bool:
+        return any(isinstance(n, ast.Name) and n.id in names for n in ast.walk(node))
+
+    expr, _ = build(tree, 0, 0)
+    check_real_finite(expr, f"expression {shown}")
+    return expr
+
+
+# ----------------------------------------------------------------------------- derivatives
+
+
+def derivative_size_bound(expr: sp.Expr, var: sp.Symbol) -> int:
+    """An estimate (from above, for sums, products, powers and functions) of the number of tree
+    nodes of ``diff(expr, var)``, computed from the tree of ``expr`` without differentiating."""
+    sizes: dict = {}
+    dsizes: dict = {}
+
+    def size(e) -> int:
+        if e not in sizes:
+            sizes[e] = 1 + sum(size(a) for a in e.args)
+        return sizes[e]
+
+    def dsize(e) -> int:
+        if e in dsizes:
+            return dsizes[e]
+        if not e.has(var):
+            d = 1
+        elif e == var:
+            d = 1
+        elif not e.args:
+            d = 1
+        else:
+            total = size(e)
+            parts = [(size(a), dsize(a)) for a in e.args]
+            if e.is_Add:
+                d = 1 + sum(p[1] for p in parts)
+            elif e.is_Mul:
+                d = 1 + sum(1 + dp + (total - 1 - sp_) for sp_, dp in parts)
+            elif e.is_Pow:
+                (sb, db), (se, de) = parts
+                if not e.exp.has(var):
+                    d = 4 + sb + se + db
+                else:
+                    d = 6 + total + de + 2 * sb + se + db
+            else:  # f(args): f'(args) * d(args)
+                d = 1 + sum(total + 2 + dp for _, dp in parts)
+        dsizes[e] = d
+        return d
+
+    return dsize(expr)
+
+
+def _tree_size(expr: sp.Expr, limit: int) -> int:
+    count = 0
+    for _ in sp.preorder_traversal(expr):
+        count += 1
+        if count > limit:
+            break
+    return count
+
+
+@functools.lru_cache(maxsize=256)
+def _derivatives(expr: sp.Expr, var: sp.Symbol, order: int, max_nodes: int, budget_s: float) -> tuple:
+    start = time.monotonic()
+    out = [expr]
+    f = expr
+    for k in range(1, order + 1):
+        bound = derivative_size_bound(f, var)
+        if bound > max_nodes:
+            raise ExpressionError(f"derivative of order {k} would have about {bound} terms (more than "
+                                  f"{max_nodes}): the expression is too complex")
+        f = sp.diff(f, var)
+        # abs/sign/min/max differentiate to DiracDelta terms, which NumPy cannot evaluate; they
+        # vanish everywhere except on the kinks (a null set).
+        deltas = f.atoms(sp.DiracDelta)
+        if deltas:
+            f = f.xreplace({d: sp.S.Zero for d in deltas})
+        if _tree_size(f, max_nodes) > max_nodes:
+            raise ExpressionError(f"derivative of order {k} has more than {max_nodes} terms: the "
+                                  "expression is too complex")
+        if time.monotonic() - start > budget_s:
+            raise ExpressionError(f"derivatives up to order {k} took more than {budget_s:g} s: the "
+                                  "expression is too complex")
+        out.append(f)
+    return tuple(out)
+
+
+def derivatives(expr: sp.Expr, var: sp.Symbol, order: int, *, max_nodes: int = MAX_DERIVATIVE_NODES,
+                budget_s: float = DERIVATIVE_TIME_BUDGET_S) -> tuple:
+    """``(expr, d expr/d var, ..., d^order expr/d var^order)`` within bounds (cached).
+
+    DiracDelta terms (from abs, sign, min, max) are dropped: they vanish off the kinks.
+
+    Raises
+    ------
+    ExpressionError
+        If a derivative would exceed ``max_nodes`` tree nodes (estimated before it is taken,
+        and counted after) or the derivatives take longer than ``budget_s``.
+    """
+    return _derivatives(expr, var, int(order), int(max_nodes), float(budget_s))

@@ -22,7 +22,7 @@ from flatrack.control.flatness import DIRECTIONS, ControllerConfig, Limits
 from flatrack.errors import FlatrackError, ScenarioError
 from flatrack.core.gains import Gains
 from flatrack.core.robot import DifferentialDrive
-from flatrack.io.tables import Section, read_toml, show_value
+from flatrack.io.tables import POLE_MAX, Section, is_finite_number, read_toml, show_value
 
 __all__ = ["Scenario", "InitialState", "SimulationSettings", "MetricSettings",
            "load_scenario", "scenario_from_dict", "register_section", "TRAJECTORY_KINDS", "MODES"]
@@ -179,10 +179,9 @@ def _trajectory(sec: Section) -> tr.Trajectory:
                 raise sec.error("points", "must be a list of at least two [x, y] pairs")
             points = []
             for i, p in enumerate(raw_points):
-                if (not isinstance(p, list) or len(p) != 2 or
-                        not all(isinstance(c, (int, float)) and not isinstance(c, bool)
-                                and math.isfinite(c) for c in p)):
-                    raise sec.error(f"points[{i}]", f"must be [x, y] with finite numbers, got {show_value(p)}")
+                if not isinstance(p, list) or len(p) != 2 or not all(is_finite_number(c) for c in p):
+                    raise sec.error(f"points[{i}]", f"must be [x, y] with finite numbers (|c| <= 1e9 m), "
+                                                    f"got {show_value(p)}")
                 points.append([float(c) for c in p])
             times = sec.numbers("times", None)
             speed = sec.number("speed", None, positive=True)
@@ -224,7 +223,7 @@ def _gains(sec: Section) -> Gains:
     pid = sec.string("type", None, choices=("pd", "pid"))
     try:
         if given[0] == "a":
-            a = sec.number("a", positive=True)
+            a = sec.number("a", positive=True, max_abs=POLE_MAX)
             gains = Gains.triple_root(a) if pid == "pid" else Gains.double_root(a)
         elif given[0] == "kp":
             gains = Gains(kp=sec.number("kp"), kd=sec.number("kd"), ki=sec.number("ki", 0.0))
@@ -234,13 +233,13 @@ def _gains(sec: Section) -> Gains:
                 raise sec.error("poles", "must be a list of 2 (PD) or 3 (PID) poles")
             poles = []
             for i, p in enumerate(raw):
-                if isinstance(p, (int, float)) and not isinstance(p, bool) and math.isfinite(p):
+                if is_finite_number(p, POLE_MAX):
                     poles.append(complex(p))
-                elif (isinstance(p, list) and len(p) == 2 and all(isinstance(c, (int, float))
-                                                               and math.isfinite(c) for c in p)):
+                elif isinstance(p, list) and len(p) == 2 and all(is_finite_number(c, POLE_MAX) for c in p):
                     poles.append(complex(p[0], p[1]))
                 else:
-                    raise sec.error(f"poles[{i}]", "must be a number or [real, imag]")
+                    raise sec.error(f"poles[{i}]", f"must be a number or [real, imag], each at most "
+                                                   f"{POLE_MAX:g} in magnitude")
             gains = Gains.from_poles(poles)
     except ScenarioError:
         # Already names its key; ScenarioError is a ValueError, so it must not be re-wrapped.
@@ -312,6 +311,12 @@ def scenario_from_dict(data: Mapping, source: str = "<dict>", base_dir: Path | N
         raise ScenarioError(source, "simulation.duration",
                             f"the reference is defined on [{span[0]:g}, {span[1]:g}] s; "
                             f"duration {simulation.duration:g} s leaves it")
+    bad = tr.first_nonfinite(trajectory, simulation.duration)
+    if bad is not None:
+        axis = "xy"[bad[1]]
+        key = f"trajectory.{axis}" if traj_sec.has(axis) else "trajectory"
+        raise ScenarioError(source, key, f"reference is not finite at t = {bad[0]:g} s "
+                                         f"({'position' if bad[2] == 0 else f'derivative {bad[2]}'} of {axis})")
 
     met = top.table("metrics", {})
     metrics = MetricSettings(settling_band=met.number("settling_band", 0.01, positive=True),

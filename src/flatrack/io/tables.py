@@ -4,22 +4,58 @@
 naming the file); :class:`Section` reads one table of it, checks each value as
 it is asked for, and reports keys that nobody asked for. Scenario, model and
 sweep files all go through these two.
+
+Policies (the numbers are listed in ``docs/limits.md``):
+
+- files are read by :func:`flatrack.io.files.read_text` (regular files only, at
+  most :data:`~flatrack.io.files.TOML_MAX_BYTES`), and TOML nested deeper than
+  :data:`TOML_MAX_DEPTH` brackets is refused before it is parsed;
+- every number is finite and at most :data:`MAX_MAGNITUDE` in magnitude, and a
+  quantity that must be positive is at least :data:`MIN_POSITIVE`, unless the
+  caller gives its own range (``lo``/``hi``, ``max_abs``, ``min_positive``):
+  see :meth:`Section.number`.
 """
 
 from __future__ import annotations
 
 import math
+import re
 import tomllib
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 from flatrack.errors import ScenarioError
+from flatrack.io.files import TOML_MAX_BYTES, read_text
 
-__all__ = ["Section", "read_toml", "show_value", "MISSING"]
+__all__ = ["Section", "read_toml", "show_value", "MISSING", "MAX_MAGNITUDE", "MIN_POSITIVE",
+           "POLE_MAX", "TOML_MAX_DEPTH", "is_finite_number"]
 
 
 MISSING = object()
+
+#: Default cap on the magnitude of a number in a scenario, model or sweep file (SI units):
+#: |x| <= 1e9 (m, s, m/s, 1/s^k, Hz, ...). A caller with a wider or narrower range says so.
+MAX_MAGNITUDE = 1e9
+#: Default smallest value of a quantity that must be positive (lengths, times, rates, gains):
+#: x >= 1e-9, so that 1/x and x**-k stay far from overflow.
+MIN_POSITIVE = 1e-9
+#: Largest magnitude of a gain pole (``controller.a``, ``controller.poles``), 1/s: with a <= 1e3
+#: the gains kp = a^2, ki = a^3 stay within MAX_MAGNITUDE.
+POLE_MAX = 1e3
+#: Deepest nesting of arrays and inline tables accepted in a TOML file.
+TOML_MAX_DEPTH = 32
+
+
+def is_finite_number(value: Any, max_abs: float | None = MAX_MAGNITUDE) -> bool:
+    """True for an int or float (not bool) that is finite and at most ``max_abs`` in magnitude."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return False
+    try:
+        number = float(value)
+    except OverflowError:  # an int beyond the float range
+        return False
+    return math.isfinite(number) and (max_abs is None or abs(number) <= max_abs)
 
 
 class Section:
@@ -53,24 +89,50 @@ class Section:
 
     def number(self, name: str, default: Any = MISSING, *, lo: float | None = None,
                hi: float | None = None, positive: bool = False, allow_inf: bool = False,
-               integer: bool = False) -> Any:
+               integer: bool = False, max_abs: float | None = MAX_MAGNITUDE,
+               min_positive: float | None = MIN_POSITIVE) -> Any:
+        """A number: finite (``inf`` only with ``allow_inf``), whole with ``integer``, in range.
+
+        The range is ``[lo, hi]`` where the caller gives them; a side left open is capped
+        by the policy: ``|x| <= max_abs`` (default :data:`MAX_MAGNITUDE`), and with
+        ``positive`` ``x >= min_positive`` (default :data:`MIN_POSITIVE`). Pass
+        ``max_abs=None`` or ``min_positive=None`` to lift a cap.
+        """
         value = self.raw(name, default)
         if value is default and default is not MISSING:
             return value
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise self.error(name, f"must be a number, got {show_value(value)}")
-        value = float(value)
+        exact = value if isinstance(value, int) else None
+        try:
+            value = float(value)
+        except OverflowError:
+            raise self.error(name, f"must be a finite number, got an integer of {len(str(abs(exact)))} "
+                                   "digits") from None
         if math.isnan(value) or (math.isinf(value) and not allow_inf):
             raise self.error(name, f"must be finite, got {value}")
         if integer and value != int(value):
             raise self.error(name, f"must be a whole number, got {value:g}")
         if positive and not value > 0:
             raise self.error(name, f"must be > 0, got {value:g}")
-        if lo is not None and value < lo:
+        if math.isinf(value):
+            if lo is not None and value < lo:
+                raise self.error(name, f"must be >= {lo:g}, got {value:g}")
+            return value
+        cmp = exact if integer and exact is not None else value
+        if lo is not None and cmp < lo:
             raise self.error(name, f"must be >= {lo:g}, got {value:g}")
-        if hi is not None and value > hi:
+        if hi is not None and cmp > hi:
             raise self.error(name, f"must be <= {hi:g}, got {value:g}")
-        return int(value) if integer else value
+        no_limit = " (inf means no limit)" if allow_inf else ""
+        if max_abs is not None and ((hi is None and value > max_abs) or (lo is None and value < -max_abs)):
+            raise self.error(name, f"must be at most {max_abs:g} in magnitude{no_limit}, got {value:g}")
+        if positive and lo is None and min_positive is not None and value < min_positive:
+            raise self.error(name, f"must be at least {min_positive:g} (smallest positive value "
+                                   f"accepted), got {value:g}")
+        if integer:
+            return exact if exact is not None else int(value)
+        return value
 
     def string(self, name: str, default: Any = MISSING, choices: tuple[str, ...] | None = None) -> Any:
         value = self.raw(name, default)
@@ -89,7 +151,8 @@ class Section:
         return value
 
     def numbers(self, name: str, default: Any = MISSING, *, length: int | None = None,
-                min_length: int = 1) -> Any:
+                min_length: int = 1, max_abs: float | None = MAX_MAGNITUDE) -> Any:
+        """A list of finite numbers, each at most ``max_abs`` in magnitude (default :data:`MAX_MAGNITUDE`)."""
         value = self.raw(name, default)
         if value is default and default is not MISSING:
             return value
@@ -101,8 +164,11 @@ class Section:
             raise self.error(name, f"must have at least {min_length} numbers")
         out = []
         for i, item in enumerate(value):
-            if isinstance(item, bool) or not isinstance(item, (int, float)) or not math.isfinite(item):
+            if not is_finite_number(item, None):
                 raise self.error(f"{name}[{i}]", f"must be a finite number, got {show_value(item)}")
+            if max_abs is not None and abs(float(item)) > max_abs:
+                raise self.error(f"{name}[{i}]", f"must be at most {max_abs:g} in magnitude, "
+                                                 f"got {float(item):g}")
             out.append(float(item))
         return out
 
@@ -131,16 +197,55 @@ def show_value(value: Any) -> str:
     return text if len(text) <= 40 else text[:37] + "..."
 
 
+_TOML_TOKEN = re.compile(r'"""|\'\'\'|["\'#\[\]{}]')
+_TOML_STRING_END = {
+    '"': re.compile(r'(?:[^"\\\n]|\\.)*"'),
+    "'": re.compile(r"[^'\n]*'"),
+    '"""': re.compile(r'(?:[^\\]|\\.)*?"""', re.DOTALL),
+    "'''": re.compile(r".*?'''", re.DOTALL),
+}
+
+
+def toml_depth(text: str, limit: int = TOML_MAX_DEPTH) -> int:
+    """Deepest nesting of ``[``/``{`` outside strings and comments (stops counting past ``limit``)."""
+    depth = deepest = 0
+    pos, end = 0, len(text)
+    while pos < end:
+        match = _TOML_TOKEN.search(text, pos)
+        if match is None:
+            break
+        token, pos = match.group(), match.end()
+        if token in "[{":
+            depth += 1
+            deepest = max(deepest, depth)
+            if deepest > limit:
+                break
+        elif token in "]}":
+            depth = max(depth - 1, 0)
+        elif token == "#":
+            newline = text.find("\n", pos)
+            pos = end if newline < 0 else newline + 1
+        else:
+            closed = _TOML_STRING_END[token].match(text, pos)
+            if closed is None:  # unterminated: left to the parser to report
+                break
+            pos = closed.end()
+    return deepest
+
+
 def read_toml(path: str | Path) -> dict:
-    """Read a TOML file; a missing, unreadable or malformed file is a :class:`ScenarioError`."""
+    """Read a TOML file; a missing, unreadable, oversized or malformed file is a :class:`ScenarioError`.
+
+    Only regular files of at most :data:`~flatrack.io.files.TOML_MAX_BYTES` are read, and
+    nesting deeper than :data:`TOML_MAX_DEPTH` is refused before parsing.
+    """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ScenarioError(str(path), "", "file not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ScenarioError(str(path), "", f"cannot read ({getattr(exc, 'strerror', None) or exc})") from None
+    text = read_text(path, TOML_MAX_BYTES)
+    if toml_depth(text) > TOML_MAX_DEPTH:
+        raise ScenarioError(str(path), "", f"arrays or tables nested more than {TOML_MAX_DEPTH} deep")
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(str(path), "", f"not valid TOML ({exc})") from None
+    except (RecursionError, MemoryError):
+        raise ScenarioError(str(path), "", "not valid TOML (nested too deeply)") from None
