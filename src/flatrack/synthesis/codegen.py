@@ -94,11 +94,15 @@ class _C(C99CodePrinter):
 
 
 def _check_supported(exprs, what):
+    # Piecewise: the real root of a cubic in the input (see synthesis.engine) is a C ternary.
     bad = [f for e in exprs for f in sp.sympify(e).atoms(sp.Function)
            if type(f).__name__ not in {"sin", "cos", "tan", "asin", "acos", "atan", "atan2", "sinh",
-                                       "cosh", "tanh", "exp", "log", "Abs", "sign", "Min", "Max"}]
+                                       "cosh", "tanh", "exp", "log", "Abs", "sign", "Min", "Max",
+                                       "Piecewise"}]
     if bad:
-        raise FlatrackError(f"cannot generate code for {what}: unsupported function {bad[0]}")
+        raise FlatrackError(f"cannot generate code for {what}: unsupported function {type(bad[0]).__name__}")
+    if any(sp.sympify(e).has(sp.I, sp.zoo, sp.nan, sp.oo) for e in exprs):
+        raise FlatrackError(f"cannot generate code for {what}: the expressions are not real and finite")
 
 
 _C_RESERVED = frozenset("""

@@ -24,6 +24,20 @@ Flat-output mode (a candidate ``h(y)`` is given; paper eq. 17-19): build
 ``w`` and that the map is invertible (Jacobian determinant not identically
 zero), then solve ``L_g^k h (y, w) = u`` for ``w = d(y, u)``.
 
+Solving for the input is bounded: every call of the SymPy solver runs in a
+forked worker process with a wall-time budget (:data:`SOLVE_TIME_BUDGET_S`).
+When the solver cannot solve the equations, or runs out of time, the answer
+is "no closed-form feedback found" (``exists`` False, ``unsolved`` True), not
+a claim that no transformation exists. A single equation polynomial in a
+single input ``w`` is solved by formula for its *real* branch: ``w**d = r``
+gives the real root ``sign(r)*|r|**(1/d)`` for odd ``d`` (and ``+-r**(1/d)``,
+real where ``r >= 0``, for even ``d``); a cubic gives its real root by
+Cardano's formula where it has one real root and the largest of the three
+(trigonometric form) where it has three; a quadratic is solved by SymPy (both
+branches, real where the discriminant is >= 0); other polynomials of degree 4
+and more are not solved in closed form. Solutions that contain the imaginary
+unit are dropped (the generated C has no complex arithmetic).
+
 Identities are decided symbolically (``simplify``); each is first evaluated at
 seeded random points at 30 significant digits, so that a failing identity is
 shown quickly and an identity that holds but that SymPy cannot simplify to 0
@@ -32,6 +46,7 @@ is reported as verified numerically (noted in the result).
 
 from __future__ import annotations
 
+import multiprocessing
 import time
 from dataclasses import dataclass, field
 
@@ -40,7 +55,11 @@ import sympy as sp
 
 from flatrack.synthesis.model import Model
 
-__all__ = ["Synthesis", "RowCheck", "synthesize", "is_identically_zero", "zero_set"]
+__all__ = ["Synthesis", "RowCheck", "synthesize", "is_identically_zero", "zero_set", "SOLVE_TIME_BUDGET_S",
+           "call_with_budget"]
+
+#: Wall-time budget of one call of the SymPy solver (``solve``, ``solveset``), s.
+SOLVE_TIME_BUDGET_S = 10.0
 
 
 @dataclass
@@ -84,6 +103,10 @@ class Synthesis:
         (or the candidate flat output).
     reason : str or None
         Why not (names the failing equation), or None.
+    unsolved : bool
+        True when ``exists`` is False only because the equations for the input
+        were not solved in closed form (the solver cannot, or ran out of its time
+        budget): a transformation may still exist.
     mode : {"chart", "flat_output"}
     n, k : int
         ``T(n, k)``.
@@ -120,6 +143,7 @@ class Synthesis:
     model: Model
     exists: bool = False
     reason: str | None = None
+    unsolved: bool = False
     mode: str = "chart"
     n: int = 0
     k: int = 0
@@ -143,6 +167,13 @@ class Synthesis:
     def fail(self, reason: str) -> "Synthesis":
         self.exists = False
         self.reason = reason
+        return self
+
+    def give_up(self, reason: str) -> "Synthesis":
+        """No closed-form feedback was found (which does not mean none exists)."""
+        self.exists = False
+        self.unsolved = True
+        self.reason = f"no closed-form feedback found: {reason}"
         return self
 
 
@@ -274,10 +305,12 @@ def _no_real_root(expr: sp.Expr) -> bool:
         return False
     var = free[0]
     plain = sp.Symbol("_root_var", real=True)
-    try:
-        return sp.solveset(expr.xreplace({var: plain}), plain, sp.S.Reals) is sp.S.EmptySet
-    except (NotImplementedError, ValueError, TypeError):
-        return False
+    status, value = call_with_budget(_has_no_real_root, expr.xreplace({var: plain}), plain)
+    return status == "ok" and value is True
+
+
+def _has_no_real_root(expr: sp.Expr, var: sp.Symbol) -> bool:
+    return sp.solveset(expr, var, sp.S.Reals) is sp.S.EmptySet
 
 
 def _subs(exprs, mapping):
@@ -288,8 +321,146 @@ def _jacobian(exprs, symbols) -> sp.Matrix:
     return sp.Matrix(exprs).jacobian(sp.Matrix(symbols))
 
 
-def _solve_for(eqs, unknowns) -> tuple[list[list[sp.Expr]], str]:
-    """All solutions of ``eqs = 0`` for ``unknowns``; linear systems by elimination."""
+class _NoClosedForm(Exception):
+    """The equations for w were not solved in closed form (the message says why)."""
+
+
+def _budget_child(conn, fn, args) -> None:  # pragma: no cover - runs in the forked worker
+    try:
+        result = ("ok", fn(*args))
+    except Exception as exc:  # noqa: BLE001 - reported to the parent as text
+        result = ("error", f"{type(exc).__name__}: {exc}")
+    try:
+        conn.send(result)
+    except Exception as exc:  # noqa: BLE001 - e.g. a result that cannot be pickled
+        conn.send(("error", f"{type(exc).__name__}: {exc}"))
+    conn.close()
+
+
+def call_with_budget(fn, *args, budget: float | None = None):
+    """``fn(*args)`` in a forked worker process, stopped after ``budget`` s.
+
+    Returns
+    -------
+    (status, value)
+        ``("ok", result)``, ``("error", message)`` (the exception ``fn`` raised, as text) or
+        ``("timeout", None)``. Without the ``fork`` start method (not POSIX) ``fn`` runs in
+        this process, without a time limit.
+    """
+    budget = SOLVE_TIME_BUDGET_S if budget is None else budget
+    try:
+        ctx = multiprocessing.get_context("fork")
+    except ValueError:
+        ctx = None
+    if ctx is None:
+        try:
+            return "ok", fn(*args)
+        except Exception as exc:  # noqa: BLE001
+            return "error", f"{type(exc).__name__}: {exc}"
+    recv, send = ctx.Pipe(duplex=False)
+    proc = ctx.Process(target=_budget_child, args=(send, fn, args), daemon=True)
+    proc.start()
+    send.close()
+    try:
+        if recv.poll(budget):
+            try:
+                return recv.recv()
+            except (EOFError, OSError):
+                return "error", "the solver process ended without an answer"
+        return "timeout", None
+    finally:
+        recv.close()
+        if proc.is_alive():
+            proc.kill()
+        proc.join()
+
+
+def _solve_dict(eqs, unknowns):
+    return sp.solve(list(eqs), list(unknowns), dict=True)
+
+
+def _budgeted_solve(eqs, unknowns) -> tuple[str, object]:
+    """``sympy.solve(..., dict=True)`` within the budget: ``(status, value)`` of :func:`call_with_budget`."""
+    return call_with_budget(_solve_dict, list(eqs), list(unknowns))
+
+
+def _budgeted_solutions(eqs, unknowns) -> list[dict]:
+    """Like :func:`_budgeted_solve`, but an empty list when the solver fails or times out."""
+    status, value = _budgeted_solve(eqs, unknowns)
+    return value if status == "ok" else []
+
+
+def _real_nth_root(r: sp.Expr, n: int) -> sp.Expr:
+    """The real n-th root of r for odd n (sign(r) |r|^(1/n)), defined for every real r."""
+    return sp.sign(r) * sp.Abs(r) ** sp.Rational(1, n)
+
+
+def _cubic_real_root(a, b, c, d) -> sp.Expr:
+    """A real root of ``a w^3 + b w^2 + c w + d`` (a != 0), real-valued everywhere.
+
+    With ``w = s - b/(3a)``, ``s^3 + p s + q = 0`` and ``D = q^2/4 + p^3/27``: where ``D >= 0``
+    (one real root) Cardano's formula with real cube roots; where ``D < 0`` (three real roots,
+    ``p < 0``) the largest, ``2 sqrt(-p/3) cos(phi/3)`` with ``phi = atan2(sqrt(-D), -q/2)``. The
+    square roots are of ``|D|`` and ``|p|``, equal to ``D`` and ``-p`` on their branch, so no
+    intermediate is complex. When ``p >= 0`` is known, ``D >= 0`` everywhere and only Cardano's
+    formula is used.
+    """
+    p = _simp((3 * a * c - b ** 2) / (3 * a ** 2))
+    q = _simp((2 * b ** 3 - 9 * a * b * c + 27 * a ** 2 * d) / (27 * a ** 3))
+    shift = _simp(-b / (3 * a))
+    disc = _simp(q ** 2 / 4 + p ** 3 / 27)
+    root_disc = sp.sqrt(sp.Abs(disc))
+    cardano = _real_nth_root(-q / 2 + root_disc, 3) + _real_nth_root(-q / 2 - root_disc, 3) + shift
+    if p.is_nonnegative or (p.is_number and p >= 0):
+        return cardano
+    trig = 2 * sp.sqrt(sp.Abs(p) / 3) * sp.cos(sp.atan2(root_disc, -q / 2) / 3) + shift
+    return sp.Piecewise((cardano, disc >= 0), (trig, True))
+
+
+def _polynomial_in(eq: sp.Expr, w: sp.Symbol) -> sp.Poly | None:
+    """The numerator of ``eq`` as a polynomial in ``w`` (coefficients free of w), or None."""
+    num, _ = sp.fraction(sp.together(eq))
+    try:
+        poly = sp.Poly(sp.expand(num), w)
+    except (sp.PolynomialError, sp.GeneratorsNeeded, ValueError, TypeError):
+        return None
+    if any(c.has(w) for c in poly.all_coeffs()):
+        return None
+    return poly
+
+
+def _solve_polynomial(poly: sp.Poly, w: sp.Symbol, text: str) -> tuple[list[sp.Expr], str] | None:
+    """Real-branch formulas for one polynomial equation in one input; None for degree <= 2."""
+    deg = poly.degree()
+    if deg <= 2:
+        return None
+    coeffs = [_simp(c) for c in poly.all_coeffs()]
+    if all(c == 0 for c in coeffs[1:-1]):
+        r = _simp(-coeffs[-1] / coeffs[0])
+        if deg % 2:
+            return [_real_nth_root(r, deg)], f"w**{deg} = r: the real root sign(r)*|r|**(1/{deg})"
+        root = r ** sp.Rational(1, deg)
+        return [root, -root], f"w**{deg} = r: the real roots +-r**(1/{deg}) (real where r >= 0)"
+    if deg == 3:
+        return [_cubic_real_root(*coeffs)], ("cubic in w: the real root (Cardano's formula; where three "
+                                             "real roots exist, the largest)")
+    parity = "it has a real root for every state and input, but " if deg % 2 else ""
+    raise _NoClosedForm(f"{text} is a polynomial of degree {deg} in {w.name}; {parity}real roots of "
+                        "polynomials of degree 4 and more are not synthesized in closed form")
+
+
+def _solve_for(eqs, unknowns, inputs=()) -> tuple[list[list[sp.Expr]], str, sp.Expr | None]:
+    """All (real-branch) solutions of ``eqs = 0`` for ``unknowns``; linear systems by elimination.
+
+    The third element is, for a single polynomial equation ``P(w, u) = 0`` solved by formula,
+    ``det d rho/du = -P_u / P_w`` (implicit function theorem) as an expression in ``w`` (to be
+    read at ``w = rho``), else None: differentiating the root formulas gives unreadable results.
+
+    Raises
+    ------
+    _NoClosedForm
+        When the solver cannot solve the equations or runs out of its time budget.
+    """
     eq_vec = sp.Matrix(eqs)
     a = eq_vec.jacobian(sp.Matrix(unknowns))
     if not a.has(*unknowns) and a.shape[0] == a.shape[1]:
@@ -297,15 +468,44 @@ def _solve_for(eqs, unknowns) -> tuple[list[list[sp.Expr]], str]:
         if not is_identically_zero(det)[0]:
             b0 = eq_vec.xreplace({w: 0 for w in unknowns})
             sol = a.LUsolve(-b0)
-            return [[_simp(s) for s in sol]], "linear in w: unique solution"
-    sols = sp.solve(list(eqs), list(unknowns), dict=True)
-    full = []
+            return [[_simp(s) for s in sol]], "linear in w: unique solution", None
+    text = "; ".join(f"{sp.sstr(e)} = 0" for e in eqs)
+    names = ", ".join(w.name for w in unknowns)
+    if len(eqs) == 1 and len(unknowns) == 1:
+        poly = _polynomial_in(eqs[0], unknowns[0])
+        formula = None if poly is None else _solve_polynomial(poly, unknowns[0], text)
+        if formula is not None:
+            sols, how = formula
+            implicit = None
+            if len(inputs) == 1:
+                num = poly.as_expr()
+                implicit = _simp(-sp.diff(num, inputs[0]) / sp.diff(num, unknowns[0]))
+            return [[s] for s in sols], how, implicit
+    # SymPy's solve is complete for linear systems only: an empty answer for a nonlinear system
+    # (even a polynomial one) is not a proof that no solution exists.
+    linear = not a.has(*unknowns)
+    status, sols = _budgeted_solve(eqs, unknowns)
+    if status == "timeout":
+        raise _NoClosedForm(f"the solver did not solve {text} for {names} within its time budget of "
+                            f"{SOLVE_TIME_BUDGET_S:g} s")
+    if status == "error":
+        raise _NoClosedForm(f"the solver cannot solve {text} for {names} ({sols})")
+    full, complex_ = [], 0
     for s in sols:
         if all(w in s for w in unknowns):
-            full.append([_simp(s[w]) for w in unknowns])
+            candidate = [_simp(s[w]) for w in unknowns]
+            if any(e.has(sp.I) for e in candidate):
+                complex_ += 1
+                continue
+            full.append(candidate)
+    if sols and not full and complex_:
+        raise _NoClosedForm(f"the {complex_} solution(s) of {text} that SymPy found are complex (contain I)")
     if sols and not full:
-        return [], "the equations leave some of w undetermined"
-    return full, f"{len(full)} solution(s)"
+        return [], "the equations leave some of w undetermined", None
+    if not full and not linear:
+        raise _NoClosedForm(f"the solver found no solution of {text} for {names}")
+    note = f"; {complex_} complex solution(s) dropped" if complex_ else ""
+    return full, f"{len(full)} solution(s){note}", None
 
 
 def _has_function(exprs) -> bool:
@@ -409,8 +609,15 @@ def _chart_mode(model: Model, res: Synthesis) -> None:
         res.fail("no row of g(y, w) involves the input w: nothing determines rho")
         return
     eqs = [lhs[i] - rhs[i] for i in input_rows]
-    solutions, how = _solve_for(eqs, w)
     rows_text = ", ".join(str(i + 1) for i in input_rows)
+    try:
+        solutions, how, implicit = _solve_for(eqs, w, u)
+    except _NoClosedForm as exc:
+        res.give_up(f"equations {rows_text} (J f = g(M(x), w)): {exc}")
+        for i in input_rows:
+            res.rows.append(RowCheck(i + 1, f"d({y[i].name})/dt", "input", lhs[i], rhs[i],
+                                     sp.sympify(lhs[i] - rhs[i]), False, "unsolved"))
+        return
     if not solutions:
         res.fail(f"equations {rows_text} (J f = g(M(x), w)) have no solution for "
                  f"w = ({', '.join(s.name for s in w)}): {how}")
@@ -436,7 +643,12 @@ def _chart_mode(model: Model, res: Synthesis) -> None:
     if len(verified) > 1:
         res.notes.append(f"{len(verified)} solutions for rho; the first is used, all are listed")
     res.rho = rho
-    det_x = _simp(_jacobian(rho, u).det())
+    if implicit is not None:
+        res.notes.append(f"w solves a polynomial equation P = 0 ({how}); Condition 1 is "
+                         f"det d rho/du = -P_u/P_w read at w = rho (implicit function theorem)")
+        det_x = implicit
+    else:
+        det_x = _simp(_jacobian(rho, u).det())
     res.condition1_det_x = det_x
     if is_identically_zero(det_x)[0]:
         res.fail("Condition 1 fails: det(d rho/du) is identically 0, rho(x, .) is not invertible")
@@ -454,13 +666,18 @@ def _chart_mode(model: Model, res: Synthesis) -> None:
     res.flat_output = inverse[:n]
     to_x = dict(zip(x, inverse))
     res.feedback = [_simp(e.xreplace(to_x)) for e in rho]
-    res.condition1_det = _simp(_jacobian(res.feedback, u).det())
+    if implicit is not None:
+        res.condition1_det = _simp(implicit.xreplace(to_x))
+    else:
+        res.condition1_det = _simp(_jacobian(res.feedback, u).det())
     res.singular_set = _singular_text(res.condition1_det, "y", model)
 
 
 def _singular_text(det: sp.Expr, coords: str, model: Model) -> str:
     conds = zero_set(det, list(model.symbolic_params) + list(model.params))
     where = "measured coordinates y" if coords == "y" else "coordinates x of T(n, k)"
+    if det.has(*model.inputs):
+        where += f", read at {', '.join(w.name for w in model.inputs)} = rho"
     if not conds:
         return f"none found (det d rho/du = {sp.sstr(det)}, in {where})"
     return (f"{' or '.join(conds)} (det d rho/du = {sp.sstr(det)} in {where}: Condition 1 fails "
@@ -485,7 +702,7 @@ def _chart_inverse(model: Model, res: Synthesis, chart) -> tuple[list | None, st
     candidates = []
     if len(rows) >= n:
         try:
-            sols = sp.solve([chart[i] - y[i] for i in rows], list(x[:n]), dict=True)
+            sols = _budgeted_solutions([chart[i] - y[i] for i in rows], list(x[:n]))
         except (NotImplementedError, ValueError, TypeError):
             sols = []
         for sol in sols:
@@ -496,7 +713,7 @@ def _chart_inverse(model: Model, res: Synthesis, chart) -> tuple[list | None, st
                     candidates.append(([e for b in blocks for e in b], "first block and Lie derivatives"))
     if not candidates and not _has_function(chart):
         try:
-            sols = sp.solve([c - yi for c, yi in zip(chart, y)], list(x), dict=True)
+            sols = _budgeted_solutions([c - yi for c, yi in zip(chart, y)], list(x))
         except (NotImplementedError, ValueError, TypeError):
             sols = []
         for sol in sols:
@@ -546,7 +763,11 @@ def _flat_mode(model: Model, res: Synthesis) -> None:
     if not any(e.has(*w) for e in top):
         res.fail(f"L_g^{k} h does not depend on the input w: nothing determines the feedback")
         return
-    solutions, how = _solve_for([e - ui for e, ui in zip(top, u)], w)
+    try:
+        solutions, how, implicit = _solve_for([e - ui for e, ui in zip(top, u)], w, u)
+    except _NoClosedForm as exc:
+        res.give_up(f"L_g^{k} h (y, w) = u: {exc}")
+        return
     if not solutions:
         res.fail(f"L_g^{k} h (y, w) = u has no solution for w: {how}")
         return
@@ -554,7 +775,12 @@ def _flat_mode(model: Model, res: Synthesis) -> None:
     if len(solutions) > 1:
         res.notes.append(f"{len(solutions)} solutions for the feedback; the first is used, all are listed")
     res.feedback = solutions[0]
-    det = _simp(_jacobian(res.feedback, u).det())
+    if implicit is not None:
+        res.notes.append(f"w solves a polynomial equation P = 0 ({how}); Condition 1 is "
+                         f"det d rho/du = -P_u/P_w read at w = rho (implicit function theorem)")
+        det = implicit
+    else:
+        det = _simp(_jacobian(res.feedback, u).det())
     res.condition1_det = det
     if is_identically_zero(det)[0]:
         res.fail("Condition 1 fails: det(d d/du) is identically 0")
@@ -565,7 +791,7 @@ def _flat_mode(model: Model, res: Synthesis) -> None:
     # The chart M = (M^-1)^-1 (and with it rho in x) only where SymPy can solve it algebraically.
     if not _has_function(inverse):
         try:
-            sols = sp.solve([e - xi for e, xi in zip(inverse, x)], list(y), dict=True)
+            sols = _budgeted_solutions([e - xi for e, xi in zip(inverse, x)], list(y))
         except (NotImplementedError, ValueError, TypeError):
             sols = []
         for sol in sols:
@@ -574,7 +800,8 @@ def _flat_mode(model: Model, res: Synthesis) -> None:
                 if _verify_left_inverse(inverse, chart, x, y)[0]:
                     res.chart = chart
                     res.rho = [_simp(e.xreplace(dict(zip(y, chart)))) for e in res.feedback]
-                    res.condition1_det_x = _simp(_jacobian(res.rho, u).det())
+                    res.condition1_det_x = (_simp(implicit.xreplace(dict(zip(y, chart)))) if implicit is not None
+                                            else _simp(_jacobian(res.rho, u).det()))
                     break
     if res.rho is None:
         res.notes.append("the chart M = (M^-1)^-1 has no closed form found here; rho(x, u) = d(M(x), u) "

@@ -11,9 +11,7 @@ naming the file and the dotted key.
 
 from __future__ import annotations
 
-import ast
 import keyword
-import math
 import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -23,8 +21,8 @@ from typing import Any
 import sympy as sp
 
 from flatrack.errors import ExpressionError, ScenarioError
-from flatrack.io.expressions import CONSTANTS, FUNCTIONS, parse_expression
-from flatrack.io.tables import Section, read_toml
+from flatrack.io.expressions import CONSTANTS, FUNCTIONS, free_names, parse_expression
+from flatrack.io.tables import MAX_MAGNITUDE, Section, is_finite_number, read_toml
 
 __all__ = ["Model", "load_model", "model_from_dict", "ASSUMPTIONS"]
 
@@ -101,14 +99,11 @@ class Model:
 
 
 def _free_names(text: str) -> set[str]:
-    """Names used as variables in ``text`` (not called functions); syntax errors are left to the parser."""
-    try:
-        tree = ast.parse(text.replace("^", "**").strip(), mode="eval")
-    except SyntaxError:
-        return set()
-    called = {id(node.func) for node in ast.walk(tree) if isinstance(node, ast.Call)}
-    return {node.id for node in ast.walk(tree)
-            if isinstance(node, ast.Name) and id(node) not in called}
+    """Names used as variables in ``text`` (not called functions); syntax errors are left to the parser.
+
+    The length cap of :mod:`flatrack.io.expressions` is applied before the text is parsed.
+    """
+    return free_names(text)
 
 
 class _Parser:
@@ -176,9 +171,15 @@ class _Parser:
                     raise sec.error(f"params.{name}", str(exc)) from None
                 if exact.free_symbols or not exact.is_real or not exact.is_finite:
                     raise sec.error(f"params.{name}", f"must be a finite real constant, got {value!r}")
-            elif isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                if abs(float(exact)) > MAX_MAGNITUDE:
+                    raise sec.error(f"params.{name}", f"must be at most {MAX_MAGNITUDE:g} in magnitude, "
+                                                      f"got {value!r}")
+            elif not is_finite_number(value, None):
                 raise sec.error(f"params.{name}", f"must be a finite number or a constant expression "
                                                   f"such as \"1/12\", got {value!r}")
+            elif abs(float(value)) > MAX_MAGNITUDE:
+                raise sec.error(f"params.{name}", f"must be at most {MAX_MAGNITUDE:g} in magnitude, "
+                                                  f"got {value!r}")
             elif isinstance(value, float):
                 # Exact rationals keep the symbolic simplification exact; C prints them as p/q.
                 exact = sp.Rational(repr(value))
@@ -195,7 +196,11 @@ class _Parser:
         if not isinstance(text, str):
             raise sec.error(key, f"must be an expression as text, got {text!r}")
         table = dict(allowed)
-        for name in _free_names(text):
+        try:
+            names = _free_names(text)
+        except ExpressionError as exc:
+            raise sec.error(key, str(exc)) from None
+        for name in names:
             if name in table or name in CONSTANTS:
                 continue
             if name in self.param_symbols:

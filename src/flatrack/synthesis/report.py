@@ -3,7 +3,9 @@
 ``synthesis.json`` keys (expressions are SymPy strings, parseable by
 :func:`flatrack.io.expressions.parse_expression`):
 
-``exists`` (bool), ``reason`` (null or text), ``mode`` (``"chart"`` or
+``exists`` (bool), ``reason`` (null or text), ``unsolved`` (bool: ``exists`` is
+false only because no closed-form feedback was found, see
+:attr:`~flatrack.synthesis.engine.Synthesis.unsolved`), ``mode`` (``"chart"`` or
 ``"flat_output"``), ``n``, ``k``, ``system`` (states, inputs, dynamics with
 parameters substituted), ``linear`` (states, inputs), ``params`` (numbers),
 ``symbolic_params``, ``chart`` (``M(x)`` or null), ``jacobian`` (rows of
@@ -42,6 +44,7 @@ def to_dict(res: Synthesis, model_file: str | None = None) -> dict:
         "name": m.name,
         "exists": bool(res.exists),
         "reason": res.reason,
+        "unsolved": bool(res.unsolved),
         "mode": res.mode,
         "n": res.n,
         "k": res.k,
@@ -125,6 +128,10 @@ def derivation_markdown(res: Synthesis, model_file: str | None = None) -> str:
         out += [""]
         if res.jacobian is not None:
             out += ["$$", r"\frac{\partial M^{-1}}{\partial y} = " + sp.latex(res.jacobian), "$$", ""]
+    if not res.exists and res.unsolved:
+        out += ["## Result", "", f"**No closed-form feedback was found** (a class C transformation may "
+                f"still exist): {res.reason}.", ""]
+        return "\n".join(out)
     if not res.exists:
         out += ["## Result", "", f"**No class C transformation exists for this model**: {res.reason}.", ""]
         return "\n".join(out)
@@ -184,6 +191,9 @@ def derivation_text(res: Synthesis, model_file: str | None = None) -> str:
         if top:
             lines.append(f"  2. L_g^{res.k} h (y, w) = ({', '.join(s.name for s in m.linear_inputs)}) "
                          f"solved for w = ({', '.join(s.name for s in m.inputs)})")
+    if not res.exists and res.unsolved:
+        lines.append(f"result: {res.reason} (a class C transformation may still exist)")
+        return "\n".join(lines) + "\n"
     if not res.exists:
         lines.append(f"result: NO class C transformation: {res.reason}")
         return "\n".join(lines) + "\n"

@@ -17,7 +17,6 @@ limits) do not apply to a model and are rejected when given.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,7 +26,8 @@ import numpy as np
 import sympy as sp
 
 from flatrack.io.scenario import register_section
-from flatrack.io.tables import Section
+from flatrack.io.files import TOML_MAX_BYTES, read_text
+from flatrack.io.tables import Section, is_finite_number
 from flatrack.simulation.simulate import register_simulator
 from flatrack.synthesis.engine import Synthesis, synthesize
 from flatrack.synthesis.model import load_model
@@ -42,7 +42,8 @@ _CACHE: dict = {}
 
 def synthesize_cached(path: Path, params: Mapping | None = None) -> Synthesis:
     """:func:`synthesize` of a model file, cached by its content and the parameter overrides."""
-    text = Path(path).read_text(encoding="utf-8") if Path(path).is_file() else None
+    # The checked reader: a FIFO, a device or an oversized file is refused before it is read.
+    text = read_text(path, TOML_MAX_BYTES)
     key = (str(Path(path).resolve()), text, tuple(sorted((params or {}).items())))
     if key not in _CACHE:
         _CACHE[key] = synthesize(load_model(path, params=params))
@@ -95,8 +96,9 @@ def parse_robot_model(rob: Section) -> ModelSpec:
     if not isinstance(params_raw, Mapping):
         raise rob.error("model_params", "must be a table name = number")
     for name, value in params_raw.items():
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise rob.error(f"model_params.{name}", f"must be a finite number, got {value!r}")
+        if not is_finite_number(value):
+            raise rob.error(f"model_params.{name}", f"must be a finite number of magnitude at most 1e9, "
+                                                    f"got {value!r}")
     params = dict(params_raw)
     res = synthesize_cached(path, params)
     model = res.model
@@ -108,7 +110,8 @@ def parse_robot_model(rob: Section) -> ModelSpec:
                         f"{', '.join(s.name for s in model.symbolic_params)} have no value; give them here "
                         "or in [system] params of the model")
     if not res.exists:
-        raise rob.error("model", f"{path.name}: no class C transformation: {res.reason}")
+        what = res.reason if res.unsolved else f"no class C transformation: {res.reason}"
+        raise rob.error("model", f"{path.name}: {what}")
     if res.feedback is None or res.inverse is None:
         raise rob.error("model", f"{path.name}: M^-1 was not found in closed form; give [linear] inverse "
                                  "in the model file")
