@@ -63,8 +63,8 @@ CONSTANTS: dict[str, sp.Expr] = {"pi": sp.pi, "e": sp.E}
 MAX_LENGTH = 2000
 #: Deepest nesting of the syntax tree.
 MAX_DEPTH = 60
-#: Most syntax-tree nodes in one expression.
-MAX_NODES = 400
+#: Most syntax-tree nodes (names, numbers, operations, calls) in one expression.
+MAX_NODES = 1000
 #: Deepest nesting of function calls and of powers whose exponent is not a constant.
 MAX_FUNCTION_DEPTH = 8
 #: Largest magnitude of a numeric exponent.
@@ -129,8 +129,8 @@ def parse_tree(text: str) -> ast.Expression:
     except (RecursionError, MemoryError, ValueError):
         raise ExpressionError(f"expression {_show(text)} is nested too deeply") from None
     count = 0
-    for _ in ast.walk(tree):
-        count += 1
+    for node in ast.walk(tree):
+        count += isinstance(node, ast.expr)
         if count > MAX_NODES:
             raise ExpressionError(f"expression {_show(text)} has more than {MAX_NODES} terms and operators")
     return tree
@@ -156,10 +156,12 @@ def _show(text: str) -> str:
     return repr(text) if len(text) <= 80 else repr(text[:77] + "...")
 
 
-def _digits(n: int) -> int:
-    n = abs(n)
-    # Exact enough (off by one at most near powers of 10) and without converting to text.
-    return 1 if n == 0 else int(n.bit_length() * 0.30103) + 1
+_DIGITS_LIMIT = 10 ** MAX_DIGITS
+
+
+def _too_many_digits(n: int) -> bool:
+    """True if the integer has more than MAX_DIGITS digits (exact; no conversion to text)."""
+    return abs(n) >= _DIGITS_LIMIT
 
 
 def _number_problem(value: sp.Expr) -> str | None:
@@ -168,7 +170,7 @@ def _number_problem(value: sp.Expr) -> str | None:
         return "is not finite"
     if value.is_Integer or value.is_Rational:
         p, q = int(value.p), int(value.q)
-        if _digits(p) > MAX_DIGITS or _digits(q) > MAX_DIGITS:
+        if _too_many_digits(p) or _too_many_digits(q):
             return f"has more than {MAX_DIGITS} digits"
         return None
     if value.is_Float:
@@ -283,7 +285,7 @@ def parse_expression(text: str, symbols: Mapping[str, sp.Symbol] | Iterable[str]
             if isinstance(value, float) and not math.isfinite(value):
                 raise ExpressionError(f"non-finite number in {shown}")
             if isinstance(value, int):
-                if _digits(value) > MAX_DIGITS:
+                if _too_many_digits(value):
                     raise refuse_constant(node, f"has more than {MAX_DIGITS} digits")
                 return sp.Integer(value), float(value)
             problem = _float_problem(value)
