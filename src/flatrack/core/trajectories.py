@@ -36,7 +36,7 @@ from flatrack.io.files import CSV_MAX_BYTES, read_text
 __all__ = [
     "Trajectory", "SymbolicTrajectory", "PolynomialTrajectory", "PiecewisePolynomialTrajectory",
     "sinusoid", "figure_eight", "superellipse", "polynomial", "circle", "waypoints",
-    "expression", "from_samples", "from_csv", "first_nonfinite", "CSV_MAX_ROWS",
+    "expression", "from_samples", "from_csv", "first_nonfinite", "CSV_MAX_ROWS", "REFERENCE_MAX",
 ]
 
 #: Most data rows of a CSV reference.
@@ -396,25 +396,32 @@ def from_csv(path: str | Path) -> PiecewisePolynomialTrajectory:
     return from_samples(data[:, 0], data[:, 1], data[:, 2])
 
 
+#: Largest magnitude of the reference and its derivatives on the simulated span (m/s^k): the same
+#: cap as for numbers in scenario files, so that products and squares in the controller stay finite.
+REFERENCE_MAX = 1e9
+
+
 def first_nonfinite(traj: Trajectory, t_end: float, t_start: float = 0.0, samples: int = 1001,
-                    order: int | None = None) -> tuple[float, int, int] | None:
+                    order: int | None = None, max_abs: float = REFERENCE_MAX) -> tuple | None:
     """The first of ``samples`` evenly spaced times in ``[t_start, t_end]`` where the reference or
-    one of its derivatives (up to ``order``, default ``min(2, max_order)``) is not finite.
+    one of its derivatives (up to ``order``, default ``min(2, max_order)``) is not finite or
+    exceeds ``max_abs`` in magnitude.
 
     Returns
     -------
-    (t, axis, k) or None
-        Time in s, coordinate (0 = x, 1 = y) and derivative order of the first non-finite
-        value; None when every value is finite.
+    (t, axis, k, finite) or None
+        Time in s, coordinate (0 = x, 1 = y), derivative order and whether the value there is
+        finite (False: inf or nan; True: finite but beyond ``max_abs``); None when every value is
+        finite and within ``max_abs``.
     """
     order = min(2, traj.max_order) if order is None else order
     t = np.linspace(float(t_start), float(t_end), int(samples))
     raw = getattr(traj, "_raw_derivatives", None)
     with np.errstate(all="ignore"):
         values = raw(t, order) if raw is not None else traj.derivatives(t, order)
-    bad = ~np.isfinite(values)
+        bad = ~(np.abs(values) <= max_abs)
     if not bad.any():
         return None
     first = int(np.argmax(bad.any(axis=(0, 1))))
     k, axis = np.argwhere(bad[:, :, first])[0]
-    return float(t[first]), int(axis), int(k)
+    return float(t[first]), int(axis), int(k), bool(np.isfinite(values[k, axis, first]))

@@ -315,7 +315,8 @@ def scenario_from_dict(data: Mapping, source: str = "<dict>", base_dir: Path | N
     if bad is not None:
         axis = "xy"[bad[1]]
         key = f"trajectory.{axis}" if traj_sec.has(axis) else "trajectory"
-        raise ScenarioError(source, key, f"reference is not finite at t = {bad[0]:g} s "
+        what = "is not finite" if not bad[3] else f"exceeds {tr.REFERENCE_MAX:g} in magnitude"
+        raise ScenarioError(source, key, f"reference {what} at t = {bad[0]:g} s "
                                          f"({'position' if bad[2] == 0 else f'derivative {bad[2]}'} of {axis})")
 
     met = top.table("metrics", {})
