@@ -140,9 +140,9 @@ def test_callback_reference_equals_native():
 
 @pytest.mark.filterwarnings("ignore:divide by zero:RuntimeWarning")
 def test_reference_failure_is_a_clear_error():
-    scenario = _scenario({"kind": "expression", "x": "t", "y": "1/(t - 1)"}, simulation={"rate_hz": 100.0})
-    with pytest.raises(FlatrackError, match="not finite"):
-        simulate_c(scenario)
+    # Refused when the scenario is loaded (the reference is checked on the simulated span).
+    with pytest.raises(FlatrackError, match="not finite|exceeds"):
+        simulate_c(_scenario({"kind": "expression", "x": "t", "y": "1/(t - 1)"}, simulation={"rate_hz": 100.0}))
 
 
 def test_bad_options_are_rejected():
