@@ -344,22 +344,31 @@ def call_with_budget(fn, *args, budget: float | None = None):
     -------
     (status, value)
         ``("ok", result)``, ``("error", message)`` (the exception ``fn`` raised, as text) or
-        ``("timeout", None)``. Without the ``fork`` start method (not POSIX) ``fn`` runs in
-        this process, without a time limit.
+        ``("timeout", None)``. Without the ``fork`` start method (not POSIX), or where this
+        process may not start children (a daemonic worker), ``fn`` runs in this process,
+        without a time limit.
     """
     budget = SOLVE_TIME_BUDGET_S if budget is None else budget
     try:
         ctx = multiprocessing.get_context("fork")
     except ValueError:
         ctx = None
-    if ctx is None:
+    proc = None
+    if ctx is not None:
+        recv, send = ctx.Pipe(duplex=False)
+        proc = ctx.Process(target=_budget_child, args=(send, fn, args), daemon=True)
+        try:
+            proc.start()
+        except (AssertionError, OSError):
+            # A daemonic process (e.g. a sweep worker) may not have children, or fork failed.
+            recv.close()
+            send.close()
+            proc = None
+    if proc is None:
         try:
             return "ok", fn(*args)
         except Exception as exc:  # noqa: BLE001
             return "error", f"{type(exc).__name__}: {exc}"
-    recv, send = ctx.Pipe(duplex=False)
-    proc = ctx.Process(target=_budget_child, args=(send, fn, args), daemon=True)
-    proc.start()
     send.close()
     try:
         if recv.poll(budget):
