@@ -169,9 +169,10 @@ RUNTIME = {
                            "is not finite at some requested time"),
     "log of a negative": ('kind = "expression"\nx = "log(t-2)"\ny = "t"', 'duration = 3.0',
                           "is not finite at some requested time"),
-    "integration fails": ('kind = "expression"\nx = "1e300*exp(t*t)"\ny = "0*t"', 'duration = 8.0',
-                          "integration failed"),
 }
+# A reference that grows beyond the simulation's reach (1e300 exp(t^2)) no longer reaches the
+# integrator: it is refused when the scenario loads (tests/test_hostile_inputs.py); the
+# integrator's own failure message is tested in tests/test_simulate.py.
 
 
 @pytest.mark.parametrize("label", sorted(RUNTIME))
@@ -179,20 +180,24 @@ def test_runtime_failures_name_the_file_and_print_no_warnings(tmp_path, capsys, 
     traj, sim, words = RUNTIME[label]
     path = write(tmp_path, scenario_text(trajectory=traj, simulation=sim))
     status, out, err = main(capsys, "run", path, "--out", tmp_path / "out", "--no-plots")
-    one_error_line(status, out, err, f"{path}: simulation: ", words)
+    line = one_error_line(status, out, err, f"{path}: ")
+    # Refused when the reference is checked at load (naming trajectory.x), or when the simulator
+    # meets it (naming the simulation): one line either way.
+    assert f"{path}: trajectory.x: reference " in line or (f"{path}: simulation: " in line and words in line), line
     assert not (tmp_path / "out" / "metrics.json").exists()
 
 
 def test_runtime_failures_in_a_child_process_print_no_runtime_warning(tmp_path):
     commands = {}
-    for i, label in enumerate(("pole in the reference", "integration fails")):
+    for i, label in enumerate(("pole in the reference", "log of a negative")):
         traj, sim, _ = RUNTIME[label]
         path = write(tmp_path, scenario_text(trajectory=traj, simulation=sim), f"r{i}.toml")
         commands[label] = ["run", path, "--out", tmp_path / f"out{i}", "--no-plots"]
     for label, proc in run_children(commands, timeout=120).items():
-        line = one_error_line(proc.returncode, proc.stdout, proc.stderr, ": simulation: ")
+        line = one_error_line(proc.returncode, proc.stdout, proc.stderr)
+        assert ": simulation: " in line or ": trajectory.x: reference " in line, line
         assert "RuntimeWarning" not in proc.stderr, label
-        assert f"r{list(commands).index(label)}.toml: simulation: " in line
+        assert f"r{list(commands).index(label)}.toml: " in line
 
 
 # ----------------------------------------------------------------------------- mathtext names
