@@ -47,7 +47,7 @@ import numpy as np
 from flatrack.core.gains import Gains
 from flatrack.core.robot import DifferentialDrive
 
-__all__ = ["Limits", "ControllerConfig", "DIRECTIONS", "OuterOutput", "InnerOutput", "LawOutput", "outer_loop", "inner_loop", "control_law",
+__all__ = ["Limits", "ControllerConfig", "DIRECTIONS", "chain_outer_loop", "OuterOutput", "InnerOutput", "LawOutput", "outer_loop", "inner_loop", "control_law",
            "LIMIT_FLAGS"]
 
 DIRECTIONS = ("forward", "bidirectional")
@@ -169,7 +169,10 @@ class _ArrayOps:
 
 
 def _ops(*values):
-    return _ArrayOps if any(isinstance(v, np.ndarray) for v in values) else _ScalarOps
+    for v in values:
+        if isinstance(v, np.ndarray):
+            return _ArrayOps
+    return _ScalarOps
 
 
 class OuterOutput(NamedTuple):
@@ -235,6 +238,10 @@ def outer_loop(gains, x, y, vx, vy, ix, iy, ref) -> OuterOutput:
     -------
     OuterOutput
     """
+    if isinstance(ref, np.ndarray) and _ops(x, y, vx, vy) is _ScalarOps:
+        # Python floats throughout one robot's evaluation: faster, and overflow gives inf
+        # without numpy's warnings.
+        ref = ref.tolist()
     e_x = x - ref[0][0]
     e_y = y - ref[0][1]
     a_x = ref[2][0] - gains.kd * (vx - ref[1][0]) - gains.kp * e_x
@@ -362,3 +369,26 @@ def compose(outer: OuterOutput, inner: InnerOutput) -> LawOutput:
     return LawOutput(inner.v, inner.omega, inner.u_dot, inner.a_t, a_x, a_y, e_x, e_y, saturated,
                      inner.near_singular, inner.accel_limited, inner.turn_rate_limited, inner.speed_limited,
                      inner.wheel_limited, held)
+
+
+def chain_outer_loop(coeffs, errors, ref_top, integral=None):
+    """The outer loop of a chain of k integrators per axis (a synthesized T(n, k) system).
+
+    ``u = p_d^(k) - sum_{i=1..k} c_i e^(k-i) - c_(k+1) * integral(e)``: for k = 2 with
+    ``c = (kd, kp)`` it is :func:`outer_loop`'s law without limits.
+
+    Parameters
+    ----------
+    coeffs : sequence of float
+        ``c[1..k]`` (index 0 unused, the leading 1 of the error polynomial), and ``c[k+1]``
+        for integral action.
+    errors : ndarray (k, n)
+        ``e, e', ..., e^(k-1)`` of the flat output (SI units of the flat output).
+    ref_top : ndarray (n,)
+        ``p_d^(k)``, the k-th derivative of the reference.
+    integral : ndarray (n,), optional
+        ``integral(e)``; None without integral action.
+    """
+    k = len(errors)
+    u = ref_top - sum(coeffs[i] * errors[k - i] for i in range(1, k + 1))
+    return u if integral is None else u - coeffs[k + 1] * integral

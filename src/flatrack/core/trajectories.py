@@ -19,14 +19,13 @@ the defaults live in the factory signatures only.
 
 from __future__ import annotations
 
-import csv
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
 from flatrack._lazy import LazyModule
+from flatrack.core.symbolic import derivatives as bounded_derivatives
 from flatrack.errors import FlatrackError
 
 sp = LazyModule("sympy")
@@ -34,7 +33,7 @@ sp = LazyModule("sympy")
 __all__ = [
     "Trajectory", "SymbolicTrajectory", "PolynomialTrajectory", "PiecewisePolynomialTrajectory",
     "sinusoid", "figure_eight", "superellipse", "polynomial", "circle", "waypoints", "from_samples",
-    "time_symbol", "with_spec",
+    "time_symbol", "with_spec", "first_nonfinite", "REFERENCE_MAX",
 ]
 
 
@@ -111,8 +110,10 @@ class Trajectory:
 class SymbolicTrajectory(Trajectory):
     """A trajectory given by SymPy expressions ``x(t), y(t)``.
 
-    Derivatives are taken symbolically once and compiled with
-    :func:`sympy.lambdify` to NumPy functions.
+    Derivatives are taken symbolically once, within the bounds of
+    :func:`flatrack.core.symbolic.derivatives` (an expression whose derivatives
+    would be too large is an :class:`~flatrack.errors.ExpressionError`), and
+    compiled with :func:`sympy.lambdify` to NumPy functions.
     """
 
     def __init__(self, x: sp.Expr, y: sp.Expr, name: str = "expression", max_order: int = 3):
@@ -120,22 +121,25 @@ class SymbolicTrajectory(Trajectory):
         self.max_order = max_order
         self.x_expr = sp.sympify(x)
         self.y_expr = sp.sympify(y)
-        self.exprs: list[tuple[sp.Expr, sp.Expr]] = []
+        # abs/sign/min/max differentiate to DiracDelta terms, which NumPy cannot evaluate;
+        # bounded_derivatives drops them (they vanish everywhere except on the kinks).
         t = time_symbol()
-        fx, fy = self.x_expr, self.y_expr
-        for _ in range(max_order + 1):
-            self.exprs.append((fx, fy))
-            # abs/sign/min/max differentiate to DiracDelta terms, which NumPy cannot
-            # evaluate; they vanish everywhere except on the kinks (a null set).
-            fx, fy = (sp.diff(f, t).replace(sp.DiracDelta, lambda *args: sp.S.Zero) for f in (fx, fy))
+        dx = bounded_derivatives(self.x_expr, t, max_order)
+        dy = bounded_derivatives(self.y_expr, t, max_order)
+        self.exprs: list[tuple[sp.Expr, sp.Expr]] = list(zip(dx, dy))
         self._funcs = [sp.lambdify(t, [ex, ey], modules="numpy") for ex, ey in self.exprs]
 
-    def _derivatives(self, t: np.ndarray, order: int) -> np.ndarray:
+    def _raw_derivatives(self, t: np.ndarray, order: int) -> np.ndarray:
         out = np.empty((order + 1, 2) + t.shape)
-        for k in range(order + 1):
-            fx, fy = self._funcs[k](t)
-            out[k, 0] = fx
-            out[k, 1] = fy
+        with np.errstate(all="ignore"):
+            for k in range(order + 1):
+                fx, fy = self._funcs[k](t)
+                out[k, 0] = fx
+                out[k, 1] = fy
+        return out
+
+    def _derivatives(self, t: np.ndarray, order: int) -> np.ndarray:
+        out = self._raw_derivatives(t, order)
         if not np.all(np.isfinite(out)):
             raise FlatrackError(f"trajectory {self.name!r} is not finite at some requested time")
         return out
@@ -153,6 +157,19 @@ class PolynomialTrajectory(Trajectory):
                          for k in range(4)] for c in self.coeffs]
 
     def _derivatives(self, t: np.ndarray, order: int) -> np.ndarray:
+        if t.ndim == 0:
+            # One time (a controller step): Horner on Python floats, the same operations as on arrays.
+            tf = float(t)
+            rows = []
+            for k in range(order + 1):
+                row = []
+                for i in range(2):
+                    acc = 0.0
+                    for c in self._horner[i][k]:
+                        acc = acc * tf + c
+                    row.append(acc)
+                rows.append(row)
+            return np.array(rows)
         out = np.empty((order + 1, 2) + t.shape)
         for i in range(2):
             for k in range(order + 1):
@@ -344,3 +361,34 @@ def from_samples(t: Sequence[float], x: Sequence[float], y: Sequence[float]) -> 
     if np.any(np.diff(tt) <= 0):
         raise FlatrackError("samples: t must be strictly increasing")
     return _spline_trajectory(tt, pts, "natural", name=f"sampled ({len(tt)} samples)")
+
+
+#: Largest magnitude of the reference and its derivatives on the simulated span (m/s^k): the same
+#: cap as for numbers in scenario files, so that products and squares in the controller stay finite.
+REFERENCE_MAX = 1e9
+
+
+def first_nonfinite(traj: Trajectory, t_end: float, t_start: float = 0.0, samples: int = 1001,
+                    order: int | None = None, max_abs: float = REFERENCE_MAX) -> tuple | None:
+    """The first of ``samples`` evenly spaced times in ``[t_start, t_end]`` where the reference or
+    one of its derivatives (up to ``order``, default ``min(2, max_order)``) is not finite or
+    exceeds ``max_abs`` in magnitude.
+
+    Returns
+    -------
+    (t, axis, k, finite) or None
+        Time in s, coordinate (0 = x, 1 = y), derivative order and whether the value there is
+        finite (False: inf or nan; True: finite but beyond ``max_abs``); None when every value is
+        finite and within ``max_abs``.
+    """
+    order = min(2, traj.max_order) if order is None else order
+    t = np.linspace(float(t_start), float(t_end), int(samples))
+    raw = getattr(traj, "_raw_derivatives", None)
+    with np.errstate(all="ignore"):
+        values = raw(t, order) if raw is not None else traj.derivatives(t, order)
+        bad = ~(np.abs(values) <= max_abs)
+    if not bad.any():
+        return None
+    first = int(np.argmax(bad.any(axis=(0, 1))))
+    k, axis = np.argwhere(bad[:, :, first])[0]
+    return float(t[first]), int(axis), int(k), bool(np.isfinite(values[k, axis, first]))

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 from flatrack.core.law import ControllerConfig
+from flatrack.core.limits import MAX_SAMPLES_PER_RUN, count_text
 from flatrack.core.robot import DifferentialDrive
 from flatrack.core.trajectories import Trajectory
 from flatrack.simulation.sensing.config import SensingConfig
@@ -25,19 +26,28 @@ __all__ = ["Scenario", "InitialState", "SimulationSettings", "MetricSettings", "
 MODES = ("continuous", "sampled")
 #: Largest number of RK4 substeps per controller sample (the C core's FTK_MAX_SUBSTEPS).
 MAX_SUBSTEPS = 1000
-#: Largest number of samples (controller steps or output rows) of one run.
-MAX_SAMPLES = 5e7
-_MAX_SAMPLES_TEXT = f"{MAX_SAMPLES:.0e}".replace("e+0", "e").replace("e+", "e")
+#: Largest number of samples (controller steps or output rows) of one run (see docs/limits.md).
+MAX_SAMPLES = MAX_SAMPLES_PER_RUN
 
 
 @dataclass(frozen=True)
 class InitialState:
-    """Initial state of system Q: position (m), heading (rad, CCW), speed state u (m/s)."""
+    """Initial state of system Q: position (m), heading (rad, CCW), speed state u (m/s).
+
+    A heading outside [-pi, pi] is wrapped into it (through sin and cos, whose argument
+    reduction is exact, unlike a remainder by the rounded 2 pi): at large angles the
+    integrators lose the heading's fraction to rounding, differently in Python and C.
+    """
 
     x: float = 0.0
     y: float = 0.0
     theta: float = 0.0
     u: float = 0.0
+
+    def __post_init__(self):
+        theta = self.theta
+        if isinstance(theta, (int, float)) and math.isfinite(theta) and abs(theta) > math.pi:
+            object.__setattr__(self, "theta", math.atan2(math.sin(theta), math.cos(theta)))
 
 
 @dataclass(frozen=True)
@@ -154,9 +164,11 @@ class Scenario:
         if sim.substeps > MAX_SUBSTEPS:
             raise ValueError(f"simulation.substeps: must be <= {MAX_SUBSTEPS}, got {sim.substeps}")
         if sim.mode == "sampled" and sim.duration * sim.rate_hz > MAX_SAMPLES:
-            raise ValueError(f"simulation.rate_hz: duration * rate_hz exceeds {_MAX_SAMPLES_TEXT} samples")
+            raise ValueError(f"simulation.rate_hz: duration * rate_hz exceeds {count_text(MAX_SAMPLES)} samples "
+                             "(the cap per run)")
         if sim.duration * sim.output_rate_hz > MAX_SAMPLES:
-            raise ValueError(f"simulation.output_rate_hz: duration * output_rate_hz exceeds {_MAX_SAMPLES_TEXT} samples")
+            raise ValueError(f"simulation.output_rate_hz: duration * output_rate_hz exceeds {count_text(MAX_SAMPLES)} "
+                             "samples (the cap per run)")
         span = self.trajectory.t_span
         if span is not None and (sim.duration > span[1] + 1e-9 or span[0] > 1e-9):
             raise ValueError(f"simulation.duration: the reference is defined on [{span[0]:g}, {span[1]:g}] s; "

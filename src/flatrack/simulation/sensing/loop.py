@@ -45,6 +45,7 @@ from flatrack.control.flatness import FlatnessController
 from flatrack.control.interface import Measurement
 from flatrack.core.law import LIMIT_FLAGS
 from flatrack.core.metrics import tracking_metrics
+from flatrack.core import limits
 from flatrack.errors import FlatrackError
 from flatrack.simulation.plants import KinematicUnicycle
 from flatrack.simulation.result import SimulationResult
@@ -209,8 +210,9 @@ def simulate_batch(scenario: Scenario, seeds: Sequence[int] | None = None, *,
     n = int(round(duration * inner))
     if n < 1:
         raise FlatrackError(f"{scenario.name}: duration {duration:g} s is shorter than one inner step")
-    if n * R > 5e7:
-        raise FlatrackError(f"{scenario.name}: {n} steps x {R} robots is too large a batch")
+    if n > limits.MAX_SAMPLES_PER_RUN or n * R > limits.MAX_BATCH_STEPS:
+        raise FlatrackError(f"{scenario.name}: {n} steps x {R} robots is too large a batch (caps: "
+                            f"{limits.MAX_SAMPLES_PER_RUN} steps per run, {limits.MAX_BATCH_STEPS} per batch)")
     t = np.arange(n + 1) * (1.0 / inner)
     notes: list[str] = []
     run = None
