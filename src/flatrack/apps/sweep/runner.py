@@ -17,6 +17,7 @@ import logging
 import math
 import os
 import sys
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -254,9 +255,19 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, *, scheduler: str | None = N
     pending = [r for r in spec.runs if r.run_id not in finished]
     skipped = len(spec.runs) - len(pending)
     done = failed = 0
+    closing = None
     if pending:
-        done, failed = _execute(spec, store, pending, skipped, scheduler, workers, processes, progress,
-                                say, max_chunk, backend)
+        done, failed, closing = _execute(spec, store, pending, skipped, scheduler, workers, processes, progress,
+                                         say, max_chunk, backend)
+    try:
+        return _finish(spec, store, summary, say, started, skipped, done, failed)
+    finally:
+        if closing is not None:
+            closing.join()
+
+
+def _finish(spec, store, summary, say, started, skipped, done, failed) -> SweepOutcome:
+    """Consolidate the store and write the summary (while the cluster shuts down)."""
     seen = len(store.notes)
     results, rows = store.consolidate([r.run_id for r in spec.runs])
     for note in store.notes[seen:]:
@@ -330,8 +341,16 @@ def _execute(spec, store, pending, skipped, scheduler, workers, processes, progr
             bar.update(len(rows))
             fut.release()
         bar.close()
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
-    return done, failed
+    except BaseException:
+        _close(client, cluster)
+        raise
+    # Every result is stored: the cluster shuts down (about a second) while the caller consolidates.
+    closing = threading.Thread(target=_close, args=(client, cluster), name="flatrack-sweep-close")
+    closing.start()
+    return done, failed, closing
+
+
+def _close(client, cluster) -> None:
+    client.close()
+    if cluster is not None:
+        cluster.close()
