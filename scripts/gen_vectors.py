@@ -70,7 +70,7 @@ CONTROLLER_OUTPUTS = ("v", "omega", "wheel_left", "wheel_right", "a_t", "a_x", "
 CONFIG_FIELDS = ("kp", "kd", "ki", "direction", "eps", "v_max", "omega_max", "a_max", "wheel_speed_max",
                  "integral_max", "wheel_radius", "track_width")
 SIM_COLUMNS = ("t", "x", "y", "theta", "u", "px", "py", "dpx", "dpy", "ddpx", "ddpy", "v", "omega",
-               "a_t", "a_x", "a_y", "saturated", "near_singular", "limits")
+               "a_t", "a_x", "a_y", "saturated", "near_singular", "limits", "e_x", "e_y", "wheel_left", "wheel_right")
 SENSING_COLUMNS = ("x", "y", "theta", "u", "x_hat", "y_hat", "theta_hat", "speed_hat", "fix_age", "v", "omega",
                    "wheel_left", "wheel_right", "a_t", "a_x", "a_y", "wheel_left_applied", "wheel_right_applied",
                    "saturated", "near_singular", "actuator_saturated", "limits")
@@ -302,7 +302,8 @@ def _sim_cases() -> list[dict]:
                                 res.commands["v"], res.commands["omega"], res.commands["a_t"],
                                 res.commands["a_x"], res.commands["a_y"],
                                 res.commands["saturated"].astype(float),
-                                res.commands["near_singular"].astype(float), limit_bits(res.commands)])
+                                res.commands["near_singular"].astype(float), limit_bits(res.commands),
+                                res.error, res.commands["wheel_left"], res.commands["wheel_right"]])
         ini = scenario.initial
         cases.append({"name": name, "config": config_dict(scenario.controller), "kind": c_kind,
                       "kind_code": KIND_CODE[c_kind], "trajectory": traj_spec,

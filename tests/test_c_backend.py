@@ -67,6 +67,24 @@ def assert_same_run(py, c, tol=TOL):
     assert set(c.commands) == set(py.commands)
 
 
+def test_c_metrics_are_those_of_tracking_metrics():
+    # The C core computes the metrics of its rows as it writes them; core.metrics is the oracle.
+    from flatrack.core.metrics import tracking_metrics
+
+    scenario = flatrack.load_scenario(ROOT / "src" / "flatrack" / "scenarios" / "paper" / "case4_cubic_polynomial_A.toml")
+    scenario = scenario.replace(metrics=replace(scenario.metrics, settling_band=0.02, steady_state_window=3.0))
+    c = simulate_c(scenario)
+    cmd = c.commands
+    ref = tracking_metrics(c.t, c.error, cmd["v"], cmd["omega"], cmd["a_x"], cmd["a_y"], cmd["saturated"],
+                           cmd["near_singular"], settling_band=0.02, steady_state_window=3.0)
+    assert list(c.metrics) == list(ref)
+    for key, value in ref.items():
+        if isinstance(value, float):
+            assert c.metrics[key] == pytest.approx(value, rel=1e-11, abs=1e-15), key
+        else:
+            assert c.metrics[key] == value, key
+
+
 SHIPPED = _shipped()
 
 

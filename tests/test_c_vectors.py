@@ -122,7 +122,7 @@ def _rows(result) -> np.ndarray:
     c = result.commands
     return np.column_stack([result.t, result.state, result.reference.reshape(n, 6), c["v"], c["omega"], c["a_t"],
                             c["a_x"], c["a_y"], c["saturated"].astype(float), c["near_singular"].astype(float),
-                            gen_vectors.limit_bits(c)])
+                            gen_vectors.limit_bits(c), result.error, c["wheel_left"], c["wheel_right"]])
 
 
 @needs_c

@@ -205,7 +205,7 @@ int main(void)
         }
         printf("}");
     }
-    printf("], \"mean_error_check_m\": %.6g}\n", (double)sums[0].metrics.steady_state_mean_error_m);
+    printf("], \"mean_error_check_m\": %.6g}\n", (double)sums[0].metrics.tracking.steady_state_mean_error_m);
     free(lps);
     free(gyro);
     free(mag);

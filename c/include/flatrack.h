@@ -466,8 +466,51 @@ enum ftk_sample_column {
     FTK_COL_SATURATED,      /**< 0 or 1 */
     FTK_COL_NEAR_SINGULAR,  /**< 0 or 1 */
     FTK_COL_LIMITS,         /**< FTK_LIMIT_* bits of the command, as a number (0..31) */
+    FTK_COL_E_X,            /**< tracking error x - x_d, m */
+    FTK_COL_E_Y,            /**< tracking error y - y_d, m */
+    FTK_COL_WHEEL_LEFT,     /**< (v - omega d / 2) / r, rad/s */
+    FTK_COL_WHEEL_RIGHT,    /**< (v + omega d / 2) / r, rad/s */
     FTK_SAMPLE_WIDTH        /**< number of columns */
 };
+
+/**
+ * Tracking metrics of a run (flatrack.core.metrics.tracking_metrics), from
+ * the error e = p - p_d on the run's time grid: integrals by the trapezoid
+ * rule, a flag's time counting each sample for the interval after it, the
+ * steady state being the samples with t >= t_last - window - 1e-12.
+ */
+typedef struct ftk_tracking_metrics {
+    ftk_real max_deviation_m;            /**< max |e| */
+    ftk_real settling_time_s;            /**< first time after which |e| stays within the band; -1: never */
+    ftk_real steady_state_mean_error_m;  /**< mean |e| over the steady state */
+    ftk_real rms_error_m;                /**< sqrt(integral |e|^2 / duration) (|e| at t_0 for a zero duration) */
+    ftk_real iae_m_s;                    /**< integral |e| */
+    ftk_real ise_m2_s;                   /**< integral |e|^2 */
+    ftk_real final_error_m;              /**< |e| at the last sample */
+    ftk_real peak_radial_accel_m_s2;     /**< max |v omega| of the command */
+    ftk_real mean_radial_accel_m_s2;     /**< mean |v omega| */
+    ftk_real control_effort_m2_s3;       /**< integral a_x^2 + a_y^2 */
+    ftk_real time_saturated_s;           /**< some limit active */
+    ftk_real time_near_singular_s;       /**< the speed state in the singular set */
+    ftk_real duration_s;                 /**< t_last - t_0 */
+} ftk_tracking_metrics;
+
+/**
+ * The tracking metrics of n_rows rows of ftk_simulate (n_rows >= 1, times
+ * increasing), with the settling band (m, >= 0) and the steady-state window
+ * (s, >= 0). On an error out is zeros.
+ */
+ftk_status ftk_sample_metrics(const ftk_real *rows, size_t n_rows, ftk_real settling_band_m,
+                              ftk_real steady_state_window_s, ftk_tracking_metrics *out);
+
+/**
+ * ftk_simulate (every row into out, which must hold them) that also gives the
+ * rows' tracking metrics (those of ftk_sample_metrics), computed as the rows
+ * are written. On an error metrics is zeros.
+ */
+ftk_status ftk_simulate_metrics(const ftk_config *cfg, const ftk_trajectory *traj, const ftk_sim_settings *sim,
+                                const ftk_initial *initial, ftk_real *out, size_t capacity, ftk_real settling_band_m,
+                                ftk_real steady_state_window_s, ftk_tracking_metrics *metrics);
 
 /**
  * Number of output rows of a sampled run: round(duration * rate_hz) + 1
@@ -785,27 +828,12 @@ typedef struct ftk_sensing_sizes {
 } ftk_sensing_sizes;
 
 /**
- * Metrics of one robot's run, computed as the run goes (those of
- * flatrack.core.metrics.tracking_metrics and of the sensor loop's batch
- * metrics). e = p - p_d is the true tracking error; integrals use the
- * trapezoid rule on the inner-loop grid; a flag's time counts each sample
- * for the interval after it; "steady state" is the samples with
- * t >= t_N - steady_state_window_s (- 1e-12).
+ * Metrics of one robot's sensor-in-the-loop run, computed as the run goes:
+ * the tracking metrics (ftk_tracking_metrics, of the true error) and those of
+ * the sensor loop's batch metrics, on the inner-loop grid.
  */
 typedef struct ftk_sensing_metrics {
-    ftk_real max_deviation_m;            /**< max |e| */
-    ftk_real settling_time_s;            /**< first time after which |e| stays within the band; -1: never */
-    ftk_real steady_state_mean_error_m;  /**< mean |e| over the steady state */
-    ftk_real rms_error_m;                /**< sqrt(integral |e|^2 / duration) */
-    ftk_real iae_m_s;                    /**< integral |e| */
-    ftk_real ise_m2_s;                   /**< integral |e|^2 */
-    ftk_real final_error_m;              /**< |e| at the last sample */
-    ftk_real peak_radial_accel_m_s2;     /**< max |v omega| of the command */
-    ftk_real mean_radial_accel_m_s2;     /**< mean |v omega| */
-    ftk_real control_effort_m2_s3;       /**< integral a_x^2 + a_y^2 */
-    ftk_real time_saturated_s;           /**< a controller or actuator limit active */
-    ftk_real time_near_singular_s;       /**< the speed state in the singular set */
-    ftk_real duration_s;                 /**< t_N */
+    ftk_tracking_metrics tracking;       /**< with the true error; saturated: a controller or actuator limit */
     ftk_real time_without_fix_s;         /**< fix age above two nominal fix periods (never with ideal sensors) */
     ftk_real longest_fix_gap_s;          /**< largest fix age */
     ftk_real peak_error_m;               /**< max |e| over the steady state */

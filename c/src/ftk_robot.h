@@ -157,6 +157,10 @@ static FTK_ALWAYS_INLINE void robot_sample(ftk_robot *r, ftk_real t, const ftk_r
         row[FTK_COL_SATURATED] = (ftk_real)out.saturated;
         row[FTK_COL_NEAR_SINGULAR] = (ftk_real)out.near_singular;
         row[FTK_COL_LIMITS] = (ftk_real)out.limits;
+        row[FTK_COL_E_X] = out.e_x;
+        row[FTK_COL_E_Y] = out.e_y;
+        row[FTK_COL_WHEEL_LEFT] = (out.v - out.omega * (FTK_R(0.5) * r->cfg->track_width)) / r->cfg->wheel_radius;
+        row[FTK_COL_WHEEL_RIGHT] = (out.v + out.omega * (FTK_R(0.5) * r->cfg->track_width)) / r->cfg->wheel_radius;
     }
     if (!last) {
         rk4_rotated(&r->x, &r->y, &r->theta, &r->c, &r->s, out.v, out.omega, h, substeps);

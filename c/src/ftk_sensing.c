@@ -442,6 +442,7 @@ void ftk_sensing_robot_init(ftk_sensing_robot *r, const ftk_sensing_plan *plan, 
     r->theta = ini->theta;
     r->c = FTK_COS(ini->theta);
     r->s = FTK_SIN(ini->theta);
+    ftk_metrics_start(&r->sums.tracking, c->settling_band_m, plan->ss_start);
     r->sums.finite = 1;
     r->keep = FTK_R(1.0) - plant->longitudinal_slip;
     r->plain = plant->longitudinal_slip == 0 && plant->lateral_slip_s == 0 && plant->accel_std == 0 &&
@@ -937,86 +938,42 @@ static void stage_metrics(ftk_sensing_robot *r, const ftk_sensing_clock *clk, co
     const ftk_sensing_plan *plan = r->plan;
     ftk_metrics_sum *m = &r->sums;
     const ftk_real t = clk->t;
-    const ftk_real ex = truth[FTK_H_X] - ref[0], ey = truth[FTK_H_Y] - ref[1];
+    const ftk_real err = ftk_metrics_add(&m->tracking, t, truth[FTK_H_X] - ref[0], truth[FTK_H_Y] - ref[1], law->v,
+                                         law->omega, law->a_x, law->a_y, saturated, law->near_singular);
     const ftk_real dx = r->pos.x - truth[FTK_H_X], dy = r->pos.y - truth[FTK_H_Y];
-    const ftk_real err2 = ex * ex + ey * ey, err = FTK_SQRT(err2); /* |e|, the square root without hypot's care */
-    const ftk_real effort = law->a_x * law->a_x + law->a_y * law->a_y;
-    const ftk_real radial = FTK_FABS(law->v * law->omega);
     const ftk_real heading = ftk_wrap(r->theta_hat - truth[FTK_H_THETA]);
-    const ftk_real position2 = dx * dx + dy * dy;
     const ftk_real age = (ftk_real)(clk->k - r->last_fix_k) * plan->dt;
     const ftk_real wheel = FTK_FABS(r->wl) > FTK_FABS(r->wr) ? FTK_FABS(r->wl) : FTK_FABS(r->wr);
     if (clk->k > 0) {
-        const ftk_real dt = t - m->prev_t;
-        m->iae += FTK_R(0.5) * (err + m->prev_err) * dt;
-        m->ise += FTK_R(0.5) * (err2 + m->prev_err * m->prev_err) * dt;
-        m->effort += FTK_R(0.5) * (effort + m->prev_effort) * dt;
-        m->t_saturated += m->prev_saturated ? dt : FTK_R(0.0);
-        m->t_singular += m->prev_singular ? dt : FTK_R(0.0);
+        const ftk_real dt = t - (ftk_real)(clk->k - 1) * plan->dt;
         m->t_without_fix += m->prev_without_fix ? dt : FTK_R(0.0);
         m->t_actuator += m->prev_actuator ? dt : FTK_R(0.0);
-    } else {
-        m->first_err = err;
-    }
-    m->max_err = err > m->max_err ? err : m->max_err;
-    if (err > plan->scfg->settling_band_m) {
-        m->last_outside = clk->k;
-        m->has_outside = 1;
     }
     if (t >= plan->ss_start) {
-        m->ss_sum += err;
         m->ss_peak = m->ss_count == 0 || err > m->ss_peak ? err : m->ss_peak;
         ++m->ss_count;
     }
-    m->radial_max = radial > m->radial_max ? radial : m->radial_max;
-    m->radial_sum += radial;
     m->heading_sq += heading * heading;
     m->heading_max = FTK_FABS(heading) > m->heading_max ? FTK_FABS(heading) : m->heading_max;
-    m->position_sq += position2;
+    m->position_sq += dx * dx + dy * dy;
     m->longest_gap = age > m->longest_gap ? age : m->longest_gap;
     m->wheel_max = wheel > m->wheel_max ? wheel : m->wheel_max;
     m->omega_max = FTK_FABS(law->omega) > m->omega_max ? FTK_FABS(law->omega) : m->omega_max;
     m->finite = m->finite && FTK_FINITE(law->v + law->omega + wl + wr);
-    m->prev_err = err;
-    m->prev_effort = effort;
-    m->prev_t = t;
-    m->prev_saturated = saturated;
-    m->prev_singular = law->near_singular;
     m->prev_without_fix = age > plan->fix_age_limit;
     m->prev_actuator = r->actuator_saturated;
-    m->last_err = err;
     ++m->samples;
 }
 
 void ftk_sensing_robot_metrics(const ftk_sensing_robot *r, ftk_sensing_metrics *out)
 {
     const ftk_metrics_sum *m = &r->sums;
-    const ftk_real duration = (ftk_real)r->plan->n * r->plan->dt;
     const ftk_real samples = (ftk_real)(m->samples > 0 ? m->samples : 1);
-    const ftk_real ss = (ftk_real)(m->ss_count > 0 ? m->ss_count : 1);
     memset(out, 0, sizeof *out);
     if (r->status != FTK_OK) {
         return;
     }
-    out->max_deviation_m = m->max_err;
-    if (!m->has_outside) {
-        out->settling_time_s = 0;
-    } else if (m->last_outside == r->plan->n) {
-        out->settling_time_s = -1;
-    } else {
-        out->settling_time_s = (ftk_real)(m->last_outside + 1) * r->plan->dt;
-    }
-    out->steady_state_mean_error_m = m->ss_sum / ss;
-    out->rms_error_m = duration > 0 ? FTK_SQRT(m->ise / duration) : m->first_err;
-    out->iae_m_s = m->iae;
-    out->ise_m2_s = m->ise;
-    out->final_error_m = m->last_err;
-    out->peak_radial_accel_m_s2 = m->radial_max;
-    out->mean_radial_accel_m_s2 = m->radial_sum / samples;
-    out->control_effort_m2_s3 = m->effort;
-    out->time_saturated_s = m->t_saturated;
-    out->time_near_singular_s = m->t_singular;
-    out->duration_s = duration;
+    ftk_metrics_finish(&m->tracking, &out->tracking);
     out->time_without_fix_s = m->t_without_fix;
     out->longest_fix_gap_s = m->longest_gap;
     out->peak_error_m = m->ss_peak;

@@ -10,6 +10,7 @@
 #include <string.h>
 
 #include "ftk_internal.h"
+#include "ftk_metrics.h"
 #include "ftk_robot.h"
 
 /* Sample schedules of a run: the five sensors and the outer loop. */
@@ -52,13 +53,13 @@ typedef struct ftk_channel {
     int has_last, has_frozen;
 } ftk_channel;
 
-/* The metrics of a run as it goes (ftk_sensing_metrics). */
+/* The metrics of a run as it goes (ftk_sensing_metrics): the tracking ones and the sensor loop's. */
 typedef struct ftk_metrics_sum {
-    ftk_real max_err, ss_sum, ss_peak, iae, ise, effort, radial_max, radial_sum, t_saturated, t_singular;
-    ftk_real t_without_fix, longest_gap, heading_sq, heading_max, position_sq, t_actuator, wheel_max, omega_max;
-    ftk_real prev_err, prev_effort, prev_t, last_err, first_err;
-    size_t ss_count, last_outside, samples;
-    int prev_saturated, prev_singular, prev_without_fix, prev_actuator, has_outside, finite;
+    ftk_metrics_acc tracking;
+    ftk_real ss_peak, t_without_fix, longest_gap, heading_sq, heading_max, position_sq, t_actuator, wheel_max;
+    ftk_real omega_max;
+    size_t ss_count, samples;
+    int prev_without_fix, prev_actuator, finite;
 } ftk_metrics_sum;
 
 typedef struct ftk_sensing_robot {

@@ -6,7 +6,10 @@
  * (v, omega) are held while RK4 integrates the plant to the next sample.
  * The batch of many robots is in ftk_batch.c; the robot they share, in ftk_robot.h.
  */
+#include <string.h>
+
 #include "ftk_robot.h"
+#include "ftk_metrics.h"
 
 /*
  * RK4 with theta' = omega constant: the stages differ only in the heading.
@@ -163,10 +166,19 @@ void ftk_sim_plan_reference(ftk_reference_plan *plan, const ftk_trajectory *traj
                                           : FTK_R(-1.0); /* absurd coefficients: always the checked evaluator */
 }
 
-/* One run with validated inputs; rows (may be NULL) receives n + 1 rows. */
+/* Feed a row just written to the metrics (while it is in the cache). */
+static void add_row(ftk_metrics_acc *acc, const ftk_real *row)
+{
+    (void)ftk_metrics_add(acc, row[FTK_COL_T], row[FTK_COL_E_X], row[FTK_COL_E_Y], row[FTK_COL_V], row[FTK_COL_OMEGA],
+                          row[FTK_COL_A_X], row[FTK_COL_A_Y], row[FTK_COL_SATURATED] != 0,
+                          row[FTK_COL_NEAR_SINGULAR] != 0);
+}
+
+/* One run with validated inputs; rows (may be NULL) receives n + 1 rows, acc (may be NULL, needs rows) their
+ * metrics. */
 static ftk_status run(const ftk_config *cfg, const ftk_trajectory *traj, const ftk_sim_settings *sim, size_t n,
                       const ftk_initial *ini, ftk_real *rows, ftk_initial *final, ftk_real *max_error,
-                      ftk_real *final_error)
+                      ftk_real *final_error, ftk_metrics_acc *acc)
 {
     const ftk_real dt = FTK_R(1.0) / sim->rate_hz;
     const ftk_real h = dt / (ftk_real)sim->substeps;
@@ -181,6 +193,9 @@ static ftk_status run(const ftk_config *cfg, const ftk_trajectory *traj, const f
         robot.status = plan_eval(&plan, t, ref);
         if (robot.status == FTK_OK) {
             robot_sample(&robot, t, ref, h, sim->substeps, k == n, rows != NULL ? rows + k * FTK_SAMPLE_WIDTH : NULL);
+            if (acc != NULL) {
+                add_row(acc, rows + k * FTK_SAMPLE_WIDTH);
+            }
         }
     }
     robot_result(&robot, final, max_error, final_error);
@@ -216,7 +231,7 @@ ftk_status ftk_simulate(const ftk_config *cfg, const ftk_trajectory *traj, const
         status = FTK_ERR_CAPACITY;
     }
     if (status == FTK_OK) {
-        status = run(cfg, traj, sim, n, initial, out, &end, &worst, NULL);
+        status = run(cfg, traj, sim, n, initial, out, &end, &worst, NULL, NULL);
     }
     if (status != FTK_OK) {
         ftk_sim_zero_initial(&end);
@@ -229,4 +244,78 @@ ftk_status ftk_simulate(const ftk_config *cfg, const ftk_trajectory *traj, const
         *max_error = worst;
     }
     return status;
+}
+
+ftk_status ftk_simulate_metrics(const ftk_config *cfg, const ftk_trajectory *traj, const ftk_sim_settings *sim,
+                                const ftk_initial *initial, ftk_real *out, size_t capacity, ftk_real settling_band_m,
+                                ftk_real steady_state_window_s, ftk_tracking_metrics *metrics)
+{
+    ftk_metrics_acc acc;
+    size_t n = 0;
+    ftk_status status;
+    if (metrics == NULL || out == NULL) {
+        if (metrics != NULL) {
+            memset(metrics, 0, sizeof *metrics);
+        }
+        return FTK_ERR_NULL;
+    }
+    memset(metrics, 0, sizeof *metrics);
+    status = check_run(cfg, traj, sim, initial, &n);
+    if (status == FTK_OK && capacity < n + 1) {
+        status = FTK_ERR_CAPACITY;
+    }
+    if (status == FTK_OK && (!FTK_FINITE(settling_band_m) || !FTK_FINITE(steady_state_window_s))) {
+        status = FTK_ERR_NONFINITE;
+    }
+    if (status == FTK_OK && (settling_band_m < 0 || steady_state_window_s < 0)) {
+        status = FTK_ERR_RANGE;
+    }
+    if (status != FTK_OK) {
+        return status;
+    }
+    /* the last row's time, n (1 / rate), as the run computes it */
+    ftk_metrics_start(&acc, settling_band_m,
+                      (ftk_real)n * (FTK_R(1.0) / sim->rate_hz) - steady_state_window_s - FTK_R(1e-12));
+    status = run(cfg, traj, sim, n, initial, out, NULL, NULL, NULL, &acc);
+    if (status == FTK_OK) {
+        ftk_metrics_finish(&acc, metrics);
+    }
+    return status;
+}
+
+ftk_status ftk_sample_metrics(const ftk_real *rows, size_t n_rows, ftk_real settling_band_m,
+                              ftk_real steady_state_window_s, ftk_tracking_metrics *out)
+{
+    ftk_metrics_acc acc;
+    ftk_real t_last, previous;
+    size_t k;
+    if (out == NULL) {
+        return FTK_ERR_NULL;
+    }
+    memset(out, 0, sizeof *out);
+    if (rows == NULL) {
+        return FTK_ERR_NULL;
+    }
+    if (!FTK_FINITE(settling_band_m) || !FTK_FINITE(steady_state_window_s)) {
+        return FTK_ERR_NONFINITE;
+    }
+    if (n_rows == 0 || settling_band_m < 0 || steady_state_window_s < 0) {
+        return FTK_ERR_RANGE;
+    }
+    t_last = rows[(n_rows - 1) * FTK_SAMPLE_WIDTH + FTK_COL_T];
+    ftk_metrics_start(&acc, settling_band_m, t_last - steady_state_window_s - FTK_R(1e-12));
+    previous = -(ftk_real)INFINITY;
+    for (k = 0; k < n_rows; ++k) {
+        const ftk_real *row = rows + k * FTK_SAMPLE_WIDTH;
+        if (!(row[FTK_COL_T] > previous)) {
+            memset(out, 0, sizeof *out);
+            return FTK_FINITE(row[FTK_COL_T]) ? FTK_ERR_RANGE : FTK_ERR_NONFINITE;
+        }
+        previous = row[FTK_COL_T];
+        (void)ftk_metrics_add(&acc, row[FTK_COL_T], row[FTK_COL_E_X], row[FTK_COL_E_Y], row[FTK_COL_V],
+                              row[FTK_COL_OMEGA], row[FTK_COL_A_X], row[FTK_COL_A_Y], row[FTK_COL_SATURATED] != 0,
+                              row[FTK_COL_NEAR_SINGULAR] != 0);
+    }
+    ftk_metrics_finish(&acc, out);
+    return FTK_OK;
 }

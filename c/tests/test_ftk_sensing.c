@@ -19,19 +19,20 @@ static const char *const METRIC_NAMES[] = {
 
 static void metrics_values(const ftk_sensing_metrics *m, double *v)
 {
-    v[0] = m->max_deviation_m;
-    v[1] = m->settling_time_s;
-    v[2] = m->steady_state_mean_error_m;
-    v[3] = m->rms_error_m;
-    v[4] = m->iae_m_s;
-    v[5] = m->ise_m2_s;
-    v[6] = m->final_error_m;
-    v[7] = m->peak_radial_accel_m_s2;
-    v[8] = m->mean_radial_accel_m_s2;
-    v[9] = m->control_effort_m2_s3;
-    v[10] = m->time_saturated_s;
-    v[11] = m->time_near_singular_s;
-    v[12] = m->duration_s;
+    const ftk_tracking_metrics *t = &m->tracking;
+    v[0] = t->max_deviation_m;
+    v[1] = t->settling_time_s;
+    v[2] = t->steady_state_mean_error_m;
+    v[3] = t->rms_error_m;
+    v[4] = t->iae_m_s;
+    v[5] = t->ise_m2_s;
+    v[6] = t->final_error_m;
+    v[7] = t->peak_radial_accel_m_s2;
+    v[8] = t->mean_radial_accel_m_s2;
+    v[9] = t->control_effort_m2_s3;
+    v[10] = t->time_saturated_s;
+    v[11] = t->time_near_singular_s;
+    v[12] = t->duration_s;
     v[13] = m->time_without_fix_s;
     v[14] = m->longest_fix_gap_s;
     v[15] = m->peak_error_m;

@@ -3,7 +3,7 @@
 
 static const char *const COLUMN_NAMES[] = {"t", "x", "y", "theta", "u", "px", "py", "dpx", "dpy", "ddpx", "ddpy",
                                            "v", "omega", "a_t", "a_x", "a_y", "saturated", "near_singular",
-                                           "limits"};
+                                           "limits", "e_x", "e_y", "wheel_left", "wheel_right"};
 
 static ftk_trajectory paper_polynomial(void)
 {
@@ -118,6 +118,70 @@ static void test_closed_form(void)
     CHECK(fabs(final.x - rows[2000 * FTK_SAMPLE_WIDTH + FTK_COL_X]) == 0);
 }
 
+/* The metrics of ftk_sample_metrics and ftk_simulate_metrics against the formulas evaluated here on the rows. */
+static void test_metrics(void)
+{
+    static ftk_real rows[2001 * FTK_SAMPLE_WIDTH];
+    ftk_sim_settings sim = {20.0, 100.0, 1};
+    ftk_config cfg = ftk_test_config();
+    ftk_trajectory traj = paper_polynomial();
+    const ftk_initial ini = {0.1, 0.1, 0.5, 0.5};
+    ftk_tracking_metrics m, m2;
+    double iae = 0, ise = 0, effort = 0, worst = 0, ss = 0, radial = 0, peak_radial = 0, settle = 0;
+    const double band = 0.01, window = 5.0;
+    size_t k, n_ss = 0, last_outside = 0;
+    int outside = 0;
+    CHECK_STATUS(ftk_simulate_metrics(&cfg, &traj, &sim, &ini, rows, 2001, band, window, &m), FTK_OK);
+    CHECK_STATUS(ftk_sample_metrics(rows, 2001, band, window, &m2), FTK_OK);
+    CHECK(memcmp(&m, &m2, sizeof m) == 0); /* the same accumulator, fed as the run goes or afterwards */
+    for (k = 0; k < 2001; ++k) {
+        const ftk_real *row = rows + k * FTK_SAMPLE_WIDTH;
+        const double e = hypot(row[FTK_COL_X] - row[FTK_COL_REF], row[FTK_COL_Y] - row[FTK_COL_REF + 1]);
+        const double u = row[FTK_COL_A_X] * row[FTK_COL_A_X] + row[FTK_COL_A_Y] * row[FTK_COL_A_Y];
+        CHECK(fabs(row[FTK_COL_E_X] - (row[FTK_COL_X] - row[FTK_COL_REF])) == 0);
+        CHECK(fabs(row[FTK_COL_WHEEL_LEFT] - (row[FTK_COL_V] - 0.13 * row[FTK_COL_OMEGA]) / 0.05) < 1e-12);
+        if (k > 0) {
+            const ftk_real *prev = row - FTK_SAMPLE_WIDTH;
+            const double ep = hypot(prev[FTK_COL_E_X], prev[FTK_COL_E_Y]), dt = row[FTK_COL_T] - prev[FTK_COL_T];
+            const double up = prev[FTK_COL_A_X] * prev[FTK_COL_A_X] + prev[FTK_COL_A_Y] * prev[FTK_COL_A_Y];
+            iae += 0.5 * (e + ep) * dt;
+            ise += 0.5 * (e * e + ep * ep) * dt;
+            effort += 0.5 * (u + up) * dt;
+        }
+        worst = e > worst ? e : worst;
+        if (row[FTK_COL_T] >= 20.0 - window - 1e-12) {
+            ss += e;
+            ++n_ss;
+        }
+        radial += fabs(row[FTK_COL_V] * row[FTK_COL_OMEGA]);
+        peak_radial = fabs(row[FTK_COL_V] * row[FTK_COL_OMEGA]) > peak_radial ? fabs(row[FTK_COL_V] * row[FTK_COL_OMEGA])
+                                                                            : peak_radial;
+        if (e > band) {
+            outside = 1;
+            last_outside = k;
+        }
+    }
+    settle = outside ? rows[(last_outside + 1) * FTK_SAMPLE_WIDTH + FTK_COL_T] : 0.0;
+    CHECK(fabs(m.max_deviation_m - worst) < 1e-15 && fabs(m.iae_m_s - iae) < 1e-12 && fabs(m.ise_m2_s - ise) < 1e-12);
+    CHECK(fabs(m.control_effort_m2_s3 - effort) < 1e-12 * (1 + effort));
+    CHECK(fabs(m.steady_state_mean_error_m - ss / (double)n_ss) < 1e-15 && n_ss == 501);
+    CHECK(fabs(m.rms_error_m - sqrt(ise / 20.0)) < 1e-12 && m.duration_s == 20.0);
+    CHECK(fabs(m.mean_radial_accel_m_s2 - radial / 2001.0) < 1e-12 && m.peak_radial_accel_m_s2 == peak_radial);
+    CHECK(m.settling_time_s == settle && settle > 1.0 && m.time_saturated_s == 0 && m.time_near_singular_s == 0);
+    CHECK(fabs(m.final_error_m - hypot(rows[2000 * FTK_SAMPLE_WIDTH + FTK_COL_E_X],
+                                       rows[2000 * FTK_SAMPLE_WIDTH + FTK_COL_E_Y])) < 1e-18);
+    /* a band nothing leaves settles at once; one the error never enters, never (-1) */
+    CHECK_STATUS(ftk_sample_metrics(rows, 2001, 1.0, window, &m2), FTK_OK);
+    CHECK(m2.settling_time_s == 0);
+    CHECK_STATUS(ftk_sample_metrics(rows, 2001, 0.0, window, &m2), FTK_OK);
+    CHECK(m2.settling_time_s == -1);
+    CHECK_STATUS(ftk_sample_metrics(rows, 0, band, window, &m2), FTK_ERR_RANGE);
+    CHECK_STATUS(ftk_sample_metrics(rows, 2001, -1.0, window, &m2), FTK_ERR_RANGE);
+    CHECK_STATUS(ftk_simulate_metrics(&cfg, &traj, &sim, &ini, rows, 2000, band, window, &m2), FTK_ERR_CAPACITY);
+    CHECK(m2.max_deviation_m == 0);
+    CHECK_STATUS(ftk_simulate_metrics(&cfg, &traj, &sim, &ini, NULL, 2001, band, window, &m2), FTK_ERR_NULL);
+}
+
 static void test_vectors(const char *dir)
 {
     static ftk_vec_traj vt;
@@ -185,6 +249,7 @@ int main(int argc, char **argv)
     test_rk4();
     test_settings();
     test_closed_form();
+    test_metrics();
     test_vectors(argv[1]);
     return ftk_test_finish("test_ftk_sim");
 }

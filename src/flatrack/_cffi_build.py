@@ -100,8 +100,19 @@ typedef struct ftk_sim_settings { ftk_real duration; ftk_real rate_hz; int subst
 enum ftk_sample_column {
     FTK_COL_T = 0, FTK_COL_X, FTK_COL_Y, FTK_COL_THETA, FTK_COL_U, FTK_COL_REF, FTK_COL_V = 11, FTK_COL_OMEGA,
     FTK_COL_A_T, FTK_COL_A_X, FTK_COL_A_Y, FTK_COL_SATURATED, FTK_COL_NEAR_SINGULAR, FTK_COL_LIMITS,
-    FTK_SAMPLE_WIDTH
+    FTK_COL_E_X, FTK_COL_E_Y, FTK_COL_WHEEL_LEFT, FTK_COL_WHEEL_RIGHT, FTK_SAMPLE_WIDTH
 };
+typedef struct ftk_tracking_metrics {
+    ftk_real max_deviation_m; ftk_real settling_time_s; ftk_real steady_state_mean_error_m; ftk_real rms_error_m;
+    ftk_real iae_m_s; ftk_real ise_m2_s; ftk_real final_error_m; ftk_real peak_radial_accel_m_s2;
+    ftk_real mean_radial_accel_m_s2; ftk_real control_effort_m2_s3; ftk_real time_saturated_s;
+    ftk_real time_near_singular_s; ftk_real duration_s;
+} ftk_tracking_metrics;
+ftk_status ftk_sample_metrics(const ftk_real *rows, size_t n_rows, ftk_real settling_band_m,
+                              ftk_real steady_state_window_s, ftk_tracking_metrics *out);
+ftk_status ftk_simulate_metrics(const ftk_config *cfg, const ftk_trajectory *traj, const ftk_sim_settings *sim,
+                                const ftk_initial *initial, ftk_real *out, size_t capacity, ftk_real settling_band_m,
+                                ftk_real steady_state_window_s, ftk_tracking_metrics *metrics);
 #define FTK_LIMIT_ACCEL ...
 #define FTK_LIMIT_TURN_RATE ...
 #define FTK_LIMIT_SPEED ...
@@ -189,10 +200,7 @@ typedef struct ftk_sensing_sizes {
     size_t steps; size_t lps; size_t gyro; size_t accel; size_t mag; size_t encoders; size_t workspace;
 } ftk_sensing_sizes;
 typedef struct ftk_sensing_metrics {
-    ftk_real max_deviation_m; ftk_real settling_time_s; ftk_real steady_state_mean_error_m; ftk_real rms_error_m;
-    ftk_real iae_m_s; ftk_real ise_m2_s; ftk_real final_error_m; ftk_real peak_radial_accel_m_s2;
-    ftk_real mean_radial_accel_m_s2; ftk_real control_effort_m2_s3; ftk_real time_saturated_s;
-    ftk_real time_near_singular_s; ftk_real duration_s; ftk_real time_without_fix_s; ftk_real longest_fix_gap_s;
+    ftk_tracking_metrics tracking; ftk_real time_without_fix_s; ftk_real longest_fix_gap_s;
     ftk_real peak_error_m; ftk_real heading_rms_error_rad; ftk_real heading_max_error_rad;
     ftk_real position_estimate_rms_m; ftk_real time_actuator_saturated_s; ftk_real max_wheel_speed_rad_s;
     ftk_real max_abs_omega_rad_s; int outputs_finite;

@@ -47,23 +47,38 @@ def closed_form_error(gains: Gains, e0, de0, t) -> np.ndarray:
     """
     if gains.is_pid:
         return closed_form_error_expm(gains, e0, de0, t)
-    t = np.asarray(t, float)[:, None]
-    e0 = np.asarray(e0, float)[None, :]
-    de0 = np.asarray(de0, float)[None, :]
+    # Axis by axis on the contiguous time grid, in place: the exponentials are shared by both axes and
+    # no temporary of the grid's size is made per operation (the same operations, so the same bits).
+    t = np.ascontiguousarray(t, dtype=float)
+    e0 = [float(v) for v in np.asarray(e0, float)]
+    de0 = [float(v) for v in np.asarray(de0, float)]
+    out = np.empty((2, len(t)))
     kd, kp = gains.kd, gains.kp
     disc = kd * kd - 4.0 * kp
     scale = max(kd * kd, abs(kp), 1e-300)
     if abs(disc) <= 1e-12 * scale:
         a = 0.5 * kd
-        return ((a * e0 + de0) * t + e0) * np.exp(-a * t)
+        decay = np.exp(np.multiply(t, -a))
+        for i in range(2):  # ((a e0 + de0) t + e0) exp(-a t)
+            row = np.multiply(t, a * e0[i] + de0[i], out=out[i])
+            row += e0[i]
+            row *= decay
+        return out.T
     if disc > 0:
         root = math.sqrt(disc)
         l1, l2 = 0.5 * (-kd + root), 0.5 * (-kd - root)
-        c1 = (de0 - l2 * e0) / (l1 - l2)
-        c2 = (l1 * e0 - de0) / (l1 - l2)
-        return c1 * np.exp(l1 * t) + c2 * np.exp(l2 * t)
+        x1, x2 = np.exp(np.multiply(t, l1)), np.exp(np.multiply(t, l2))
+        for i in range(2):  # c1 exp(l1 t) + c2 exp(l2 t)
+            row = np.multiply(x1, (de0[i] - l2 * e0[i]) / (l1 - l2), out=out[i])
+            row += np.multiply(x2, (l1 * e0[i] - de0[i]) / (l1 - l2), out=x1 if i == 1 else None)
+        return out.T
     sigma, wd = -0.5 * kd, 0.5 * math.sqrt(-disc)
-    return np.exp(sigma * t) * (e0 * np.cos(wd * t) + (de0 - sigma * e0) / wd * np.sin(wd * t))
+    envelope, cos, sin = np.exp(np.multiply(t, sigma)), np.cos(np.multiply(t, wd)), np.sin(np.multiply(t, wd))
+    for i in range(2):  # exp(sigma t) (e0 cos(wd t) + (de0 - sigma e0) / wd sin(wd t))
+        row = np.multiply(cos, e0[i], out=out[i])
+        row += np.multiply(sin, (de0[i] - sigma * e0[i]) / wd, out=sin if i == 1 else None)
+        row *= envelope
+    return out.T
 
 
 def closed_form_error_expm(gains: Gains, e0, de0, t) -> np.ndarray:

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 import os
+import weakref
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -37,7 +38,8 @@ from flatrack.simulation.result import SimulationResult, build_result
 from flatrack.simulation.scenario import Scenario
 from flatrack.core.trajectories import PiecewisePolynomialTrajectory, PolynomialTrajectory, Trajectory
 
-__all__ = ["simulate_c", "simulate_batch", "available", "BatchResult", "native_reference", "c_config", "limit_flags"]
+__all__ = ["simulate_c", "simulate_batch", "available", "BatchResult", "native_reference", "c_config", "limit_flags",
+           "tracking_metrics_dict"]
 
 try:  # the compiled extension; absent only if the package was not installed with pip
     from flatrack._ftk import ffi, lib
@@ -85,6 +87,9 @@ _LIMIT_MASKS = ("FTK_LIMIT_ACCEL", "FTK_LIMIT_TURN_RATE", "FTK_LIMIT_SPEED", "FT
 _CHECK_FRACTIONS = (0.0, 0.37, 1.0)
 #: Agreement required between the native evaluator and the Python reference, relative to 1 + |value|.
 _NATIVE_TOLERANCE = 1e-9
+#: Horizons (s) over which each reference's native evaluator was found to agree (runs of the same
+#: trajectory object, e.g. a parameter study, check it once).
+_NATIVE_CHECKED: "weakref.WeakKeyDictionary[Trajectory, set]" = weakref.WeakKeyDictionary()
 
 
 def available() -> bool:
@@ -245,7 +250,9 @@ def _reference(scenario: Scenario, reference: str, duration: float) -> _Referenc
         native = native_reference(scenario.trajectory)
         if native is not None:
             ref = _Reference(native[0], "native", native[1])
-            if _agrees(ref, scenario.trajectory, duration):
+            checked = _NATIVE_CHECKED.setdefault(scenario.trajectory, set())
+            if duration in checked or _agrees(ref, scenario.trajectory, duration):
+                checked.add(duration)
                 return ref
         if reference == "native":
             raise FlatrackError(f"{scenario.name}: no native C evaluator reproduces this reference")
@@ -258,9 +265,23 @@ def _reference(scenario: Scenario, reference: str, duration: float) -> _Referenc
     return _Reference(traj, "python callback", [holder, handle], holder.error)
 
 
+def tracking_metrics_dict(m, band: float, window: float, closed_form_diff: float | None = None) -> dict:
+    """The metrics dict of :func:`flatrack.core.metrics.tracking_metrics` from a C ``ftk_tracking_metrics``."""
+    settling = float(m.settling_time_s)
+    return {"max_deviation_m": float(m.max_deviation_m), "settling_time_s": None if settling < 0 else settling,
+            "settling_band_m": float(band), "steady_state_mean_error_m": float(m.steady_state_mean_error_m),
+            "steady_state_window_s": float(window), "rms_error_m": float(m.rms_error_m), "iae_m_s": float(m.iae_m_s),
+            "ise_m2_s": float(m.ise_m2_s), "final_error_m": float(m.final_error_m),
+            "closed_form_max_abs_diff_m": closed_form_diff,
+            "peak_radial_accel_m_s2": float(m.peak_radial_accel_m_s2),
+            "mean_radial_accel_m_s2": float(m.mean_radial_accel_m_s2),
+            "control_effort_m2_s3": float(m.control_effort_m2_s3), "time_saturated_s": float(m.time_saturated_s),
+            "time_near_singular_s": float(m.time_near_singular_s), "duration_s": float(m.duration_s)}
+
+
 def limit_flags(bits) -> dict[str, np.ndarray]:
     """The per-limit flags (:data:`flatrack.core.law.LIMIT_FLAGS`) of an array of ``FTK_LIMIT_*`` bit sets."""
-    bits = np.asarray(bits).astype(np.uint32)
+    bits = np.asarray(bits, dtype=np.uint8)
     return {name: (bits & getattr(lib, mask)) != 0 for name, mask in zip(LIMIT_FLAGS, _LIMIT_MASKS)}
 
 
@@ -312,31 +333,40 @@ def simulate_c(scenario: Scenario, *, reference: str = "auto", **options) -> Sim
     ini = ffi.new("ftk_initial *")
     i0 = scenario.initial
     ini.x, ini.y, ini.theta, ini.u = i0.x, i0.y, i0.theta, i0.u
+    window = scenario.metrics.steady_state_window
+    duration = (n_rows - 1) * (1.0 / scenario.simulation.rate_hz)  # t[-1] - t[0] of the grid below
+    window = duration / 4.0 if window is None else float(min(window, duration))
+    band = scenario.metrics.settling_band
     rows = np.empty((n_rows, lib.FTK_SAMPLE_WIDTH), dtype=np.float64)
-    status = lib.ftk_simulate(cfg, ref.traj, sim, ini, ffi.from_buffer("double[]", rows), n_rows, ffi.NULL,
-                              ffi.NULL)
+    met = ffi.new("ftk_tracking_metrics *")
+    status = lib.ftk_simulate_metrics(cfg, ref.traj, sim, ini, ffi.from_buffer("double[]", rows), n_rows, band,
+                                      window, met)
     if ref.error:
         err = ref.error[0]
         if isinstance(err, FlatrackError):
             raise err
         raise FlatrackError(f"{scenario.name}: the reference failed during the C run ({err})") from err
     _check(status, scenario.name)
-    t = rows[:, lib.FTK_COL_T].copy()
-    state = rows[:, lib.FTK_COL_X:lib.FTK_COL_U + 1].copy()
-    reference_series = rows[:, lib.FTK_COL_REF:lib.FTK_COL_REF + 6].reshape(n_rows, 3, 2).copy()
-    cmds = {name: rows[:, col].copy() for name, col in (
-        ("v", lib.FTK_COL_V), ("omega", lib.FTK_COL_OMEGA), ("a_t", lib.FTK_COL_A_T), ("a_x", lib.FTK_COL_A_X),
+    # The series are views of the rows (no copies); the time grid is the C one, k / rate_hz.
+    t = np.arange(n_rows) * (1.0 / scenario.simulation.rate_hz)
+    cmds = {name: rows[:, col] for name, col in (
+        ("v", lib.FTK_COL_V), ("omega", lib.FTK_COL_OMEGA), ("wheel_left", lib.FTK_COL_WHEEL_LEFT),
+        ("wheel_right", lib.FTK_COL_WHEEL_RIGHT), ("a_t", lib.FTK_COL_A_T), ("a_x", lib.FTK_COL_A_X),
         ("a_y", lib.FTK_COL_A_Y))}
-    cmds["saturated"] = rows[:, lib.FTK_COL_SATURATED] != 0
-    cmds["near_singular"] = rows[:, lib.FTK_COL_NEAR_SINGULAR] != 0
-    cmds.update(limit_flags(rows[:, lib.FTK_COL_LIMITS]))
+    # The two flag columns are adjacent: one conversion reads both.
+    flags = rows[:, lib.FTK_COL_NEAR_SINGULAR:lib.FTK_COL_LIMITS + 1].astype(np.uint8)
+    bits = flags[:, 1]
+    cmds["saturated"] = bits != 0  # saturated is "some limit bit set" (c/include/flatrack.h)
+    cmds["near_singular"] = flags[:, 0] != 0
+    cmds.update(limit_flags(bits))
     info = {"mode": "sampled", "backend": "c", "rate_hz": scenario.simulation.rate_hz,
             "substeps": scenario.simulation.substeps, "integrator": "RK4 (fixed step, zero-order hold)",
             "reference": ref.source}
-    run_scenario = scenario
-    if scenario.simulation.mode == "continuous":
-        run_scenario = scenario.replace(simulation=replace(scenario.simulation, mode="sampled"))
-    result = build_result(run_scenario, t, state, reference_series, cmds, info)
+    # info["mode"] (sampled, also for a continuous scenario) decides the closed-form handling.
+    result = build_result(scenario, t, rows[:, lib.FTK_COL_X:lib.FTK_COL_U + 1],
+                          rows[:, lib.FTK_COL_REF:lib.FTK_COL_REF + 6].reshape(n_rows, 3, 2), cmds, info,
+                          error=rows[:, lib.FTK_COL_E_X:lib.FTK_COL_E_Y + 1],
+                          metrics=tracking_metrics_dict(met, band, window))
     result.scenario = scenario
     if notes:
         result.info["notes"] = notes + list(result.info.get("notes", []))

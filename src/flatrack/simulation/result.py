@@ -127,7 +127,7 @@ class SimulationResult:
         write_json(path, payload)
 
 
-def build_result(scenario: Scenario, t, state, ref, cmds, info) -> SimulationResult:
+def build_result(scenario: Scenario, t, state, ref, cmds, info, *, error=None, metrics=None) -> SimulationResult:
     """Assemble a :class:`SimulationResult` from a run's time series.
 
     Parameters
@@ -144,10 +144,20 @@ def build_result(scenario: Scenario, t, state, ref, cmds, info) -> SimulationRes
         (and any per-limit flags).
     info : dict
         Run details; ``mode`` decides whether the closed-form match is measured.
+    error : ndarray (N, 2), optional
+        ``p - p_d`` (m) if the simulator has it (the C core does); wheel speeds in ``cmds``
+        are taken as given likewise.
+    metrics : dict, optional
+        The :func:`~flatrack.core.metrics.tracking_metrics` of the run if the simulator computed
+        them (the C core does; not for continuous mode, whose closed-form match is measured here).
     """
     cfg = scenario.controller
-    error = state[:, :2] - ref[:, 0, :]
-    wl, wr = cfg.robot.wheel_speeds(cmds["v"], cmds["omega"])
+    if error is None:
+        error = state[:, :2] - ref[:, 0, :]
+    if "wheel_left" in cmds and "wheel_right" in cmds:
+        wl, wr = cmds["wheel_left"], cmds["wheel_right"]
+    else:
+        wl, wr = cfg.robot.wheel_speeds(cmds["v"], cmds["omega"])
     commands = {"v": cmds["v"], "omega": cmds["omega"], "wheel_left": np.asarray(wl, float),
                 "wheel_right": np.asarray(wr, float), "a_t": cmds["a_t"], "a_x": cmds["a_x"],
                 "a_y": cmds["a_y"], "saturated": cmds["saturated"], "near_singular": cmds["near_singular"]}
@@ -170,10 +180,13 @@ def build_result(scenario: Scenario, t, state, ref, cmds, info) -> SimulationRes
     info["closed_form_applies"] = cf_diff is not None
     if notes:
         info["notes"] = notes
-    met = tracking_metrics(t, error, commands["v"], commands["omega"], commands["a_x"], commands["a_y"],
-                           commands["saturated"], commands["near_singular"],
-                           settling_band=scenario.metrics.settling_band,
-                           steady_state_window=scenario.metrics.steady_state_window,
-                           closed_form_diff=cf_diff)
+    if metrics is not None and cf_diff is None:
+        met = metrics
+    else:
+        met = tracking_metrics(t, error, commands["v"], commands["omega"], commands["a_x"], commands["a_y"],
+                               commands["saturated"], commands["near_singular"],
+                               settling_band=scenario.metrics.settling_band,
+                               steady_state_window=scenario.metrics.steady_state_window,
+                               closed_form_diff=cf_diff)
     return SimulationResult(t=t, state=state, reference=ref, error=error, commands=commands,
                             closed_form=closed, metrics=met, scenario=scenario, info=info)

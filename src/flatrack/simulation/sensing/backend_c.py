@@ -242,23 +242,16 @@ def _measurements(out: dict, draws) -> dict:
 
 def _metrics(m, rejected: int, band: float, window: float) -> dict:
     """The metrics dict of one robot (the keys and order of the Python loop's) from ftk_sensing_metrics."""
-    settling = float(m.settling_time_s)
-    return {"max_deviation_m": float(m.max_deviation_m), "settling_time_s": None if settling < 0 else settling,
-            "settling_band_m": float(band), "steady_state_mean_error_m": float(m.steady_state_mean_error_m),
-            "steady_state_window_s": float(window), "rms_error_m": float(m.rms_error_m), "iae_m_s": float(m.iae_m_s),
-            "ise_m2_s": float(m.ise_m2_s), "final_error_m": float(m.final_error_m),
-            "closed_form_max_abs_diff_m": None, "peak_radial_accel_m_s2": float(m.peak_radial_accel_m_s2),
-            "mean_radial_accel_m_s2": float(m.mean_radial_accel_m_s2),
-            "control_effort_m2_s3": float(m.control_effort_m2_s3), "time_saturated_s": float(m.time_saturated_s),
-            "time_near_singular_s": float(m.time_near_singular_s), "duration_s": float(m.duration_s),
-            "time_without_fix_s": float(m.time_without_fix_s), "longest_fix_gap_s": float(m.longest_fix_gap_s),
-            "fixes_rejected": int(rejected), "peak_error_m": float(m.peak_error_m),
-            "heading_rms_error_rad": float(m.heading_rms_error_rad),
-            "heading_max_error_rad": float(m.heading_max_error_rad),
-            "position_estimate_rms_m": float(m.position_estimate_rms_m),
-            "time_actuator_saturated_s": float(m.time_actuator_saturated_s),
-            "max_wheel_speed_rad_s": float(m.max_wheel_speed_rad_s),
-            "max_abs_omega_rad_s": float(m.max_abs_omega_rad_s), "outputs_finite": bool(m.outputs_finite)}
+    out = core.tracking_metrics_dict(m.tracking, band, window)
+    out.update({"time_without_fix_s": float(m.time_without_fix_s), "longest_fix_gap_s": float(m.longest_fix_gap_s),
+                "fixes_rejected": int(rejected), "peak_error_m": float(m.peak_error_m),
+                "heading_rms_error_rad": float(m.heading_rms_error_rad),
+                "heading_max_error_rad": float(m.heading_max_error_rad),
+                "position_estimate_rms_m": float(m.position_estimate_rms_m),
+                "time_actuator_saturated_s": float(m.time_actuator_saturated_s),
+                "max_wheel_speed_rad_s": float(m.max_wheel_speed_rad_s),
+                "max_abs_omega_rad_s": float(m.max_abs_omega_rad_s), "outputs_finite": bool(m.outputs_finite)})
+    return out
 
 
 def run_batch(scenario, sc: SensingConfig, dist: DisturbanceSpec, seeds: np.ndarray, t: np.ndarray, inner: float,
