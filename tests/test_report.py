@@ -2,12 +2,19 @@
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import pytest
 
 from flatrack import load_scenario
 from flatrack import simulate
 from flatrack.apps.report import CLOSED_FORM_TOLERANCE_M, PAPER_CASES, _assumptions, paper_scenario_path
 
+ROOT = Path(__file__).resolve().parents[1]
+PAPER_CASE4 = ROOT / "src" / "flatrack" / "scenarios" / "paper" / "case4_cubic_polynomial_A.toml"
 CASE_FILES = [(case.number, label, name) for case in PAPER_CASES for label, name in case.files.items()]
 
 
@@ -51,3 +58,23 @@ def test_claim_verdicts_are_computed_from_the_numbers():
     assert _closed_form_claim({"A": run(None)})[2].startswith("differ")  # no closed form: no agreement claimed
     assert double_root(Gains.double_root(6.0)) == 6.0
     assert double_root(Gains(kp=2.0, kd=3.0)) is None
+
+
+def test_plotting_leaves_the_users_backend_alone(tmp_path):
+    # Figures are drawn without pyplot: importing and using the plotting module selects no backend.
+    code = f"""
+import sys, matplotlib
+matplotlib.use("svg")
+import flatrack
+import flatrack.apps.plotting as plotting, flatrack.apps.report
+scenario = flatrack.load_scenario({str(PAPER_CASE4)!r})
+from dataclasses import replace
+result = flatrack.simulate(scenario.replace(simulation=replace(scenario.simulation, duration=2.0)))
+paths = plotting.plot_run(result, {str(tmp_path)!r})
+assert all(p.stat().st_size > 1000 for p in paths), paths
+assert matplotlib.get_backend() == "svg", matplotlib.get_backend()
+assert "matplotlib.pyplot" not in sys.modules
+"""
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
+                          env={**os.environ, "PYTHONPATH": str(ROOT / "src")})
+    assert proc.returncode == 0, proc.stderr

@@ -96,7 +96,6 @@ def sampling_warnings(scenario, info: dict) -> list[str]:
 
 
 def _cmd_run(args) -> int:
-    from flatrack.apps.plotting import plot_run
     from flatrack.api import load_scenario
     from flatrack.api import simulate
     from flatrack.errors import ScenarioError
@@ -121,7 +120,11 @@ def _cmd_run(args) -> int:
             print(f"flatrack: warning: {text}", file=sys.stderr)
     result.write_metrics(out / "metrics.json")
     result.write_csv(out / "trajectory.csv")
-    figures = [] if args.no_plots else plot_run(result, out)
+    figures = []
+    if not args.no_plots:
+        from flatrack.apps.plotting import plot_run  # noqa: PLC0415 (matplotlib only when figures are drawn)
+
+        figures = plot_run(result, out)
     if not args.quiet:
         print(f"{scenario.name}: {result.info.get('mode')} simulation, {scenario.simulation.duration:g} s, "
               f"backend {result.info.get('backend')}, {elapsed:.2f} s wall")

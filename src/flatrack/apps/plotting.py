@@ -1,4 +1,4 @@
-"""Paper-style figures of simulation results (matplotlib, Agg backend, PNG files).
+"""Paper-style figures of simulation results (matplotlib, PNG files).
 
 - path: the robot centre's path with the reference (world frame, m);
 - error: ``e_x``, ``e_y`` vs time with the closed-form error dashed;
@@ -6,24 +6,59 @@
 
 Each function takes one or several results (e.g. controllers A and B of a
 paper case) and returns the paths of the files written.
+
+Figures are :class:`matplotlib.figure.Figure` objects drawn straight to PNG
+(the Agg canvas is picked by ``savefig``): pyplot is not used, so no global
+backend is selected or switched (a user's interactive backend is left alone)
+and no figure manager holds the figures. The repeated figure kinds have
+fixed margins, which cost nothing, instead of a tight layout computed from
+every text's extent (about a third of a figure's time).
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+from flatrack.simulation.result import SimulationResult
 
-from flatrack.simulation.result import SimulationResult  # noqa: E402
-
-__all__ = ["plain_text", "save_figure", "plot_path", "plot_errors", "plot_speed_heading", "plot_run", "plot_comparison"]
+__all__ = ["plain_text", "new_figure", "save_figure", "plot_path", "plot_errors", "plot_speed_heading", "plot_run",
+           "plot_comparison", "comparison_paths", "FigureData", "DPI"]
 
 _COLORS = ("tab:blue", "tab:red", "tab:green", "tab:purple", "tab:orange")
 DPI = 110
+#: PNG compression (zlib level): 1 writes a figure several times faster than the default 6 for
+#: files about a third larger.
+_PNG = {"compress_level": 1}
+#: Fixed margins (figure fractions) of the figure kinds drawn here.
+_PATH_MARGINS = {"left": 0.13, "right": 0.97, "bottom": 0.1, "top": 0.93}
+_PANELS_MARGINS = {"left": 0.12, "right": 0.97, "bottom": 0.1, "top": 0.93, "hspace": 0.1}
+
+
+def new_figure(figsize, nrows: int = 1, ncols: int = 1, margins: dict | None = None, **subplots):
+    """A figure and its axes, without pyplot.
+
+    Parameters
+    ----------
+    figsize : (float, float)
+        Inches.
+    nrows, ncols : int
+        Axes grid; ``subplots`` go to :meth:`matplotlib.figure.Figure.subplots` (``sharex``, ``squeeze``...).
+    margins : dict, optional
+        Fixed subplot parameters (``left``, ``right``, ``bottom``, ``top``, ``hspace``, ``wspace``);
+        without them :func:`save_figure` lays the figure out tightly.
+    """
+    from matplotlib.figure import Figure  # noqa: PLC0415 (matplotlib when a figure is drawn, not at import)
+
+    fig = Figure(figsize=figsize)
+    axes = fig.subplots(nrows, ncols, **subplots)
+    if margins:
+        fig.subplots_adjust(**margins)
+    fig._flatrack_fixed = bool(margins)
+    return fig, axes
 
 
 def plain_text(text) -> str:
@@ -35,6 +70,30 @@ def plain_text(text) -> str:
     return str(text).replace("\\$", "$").replace("$", "\\$")
 
 
+@dataclass
+class FigureData:
+    """The series the figures read from a result (SI units): plain arrays that pickle cheaply, so that
+    figures can be drawn in another process (no scenario, no reference object).
+
+    Attributes: ``t`` (N,) s; ``x``, ``y`` (N,) m; ``u`` (N,) m/s; ``theta`` (N,) rad; ``error`` (N, 2) m;
+    ``closed_form`` (N, 2) m or None; ``reference`` (N, 3, 2).
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    u: np.ndarray
+    theta: np.ndarray
+    error: np.ndarray
+    closed_form: np.ndarray | None
+    reference: np.ndarray
+
+    @classmethod
+    def of(cls, result: SimulationResult) -> "FigureData":
+        return cls(result.t, result.x, result.y, result.u, result.theta, result.error, result.closed_form,
+                   result.reference)
+
+
 def _as_mapping(results) -> Mapping[str, SimulationResult]:
     if isinstance(results, SimulationResult):
         return {plain_text(results.scenario.name): results}
@@ -42,10 +101,10 @@ def _as_mapping(results) -> Mapping[str, SimulationResult]:
 
 
 def save_figure(fig, path: Path) -> Path:
-    """Lay out, write as PNG at the common resolution, close; returns the path."""
-    fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
+    """Write as PNG at the common resolution (tight layout unless the margins are fixed); returns the path."""
+    if not getattr(fig, "_flatrack_fixed", False):
+        fig.tight_layout()
+    fig.savefig(path, dpi=DPI, pil_kwargs=_PNG)
     return Path(path)
 
 
@@ -62,7 +121,7 @@ def _style_time_panels(axes, ylabels, title: str, legend_size: int) -> None:
 def plot_path(results, path: Path, title: str | None = None) -> Path:
     """Path of the robot centre against the reference, equal axes, m."""
     results = _as_mapping(results)
-    fig, ax = plt.subplots(figsize=(6.0, 5.0))
+    fig, ax = new_figure((6.0, 5.0), margins=_PATH_MARGINS)
     first = next(iter(results.values()))
     ax.plot(first.reference[:, 0, 0], first.reference[:, 0, 1], "k--", lw=1.2, label="reference")
     for (label, res), color in zip(results.items(), _COLORS):
@@ -80,7 +139,7 @@ def plot_path(results, path: Path, title: str | None = None) -> Path:
 def plot_errors(results, path: Path, title: str | None = None) -> Path:
     """``e_x`` and ``e_y`` (m) vs time, simulation solid and closed form dashed."""
     results = _as_mapping(results)
-    fig, axes = plt.subplots(2, 1, figsize=(7.0, 5.0), sharex=True)
+    fig, axes = new_figure((7.0, 5.0), 2, 1, margins=_PANELS_MARGINS, sharex=True)
     for (label, res), color in zip(results.items(), _COLORS):
         for axis, ax in enumerate(axes):
             ax.plot(res.t, res.error[:, axis], color=color, lw=1.5, label=f"{label}: simulation")
@@ -96,7 +155,7 @@ def plot_errors(results, path: Path, title: str | None = None) -> Path:
 def plot_speed_heading(results, path: Path, title: str | None = None) -> Path:
     """Speed state ``u`` (m/s) and heading ``theta`` (rad) vs time."""
     results = _as_mapping(results)
-    fig, axes = plt.subplots(2, 1, figsize=(7.0, 5.0), sharex=True)
+    fig, axes = new_figure((7.0, 5.0), 2, 1, margins=_PANELS_MARGINS, sharex=True)
     for (label, res), color in zip(results.items(), _COLORS):
         axes[0].plot(res.t, res.u, color=color, lw=1.5, label=label)
         axes[1].plot(res.t, res.theta, color=color, lw=1.5, label=label)
@@ -112,10 +171,15 @@ def plot_run(result: SimulationResult, out_dir: Path) -> list[Path]:
             plot_speed_heading(result, out_dir / "speed_heading.png")]
 
 
+def comparison_paths(out_dir: Path, stem: str) -> list[Path]:
+    """The files :func:`plot_comparison` writes: ``{stem}_path.png``, ``_error.png``, ``_speed_heading.png``."""
+    return [Path(out_dir) / f"{stem}_{kind}.png" for kind in ("path", "error", "speed_heading")]
+
+
 def plot_comparison(results: Mapping[str, SimulationResult], out_dir: Path, stem: str,
                     title: str) -> list[Path]:
-    """The three figures for several results on common axes, files ``{stem}_*.png``."""
-    out_dir = Path(out_dir)
-    return [plot_path(results, out_dir / f"{stem}_path.png", f"{title}: path"),
-            plot_errors(results, out_dir / f"{stem}_error.png", f"{title}: tracking error"),
-            plot_speed_heading(results, out_dir / f"{stem}_speed_heading.png", f"{title}: speed and heading")]
+    """The three figures for several results (or their :class:`FigureData`) on common axes, files ``{stem}_*.png``."""
+    path, error, speed = comparison_paths(out_dir, stem)
+    return [plot_path(results, path, f"{title}: path"),
+            plot_errors(results, error, f"{title}: tracking error"),
+            plot_speed_heading(results, speed, f"{title}: speed and heading")]

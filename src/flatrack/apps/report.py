@@ -9,6 +9,7 @@ the report verbatim, so the report and the inputs cannot drift apart.
 from __future__ import annotations
 
 import math
+import os
 import platform
 import time
 from collections.abc import Callable
@@ -22,7 +23,7 @@ from flatrack import __version__
 from flatrack.core import trajectories
 from flatrack.core.closed_form import initial_error
 from flatrack.core.gains import Gains
-from flatrack.apps.plotting import plot_comparison, plt, save_figure
+from flatrack.apps.plotting import FigureData, comparison_paths, new_figure, plot_comparison, save_figure
 from flatrack.api import load_scenario
 from flatrack.api import simulate
 from flatrack.simulation.result import SimulationResult
@@ -151,16 +152,17 @@ def _closed_form_lines(results: dict[str, SimulationResult]) -> list[str]:
     return lines
 
 
-def _energy_section(out: Path, say) -> list[str]:
-    """Convergence rate against radial acceleration on case 4, over the double-root a (section 6)."""
-    base = load_scenario(paper_scenario_path("case4_cubic_polynomial_A.toml"))
-    rates = [0.4, 0.6, 0.8, 1.2, 1.6, 2.4, 3.2, 4.8, 6.0]
-    say(f"energy study: case 4 over {len(rates)} values of a")
-    rows = []
-    for a in rates:
-        res = simulate(base.replace(controller=replace(base.controller, gains=Gains.double_root(a))))
-        rows.append((a, res.metrics))
-    fig, ax1 = plt.subplots(figsize=(6.5, 4.0))
+def _c_available() -> bool:
+    try:
+        from flatrack.simulation.backend_c import available  # noqa: PLC0415 (compiled extension)
+    except ImportError:  # pragma: no cover - a broken install
+        return False
+    return available()
+
+
+def _draw_energy(rates: list, rows: list, path: Path) -> Path:
+    """Settling time and radial acceleration against the double root a."""
+    fig, ax1 = new_figure((6.5, 4.0))
     ax1.plot(rates, [m["settling_time_s"] or float("nan") for _, m in rows], "o-", color="tab:blue")
     ax1.set_xlabel("double root a [1/s]")
     ax1.set_ylabel("settling time, band 0.01 m [s]", color="tab:blue")
@@ -172,12 +174,29 @@ def _energy_section(out: Path, say) -> list[str]:
     ax2.legend(loc="upper center", fontsize=8)
     ax1.grid(True, alpha=0.3)
     ax1.set_title("Case 4: convergence rate against radial acceleration")
-    save_figure(fig, out / "energy_case4.png")
+    return save_figure(fig, path)
+
+
+def _energy_section(out: Path, say, draw) -> list[str]:
+    """Convergence rate against radial acceleration on case 4, over the double-root a (section 6)."""
+    base = load_scenario(paper_scenario_path("case4_cubic_polynomial_A.toml"))
+    rates = [0.4, 0.6, 0.8, 1.2, 1.6, 2.4, 3.2, 4.8, 6.0]
+    say(f"energy study: case 4 over {len(rates)} values of a")
+    rows = []
+    # Metrics only (no closed-form check): the compiled core, sampled at the scenario's rate (1 kHz),
+    # where the C extension is built.
+    backend = "c" if _c_available() else "python"
+    for a in rates:
+        res = simulate(base.replace(controller=replace(base.controller, gains=Gains.double_root(a))), backend=backend)
+        rows.append((a, res.metrics))
+    how = (f"sampled at {base.simulation.rate_hz:g} Hz on the C core" if backend == "c"
+           else "continuous, as the cases above")
+    draw(_draw_energy, rates, rows, out / "energy_case4.png")
     lines = ["## Convergence rate and radial acceleration (section 6)", "",
              "The paper argues that faster convergence costs larger radial (centripetal) acceleration of the "
              "robot centre, so more energy and more risk of slip, and that one should pick the slowest rate "
              "that meets the accuracy needed. Case 4 (cubic polynomial, same initial state) over the "
-             "double root a:", "",
+             f"double root a ({how}):", "",
              "| a [1/s] | settling time [s] | peak radial accel. [m/s^2] | mean radial accel. [m/s^2] | "
              "control effort [m^2/s^3] |", "|---|---|---|---|---|"]
     lines += [f"| {a:g} | {_fmt(m['settling_time_s'])} | {m['peak_radial_accel_m_s2']:.3g} | "
@@ -305,6 +324,32 @@ def reproduce_paper(out: Path, progress: Callable[[str], None] | None = None, ca
                "abs(sim - closed form) [m] |", "|---|---|---|---|---|---|---|"]
     body: list[str] = []
     all_claims: list[tuple[int, tuple[str, str, str]]] = []
+    with _FigureDrawing() as drawing:
+        _run_cases(selected, out, say, summary, body, all_claims, drawing)
+        md += ["## Summary", ""] + summary + [""] + body
+        if all_claims:
+            md += ["## The paper's claims and our figures", "",
+                   "| case | paper's claim | our figure | verdict (computed from the figures) |", "|---|---|---|---|"]
+            md += [f"| {n} | {c} | {o} | {w} |" for n, (c, o, w) in all_claims] + [""]
+        if not cases:
+            md += _energy_section(out / "figures", say, drawing.submit)
+        if sensors:
+            try:
+                from flatrack.apps.sensing_report import paper_section
+            except ModuleNotFoundError:
+                paper_section = None
+            if paper_section is not None:
+                say("sensor-based section")
+                md += [paper_section(out / "figures", say, draw=drawing.submit), ""]
+    md += ["## Run", "", f"flatrack {__version__}, Python {platform.python_version()}, "
+           f"{platform.machine()}, {time.perf_counter() - started:.1f} s wall.", ""]
+    report = out / "report.md"
+    report.write_text("\n".join(md))
+    return report
+
+
+def _run_cases(selected, out: Path, say, summary: list, body: list, all_claims: list, drawing) -> None:
+    """Simulate each case, queue its figures, and add its rows, text and claims."""
     for case in selected:
         results: dict[str, SimulationResult] = {}
         assumptions: list[str] = []
@@ -329,7 +374,9 @@ def reproduce_paper(out: Path, progress: Callable[[str], None] | None = None, ca
             extra["circle_alt"] = simulate(alt)
         stem = f"case{case.number}"
         say(f"case {case.number}: plotting")
-        figures = plot_comparison(results, out / "figures", stem, f"Case {case.number}, {case.title.lower()}")
+        figures = comparison_paths(out / "figures", stem)
+        drawing.submit(plot_comparison, {label: FigureData.of(r) for label, r in results.items()}, out / "figures",
+                       stem, f"Case {case.number}, {case.title.lower()}")
         first = next(iter(results.values())).scenario
         body += [f"## Case {case.number}: {case.title}", "", f"Reference: {first.trajectory.name}. "
                  f"Paper: {case.paper_text}", ""]
@@ -339,23 +386,41 @@ def reproduce_paper(out: Path, progress: Callable[[str], None] | None = None, ca
         body += [""] + [f"![{p.stem}](figures/{p.name})" for p in figures] + [""]
         for claim in _claims(case, results, extra):
             all_claims.append((case.number, claim))
-    md += ["## Summary", ""] + summary + [""] + body
-    if all_claims:
-        md += ["## The paper's claims and our figures", "",
-               "| case | paper's claim | our figure | verdict (computed from the figures) |", "|---|---|---|---|"]
-        md += [f"| {n} | {c} | {o} | {w} |" for n, (c, o, w) in all_claims] + [""]
-    if not cases:
-        md += _energy_section(out / "figures", say)
-    if sensors:
+
+
+class _FigureDrawing:
+    """Draws the case figures in a second process while the main one goes on simulating.
+
+    Figure drawing is as costly as the cases' simulations and independent of them: on a POSIX
+    machine with more than one CPU a forked process draws them (it inherits the imported modules,
+    so it starts at once); otherwise they are drawn here, in order. Leaving the ``with`` block
+    waits for every figure and raises the first drawing error.
+    """
+
+    def __init__(self):
+        self._pool = None
+        self._futures: list = []
+
+    def __enter__(self) -> "_FigureDrawing":
+        if os.name == "posix" and (os.cpu_count() or 1) > 1:
+            import multiprocessing  # noqa: PLC0415
+            from concurrent.futures import ProcessPoolExecutor  # noqa: PLC0415
+
+            self._pool = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("fork"))
+        return self
+
+    def submit(self, fn, *args) -> None:
+        if self._pool is None:
+            fn(*args)
+        else:
+            self._futures.append(self._pool.submit(fn, *args))
+
+    def __exit__(self, *exc) -> None:
+        if self._pool is None:
+            return
         try:
-            from flatrack.apps.sensing_report import paper_section
-        except ModuleNotFoundError:
-            paper_section = None
-        if paper_section is not None:
-            say("sensor-based section")
-            md += [paper_section(out / "figures", say), ""]
-    md += ["## Run", "", f"flatrack {__version__}, Python {platform.python_version()}, "
-           f"{platform.machine()}, {time.perf_counter() - started:.1f} s wall.", ""]
-    report = out / "report.md"
-    report.write_text("\n".join(md))
-    return report
+            for future in self._futures:
+                if exc[0] is None:
+                    future.result()
+        finally:
+            self._pool.shutdown(wait=True, cancel_futures=exc[0] is not None)

@@ -69,7 +69,50 @@ def _mismatch_values(study: dict, kind: str, scale: float):
     return study[(kind, scale)] if (kind, scale) in study else study[("wheel_radius_scale", 1.0)]
 
 
-def paper_section(out_dir: Path, progress: Callable[[str], None] | None = None, backend: str = "auto") -> str:
+def _draw_error_bands(panels: list[dict], path: Path) -> Path:
+    """One panel per case: the 5-95 % band and median of |e| over the seeds, and the ideal-sensor run."""
+    from flatrack.apps.plotting import new_figure, save_figure  # noqa: PLC0415 (matplotlib only when drawing)
+
+    fig, axes = new_figure((11, 3.8), 1, len(panels))
+    for ax, p in zip(axes, panels):
+        ax.fill_between(p["t"], p["q05"], p["q95"], alpha=0.3, label=f"5-95 % of {p['seeds']} seeds")
+        ax.plot(p["t"], p["median"], lw=1.2, label="median, with sensors")
+        ax.plot(p["t"], p["ideal"], "k--", lw=1.0, label="ideal sensors")
+        ax.set_yscale("log")
+        ax.set_ylim(1e-4, None)
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel("|e| [m]")
+        ax.set_title(p["label"], fontsize=9)
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7)
+    return save_figure(fig, path)
+
+
+def _draw_mismatch(mismatch: dict, labels: list[str], path: Path) -> Path:
+    """Steady-state error against the wheel-radius and track-width mismatch, median and 5-95 %."""
+    from flatrack.apps.plotting import new_figure, save_figure  # noqa: PLC0415 (matplotlib only when drawing)
+
+    fig, axes = new_figure((11, 3.6), 1, len(labels))
+    for ax, lab in zip(axes, labels):
+        for kind, marker in (("wheel_radius_scale", "o"), ("track_width_scale", "s")):
+            xs = [s for s in MISMATCH_SCALES]
+            vals = [_mismatch_values(mismatch[lab], kind, s) for s in xs]
+            med = [np.median(v) for v in vals]
+            ax.errorbar([100 * (s - 1) for s in xs], med,
+                        yerr=[[m - np.quantile(v, 0.05) for m, v in zip(med, vals)],
+                              [np.quantile(v, 0.95) - m for m, v in zip(med, vals)]],
+                        marker=marker, capsize=3, label=kind.replace("_scale", "").replace("_", " "))
+        ax.set_xlabel("true / nominal - 1 [%]")
+        ax.set_ylabel("steady-state mean |e| [m]")
+        ax.set_yscale("log")
+        ax.set_title(lab, fontsize=9)
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7)
+    return save_figure(fig, path)
+
+
+def paper_section(out_dir: Path, progress: Callable[[str], None] | None = None, backend: str = "auto",
+                  draw: Callable | None = None) -> str:
     """Run the sensor-based studies, write the figures into ``out_dir``, return the Markdown.
 
     Parameters
@@ -80,27 +123,25 @@ def paper_section(out_dir: Path, progress: Callable[[str], None] | None = None, 
         ``progress(message)`` is called as each study starts.
     backend : {"auto", "python", "c"}
         Sensor loop (:func:`flatrack.simulation.sensing.simulate_batch`): ``auto`` runs it in C.
+    draw : callable, optional
+        ``draw(function, *args)`` draws a figure (e.g. in another process); default: at once.
 
     Returns
     -------
     str
         The section, starting with a level-2 heading.
     """
-    import matplotlib  # noqa: PLC0415
-
-    matplotlib.use("Agg")
-    from flatrack.apps.plotting import plt, save_figure  # noqa: PLC0415 (matplotlib only when the section is made)
-
     say = progress or (lambda message: None)
+    draw = draw or (lambda function, *args: function(*args))
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
     seeds = list(range(SEEDS))
     md = ["## Sensor-based operation", ""]
-    fig, axes = plt.subplots(1, len(CASES), figsize=(11, 3.8))
+    panels: list[dict] = []
     mismatch: dict[str, dict] = {}
     described = False
-    for ax, (label, filename) in zip(axes, CASES):
+    for label, filename in CASES:
         scenario = load_scenario(scenario_path(filename))
         sc = scenario.sensing
         say(f"sensor-based: {label}, {SEEDS} seeds and the mismatch study")
@@ -113,7 +154,8 @@ def paper_section(out_dir: Path, progress: Callable[[str], None] | None = None, 
             [s if k == "track_width_scale" else 1.0 for k, s in points], MISMATCH_SEEDS)])
         everything = simulate_batch(scenario, seeds + list(range(MISMATCH_SEEDS)) * len(points), config=sc,
                                     disturbance_overrides={"wheel_radius_scale": radius,
-                                                           "track_width_scale": width}, backend=backend)
+                                                           "track_width_scale": width}, backend=backend,
+                                    series=("truth",))
         batch_metrics = everything.metrics[:SEEDS]
         err = everything.error_norm[:, :SEEDS]
         ss = np.array([m["steady_state_mean_error_m"] for m in everything.metrics[SEEDS:]])
@@ -123,7 +165,7 @@ def paper_section(out_dir: Path, progress: Callable[[str], None] | None = None, 
                             estimator=EstimatorSpec(heading="truth", position="truth", velocity=sc.estimator.velocity),
                             loops=replace(sc.loops, inner_rate_hz=batch.info["inner_rate_hz"],
                                           outer_rate_hz=batch.info["inner_rate_hz"]))
-        ideal = simulate_batch(scenario, [0], config=ideal_cfg, backend=backend)
+        ideal = simulate_batch(scenario, [0], config=ideal_cfg, backend=backend, series=("truth",))
         if not described:
             md += ["The paper's circle and cubic-polynomial cases (controller A, a = 1.2 1/s) on a robot with "
                    "realistic sensors (scenario files `scenarios/sensing/circle_sensors.toml` and "
@@ -134,21 +176,12 @@ def paper_section(out_dir: Path, progress: Callable[[str], None] | None = None, 
                    "Steady state: the last quarter of the run.", ""]
             described = True
         md += [f"### {label}", ""] + _stats_table("metric", batch_metrics, ideal.metrics[0]) + [""]
-        t = batch.t
-        ax.fill_between(t, np.quantile(err, 0.05, axis=1), np.quantile(err, 0.95, axis=1), alpha=0.3,
-                        label=f"5-95 % of {SEEDS} seeds")
-        ax.plot(t, np.median(err, axis=1), lw=1.2, label="median, with sensors")
-        ax.plot(t, ideal.error_norm[:, 0], "k--", lw=1.0, label="ideal sensors")
-        ax.set_yscale("log")
-        ax.set_ylim(1e-4, None)
-        ax.set_xlabel("t [s]")
-        ax.set_ylabel("|e| [m]")
-        ax.set_title(label, fontsize=9)
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=7)
+        q05, median, q95 = np.quantile(err, (0.05, 0.5, 0.95), axis=1)
+        panels.append({"label": label, "t": batch.t, "q05": q05, "median": median, "q95": q95,
+                       "ideal": ideal.error_norm[:, 0], "seeds": SEEDS})
 
     name = "sensing_error.png"
-    save_figure(fig, out / name)
+    draw(_draw_error_bands, panels, out / name)
     link = out.name
     md += [f"![tracking error with sensors]({link}/{name})", ""]
 
@@ -178,24 +211,8 @@ def paper_section(out_dir: Path, progress: Callable[[str], None] | None = None, 
            "remove it (encoders measure wheel rotation, converted with the nominal radius); the positioning "
            "fixes correct the position, not the speed bias in the derivative term.", ""]
 
-    fig, axes = plt.subplots(1, len(CASES), figsize=(11, 3.6))
-    for ax, lab in zip(axes, labels):
-        for kind, marker in (("wheel_radius_scale", "o"), ("track_width_scale", "s")):
-            xs = [s for s in MISMATCH_SCALES]
-            vals = [_mismatch_values(mismatch[lab], kind, s) for s in xs]
-            med = [np.median(v) for v in vals]
-            ax.errorbar([100 * (s - 1) for s in xs], med,
-                        yerr=[[m - np.quantile(v, 0.05) for m, v in zip(med, vals)],
-                              [np.quantile(v, 0.95) - m for m, v in zip(med, vals)]],
-                        marker=marker, capsize=3, label=kind.replace("_scale", "").replace("_", " "))
-        ax.set_xlabel("true / nominal - 1 [%]")
-        ax.set_ylabel("steady-state mean |e| [m]")
-        ax.set_yscale("log")
-        ax.set_title(lab, fontsize=9)
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=7)
     name = "sensing_mismatch.png"
-    save_figure(fig, out / name)
+    draw(_draw_mismatch, mismatch, labels, out / name)
     md += [f"![model mismatch]({link}/{name})", "",
            f"Sensor-based section: {time.perf_counter() - started:.1f} s wall. Larger studies: "
            "`flatrack sweep` (see docs/sweeps.md), e.g. `scenarios/sensing/sweep_circle_mismatch.toml`.", ""]

@@ -73,18 +73,13 @@ def parameter_table(spec: SweepSpec, df: pd.DataFrame, param: str) -> list[str]:
 
 
 def _plot(spec: SweepSpec, ok: pd.DataFrame, param: str, path: Path) -> Path | None:
-    import matplotlib  # noqa: PLC0415
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt  # noqa: PLC0415
-
-    from flatrack.apps.plotting import plain_text  # noqa: PLC0415
+    from flatrack.apps.plotting import new_figure, plain_text, save_figure  # noqa: PLC0415 (matplotlib when plotting)
 
     metrics = [m for m in spec.summary_metrics if m in ok.columns][:3]
     if not metrics or not _numeric(ok[param]):
         return None
     others = [p for p in spec.parameters if p != param and p in ok.columns]
-    fig, axes = plt.subplots(1, len(metrics), figsize=(4.6 * len(metrics), 3.6), squeeze=False)
+    fig, axes = new_figure((4.6 * len(metrics), 3.6), 1, len(metrics), squeeze=False)
     for ax, m in zip(axes[0], metrics):
         values = pd.to_numeric(ok[m], errors="coerce")
         if spec.mode == "random":
@@ -106,10 +101,7 @@ def _plot(spec: SweepSpec, ok: pd.DataFrame, param: str, path: Path) -> Path | N
         ax.set_ylabel(plain_text(m))
         ax.grid(True, alpha=0.3)
     fig.suptitle(plain_text(f"{spec.name}: against {param}"), fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def write_summary(spec: SweepSpec, df: pd.DataFrame, out_dir: str | Path) -> Path:

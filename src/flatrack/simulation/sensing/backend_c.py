@@ -196,18 +196,23 @@ def _bind_draws(b: _Binder, d, draws, disturbance) -> None:
         b.robot_major(getattr(d, f"{prefix}_outlier"), outlier, channels)
 
 
-def _bind_record(b: _Binder, rec, n_samples: int, r: int, draws) -> dict:
-    """Output arrays (N, R) and the measurement arrays; returns them by name."""
+#: The groups of recorded series (BatchResult attributes) a run can ask for.
+SERIES_GROUPS = ("truth", "estimate", "commands", "measurements")
+
+
+def _bind_record(b: _Binder, rec, n_samples: int, r: int, draws, groups) -> dict:
+    """Output arrays (N, R) of the series ``groups`` and the measurement arrays; returns them by name."""
     out: dict = {}
-    names = [v for v in _SERIES.values()] + ["true_v", "true_omega"] + list(_COMMANDS)
+    names = [name for (group, _), name in _SERIES.items() if group in groups]
+    names += list(_COMMANDS) if "commands" in groups else []
     for name in names:
         out[name] = np.empty((n_samples, r))
         b.real(getattr(rec, name), out[name], r, 1, False)
-    for name in _FLAGS + ("limits",):
+    for name in _FLAGS + ("limits",) if "commands" in groups else ():
         out[name] = np.zeros((n_samples, r), np.uint8)
         b.flags(getattr(rec, name), out[name], r, 1, False)
     counts = {k: len(v) for k, v in draws.times.items()}
-    used = draws.used
+    used = draws.used if "measurements" in groups else dict.fromkeys(draws.used, False)
     if used["lps"]:
         out["lps"] = np.empty((counts["lps"], r, 2))
         b.real(rec.lps, out["lps"], 2 * r, 2, False)
@@ -282,7 +287,11 @@ def run_batch(scenario, sc: SensingConfig, dist: DisturbanceSpec, seeds: np.ndar
     d = ffi.new("ftk_sensing_draws *")
     _bind_draws(b, d, draws, disturbance)
     rec = ffi.new("ftk_sensing_record *")
-    out = _bind_record(b, rec, n_samples, r, draws) if series else {}
+    groups = set(SERIES_GROUPS if series is True else (series or ()))
+    unknown = groups - set(SERIES_GROUPS)
+    if unknown:
+        raise ValueError(f"unknown series {', '.join(sorted(unknown))} (of {', '.join(SERIES_GROUPS)})")
+    out = _bind_record(b, rec, n_samples, r, draws, groups)
     cfg = core.c_config(scenario.controller)
     ref = core._reference(scenario, "auto", scenario.simulation.duration)
     ini = ffi.new("ftk_initial *")
@@ -304,11 +313,12 @@ def run_batch(scenario, sc: SensingConfig, dist: DisturbanceSpec, seeds: np.ndar
     band, window = values["settling_band_m"], values["steady_state_window_s"]
     metrics = [_metrics(summaries[i].metrics, rejected[i], band, window) for i in range(r)]
     info = {"reference": ref.source, "threads": max(1, min(threads, r, 64))}
-    if not series:
-        return {}, {}, {}, {}, rejected, metrics, info
-    truth = {key: out[name] for (group, key), name in _SERIES.items() if group == "truth"}
-    estimate = {key: out[name] for (group, key), name in _SERIES.items() if group == "estimate"}
-    commands = {name: out[name] for name in _COMMANDS}
-    commands.update({name: out[name].astype(bool) for name in _FLAGS})
-    commands.update(core.limit_flags(out["limits"]))
-    return truth, estimate, commands, _measurements(out, draws), rejected, metrics, info
+    truth = {key: out[name] for (group, key), name in _SERIES.items() if group == "truth" and name in out}
+    estimate = {key: out[name] for (group, key), name in _SERIES.items() if group == "estimate" and name in out}
+    commands = {}
+    if "commands" in groups:
+        commands = {name: out[name] for name in _COMMANDS}
+        commands.update({name: out[name].astype(bool) for name in _FLAGS})
+        commands.update(core.limit_flags(out["limits"]))
+    measured = _measurements(out, draws) if "measurements" in groups else {}
+    return truth, estimate, commands, measured, rejected, metrics, info

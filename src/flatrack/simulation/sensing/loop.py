@@ -157,7 +157,7 @@ def _plant(scenario: Scenario, dist: DisturbanceSpec, seeds, substeps: int) -> K
 def simulate_batch(scenario: Scenario, seeds: Sequence[int] | None = None, *,
                    config: SensingConfig | None = None, disturbance_overrides: dict | None = None,
                    metrics: bool = True, controller=None, plant=None, backend: str = "python",
-                   threads: int | None = None, series: bool = True) -> BatchResult:
+                   threads: int | None = None, series=True) -> BatchResult:
     """Simulate R robots with sensors, estimator, multi-rate loops and disturbances.
 
     Parameters
@@ -186,10 +186,12 @@ def simulate_batch(scenario: Scenario, seeds: Sequence[int] | None = None, *,
         ``info["notes"]``.
     threads : int, optional
         Worker threads of the C loop (default: the CPUs available).
-    series : bool
-        Keep the time series (``truth``, ``estimate``, ``commands``,
-        ``measurements``). With ``False`` the C loop records none (its metrics
-        are computed as it goes) and these dicts are empty: what a sweep needs.
+    series : bool or collection of str
+        The time series to keep: all (``True``), none (``False``: what a
+        sweep needs, the C loop computes the metrics as it goes) or some of
+        ``"truth"``, ``"estimate"``, ``"commands"``, ``"measurements"``; the
+        C loop records only those (the others are empty dicts). The Python
+        loop records everything.
 
     Returns
     -------
