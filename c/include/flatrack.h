@@ -503,14 +503,19 @@ typedef struct ftk_tracking_metrics {
 ftk_status ftk_sample_metrics(const ftk_real *rows, size_t n_rows, ftk_real settling_band_m,
                               ftk_real steady_state_window_s, ftk_tracking_metrics *out);
 
+/** Bit of the flags of ftk_simulate_metrics next to the FTK_LIMIT_* bits: the speed state is near singular. */
+#define FTK_FLAG_NEAR_SINGULAR 32u
+
 /**
  * ftk_simulate (every row into out, which must hold them) that also gives the
  * rows' tracking metrics (those of ftk_sample_metrics), computed as the rows
- * are written. On an error metrics is zeros.
+ * are written, and (flags, if not NULL, capacity bytes) one byte per row: the
+ * command's FTK_LIMIT_* bits, with FTK_FLAG_NEAR_SINGULAR. On an error
+ * metrics is zeros.
  */
 ftk_status ftk_simulate_metrics(const ftk_config *cfg, const ftk_trajectory *traj, const ftk_sim_settings *sim,
                                 const ftk_initial *initial, ftk_real *out, size_t capacity, ftk_real settling_band_m,
-                                ftk_real steady_state_window_s, ftk_tracking_metrics *metrics);
+                                ftk_real steady_state_window_s, unsigned char *flags, ftk_tracking_metrics *metrics);
 
 /**
  * Number of output rows of a sampled run: round(duration * rate_hz) + 1

@@ -166,19 +166,23 @@ void ftk_sim_plan_reference(ftk_reference_plan *plan, const ftk_trajectory *traj
                                           : FTK_R(-1.0); /* absurd coefficients: always the checked evaluator */
 }
 
-/* Feed a row just written to the metrics (while it is in the cache). */
-static void add_row(ftk_metrics_acc *acc, const ftk_real *row)
+/* Feed a row just written to the metrics and its flags byte (while it is in the cache). */
+static void add_row(ftk_metrics_acc *acc, const ftk_real *row, unsigned char *flags)
 {
     (void)ftk_metrics_add(acc, row[FTK_COL_T], row[FTK_COL_E_X], row[FTK_COL_E_Y], row[FTK_COL_V], row[FTK_COL_OMEGA],
                           row[FTK_COL_A_X], row[FTK_COL_A_Y], row[FTK_COL_SATURATED] != 0,
                           row[FTK_COL_NEAR_SINGULAR] != 0);
+    if (flags != NULL) {
+        *flags = (unsigned char)((unsigned)row[FTK_COL_LIMITS] |
+                                 (row[FTK_COL_NEAR_SINGULAR] != 0 ? FTK_FLAG_NEAR_SINGULAR : 0u));
+    }
 }
 
 /* One run with validated inputs; rows (may be NULL) receives n + 1 rows, acc (may be NULL, needs rows) their
- * metrics. */
+ * metrics and flags (may be NULL, needs acc) their flag bytes. */
 static ftk_status run(const ftk_config *cfg, const ftk_trajectory *traj, const ftk_sim_settings *sim, size_t n,
                       const ftk_initial *ini, ftk_real *rows, ftk_initial *final, ftk_real *max_error,
-                      ftk_real *final_error, ftk_metrics_acc *acc)
+                      ftk_real *final_error, ftk_metrics_acc *acc, unsigned char *flags)
 {
     const ftk_real dt = FTK_R(1.0) / sim->rate_hz;
     const ftk_real h = dt / (ftk_real)sim->substeps;
@@ -194,7 +198,7 @@ static ftk_status run(const ftk_config *cfg, const ftk_trajectory *traj, const f
         if (robot.status == FTK_OK) {
             robot_sample(&robot, t, ref, h, sim->substeps, k == n, rows != NULL ? rows + k * FTK_SAMPLE_WIDTH : NULL);
             if (acc != NULL) {
-                add_row(acc, rows + k * FTK_SAMPLE_WIDTH);
+                add_row(acc, rows + k * FTK_SAMPLE_WIDTH, flags != NULL ? flags + k : NULL);
             }
         }
     }
@@ -231,7 +235,7 @@ ftk_status ftk_simulate(const ftk_config *cfg, const ftk_trajectory *traj, const
         status = FTK_ERR_CAPACITY;
     }
     if (status == FTK_OK) {
-        status = run(cfg, traj, sim, n, initial, out, &end, &worst, NULL, NULL);
+        status = run(cfg, traj, sim, n, initial, out, &end, &worst, NULL, NULL, NULL);
     }
     if (status != FTK_OK) {
         ftk_sim_zero_initial(&end);
@@ -248,7 +252,7 @@ ftk_status ftk_simulate(const ftk_config *cfg, const ftk_trajectory *traj, const
 
 ftk_status ftk_simulate_metrics(const ftk_config *cfg, const ftk_trajectory *traj, const ftk_sim_settings *sim,
                                 const ftk_initial *initial, ftk_real *out, size_t capacity, ftk_real settling_band_m,
-                                ftk_real steady_state_window_s, ftk_tracking_metrics *metrics)
+                                ftk_real steady_state_window_s, unsigned char *flags, ftk_tracking_metrics *metrics)
 {
     ftk_metrics_acc acc;
     size_t n = 0;
@@ -276,7 +280,7 @@ ftk_status ftk_simulate_metrics(const ftk_config *cfg, const ftk_trajectory *tra
     /* the last row's time, n (1 / rate), as the run computes it */
     ftk_metrics_start(&acc, settling_band_m,
                       (ftk_real)n * (FTK_R(1.0) / sim->rate_hz) - steady_state_window_s - FTK_R(1e-12));
-    status = run(cfg, traj, sim, n, initial, out, NULL, NULL, NULL, &acc);
+    status = run(cfg, traj, sim, n, initial, out, NULL, NULL, NULL, &acc, flags);
     if (status == FTK_OK) {
         ftk_metrics_finish(&acc, metrics);
     }

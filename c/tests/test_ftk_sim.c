@@ -131,7 +131,13 @@ static void test_metrics(void)
     const double band = 0.01, window = 5.0;
     size_t k, n_ss = 0, last_outside = 0;
     int outside = 0;
-    CHECK_STATUS(ftk_simulate_metrics(&cfg, &traj, &sim, &ini, rows, 2001, band, window, &m), FTK_OK);
+    static unsigned char flags[2001];
+    CHECK_STATUS(ftk_simulate_metrics(&cfg, &traj, &sim, &ini, rows, 2001, band, window, flags, &m), FTK_OK);
+    for (k = 0; k < 2001; ++k) {
+        const ftk_real *row = rows + k * FTK_SAMPLE_WIDTH;
+        CHECK((flags[k] & 31u) == (unsigned)row[FTK_COL_LIMITS]);
+        CHECK(((flags[k] & FTK_FLAG_NEAR_SINGULAR) != 0) == (row[FTK_COL_NEAR_SINGULAR] != 0));
+    }
     CHECK_STATUS(ftk_sample_metrics(rows, 2001, band, window, &m2), FTK_OK);
     CHECK(memcmp(&m, &m2, sizeof m) == 0); /* the same accumulator, fed as the run goes or afterwards */
     for (k = 0; k < 2001; ++k) {
@@ -177,9 +183,9 @@ static void test_metrics(void)
     CHECK(m2.settling_time_s == -1);
     CHECK_STATUS(ftk_sample_metrics(rows, 0, band, window, &m2), FTK_ERR_RANGE);
     CHECK_STATUS(ftk_sample_metrics(rows, 2001, -1.0, window, &m2), FTK_ERR_RANGE);
-    CHECK_STATUS(ftk_simulate_metrics(&cfg, &traj, &sim, &ini, rows, 2000, band, window, &m2), FTK_ERR_CAPACITY);
+    CHECK_STATUS(ftk_simulate_metrics(&cfg, &traj, &sim, &ini, rows, 2000, band, window, NULL, &m2), FTK_ERR_CAPACITY);
     CHECK(m2.max_deviation_m == 0);
-    CHECK_STATUS(ftk_simulate_metrics(&cfg, &traj, &sim, &ini, NULL, 2001, band, window, &m2), FTK_ERR_NULL);
+    CHECK_STATUS(ftk_simulate_metrics(&cfg, &traj, &sim, &ini, NULL, 2001, band, window, NULL, &m2), FTK_ERR_NULL);
 }
 
 static void test_vectors(const char *dir)

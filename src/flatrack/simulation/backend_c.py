@@ -338,9 +338,10 @@ def simulate_c(scenario: Scenario, *, reference: str = "auto", **options) -> Sim
     window = duration / 4.0 if window is None else float(min(window, duration))
     band = scenario.metrics.settling_band
     rows = np.empty((n_rows, lib.FTK_SAMPLE_WIDTH), dtype=np.float64)
+    flags = np.empty(n_rows, dtype=np.uint8)  # the flags again, one byte a row: cheap to unpack
     met = ffi.new("ftk_tracking_metrics *")
     status = lib.ftk_simulate_metrics(cfg, ref.traj, sim, ini, ffi.from_buffer("double[]", rows), n_rows, band,
-                                      window, met)
+                                      window, ffi.from_buffer("unsigned char[]", flags), met)
     if ref.error:
         err = ref.error[0]
         if isinstance(err, FlatrackError):
@@ -353,12 +354,9 @@ def simulate_c(scenario: Scenario, *, reference: str = "auto", **options) -> Sim
         ("v", lib.FTK_COL_V), ("omega", lib.FTK_COL_OMEGA), ("wheel_left", lib.FTK_COL_WHEEL_LEFT),
         ("wheel_right", lib.FTK_COL_WHEEL_RIGHT), ("a_t", lib.FTK_COL_A_T), ("a_x", lib.FTK_COL_A_X),
         ("a_y", lib.FTK_COL_A_Y))}
-    # The two flag columns are adjacent: one conversion reads both.
-    flags = rows[:, lib.FTK_COL_NEAR_SINGULAR:lib.FTK_COL_LIMITS + 1].astype(np.uint8)
-    bits = flags[:, 1]
-    cmds["saturated"] = bits != 0  # saturated is "some limit bit set" (c/include/flatrack.h)
-    cmds["near_singular"] = flags[:, 0] != 0
-    cmds.update(limit_flags(bits))
+    cmds["saturated"] = (flags & ~np.uint8(lib.FTK_FLAG_NEAR_SINGULAR)) != 0  # some limit bit set
+    cmds["near_singular"] = (flags & lib.FTK_FLAG_NEAR_SINGULAR) != 0
+    cmds.update(limit_flags(flags))
     info = {"mode": "sampled", "backend": "c", "rate_hz": scenario.simulation.rate_hz,
             "substeps": scenario.simulation.substeps, "integrator": "RK4 (fixed step, zero-order hold)",
             "reference": ref.source}
