@@ -19,6 +19,7 @@ import os
 import sys
 import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -305,6 +306,10 @@ def _execute(spec, store, pending, skipped, scheduler, workers, processes, progr
         client = Client(cluster)
         say(f"local Dask cluster: {n_workers} workers")
     done = failed = 0
+    # The run files are written by two threads (Parquet encoding releases the interpreter lock):
+    # the client keeps up with the workers, and writes left at the end go at twice the pace.
+    writer = ThreadPoolExecutor(max_workers=2, thread_name_prefix="flatrack-store")
+    writes: list = []
     try:
         chunks = plan_chunks(spec, pending, n_workers, max_chunk)
         base_dir = str(spec.scenario_path.parent)
@@ -331,7 +336,7 @@ def _execute(spec, store, pending, skipped, scheduler, workers, processes, progr
                 rows = [_row((r.index, r.run_id, r.point, r.seed), r.params, "error", _error_text(exc), None, 0.0)
                         for r in chunk]
             for row in rows:
-                store.write(row)
+                writes.append(writer.submit(store.write, row))
                 if row["status"] == "ok":
                     done += 1
                 else:
@@ -340,10 +345,14 @@ def _execute(spec, store, pending, skipped, scheduler, workers, processes, progr
             bar.set_postfix(done=done + skipped, failed=failed, remaining=remaining, refresh=False)
             bar.update(len(rows))
             fut.release()
+        for write in writes:
+            write.result()  # every row on disk (a failed write is an error of the sweep)
         bar.close()
     except BaseException:
         _close(client, cluster)
         raise
+    finally:
+        writer.shutdown(wait=True)
     # Every result is stored: the cluster shuts down (about a second) while the caller consolidates.
     closing = threading.Thread(target=_close, args=(client, cluster), name="flatrack-sweep-close")
     closing.start()
