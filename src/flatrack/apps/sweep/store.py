@@ -35,6 +35,7 @@ The store heals (see ``docs/limits.md``, "Results store"):
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import math
@@ -120,8 +121,8 @@ def _cell(value):
     return json_dumps(value, sort_keys=True)
 
 
-def row_frame(row: dict) -> pd.DataFrame:
-    """One-row DataFrame with the fixed identification columns typed consistently."""
+def _clean_row(row: dict) -> dict:
+    """The row's cells: identification columns typed consistently, the rest by :func:`_cell`."""
     clean = {}
     for key, value in row.items():
         if key in ("run_id", "status", "error", "params_json"):
@@ -130,7 +131,28 @@ def row_frame(row: dict) -> pd.DataFrame:
             clean[key] = int(value)
         else:
             clean[key] = _cell(value)
-    return pd.DataFrame([clean])
+    return clean
+
+
+def row_frame(row: dict) -> pd.DataFrame:
+    """One-row DataFrame with the fixed identification columns typed consistently."""
+    return pd.DataFrame([_clean_row(row)])
+
+
+@functools.cache
+def _arrow_kinds() -> dict:
+    """Arrow types of the cells as pandas hands them to Arrow (its string type depends on the pandas version)."""
+    schema = pa.Table.from_pandas(pd.DataFrame({"i": [1], "f": [0.5], "s": [""]}), preserve_index=False).schema
+    return {int: schema.field("i").type, float: schema.field("f").type, str: schema.field("s").type}
+
+
+def _row_table(row: dict) -> pa.Table:
+    """The one-row Arrow table of :func:`row_frame` (the same schema), built without pandas: a tenth
+    of the time, which counts once per run of a sweep."""
+    kinds = _arrow_kinds()
+    # from_pandas: NaN is stored as null, as pandas hands it to Arrow
+    return pa.table({key: pa.array([value], type=kinds[type(value)], from_pandas=True)
+                     for key, value in _clean_row(row).items()})
 
 
 class ResultStore:
@@ -311,7 +333,7 @@ class ResultStore:
         tmp = temp_path(final)
         # No pandas metadata and no column statistics (useless for one row): about 8 kB a file
         # instead of 23 kB.
-        table = pa.Table.from_pandas(row_frame(row), preserve_index=False).replace_schema_metadata(
+        table = _row_table(row).replace_schema_metadata(
             None if self.base_hash is None else {BASE_HASH_KEY: self.base_hash.encode()})
         try:
             pq.write_table(table, tmp, write_statistics=False)
