@@ -58,7 +58,8 @@ def closed_form_error(gains: Gains, e0, de0, t) -> np.ndarray:
     scale = max(kd * kd, abs(kp), 1e-300)
     if abs(disc) <= 1e-12 * scale:
         a = 0.5 * kd
-        decay = np.exp(np.multiply(t, -a))
+        decay = np.multiply(t, -a)
+        np.exp(decay, out=decay)
         for i in range(2):  # ((a e0 + de0) t + e0) exp(-a t)
             row = np.multiply(t, a * e0[i] + de0[i], out=out[i])
             row += e0[i]

@@ -349,7 +349,8 @@ def simulate_c(scenario: Scenario, *, reference: str = "auto", **options) -> Sim
         raise FlatrackError(f"{scenario.name}: the reference failed during the C run ({err})") from err
     _check(status, scenario.name)
     # The series are views of the rows (no copies); the time grid is the C one, k / rate_hz.
-    t = np.arange(n_rows) * (1.0 / scenario.simulation.rate_hz)
+    t = np.arange(n_rows, dtype=np.float64)
+    t *= 1.0 / scenario.simulation.rate_hz  # k * dt, in place
     cmds = {name: rows[:, col] for name, col in (
         ("v", lib.FTK_COL_V), ("omega", lib.FTK_COL_OMEGA), ("wheel_left", lib.FTK_COL_WHEEL_LEFT),
         ("wheel_right", lib.FTK_COL_WHEEL_RIGHT), ("a_t", lib.FTK_COL_A_T), ("a_x", lib.FTK_COL_A_X),
