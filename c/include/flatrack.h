@@ -35,8 +35,8 @@
  *   - ftk_real is double, or float when compiled with -DFTK_USE_FLOAT (the
  *     library, and every program including this header, must agree; a program
  *     checks that with FTK_ABI_CHECK()).
- *   - Two libraries: the core (everything but ftk_simulate_batch) uses no
- *     threads; ftk_simulate_batch is in its own translation unit
+ *   - Two libraries: the core (everything but the two batch functions) uses no
+ *     threads; ftk_simulate_batch and ftk_simulate_sensing_batch are in their own translation unit
  *     (src/ftk_batch.c, CMake target flatrack_batch), which uses POSIX
  *     threads, or runs on the calling thread only when compiled with
  *     -DFTK_NO_THREADS (for targets without POSIX threads).
