@@ -15,8 +15,6 @@ import time
 import warnings
 from pathlib import Path
 
-import numpy as np
-
 from flatrack import __version__
 from flatrack.apps import synth_cli
 from flatrack.apps.sweep import cli as sweep_cli
@@ -197,6 +195,8 @@ def main(argv: list[str] | None = None) -> int:
     if getattr(args, "func", None) is None:
         parser.print_help()
         return EXIT_USAGE
+    import numpy as np  # noqa: PLC0415 (after parsing: --help and usage errors need no numpy)
+
     # Numerical warnings (overflow, division by zero in a user's expression) are not output:
     # a failing run is one error line. Child processes (sweep workers) inherit the filter.
     saved = os.environ.get("PYTHONWARNINGS")
