@@ -191,6 +191,17 @@ def test_single_run_through_simulate():
         np.testing.assert_allclose(c.estimates[key], py.estimates[key], rtol=0, atol=TOL)
 
 
+class _KinematicSpec:
+    """A scenario plant (the kinematic unicycle) the C loop does not take: another plant object."""
+
+    kind = "kinematic (given)"
+
+    def make(self, scenario, *, robots=None, seeds=None):
+        from flatrack.simulation.plants import KinematicUnicycle
+
+        return KinematicUnicycle.from_robot(scenario.controller.robot, substeps=2)
+
+
 def test_unsupported_runs_fall_back_to_python_with_a_note():
     from flatrack.control.flatness import FlatnessController
 
@@ -199,6 +210,8 @@ def test_unsupported_runs_fall_back_to_python_with_a_note():
     res = simulate_batch(scenario, [0], backend="c", controller=ctl)
     assert res.info["backend"] == "python"
     assert any("controller" in note for note in res.info["notes"])
+    single = flatrack.simulate(scenario.replace(plant=_KinematicSpec()), backend="c")
+    assert single.info["backend"] == "python" and any("plant" in note for note in single.info["notes"])
     auto = simulate_batch(scenario, [0], backend="auto")
     assert auto.info["backend"] == "c" and "notes" not in auto.info
     with pytest.raises(flatrack.FlatrackError, match="backend"):

@@ -396,7 +396,8 @@ def simulate_sensing(scenario: Scenario, *, backend: str = "python", seed: int |
     info["seed"] = int(seeds[0])
     info["fixes_rejected"] = int(batch.info["fixes_rejected"][0])
     info["closed_form_applies"] = False
-    info["notes"] = ["closed form shown for reference only: sensors, sampling and disturbances perturb the loop"]
+    info["notes"] = list(batch.info.get("notes", [])) + [
+        "closed form shown for reference only: sensors, sampling and disturbances perturb the loop"]
     from flatrack.core.closed_form import closed_form_error, initial_error  # noqa: PLC0415
 
     lo, hi = scenario.controller.u_bounds
