@@ -157,18 +157,25 @@ class FlatnessController:
         if update_outer:
             if cfg.gains.is_pid and t_outer is not None:
                 ix, iy = self._integrate(ix, iy, outer, t - t_outer, since)
-            if m.vx is None:
-                c, s = (np.cos(m.theta), np.sin(m.theta)) if self.robots else (math.cos(m.theta), math.sin(m.theta))
-                vx, vy = u * c, u * s
-            else:
-                vx, vy = m.vx, m.vy
-            outer = outer_loop(cfg.gains, m.x, m.y, vx, vy, ix, iy, ref)
+            outer = self._outer_loop(t, m, u, ix, iy, ref)
             t_outer = t
             since = False if self.robots is None else np.zeros(self.robots, bool)
         law = compose(outer, inner_loop(cfg, m.theta, u, outer.a_x, outer.a_y))
         # The integral must not wind up on an error the held outputs did not act on.
         outer = OuterOutput(outer.a_x, outer.a_y, law.e_x, law.e_y)
         return law, (u, ix, iy, outer, t_outer, since | law.saturated)
+
+    def _outer_loop(self, t, m: Measurement, u, ix, iy, ref) -> OuterOutput:
+        """The outer loop at an outer update (the PD/PID law); other outer loops override this.
+
+        ``u`` is the speed state (m/s) and ``ix, iy`` the integral (m s) at ``t``; must not change ``self``.
+        """
+        if m.vx is None:
+            c, s = (np.cos(m.theta), np.sin(m.theta)) if self.robots else (math.cos(m.theta), math.sin(m.theta))
+            vx, vy = u * c, u * s
+        else:
+            vx, vy = m.vx, m.vy
+        return outer_loop(self.config.gains, m.x, m.y, vx, vy, ix, iy, ref)
 
     def _integrate(self, ix, iy, outer: OuterOutput, span: float, saturated):
         imax = self.config.limits.integral_max
