@@ -73,6 +73,8 @@ def simulate(scenario: Scenario, *, backend: str = "python", **options) -> Simul
         from flatrack.simulation.sensing.loop import simulate_sensing  # noqa: PLC0415
 
         return simulate_sensing(scenario, backend=backend, **options)
+    if backend == "c" and scenario.outer_loop is not None:
+        raise FlatrackError(f"{scenario.name}: controller.{scenario.outer_loop.key} runs on the python backend only")
     if backend == "c":
         from flatrack.simulation.backend_c import simulate_c  # noqa: PLC0415 (compiled extension)
 

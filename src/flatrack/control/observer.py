@@ -52,6 +52,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
@@ -80,6 +81,8 @@ class ObserverConfig:
 
     bandwidth: float
     order: int = 1
+    #: The ``[controller]`` key that configures it.
+    key: ClassVar[str] = "observer"
 
     def __post_init__(self):
         if isinstance(self.bandwidth, bool) or not (math.isfinite(self.bandwidth) and self.bandwidth > 0):

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -25,6 +26,7 @@ from flatrack.core.gains import Gains
 from flatrack.core.law import DIRECTIONS, ControllerConfig, Limits
 from flatrack.core.robot import ROBOT_PRESETS, DifferentialDrive
 from flatrack.errors import FlatrackError, ScenarioError
+from flatrack.io.robust_sections import parse_calibration, parse_outer_loop
 from flatrack.io.sensing_sections import parse_sensing
 from flatrack.io.tables import Section, read_toml, show_value
 from flatrack.simulation.scenario import (MAX_SUBSTEPS, MODES, InitialState, MetricSettings, Scenario,
@@ -246,6 +248,7 @@ def scenario_from_dict(data: Mapping, source: str = "<dict>", base_dir: Path | N
                                   direction=ctl.string("direction", "forward", choices=DIRECTIONS),
                                   eps=ctl.number("eps", 1e-3, positive=True, hi=10.0), limits=limits)
     velocity = ctl.string("velocity", None, choices=("state", "estimated"))
+    outer_loop = parse_outer_loop(ctl)
     ctl.finish()
 
     simulation = _simulation(top.table("simulation", {}))
@@ -257,9 +260,16 @@ def scenario_from_dict(data: Mapping, source: str = "<dict>", base_dir: Path | N
     if sensing is None and velocity == "estimated":
         raise ScenarioError(source, "controller.velocity", '"estimated" needs an estimator: add [sensors] '
                                                            "or [estimator] (plain runs use the state)")
+    calibration = parse_calibration(top)
+    if calibration is not None:
+        if sensing is None or sensing.sensors.ideal:
+            raise ScenarioError(source, "calibration", "needs [sensors] (it learns from positioning fixes and "
+                                                       "encoders)")
+        sensing = replace(sensing, calibration=calibration)
     top.finish()
     return _build(source, name=name, trajectory=trajectory, initial=initial, controller=controller,
-                  simulation=simulation, metrics=metrics, sensing=sensing, model=model, raw=dict(data))
+                  simulation=simulation, metrics=metrics, sensing=sensing, model=model, outer_loop=outer_loop,
+                  raw=dict(data))
 
 
 def load_scenario(path: str | Path, *, parse_model: ModelParser | None = None) -> Scenario:

@@ -15,9 +15,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from flatrack.control.flatness import FlatnessController
 from flatrack.control.interface import Measurement
 from flatrack.core.law import LIMIT_FLAGS
+from flatrack.simulation.controllers import make_controller
 from flatrack.simulation.plants import KinematicUnicycle
 from flatrack.simulation.result import SimulationResult, build_result
 from flatrack.simulation.scenario import Scenario
@@ -36,7 +36,7 @@ def simulate_sampled(scenario: Scenario, *, controller=None, plant=None) -> Simu
         Reference, initial state, controller configuration, ``rate_hz``,
         ``substeps`` and ``duration``.
     controller : Controller, optional
-        Default: the scenario's flatness tracker.
+        Default: the scenario's (:func:`~flatrack.simulation.controllers.make_controller`).
     plant : Plant, optional
         Default: the scenario's ``plant`` if it has one, else the kinematic
         unicycle with the controller's robot geometry.
@@ -47,7 +47,7 @@ def simulate_sampled(scenario: Scenario, *, controller=None, plant=None) -> Simu
     """
     sim = scenario.simulation
     ini = scenario.initial
-    ctl = controller if controller is not None else FlatnessController(scenario.controller, scenario.trajectory)
+    ctl = controller if controller is not None else make_controller(scenario)
     robot = scenario.controller.robot
     if plant is None:
         plant = (scenario.plant.make(scenario) if scenario.plant is not None
@@ -77,4 +77,6 @@ def simulate_sampled(scenario: Scenario, *, controller=None, plant=None) -> Simu
     info = {"mode": "sampled", "backend": "python", "rate_hz": sim.rate_hz, "substeps": sim.substeps,
             "integrator": "RK4 (fixed step, zero-order hold)", "controller": getattr(ctl, "name", type(ctl).__name__),
             "plant": type(plant).__name__}
+    if hasattr(ctl, "diagnostics"):
+        info["controller_diagnostics"] = ctl.diagnostics()  # e.g. the flat MPC's solves and fallbacks
     return build_result(scenario, t, state, ref, cmds, info)

@@ -113,6 +113,12 @@ class Scenario:
     plant : PlantSpec or None
         The simulated robot (:class:`flatrack.simulation.plants.PlantSpec`);
         None: the kinematic unicycle.
+    outer_loop : object or None
+        The outer loop replacing the law's own PD/PID (an
+        :class:`~flatrack.control.observer.ObserverConfig` or
+        :class:`~flatrack.control.mpc.MPCConfig`: anything whose
+        ``make(config, trajectory)`` returns a controller); None: the flatness
+        law. It needs a sampled or sensor-based run.
     source : str
         File path, or ``"<python>"``.
     raw : dict
@@ -134,6 +140,7 @@ class Scenario:
     sensing: SensingConfig | None = None
     model: Any = None
     plant: Any = None
+    outer_loop: Any = None
     source: str = "<python>"
     raw: dict = field(default_factory=dict)
 
@@ -161,6 +168,10 @@ class Scenario:
         if span is not None and (sim.duration > span[1] + 1e-9 or span[0] > 1e-9):
             raise ValueError(f"simulation.duration: the reference is defined on [{span[0]:g}, {span[1]:g}] s; "
                              f"duration {sim.duration:g} s leaves it")
+        if self.outer_loop is not None and self.sensing is None and sim.mode == "continuous":
+            raise ValueError(f"controller.{getattr(self.outer_loop, 'key', 'outer_loop')}: needs "
+                             f'simulation.mode = "sampled" (or the sensor sections); the continuous mode runs '
+                             f"the law's own PD/PID")
         if self.sensing is not None and not isinstance(self.sensing, SensingConfig):
             raise ValueError(f"sensing: must be a SensingConfig, got {type(self.sensing).__name__}")
 

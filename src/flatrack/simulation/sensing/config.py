@@ -12,6 +12,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from flatrack.simulation.sensing.calibration import CalibrationSpec
+
 __all__ = ["Faults", "LpsSpec", "GyroSpec", "AccelSpec", "MagSpec", "EncoderSpec", "SensorSuite",
            "EstimatorSpec", "LoopSpec", "DisturbanceSpec", "SensingConfig", "HEADING_FILTERS",
            "POSITION_ESTIMATORS", "BETWEEN_MODES"]
@@ -301,9 +303,14 @@ class DisturbanceSpec:
 
 @dataclass(frozen=True)
 class SensingConfig:
-    """Everything the sensor-in-the-loop simulator needs beyond the core scenario."""
+    """Everything the sensor-in-the-loop simulator needs beyond the core scenario.
+
+    ``calibration``: the online wheel-radius and track-width calibration
+    (:mod:`flatrack.simulation.sensing.calibration`), or None.
+    """
 
     sensors: SensorSuite = field(default_factory=lambda: SensorSuite(ideal=True))
     estimator: EstimatorSpec = field(default_factory=EstimatorSpec)
     loops: LoopSpec = field(default_factory=LoopSpec)
     disturbances: DisturbanceSpec = field(default_factory=DisturbanceSpec)
+    calibration: CalibrationSpec | None = None

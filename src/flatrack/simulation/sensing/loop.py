@@ -41,13 +41,14 @@ from typing import Any
 
 import numpy as np
 
-from flatrack.control.flatness import FlatnessController
 from flatrack.control.interface import Measurement
 from flatrack.core.metrics import tracking_metrics
 from flatrack.errors import FlatrackError
+from flatrack.simulation.controllers import make_controller
 from flatrack.simulation.plants import KinematicUnicycle
 from flatrack.simulation.result import SimulationResult
 from flatrack.simulation.scenario import Scenario
+from flatrack.simulation.sensing.calibration import OnlineCalibration
 from flatrack.simulation.sensing.config import DisturbanceSpec, SensingConfig
 from flatrack.simulation.sensing.sensors import sample_steps, wrap_angle
 from flatrack.simulation.sensing.stages import Estimator, Recorder, Sensors
@@ -171,7 +172,8 @@ def simulate_batch(scenario: Scenario, seeds: Sequence[int] | None = None, *,
     metrics : bool
         Compute the per-robot metrics dicts.
     controller : Controller, optional
-        Any batch-capable controller (default the scenario's flatness tracker).
+        Any batch-capable controller (default the scenario's, see
+        :func:`~flatrack.simulation.controllers.make_controller`).
     plant : Plant, optional
         Default: the scenario's ``plant`` if it has one, else the kinematic
         unicycle with the disturbances of the configuration.
@@ -202,7 +204,7 @@ def simulate_batch(scenario: Scenario, seeds: Sequence[int] | None = None, *,
         outer_mask[:] = True
 
     cfg, ini = scenario.controller, scenario.initial
-    ctl = controller if controller is not None else FlatnessController(cfg, scenario.trajectory)
+    ctl = controller if controller is not None else make_controller(scenario)
     ctl.reset(0.0, ini.u, robots=R)
     u0 = np.asarray(ctl.speed_state, float)
     if plant is None:
@@ -218,6 +220,7 @@ def simulate_batch(scenario: Scenario, seeds: Sequence[int] | None = None, *,
     estimator = Estimator(sc, (ini.x, ini.y, ini.theta, u0), inner)
     use_estimated_velocity = sc.estimator.velocity == "estimated"
     fixes = not sc.sensors.ideal and sc.sensors.lps.enabled
+    calib = OnlineCalibration(sc.calibration, R, n + 1, dt) if sc.calibration is not None and fixes else None
     for k in range(n + 1):
         tk = t[k]
         rec.pose(k, state)
@@ -225,13 +228,20 @@ def simulate_batch(scenario: Scenario, seeds: Sequence[int] | None = None, *,
         estimator.propagate(k, state, sensors)
         if estimator.use_mag:
             estimator.magnetometer(k, sensors.magnetometer(k, tk, rec), rec)
-        estimator.fix(k, sensors.fix(k, tk, rec) if fixes else None, rec)
+        reading = sensors.fix(k, tk, rec) if fixes else None
+        estimator.fix(k, reading, rec)
+        if calib is not None:
+            calib.propagate(k, sensors.wheel_odo, estimator.theta, cfg.robot)
+            calib.fix(k, reading, estimator.last_fix_k == k)
+            calib.apply(sensors, cfg.robot)
         estimator.record(k, rec)
         pos, th_hat = estimator.position, estimator.theta
         velocity = {}
         if use_estimated_velocity:
             velocity = {"vx": pos.speed * np.cos(th_hat), "vy": pos.speed * np.sin(th_hat)}
         command = ctl.step(tk, Measurement(pos.x, pos.y, th_hat, **velocity), outer_update=bool(outer_mask[k]))
+        if calib is not None:
+            command = calib.drive(command, cfg.robot)
         speed_state = ctl.speed_state
         # The actuators' output at the last sample is recorded too; the motion after it is not.
         state = plant.advance(command, dt)
@@ -244,12 +254,18 @@ def simulate_batch(scenario: Scenario, seeds: Sequence[int] | None = None, *,
             "velocity": sc.estimator.velocity, "ideal_sensors": sc.sensors.ideal,
             "integrator": "RK4 (fixed step), wheel speeds held over each inner step",
             "controller": getattr(ctl, "name", type(ctl).__name__), "plant": type(plant).__name__}
+    if hasattr(ctl, "diagnostics"):
+        info["controller_diagnostics"] = ctl.diagnostics()  # e.g. the flat MPC's solves and fallbacks
     truth = {k: rec.truth[k] for k in ("x", "y", "theta", "u")}
     result = BatchResult(t=t, seeds=seeds, truth=truth, estimate=rec.estimate, commands=rec.commands,
                          reference=np.moveaxis(scenario.trajectory.derivatives(t, 2), -1, 0), metrics=[],
                          info=info)
     result.info["fixes_rejected"] = estimator.fixes_rejected.tolist()
     result.measurements = {name: np.array(values) for name, values in rec.measurements.items()}
+    if calib is not None:
+        result.measurements.update({f"calibration_{name}": np.array(values) for name, values in calib.history.items()})
+        result.info["calibration"] = {"radius_scale": calib.radius_scale.tolist(),
+                                      "track_scale": calib.track_scale.tolist()}
     if metrics:
         result.metrics = _batch_metrics(scenario, result, sc.sensors, estimator.fixes_rejected)
     return result
