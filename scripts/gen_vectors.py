@@ -10,7 +10,9 @@ they round-trip exactly:
   integrals, measured velocities and the overflow fallback;
 - ``trajectory``: reference evaluations ``p_d, p_d', p_d''`` of every kind
   with a native C evaluator;
-- ``sim``: short sampled closed-loop runs (:func:`flatrack.simulation.sampled.simulate_sampled`).
+- ``sim``: short sampled closed-loop runs (:func:`flatrack.simulation.sampled.simulate_sampled`);
+- ``observer``: controller steps with the disturbance observer in the outer loop
+  (:class:`flatrack.control.observer.ObserverController` / ``ftk_observer_step``).
 
 Usage::
 
@@ -33,6 +35,7 @@ import numpy as np
 import flatrack
 from flatrack.core import trajectories as tr
 from flatrack.control.flatness import ControllerConfig, Limits, Measurement, FlatnessController
+from flatrack.control.observer import ObserverConfig, ObserverController
 from flatrack.core.gains import Gains
 from flatrack.core.robot import DifferentialDrive
 from flatrack.io.scenario import scenario_from_dict
@@ -57,6 +60,9 @@ TOL = {
     "trajectory_exact": {"abs": 1e-12, "rel": 1e-12},
     "trajectory_formula": {"abs": 1e-10, "rel": 1e-10},
     "sim": {"abs": 1e-9, "rel": 0.0},
+    # The observer repeats the Python operations too; C subtracts d_hat from the reference
+    # acceleration before the PD terms, Python after them (one rounding).
+    "observer": {"abs": 1e-12, "rel": 1e-12},
 }
 
 CONTROLLER_INPUTS = ("t", "x", "y", "theta", "has_velocity", "vx", "vy", "px", "py", "dpx", "dpy", "ddpx", "ddpy")
@@ -64,6 +70,7 @@ CONTROLLER_OUTPUTS = ("v", "omega", "wheel_left", "wheel_right", "a_t", "a_x", "
                       "saturated", "near_singular", "u", "ix", "iy")
 CONFIG_FIELDS = ("kp", "kd", "ki", "direction", "eps", "v_max", "omega_max", "a_max", "wheel_speed_max",
                  "integral_max", "wheel_radius", "track_width")
+OBSERVER_OUTPUTS = CONTROLLER_OUTPUTS + tuple(f"xi_{axis}{i}" for axis in "xy" for i in range(4))
 SIM_COLUMNS = ("t", "x", "y", "theta", "u", "px", "py", "dpx", "dpy", "ddpx", "ddpy", "v", "omega",
                "a_t", "a_x", "a_y", "saturated", "near_singular")
 #: Codes of the C enums ftk_direction and ftk_trajectory_kind.
@@ -170,6 +177,64 @@ def _controller_cases(rng: np.random.Generator) -> list[dict]:
             outputs = controller_step_rows(cfg, reset, inputs)
         cases.append({"name": name, "config": config_dict(cfg), "reset": reset, "inputs": inputs,
                       "expected": outputs, "tolerance": TOL["controller"]})
+    return cases
+
+
+def observer_step_rows(cfg: ControllerConfig, obs: ObserverConfig, reset: dict,
+                       inputs: list[list[float]]) -> list[list[float]]:
+    """Run the Python observer controller over the step inputs and return the expected outputs."""
+    ref_traj = _GivenReference()
+    ctl = ObserverController(cfg, ref_traj, obs)
+    ctl.reset(reset["t0"], reset["u0"], (reset["ix0"], reset["iy0"]))
+    rows = []
+    for row in inputs:
+        t, x, y, theta, has_vel, vx, vy = row[:7]
+        ref_traj.ref = np.array(row[7:13], float).reshape(3, 2)
+        meas = Measurement(x, y, theta, vx, vy) if has_vel else Measurement(x, y, theta)
+        cmd = ctl.step(t, meas)
+        xi = [list(map(float, axis)) + [0.0] * (4 - len(axis)) for axis in ctl._xi]
+        rows.append([cmd.v, cmd.omega, cmd.wheel_left, cmd.wheel_right, cmd.a_t, cmd.a_x, cmd.a_y, cmd.e_x,
+                     cmd.e_y, float(cmd.saturated), float(cmd.near_singular), ctl.u, ctl.ix, ctl.iy,
+                     *xi[0], *xi[1]])
+    return rows
+
+
+def _observer_cases(rng: np.random.Generator) -> list[dict]:
+    """Steps along a noisy circle-like motion, so that the estimates are exercised, not only the law."""
+    robot = DifferentialDrive(0.05, 0.26)
+    specs = [
+        ("pd_order1", ControllerConfig(Gains.double_root(1.2), robot=robot), ObserverConfig(4.0, 1), 0.5, False),
+        ("pd_order2", ControllerConfig(Gains.double_root(1.2), robot=robot), ObserverConfig(6.0, 2), 0.5, False),
+        ("pid_order1_limits", ControllerConfig(Gains.triple_root(1.0), limits=Limits(
+            v_max=1.0, omega_max=3.0, a_max=2.0, wheel_speed_max=25.0, integral_max=0.2), robot=robot),
+         ObserverConfig(2.0, 1), 0.3, False),
+        ("pd_bidirectional_order2", ControllerConfig(Gains.double_root(2.0), direction="bidirectional",
+                                                     robot=robot), ObserverConfig(10.0, 2), -0.2, False),
+        ("pd_measured_velocity", ControllerConfig(Gains.double_root(1.2), robot=robot), ObserverConfig(3.0, 1),
+         0.5, True),
+    ]
+    cases = []
+    for name, cfg, obs, u0, with_velocity in specs:
+        t = float(rng.uniform(0.0, 5.0))
+        reset = {"t0": t, "u0": u0, "ix0": 0.0, "iy0": 0.0}
+        inputs = []
+        phase, radius, speed = float(rng.uniform(-math.pi, math.pi)), 2.0, 0.6
+        for k in range(60):
+            if k:
+                # Irregular sampling, including a repeated instant (dt = 0) and a long gap.
+                t += 0.0 if k == 9 else (0.7 if k == 30 else float(rng.uniform(0.005, 0.06)))
+            ang = phase + speed / radius * t
+            ref = [radius * math.cos(ang), radius * math.sin(ang), -speed * math.sin(ang), speed * math.cos(ang),
+                   -speed ** 2 / radius * math.cos(ang), -speed ** 2 / radius * math.sin(ang)]
+            pos = np.array(ref[:2]) + rng.normal(0.0, 0.05, 2)
+            theta = ang + math.pi / 2 + float(rng.normal(0.0, 0.2))
+            vel = np.array(ref[2:4]) * 1.05 + rng.normal(0.0, 0.05, 2) if with_velocity else np.zeros(2)
+            inputs.append([t, float(pos[0]), float(pos[1]), theta, 1.0 if with_velocity else 0.0, float(vel[0]),
+                           float(vel[1])] + ref)
+        cases.append({"name": name, "config": config_dict(cfg), "observer": {"bandwidth": obs.bandwidth,
+                                                                              "order": obs.order},
+                      "reset": reset, "inputs": inputs, "expected": observer_step_rows(cfg, obs, reset, inputs),
+                      "tolerance": TOL["observer"]})
     return cases
 
 
@@ -340,6 +405,21 @@ def sim_text(cases: list[dict]) -> str:
     return "\n".join(out) + "\n"
 
 
+def observer_text(cases: list[dict]) -> str:
+    out = [f"flatrack-vectors {VERSION} observer", f"# seed {SEED}; generated by scripts/gen_vectors.py"]
+    for c in cases:
+        tol = c["tolerance"]
+        out.append(_line("case", c["name"], float(len(c["inputs"])), tol["abs"], tol["rel"]))
+        out.append(_line("config", *[c["config"][f] for f in CONFIG_FIELDS]))
+        out.append(_line("observer", c["observer"]["bandwidth"], float(c["observer"]["order"])))
+        r = c["reset"]
+        out.append(_line("reset", r["t0"], r["u0"], r["ix0"], r["iy0"]))
+        for inp, exp in zip(c["inputs"], c["expected"]):
+            out.append(_line("step", *inp, "expect", *exp))
+    out.append("end")
+    return "\n".join(out) + "\n"
+
+
 def _json(kind: str, cases: list[dict], extra: dict) -> str:
     payload = {"version": VERSION, "kind": kind, "seed": SEED, "generator": "scripts/gen_vectors.py",
                "flatrack_version": flatrack.__version__, **extra, "cases": cases}
@@ -352,6 +432,7 @@ def generate() -> dict[str, str]:
     ctl = _controller_cases(rng)
     trj = _trajectory_cases(rng)
     sim = _sim_cases()
+    obs = _observer_cases(np.random.default_rng(SEED + 1))
     return {
         "controller.json": _json("controller", ctl, {"inputs": list(CONTROLLER_INPUTS),
                                                      "outputs": list(CONTROLLER_OUTPUTS),
@@ -361,6 +442,10 @@ def generate() -> dict[str, str]:
         "trajectory.txt": trajectory_text(trj),
         "sim.json": _json("sim", sim, {"config_fields": list(CONFIG_FIELDS)}),
         "sim.txt": sim_text(sim),
+        "observer.json": _json("observer", obs, {"inputs": list(CONTROLLER_INPUTS),
+                                                 "outputs": list(OBSERVER_OUTPUTS),
+                                                 "config_fields": list(CONFIG_FIELDS)}),
+        "observer.txt": observer_text(obs),
     }
 
 

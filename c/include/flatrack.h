@@ -510,6 +510,78 @@ ftk_status ftk_simulate_batch(const ftk_trajectory *traj, const ftk_sim_settings
                               const ftk_config *configs, const ftk_initial *initials,
                               ftk_run_summary *summaries, int n_threads);
 
+/* ------------------------------------------------------------------ disturbance observer
+ * (src/ftk_observer.c; flatrack.control.observer). Per axis of the flat output p = (x, y) the
+ * robot obeys p' = v_s + w, p'' = a + d with d = w', where v_s is the velocity the law knows (the
+ * speed state along the heading, or the measured velocity) and w its error. The observer estimates
+ * (p, w, d) (order 1, d' = 0) or (p, w, d, d') (order 2, d'' = 0) from the measured position: a
+ * prediction over each step (exact for the chain of integrators, the known velocity integrated by
+ * the trapezoidal rule) and a correction with gains K(T) that put every eigenvalue of the error
+ * transition at exp(-bandwidth T), T the time since the previous correction. The outer loop then
+ * uses v_s + w_hat in its derivative term and subtracts d_hat from its acceleration command. */
+
+/** Largest number of observer states per axis (order 2). */
+#define FTK_OBSERVER_MAX_STATES 4
+
+/** Settings of the disturbance observer (flatrack.control.observer.ObserverConfig). */
+typedef struct ftk_observer_config {
+    ftk_real bandwidth;  /**< omega_o, rad/s, finite, > 0: every pole of the estimation error at -omega_o */
+    int order;           /**< disturbance model: 1 constant (d' = 0), 2 ramp (d'' = 0) */
+} ftk_observer_config;
+
+/**
+ * Mutable state of the observer (the caller owns it; initialise with ftk_observer_reset and treat
+ * the fields as read-only).
+ */
+typedef struct ftk_observer {
+    /** Per axis (0 = x, 1 = y): position estimate (m), velocity error w (m/s), disturbance d
+     *  (m/s^2) and, for order 2, its rate (m/s^3); unused entries are 0. */
+    ftk_real xi[2][FTK_OBSERVER_MAX_STATES];
+    ftk_real v_known[2];  /**< the law's velocity v_s at the previous step, m/s, world frame */
+    ftk_real t_last;      /**< time of the previous step (and correction), s (valid if started) */
+    int started;          /**< nonzero once a step was taken since the reset */
+} ftk_observer;
+
+/** Check an observer configuration (finite bandwidth > 0, order 1 or 2). */
+ftk_status ftk_observer_config_check(const ftk_observer_config *ocfg);
+
+/**
+ * The correction gains K(T) for a correction span seconds after the previous one: order + 2
+ * values (1, 1/s, 1/s^2 and, for order 2, 1/s^3) written to gains; all 0 if span <= 0.
+ * With beta = exp(-bandwidth span) and q = 1 - beta:
+ *   order 1: (1 - beta^3, 3 q^2 (1 + beta) / (2 span), q^3 / span^2)
+ *   order 2: (1 - beta^4, q^2 (11 beta^2 + 14 beta + 11) / (6 span), 2 q^3 (1 + beta) / span^2, q^4 / span^3)
+ *
+ * @return FTK_OK; FTK_ERR_NULL, FTK_ERR_NONFINITE (span) or a configuration error.
+ */
+ftk_status ftk_observer_gains(const ftk_observer_config *ocfg, ftk_real span, ftk_real *gains);
+
+/** Start the observer over: it is initialised at the next ftk_observer_step (position measured, w = d = 0). */
+ftk_status ftk_observer_reset(const ftk_observer_config *ocfg, ftk_observer *obs);
+
+/**
+ * One controller step with the observer in the outer loop (ObserverController.step of the Python
+ * reference with outer_update true: the C controller has no held outer loop, so every call
+ * corrects the observer with meas->x, meas->y).
+ *
+ * The observer is predicted to t and corrected; then ftk_step runs with the velocity
+ * v_s + w_hat (has_velocity = 1) and the reference acceleration ref - d_hat, which is the outer
+ * loop a = p_d'' - kd (v_s + w_hat - p_d') - kp e [- ki int e] - d_hat.
+ *
+ * @param cfg, state  the controller, as for ftk_step (reset with ftk_reset)
+ * @param ocfg, obs   the observer (reset with ftk_observer_reset)
+ * @param t           time, s (not before the previous step)
+ * @param meas        measured position (m), heading (rad), optional velocity (m/s)
+ * @param ref         reference at t
+ * @param cmd         the command
+ * @return the status of ftk_step; FTK_ERR_NULL, FTK_ERR_NONFINITE, FTK_ERR_RANGE or FTK_ERR_TIME for
+ *         bad inputs. On an error (status < 0) neither state nor obs changes and cmd (if not
+ *         NULL) holds a zero command with saturated = 1.
+ */
+ftk_status ftk_observer_step(const ftk_config *cfg, ftk_state *state, const ftk_observer_config *ocfg,
+                             ftk_observer *obs, ftk_real t, const ftk_measurement *meas,
+                             const ftk_reference_point *ref, ftk_command *cmd);
+
 /* ------------------------------------------------------------------ library */
 
 /** A short English description of a status (a static string, never NULL). */

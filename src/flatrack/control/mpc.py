@@ -57,6 +57,8 @@ __all__ = ["MPCConfig", "MPCController", "POLYGON_SIDES"]
 
 #: Sides of the polygon inscribed in the speed circle.
 POLYGON_SIDES = 8
+#: OSQP's status text when its time limit (the deadline) stopped it.
+_TIME_LIMIT = "run time limit reached"
 
 
 @dataclass(frozen=True)
@@ -344,16 +346,18 @@ class MPCController(FlatnessController):
         if self._pending is not None:
             results = self._pending
             self._pending = None
+            fallback = []
             for prob, (_, status, seconds, plan) in zip(self._problems, results):
                 prob.commit(plan)
                 self.solves += 1
                 self.solve_times.append(seconds)
-                if plan is None:
-                    self.fallbacks["failed"] += 1
-                elif seconds > self.mpc.deadline_s:
+                late = seconds > self.mpc.deadline_s or status == _TIME_LIMIT
+                if late:
                     self.fallbacks["late"] += 1
-            late = [r[0] is None or r[2] > self.mpc.deadline_s for r in results]
-            self.last_fallback = late[0] if self.robots is None else np.array(late)
+                elif plan is None:
+                    self.fallbacks["failed"] += 1
+                fallback.append(late or plan is None)
+            self.last_fallback = fallback[0] if self.robots is None else np.array(fallback)
         return command
 
     def _references(self, t: float) -> np.ndarray:

@@ -1,0 +1,214 @@
+/*
+ * The disturbance observer of the outer loop (flatrack.control.observer), operation for
+ * operation as the Python reference: prediction over a step, correction with the gains K(T),
+ * and the controller step that uses its estimates. No allocation, no global state.
+ */
+#include "ftk_law.h"
+
+#ifdef FTK_USE_FLOAT
+#define FTK_EXP expf
+#define FTK_EXPM1 expm1f
+#else
+#define FTK_EXP exp
+#define FTK_EXPM1 expm1
+#endif
+
+ftk_status ftk_observer_config_check(const ftk_observer_config *ocfg)
+{
+    if (ocfg == NULL) {
+        return FTK_ERR_NULL;
+    }
+    if (!FTK_FINITE(ocfg->bandwidth)) {
+        return FTK_ERR_NONFINITE;
+    }
+    if (!(ocfg->bandwidth > 0) || (ocfg->order != 1 && ocfg->order != 2)) {
+        return FTK_ERR_RANGE;
+    }
+    return FTK_OK;
+}
+
+/* The gains of a checked configuration (observer_gains in Python). */
+static void gains_of(const ftk_observer_config *ocfg, ftk_real span, ftk_real *k)
+{
+    ftk_real beta, q;
+    int i;
+    if (!(span > 0)) {
+        for (i = 0; i < ocfg->order + 2; ++i) {
+            k[i] = 0;
+        }
+        return;
+    }
+    beta = FTK_EXP(-ocfg->bandwidth * span);
+    q = -FTK_EXPM1(-ocfg->bandwidth * span);
+    if (ocfg->order == 1) {
+        k[0] = q * (FTK_R(1.0) + beta + beta * beta);
+        k[1] = FTK_R(1.5) * q * q * (FTK_R(1.0) + beta) / span;
+        k[2] = q * q * q / (span * span);
+    } else {
+        const ftk_real b2 = beta * beta;
+        k[0] = q * (FTK_R(1.0) + beta) * (FTK_R(1.0) + b2);
+        k[1] = q * q * (FTK_R(11.0) * b2 + FTK_R(14.0) * beta + FTK_R(11.0)) / (FTK_R(6.0) * span);
+        k[2] = FTK_R(2.0) * q * q * q * (FTK_R(1.0) + beta) / (span * span);
+        k[3] = q * q * q * q / (span * span * span);
+    }
+}
+
+ftk_status ftk_observer_gains(const ftk_observer_config *ocfg, ftk_real span, ftk_real *gains)
+{
+    ftk_status status;
+    if (gains == NULL) {
+        return FTK_ERR_NULL;
+    }
+    status = ftk_observer_config_check(ocfg);
+    if (status != FTK_OK) {
+        return status;
+    }
+    if (!FTK_FINITE(span)) {
+        return FTK_ERR_NONFINITE;
+    }
+    gains_of(ocfg, span, gains);
+    return FTK_OK;
+}
+
+ftk_status ftk_observer_reset(const ftk_observer_config *ocfg, ftk_observer *obs)
+{
+    ftk_status status;
+    int axis, i;
+    if (obs == NULL) {
+        return FTK_ERR_NULL;
+    }
+    status = ftk_observer_config_check(ocfg);
+    if (status != FTK_OK) {
+        return status;
+    }
+    for (axis = 0; axis < 2; ++axis) {
+        for (i = 0; i < FTK_OBSERVER_MAX_STATES; ++i) {
+            obs->xi[axis][i] = 0;
+        }
+        obs->v_known[axis] = 0;
+    }
+    obs->t_last = 0;
+    obs->started = 0;
+    return FTK_OK;
+}
+
+/* One axis predicted over span with the known displacement, then corrected (observer_predict, _correct). */
+static void predict_correct(int order, const ftk_real *xi, ftk_real displacement, ftk_real span, const ftk_real *k,
+                            ftk_real y, ftk_real *out)
+{
+    const ftk_real half = FTK_R(0.5) * span * span;
+    ftk_real residual;
+    int i;
+    if (order == 1) {
+        out[0] = xi[0] + displacement + span * xi[1] + half * xi[2];
+        out[1] = xi[1] + span * xi[2];
+        out[2] = xi[2];
+        out[3] = 0;
+    } else {
+        const ftk_real sixth = half * span / FTK_R(3.0);
+        out[0] = xi[0] + displacement + span * xi[1] + half * xi[2] + sixth * xi[3];
+        out[1] = xi[1] + span * xi[2] + half * xi[3];
+        out[2] = xi[2] + span * xi[3];
+        out[3] = xi[3];
+    }
+    residual = y - out[0];
+    for (i = 0; i < order + 2; ++i) {
+        out[i] = out[i] + k[i] * residual;
+    }
+}
+
+static void zero_command(ftk_command *cmd)
+{
+    if (cmd != NULL) {
+        cmd->v = 0;
+        cmd->omega = 0;
+        cmd->wheel_left = 0;
+        cmd->wheel_right = 0;
+        cmd->a_t = 0;
+        cmd->a_x = 0;
+        cmd->a_y = 0;
+        cmd->e_x = 0;
+        cmd->e_y = 0;
+        cmd->saturated = 1;
+        cmd->near_singular = 0;
+    }
+}
+
+ftk_status ftk_observer_step(const ftk_config *cfg, ftk_state *state, const ftk_observer_config *ocfg,
+                             ftk_observer *obs, ftk_real t, const ftk_measurement *meas,
+                             const ftk_reference_point *ref, ftk_command *cmd)
+{
+    ftk_observer next;
+    ftk_measurement law_meas;
+    ftk_reference_point law_ref;
+    ftk_real v_known[2], y[2];
+    ftk_status status;
+    int axis;
+
+    if (cfg == NULL || state == NULL || obs == NULL || meas == NULL || ref == NULL || cmd == NULL) {
+        zero_command(cmd);
+        return FTK_ERR_NULL;
+    }
+    status = ftk_observer_config_check(ocfg);
+    if (status == FTK_OK) {
+        status = ftk_config_check(cfg);
+    }
+    if (status == FTK_OK && (!FTK_FINITE(t) || !FTK_FINITE(state->u) || !FTK_FINITE(state->last_u_dot) ||
+                             !FTK_FINITE(state->t_last))) {
+        status = FTK_ERR_NONFINITE;
+    }
+    if (status == FTK_OK && ((obs->started && t < obs->t_last) || (state->has_last && t < state->t_last))) {
+        status = FTK_ERR_TIME;
+    }
+    if (status != FTK_OK) {
+        zero_command(cmd);
+        return status;
+    }
+    /* The law's velocity at t: measured, or the speed state advanced as ftk_step will advance it. */
+    if (meas->has_velocity) {
+        v_known[0] = meas->vx;
+        v_known[1] = meas->vy;
+    } else {
+        ftk_state advanced = *state;
+        ftk_advance_core(cfg, &advanced, t);
+        v_known[0] = advanced.u * FTK_COS(meas->theta);
+        v_known[1] = advanced.u * FTK_SIN(meas->theta);
+    }
+    y[0] = meas->x;
+    y[1] = meas->y;
+    next = *obs;
+    if (!obs->started) {
+        for (axis = 0; axis < 2; ++axis) {
+            int i;
+            for (i = 0; i < FTK_OBSERVER_MAX_STATES; ++i) {
+                next.xi[axis][i] = 0;
+            }
+            next.xi[axis][0] = y[axis];
+        }
+    } else {
+        const ftk_real span = t - obs->t_last;
+        ftk_real k[FTK_OBSERVER_MAX_STATES];
+        gains_of(ocfg, span, k);
+        for (axis = 0; axis < 2; ++axis) {
+            const ftk_real displacement = FTK_R(0.5) * span * (obs->v_known[axis] + v_known[axis]);
+            predict_correct(ocfg->order, obs->xi[axis], displacement, span, k, y[axis], next.xi[axis]);
+        }
+    }
+    next.v_known[0] = v_known[0];
+    next.v_known[1] = v_known[1];
+    next.t_last = t;
+    next.started = 1;
+
+    law_meas = *meas;
+    law_meas.has_velocity = 1;
+    law_meas.vx = v_known[0] + next.xi[0][1];
+    law_meas.vy = v_known[1] + next.xi[1][1];
+    law_ref = *ref;
+    law_ref.ref[4] = ref->ref[4] - next.xi[0][2];
+    law_ref.ref[5] = ref->ref[5] - next.xi[1][2];
+    status = ftk_step(cfg, state, t, &law_meas, &law_ref, cmd);
+    if (status >= 0) {
+        *obs = next;
+    }
+    return status;
+}
