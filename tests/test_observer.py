@@ -24,7 +24,7 @@ ROBOT = DifferentialDrive(0.05, 0.26)
 
 
 def chain(n: int) -> np.ndarray:
-    """The chain of integrators of the augmented state (p, w, d[, d'])."""
+    """The chain of integrators of the augmented state (p, v, d[, d'])."""
     return np.eye(n, k=1)
 
 
@@ -56,29 +56,23 @@ def test_estimation_error_follows_the_augmented_linear_system(order):
     a = chain(n)
     c = np.zeros(n)
     c[0] = 1.0
-    # Truth: p' = v_s + w with v_s(t) = 0.3 + 0.2 t (linear: the trapezoidal rule is exact) and the
-    # augmented state (w, d[, d']) a polynomial of the modelled order.
-    truth0 = np.array([0.5, 0.1, -0.2, 0.05][:n])
-
-    def truth(t):
-        x = expm(a * t) @ truth0
-        x[0] += 0.3 * t + 0.1 * t * t       # the integral of v_s
-        return x
-
-    def v_s(t):
-        return 0.3 + 0.2 * t
-
-    times = np.concatenate([[0.0], np.cumsum(rng.uniform(0.01, 0.4, 40))])
-    estimate = [truth(0.0)[0] + 0.2] + [0.0] * (n - 1)    # a wrong start: the error to watch
-    error = truth(0.0) - np.array(estimate)
-    for t_prev, t in zip(times[:-1], times[1:]):
-        span = t - t_prev
-        estimate = observer_predict(estimate, 0.5 * span * (v_s(t_prev) + v_s(t)), span)
+    # Truth: p'' = a_k + d on each step, a_k known and held, d a polynomial of the modelled order;
+    # the exact step is the exponential of the chain augmented with the held input.
+    big = np.zeros((n + 1, n + 1))
+    big[:n, :n] = a
+    big[1, n] = 1.0
+    truth = np.array([0.5, 0.3, -0.2, 0.05][:n])
+    estimate = [truth[0] + 0.2] + [0.0] * (n - 1)         # a wrong start: the error to watch
+    error = truth - np.array(estimate)
+    for span in rng.uniform(0.01, 0.4, 40):
+        acc = float(rng.normal(0.0, 1.0))
+        truth = (expm(big * span) @ np.append(truth, acc))[:n]
+        estimate = observer_predict(estimate, acc, span)
         k = observer_gains(bandwidth, order, span)
-        residual = truth(t)[0] - estimate[0]
+        residual = truth[0] - estimate[0]
         estimate = [s + g * residual for s, g in zip(estimate, k)]
         error = (np.eye(n) - np.outer(k, c)) @ expm(a * span) @ error
-        np.testing.assert_allclose(truth(t) - np.array(estimate), error, atol=1e-11, rtol=1e-9)
+        np.testing.assert_allclose(truth - np.array(estimate), error, atol=1e-11, rtol=1e-9)
     # And it decays at the observer's rate.
     assert np.max(np.abs(error)) < 1e-3 * 0.2
 

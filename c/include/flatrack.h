@@ -512,13 +512,13 @@ ftk_status ftk_simulate_batch(const ftk_trajectory *traj, const ftk_sim_settings
 
 /* ------------------------------------------------------------------ disturbance observer
  * (src/ftk_observer.c; flatrack.control.observer). Per axis of the flat output p = (x, y) the
- * robot obeys p' = v_s + w, p'' = a + d with d = w', where v_s is the velocity the law knows (the
- * speed state along the heading, or the measured velocity) and w its error. The observer estimates
- * (p, w, d) (order 1, d' = 0) or (p, w, d, d') (order 2, d'' = 0) from the measured position: a
- * prediction over each step (exact for the chain of integrators, the known velocity integrated by
- * the trapezoidal rule) and a correction with gains K(T) that put every eigenvalue of the error
- * transition at exp(-bandwidth T), T the time since the previous correction. The outer loop then
- * uses v_s + w_hat in its derivative term and subtracts d_hat from its acceleration command. */
+ * robot obeys p'' = a + d, a the acceleration the inner loop realises in the model and d a lumped
+ * disturbance (model mismatch, slip, pushes). The observer estimates (p, v, d) (order 1, d' = 0) or
+ * (p, v, d, d') (order 2, d'' = 0) from the measured position: a prediction over each step (exact
+ * for the chain of integrators with a held) and a correction with gains K(T) that put every
+ * eigenvalue of the error transition at exp(-bandwidth T), T the time since the previous
+ * correction. The outer loop then uses v_hat in its derivative term and subtracts d_hat from its
+ * acceleration command. */
 
 /** Largest number of observer states per axis (order 2). */
 #define FTK_OBSERVER_MAX_STATES 4
@@ -534,10 +534,12 @@ typedef struct ftk_observer_config {
  * the fields as read-only).
  */
 typedef struct ftk_observer {
-    /** Per axis (0 = x, 1 = y): position estimate (m), velocity error w (m/s), disturbance d
-     *  (m/s^2) and, for order 2, its rate (m/s^3); unused entries are 0. */
+    /** Per axis (0 = x, 1 = y): position (m), velocity (m/s), disturbance d (m/s^2) and, for
+     *  order 2, its rate (m/s^3); unused entries are 0. World frame. */
     ftk_real xi[2][FTK_OBSERVER_MAX_STATES];
-    ftk_real v_known[2];  /**< the law's velocity v_s at the previous step, m/s, world frame */
+    /** Model acceleration held since the previous step, m/s^2, world frame:
+     *  u' (cos th, sin th) + v omega (-sin th, cos th) of that step's command. */
+    ftk_real a_model[2];
     ftk_real t_last;      /**< time of the previous step (and correction), s (valid if started) */
     int started;          /**< nonzero once a step was taken since the reset */
 } ftk_observer;
@@ -556,7 +558,8 @@ ftk_status ftk_observer_config_check(const ftk_observer_config *ocfg);
  */
 ftk_status ftk_observer_gains(const ftk_observer_config *ocfg, ftk_real span, ftk_real *gains);
 
-/** Start the observer over: it is initialised at the next ftk_observer_step (position measured, w = d = 0). */
+/** Start the observer over: it is initialised at the next ftk_observer_step (the measured position, the
+ *  law's velocity: measured, or u (cos th, sin th); d = 0). */
 ftk_status ftk_observer_reset(const ftk_observer_config *ocfg, ftk_observer *obs);
 
 /**
@@ -564,9 +567,10 @@ ftk_status ftk_observer_reset(const ftk_observer_config *ocfg, ftk_observer *obs
  * reference with outer_update true: the C controller has no held outer loop, so every call
  * corrects the observer with meas->x, meas->y).
  *
- * The observer is predicted to t and corrected; then ftk_step runs with the velocity
- * v_s + w_hat (has_velocity = 1) and the reference acceleration ref - d_hat, which is the outer
- * loop a = p_d'' - kd (v_s + w_hat - p_d') - kp e [- ki int e] - d_hat.
+ * The observer is predicted to t and corrected; then ftk_step runs with the velocity v_hat
+ * (has_velocity = 1; a measured velocity only starts the observer) and the reference
+ * acceleration ref - d_hat, which is the outer loop
+ * a = p_d'' - kd (v_hat - p_d') - kp e [- ki int e] - d_hat.
  *
  * @param cfg, state  the controller, as for ftk_step (reset with ftk_reset)
  * @param ocfg, obs   the observer (reset with ftk_observer_reset)

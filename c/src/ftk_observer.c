@@ -85,29 +85,30 @@ ftk_status ftk_observer_reset(const ftk_observer_config *ocfg, ftk_observer *obs
         for (i = 0; i < FTK_OBSERVER_MAX_STATES; ++i) {
             obs->xi[axis][i] = 0;
         }
-        obs->v_known[axis] = 0;
+        obs->a_model[axis] = 0;
     }
     obs->t_last = 0;
     obs->started = 0;
     return FTK_OK;
 }
 
-/* One axis predicted over span with the known displacement, then corrected (observer_predict, _correct). */
-static void predict_correct(int order, const ftk_real *xi, ftk_real displacement, ftk_real span, const ftk_real *k,
-                            ftk_real y, ftk_real *out)
+/* One axis predicted over span with the model acceleration a held, then corrected (observer_predict, _correct). */
+static void predict_correct(int order, const ftk_real *xi, ftk_real a, ftk_real span, const ftk_real *k, ftk_real y,
+                            ftk_real *out)
 {
     const ftk_real half = FTK_R(0.5) * span * span;
+    const ftk_real acc = a + xi[2];
     ftk_real residual;
     int i;
     if (order == 1) {
-        out[0] = xi[0] + displacement + span * xi[1] + half * xi[2];
-        out[1] = xi[1] + span * xi[2];
+        out[0] = xi[0] + span * xi[1] + half * acc;
+        out[1] = xi[1] + span * acc;
         out[2] = xi[2];
         out[3] = 0;
     } else {
         const ftk_real sixth = half * span / FTK_R(3.0);
-        out[0] = xi[0] + displacement + span * xi[1] + half * xi[2] + sixth * xi[3];
-        out[1] = xi[1] + span * xi[2] + half * xi[3];
+        out[0] = xi[0] + span * xi[1] + half * acc + sixth * xi[3];
+        out[1] = xi[1] + span * acc + half * xi[3];
         out[2] = xi[2] + span * xi[3];
         out[3] = xi[3];
     }
@@ -141,7 +142,7 @@ ftk_status ftk_observer_step(const ftk_config *cfg, ftk_state *state, const ftk_
     ftk_observer next;
     ftk_measurement law_meas;
     ftk_reference_point law_ref;
-    ftk_real v_known[2], y[2];
+    ftk_real y[2];
     ftk_status status;
     int axis;
 
@@ -164,50 +165,54 @@ ftk_status ftk_observer_step(const ftk_config *cfg, ftk_state *state, const ftk_
         zero_command(cmd);
         return status;
     }
-    /* The law's velocity at t: measured, or the speed state advanced as ftk_step will advance it. */
-    if (meas->has_velocity) {
-        v_known[0] = meas->vx;
-        v_known[1] = meas->vy;
-    } else {
-        ftk_state advanced = *state;
-        ftk_advance_core(cfg, &advanced, t);
-        v_known[0] = advanced.u * FTK_COS(meas->theta);
-        v_known[1] = advanced.u * FTK_SIN(meas->theta);
-    }
     y[0] = meas->x;
     y[1] = meas->y;
     next = *obs;
     if (!obs->started) {
+        /* Start from the law's velocity: measured, or the speed state advanced as ftk_step will. */
+        ftk_real v0[2];
+        if (meas->has_velocity) {
+            v0[0] = meas->vx;
+            v0[1] = meas->vy;
+        } else {
+            ftk_state advanced = *state;
+            ftk_advance_core(cfg, &advanced, t);
+            v0[0] = advanced.u * FTK_COS(meas->theta);
+            v0[1] = advanced.u * FTK_SIN(meas->theta);
+        }
         for (axis = 0; axis < 2; ++axis) {
             int i;
             for (i = 0; i < FTK_OBSERVER_MAX_STATES; ++i) {
                 next.xi[axis][i] = 0;
             }
             next.xi[axis][0] = y[axis];
+            next.xi[axis][1] = v0[axis];
         }
     } else {
         const ftk_real span = t - obs->t_last;
         ftk_real k[FTK_OBSERVER_MAX_STATES];
         gains_of(ocfg, span, k);
         for (axis = 0; axis < 2; ++axis) {
-            const ftk_real displacement = FTK_R(0.5) * span * (obs->v_known[axis] + v_known[axis]);
-            predict_correct(ocfg->order, obs->xi[axis], displacement, span, k, y[axis], next.xi[axis]);
+            predict_correct(ocfg->order, obs->xi[axis], obs->a_model[axis], span, k, y[axis], next.xi[axis]);
         }
     }
-    next.v_known[0] = v_known[0];
-    next.v_known[1] = v_known[1];
     next.t_last = t;
     next.started = 1;
 
     law_meas = *meas;
     law_meas.has_velocity = 1;
-    law_meas.vx = v_known[0] + next.xi[0][1];
-    law_meas.vy = v_known[1] + next.xi[1][1];
+    law_meas.vx = next.xi[0][1];
+    law_meas.vy = next.xi[1][1];
     law_ref = *ref;
     law_ref.ref[4] = ref->ref[4] - next.xi[0][2];
     law_ref.ref[5] = ref->ref[5] - next.xi[1][2];
     status = ftk_step(cfg, state, t, &law_meas, &law_ref, cmd);
     if (status >= 0) {
+        /* The acceleration this command realises in the model, held until the next step. */
+        const ftk_real c = FTK_COS(meas->theta), s = FTK_SIN(meas->theta);
+        const ftk_real turn = cmd->v * cmd->omega;
+        next.a_model[0] = state->last_u_dot * c - turn * s;
+        next.a_model[1] = state->last_u_dot * s + turn * c;
         *obs = next;
     }
     return status;

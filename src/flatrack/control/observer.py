@@ -4,26 +4,25 @@ The inner loop makes ``p'' = a`` only if the controller's model is the robot:
 a wrong wheel radius, slip or a push leave, per axis of the flat output
 ``p = (x, y)``,
 
-    p' = v_s + w,    p'' = a + d,    d = w'
+    p'' = a + d
 
-where ``v_s`` is the velocity the law knows (the speed state along the
-measured heading, ``u (cos theta, sin theta)``, or a measured velocity),
-``w`` its error (m/s; ``delta v_s`` for a relative wheel-radius error
-``delta``) and ``d`` the lumped acceleration disturbance (m/s^2). As in GPI
-control, the velocity is reconstructed from the inputs (``u`` integrates the
-commanded ``a_t``) and the observer estimates only what that reconstruction
-misses, from the measured position alone (positioning fixes, and the
-estimator's odometry prediction between them). Its extended state per axis is
+with a lumped disturbance ``d`` (m/s^2). A wrong wheel radius, for instance,
+scales the speed and the turn rate together: ``d = delta a_t t + 2 delta a_n n``
+to first order in the relative error ``delta`` (tangent ``t``, normal ``n``).
+The observer estimates the extended state per axis,
 
-    xi = (p, w, d)          order 1: d' = 0   (a constant disturbance)
-    xi = (p, w, d, d')      order 2: d'' = 0  (a ramp)
+    xi = (p, v, d)          order 1: d' = 0   (a constant disturbance)
+    xi = (p, v, d, d')      order 2: d'' = 0  (a ramp)
 
-a chain of integrators driven by the known velocity. It is a
-predictor-corrector on the exact discretisation of that chain:
+from the measured position alone (positioning fixes, and the estimator's
+odometry prediction between them), driven by the acceleration the inner loop
+realised in the model, ``a = u' (cos, sin) + v omega (-sin, cos)`` (so a
+clamped acceleration or turn rate is not taken for a disturbance). It is a
+predictor-corrector on the exact discretisation of the chain of integrators:
 
-- **predict** over every controller step of length ``T``:
-  ``xi <- expm(A T) xi`` plus the known displacement ``T (v_s(t-T) + v_s(t)) / 2``
-  on the position (trapezoidal rule);
+- **predict** over every controller step of length ``T`` with that
+  acceleration held: ``xi <- expm(A T) xi + Gamma(T) a`` (exact for a
+  piecewise constant ``a`` and a disturbance of the modelled order);
 - **correct** at every outer update with the position residual
   ``r = y - p_hat``: ``xi <- xi + K(T) r``, ``T`` the time since the last
   correction.
@@ -39,13 +38,13 @@ observer polynomial ``(s + omega_o)^(order + 2)``), for any, also irregular,
                    2 q^3 (1 + beta) / T^2,  q^4 / T^3)
 
 :class:`ObserverController` is the flatness tracker with the outer loop
-``a = p_d'' - kd (v_s + w_hat - p_d') - kp (p - p_d) [- ki int e] - d_hat``:
-the derivative term uses the corrected velocity and ``d_hat`` is subtracted
-from the acceleration command. Everything else (speed state, PID integral,
-inner loop, limits, multi-rate hold) is
-:class:`~flatrack.control.flatness.FlatnessController`. The C core has the
-same observer (``c/src/ftk_observer.c``); docs/robust.md says how to choose
-``omega_o``.
+``a = p_d'' - kd (v_hat - p_d') - kp (p - p_d) [- ki int e] - d_hat``: the
+derivative term uses the observer's velocity (the speed state is biased by a
+wrong wheel radius) and ``d_hat`` is subtracted from the acceleration
+command. Everything else (speed state, PID integral, inner loop, limits,
+multi-rate hold) is :class:`~flatrack.control.flatness.FlatnessController`.
+The C core has the same observer (``c/src/ftk_observer.c``); docs/robust.md
+says how to choose ``omega_o``.
 """
 
 from __future__ import annotations
@@ -121,20 +120,20 @@ def observer_gains(bandwidth: float, order: int, span: float) -> tuple[float, ..
             2.0 * q * q * q * (1.0 + beta) / (span * span), q * q * q * q / (span * span * span))
 
 
-def observer_predict(xi: list, displacement, span: float) -> list:
-    """One axis' extended state ``xi`` advanced by ``span`` s.
+def observer_predict(xi: list, a, span: float) -> list:
+    """One axis' extended state ``xi`` advanced by ``span`` s with the model acceleration ``a`` held.
 
-    ``xi = [p, w, d(, d')]`` (m, m/s, m/s^2, m/s^3; floats or arrays (R,));
-    ``displacement`` is the integral of the known velocity over the step, m.
-    Returns a new list.
+    ``xi = [p, v, d(, d')]`` (m, m/s, m/s^2, m/s^3; floats or arrays (R,)); a new list.
     """
     half = 0.5 * span * span
     if len(xi) == 3:
-        p, w, d = xi
-        return [p + displacement + span * w + half * d, w + span * d, d]
-    p, w, d, r = xi
+        p, v, d = xi
+        acc = a + d
+        return [p + span * v + half * acc, v + span * acc, d]
+    p, v, d, r = xi
+    acc = a + d
     sixth = half * span / 3.0
-    return [p + displacement + span * w + half * d + sixth * r, w + span * d + half * r, d + span * r, r]
+    return [p + span * v + half * acc + sixth * r, v + span * acc + half * r, d + span * r, r]
 
 
 def _correct(xi: list, y, gains) -> list:
@@ -156,9 +155,10 @@ class ObserverController(FlatnessController):
     Notes
     -----
     The observer starts at the first step after :meth:`reset` with the
-    measured position and ``w = d = 0``. It predicts over every step and
-    corrects at outer updates only (``outer_update``), so a multi-rate loop
-    corrects it with each new position.
+    measured position, the law's velocity (a measured one, or ``u`` along the
+    heading) and ``d = 0``. It predicts over every step and corrects at outer
+    updates only (``outer_update``), so a multi-rate loop corrects it with each
+    new position. A measured velocity is used only to start it.
     """
 
     name = "flatness+observer"
@@ -173,31 +173,21 @@ class ObserverController(FlatnessController):
         """Start over (see :meth:`FlatnessController.reset`); the observer starts at the next step."""
         super().reset(t0, u0, integral, robots=robots)
         self._xi: list | None = None          # [x axis state, y axis state]
-        self._v_known = None                   # the known velocity at the last step, m/s
+        self._a_model = (0.0, 0.0)             # model acceleration held since the last step, m/s^2
         self._t_correct: float | None = None
         self._pending = None
 
     @property
     def estimate(self) -> dict | None:
-        """The observer after the last step: ``position`` (m), ``velocity_error`` ``w`` (m/s),
-        ``disturbance`` ``d`` (m/s^2), each a pair (x, y) of floats or arrays (R,); None before the first step."""
+        """The observer after the last step: ``position`` (m), ``velocity`` (m/s), ``disturbance``
+        ``d`` (m/s^2), each a pair (x, y) of floats or arrays (R,); None before the first step."""
         if self._xi is None:
             return None
         x, y = self._xi
-        return {"position": (x[0], y[0]), "velocity_error": (x[1], y[1]), "disturbance": (x[2], y[2])}
+        return {"position": (x[0], y[0]), "velocity": (x[1], y[1]), "disturbance": (x[2], y[2])}
 
-    def _known_velocity(self, t: float, m: Measurement):
-        """The law's velocity ``v_s`` at ``t`` (m/s): measured, or the advanced speed state along the heading."""
-        if m.vx is not None:
-            return m.vx, m.vy
-        u = self.u
-        if self._t_last is not None:
-            lo, hi = self.config.u_bounds
-            u = u + self._u_dot * (t - self._t_last)
-            u = np.clip(u, lo, hi) if self.robots is not None else min(max(u, lo), hi)
-        if self.robots is not None:
-            return u * np.cos(m.theta), u * np.sin(m.theta)
-        return u * math.cos(m.theta), u * math.sin(m.theta)
+    def _trig(self, theta):
+        return (np.cos(theta), np.sin(theta)) if self.robots is not None else (math.cos(theta), math.sin(theta))
 
     def step(self, t: float, measurement: Measurement, *, outer_update: bool = True) -> Command:
         """The command at ``t`` (s); see :meth:`FlatnessController.step`. A refused call changes nothing."""
@@ -205,32 +195,38 @@ class ObserverController(FlatnessController):
         if not isinstance(measurement, Measurement):
             raise TypeError(f"measurement must be a Measurement, got {type(measurement).__name__}")
         self._check_batch(measurement)
-        v_known = self._known_velocity(t, measurement)
-        xi, t_correct = self._observe(t, measurement, v_known, outer_update or self._outer is None)
-        self._pending = (xi, v_known)
+        xi, t_correct = self._observe(t, measurement, outer_update or self._outer is None)
+        self._pending = xi
         try:
             command = super().step(t, measurement, outer_update=outer_update)
         finally:
             self._pending = None
-        self._xi, self._v_known, self._t_correct = xi, v_known, t_correct
+        c, s = self._trig(measurement.theta)
+        turn = command.v * command.omega
+        self._a_model = (self._u_dot * c - turn * s, self._u_dot * s + turn * c)
+        self._xi, self._t_correct = xi, t_correct
         return command
 
-    def _observe(self, t: float, m: Measurement, v_known, correct: bool):
+    def _observe(self, t: float, m: Measurement, correct: bool):
         """The observer state at ``t`` after the prediction (and the correction), without changing ``self``."""
         obs = self.observer
         if self._xi is None:
+            if m.vx is None:
+                c, s = self._trig(m.theta)
+                vx, vy = self.u * c, self.u * s
+            else:
+                vx, vy = m.vx, m.vy
             zero = 0.0 * self.u
-            rest = [zero] * (obs.states - 1)
-            return [[m.x + zero] + rest, [m.y + zero] + rest], t
+            rest = [zero] * (obs.states - 2)
+            return [[m.x + zero, vx + zero] + rest, [m.y + zero, vy + zero] + rest], t
         span = t - self._t_last
-        half = 0.5 * span
-        xi = [observer_predict(self._xi[i], half * (self._v_known[i] + v_known[i]), span) for i in (0, 1)]
+        xi = [observer_predict(self._xi[i], self._a_model[i], span) for i in (0, 1)]
         if not correct:
             return xi, self._t_correct
         gains = observer_gains(obs.bandwidth, obs.order, t - self._t_correct)
         return [_correct(xi[0], m.x, gains), _correct(xi[1], m.y, gains)], t
 
     def _outer_loop(self, t, m: Measurement, u, ix, iy, ref) -> OuterOutput:
-        xi, (vx, vy) = self._pending
-        outer = outer_loop(self.config.gains, m.x, m.y, vx + xi[0][1], vy + xi[1][1], ix, iy, ref)
+        xi = self._pending
+        outer = outer_loop(self.config.gains, m.x, m.y, xi[0][1], xi[1][1], ix, iy, ref)
         return OuterOutput(outer.a_x - xi[0][2], outer.a_y - xi[1][2], outer.e_x, outer.e_y)
