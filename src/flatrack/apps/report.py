@@ -310,7 +310,12 @@ def reproduce_paper(out: Path, progress: Callable[[str], None] | None = None, ca
             paper_section = None
         if paper_section is not None:
             say("sensor-based section")
-            md += [paper_section(out / "figures", say), ""]
+            from flatrack.apps.robust_report import extra_loops
+            from flatrack.apps.robust_report import paper_section as robust_section
+
+            studies: dict = {}
+            md += [paper_section(out / "figures", say, studies=studies, extra_loops=extra_loops), ""]
+            md += [robust_section(out / "figures", say, studies=studies), ""]
     md += ["## Run", "", f"flatrack {__version__}, Python {platform.python_version()}, "
            f"{platform.machine()}, {time.perf_counter() - started:.1f} s wall.", ""]
     report = out / "report.md"

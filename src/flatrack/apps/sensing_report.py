@@ -18,6 +18,8 @@ from pathlib import Path
 import numpy as np
 
 from flatrack.api import load_scenario
+from flatrack.control.composite import SideBySide
+from flatrack.control.flatness import FlatnessController
 from flatrack.simulation.sensing.config import EstimatorSpec, SensingConfig, SensorSuite
 from flatrack.simulation.sensing.loop import simulate_batch
 
@@ -69,7 +71,8 @@ def _mismatch_values(study: dict, kind: str, scale: float):
     return study[(kind, scale)] if (kind, scale) in study else study[("wheel_radius_scale", 1.0)]
 
 
-def paper_section(out_dir: Path, progress: Callable[[str], None] | None = None) -> str:
+def paper_section(out_dir: Path, progress: Callable[[str], None] | None = None, studies: dict | None = None,
+                  extra_loops: Callable | None = None) -> str:
     """Run the sensor-based studies, write the figures into ``out_dir``, return the Markdown.
 
     Parameters
@@ -78,6 +81,12 @@ def paper_section(out_dir: Path, progress: Callable[[str], None] | None = None) 
         Directory for the PNG figures (the Markdown links them as ``<out_dir name>/<file>``).
     progress : callable, optional
         ``progress(message)`` is called as each study starts.
+    studies : dict, optional
+        Receives the mismatch study: case label -> {loop name: {(kind, scale): steady-state errors of
+        the seeds}}, the loop "PD" and those of ``extra_loops``.
+    extra_loops : callable, optional
+        ``extra_loops(filename, scenario)`` -> [(name, batch controller)]: more outer loops run on the
+        mismatch robots in the same batch (:class:`flatrack.control.composite.SideBySide`).
 
     Returns
     -------
@@ -109,13 +118,27 @@ def paper_section(out_dir: Path, progress: Callable[[str], None] | None = None) 
             [s if k == "wheel_radius_scale" else 1.0 for k, s in points], MISMATCH_SEEDS)])
         width = np.concatenate([np.ones(SEEDS), np.repeat(
             [s if k == "track_width_scale" else 1.0 for k, s in points], MISMATCH_SEEDS)])
-        everything = simulate_batch(scenario, seeds + list(range(MISMATCH_SEEDS)) * len(points), config=sc,
+        # Other outer loops (the robust section's) ride along on the mismatch robots, side by side.
+        extra = extra_loops(filename, scenario) if extra_loops is not None else []
+        controller = None
+        if extra:
+            n_mis = len(points) * MISMATCH_SEEDS
+            controller = SideBySide([(FlatnessController(scenario.controller, scenario.trajectory), SEEDS + n_mis)]
+                                    + [(ctl, n_mis) for _, ctl in extra])
+            radius = np.concatenate([radius] + [radius[SEEDS:]] * len(extra))
+            width = np.concatenate([width] + [width[SEEDS:]] * len(extra))
+        everything = simulate_batch(scenario, seeds + list(range(MISMATCH_SEEDS)) * len(points) * (1 + len(extra)),
+                                    config=sc, controller=controller,
                                     disturbance_overrides={"wheel_radius_scale": radius,
                                                            "track_width_scale": width})
         batch_metrics = everything.metrics[:SEEDS]
         err = everything.error_norm[:, :SEEDS]
-        ss = np.array([m["steady_state_mean_error_m"] for m in everything.metrics[SEEDS:]])
-        mismatch[label] = {p: ss.reshape(len(points), MISMATCH_SEEDS)[i] for i, p in enumerate(points)}
+        ss = np.array([m["steady_state_mean_error_m"] for m in everything.metrics[SEEDS:]]).reshape(
+            1 + len(extra), len(points), MISMATCH_SEEDS)
+        mismatch[label] = {p: ss[0, i] for i, p in enumerate(points)}
+        if studies is not None:
+            studies[label] = {"PD": mismatch[label], **{name: {p: ss[j + 1, i] for i, p in enumerate(points)}
+                                                        for j, (name, _) in enumerate(extra)}}
         batch = everything
         ideal_cfg = replace(sc, sensors=SensorSuite(ideal=True),
                             estimator=EstimatorSpec(heading="truth", position="truth", velocity=sc.estimator.velocity),

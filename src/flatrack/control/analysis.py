@@ -48,7 +48,7 @@ __all__ = ["OuterLoop", "LoopAnalysis", "outer_loop_system", "analyse_loop", "ob
            "wheel_radius_error", "standard_loops", "FREQUENCIES"]
 
 #: Frequency grid of the peak gains and the Bode plots, rad/s.
-FREQUENCIES = np.geomspace(1e-3, 1e3, 6001)
+FREQUENCIES = np.geomspace(1e-3, 1e3, 2001)
 
 
 @dataclass(frozen=True)

@@ -102,7 +102,8 @@ class OnlineCalibration:
         left, right = wheels
         v = 0.5 * robot.wheel_radius * (left + right)
         omega = robot.wheel_radius * (right - left) / robot.track_width
-        self._q[k] = self._q[k - 1] + self.dt * np.stack([v * np.cos(theta_hat), v * np.sin(theta_hat)], axis=1)
+        mid = 0.5 * (self._psi[k - 1] + theta_hat)     # the heading midway through the step, as the estimator
+        self._q[k] = self._q[k - 1] + self.dt * np.stack([v * np.cos(mid), v * np.sin(mid)], axis=1)
         self._phi[k] = self._phi[k - 1] + self.dt * omega
 
     def fix(self, k: int, reading, accepted) -> None:

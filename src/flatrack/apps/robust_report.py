@@ -1,0 +1,225 @@
+"""The "robust outer loops" section of ``flatrack paper``.
+
+The sensor section's model-mismatch study (wheel radius and track width
++-5 %, the same seeds and sensors) repeated with the PID loop and with the
+disturbance observer, the online calibration on the circle, and the flat MPC
+against the PD law with its clamps on the rounded rectangle at speed. The
+loops ride along in the sensor section's batches (:func:`extra_loops`,
+:class:`flatrack.control.composite.SideBySide`), so they cost no extra pass
+of the sensor loop.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import replace
+from importlib.resources import files
+from pathlib import Path
+
+import numpy as np
+
+from flatrack.api import load_scenario, simulate
+from flatrack.apps.sensing_report import CASES, MISMATCH_SCALES, MISMATCH_SEEDS, scenario_path
+from flatrack.apps.sensing_report import paper_section as sensing_section
+from flatrack.control.analysis import OuterLoop, analyse_loop
+from flatrack.control.flatness import FlatnessController
+from flatrack.control.observer import ObserverController
+from flatrack.core.gains import Gains
+from flatrack.simulation.sensing.loop import simulate_batch
+
+__all__ = ["paper_section", "extra_loops", "robust_scenario_path", "OBSERVER_SCENARIOS", "CALIBRATION_DURATION_S"]
+
+#: The shipped observer scenario of each sensing case (the observer settings live there).
+OBSERVER_SCENARIOS = {"circle_sensors.toml": "circle_observer.toml", "polynomial_sensors.toml": "polynomial_observer.toml"}
+LOOPS = ("PD", "PID", "PD + observer")
+#: The calibration converges within a few seconds: the section runs the first 8 s of its scenario.
+CALIBRATION_DURATION_S = 8.0
+
+
+def robust_scenario_path(name: str) -> Path:
+    """Path of a shipped robust-outer-loop scenario."""
+    return Path(str(files("flatrack") / "scenarios" / "robust" / name))
+
+
+def _cell(values) -> str:
+    return f"{np.median(values):.3g} [{np.quantile(values, 0.05):.2g}, {np.quantile(values, 0.95):.2g}]"
+
+
+def extra_loops(filename: str, scenario) -> list:
+    """The loops compared with PD on a sensing case: PID (triple root at a = kd / 2) and PD + observer."""
+    cfg = scenario.controller
+    pid = replace(cfg, gains=Gains.triple_root(cfg.gains.kd / 2.0))
+    observer = load_scenario(robust_scenario_path(OBSERVER_SCENARIOS[filename])).outer_loop
+    return [("PID", FlatnessController(pid, scenario.trajectory)),
+            ("PD + observer", ObserverController(cfg, scenario.trajectory, observer))]
+
+
+def _point(study: dict, kind: str, scale: float):
+    return study[(kind, scale)] if (kind, scale) in study else study[("wheel_radius_scale", 1.0)]
+
+
+def _mismatch_tables(results: dict, observers: dict) -> list[str]:
+    md = []
+    for label, by_loop in results.items():
+        obs = observers[label]
+        md += [f"#### {label}: observer omega_o = {obs.bandwidth:g} rad/s, order {obs.order}", "",
+               "| true / nominal | " + " | ".join(f"{loop}: wheel radius" for loop in LOOPS) + " | "
+               + " | ".join(f"{loop}: track width" for loop in LOOPS) + " |",
+               "|---|" + "---|" * (2 * len(LOOPS))]
+        for s in MISMATCH_SCALES:
+            cells = [f"{s:g}"] + [_cell(_point(by_loop[loop], kind, s)) for kind in
+                                  ("wheel_radius_scale", "track_width_scale") for loop in LOOPS]
+            md.append("| " + " | ".join(cells) + " |")
+        md.append("")
+    return md
+
+
+def _mismatch_figure(results: dict, out: Path, plt, save_figure) -> str:
+    fig, axes = plt.subplots(1, len(results), figsize=(11, 3.6))
+    for ax, (label, by_loop) in zip(np.atleast_1d(axes), results.items()):
+        for loop, marker in zip(LOOPS, ("o", "s", "^")):
+            vals = [_point(by_loop[loop], "wheel_radius_scale", s) for s in MISMATCH_SCALES]
+            ax.plot([100 * (s - 1) for s in MISMATCH_SCALES], [np.median(v) for v in vals], marker=marker, label=loop)
+        ax.set_xlabel("true / nominal wheel radius - 1 [%]")
+        ax.set_ylabel("steady-state mean |e| [m]")
+        ax.set_yscale("log")
+        ax.set_title(label, fontsize=9)
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7)
+    save_figure(fig, out / "robust_mismatch.png")
+    return "robust_mismatch.png"
+
+
+def _acceptance(results: dict, predictions: dict) -> list[str]:
+    circle, poly = (results[label] for label, _ in CASES)
+    c_pd, c_obs = (np.median(circle[k][("wheel_radius_scale", 1.05)]) for k in ("PD", "PD + observer"))
+    p_pd, p_obs = (np.median(poly[k][("wheel_radius_scale", 1.0)]) for k in ("PD", "PD + observer"))
+    q_pd, q_obs = (np.median(poly[k][("wheel_radius_scale", 1.05)]) for k in ("PD", "PD + observer"))
+    verdict = {True: "met", False: "**not met**"}
+    return ["| acceptance figure | today (PD) | with the observer | target | |", "|---|---|---|---|---|",
+            f"| circle at 5 m/s, paper sensors, +5 % wheel radius | {c_pd:.3g} m | {c_obs:.3g} m "
+            f"(predicted {predictions['circle']:.2g} m) | <= 0.05 m | {verdict[c_obs <= 0.05]} |",
+            f"| cubic polynomial, true radius | {p_pd:.3g} m | {p_obs:.3g} m ({100 * (p_obs / p_pd - 1):+.0f} %) | "
+            f"<= +20 % | {verdict[p_obs <= 1.2 * p_pd]} |",
+            f"| cubic polynomial, +5 % wheel radius | {q_pd:.3g} m | {q_obs:.3g} m | better than today | "
+            f"{verdict[q_obs < q_pd]} |",
+            "| TurtleBot3 on the MuJoCo physics plant, told r = 0.035 m (true 0.033 m), 0.5 m circle at "
+            "0.15 m/s | (about 15 mm expected) | *pending* | <= 3 mm | the physics plant is not merged yet |", ""]
+
+
+def _calibration(out: Path, plt, save_figure, pd_error: float) -> list[str]:
+    scenario = load_scenario(robust_scenario_path("circle_calibration.toml"))
+    scenario = scenario.replace(simulation=replace(scenario.simulation, duration=CALIBRATION_DURATION_S))
+    dist = scenario.sensing.disturbances
+    batch = simulate_batch(scenario, [0, 1, 2])
+    m = batch.measurements
+    fig, ax = plt.subplots(figsize=(6.5, 3.4))
+    for i in range(3):
+        ax.plot(m["calibration_t"], m["calibration_radius_scale"][:, i], color="tab:blue", lw=1.0,
+                label="wheel radius scale" if i == 0 else None)
+        ax.plot(m["calibration_t"], m["calibration_track_scale"][:, i], color="tab:red", lw=1.0,
+                label="track width scale" if i == 0 else None)
+    for value in (dist.wheel_radius_scale, dist.track_width_scale):
+        ax.axhline(value, color="k", ls=":", lw=0.8)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("estimated true / nominal")
+    ax.set_title("Online calibration on the circle (3 seeds; dotted: the truth)", fontsize=9)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=7)
+    save_figure(fig, out / "robust_calibration.png")
+    ss = [mm["steady_state_mean_error_m"] for mm in batch.metrics]
+    r_end, w_end = m["calibration_radius_scale"][-1], m["calibration_track_scale"][-1]
+    return ["### Online calibration", "",
+            f"The circle with a wheel radius {100 * (dist.wheel_radius_scale - 1):+g} % and a track width "
+            f"{100 * (dist.track_width_scale - 1):+g} % off the nominal values, PD law, `[calibration]` on "
+            "(`scenarios/robust/circle_calibration.toml`): the chord between positioning fixes against the chord "
+            "of dead reckoning gives the radius scale, the heading change against the odometry's the ratio of the "
+            "scales (recursive least squares with forgetting, one sample per second). Final estimates "
+            f"{np.min(r_end):.4f} to {np.max(r_end):.4f} (radius) and {np.min(w_end):.4f} to {np.max(w_end):.4f} "
+            f"(track width) after {CALIBRATION_DURATION_S:g} s; mean abs(e) over its last quarter "
+            f"{np.min(ss):.3g} to {np.max(ss):.3g} m (PD alone at +5 % radius: {pd_error:.3g} m, above).", "",
+            "![online calibration](figures/robust_calibration.png)", ""]
+
+
+def _mpc(out: Path) -> list[str]:
+    scenario = load_scenario(robust_scenario_path("rounded_rectangle_mpc.toml"))
+    runs = {"PD law with clamps": simulate(scenario.replace(outer_loop=None)), "flat MPC": simulate(scenario)}
+    w_max = scenario.controller.limits.wheel_speed_max
+    rows = [("max abs(e) [m]", lambda r: f"{r.metrics['max_deviation_m']:.3g}"),
+            ("RMS abs(e) [m]", lambda r: f"{r.metrics['rms_error_m']:.3g}"),
+            ("steady-state mean abs(e) [m]", lambda r: f"{r.metrics['steady_state_mean_error_m']:.3g}"),
+            ("time a limit of the law bound [s]", lambda r: f"{r.metrics['time_saturated_s']:.3g}"),
+            ("time the wheel limit bound [s]",
+             lambda r: f"{np.sum(r.commands['wheel_limited'][:-1]) / scenario.simulation.rate_hz:.3g}")]
+    md = ["### Flat MPC on the rounded rectangle at speed", "",
+          f"Paper case 3 (controller A) with wheels limited to {w_max:g} rad/s: its corners ask up to 58.5 "
+          "rad/s (`scenarios/robust/rounded_rectangle_mpc.toml`, 50 Hz, OSQP, horizon "
+          f"{scenario.outer_loop.horizon} x {scenario.outer_loop.dt:g} s).", "",
+          "| | " + " | ".join(runs) + " |", "|---|" + "---|" * len(runs)]
+    for name, fmt in rows:
+        md.append(f"| {name} | " + " | ".join(fmt(r) for r in runs.values()) + " |")
+    diag = runs["flat MPC"].info["controller_diagnostics"]
+    md += [f"| solves, fallbacks to PD (failed / late) | - | {diag['solves']}, {diag['fallbacks_failed']} / "
+           f"{diag['fallbacks_late']} |",
+           f"| median solve [ms] | - | {1000 * diag['solve_median_s']:.3g} |", "",
+           "The MPC keeps its plan inside the limits, so the law's wheel clamp rarely acts; the PD law meets the "
+           "wheel limit at every corner and its clamp scales speed and turn rate together there. On this "
+           "reference, which the wheels cannot follow at its own timing, the clamp's path-preserving slow-down "
+           "gives the smaller error: the MPC tracks a time-parametrised reference and its speed constraint is a "
+           "conservative linear approximation (docs/robust.md).", ""]
+    return md
+
+
+def paper_section(out_dir: Path, progress: Callable[[str], None] | None = None, studies: dict | None = None) -> str:
+    """Run the robust-outer-loop studies, write the figures into ``out_dir``, return the Markdown.
+
+    ``studies`` is the mismatch study the sensor section ran with :func:`extra_loops` on board
+    (its ``studies`` argument); without it that study is run here.
+    """
+    import matplotlib  # noqa: PLC0415
+
+    matplotlib.use("Agg")
+    from flatrack.apps.plotting import plt, save_figure  # noqa: PLC0415
+
+    say = progress or (lambda message: None)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    started = time.perf_counter()
+    if studies is None:
+        # Standalone: the sensor section's batches, with the other loops on board (its Markdown unused).
+        studies = {}
+        sensing_section(out, say, studies=studies, extra_loops=extra_loops)
+    results, observers, predictions = {}, {}, {}
+    for label, filename in CASES:
+        base = load_scenario(scenario_path(filename))
+        observers[label] = observer = load_scenario(robust_scenario_path(OBSERVER_SCENARIOS[filename])).outer_loop
+        results[label] = studies[label]
+        if filename.startswith("circle"):
+            predictions["circle"] = analyse_loop(OuterLoop("obs", base.controller.gains, observer), delta=0.05,
+                                                 speed=5.0, path_rate=1.0).mismatch_error_m
+    say("robust outer loops: calibration and flat MPC")
+    md = ["## Robust outer loops", "",
+          "The paper names the method's weak spot: the inner loop contains the model, so a model mismatch "
+          "degrades tracking (section 6). Three remedies, each configured in the scenario file "
+          "(docs/robust.md): a disturbance observer on the flat outputs (`[controller] observer`), online "
+          "calibration of the wheel-radius and track-width scales (`[calibration]`), and a flat MPC outer loop "
+          "with the robot's limits as constraints (`[controller] mpc`). `flatrack analyze SCENARIO.toml` gives "
+          "each loop's criteria, transfer functions and predicted mismatch error.", "",
+          "### The mismatch study with each outer loop", "",
+          f"The sensor section's mismatch points and seeds ({MISMATCH_SEEDS} per point); PID: the triple root at "
+          "a = 1.2 1/s; the observer with the PD gains and the settings of `scenarios/robust/*_observer.toml`. "
+          "Steady-state mean abs(e) in m, median [5 %, 95 %]:", ""]
+    md += _mismatch_tables(results, observers)
+    md += [f"![mismatch by outer loop](figures/{_mismatch_figure(results, out, plt, save_figure)})", "",
+           "### Acceptance figures", ""] + _acceptance(results, predictions)
+    md += ["The observer's bandwidth trades disturbance against noise: on the circle the disturbance of a "
+           "radius error rotates with the path at 1 rad/s and needs omega_o = 6 rad/s with the ramp model; on "
+           "the slow polynomial the 2 cm fixes dominate and omega_o = 0.1 rad/s keeps their cost small "
+           "(docs/robust.md).", ""]
+    pd_error = float(np.median(results[CASES[0][0]]["PD"][("wheel_radius_scale", 1.05)]))
+    md += _calibration(out, plt, save_figure, pd_error) + _mpc(out)
+    md += ["The physics-plant figure (TurtleBot3 on MuJoCo, wheel radius told 0.035 m for a true 0.033 m) waits "
+           "for the physics plant; its row above is left pending.", "",
+           f"Robust-outer-loop section: {time.perf_counter() - started:.1f} s wall.", ""]
+    return "\n".join(md)
