@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from flatrack.api import load_scenario, simulate
+from flatrack.apps.analyze import reference_motion
 from flatrack.apps.sensing_report import CASES, MISMATCH_SCALES, MISMATCH_SEEDS, scenario_path
 from flatrack.apps.sensing_report import paper_section as sensing_section
 from flatrack.control.analysis import OuterLoop, analyse_loop
@@ -28,13 +29,15 @@ from flatrack.control.observer import ObserverController
 from flatrack.core.gains import Gains
 from flatrack.simulation.sensing.loop import simulate_batch
 
-__all__ = ["paper_section", "extra_loops", "robust_scenario_path", "OBSERVER_SCENARIOS", "CALIBRATION_DURATION_S"]
+__all__ = ["paper_section", "extra_loops", "robust_scenario_path", "OBSERVER_SCENARIOS", "CALIBRATION_CASES"]
 
 #: The shipped observer scenario of each sensing case (the observer settings live there).
 OBSERVER_SCENARIOS = {"circle_sensors.toml": "circle_observer.toml", "polynomial_sensors.toml": "polynomial_observer.toml"}
 LOOPS = ("PD", "PID", "PD + observer")
-#: The calibration converges within a few seconds: the section runs the first 8 s of its scenario.
-CALIBRATION_DURATION_S = 8.0
+#: The calibration runs (label, scenario, duration s): on the circle it converges within seconds, so
+#: the first 12 s show it (and the error once the start transient is gone); the slow polynomial needs its
+#: whole run.
+CALIBRATION_CASES = ((CASES[0][0], "circle_calibration.toml", 12.0), (CASES[1][0], "polynomial_calibration.toml", 20.0))
 
 
 def robust_scenario_path(name: str) -> Path:
@@ -92,54 +95,72 @@ def _mismatch_figure(results: dict, out: Path, plt, save_figure) -> str:
 
 
 def _acceptance(results: dict, predictions: dict) -> list[str]:
-    circle, poly = (results[label] for label, _ in CASES)
+    (c_label, _), (p_label, _) = CASES
+    circle, poly = results[c_label], results[p_label]
     c_pd, c_obs = (np.median(circle[k][("wheel_radius_scale", 1.05)]) for k in ("PD", "PD + observer"))
     p_pd, p_obs = (np.median(poly[k][("wheel_radius_scale", 1.0)]) for k in ("PD", "PD + observer"))
     q_pd, q_obs = (np.median(poly[k][("wheel_radius_scale", 1.05)]) for k in ("PD", "PD + observer"))
     verdict = {True: "met", False: "**not met**"}
-    return ["| acceptance figure | today (PD) | with the observer | target | |", "|---|---|---|---|---|",
-            f"| circle at 5 m/s, paper sensors, +5 % wheel radius | {c_pd:.3g} m | {c_obs:.3g} m "
-            f"(predicted {predictions['circle']:.2g} m) | <= 0.05 m | {verdict[c_obs <= 0.05]} |",
-            f"| cubic polynomial, true radius | {p_pd:.3g} m | {p_obs:.3g} m ({100 * (p_obs / p_pd - 1):+.0f} %) | "
-            f"<= +20 % | {verdict[p_obs <= 1.2 * p_pd]} |",
-            f"| cubic polynomial, +5 % wheel radius | {q_pd:.3g} m | {q_obs:.3g} m | better than today | "
-            f"{verdict[q_obs < q_pd]} |",
-            "| TurtleBot3 on the MuJoCo physics plant, told r = 0.035 m (true 0.033 m), 0.5 m circle at "
-            "0.15 m/s | (about 15 mm expected) | *pending* | <= 3 mm | the physics plant is not merged yet |", ""]
+    md = ["| acceptance figure | today (PD) | with the observer | target | |", "|---|---|---|---|---|",
+          f"| circle at 5 m/s, paper sensors, +5 % wheel radius | {c_pd:.3g} m | {c_obs:.3g} m "
+          f"(settled prediction {predictions[c_label].mismatch_error_m:.2g} m) | <= 0.05 m | {verdict[c_obs <= 0.05]} |",
+          f"| cubic polynomial, true radius | {p_pd:.3g} m | {p_obs:.3g} m ({100 * (p_obs / p_pd - 1):+.0f} %) | "
+          f"<= +20 % | {verdict[p_obs <= 1.2 * p_pd]} |",
+          f"| cubic polynomial, +5 % wheel radius | {q_pd:.3g} m | {q_obs:.3g} m | better than today | "
+          f"{verdict[q_obs < q_pd]} |",
+          "| TurtleBot3 on the MuJoCo physics plant, told r = 0.035 m (true 0.033 m), 0.5 m circle at "
+          "0.15 m/s | (about 15 mm expected) | *pending* | <= 3 mm | the physics plant is not merged yet |", ""]
+    for label, a in predictions.items():
+        obs = a.loop.observer
+        md.append(f"- {label}, observer omega_o = {obs.bandwidth:g} rad/s, order {obs.order}: Criterion 1 "
+                  f"{'holds' if a.hurwitz else 'fails'}, Criterion 2 {'holds' if a.criterion2 else '**fails**'} "
+                  f"(peak |W_f| = {a.disturbance_peak:.3g} s^2 at {a.disturbance_peak_frequency:.2g} rad/s); "
+                  f"settled error of a +5 % radius {a.mismatch_error_m:.2g} m; noise H2 norm "
+                  f"{a.noise_h2:.3g} 1/sqrt(s).")
+    md += ["", "The observer's bandwidth trades disturbance against noise. On the circle the disturbance of a "
+           "radius error rotates with the path at 1 rad/s and needs omega_o = 6 rad/s with the ramp model. On "
+           "the slow polynomial the 2 cm fixes dominate: an observer fast enough for Criterion 2 (omega_o >= 2 "
+           "rad/s) more than doubles the noise error there, and the slow one that meets the noise target amplifies "
+           "disturbances near its bandwidth and has not settled within the 20 s run (docs/robust.md). For "
+           "that case the calibration below is the better remedy.", ""]
+    return md
 
 
-def _calibration(out: Path, plt, save_figure, pd_error: float) -> list[str]:
-    scenario = load_scenario(robust_scenario_path("circle_calibration.toml"))
-    scenario = scenario.replace(simulation=replace(scenario.simulation, duration=CALIBRATION_DURATION_S))
-    dist = scenario.sensing.disturbances
-    batch = simulate_batch(scenario, [0, 1, 2])
-    m = batch.measurements
-    fig, ax = plt.subplots(figsize=(6.5, 3.4))
-    for i in range(3):
-        ax.plot(m["calibration_t"], m["calibration_radius_scale"][:, i], color="tab:blue", lw=1.0,
-                label="wheel radius scale" if i == 0 else None)
-        ax.plot(m["calibration_t"], m["calibration_track_scale"][:, i], color="tab:red", lw=1.0,
-                label="track width scale" if i == 0 else None)
-    for value in (dist.wheel_radius_scale, dist.track_width_scale):
-        ax.axhline(value, color="k", ls=":", lw=0.8)
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("estimated true / nominal")
-    ax.set_title("Online calibration on the circle (3 seeds; dotted: the truth)", fontsize=9)
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=7)
+def _calibration(out: Path, plt, save_figure, pd_errors: dict) -> list[str]:
+    """Both sensing cases with a +5 % radius and -3 % track width, the calibration on; 3 seeds each."""
+    fig, axes = plt.subplots(1, len(CALIBRATION_CASES), figsize=(11, 3.4))
+    md = ["### Online calibration", "",
+          "Each case with the wheel radius 5 % larger and the track width 3 % smaller than the controller "
+          "assumes, PD law, `[calibration]` on (`scenarios/robust/*_calibration.toml`): the chord between "
+          "positioning fixes against the chord of dead reckoning gives the radius scale, the heading change "
+          "against the odometry's the ratio of the scales (recursive least squares with forgetting, one sample "
+          "per second); the loop then converts odometry and commands with the calibrated geometry.", "",
+          "| case | run [s] | radius scale at the end | track-width scale at the end | steady-state mean abs(e) "
+          "[m] | PD without, +5 % radius [m] |", "|---|---|---|---|---|---|"]
+    for ax, (label, filename, duration) in zip(axes, CALIBRATION_CASES):
+        scenario = load_scenario(robust_scenario_path(filename))
+        scenario = scenario.replace(simulation=replace(scenario.simulation, duration=duration))
+        dist = scenario.sensing.disturbances
+        batch = simulate_batch(scenario, [0, 1, 2])
+        m = batch.measurements
+        for i in range(3):
+            ax.plot(m["calibration_t"], m["calibration_radius_scale"][:, i], color="tab:blue", lw=1.0,
+                    label="wheel radius scale" if i == 0 else None)
+            ax.plot(m["calibration_t"], m["calibration_track_scale"][:, i], color="tab:red", lw=1.0,
+                    label="track width scale" if i == 0 else None)
+        for value in (dist.wheel_radius_scale, dist.track_width_scale):
+            ax.axhline(value, color="k", ls=":", lw=0.8)
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel("estimated true / nominal")
+        ax.set_title(f"{label} (3 seeds; dotted: the truth)", fontsize=9)
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7)
+        ss = [mm["steady_state_mean_error_m"] for mm in batch.metrics]
+        r_end, w_end = m["calibration_radius_scale"][-1], m["calibration_track_scale"][-1]
+        md.append(f"| {label} | {duration:g} | {np.min(r_end):.4f} to {np.max(r_end):.4f} | {np.min(w_end):.4f} to "
+                  f"{np.max(w_end):.4f} | {np.min(ss):.3g} to {np.max(ss):.3g} | {pd_errors[label]:.3g} |")
     save_figure(fig, out / "robust_calibration.png")
-    ss = [mm["steady_state_mean_error_m"] for mm in batch.metrics]
-    r_end, w_end = m["calibration_radius_scale"][-1], m["calibration_track_scale"][-1]
-    return ["### Online calibration", "",
-            f"The circle with a wheel radius {100 * (dist.wheel_radius_scale - 1):+g} % and a track width "
-            f"{100 * (dist.track_width_scale - 1):+g} % off the nominal values, PD law, `[calibration]` on "
-            "(`scenarios/robust/circle_calibration.toml`): the chord between positioning fixes against the chord "
-            "of dead reckoning gives the radius scale, the heading change against the odometry's the ratio of the "
-            "scales (recursive least squares with forgetting, one sample per second). Final estimates "
-            f"{np.min(r_end):.4f} to {np.max(r_end):.4f} (radius) and {np.min(w_end):.4f} to {np.max(w_end):.4f} "
-            f"(track width) after {CALIBRATION_DURATION_S:g} s; mean abs(e) over its last quarter "
-            f"{np.min(ss):.3g} to {np.max(ss):.3g} m (PD alone at +5 % radius: {pd_error:.3g} m, above).", "",
-            "![online calibration](figures/robust_calibration.png)", ""]
+    return md + ["", "![online calibration](figures/robust_calibration.png)", ""]
 
 
 def _mpc(out: Path) -> list[str]:
@@ -195,9 +216,9 @@ def paper_section(out_dir: Path, progress: Callable[[str], None] | None = None, 
         base = load_scenario(scenario_path(filename))
         observers[label] = observer = load_scenario(robust_scenario_path(OBSERVER_SCENARIOS[filename])).outer_loop
         results[label] = studies[label]
-        if filename.startswith("circle"):
-            predictions["circle"] = analyse_loop(OuterLoop("obs", base.controller.gains, observer), delta=0.05,
-                                                 speed=5.0, path_rate=1.0).mismatch_error_m
+        speed, rate = reference_motion(base)
+        predictions[label] = analyse_loop(OuterLoop("obs", base.controller.gains, observer), delta=0.05,
+                                          speed=speed, path_rate=rate)
     say("robust outer loops: calibration and flat MPC")
     md = ["## Robust outer loops", "",
           "The paper names the method's weak spot: the inner loop contains the model, so a model mismatch "
@@ -213,12 +234,8 @@ def paper_section(out_dir: Path, progress: Callable[[str], None] | None = None, 
     md += _mismatch_tables(results, observers)
     md += [f"![mismatch by outer loop](figures/{_mismatch_figure(results, out, plt, save_figure)})", "",
            "### Acceptance figures", ""] + _acceptance(results, predictions)
-    md += ["The observer's bandwidth trades disturbance against noise: on the circle the disturbance of a "
-           "radius error rotates with the path at 1 rad/s and needs omega_o = 6 rad/s with the ramp model; on "
-           "the slow polynomial the 2 cm fixes dominate and omega_o = 0.1 rad/s keeps their cost small "
-           "(docs/robust.md).", ""]
-    pd_error = float(np.median(results[CASES[0][0]]["PD"][("wheel_radius_scale", 1.05)]))
-    md += _calibration(out, plt, save_figure, pd_error) + _mpc(out)
+    pd_errors = {label: float(np.median(results[label]["PD"][("wheel_radius_scale", 1.05)])) for label, _ in CASES}
+    md += _calibration(out, plt, save_figure, pd_errors) + _mpc(out)
     md += ["The physics-plant figure (TurtleBot3 on MuJoCo, wheel radius told 0.035 m for a true 0.033 m) waits "
            "for the physics plant; its row above is left pending.", "",
            f"Robust-outer-loop section: {time.perf_counter() - started:.1f} s wall.", ""]
