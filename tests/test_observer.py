@@ -184,3 +184,24 @@ def test_continuous_mode_is_refused():
     data = {**BASE, "simulation": {"duration": 2.0}, "controller": {"a": 1.0, "observer": {"bandwidth": 4.0}}}
     with pytest.raises(ScenarioError, match='mode = "sampled"'):
         scenario_from_dict(data)
+
+
+def test_shared_vectors_replay_in_python():
+    """tests/vectors/observer.json (which the C test reads as its .txt twin) replayed through ObserverController."""
+    import json
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    sys.path.insert(0, str(root / "scripts"))
+    import gen_vectors  # noqa: PLC0415
+
+    data = json.loads((root / "tests" / "vectors" / "observer.json").read_text())
+    assert data["outputs"] == list(gen_vectors.OBSERVER_OUTPUTS)
+    for case in data["cases"]:
+        cfg = gen_vectors.config_from_dict(case["config"])
+        obs = ObserverConfig(case["observer"]["bandwidth"], int(case["observer"]["order"]))
+        got = np.array(gen_vectors.observer_step_rows(cfg, obs, case["reset"], case["inputs"]))
+        expected = np.array(case["expected"])
+        tol = case["tolerance"]
+        assert np.all(np.abs(got - expected) <= tol["abs"] + tol["rel"] * np.abs(expected)), case["name"]
