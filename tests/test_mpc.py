@@ -148,3 +148,12 @@ def test_scenario_keys():
         with pytest.raises(ScenarioError) as info:
             scenario_from_dict({**BASE, "controller": ctl})
         assert info.value.key == key
+
+
+def test_c_backend_refuses_an_outer_loop():
+    from flatrack.api import simulate
+    from flatrack.errors import FlatrackError
+
+    scenario = scenario_from_dict({**BASE, "controller": {"a": 1.0, "mpc": {}}})
+    with pytest.raises(FlatrackError, match="python backend only"):
+        simulate(scenario, backend="c")

@@ -49,7 +49,7 @@ from typing import ClassVar
 import numpy as np
 
 from flatrack.control.flatness import FlatnessController
-from flatrack.control.interface import Command, Measurement, check_time
+from flatrack.control.interface import Command, Measurement
 from flatrack.core.law import ControllerConfig, OuterOutput
 from flatrack.core.trajectories import Trajectory
 
