@@ -14,6 +14,16 @@ acceleration command is held and only the inner loop is recomputed from the
 new heading; the integral then accumulates the last outer error over the
 outer period, unless a limit was active since the last outer update
 (conditional integration).
+
+Wheel-speed feedback (``config.wheel_speed_feedback = beta > 0``, with a
+measurement that carries wheel speeds and no velocity): the encoders report
+the mean wheel speeds over the last period, ``r (w_l + w_r) / 2`` m/s, and the
+difference between that and the speed then commanded is what the drive fell
+short (servo lag and steady servo error, torque and speed limits); the outer
+loop's velocity uses ``u + beta (measured - commanded)`` instead of ``u``.
+The speed state itself keeps integrating ``a_t`` and stays the command: a
+persistent shortfall subtracted from the command would only grow. A wrong
+wheel radius is invisible to the encoders, so this cannot correct it.
 """
 
 from __future__ import annotations
@@ -97,6 +107,7 @@ class FlatnessController:
         self._t0 = t0
         self._t_last: float | None = None
         self._u_dot = 0.0 * u
+        self._v_last = u
         self._outer: OuterOutput | None = None
         self._t_outer: float | None = None
         self._saturated_since_outer = False if robots is None else np.zeros(self.robots, bool)
@@ -142,6 +153,7 @@ class FlatnessController:
         self.u, self.ix, self.iy, self._outer, self._t_outer, self._saturated_since_outer = state
         self._t_last = t
         self._u_dot = law.u_dot
+        self._v_last = law.v
         return self._command(law)
 
     def _evaluate(self, t, m: Measurement, ref, update_outer: bool):
@@ -159,7 +171,11 @@ class FlatnessController:
                 ix, iy = self._integrate(ix, iy, outer, t - t_outer, since)
             if m.vx is None:
                 c, s = (np.cos(m.theta), np.sin(m.theta)) if self.robots else (math.cos(m.theta), math.sin(m.theta))
-                vx, vy = u * c, u * s
+                speed = u
+                if cfg.wheel_speed_feedback and m.wheel_left is not None:
+                    measured = 0.5 * cfg.robot.wheel_radius * (m.wheel_left + m.wheel_right)
+                    speed = u + cfg.wheel_speed_feedback * (measured - self._v_last)
+                vx, vy = speed * c, speed * s
             else:
                 vx, vy = m.vx, m.vy
             outer = outer_loop(cfg.gains, m.x, m.y, vx, vy, ix, iy, ref)

@@ -107,6 +107,10 @@ class ControllerConfig:
         Speed threshold for the singular set ``u = 0``, m/s (> 0).
     limits : Limits
         Actuator limits.
+    wheel_speed_feedback : float
+        Weight in [0, 1] of the measured wheel speeds in the speed the outer loop
+        uses (:class:`flatrack.control.flatness.FlatnessController`); 0: the speed
+        state alone (the paper's law).
     """
 
     gains: Gains
@@ -114,12 +118,15 @@ class ControllerConfig:
     direction: str = "forward"
     eps: float = 1e-3
     limits: Limits = field(default_factory=Limits)
+    wheel_speed_feedback: float = 0.0
 
     def __post_init__(self):
         if self.direction not in DIRECTIONS:
             raise ValueError(f"direction must be one of {DIRECTIONS}, got {self.direction!r}")
         if not (math.isfinite(self.eps) and self.eps > 0):
             raise ValueError(f"eps must be finite and > 0, got {self.eps}")
+        if not 0.0 <= self.wheel_speed_feedback <= 1.0:
+            raise ValueError(f"wheel_speed_feedback must be in [0, 1], got {self.wheel_speed_feedback}")
 
     @property
     def u_bounds(self) -> tuple[float, float]:

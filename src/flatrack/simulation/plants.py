@@ -27,7 +27,7 @@ import numpy as np
 
 from flatrack.core.robot import DifferentialDrive
 
-__all__ = ["PlantState", "Plant", "PlantSpec", "KinematicUnicycle", "rk4_unicycle"]
+__all__ = ["PlantState", "Plant", "PlantSpec", "PlantDiagnostics", "KinematicUnicycle", "rk4_unicycle"]
 
 
 @dataclass(frozen=True)
@@ -73,6 +73,26 @@ class Plant(Protocol):
 
     def advance(self, command, dt: float) -> PlantState:
         """Apply ``command.wheel_left`` / ``wheel_right`` (rad/s) for ``dt`` seconds; the true state after."""
+
+
+@dataclass(frozen=True)
+class PlantDiagnostics:
+    """What a plant reports beyond its state, from its optional ``diagnostics()`` method.
+
+    The simulators call it after the run and add ``metrics`` to each robot's
+    metrics, ``columns`` to the CSV and ``info`` to the run info under ``"physics"``.
+
+    Attributes
+    ----------
+    metrics : dict, or list of dict (one per robot)
+    columns : dict of ndarray
+        One value per output sample, (N,) or (N, R).
+    info : dict
+    """
+
+    metrics: object
+    columns: dict
+    info: dict
 
 
 @runtime_checkable

@@ -58,6 +58,9 @@ class SimulationResult:
     scenario : Scenario
     info : dict
         Run details: mode, backend, integrator statistics, notes.
+    extra_columns : dict of ndarray (N,)
+        Further time series appended to ``trajectory.csv`` after :data:`CSV_COLUMNS`
+        (a physics plant's diagnostics).
     """
 
     t: np.ndarray
@@ -69,6 +72,7 @@ class SimulationResult:
     metrics: dict
     scenario: Scenario
     info: dict = field(default_factory=dict)
+    extra_columns: dict = field(default_factory=dict)
 
     @property
     def x(self) -> np.ndarray:
@@ -106,6 +110,8 @@ class SimulationResult:
             cols[name] = self.commands[name]
         cols["saturated"] = self.commands["saturated"].astype(int)
         cols["near_singular"] = self.commands["near_singular"].astype(int)
+        for name, values in self.extra_columns.items():
+            cols[name] = np.asarray(values, float)
         return cols
 
     def write_csv(self, path: str | Path) -> None:

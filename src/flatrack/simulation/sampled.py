@@ -63,7 +63,8 @@ def simulate_sampled(scenario: Scenario, *, controller=None, plant=None) -> Simu
     cmds = {k: np.empty(n + 1) for k in _RECORDED}
     flags = {k: np.zeros(n + 1, bool) for k in LIMIT_FLAGS + ("near_singular",)}
     for k in range(n + 1):
-        cmd = ctl.step(t[k], Measurement(pose.x, pose.y, pose.theta))
+        cmd = ctl.step(t[k], Measurement(pose.x, pose.y, pose.theta, wheel_left=pose.wheel_left,
+                                         wheel_right=pose.wheel_right))
         state[k] = (pose.x, pose.y, pose.theta, ctl.speed_state)
         for name in _RECORDED:
             cmds[name][k] = getattr(cmd, name)
@@ -77,4 +78,10 @@ def simulate_sampled(scenario: Scenario, *, controller=None, plant=None) -> Simu
     info = {"mode": "sampled", "backend": "python", "rate_hz": sim.rate_hz, "substeps": sim.substeps,
             "integrator": "RK4 (fixed step, zero-order hold)", "controller": getattr(ctl, "name", type(ctl).__name__),
             "plant": type(plant).__name__}
-    return build_result(scenario, t, state, ref, cmds, info)
+    result = build_result(scenario, t, state, ref, cmds, info)
+    if hasattr(plant, "diagnostics"):
+        extra = plant.diagnostics()
+        result.metrics.update(extra.metrics)
+        result.extra_columns.update(extra.columns)
+        result.info["physics"] = extra.info
+    return result

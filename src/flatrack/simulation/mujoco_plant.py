@@ -1,0 +1,531 @@
+"""A physics plant on MuJoCo: wheel-ground contact and friction, motor servos, mass and inertia.
+
+:class:`MujocoPlant` implements :class:`flatrack.simulation.plants.Plant` on an
+MJCF robot: a base body on a free joint, two hinge wheel joints, each driven by a
+wheel-speed servo actuator (its control is a wheel speed in rad/s). One
+``MjData`` per robot; a batch steps them one after another, so robot ``i``
+moves the same alone or in a batch, and a run is deterministic.
+
+What the plant reports (:class:`~flatrack.simulation.plants.PlantState`) is
+the state of the **axle midpoint**, the point the controllers track: the
+midpoint of the two wheel joints' anchors (the axle) and the heading normal
+to the line between them; ``v`` and ``omega`` are its mean speed along the
+heading and mean turn rate over the step; the wheel speeds are the mean joint
+speeds over the step (what encoders measure), signed so that positive drives
+the robot forward, and the wheel angles count from the reset.
+
+Each robot is first settled on the floor (wheels held) for ``settle_s``
+seconds from the model's initial pose, then moved rigidly to the initial
+posture with the initial wheel speeds; the rolling radius and track width it
+then has (anchor height above the floor, distance between the anchors) are
+what :attr:`Robot.rolling_radius` and :attr:`Robot.track_width` report.
+
+Shipped robots (MJCF files in ``flatrack/robots/``, their figures, sources
+and licences in each file's header): :data:`SHIPPED_ROBOTS`. Modelling
+choices and their measured effect: ``docs/physics.md``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+from functools import lru_cache
+from importlib import resources
+from pathlib import Path
+from typing import ClassVar
+
+import numpy as np
+
+from flatrack.errors import FlatrackError
+from flatrack.simulation.plants import PlantDiagnostics, PlantState
+
+# Offscreen rendering needs an OpenGL platform chosen before MuJoCo loads; without a display
+# the only candidates are EGL (GPU or Mesa) and OSMesa.
+if not os.environ.get("DISPLAY"):
+    os.environ.setdefault("MUJOCO_GL", "egl")
+
+import mujoco  # noqa: E402
+
+__all__ = ["MujocoPlant", "MujocoPlantSpec", "Robot", "RobotNames", "ShippedRobot", "SHIPPED_ROBOTS",
+           "MujocoModelError", "robot_path", "DIAGNOSTIC_COLUMNS", "PHYSICS_METRIC_KEYS"]
+
+#: Per-sample physics columns appended to ``trajectory.csv`` (values over the step ending at the sample).
+DIAGNOSTIC_COLUMNS = ("lateral_slip", "wheel_torque_left", "wheel_torque_right", "torque_limited",
+                      "wheel_speed_error_left", "wheel_speed_error_right")
+#: Metrics added by a run on this plant.
+PHYSICS_METRIC_KEYS = ("physics_max_lateral_slip_m_s", "physics_rms_lateral_slip_m_s",
+                       "physics_max_wheel_torque_n_m", "physics_time_at_torque_limit_s",
+                       "physics_rms_wheel_speed_error_rad_s", "physics_max_wheel_speed_error_rad_s")
+
+
+class MujocoModelError(FlatrackError):
+    """A robot model that the plant cannot use; ``key`` is the ``[plant]`` key at fault."""
+
+    def __init__(self, key: str, message: str):
+        super().__init__(message)
+        self.key = key
+
+
+@dataclass(frozen=True)
+class RobotNames:
+    """Names, in the MJCF, of the base body, the wheel joints and their speed-servo actuators."""
+
+    base: str
+    left_joint: str
+    right_joint: str
+    left_actuator: str
+    right_actuator: str
+
+
+@dataclass(frozen=True)
+class ShippedRobot:
+    """A robot shipped with flatrack: its MJCF file, element names and the robot's own limits."""
+
+    file: str
+    names: RobotNames
+    v_max: float
+    omega_max: float
+    description: str
+
+
+#: Robots shipped in ``flatrack/robots/`` (``[plant] robot = NAME``).
+SHIPPED_ROBOTS = {
+    "turtlebot3_burger": ShippedRobot(
+        "turtlebot3_burger.xml",
+        RobotNames("base_link", "wheel_left_joint", "wheel_right_joint", "wheel_left_servo", "wheel_right_servo"),
+        0.22, 2.84, "ROBOTIS TurtleBot3 Burger (1.0 kg; XL430-W250 servos, 1.5 N m, 6.39 rad/s)"),
+    "stretch2_base": ShippedRobot(
+        "stretch2_base.xml",
+        RobotNames("base_link", "joint_left_wheel", "joint_right_wheel", "left_wheel_servo", "right_wheel_servo"),
+        0.3, 1.0, "mobile base of the Hello Robot Stretch 2 (15.5 kg; 3 N m, 10 rad/s motors)"),
+}
+
+
+def robot_path(name: str) -> Path:
+    """Path of a shipped robot's MJCF file."""
+    if name not in SHIPPED_ROBOTS:
+        raise FlatrackError(f"unknown robot {name!r}; shipped: {', '.join(SHIPPED_ROBOTS)}")
+    return Path(str(resources.files("flatrack") / "robots" / SHIPPED_ROBOTS[name].file))
+
+
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
+
+
+def compile_model(path: Path) -> mujoco.MjModel:
+    """Compile an MJCF file, adding a floor plane at z = 0 if the model has no plane geom."""
+    path = Path(path)
+    if not path.is_file():
+        raise MujocoModelError("model", f"file not found: {path}")
+    try:
+        spec = mujoco.MjSpec.from_file(str(path))
+        if not any(g.type == mujoco.mjtGeom.mjGEOM_PLANE for g in spec.geoms):
+            spec.worldbody.add_geom(name="flatrack_floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05])
+        return spec.compile()
+    except (ValueError, RuntimeError, mujoco.FatalError) as exc:
+        raise MujocoModelError("model", f"{path.name}: not a valid MJCF model ({_one_line(exc)})") from None
+
+
+def _find(m, objtype, name: str, key: str, what: str, path: Path) -> int:
+    idx = mujoco.mj_name2id(m, objtype, name)
+    if idx < 0:
+        known = [mujoco.mj_id2name(m, objtype, i) for i in range(_count(m, objtype))]
+        known = [k for k in known if k]
+        listing = f" ({what}s: {', '.join(known[:12])}{', ...' if len(known) > 12 else ''})" if known else ""
+        raise MujocoModelError(key, f"no {what} {name!r} in {path.name}{listing}")
+    return idx
+
+
+def _count(m, objtype) -> int:
+    return {mujoco.mjtObj.mjOBJ_BODY: m.nbody, mujoco.mjtObj.mjOBJ_JOINT: m.njnt,
+            mujoco.mjtObj.mjOBJ_ACTUATOR: m.nu}[objtype]
+
+
+def _descends(m, body: int, ancestor: int) -> bool:
+    while body > 0:
+        if body == ancestor:
+            return True
+        body = int(m.body_parentid[body])
+    return False
+
+
+@dataclass(frozen=True, eq=False)
+class Robot:
+    """A compiled MJCF robot with the addresses the plant needs (see :meth:`load`).
+
+    Attributes
+    ----------
+    model : mujoco.MjModel
+    path : Path
+    names : RobotNames
+    mass : float
+        Total mass of the base body's subtree, kg.
+    rolling_radius, track_width : float
+        Measured on the settled robot: height of the wheel anchors above the floor and
+        distance between them, m.
+    """
+
+    model: object
+    path: Path
+    names: RobotNames
+    base: int
+    free_qpos: int
+    free_qvel: int
+    wheel_qpos: tuple
+    wheel_qvel: tuple
+    actuators: tuple
+    joints: tuple
+    sign: tuple
+    gear: tuple
+    damping: tuple
+    force_max: tuple
+    mass: float
+    rolling_radius: float = 0.0
+    track_width: float = 0.0
+    settled: object = field(default=None, repr=False)
+
+    @classmethod
+    def load(cls, path, names: RobotNames, timestep: float | None = None, settle_s: float = 0.3) -> "Robot":
+        """Compile ``path``, check the names (one :class:`MujocoModelError` naming the key) and settle it."""
+        path = Path(path)
+        m = compile_model(path)
+        if timestep is not None:
+            m.opt.timestep = timestep
+        obj = mujoco.mjtObj
+        base = _find(m, obj.mjOBJ_BODY, names.base, "base", "body", path)
+        free = [j for j in range(m.njnt) if m.jnt_bodyid[j] == base and m.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE]
+        if not free:
+            raise MujocoModelError("base", f"body {names.base!r} in {path.name} has no free joint "
+                                           f"(the base must move freely on the floor)")
+        joints, actuators = [], []
+        for side in ("left", "right"):
+            key = f"{side}_joint"
+            j = _find(m, obj.mjOBJ_JOINT, getattr(names, key), key, "joint", path)
+            if m.jnt_type[j] != mujoco.mjtJoint.mjJNT_HINGE:
+                kind = {0: "free", 1: "ball", 2: "slide"}.get(int(m.jnt_type[j]), "non-hinge")
+                raise MujocoModelError(key, f"joint {getattr(names, key)!r} in {path.name} is a {kind} joint, "
+                                            f"not a hinge")
+            if not _descends(m, int(m.jnt_bodyid[j]), base):
+                raise MujocoModelError(key, f"joint {getattr(names, key)!r} is not on a body of the base "
+                                            f"{names.base!r}")
+            joints.append(j)
+            actuators.append(_servo(m, names, side, j, path))
+        if joints[0] == joints[1]:
+            raise MujocoModelError("right_joint", "left and right wheel joints are the same joint")
+        robot = cls(model=m, path=path, names=names, base=base, free_qpos=int(m.jnt_qposadr[free[0]]),
+                    free_qvel=int(m.jnt_dofadr[free[0]]), wheel_qpos=tuple(int(m.jnt_qposadr[j]) for j in joints),
+                    wheel_qvel=tuple(int(m.jnt_dofadr[j]) for j in joints), actuators=tuple(actuators),
+                    joints=tuple(joints), sign=(1.0, 1.0), gear=tuple(float(m.actuator_gear[a, 0]) for a in actuators),
+                    damping=tuple(float(m.dof_damping[m.jnt_dofadr[j]]) for j in joints),
+                    force_max=tuple(_force_bound(m, a) for a in actuators),
+                    mass=float(m.body_subtreemass[base]))
+        return robot._settle(settle_s)
+
+    def _settle(self, settle_s: float) -> "Robot":
+        """Settle on the floor with the wheels held; wheel signs and measured geometry from the result."""
+        m = self.model
+        d = mujoco.MjData(m)
+        mujoco.mj_forward(m, d)
+        mujoco.mj_step(m, d, max(1, int(round(settle_s / m.opt.timestep))))
+        d.qvel[:] = 0.0
+        mujoco.mj_forward(m, d)
+        left, right = (d.xanchor[j].copy() for j in self.joints)
+        lateral = left - right
+        width = float(np.hypot(lateral[0], lateral[1]))
+        if not width > 0:
+            raise MujocoModelError("right_joint", "the two wheel joints have the same anchor: no axle")
+        lateral /= np.linalg.norm(lateral)
+        # A positive joint speed must drive forward: the axis must point to the robot's left.
+        sign = tuple(1.0 if float(np.dot(d.xaxis[j], lateral)) > 0 else -1.0 for j in self.joints)
+        if any(abs(float(np.dot(d.xaxis[j], lateral))) < 0.5 for j in self.joints):
+            raise MujocoModelError("left_joint", "a wheel joint's axis is not along the axle "
+                                                 "(the line between the two wheel joints)")
+        radius = float(0.5 * (left[2] + right[2]))
+        if not radius > 0:
+            raise MujocoModelError("model", "the wheel joints are not above the floor (z = 0)")
+        object.__setattr__(self, "sign", sign)
+        object.__setattr__(self, "rolling_radius", radius)
+        object.__setattr__(self, "track_width", width)
+        object.__setattr__(self, "settled", d)
+        return self
+
+
+def _servo(m, names: RobotNames, side: str, joint: int, path: Path) -> int:
+    """The wheel's actuator, checked to be a speed servo on that joint (its control: rad/s)."""
+    key = f"{side}_actuator"
+    name = getattr(names, key)
+    a = _find(m, mujoco.mjtObj.mjOBJ_ACTUATOR, name, key, "actuator", path)
+    if m.actuator_trntype[a] != mujoco.mjtTrn.mjTRN_JOINT or m.actuator_trnid[a, 0] != joint:
+        raise MujocoModelError(key, f"actuator {name!r} does not drive joint {getattr(names, side + '_joint')!r}")
+    gain, bias = m.actuator_gainprm[a], m.actuator_biasprm[a]
+    damping = float(m.dof_damping[m.jnt_dofadr[joint]])
+    gear = float(m.actuator_gear[a, 0])
+    # Unloaded, the joint settles where gain * ctrl + bias * speed = damping * speed: at the
+    # commanded speed only if the velocity bias is -(gain - damping / gear^2).
+    speed_servo = (m.actuator_gaintype[a] == mujoco.mjtGain.mjGAIN_FIXED
+                   and m.actuator_biastype[a] == mujoco.mjtBias.mjBIAS_AFFINE and m.actuator_dyntype[a] == 0
+                   and gain[0] > 0 and bias[1] == 0 and gear != 0
+                   and math.isclose(-bias[2], gain[0] - damping / gear ** 2, rel_tol=1e-6, abs_tol=1e-12))
+    if not speed_servo:
+        raise MujocoModelError(key, f"actuator {name!r} is not a wheel-speed servo (use <velocity kv=...>, or a "
+                                    f"<general> with gainprm kv and biasprm 0 0 -(kv - joint damping))")
+    return a
+
+
+def _force_bound(m, a: int) -> float:
+    if m.actuator_forcelimited[a]:
+        lo, hi = m.actuator_forcerange[a]
+        return float(min(-lo, hi))
+    return math.inf
+
+
+@lru_cache(maxsize=16)
+def _load_cached(path: str, names: RobotNames, timestep: float | None) -> Robot:
+    return Robot.load(Path(path), names, timestep)
+
+
+def _wrap(angle: float) -> float:
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+
+
+class _Track:
+    """One robot's data and its last reported axle-midpoint pose and wheel angles."""
+
+    __slots__ = ("data", "x", "y", "theta", "q0", "q", "rows")
+
+    def __init__(self, data):
+        self.data = data
+        self.rows: list = []
+
+
+class MujocoPlant:
+    """The robot(s) of a :class:`Robot` model on MuJoCo (see the module docstring).
+
+    Parameters
+    ----------
+    robot : Robot
+        The compiled, checked and settled model.
+    robots : int, optional
+        Batch size; None for one robot (floats).
+    """
+
+    def __init__(self, robot: Robot, robots: int | None = None):
+        self.robot = robot
+        self.robots = robots
+        self._tracks: list[_Track] = []
+
+    # ---------------------------------------------------------------- reset
+
+    def reset(self, x, y, theta, wheel_left, wheel_right, *, dt: float, steps: int) -> PlantState:
+        rob, m = self.robot, self.robot.model
+        h = m.opt.timestep
+        n = int(round(dt / h))
+        if n < 1 or abs(n * h - dt) > 1e-9 * dt:
+            raise FlatrackError(f"plant.timestep: the control period {dt:g} s is not a whole number of physics "
+                                f"steps of {h:g} s")
+        self._substeps, self._dt, self._steps = n, dt, int(steps)
+        batch = isinstance(x, np.ndarray)
+        self._batch = batch
+        size = len(x) if batch else 1
+        pick = (lambda a, i: float(a[i])) if batch else (lambda a, i: float(a))
+        self._tracks = []
+        for i in range(size):
+            d = mujoco.MjData(m)
+            mujoco.mj_copyData(d, m, rob.settled)
+            _place(rob, d, pick(x, i), pick(y, i), pick(theta, i), pick(wheel_left, i), pick(wheel_right, i))
+            tr = _Track(d)
+            tr.x, tr.y, tr.theta = pick(x, i), pick(y, i), pick(theta, i)
+            tr.q0 = tuple(float(d.qpos[a]) for a in rob.wheel_qpos)
+            tr.q = tr.q0
+            self._tracks.append(tr)
+        r, w = rob.rolling_radius, rob.track_width
+        v = r * 0.5 * (np.add(wheel_left, wheel_right))
+        omega = r * np.subtract(wheel_right, wheel_left) / w
+        zero = 0.0 * np.asarray(x, float) if batch else 0.0
+        self.state = PlantState(x, y, theta, v if batch else float(v), omega if batch else float(omega),
+                                wheel_left, wheel_right, zero, zero, np.zeros(size, bool) if batch else False)
+        return self.state
+
+    # ---------------------------------------------------------------- step
+
+    def advance(self, command, dt: float) -> PlantState:
+        if abs(dt - self._dt) > 1e-12 * self._dt:
+            raise FlatrackError(f"MujocoPlant: reset for steps of {self._dt:g} s, advanced by {dt:g} s")
+        out = [self._advance_one(tr, _item(command.wheel_left, i), _item(command.wheel_right, i))
+               for i, tr in enumerate(self._tracks)]
+        if self._batch:
+            cols = [np.array(c) for c in zip(*out)]
+            cols[-1] = cols[-1].astype(bool)
+            self.state = PlantState(*cols)
+        else:
+            self.state = PlantState(*out[0])
+        return self.state
+
+    def _advance_one(self, tr: _Track, cmd_left: float, cmd_right: float):
+        """Hold the wheel commands for one control period; the new state and the step's diagnostics."""
+        rob, m, d = self.robot, self.robot.model, tr.data
+        (al, ar), (gl, gr), (sl, sr) = rob.actuators, rob.gear, rob.sign
+        lo_l, hi_l = m.actuator_ctrlrange[al] if m.actuator_ctrllimited[al] else (-math.inf, math.inf)
+        lo_r, hi_r = m.actuator_ctrlrange[ar] if m.actuator_ctrllimited[ar] else (-math.inf, math.inf)
+        ctrl_l, ctrl_r = gl * sl * cmd_left, gr * sr * cmd_right
+        clipped = not (lo_l <= ctrl_l <= hi_l and lo_r <= ctrl_r <= hi_r)
+        d.ctrl[al], d.ctrl[ar] = ctrl_l, ctrl_r
+        force = d.actuator_force
+        fmax_l, fmax_r = rob.force_max
+        sum_l = sum_r = 0.0
+        limited = 0
+        step = mujoco.mj_step
+        for _ in range(self._substeps):
+            step(m, d)
+            f_l, f_r = force[al], force[ar]
+            sum_l += f_l
+            sum_r += f_r
+            if abs(f_l) >= fmax_l or abs(f_r) >= fmax_r:
+                limited += 1
+        return self._measure(tr, cmd_left, cmd_right, sum_l, sum_r, limited, clipped)
+
+    def _measure(self, tr: _Track, cmd_left, cmd_right, sum_l, sum_r, limited, clipped):
+        rob, m, d = self.robot, self.robot.model, tr.data
+        n, dt = self._substeps, self._dt
+        mujoco.mj_kinematics(m, d)
+        x, y, heading = _axle(rob, d)
+        theta = tr.theta + _wrap(heading - tr.theta)
+        q = tuple(float(d.qpos[a]) for a in rob.wheel_qpos)
+        (sl, sr), (gl, gr), (dl, dr) = rob.sign, rob.gear, rob.damping
+        wl, wr = sl * (q[0] - tr.q[0]) / dt, sr * (q[1] - tr.q[1]) / dt
+        mid = 0.5 * (theta + tr.theta)
+        dx, dy = x - tr.x, y - tr.y
+        c, s = math.cos(mid), math.sin(mid)
+        v, lateral = (dx * c + dy * s) / dt, (dy * c - dx * s) / dt
+        omega = (theta - tr.theta) / dt
+        # Shaft torque: the servo's output through the gear less the back-EMF damping (forward sense).
+        tq_l = sl * (gl * sum_l / n) - dl * wl
+        tq_r = sr * (gr * sum_r / n) - dr * wr
+        tr.rows.append((lateral, tq_l, tq_r, limited / n, cmd_left - wl, cmd_right - wr))
+        tr.x, tr.y, tr.theta, tr.q = x, y, theta, q
+        angle_l, angle_r = sl * (q[0] - tr.q0[0]), sr * (q[1] - tr.q0[1])
+        return x, y, theta, v, omega, wl, wr, angle_l, angle_r, bool(clipped or limited)
+
+    # ---------------------------------------------------------------- outputs
+
+    def diagnostics(self) -> PlantDiagnostics:
+        """Per-sample physics columns (:data:`DIAGNOSTIC_COLUMNS`), per-robot metrics and run info."""
+        rows = self._steps + 1
+        h = self.robot.model.opt.timestep
+        columns = {name: np.full((rows, len(self._tracks)), np.nan) for name in DIAGNOSTIC_COLUMNS}
+        metrics = []
+        for i, tr in enumerate(self._tracks):
+            data = np.array(tr.rows[:self._steps], float).reshape(-1, len(DIAGNOSTIC_COLUMNS))
+            for j, name in enumerate(DIAGNOSTIC_COLUMNS):
+                columns[name][1:1 + len(data), i] = data[:, j]
+            metrics.append(_physics_metrics(data, self._dt))
+        if not self._batch:
+            columns = {k: v[:, 0] for k, v in columns.items()}
+            metrics = metrics[0]
+        rob = self.robot
+        info = {"engine": f"MuJoCo {mujoco.__version__}", "model": str(rob.path), "timestep_s": h,
+                "physics_steps_per_control_step": self._substeps, "mass_kg": rob.mass,
+                "rolling_radius_m": rob.rolling_radius, "track_width_m": rob.track_width}
+        return PlantDiagnostics(metrics=metrics, columns=columns, info=info)
+
+
+def _physics_metrics(data: np.ndarray, dt: float) -> dict:
+    if len(data) == 0:
+        return dict.fromkeys(PHYSICS_METRIC_KEYS, 0.0)
+    lateral, torque, limited = data[:, 0], data[:, 1:3], data[:, 3]
+    err = data[:, 4:6]
+    return {"physics_max_lateral_slip_m_s": float(np.max(np.abs(lateral))),
+            "physics_rms_lateral_slip_m_s": float(np.sqrt(np.mean(lateral ** 2))),
+            "physics_max_wheel_torque_n_m": float(np.max(np.abs(torque))),
+            "physics_time_at_torque_limit_s": float(np.sum(limited) * dt),
+            "physics_rms_wheel_speed_error_rad_s": float(np.sqrt(np.mean(err ** 2))),
+            "physics_max_wheel_speed_error_rad_s": float(np.max(np.abs(err)))}
+
+
+def _item(value, i: int) -> float:
+    return float(value[i]) if isinstance(value, np.ndarray) else float(value)
+
+
+def _axle(rob: Robot, d) -> tuple[float, float, float]:
+    """Axle midpoint ``(x, y)`` (m) and heading (rad, wrapped) from the wheel joints' anchors."""
+    left, right = d.xanchor[rob.joints[0]], d.xanchor[rob.joints[1]]
+    lx, ly = left[0] - right[0], left[1] - right[1]
+    return 0.5 * (left[0] + right[0]), 0.5 * (left[1] + right[1]), math.atan2(-lx, ly)
+
+
+def _place(rob: Robot, d, x: float, y: float, theta: float, wheel_left: float, wheel_right: float) -> None:
+    """Move the settled robot rigidly so its axle midpoint is at ``(x, y)`` heading ``theta``, moving."""
+    m = rob.model
+    mujoco.mj_kinematics(m, d)
+    mx, my, heading = _axle(rob, d)
+    turn = theta - heading
+    c, s = math.cos(turn), math.sin(turn)
+    p = d.qpos[rob.free_qpos:rob.free_qpos + 3]
+    ox, oy = p[0] - mx, p[1] - my
+    p[0], p[1] = x + c * ox - s * oy, y + s * ox + c * oy
+    quat = d.qpos[rob.free_qpos + 3:rob.free_qpos + 7]
+    new = np.empty(4)
+    mujoco.mju_mulQuat(new, np.array([math.cos(0.5 * turn), 0.0, 0.0, math.sin(0.5 * turn)]), quat.copy())
+    quat[:] = new
+    d.qvel[:] = 0.0
+    d.qacc_warmstart[:] = 0.0
+    r, w = rob.rolling_radius, rob.track_width
+    v, omega = 0.5 * r * (wheel_left + wheel_right), r * (wheel_right - wheel_left) / w
+    # The free joint's linear velocity is that of the body origin (world frame), its angular
+    # velocity in the body frame.
+    rx, ry = p[0] - x, p[1] - y
+    fv = rob.free_qvel
+    d.qvel[fv] = v * math.cos(theta) - omega * ry
+    d.qvel[fv + 1] = v * math.sin(theta) + omega * rx
+    local = np.empty(3)
+    conj = np.empty(4)
+    mujoco.mju_negQuat(conj, quat.copy())
+    mujoco.mju_rotVecQuat(local, np.array([0.0, 0.0, omega]), conj)
+    d.qvel[fv + 3:fv + 6] = local
+    (sl, sr), (gl, gr) = rob.sign, rob.gear
+    d.qvel[rob.wheel_qvel[0]], d.qvel[rob.wheel_qvel[1]] = sl * wheel_left, sr * wheel_right
+    d.ctrl[:] = 0.0
+    d.ctrl[rob.actuators[0]], d.ctrl[rob.actuators[1]] = gl * sl * wheel_left, gr * sr * wheel_right
+    d.time = 0.0
+    mujoco.mj_forward(m, d)
+
+
+@dataclass(frozen=True)
+class MujocoPlantSpec:
+    """``[plant] kind = "mujoco"``: how to build a run's :class:`MujocoPlant`.
+
+    Attributes
+    ----------
+    model : str
+        Path of the MJCF file.
+    names : RobotNames
+    robot : str or None
+        The shipped robot's name, when the model is one (:data:`SHIPPED_ROBOTS`).
+    timestep : float or None
+        Physics step, s (None: the model's own ``<option timestep>``).
+    """
+
+    kind: ClassVar[str] = "mujoco"
+    model: str
+    names: RobotNames
+    robot: str | None = None
+    timestep: float | None = None
+
+    @classmethod
+    def shipped(cls, name: str, timestep: float | None = None) -> "MujocoPlantSpec":
+        """The spec of a shipped robot (:data:`SHIPPED_ROBOTS`)."""
+        path = robot_path(name)
+        return cls(str(path), SHIPPED_ROBOTS[name].names, name, timestep)
+
+    def load(self) -> Robot:
+        """The compiled, checked and settled robot (cached per process)."""
+        return _load_cached(str(self.model), self.names, self.timestep)
+
+    def make(self, scenario=None, *, robots: int | None = None, seeds=None) -> MujocoPlant:
+        """A fresh plant (one robot, or a batch of ``robots``); the seeds are unused (no noise)."""
+        return MujocoPlant(self.load(), robots)
+
+    @property
+    def label(self) -> str:
+        return self.robot or Path(self.model).name
