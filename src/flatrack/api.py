@@ -73,6 +73,9 @@ def simulate(scenario: Scenario, *, backend: str = "python", **options) -> Simul
         from flatrack.simulation.sensing.loop import simulate_sensing  # noqa: PLC0415
 
         return simulate_sensing(scenario, backend=backend, **options)
+    if backend == "c" and (scenario.plant is not None or scenario.controller.wheel_speed_feedback):
+        raise FlatrackError(f"{scenario.name}: the C backend runs the kinematic plant and the paper's law only "
+                            f"([plant] needs backend python)")
     if backend == "c":
         from flatrack.simulation.backend_c import simulate_c  # noqa: PLC0415 (compiled extension)
 

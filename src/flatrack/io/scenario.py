@@ -25,6 +25,7 @@ from flatrack.core.gains import Gains
 from flatrack.core.law import DIRECTIONS, ControllerConfig, Limits
 from flatrack.core.robot import ROBOT_PRESETS, DifferentialDrive
 from flatrack.errors import FlatrackError, ScenarioError
+from flatrack.io.plant_section import parse_plant
 from flatrack.io.sensing_sections import parse_sensing
 from flatrack.io.tables import Section, read_toml, show_value
 from flatrack.simulation.scenario import (MAX_SUBSTEPS, MODES, InitialState, MetricSettings, Scenario,
@@ -257,9 +258,11 @@ def scenario_from_dict(data: Mapping, source: str = "<dict>", base_dir: Path | N
     if sensing is None and velocity == "estimated":
         raise ScenarioError(source, "controller.velocity", '"estimated" needs an estimator: add [sensors] '
                                                            "or [estimator] (plain runs use the state)")
+    plant, controller, simulation = parse_plant(top, controller, simulation, sensing)
     top.finish()
     return _build(source, name=name, trajectory=trajectory, initial=initial, controller=controller,
-                  simulation=simulation, metrics=metrics, sensing=sensing, model=model, raw=dict(data))
+                  simulation=simulation, metrics=metrics, sensing=sensing, model=model, plant=plant,
+                  raw=dict(data))
 
 
 def load_scenario(path: str | Path, *, parse_model: ModelParser | None = None) -> Scenario:

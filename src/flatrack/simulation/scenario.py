@@ -163,6 +163,9 @@ class Scenario:
                              f"duration {sim.duration:g} s leaves it")
         if self.sensing is not None and not isinstance(self.sensing, SensingConfig):
             raise ValueError(f"sensing: must be a SensingConfig, got {type(self.sensing).__name__}")
+        if self.plant is not None and self.sensing is None and sim.mode == "continuous":
+            raise ValueError('simulation.mode: a plant other than the kinematic unicycle runs sampled: set mode = '
+                             '"sampled" (continuous mode integrates the kinematic closed loop as one ODE)')
 
     @property
     def robot(self) -> DifferentialDrive:

@@ -88,6 +88,8 @@ class BatchResult:
         The raw sensor outputs at their sample steps: ``lps_step`` (n,),
         ``lps`` (n, R, 2) m, ``lps_valid`` (n, R); ``gyro_step``, ``gyro`` (rad/s);
         ``mag_step``, ``mag`` (heading, rad); ``encoder_step``, ``odometry_speed`` (m/s).
+    physics : dict of ndarray (N, R)
+        A physics plant's diagnostic columns (empty for the kinematic plant).
     """
 
     t: np.ndarray
@@ -99,6 +101,7 @@ class BatchResult:
     metrics: list
     info: dict = field(default_factory=dict)
     measurements: dict = field(default_factory=dict)
+    physics: dict = field(default_factory=dict)
 
     @property
     def error(self) -> np.ndarray:
@@ -205,6 +208,9 @@ def simulate_batch(scenario: Scenario, seeds: Sequence[int] | None = None, *,
     ctl = controller if controller is not None else FlatnessController(cfg, scenario.trajectory)
     ctl.reset(0.0, ini.u, robots=R)
     u0 = np.asarray(ctl.speed_state, float)
+    if plant is None and scenario.plant is not None and (disturbance_overrides or dist != DisturbanceSpec()):
+        raise FlatrackError(f"{scenario.name}: [disturbances] shape the kinematic plant; a {scenario.plant.kind} "
+                            f"plant takes its physics from its own model")
     if plant is None:
         plant = (scenario.plant.make(scenario, robots=R, seeds=seeds) if scenario.plant is not None
                  else _plant(scenario, dist, seeds, sc.loops.substeps))
@@ -218,6 +224,7 @@ def simulate_batch(scenario: Scenario, seeds: Sequence[int] | None = None, *,
     estimator = Estimator(sc, (ini.x, ini.y, ini.theta, u0), inner)
     use_estimated_velocity = sc.estimator.velocity == "estimated"
     fixes = not sc.sensors.ideal and sc.sensors.lps.enabled
+    feedback = bool(cfg.wheel_speed_feedback)
     for k in range(n + 1):
         tk = t[k]
         rec.pose(k, state)
@@ -231,6 +238,9 @@ def simulate_batch(scenario: Scenario, seeds: Sequence[int] | None = None, *,
         velocity = {}
         if use_estimated_velocity:
             velocity = {"vx": pos.speed * np.cos(th_hat), "vy": pos.speed * np.sin(th_hat)}
+        if feedback:
+            wheels = sensors.wheel_odo or (state.wheel_left, state.wheel_right)
+            velocity.update(wheel_left=wheels[0], wheel_right=wheels[1])
         command = ctl.step(tk, Measurement(pos.x, pos.y, th_hat, **velocity), outer_update=bool(outer_mask[k]))
         speed_state = ctl.speed_state
         # The actuators' output at the last sample is recorded too; the motion after it is not.
@@ -252,6 +262,12 @@ def simulate_batch(scenario: Scenario, seeds: Sequence[int] | None = None, *,
     result.measurements = {name: np.array(values) for name, values in rec.measurements.items()}
     if metrics:
         result.metrics = _batch_metrics(scenario, result, sc.sensors, estimator.fixes_rejected)
+    if hasattr(plant, "diagnostics"):
+        extra = plant.diagnostics()
+        for met, more in zip(result.metrics, extra.metrics):
+            met.update(more)
+        result.physics = extra.columns
+        result.info["physics"] = extra.info
     return result
 
 
@@ -357,4 +373,5 @@ def simulate_sensing(scenario: Scenario, *, backend: str = "python", seed: int |
     closed = closed_form_error(scenario.controller.gains, e0, de0, batch.t - batch.t[0])
     return SensingResult(t=batch.t, state=state, reference=batch.reference, error=state[:, :2] - batch.reference[:, 0, :],
                          commands=commands, closed_form=closed, metrics=batch.metrics[0], scenario=scenario,
-                         info=info, estimates=estimates)
+                         info=info, estimates=estimates,
+                         extra_columns={k: v[:, 0] for k, v in batch.physics.items()})

@@ -133,6 +133,8 @@ class Sensors:
         zeros = np.zeros(len(seeds))
         self.gyro_rate, self.acc_long = zeros.copy(), zeros.copy()
         self.v_odo = zeros.copy()
+        #: Wheel speeds from the last encoder sample (rad/s, (R,) each), None before the first.
+        self.wheel_odo = None
         self._ticks = self._encoder_ticks(*wheel_angles)
         self._last_enc_k = 0
         self._last_raw_fix = None
@@ -184,9 +186,13 @@ class Sensors:
             wheel_l, wheel_r = (ticks[0] - self._ticks[0]) * scale, (ticks[1] - self._ticks[1]) * scale
             if self.enc_channel.trivial:
                 self.v_odo = 0.5 * self.r_nom * (wheel_l + wheel_r)
+                self.wheel_odo = (wheel_l, wheel_r)
             else:
                 wheel, ok = self.enc_channel.apply(self.count["encoders"], tk, np.stack([wheel_l, wheel_r], 1))
                 self.v_odo = np.where(ok, 0.5 * self.r_nom * (wheel[:, 0] + wheel[:, 1]), self.v_odo)
+                if self.wheel_odo is not None:
+                    wheel = np.where(ok[:, None], wheel, np.stack(self.wheel_odo, 1))
+                self.wheel_odo = (wheel[:, 0], wheel[:, 1])
             rec.measurement(encoder_step=k, odometry_speed=self.v_odo)
         self._ticks, self._last_enc_k = ticks, k
         self.count["encoders"] += 1
