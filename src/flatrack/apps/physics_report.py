@@ -30,8 +30,8 @@ from flatrack.simulation.scenario import InitialState, SimulationSettings
 __all__ = ["ScaledTrajectory", "RobotLimits", "ROBOT_FIGURES", "scaled_case", "physics_gap", "gap_table",
            "paper_section", "REPORT_CASES"]
 
-#: Paper cases of the report section (all six are in docs/physics.md; case 3 needs long runs).
-REPORT_CASES = (4, 6)
+#: Paper cases of the report section (one, to keep `flatrack paper` fast; all six are in docs/physics.md).
+REPORT_CASES = (4,)
 #: Share of each robot limit the scaled reference may use at its peak.
 LIMIT_FRACTION = 0.8
 

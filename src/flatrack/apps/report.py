@@ -311,6 +311,10 @@ def reproduce_paper(out: Path, progress: Callable[[str], None] | None = None, ca
         if paper_section is not None:
             say("sensor-based section")
             md += [paper_section(out / "figures", say), ""]
+    if not cases:
+        from flatrack.apps.physics_report import paper_section as physics_section
+
+        md += [physics_section(out / "figures", say), ""]
     md += ["## Run", "", f"flatrack {__version__}, Python {platform.python_version()}, "
            f"{platform.machine()}, {time.perf_counter() - started:.1f} s wall.", ""]
     report = out / "report.md"
