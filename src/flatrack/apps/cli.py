@@ -68,6 +68,13 @@ def _cmd_run(args) -> int:
     result.write_metrics(out / "metrics.json")
     result.write_csv(out / "trajectory.csv")
     figures = [] if args.no_plots else plot_run(result, out)
+    if not args.no_plots and getattr(scenario.plant, "kind", None) == "mujoco":
+        from flatrack.apps.render import render_strip
+
+        strip, note = render_strip(result, out / "strip.png")
+        figures += [strip] if strip is not None else []
+        if note and not args.quiet:
+            print(note)
     if not args.quiet:
         print(f"{scenario.name}: {result.info.get('mode')} simulation, {scenario.simulation.duration:g} s, "
               f"backend {result.info.get('backend')}, {elapsed:.2f} s wall")

@@ -41,6 +41,15 @@
   <compiler angle="radian" autolimits="true"/>
   <option timestep="0.001" integrator="implicitfast" cone="elliptic"/>
 
+  <visual>
+    <headlight ambient="0.35 0.35 0.35" diffuse="0.5 0.5 0.5"/>
+  </visual>
+
+  <asset>
+    <texture name="floor" type="2d" builtin="checker" rgb1="0.85 0.85 0.85" rgb2="0.7 0.7 0.7" width="64" height="64"/>
+    <material name="floor" texture="floor" texrepeat="10 10" texuniform="true"/>
+  </asset>
+
   <default>
     <default class="wheel">
       <joint type="hinge" axis="0 1 0" damping="0.2348"/>
@@ -53,7 +62,8 @@
   </default>
 
   <worldbody>
-    <geom name="floor" type="plane" size="0 0 0.05" friction="1 0.005 0.0001" rgba="0.8 0.8 0.8 1"/>
+    <geom name="floor" type="plane" size="0 0 0.05" friction="1 0.005 0.0001" material="floor"/>
+    <light name="sun" directional="true" castshadow="false" pos="0 0 3" dir="0.3 0.3 -1"/>
     <body name="base_link" pos="0 0 0.010">
       <freejoint name="base"/>
       <inertial pos="-0.032 0 0.070" mass="0.82573504"
