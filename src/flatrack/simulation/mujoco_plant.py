@@ -285,6 +285,9 @@ def _load_cached(path: str, names: RobotNames, timestep: float | None) -> Robot:
     return Robot.load(Path(path), names, timestep)
 
 
+_BAD_STATE = int(mujoco.mjtWarning.mjWARN_BADQACC)
+
+
 def _wrap(angle: float) -> float:
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
@@ -383,6 +386,11 @@ class MujocoPlant:
             sum_r += f_r
             if abs(f_l) >= fmax_l or abs(f_r) >= fmax_r:
                 limited += 1
+        if d.warning[_BAD_STATE].number:
+            # MuJoCo resets a diverged state and carries on: the run would be meaningless.
+            raise FlatrackError(f"plant: the physics of {rob.path.name} went unstable before t = {d.time:.4g} s "
+                                f"(MuJoCo: NaN or huge accelerations); wheel-speed servos need "
+                                f'<option integrator="implicitfast"/> (or a smaller timestep)')
         return self._measure(tr, cmd_left, cmd_right, sum_l, sum_r, limited, clipped)
 
     def _measure(self, tr: _Track, cmd_left, cmd_right, sum_l, sum_r, limited, clipped):
