@@ -180,6 +180,7 @@ class Robot:
     gear: tuple
     damping: tuple
     force_max: tuple
+    ctrl_range: tuple
     mass: float
     rolling_radius: float = 0.0
     track_width: float = 0.0
@@ -219,6 +220,8 @@ class Robot:
                     joints=tuple(joints), sign=(1.0, 1.0), gear=tuple(float(m.actuator_gear[a, 0]) for a in actuators),
                     damping=tuple(float(m.dof_damping[m.jnt_dofadr[j]]) for j in joints),
                     force_max=tuple(_force_bound(m, a) for a in actuators),
+                    ctrl_range=tuple((float(m.actuator_ctrlrange[a, 0]), float(m.actuator_ctrlrange[a, 1]))
+                                     if m.actuator_ctrllimited[a] else (-math.inf, math.inf) for a in actuators),
                     mass=float(m.body_subtreemass[base]))
         return robot._settle(settle_s)
 
@@ -369,8 +372,7 @@ class MujocoPlant:
         """Hold the wheel commands for one control period; the new state and the step's diagnostics."""
         rob, m, d = self.robot, self.robot.model, tr.data
         (al, ar), (gl, gr), (sl, sr) = rob.actuators, rob.gear, rob.sign
-        lo_l, hi_l = m.actuator_ctrlrange[al] if m.actuator_ctrllimited[al] else (-math.inf, math.inf)
-        lo_r, hi_r = m.actuator_ctrlrange[ar] if m.actuator_ctrllimited[ar] else (-math.inf, math.inf)
+        (lo_l, hi_l), (lo_r, hi_r) = rob.ctrl_range
         ctrl_l, ctrl_r = gl * sl * cmd_left, gr * sr * cmd_right
         clipped = not (lo_l <= ctrl_l <= hi_l and lo_r <= ctrl_r <= hi_r)
         d.ctrl[al], d.ctrl[ar] = ctrl_l, ctrl_r
@@ -399,7 +401,8 @@ class MujocoPlant:
         mujoco.mj_kinematics(m, d)
         x, y, heading = _axle(rob, d)
         theta = tr.theta + _wrap(heading - tr.theta)
-        q = tuple(float(d.qpos[a]) for a in rob.wheel_qpos)
+        qpos = d.qpos
+        q = (float(qpos[rob.wheel_qpos[0]]), float(qpos[rob.wheel_qpos[1]]))
         (sl, sr), (gl, gr), (dl, dr) = rob.sign, rob.gear, rob.damping
         wl, wr = sl * (q[0] - tr.q[0]) / dt, sr * (q[1] - tr.q[1]) / dt
         mid = 0.5 * (theta + tr.theta)
