@@ -8,7 +8,8 @@ spheres. For each: the share of the weight on the caster at rest; a constant-whe
 and a spin in place (body speed and turn rate against ``r (w_l + w_r) / 2`` and
 ``r (w_r - w_l) / d`` with the published r and d, wheel torque); the closed loop on a 0.5 m
 circle at 0.15 m/s (steady error, lateral slip, peak torque) and a stop from 0.2 m/s at
-2 m/s^2 (peak pitch).
+2 m/s^2 (peak pitch). A second table: the circle's steady error with and without
+wheel-speed feedback, with the right and a 5 % too large wheel radius in the controller.
 
 Usage: ``python scripts/physics_choices.py`` (prints a Markdown table).
 """
@@ -75,8 +76,9 @@ def _hold(spec, wl, wr, seconds=3.0):
     return state, torque
 
 
-def _circle(spec):
-    cfg = ControllerConfig(Gains.double_root(1.0), DifferentialDrive(R, D), limits=Limits(v_max=0.22, omega_max=2.84))
+def _circle(spec, feedback=0.0, radius_error=0.0):
+    cfg = ControllerConfig(Gains.double_root(1.0), DifferentialDrive(R * (1 + radius_error), D),
+                           limits=Limits(v_max=0.22, omega_max=2.84), wheel_speed_feedback=feedback)
     sc = Scenario("circle", tr.circle((0.0, 0.5), 0.5, 0.15, -math.pi / 2), InitialState(0.0, -0.1, 0.0, 0.15), cfg,
                   SimulationSettings(duration=20.0, mode="sampled", rate_hz=100.0), plant=spec)
     return simulate_sampled(sc).metrics
@@ -115,6 +117,13 @@ def main() -> None:
                 f"{1000 * circle['steady_state_mean_error_m']:.2f}, "
                 f"{1000 * circle['physics_max_lateral_slip_m_s']:.2f}, {circle['physics_max_wheel_torque_n_m']:.3f} | "
                 f"{_stop_pitch(spec):.2f} |")
+        lines += ["", "| variant | controller's r error | circle steady error [mm], feedback 0 | feedback 1 |",
+                  "|---|---|---|---|"]
+        for name in ("shipped", "cylinder wheel contacts (URDF collision)"):
+            spec = _spec(Path(tmp), name, VARIANTS[name])
+            for err in (0.0, 0.05):
+                cells = [f"{1000 * _circle(spec, fb, err)['steady_state_mean_error_m']:.2f}" for fb in (0.0, 1.0)]
+                lines.append(f"| {name} | {err:.0%} | {cells[0]} | {cells[1]} |")
     print("\n".join(lines))
 
 

@@ -2,8 +2,9 @@
 
 Each paper case (controller A) is scaled to a shipped robot's limits
 (:func:`scaled_case`: slowed down in time until its peak turn rate is a
-fraction of the robot's, then shrunk in space until its peak speed and wheel
-speed are too; the gains are slowed with it, so the error dynamics keep their
+fraction of the robot's and needs at most half that fraction of the wheel
+speed, then shrunk in space until its peak speed and wheel speed are within
+the fraction too; the gains are slowed with it, so the error dynamics keep their
 shape in scaled time) and run sampled at 100 Hz on two plants: the kinematic
 unicycle with the robot's published geometry, and the robot's MJCF on MuJoCo.
 Both are run with the controller told the right wheel radius and a 5 % too
@@ -86,7 +87,9 @@ def scaled_case(scenario, robot: str, *, radius_error: float = 0.0, plant=None, 
     """
     lim = ROBOT_FIGURES[robot]
     speed, turn = _peaks(scenario.trajectory, scenario.simulation.duration)
-    k = max(1.0, turn / (fraction * lim.omega_max))
+    # Slow enough that turning alone needs at most half the wheel-speed budget.
+    k = max(1.0, turn / (fraction * lim.omega_max), turn * lim.track_width / (fraction * lim.wheel_speed_max *
+                                                                              lim.wheel_radius))
     # Peak speed and peak wheel speed (taken at the peak turn rate, a bound) within the fraction.
     c = min(fraction * lim.v_max * k / speed,
             (fraction * lim.wheel_speed_max * lim.wheel_radius * k - 0.5 * turn * lim.track_width) / speed)
