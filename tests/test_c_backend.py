@@ -36,8 +36,8 @@ def _shipped():
             sc = flatrack.load_scenario(f)
         except FlatrackError:
             continue  # model or sweep files, not scenarios
-        if sc.sensing is not None or sc.model is not None:
-            continue  # routed to an extension's own simulator (sensing, synthesized models)
+        if sc.sensing is not None or sc.model is not None or sc.plant is not None:
+            continue  # routed to an extension's own simulator (sensing, synthesized models, physics plants)
         out.append(pytest.param(f, id=str(f.relative_to(ROOT))))
     return out
 

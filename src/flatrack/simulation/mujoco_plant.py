@@ -284,7 +284,7 @@ def _force_bound(m, a: int) -> float:
 
 
 @lru_cache(maxsize=16)
-def _load_cached(path: str, names: RobotNames, timestep: float | None) -> Robot:
+def _load_cached(path: str, names: RobotNames, timestep: float | None, modified) -> Robot:
     return Robot.load(Path(path), names, timestep)
 
 
@@ -530,8 +530,12 @@ class MujocoPlantSpec:
         return cls(str(path), SHIPPED_ROBOTS[name].names, name, timestep)
 
     def load(self) -> Robot:
-        """The compiled, checked and settled robot (cached per process)."""
-        return _load_cached(str(self.model), self.names, self.timestep)
+        """The compiled, checked and settled robot (cached per process while the file is unchanged)."""
+        try:
+            modified = os.stat(self.model).st_mtime_ns
+        except OSError:
+            modified = None
+        return _load_cached(str(self.model), self.names, self.timestep, modified)
 
     def make(self, scenario=None, *, robots: int | None = None, seeds=None) -> MujocoPlant:
         """A fresh plant (one robot, or a batch of ``robots``); the seeds are unused (no noise)."""
