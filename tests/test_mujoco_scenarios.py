@@ -233,3 +233,14 @@ def test_scaled_case_meets_the_robot_limits():
     assert np.max(np.abs(turn[5:-5])) == pytest.approx(LIMIT_FRACTION * lim.omega_max, rel=1e-3)
     assert np.max(speed) <= LIMIT_FRACTION * lim.v_max * (1 + 1e-6)
     assert sc.controller.gains.kd == pytest.approx(base.controller.gains.kd / sc.trajectory.time)
+
+
+def test_sweep_runs_go_through_the_physics_plant(tmp_path):
+    from flatrack.apps.sweep.runner import run_chunk
+    from flatrack.io.tables import read_toml
+
+    path = _write(tmp_path, SHIPPED, duration=1.0)
+    rows = run_chunk(read_toml(path), str(path), str(tmp_path), {"plant.wheel_speed_feedback": 1.0},
+                     [(0, "r0", 0, 1)])
+    assert rows[0]["status"] == "ok", rows[0]
+    assert "physics_max_wheel_torque_n_m" in rows[0]
