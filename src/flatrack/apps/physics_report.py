@@ -16,7 +16,6 @@ report section "On a physics engine" of ``flatrack paper``, and
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, replace
 from pathlib import Path
 
