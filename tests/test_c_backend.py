@@ -36,8 +36,9 @@ def _shipped():
             sc = flatrack.load_scenario(f)
         except FlatrackError:
             continue  # model or sweep files, not scenarios
-        if sc.sensing is not None or sc.model is not None or sc.outer_loop is not None:
-            continue  # routed to an extension's own simulator (sensing, synthesized models), Python-only outer loops
+        if sc.sensing is not None or sc.model is not None or sc.plant is not None or sc.outer_loop is not None:
+            continue  # routed to an extension's own simulator (sensing, synthesized models, physics plants),
+            # or a Python-only outer loop
         out.append(pytest.param(f, id=str(f.relative_to(ROOT))))
     return out
 
@@ -141,9 +142,9 @@ def test_callback_reference_equals_native():
 
 @pytest.mark.filterwarnings("ignore:divide by zero:RuntimeWarning")
 def test_reference_failure_is_a_clear_error():
-    scenario = _scenario({"kind": "expression", "x": "t", "y": "1/(t - 1)"}, simulation={"rate_hz": 100.0})
-    with pytest.raises(FlatrackError, match="not finite"):
-        simulate_c(scenario)
+    # Refused when the scenario is loaded (the reference is checked on the simulated span).
+    with pytest.raises(FlatrackError, match="not finite|exceeds"):
+        simulate_c(_scenario({"kind": "expression", "x": "t", "y": "1/(t - 1)"}, simulation={"rate_hz": 100.0}))
 
 
 def test_bad_options_are_rejected():

@@ -63,7 +63,8 @@ def simulate_sampled(scenario: Scenario, *, controller=None, plant=None) -> Simu
     cmds = {k: np.empty(n + 1) for k in _RECORDED}
     flags = {k: np.zeros(n + 1, bool) for k in LIMIT_FLAGS + ("near_singular",)}
     for k in range(n + 1):
-        cmd = ctl.step(t[k], Measurement(pose.x, pose.y, pose.theta))
+        cmd = ctl.step(t[k], Measurement(pose.x, pose.y, pose.theta, wheel_left=pose.wheel_left,
+                                         wheel_right=pose.wheel_right))
         state[k] = (pose.x, pose.y, pose.theta, ctl.speed_state)
         for name in _RECORDED:
             cmds[name][k] = getattr(cmd, name)
@@ -79,4 +80,10 @@ def simulate_sampled(scenario: Scenario, *, controller=None, plant=None) -> Simu
             "plant": type(plant).__name__}
     if hasattr(ctl, "diagnostics"):
         info["controller_diagnostics"] = ctl.diagnostics()  # e.g. the flat MPC's solves and fallbacks
-    return build_result(scenario, t, state, ref, cmds, info)
+    result = build_result(scenario, t, state, ref, cmds, info)
+    if hasattr(plant, "diagnostics"):
+        extra = plant.diagnostics()
+        result.metrics.update(extra.metrics)
+        result.extra_columns.update(extra.columns)
+        result.info["physics"] = extra.info
+    return result

@@ -99,6 +99,9 @@ class OnlineCalibration:
         self._psi[k] = theta_hat
         if k == 0:
             return
+        if wheels is None:              # no encoder sample yet: no travel measured
+            self._q[k], self._phi[k] = self._q[k - 1], self._phi[k - 1]
+            return
         left, right = wheels
         v = 0.5 * robot.wheel_radius * (left + right)
         omega = robot.wheel_radius * (right - left) / robot.track_width

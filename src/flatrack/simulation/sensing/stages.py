@@ -133,7 +133,8 @@ class Sensors:
         zeros = np.zeros(len(seeds))
         self.gyro_rate, self.acc_long = zeros.copy(), zeros.copy()
         self.v_odo = zeros.copy()
-        self.wheel_odo = (zeros.copy(), zeros.copy())    # encoder wheel speeds, rad/s
+        #: Wheel speeds from the last encoder sample (rad/s, (R,) each), None before the first.
+        self.wheel_odo = None
         self._ticks = self._encoder_ticks(*wheel_angles)
         self._last_enc_k = 0
         self._last_raw_fix = None
@@ -189,8 +190,9 @@ class Sensors:
             else:
                 wheel, ok = self.enc_channel.apply(self.count["encoders"], tk, np.stack([wheel_l, wheel_r], 1))
                 self.v_odo = np.where(ok, 0.5 * self.r_nom * (wheel[:, 0] + wheel[:, 1]), self.v_odo)
-                self.wheel_odo = (np.where(ok, wheel[:, 0], self.wheel_odo[0]),
-                                  np.where(ok, wheel[:, 1], self.wheel_odo[1]))
+                if self.wheel_odo is not None:
+                    wheel = np.where(ok[:, None], wheel, np.stack(self.wheel_odo, 1))
+                self.wheel_odo = (wheel[:, 0], wheel[:, 1])
             rec.measurement(encoder_step=k, odometry_speed=self.v_odo)
         self._ticks, self._last_enc_k = ticks, k
         self.count["encoders"] += 1
