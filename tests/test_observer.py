@@ -205,3 +205,17 @@ def test_shared_vectors_replay_in_python():
         expected = np.array(case["expected"])
         tol = case["tolerance"]
         assert np.all(np.abs(got - expected) <= tol["abs"] + tol["rel"] * np.abs(expected)), case["name"]
+
+
+def test_turtlebot_on_mujoco_with_a_wrong_wheel_radius():
+    """The acceptance case on the physics plant: about 18 mm with PD, at most 3 mm with the observer."""
+    pytest.importorskip("mujoco")
+    from pathlib import Path
+
+    from flatrack.api import load_scenario, simulate
+
+    path = Path(__file__).resolve().parents[1] / "src/flatrack/scenarios/robust/turtlebot_mujoco_observer.toml"
+    scenario = load_scenario(path)
+    pd = simulate(scenario.replace(outer_loop=None)).metrics["steady_state_mean_error_m"]
+    obs = simulate(scenario).metrics["steady_state_mean_error_m"]
+    assert pd > 0.01 and obs <= 0.003

@@ -108,8 +108,7 @@ def _acceptance(results: dict, predictions: dict) -> list[str]:
           f"<= +20 % | {verdict[p_obs <= 1.2 * p_pd]} |",
           f"| cubic polynomial, +5 % wheel radius | {q_pd:.3g} m | {q_obs:.3g} m | better than today | "
           f"{verdict[q_obs < q_pd]} |",
-          "| TurtleBot3 on the MuJoCo physics plant, told r = 0.035 m (true 0.033 m), 0.5 m circle at "
-          "0.15 m/s | (about 15 mm expected) | *pending* | <= 3 mm | the physics plant is not merged yet |", ""]
+          _turtlebot_row(verdict), ""]
     for label, a in predictions.items():
         obs = a.loop.observer
         md.append(f"- {label}, observer omega_o = {obs.bandwidth:g} rad/s, order {obs.order}: Criterion 1 "
@@ -124,6 +123,16 @@ def _acceptance(results: dict, predictions: dict) -> list[str]:
            "disturbances near its bandwidth and has not settled within the 20 s run (docs/robust.md). For "
            "that case the calibration below is the better remedy.", ""]
     return md
+
+
+def _turtlebot_row(verdict) -> str:
+    """The MuJoCo TurtleBot3 told a 0.035 m wheel radius (its MJCF's is 0.033 m), with and without the observer."""
+    scenario = load_scenario(robust_scenario_path("turtlebot_mujoco_observer.toml"))
+    pd = simulate(scenario.replace(outer_loop=None)).metrics["steady_state_mean_error_m"]
+    obs = simulate(scenario).metrics["steady_state_mean_error_m"]
+    return (f"| TurtleBot3 on the MuJoCo physics plant, told r = 0.035 m (true 0.033 m), 0.5 m circle at 0.15 m/s "
+            f"(`turtlebot_mujoco_observer.toml`, true pose at 100 Hz) | {1000 * pd:.3g} mm | {1000 * obs:.3g} mm "
+            f"| <= 3 mm | {verdict[obs <= 0.003]} |")
 
 
 def _calibration(out: Path, plt, save_figure, pd_errors: dict) -> list[str]:
@@ -236,7 +245,5 @@ def paper_section(out_dir: Path, progress: Callable[[str], None] | None = None, 
            "### Acceptance figures", ""] + _acceptance(results, predictions)
     pd_errors = {label: float(np.median(results[label]["PD"][("wheel_radius_scale", 1.05)])) for label, _ in CASES}
     md += _calibration(out, plt, save_figure, pd_errors) + _mpc(out)
-    md += ["The physics-plant figure (TurtleBot3 on MuJoCo, wheel radius told 0.035 m for a true 0.033 m) waits "
-           "for the physics plant; its row above is left pending.", "",
-           f"Robust-outer-loop section: {time.perf_counter() - started:.1f} s wall.", ""]
+    md += [f"Robust-outer-loop section: {time.perf_counter() - started:.1f} s wall.", ""]
     return "\n".join(md)
