@@ -48,7 +48,7 @@ from flatrack.core.gains import Gains
 from flatrack.core.robot import DifferentialDrive
 
 __all__ = ["Limits", "ControllerConfig", "DIRECTIONS", "OuterOutput", "InnerOutput", "LawOutput", "outer_loop", "inner_loop", "control_law",
-           "LIMIT_FLAGS"]
+           "LIMIT_FLAGS", "limit_speed_state", "wheel_limit"]
 
 DIRECTIONS = ("forward", "bidirectional")
 INF = math.inf
@@ -265,12 +265,8 @@ def inner_loop(cfg, theta, u, a_x, a_y) -> InnerOutput:
     InnerOutput
     """
     ops = _ops(theta, u, a_x, a_y)
-    lim = cfg.limits
     c, s = ops.cos(theta), ops.sin(theta)
     a_t = a_x * c + a_y * s
-    accel_limited = ops.abs(a_t) > lim.a_max
-    a_t = ops.where(accel_limited, ops.copysign(lim.a_max, a_t), a_t)
-
     num = a_y * c - a_x * s
     if cfg.direction == "forward":
         near_singular = u < cfg.eps
@@ -278,6 +274,26 @@ def inner_loop(cfg, theta, u, a_x, a_y) -> InnerOutput:
     else:
         near_singular = ops.abs(u) <= cfg.eps
         omega = ops.where(near_singular, 0.0, num / ops.where(near_singular, 1.0, u))
+    return _limit_speed_state(ops, cfg, u, a_t, omega, near_singular, a_x, a_y)
+
+
+def limit_speed_state(cfg, u, a_t, omega, near_singular, a_x=0.0, a_y=0.0) -> InnerOutput:
+    """The limits of the inner loop applied to a speed-state command ``(a_t, omega)``.
+
+    For any controller whose speed is a state ``u`` with ``u' = a_t`` (the
+    flatness tracker, the exact feedforward linearization): ``a_max`` clamps
+    ``a_t``, ``omega_max`` clamps ``omega``, the speed bounds hold ``u``
+    (anti-windup), the wheel limit scales ``(v, omega)`` together, and a
+    non-finite result holds the speed and stops turning (``held``). ``a_x``,
+    ``a_y`` (m/s^2) are only checked for finiteness. Floats or arrays (R,).
+    """
+    return _limit_speed_state(_ops(u, a_t, omega), cfg, u, a_t, omega, near_singular, a_x, a_y)
+
+
+def _limit_speed_state(ops, cfg, u, a_t, omega, near_singular, a_x, a_y) -> InnerOutput:
+    lim = cfg.limits
+    accel_limited = ops.abs(a_t) > lim.a_max
+    a_t = ops.where(accel_limited, ops.copysign(lim.a_max, a_t), a_t)
     turn_rate_limited = ops.abs(omega) > lim.omega_max
     omega = ops.where(turn_rate_limited, ops.copysign(lim.omega_max, omega), omega)
 
@@ -286,14 +302,8 @@ def inner_loop(cfg, theta, u, a_x, a_y) -> InnerOutput:
     speed_limited = ((u >= u_hi) & (a_t > 0)) | ((u <= u_lo) & (a_t < 0))
     u_dot = ops.where(speed_limited, 0.0, a_t)
 
-    wheel_limited = False if ops is _ScalarOps else np.zeros(np.shape(v), bool)
+    v, omega, wheel_limited = _wheel_limit(ops, cfg, v, omega)
     if math.isfinite(lim.wheel_speed_max):
-        r, half = cfg.robot.wheel_radius, 0.5 * cfg.robot.track_width
-        peak = ops.maximum(ops.abs(v - omega * half), ops.abs(v + omega * half)) / r
-        wheel_limited = peak > lim.wheel_speed_max
-        scale = ops.where(wheel_limited, lim.wheel_speed_max / ops.where(wheel_limited, peak, 1.0), 1.0)
-        v = v * scale
-        omega = omega * scale
         u_dot = ops.where(wheel_limited & (u_dot * u > 0), 0.0, u_dot)
 
     finite = ops.isfinite(v) & ops.isfinite(omega) & ops.isfinite(u_dot) & ops.isfinite(a_x) & ops.isfinite(a_y)
@@ -312,6 +322,35 @@ def inner_loop(cfg, theta, u, a_x, a_y) -> InnerOutput:
     return InnerOutput(ops.where(held, v_hold, v), ops.where(held, 0.0, omega), ops.where(held, 0.0, u_dot),
                        ops.where(held, 0.0, a_t), accel_limited, turn_rate_limited, speed_limited,
                        wheel_limited, held, near_singular)
+
+
+def wheel_limit(cfg, v, omega):
+    """``(v, omega)`` scaled together so that neither wheel exceeds ``wheel_speed_max`` (curvature kept).
+
+    Parameters
+    ----------
+    cfg : ControllerConfig
+        The robot geometry and ``limits.wheel_speed_max`` (rad/s).
+    v, omega : float or ndarray (R,)
+        Speed (m/s) and turn rate (rad/s).
+
+    Returns
+    -------
+    v, omega, wheel_limited
+        The scaled command and whether the limit bound.
+    """
+    return _wheel_limit(_ops(v, omega), cfg, v, omega)
+
+
+def _wheel_limit(ops, cfg, v, omega):
+    lim = cfg.limits
+    if not math.isfinite(lim.wheel_speed_max):
+        return v, omega, (False if ops is _ScalarOps else np.zeros(np.shape(v), bool))
+    r, half = cfg.robot.wheel_radius, 0.5 * cfg.robot.track_width
+    peak = ops.maximum(ops.abs(v - omega * half), ops.abs(v + omega * half)) / r
+    wheel_limited = peak > lim.wheel_speed_max
+    scale = ops.where(wheel_limited, lim.wheel_speed_max / ops.where(wheel_limited, peak, 1.0), 1.0)
+    return v * scale, omega * scale, wheel_limited
 
 
 def control_law(cfg, x, y, theta, u, ix, iy, ref, velocity=None) -> LawOutput:
