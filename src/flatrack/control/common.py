@@ -43,7 +43,7 @@ from flatrack.core.law import ControllerConfig, wheel_limit
 from flatrack.core.trajectories import Trajectory
 
 __all__ = ["SPEED_EPS", "SPAN_SLACK", "ReferencePose", "ReferenceSampler", "frame_errors", "wrap_angle",
-           "LimitedCommand", "limit_command", "OptionError", "check_options", "PoseTracker"]
+           "LimitedCommand", "limit_command", "limits_active", "OptionError", "check_options", "PoseTracker"]
 
 #: Reference speed (m/s) at or below which the reference heading is held.
 SPEED_EPS = 1e-6
@@ -213,6 +213,25 @@ def limit_command(cfg: ControllerConfig, v, omega, v_prev, dt: float) -> Limited
                           np.asarray(wheel_limited, bool), held)
 
 
+def limits_active(cfg: ControllerConfig, v, omega, v_prev, dt: float, rtol: float = 1e-6) -> dict:
+    """Which limits a command sits at, to a relative ``rtol`` (arrays (R,) of bool).
+
+    For the controllers that keep within the limits by construction (the
+    predictive ones): their commands reach a bound without :func:`limit_command`
+    clamping them, and are flagged the same way. The speed flag is the
+    ``v_max`` bound (0 in forward mode is the direction rule, not a limit).
+    """
+    lim = cfg.limits
+    v, omega = np.asarray(v, float), np.asarray(omega, float)
+    r, half = cfg.robot.wheel_radius, 0.5 * cfg.robot.track_width
+    keep = 1.0 - rtol
+    peak = np.maximum(np.abs(v - omega * half), np.abs(v + omega * half)) / r
+    return {"accel_limited": np.abs(v - v_prev) >= lim.a_max * dt * keep,
+            "turn_rate_limited": np.abs(omega) >= lim.omega_max * keep,
+            "speed_limited": np.abs(v) >= lim.v_max * keep,
+            "wheel_limited": peak >= lim.wheel_speed_max * keep}
+
+
 class OptionError(ValueError):
     """A controller option that does not exist or has a wrong value; ``key`` names it."""
 
@@ -265,7 +284,8 @@ class PoseTracker:
 
     A subclass sets :attr:`name`, :attr:`DEFAULTS` (option -> published
     default) and implements :meth:`_law`, the desired ``(v, omega)`` (arrays
-    (R,)) from the reference pose at this step and the measured pose. One
+    (R,)) from the reference pose at this step and the measured pose
+    (``self._elapsed`` is the time since the previous step, s). One
     robot is a batch of one inside; :meth:`step` returns floats for it.
 
     Parameters
@@ -285,6 +305,8 @@ class PoseTracker:
     DEFAULTS: dict = {}
     #: Option name -> allowed texts, for text options.
     CHOICES: dict = {}
+    #: The law keeps within the limits itself (predictive controllers): flag the limits its commands sit at.
+    KEEPS_LIMITS = False
 
     def __init__(self, config: ControllerConfig, trajectory: Trajectory, *, dt: float, **options):
         if not isinstance(config, ControllerConfig):
@@ -380,12 +402,17 @@ class PoseTracker:
 
         ``velocity`` is the measured ``(vx, vy)`` (m/s) or None.
         """
+        self._elapsed = elapsed
         v, omega = self._law(t, pose, x, y, theta)
         lim = limit_command(self.config, v, omega, self._v, elapsed)
+        fields = {"v": lim.v, "omega": lim.omega, "a_t": lim.a_t, "accel_limited": lim.accel_limited,
+                  "turn_rate_limited": lim.turn_rate_limited, "speed_limited": lim.speed_limited,
+                  "wheel_limited": lim.wheel_limited, "held": lim.held}
+        if self.KEEPS_LIMITS:
+            for name, flag in limits_active(self.config, lim.v, lim.omega, self._v, elapsed).items():
+                fields[name] = fields[name] | flag
         self._v = lim.v
-        return {"v": lim.v, "omega": lim.omega, "a_t": lim.a_t, "accel_limited": lim.accel_limited,
-                "turn_rate_limited": lim.turn_rate_limited, "speed_limited": lim.speed_limited,
-                "wheel_limited": lim.wheel_limited, "held": lim.held}
+        return fields
 
     def _law(self, t: float, pose: ReferencePose, x, y, theta):  # pragma: no cover - abstract
         """Desired ``(v, omega)`` (arrays (R,)) from the reference ``pose`` (sample 0 is ``t``)."""
