@@ -50,6 +50,7 @@ _EXPORTS = {
     "load_scenario": "flatrack.api",
     "scenario_from_dict": "flatrack.api",
     "simulate": "flatrack.api",
+    "compare": "flatrack.apps.compare",
 }
 _MODULES = {"trajectories": "flatrack.core.trajectories"}
 

@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 from flatrack import __version__
+from flatrack.apps import compare as compare_cli
 from flatrack.apps import synth_cli
 from flatrack.apps.sweep import cli as sweep_cli
 from flatrack.errors import FlatrackError
@@ -128,6 +129,7 @@ def build_parser() -> argparse.ArgumentParser:
     # Each command module registers its own subcommand; their heavy imports wait for the handler.
     synth_cli.register(sub)
     sweep_cli.register(sub)
+    compare_cli.register(sub)
     return parser
 
 

@@ -30,7 +30,8 @@ the weights ``Q = diag(1, 1, 0.5)``, ``R = diag(0.5, 0.05)`` are the NMPC's.
 Nav2's path critics and its Savitzky-Golay smoothing of the sequence are not
 used (the reference here is a trajectory, not a path). The noise comes from
 ``numpy.random.default_rng(seed + i)`` for robot ``i`` (``seed`` defaults to the
-run's seed given to the constructor).
+run's seed given to the constructor). Samples and rollouts are computed in
+single precision, the nominal sequence in double.
 """
 
 from __future__ import annotations
@@ -39,7 +40,7 @@ import math
 
 import numpy as np
 
-from flatrack.control.common import OptionError, PoseTracker, wrap_angle
+from flatrack.control.common import OptionError, PoseTracker
 from flatrack.core.law import wheel_limit
 
 __all__ = ["MPPIController"]
@@ -98,18 +99,20 @@ class MPPIController(PoseTracker):
         return np.stack([v, omega], axis=-1)
 
     def _rollout_cost(self, x0, controls, ref):
-        """Tracking cost (S,) of control sequences (S, N, 2) from pose ``x0``."""
+        """Tracking cost (S,) of control sequences (S, N, 2) from pose ``x0`` (in the controls' precision)."""
         q, r = self.options["q"], self.options["r"]
         h = self.h
+        f = controls.dtype
+        rx, ry, rth, rv, rw = (np.asarray(ref[k], f) for k in ("x", "y", "theta", "v", "omega"))
         v, w = controls[..., 0], controls[..., 1]
-        th = x0[2] + h * np.cumsum(w, axis=1)              # heading after each step
-        mid = th - 0.5 * h * w                              # midpoint rule
-        x = x0[0] + h * np.cumsum(v * np.cos(mid), axis=1)
-        y = x0[1] + h * np.cumsum(v * np.sin(mid), axis=1)
-        e_th = wrap_angle(th - ref["theta"][1:])
-        cost = (q[0] * (x - ref["x"][1:]) ** 2 + q[1] * (y - ref["y"][1:]) ** 2 + q[2] * e_th ** 2
-                + r[0] * (v - ref["v"][:-1]) ** 2 + r[1] * (w - ref["omega"][:-1]) ** 2)
-        return cost.sum(axis=1)
+        th = f.type(x0[2]) + f.type(h) * np.cumsum(w, axis=1)      # heading after each step
+        mid = th - f.type(0.5 * h) * w                              # midpoint rule
+        x = f.type(x0[0]) + f.type(h) * np.cumsum(v * np.cos(mid), axis=1)
+        y = f.type(x0[1]) + f.type(h) * np.cumsum(v * np.sin(mid), axis=1)
+        e_th = (th - rth[1:] + f.type(math.pi)) % f.type(2.0 * math.pi) - f.type(math.pi)
+        cost = (q[0] * (x - rx[1:]) ** 2 + q[1] * (y - ry[1:]) ** 2 + q[2] * e_th ** 2
+                + r[0] * (v - rv[:-1]) ** 2 + r[1] * (w - rw[:-1]) ** 2)
+        return cost.sum(axis=1, dtype=float)
 
     def _plan(self, i: int, t: float, ref) -> np.ndarray:
         """Robot ``i``'s nominal sequence (N, 2) at ``t``: the previous one shifted, else the reference's."""
@@ -125,12 +128,14 @@ class MPPIController(PoseTracker):
         inv_var = 1.0 / self._std ** 2
         ref_u = np.column_stack([ref["v"][:-1], ref["omega"][:-1]])
         for _ in range(int(o["iterations"])):
-            noise = self._rngs[i].standard_normal((int(o["samples"]), self.n, 2)) * self._std
-            controls = self._clip(plan[None] + noise, float(self._v[i]), dt)
+            # Samples and rollouts in single precision (half the memory traffic); the plan stays double.
+            noise = self._rngs[i].standard_normal((int(o["samples"]), self.n, 2), dtype=np.float32)
+            controls = self._clip(plan[None].astype(np.float32) + noise * self._std.astype(np.float32),
+                                  float(self._v[i]), dt)
             eps = controls - plan[None]
             cost = self._rollout_cost(x0, controls, ref)
             cost += o["gamma"] * np.einsum("kj,skj->s", (plan - ref_u) * inv_var, eps)
-            weights = np.exp(-(cost - cost.min()) / o["temperature"])
+            weights = np.exp(-(cost - cost.min()) / o["temperature"]).astype(float)
             weights /= weights.sum()
             plan = self._clip((plan + np.einsum("s,skj->kj", weights, eps))[None], float(self._v[i]), dt)[0]
         self._plans[i] = (t, plan)

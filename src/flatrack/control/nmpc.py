@@ -15,14 +15,18 @@ with the reference pose and controls ``u_r = (v_r, omega_r)`` of
 heading shifted by a multiple of 2 pi to within pi of the measured one). The
 first control ``u_0`` is sent. Defaults: ``horizon = 20``, ``step = 0.05 s``,
 ``Q = diag(1, 1, 0.5)`` (1/m^2, 1/m^2, 1/rad^2), ``R = diag(0.5, 0.05)``
-(s^2/m^2, s^2/rad^2), the figures of the comparison's specification (a common
-textbook choice for a unicycle tracking MPC, e.g. the CasADi unicycle examples).
+(s^2/m^2, s^2/rad^2), the figures of flatrack's comparison specification (no
+single published default exists for a unicycle tracking MPC); ``terminal``
+multiplies the weight of the last state error (default 1: none added).
 
-Solvers: ``"ipopt"`` (default; interior point, MUMPS, warm-started from the
-previous solution shifted by the elapsed time, at most ``max_iter``
-iterations) or ``"sqp"`` (CasADi's ``sqpmethod`` with the active-set QP solver
-``qrqp``, about three times faster on these problems). The solve time is
-measured at every step (:attr:`NMPCController.solve_times_us`); with
+Solvers: ``"sqp"`` (default: CasADi's ``sqpmethod`` with its bundled active-set
+QP solver ``qrqp``, exact Hessian) or ``"ipopt"`` (interior point with MUMPS);
+both warm-start from the previous solution shifted by the elapsed time and
+stop after ``max_iter`` iterations. On the shipped ``paper`` and ``stress``
+suites the two give the same trajectories to 1e-6 m, and IPOPT takes 2 to 5
+times longer per step (docs/compare.md; ``bench/bench_compare.py``): with IPOPT the
+``paper`` suite does not fit its 60 s budget on a 2-core machine. The solve
+time is measured at every step (:attr:`NMPCController.solve_times_us`); with
 ``delay = "measured"`` the loop sees it as dead time: a command is sent at the
 first step at least its solve time after the measurement it was computed from
 (the previous command holds until then), so any solve time delays the command
@@ -93,15 +97,16 @@ class NMPCController(PoseTracker):
     """Nonlinear MPC with CasADi (see the module docstring); one solver state per robot of a batch.
 
     Options: ``horizon`` (steps), ``step`` (s), ``q`` (3 weights), ``r`` (2 weights),
-    ``solver`` (``"ipopt"`` or ``"sqp"``), ``max_iter``, ``delay`` (``"none"`` or ``"measured"``).
+    ``terminal`` (weight factor of the last state error), ``solver`` (``"sqp"`` or ``"ipopt"``),
+    ``max_iter``, ``delay`` (``"none"`` or ``"measured"``).
     """
 
     name = "nmpc"
     KEEPS_LIMITS = True
     DEFAULTS = {"horizon": 20, "step": 0.05, "q": (1.0, 1.0, 0.5), "r": (0.5, 0.05), "terminal": 1.0,
-                "solver": "ipopt",
+                "solver": "sqp",
                 "max_iter": 100, "delay": "none"}
-    CHOICES = {"solver": ("ipopt", "sqp"), "delay": ("none", "measured")}
+    CHOICES = {"solver": ("sqp", "ipopt"), "delay": ("none", "measured")}
 
     def _setup(self) -> None:
         o = self.options

@@ -202,7 +202,8 @@ def _quiet_logs() -> None:
 def run_sweep(spec: SweepSpec, out_dir: str | Path, *, scheduler: str | None = None, workers: int | None = None,
               processes: bool = True, progress: bool = True, summary: bool = True,
               retry_failed: bool = False, say: Callable[[str], None] | None = None,
-              max_chunk: int = 25) -> SweepOutcome:
+              max_chunk: int = 25, task: Callable | None = None, inline: bool = False,
+              results_name: str = "results.parquet") -> SweepOutcome:
     """Run (or resume) a sweep and write its results store.
 
     Parameters
@@ -221,6 +222,16 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, *, scheduler: str | None = N
         Show a progress bar (runs done, failed, remaining, rate) on stderr.
     retry_failed : bool
         Rerun runs stored as failed instead of skipping them.
+    task : callable, optional
+        Runs one chunk instead of the scenario simulation: ``task(params, runs)``
+        with the point's parameters and its ``(run_index, run_id, point, seed)``
+        tuples, returning one row dict per run (with those four keys, ``status``
+        and ``error``); it must be picklable for a cluster. Other studies (the
+        controller comparison) reuse the store, the chunking and the cluster this way.
+    inline : bool
+        Run the chunks one after the other in this process (no cluster).
+    results_name : str
+        File name of the consolidated table in ``out_dir``.
     """
     say = say or (lambda message: None)
     started = time.perf_counter()
@@ -237,10 +248,12 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, *, scheduler: str | None = N
     pending = [r for r in spec.runs if r.run_id not in finished]
     skipped = len(spec.runs) - len(pending)
     done = failed = 0
-    if pending:
+    if pending and inline:
+        done, failed = _execute_inline(spec, store, pending, task)
+    elif pending:
         done, failed = _execute(spec, store, pending, skipped, scheduler, workers, processes, progress,
-                                say, max_chunk)
-    results, rows = store.consolidate([r.run_id for r in spec.runs])
+                                say, max_chunk, task)
+    results, rows = store.consolidate([r.run_id for r in spec.runs], results_name)
     summary_path = None
     if summary:
         from flatrack.apps.sweep.summary import write_summary  # noqa: PLC0415
@@ -250,7 +263,24 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, *, scheduler: str | None = N
                         wall_time_s=time.perf_counter() - started, results=results, summary=summary_path)
 
 
-def _execute(spec, store, pending, skipped, scheduler, workers, processes, progress, say, max_chunk):
+def _execute_inline(spec, store, pending, task) -> tuple[int, int]:
+    """Every pending run in this process, one chunk per point."""
+    done = failed = 0
+    by_point: dict[int, list[Run]] = {}
+    for run in pending:
+        by_point.setdefault(run.point, []).append(run)
+    base_dir = str(spec.scenario_path.parent)
+    for chunk in by_point.values():
+        runs = [(r.index, r.run_id, r.point, r.seed) for r in chunk]
+        rows = (task(chunk[0].params, runs) if task is not None
+                else run_chunk(spec.base, str(spec.scenario_path), base_dir, chunk[0].params, runs))
+        for row in rows:
+            store.write(row)
+            done, failed = (done + 1, failed) if row["status"] == "ok" else (done, failed + 1)
+    return done, failed
+
+
+def _execute(spec, store, pending, skipped, scheduler, workers, processes, progress, say, max_chunk, task=None):
     try:
         from dask.distributed import Client, LocalCluster, as_completed  # noqa: PLC0415
     except ImportError as exc:  # pragma: no cover - dask[distributed] is a dependency
@@ -277,9 +307,12 @@ def _execute(spec, store, pending, skipped, scheduler, workers, processes, progr
         chunks = plan_chunks(spec, pending, n_workers, max_chunk)
         base_dir = str(spec.scenario_path.parent)
         futures = {}
-        merged = mergeable(spec)
+        merged = task is None and mergeable(spec)
         for chunk in chunks:
-            if merged:
+            if task is not None:
+                fut = client.submit(task, chunk[0].params, [(r.index, r.run_id, r.point, r.seed) for r in chunk],
+                                    pure=False)
+            elif merged:
                 runs = [(r.index, r.run_id, r.point, r.seed, r.params) for r in chunk]
                 fut = client.submit(run_merged_chunk, spec.base, str(spec.scenario_path), base_dir, runs,
                                     pure=False)

@@ -115,10 +115,10 @@ class ResultStore:
         df = table.to_pandas()
         return df.sort_values("run_index", kind="stable").reset_index(drop=True)
 
-    def consolidate(self, run_ids) -> tuple[Path, pd.DataFrame]:
-        """Write ``results.parquet`` with the rows of ``run_ids`` (atomically); return it and the rows."""
+    def consolidate(self, run_ids, name: str = "results.parquet") -> tuple[Path, pd.DataFrame]:
+        """Write ``name`` (default ``results.parquet``) with the rows of ``run_ids`` (atomically); return it and the rows."""
         df = self.read_runs(run_ids)
-        path = self.dir / "results.parquet"
+        path = self.dir / name
         tmp = self.dir / f".tmp-results-{os.getpid()}.parquet"
         df.to_parquet(tmp, index=False)
         os.replace(tmp, path)

@@ -52,7 +52,7 @@ from flatrack.simulation.sensing.config import DisturbanceSpec, SensingConfig
 from flatrack.simulation.sensing.sensors import sample_steps, wrap_angle
 from flatrack.simulation.sensing.stages import Estimator, Recorder, Sensors
 
-__all__ = ["BatchResult", "simulate_batch", "simulate_sensing", "SensingResult", "EXTRA_METRIC_KEYS"]
+__all__ = ["BatchResult", "simulate_batch", "simulate_sensing", "SensingResult", "EXTRA_METRIC_KEYS", "loop_rates"]
 
 #: Metrics added to :data:`flatrack.core.metrics.METRIC_KEYS` by sensor-based runs.
 EXTRA_METRIC_KEYS = ("time_without_fix_s", "longest_fix_gap_s", "fixes_rejected", "peak_error_m",
@@ -128,6 +128,11 @@ def _disturbances(spec: DisturbanceSpec, overrides: dict | None, r: int) -> Dist
             raise FlatrackError(f"disturbance {key!r} must be a scalar or have shape ({r},)")
         changes[key] = arr
     return replace(spec, **changes)
+
+
+def loop_rates(scenario: Scenario, config: SensingConfig | None = None) -> tuple[float, float]:
+    """Inner and outer loop rates (Hz) at which :func:`simulate_batch` runs ``scenario``."""
+    return _rates(scenario, config or scenario.sensing or SensingConfig())
 
 
 def _rates(scenario: Scenario, sc: SensingConfig) -> tuple[float, float]:

@@ -1,0 +1,610 @@
+"""``flatrack compare COMPARE.toml --out DIR``: tracking controllers side by side on the same scenarios.
+
+A comparison file (TOML) names scenarios, built-in controllers and seeds::
+
+    name = "circle and figure eight"
+    scenarios = ["circle.toml", "paper"]     # scenario files (relative to this file) or shipped suites
+    seeds = 3                                # or a list, [0, 1, 2]
+    rate_hz = 50.0                           # loop rate (see below)
+    substeps = 10                            # RK4 plant steps per loop period (scenarios without sensors)
+    lost_m = 0.5                             # failure threshold, m (see below)
+    controllers = ["flatness", "kanayama", { name = "nmpc", solver = "sqp" },
+                   { name = "flatness", label = "flatness a=2", a = 2.0 }]
+
+(the controllers may also be ``[[controllers]]`` tables). A file names only the
+built-in controllers of :data:`flatrack.control.registry.CONTROLLERS` with
+overrides of their published defaults; it never imports code: a controller of
+your own is passed in Python, ``flatrack.compare(..., controllers=[...])``.
+
+Every controller runs in discrete time on the scenario's plant, sensors,
+limits and reference. Scenarios without sensor sections run through
+:func:`flatrack.simulation.sampled.simulate_sampled` at ``rate_hz`` (default
+50 Hz; a ``sampled`` scenario keeps its own rate unless the file gives
+``rate_hz``), scenarios with them through
+:func:`flatrack.simulation.sensing.loop.simulate_batch` at their own loop rates
+(ideal-sensor scenarios without an inner rate at ``rate_hz``). A run fails when
+its outputs are not finite, when its error ever exceeds its initial error by
+more than ``lost_m`` ("lost"), or when its final error exceeds both its initial
+error and ``lost_m`` ("diverged").
+
+More than one run goes through the sweep machinery
+(:func:`flatrack.apps.sweep.runner.run_sweep` on a Dask cluster; the store of
+:mod:`flatrack.apps.sweep.store`: one file per finished run, resumable).
+Outputs in ``DIR``: ``comparison.md`` (per scenario a table and a paragraph on
+who wins where and why, computed from the numbers; see
+:mod:`flatrack.apps.compare_report`), ``comparison.parquet`` (one row per run),
+a figure per scenario (paths, error norm against time, commands),
+``summary.png``, and ``runs/`` and ``series/`` (the stored runs).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import sys
+import time
+from dataclasses import dataclass, field, replace
+from functools import partial
+from importlib.resources import files
+from pathlib import Path
+from typing import Any
+
+from flatrack.errors import FlatrackError, ScenarioError
+
+__all__ = ["SUITES", "ComparePlan", "ScenarioEntry", "ControllerEntry", "CompareOutcome", "TimedController",
+           "load_compare", "compare_from_dict", "compare", "run_plan", "register"]
+
+#: Shipped suites (``src/flatrack/scenarios/compare/<name>.toml``).
+SUITES = ("paper", "stress")
+#: Keys that would make a file name code to import: refused with a pointer to the Python interface.
+_IMPORT_KEYS = ("module", "class", "import", "factory", "callable", "object", "path", "package")
+DEFAULT_RATE_HZ = 50.0
+DEFAULT_SUBSTEPS = 10
+DEFAULT_LOST_M = 0.5
+
+
+def suite_path(name: str) -> Path:
+    """The comparison file of a shipped suite."""
+    return Path(str(files("flatrack") / "scenarios" / "compare" / f"{name}.toml"))
+
+
+# --------------------------------------------------------------------------- what is compared
+
+
+@dataclass(frozen=True)
+class ScenarioEntry:
+    """One scenario of a comparison: a file, or a :class:`~flatrack.simulation.scenario.Scenario` object."""
+
+    label: str
+    path: str | None = None
+    scenario: Any = None
+    digest: str = ""
+
+    def load(self):
+        if self.scenario is not None:
+            return self.scenario
+        from flatrack.api import load_scenario  # noqa: PLC0415
+
+        return load_scenario(self.path)
+
+
+@dataclass(frozen=True)
+class ControllerEntry:
+    """One controller of a comparison: a built-in ``name`` with ``options``, or a user's object or factory."""
+
+    label: str
+    name: str | None = None
+    options: dict = field(default_factory=dict)
+    obj: Any = None
+
+    def build(self, scenario, dt: float, seed: int):
+        """A controller for one run."""
+        if self.name is not None:
+            from flatrack.control.registry import build  # noqa: PLC0415
+
+            return build(self.name, scenario.controller, scenario.trajectory, dt=dt, seed=seed,
+                         options=self.options)
+        if hasattr(self.obj, "step") and hasattr(self.obj, "reset"):
+            return self.obj
+        return self.obj(scenario, dt, seed)
+
+
+@dataclass
+class ComparePlan:
+    """A validated comparison: scenarios x controllers x seeds and the loop settings."""
+
+    name: str
+    source: str
+    scenarios: list
+    controllers: list
+    seeds: list
+    rate_hz: float | None = None
+    substeps: int = DEFAULT_SUBSTEPS
+    lost_m: float = DEFAULT_LOST_M
+    plots: bool = True
+    description: str = ""
+
+    def spec(self):
+        """The sweep the comparison runs: one point per (scenario, controller), heavy controllers first."""
+        from flatrack.apps.sweep.spec import SweepSpec  # noqa: PLC0415
+
+        heavy = {"nmpc": 0, "mppi": 0}
+        pairs = [(s, c) for s in self.scenarios for c in self.controllers]
+        pairs.sort(key=lambda sc: heavy.get(sc[1].name, 1))
+        points = [{"scenario": s.label, "controller": c.label,
+                   "options": json.dumps(c.options, sort_keys=True, default=str)} for s, c in pairs]
+        base = {"compare": {"rate_hz": self.rate_hz, "substeps": self.substeps, "lost_m": self.lost_m,
+                            "scenarios": {s.label: s.digest for s in self.scenarios}}}
+        return SweepSpec(name=self.name, source=self.source, scenario_path=Path(self.source), base=base,
+                         parameters=["scenario", "controller"], points=points, seeds=list(self.seeds))
+
+    def loop_settings(self, scenario):
+        """``scenario`` prepared for the comparison's discrete loop, and its loop period (s)."""
+        sim = scenario.simulation
+        if self.rate_hz is not None or sim.mode == "continuous":
+            rate = self.rate_hz or DEFAULT_RATE_HZ
+            scenario = scenario.replace(simulation=replace(sim, mode="sampled", rate_hz=rate,
+                                                           substeps=self.substeps))
+        if scenario.sensing is not None:
+            from flatrack.simulation.sensing.loop import loop_rates  # noqa: PLC0415
+
+            return scenario, 1.0 / loop_rates(scenario)[0]
+        return scenario, 1.0 / scenario.simulation.rate_hz
+
+
+# --------------------------------------------------------------------------- reading a file
+
+
+def _digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()[:16]
+
+
+def _scenario_entries(items, source: str, base_dir: Path, depth: int = 0) -> list[tuple[str, Path]]:
+    """(key, path) of every scenario file named, shipped suites expanded."""
+    out = []
+    for i, item in enumerate(items):
+        key = f"scenarios[{i}]"
+        if not isinstance(item, str) or not item.strip():
+            raise ScenarioError(source, key, "must be a scenario file path or a shipped suite name")
+        if item in SUITES and not (base_dir / item).exists():
+            if depth > 2:
+                raise ScenarioError(source, key, f"suite {item!r} includes itself")
+            suite = suite_path(item)
+            data = _read(suite)
+            out += _scenario_entries(data.get("scenarios", []), str(suite), suite.parent, depth + 1)
+            continue
+        path = Path(item) if Path(item).is_absolute() else base_dir / item
+        if not path.is_file():
+            raise ScenarioError(source, key, f"file not found: {path} (shipped suites: {', '.join(SUITES)})")
+        out.append((key, path))
+    return out
+
+
+def _read(path: Path) -> dict:
+    from flatrack.io.tables import read_toml  # noqa: PLC0415
+
+    return read_toml(path)
+
+
+def _controller_entry(item, key: str, source: str) -> tuple[str, str | None, dict]:
+    """(name, label, options) of one controller item of a file."""
+    from flatrack.control.registry import CONTROLLERS  # noqa: PLC0415
+
+    hint = ("a comparison file names only built-in controllers (" + ", ".join(CONTROLLERS) +
+            "); pass a controller of your own in Python: flatrack.compare(..., controllers=[...])")
+    if isinstance(item, str):
+        item = {"name": item}
+    if not isinstance(item, dict):
+        raise ScenarioError(source, key, "must be a controller name or a table with a name")
+    for bad in _IMPORT_KEYS:
+        if bad in item:
+            raise ScenarioError(source, f"{key}.{bad}", hint)
+    name = item.get("name")
+    if not isinstance(name, str):
+        raise ScenarioError(source, f"{key}.name", "is required (a built-in controller name)")
+    if any(c in name for c in ".:/\\") or name not in CONTROLLERS:
+        raise ScenarioError(source, f"{key}.name", f"unknown controller {name!r}; {hint}")
+    label = item.get("label", name)
+    if not isinstance(label, str) or not label.strip():
+        raise ScenarioError(source, f"{key}.label", "must be text")
+    options = {k: v for k, v in item.items() if k not in ("name", "label")}
+    return name, label, options
+
+
+def _check_controller(entry: ControllerEntry, key: str, source: str, scenario, dt: float) -> None:
+    """Build the controller once on the first scenario: option errors name the file and key."""
+    from flatrack.control.common import OptionError  # noqa: PLC0415
+
+    try:
+        entry.build(scenario, dt, 0)
+    except OptionError as exc:
+        raise ScenarioError(source, f"{key}.{exc.key}", str(exc).partition(": ")[2]) from None
+    except (TypeError, ValueError) as exc:
+        raise ScenarioError(source, key, str(exc)) from None
+
+
+def _seeds(top) -> list[int]:
+    raw = top.raw("seeds", 1)
+    if isinstance(raw, list):
+        if not raw or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in raw):
+            raise top.error("seeds", "must be a whole number >= 1 or a non-empty list of whole numbers >= 0")
+        if len(set(raw)) != len(raw):
+            raise top.error("seeds", "lists a seed twice")
+        return [int(s) for s in raw]
+    if isinstance(raw, bool) or not isinstance(raw, int) or not 1 <= raw <= 10000:
+        raise top.error("seeds", f"must be a whole number in [1, 10000] or a list, got {raw!r}")
+    return list(range(raw))
+
+
+def compare_from_dict(data: dict, source: str = "<dict>", base_dir: Path | None = None) -> ComparePlan:
+    """Validate a comparison table (as loaded from TOML); every problem a :class:`ScenarioError`."""
+    from flatrack.io.tables import Section  # noqa: PLC0415
+    from flatrack.simulation.scenario import MAX_SUBSTEPS  # noqa: PLC0415
+
+    base_dir = Path(base_dir or ".")
+    top = Section(source, "", data, base_dir)
+    name = top.string("name", Path(source).stem if source != "<dict>" else "comparison")
+    description = top.string("description", "")
+    raw_scenarios = top.raw("scenarios")
+    if not isinstance(raw_scenarios, list) or not raw_scenarios:
+        raise top.error("scenarios", "must be a non-empty list of scenario files or suite names")
+    seeds = _seeds(top)
+    rate_hz = top.number("rate_hz", None, positive=True, hi=1e5)
+    substeps = top.number("substeps", DEFAULT_SUBSTEPS, lo=1, hi=MAX_SUBSTEPS, integer=True)
+    lost_m = top.number("lost_m", DEFAULT_LOST_M, positive=True)
+    plots = top.boolean("plots", True)
+    raw_controllers = top.raw("controllers")
+    if not isinstance(raw_controllers, list) or not raw_controllers:
+        raise top.error("controllers", "must be a non-empty list of controller names or tables")
+    top.finish()
+    scenarios = _load_scenarios(_scenario_entries(raw_scenarios, source, base_dir), source)
+    plan = ComparePlan(name=name, source=source, scenarios=scenarios, controllers=[], seeds=seeds,
+                       rate_hz=rate_hz, substeps=substeps, lost_m=lost_m, plots=plots, description=description)
+    first, dt = plan.loop_settings(scenarios[0].load())
+    labels = set()
+    for i, item in enumerate(raw_controllers):
+        cname, label, options = _controller_entry(item, f"controllers[{i}]", source)
+        if label in labels:
+            raise ScenarioError(source, f"controllers[{i}].label", f"{label!r} twice: give each variant a label")
+        labels.add(label)
+        entry = ControllerEntry(label=label, name=cname, options=options)
+        _check_controller(entry, f"controllers[{i}]", source, first, dt)
+        plan.controllers.append(entry)
+    return plan
+
+
+def _load_scenarios(found: list[tuple[str, Path]], source: str) -> list[ScenarioEntry]:
+    from flatrack.api import load_scenario  # noqa: PLC0415
+
+    entries, labels = [], set()
+    for _key, path in found:
+        scenario = load_scenario(path)       # errors name the scenario file and key
+        label = _unique(scenario.name, labels)
+        entries.append(ScenarioEntry(label=label, path=str(path), digest=_digest(path)))
+    return entries
+
+
+def _unique(label: str, taken: set) -> str:
+    out, k = label, 2
+    while out in taken:
+        out, k = f"{label} ({k})", k + 1
+    taken.add(out)
+    return out
+
+
+def load_compare(path_or_suite: str | Path) -> ComparePlan:
+    """Load and validate a comparison file, or a shipped suite by name (``"paper"``, ``"stress"``)."""
+    path = Path(path_or_suite)
+    if not path.exists() and str(path_or_suite) in SUITES:
+        path = suite_path(str(path_or_suite))
+    return compare_from_dict(_read(path), source=str(path), base_dir=path.parent)
+
+
+# --------------------------------------------------------------------------- one run
+
+
+class TimedController:
+    """A controller whose every :meth:`step` is timed (``time.perf_counter_ns``); the interface passes through."""
+
+    def __init__(self, inner):
+        self.inner = inner
+        self.name = getattr(inner, "name", type(inner).__name__)
+        self.step_ns: list[int] = []
+
+    def reset(self, *args, **kwargs):
+        self.step_ns = []
+        return self.inner.reset(*args, **kwargs)
+
+    def step(self, t, measurement, *, outer_update=True):
+        started = time.perf_counter_ns()
+        command = self.inner.step(t, measurement, outer_update=outer_update)
+        self.step_ns.append(time.perf_counter_ns() - started)
+        return command
+
+    @property
+    def speed_state(self):
+        return self.inner.speed_state
+
+
+def _series(scenario, controller):
+    """Simulate one run: (time series dict, tracking metrics)."""
+    if scenario.sensing is not None:
+        from flatrack.simulation.sensing.loop import simulate_batch  # noqa: PLC0415
+
+        seed = scenario.sensing.sensors.seed
+        b = simulate_batch(scenario, [seed], controller=controller)
+        s = {"t": b.t, "x": b.truth["x"][:, 0], "y": b.truth["y"][:, 0], "x_ref": b.reference[:, 0, 0],
+             "y_ref": b.reference[:, 0, 1], "v": b.commands["v"][:, 0], "omega": b.commands["omega"][:, 0]}
+        return s, b.metrics[0]
+    from flatrack.simulation.sampled import simulate_sampled  # noqa: PLC0415
+
+    r = simulate_sampled(scenario, controller=controller)
+    s = {"t": r.t, "x": r.x, "y": r.y, "x_ref": r.reference[:, 0, 0], "y_ref": r.reference[:, 0, 1],
+         "v": r.commands["v"], "omega": r.commands["omega"]}
+    return s, r.metrics
+
+
+def run_metrics(series: dict, base: dict, step_ns, lost_m: float) -> dict:
+    """The comparison's figures of one run from its time series and tracking metrics."""
+    import numpy as np  # noqa: PLC0415 (the command line starts without numpy)
+
+    t, v, omega = series["t"], series["v"], series["omega"]
+    err = np.hypot(series["x"] - series["x_ref"], series["y"] - series["y_ref"])
+    finite = bool(np.all(np.isfinite(err)) and np.all(np.isfinite(v)) and np.all(np.isfinite(omega)))
+    dt = np.diff(t)
+    a_t = np.diff(v) / dt
+    # Effort of the robot's own acceleration (tangential dv/dt and normal v omega), the same for every law.
+    effort = float(np.sum((a_t ** 2 + (v[:-1] * omega[:-1]) ** 2) * dt)) if finite else math.nan
+    e0 = float(err[0])
+    reasons = []
+    if not finite:
+        reasons.append("non-finite")
+    else:
+        if float(np.max(err)) > e0 + lost_m:
+            reasons.append("lost")
+        if float(err[-1]) > max(e0, lost_m):
+            reasons.append("diverged")
+    us = np.asarray(step_ns, float) / 1e3
+    keys = ("max_deviation_m", "settling_time_s", "settling_band_m", "steady_state_mean_error_m", "rms_error_m",
+            "iae_m_s", "final_error_m", "peak_radial_accel_m_s2", "time_saturated_s", "time_near_singular_s",
+            "duration_s")
+    out = {k: base.get(k) for k in keys}
+    out.update({"initial_error_m": e0, "effort_m2_s3": effort, "failure": ",".join(reasons),
+                "failed": bool(reasons), "steps": int(len(us)),
+                "compute_p50_us": float(np.percentile(us, 50)) if len(us) else math.nan,
+                "compute_p99_us": float(np.percentile(us, 99)) if len(us) else math.nan,
+                "compute_max_us": float(us.max()) if len(us) else math.nan})
+    return out
+
+
+def _run_one(plan: ComparePlan, scenario, dt: float, entry: ControllerEntry, seed: int) -> tuple[dict, dict]:
+    if scenario.sensing is not None:
+        sensors = replace(scenario.sensing.sensors, seed=int(seed))
+        scenario = scenario.replace(sensing=replace(scenario.sensing, sensors=sensors))
+    timed = TimedController(entry.build(scenario, dt, int(seed)))
+    series, base = _series(scenario, timed)
+    row = run_metrics(series, base, timed.step_ns, plan.lost_m)
+    diagnostics = getattr(timed.inner, "diagnostics", None)
+    if callable(diagnostics):
+        row.update(diagnostics())
+    return row, series
+
+
+def run_points(plan: ComparePlan, out_dir: str, params: dict, runs: list[tuple]) -> list[dict]:
+    """The sweep task of a comparison: the runs of one (scenario, controller) point; never raises for a run."""
+    scen = next(s for s in plan.scenarios if s.label == params["scenario"])
+    ctl = next(c for c in plan.controllers if c.label == params["controller"])
+    head = {"scenario": scen.label, "controller": ctl.label, "controller_name": ctl.name or "",
+            "options_json": params["options"], "params_json": json.dumps(params, sort_keys=True)}
+    try:
+        scenario, dt = plan.loop_settings(scen.load())
+    except Exception as exc:  # noqa: BLE001 - every failure becomes a stored row
+        return [_error_row(r, head, exc, 0.0) for r in runs]
+    rows = []
+    for run in runs:
+        index, rid, point, seed = run
+        started = time.perf_counter()
+        try:
+            metrics, series = _run_one(plan, scenario, dt, ctl, seed)
+        except Exception as exc:  # noqa: BLE001
+            rows.append(_error_row(run, head, exc, time.perf_counter() - started))
+            continue
+        if seed == plan.seeds[0]:
+            _store_series(Path(out_dir) / "series", rid, series)
+        rows.append({"run_index": index, "run_id": rid, "point": point, "seed": seed, "status": "ok", "error": "",
+                     "elapsed_s": time.perf_counter() - started, "loop_period_s": dt, **head, **metrics})
+    return rows
+
+
+def _error_row(run, head: dict, exc: BaseException, elapsed: float) -> dict:
+    index, rid, point, seed = run
+    text = f"{type(exc).__name__}: {exc}"
+    return {"run_index": index, "run_id": rid, "point": point, "seed": seed, "status": "error",
+            "error": text[:2000], "elapsed_s": elapsed, **head}
+
+
+def _store_series(directory: Path, run_id: str, series: dict) -> None:
+    """The run's time series as ``series/<run_id>.npz``, written atomically."""
+    import numpy as np  # noqa: PLC0415
+
+    directory.mkdir(parents=True, exist_ok=True)
+    tmp = directory / f".tmp-{run_id}.npz"
+    with tmp.open("wb") as fh:
+        np.savez(fh, **{k: np.asarray(v, float) for k, v in series.items()})
+    tmp.replace(directory / f"{run_id}.npz")
+
+
+# --------------------------------------------------------------------------- running
+
+
+@dataclass
+class CompareOutcome:
+    """What a comparison did and wrote."""
+
+    total: int
+    skipped: int
+    done: int
+    failed: int
+    wall_time_s: float
+    table: Any
+    report: Path
+    results: Path
+
+
+def run_plan(plan: ComparePlan, out_dir: str | Path, *, scheduler: str | None = None, workers: int | None = None,
+             processes: bool = True, progress: bool = False, retry_failed: bool = False, inline: bool | None = None,
+             say=None) -> CompareOutcome:
+    """Run (or resume) a comparison and write its report; see the module docstring."""
+    from flatrack.apps.compare_report import write_report  # noqa: PLC0415
+    from flatrack.apps.sweep.runner import run_sweep  # noqa: PLC0415
+
+    started = time.perf_counter()
+    spec = plan.spec()
+    out = Path(out_dir)
+    if inline is None:
+        inline = len(spec.runs) == 1 and scheduler is None
+    outcome = run_sweep(spec, out, scheduler=scheduler, workers=workers, processes=processes, progress=progress,
+                        summary=False, retry_failed=retry_failed, say=say, task=partial(run_points, plan, str(out)),
+                        inline=inline, results_name="comparison.parquet")
+    import pandas as pd  # noqa: PLC0415
+
+    table = pd.read_parquet(outcome.results)
+    report = write_report(plan, table, out)
+    return CompareOutcome(total=outcome.total, skipped=outcome.skipped, done=outcome.done, failed=outcome.failed,
+                          wall_time_s=time.perf_counter() - started, table=table, report=report,
+                          results=outcome.results)
+
+
+# --------------------------------------------------------------------------- Python and command line
+
+
+def _python_scenarios(scenarios) -> list[ScenarioEntry]:
+    from flatrack.simulation.scenario import Scenario  # noqa: PLC0415
+
+    items = scenarios if isinstance(scenarios, (list, tuple)) else [scenarios]
+    found, objects = [], []
+    for i, item in enumerate(items):
+        if isinstance(item, Scenario):
+            objects.append((len(found) + len(objects), item))
+        elif isinstance(item, (str, Path)):
+            found += [(k, p) for k, p in _scenario_entries([str(item)], "<python>", Path("."))]
+        else:
+            raise FlatrackError(f"scenarios[{i}]: give a scenario file, a suite name or a Scenario, "
+                                f"got {type(item).__name__}")
+    entries = _load_scenarios(found, "<python>")
+    labels = {e.label for e in entries}
+    for _pos, scenario in objects:
+        digest = hashlib.sha256(repr((scenario, getattr(scenario.trajectory, "spec", None))).encode()).hexdigest()
+        entries.append(ScenarioEntry(label=_unique(scenario.name, labels), scenario=scenario, digest=digest[:16]))
+    if not entries:
+        raise FlatrackError("compare: give at least one scenario")
+    return entries
+
+
+def _python_controllers(controllers, plan: ComparePlan) -> list[ControllerEntry]:
+    from flatrack.control.registry import CONTROLLERS  # noqa: PLC0415
+
+    items = list(CONTROLLERS) if controllers is None else list(controllers)
+    first, dt = plan.loop_settings(plan.scenarios[0].load())
+    entries, labels = [], set()
+    for i, item in enumerate(items):
+        key = f"controllers[{i}]"
+        if isinstance(item, (str, dict)):
+            cname, label, options = _controller_entry(item, key, "<python>")
+            entry = ControllerEntry(label=label, name=cname, options=options)
+            _check_controller(entry, key, "<python>", first, dt)
+        elif callable(item) or (hasattr(item, "step") and hasattr(item, "reset")):
+            is_object = hasattr(item, "step") and hasattr(item, "reset")
+            if is_object and len(plan.scenarios) > 1:
+                raise FlatrackError(f"{key}: a controller object tracks the reference it was built with; for several "
+                                    "scenarios give a factory f(scenario, dt, seed) -> controller")
+            label = getattr(item, "name", None) or getattr(item, "__name__", type(item).__name__)
+            entry = ControllerEntry(label=str(label), obj=item)
+        else:
+            raise FlatrackError(f"{key}: give a built-in name, a table, a controller or a factory")
+        if entry.label in labels:
+            entry = replace(entry, label=_unique(entry.label, labels))
+        labels.add(entry.label)
+        entries.append(entry)
+    return entries
+
+
+def compare(scenarios, controllers=None, *, out, seeds=1, rate_hz: float | None = None,
+            substeps: int = DEFAULT_SUBSTEPS, lost_m: float = DEFAULT_LOST_M, name: str = "comparison",
+            workers: int | None = None, scheduler: str | None = None, processes: bool = True,
+            progress: bool = False, plots: bool = True) -> CompareOutcome:
+    """Compare tracking controllers on the same scenarios (the Python form of ``flatrack compare``).
+
+    Parameters
+    ----------
+    scenarios : scenario file, suite name (``"paper"``, ``"stress"``), Scenario, or a list of them
+    controllers : list, optional
+        Built-in names (``"kanayama"``), tables (``{"name": "nmpc", "solver": "sqp", "label": ...}``),
+        your own controller objects (one scenario only: a controller tracks the reference it was
+        built with) or factories ``f(scenario, dt, seed) -> Controller`` (``dt`` the loop period,
+        s). Default: every built-in controller with its defaults.
+    out : path
+        Output directory (resumable store, ``comparison.md``, ``comparison.parquet``, figures).
+    seeds : int or list of int
+    rate_hz, substeps, lost_m : see :mod:`flatrack.apps.compare`.
+    workers, scheduler, processes, progress
+        The Dask cluster (as for sweeps); user objects must be picklable (cloudpickle) for
+        worker processes, or pass ``processes=False``.
+
+    Returns
+    -------
+    CompareOutcome
+    """
+    seed_list = list(range(seeds)) if isinstance(seeds, int) else [int(s) for s in seeds]
+    if not seed_list or min(seed_list) < 0 or len(set(seed_list)) != len(seed_list):
+        raise FlatrackError("seeds: give a count >= 1 or distinct whole numbers >= 0")
+    plan = ComparePlan(name=name, source="<python>", scenarios=_python_scenarios(scenarios), controllers=[],
+                       seeds=seed_list, rate_hz=rate_hz, substeps=int(substeps), lost_m=float(lost_m), plots=plots)
+    plan.controllers = _python_controllers(controllers, plan)
+    return run_plan(plan, out, scheduler=scheduler, workers=workers, processes=processes, progress=progress)
+
+
+def _handler(args) -> int:
+    if args.workers is not None and args.workers < 1:
+        raise FlatrackError(f"--workers must be >= 1, got {args.workers}")
+    plan = load_compare(args.compare)
+    if args.no_plots:
+        plan.plots = False
+
+    def say(message: str) -> None:
+        if not args.quiet:
+            print(message, file=sys.stderr, flush=True)
+
+    runs = len(plan.scenarios) * len(plan.controllers) * len(plan.seeds)
+    say(f"{plan.name}: {len(plan.scenarios)} scenarios x {len(plan.controllers)} controllers x "
+        f"{len(plan.seeds)} seeds = {runs} runs -> {args.out}")
+    outcome = run_plan(plan, args.out, scheduler=args.scheduler, workers=args.workers,
+                       progress=not (args.quiet or args.no_progress), retry_failed=args.retry_failed, say=say)
+    if outcome.skipped:
+        say(f"skipped {outcome.skipped} runs already stored")
+    say(f"{outcome.done} runs ok, {outcome.failed} failed this time; {outcome.total} in the comparison; "
+        f"{outcome.wall_time_s:.1f} s wall")
+    say(f"report: {outcome.report}; table: {outcome.results}")
+    return 0
+
+
+def register(subparsers) -> None:
+    """Add the ``compare`` subcommand to the ``flatrack`` argument parser."""
+    p = subparsers.add_parser(
+        "compare", help="compare tracking controllers side by side on the same scenarios",
+        description="Run scenarios x built-in controllers (flatness, feedforward, kanayama, ramsete, ltv_lqr, "
+                    "pure_pursuit, nmpc, mppi; gain overrides from the file) x seeds on the same plants, sensors, "
+                    "limits and references, through the resumable sweep store (a Dask cluster for more than one "
+                    "run). Writes DIR/comparison.md (a table per scenario and who wins where, and why), "
+                    "DIR/comparison.parquet (a row per run) and overlay figures. COMPARE is a comparison file "
+                    "or a shipped suite (paper, stress). See docs/compare.md.")
+    p.add_argument("compare", metavar="COMPARE", help="comparison file (.toml), or a shipped suite: paper, stress")
+    p.add_argument("--out", required=True, metavar="DIR", help="output directory (created if missing)")
+    p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="address of an existing Dask scheduler")
+    p.add_argument("--workers", type=int, metavar="N", help="worker processes of the local cluster")
+    p.add_argument("--retry-failed", action="store_true", help="rerun the runs stored as failed")
+    p.add_argument("--no-plots", action="store_true", help="skip the figures")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--quiet", "-q", action="store_true", help="print nothing on success")
+    p.set_defaults(func=_handler)

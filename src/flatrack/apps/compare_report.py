@@ -1,0 +1,386 @@
+"""The report of a controller comparison: tables, "who wins where, and why", figures.
+
+Everything here is computed from the stored rows (``comparison.parquet``) and
+time series (``series/<run_id>.npz``): over the seeds of a (scenario,
+controller) pair each figure is the median, a failure counts if any seed
+failed. The paragraphs name the winner of each figure among the controllers
+that did not fail, and explain it by the numbers that differ (control effort,
+time at a limit, time near the singular speed, compute per step).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+__all__ = ["aggregate", "scenario_paragraph", "write_report", "COLUMNS", "PAPER_METHOD"]
+
+#: (column, header, unit) of the per-scenario tables.
+COLUMNS = (
+    ("max_deviation_m", "max dev", "m"), ("settling_time_s", "settling", "s"),
+    ("steady_state_mean_error_m", "steady state", "m"), ("rms_error_m", "RMS", "m"), ("iae_m_s", "IAE", "m s"),
+    ("peak_radial_accel_m_s2", "peak radial acc", "m/s^2"), ("effort_m2_s3", "effort", "m^2/s^3"),
+    ("time_saturated_s", "saturated", "s"),
+)
+#: Built-in name of the paper's method.
+PAPER_METHOD = "flatness"
+_NUMERIC = tuple(c for c, _, _ in COLUMNS) + ("compute_p50_us", "compute_p99_us", "time_near_singular_s",
+                                               "initial_error_m", "final_error_m", "settling_band_m")
+
+
+def _fmt(x, digits: int = 3) -> str:
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "-"
+    x = float(x)
+    if x == 0:
+        return "0"
+    if 1e-3 <= abs(x) < 1e5:
+        return f"{x:.{digits}g}"
+    return f"{x:.{digits - 1}e}"
+
+
+def aggregate(table: pd.DataFrame, plan) -> dict:
+    """Per scenario label, a DataFrame indexed by controller label (in the plan's order) of the medians.
+
+    Columns: the numeric figures, ``runs``, ``errors`` (runs that raised), ``failed`` (runs that
+    failed), ``failure`` (the reasons), ``error`` (the first error text), ``never_settles``.
+    """
+    out = {}
+    order = [c.label for c in plan.controllers]
+    for scen in plan.scenarios:
+        rows = table[table["scenario"] == scen.label] if len(table) else table
+        records = {}
+        for label in order:
+            group = rows[rows["controller"] == label] if len(rows) else rows
+            ok = group[group["status"] == "ok"] if len(group) else group
+            rec = {"runs": len(group), "errors": int((group["status"] != "ok").sum()) if len(group) else 0}
+            for col in _NUMERIC:
+                values = pd.to_numeric(ok[col], errors="coerce") if col in ok else pd.Series(dtype=float)
+                rec[col] = float(np.nanmedian(values)) if values.notna().any() else math.nan
+            failed = ok[ok["failure"].fillna("") != ""] if "failure" in ok else ok.iloc[0:0]
+            rec["failed"] = len(failed)
+            rec["failure"] = ",".join(sorted({r for f in failed["failure"] for r in str(f).split(",") if r}))
+            rec["never_settles"] = bool(len(ok)) and bool(pd.to_numeric(ok["settling_time_s"], errors="coerce")
+                                                          .isna().any())
+            rec["error"] = str(group.loc[group["status"] != "ok", "error"].iloc[0]) if rec["errors"] else ""
+            records[label] = rec
+        out[scen.label] = pd.DataFrame.from_dict(records, orient="index")
+    return out
+
+
+def _table(agg: pd.DataFrame) -> list[str]:
+    head = ["controller"] + [f"{h} [{u}]" for _, h, u in COLUMNS] + ["failure", "compute p50 / p99 [us]"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for label, rec in agg.iterrows():
+        if rec["runs"] == 0:
+            lines.append(f"| {label} |" + " (not run) |" * (len(head) - 1))
+            continue
+        if rec["errors"] == rec["runs"]:
+            lines.append(f"| {label} |" + " |" * (len(head) - 2) + f" error: {rec['error'][:80]} |")
+            continue
+        cells = [label]
+        for col, _, _ in COLUMNS:
+            cells.append("never" if col == "settling_time_s" and rec["never_settles"] else _fmt(rec[col]))
+        fail = rec["failure"] + (f" ({rec['failed']}/{rec['runs']})" if rec["runs"] > 1 and rec["failed"] else "")
+        cells.append(fail or "no")
+        cells.append(f"{_fmt(rec['compute_p50_us'])} / {_fmt(rec['compute_p99_us'])}")
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
+def _best(agg: pd.DataFrame, col: str, exclude_never: bool = False):
+    """(label, value) of the smallest finite value among controllers that did not fail, or None."""
+    pool = agg[(agg["failed"] == 0) & (agg["errors"] < agg["runs"])]
+    if exclude_never:
+        pool = pool[~pool["never_settles"]]
+    values = pool[col].dropna()
+    if not len(values):
+        return None
+    ranked = values.sort_values(kind="stable")
+    return ranked.index[0], float(ranked.iloc[0]), ranked
+
+
+def _why_winner(agg: pd.DataFrame, label: str) -> str:
+    """What the numbers say about the most accurate controller's advantage."""
+    rec = agg.loc[label]
+    pool = agg[agg["failed"] == 0]
+    parts = []
+    effort = pool["effort_m2_s3"].dropna()
+    if len(effort) > 1 and math.isfinite(rec["effort_m2_s3"]) and effort.median() > 0:
+        ratio = rec["effort_m2_s3"] / effort.median()
+        parts.append(f"at {_fmt(ratio, 2)}x the median control effort of the controllers that did not fail")
+    radial = pool["peak_radial_accel_m_s2"].dropna()
+    if len(radial) > 1 and rec["peak_radial_accel_m_s2"] >= radial.max() * (1 - 1e-9):
+        parts.append(f"with the highest peak radial acceleration ({_fmt(rec['peak_radial_accel_m_s2'])} m/s^2)")
+    if rec["time_saturated_s"] > 0:
+        parts.append(f"{_fmt(rec['time_saturated_s'])} s at a limit")
+    return ", ".join(parts)
+
+
+def _paper_method(agg: pd.DataFrame, ranked) -> str:
+    """A sentence on the flatness tracker's rank and what the numbers say about it."""
+    labels = [lab for lab in agg.index if lab == PAPER_METHOD or lab.startswith(PAPER_METHOD + " ")]
+    if not labels or ranked is None:
+        return ""
+    lab = labels[0]
+    rec = agg.loc[lab]
+    if rec["failed"]:
+        return (f"The paper's flatness tracker ({lab}) failed here ({rec['failure']}; max error "
+                f"{_fmt(rec['max_deviation_m'])} m from {_fmt(rec['initial_error_m'])} m).")
+    if lab not in ranked.index:
+        return ""
+    rank, best = list(ranked.index).index(lab) + 1, float(ranked.iloc[0])
+    text = f"The paper's flatness tracker ({lab}) ranks {rank} of {len(ranked)} on RMS error"
+    text += "." if rank == 1 else f" ({_fmt(rec['rms_error_m'] / best, 2)}x the best)."
+    notes = []
+    if rec["time_near_singular_s"] > 0:
+        notes.append(f"its speed state was within eps of 0 for {_fmt(rec['time_near_singular_s'])} s")
+    if rec["time_saturated_s"] > 0:
+        notes.append(f"it spent {_fmt(rec['time_saturated_s'])} s at a limit")
+    if rank > 1:
+        winner = agg.loc[ranked.index[0]]
+        if math.isfinite(winner["settling_time_s"]) and math.isfinite(rec["settling_time_s"]) \
+                and rec["settling_time_s"] > 1.5 * winner["settling_time_s"]:
+            notes.append(f"it settles in {_fmt(rec['settling_time_s'])} s against {_fmt(winner['settling_time_s'])} s "
+                         f"for {ranked.index[0]} (its error decays at the rate its gains fix)")
+        elif rec["never_settles"]:
+            notes.append("it does not settle within the band")
+    return text + (" " + "; ".join(notes).capitalize() + "." if notes else "")
+
+
+def scenario_paragraph(agg: pd.DataFrame, band: float) -> str:
+    """The "who wins where, and why" paragraph of one scenario, from its aggregated figures."""
+    ranked_rms = _best(agg, "rms_error_m")
+    sentences = []
+    failed = agg[agg["failed"] > 0]
+    if ranked_rms is None:
+        return "Every controller failed or raised here."
+    label, value, ranked = ranked_rms
+    text = f"Most accurate: **{label}** (RMS {_fmt(value)} m"
+    if len(ranked) > 1:
+        text += f"; next {ranked.index[1]}, {_fmt(float(ranked.iloc[1]))} m"
+    why = _why_winner(agg, label)
+    sentences.append(text + ")" + (f", {why}." if why else "."))
+    settle = _best(agg, "settling_time_s", exclude_never=True)
+    if settle is None:
+        sentences.append(f"No controller stays within {_fmt(band)} m.")
+    else:
+        sentences.append(f"First to stay within {_fmt(band)} m: {settle[0]} ({_fmt(settle[1])} s).")
+    steady = _best(agg, "steady_state_mean_error_m")
+    if steady and steady[0] != label:
+        sentences.append(f"Smallest steady-state error: {steady[0]} ({_fmt(steady[1])} m).")
+    for lab, rec in failed.iterrows():
+        sentences.append(f"{lab} failed ({rec['failure']}: max error {_fmt(rec['max_deviation_m'])} m from "
+                         f"{_fmt(rec['initial_error_m'])} m at the start).")
+    for lab, rec in agg[agg["errors"] > 0].iterrows():
+        sentences.append(f"{lab} raised in {rec['errors']} of {rec['runs']} runs: {rec['error'][:120]}.")
+    sentences.append(_paper_method(agg, ranked))
+    cost = agg["compute_p50_us"].dropna()
+    if len(cost) > 1:
+        hi = cost.idxmax()
+        sentences.append(f"Compute per step: {cost.idxmin()} is cheapest ({_fmt(cost.min())} us median), "
+                         f"{hi} the most expensive ({_fmt(cost.max())} us, p99 {_fmt(agg.loc[hi, 'compute_p99_us'])} us).")
+    return " ".join(s for s in sentences if s)
+
+
+def _slug(text: str) -> str:
+    return "".join(c if c.isalnum() else "_" for c in text).strip("_").lower()[:60] or "scenario"
+
+
+def _paper_label(plan):
+    for c in plan.controllers:
+        if c.name == PAPER_METHOD:
+            return c.label
+    return None
+
+
+def overall_lines(plan, aggs: dict) -> list[str]:
+    """The all-scenarios RMS table and where the paper's method wins and loses, with the numbers."""
+    labels = [c.label for c in plan.controllers]
+    head = ["controller"] + [s.label for s in plan.scenarios] + ["best RMS in"]
+    lines = ["## All scenarios: RMS error [m]", "", "(x: failed, e: raised)", "",
+             "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    winners = {s: (_best(a, "rms_error_m") or (None,))[0] for s, a in aggs.items()}
+    for lab in labels:
+        cells = [lab]
+        for scen in plan.scenarios:
+            rec = aggs[scen.label].loc[lab]
+            mark = " x" if rec["failed"] else (" e" if rec["errors"] else "")
+            cells.append(_fmt(rec["rms_error_m"]) + mark)
+        cells.append(str(sum(1 for w in winners.values() if w == lab)))
+        lines.append("| " + " | ".join(cells) + " |")
+    paper = _paper_label(plan)
+    if paper is None:
+        return lines + [""]
+    loses, wins = [], []
+    for scen in plan.scenarios:
+        agg = aggs[scen.label]
+        best = _best(agg, "rms_error_m")
+        rec = agg.loc[paper]
+        if best is None:
+            continue
+        if rec["failed"]:
+            loses.append(f"- {scen.label}: {paper} failed ({rec['failure']}); best {best[0]}, RMS {_fmt(best[1])} m.")
+        elif best[0] == paper:
+            second = best[2]
+            tail = (f" ({_fmt(float(second.iloc[1]) / best[1], 2)}x lower than the next, {second.index[1]})"
+                    if len(second) > 1 else "")
+            wins.append(f"- {scen.label}: RMS {_fmt(best[1])} m{tail}.")
+        else:
+            loses.append(f"- {scen.label}: {best[0]} RMS {_fmt(best[1])} m against {_fmt(rec['rms_error_m'])} m "
+                         f"({_fmt(rec['rms_error_m'] / best[1], 2)}x); steady state {_fmt(agg.loc[best[0], 'steady_state_mean_error_m'])} "
+                         f"m against {_fmt(rec['steady_state_mean_error_m'])} m.")
+    lines += ["", f"### Where the paper's method ({paper}) loses", ""] + (loses or ["- nowhere in this comparison."])
+    lines += ["", f"### Where it is the most accurate", ""] + (wins or ["- nowhere in this comparison."])
+    return lines + [""]
+
+
+def _series_for(table: pd.DataFrame, plan, scenario: str, out: Path) -> dict:
+    """Controller label -> time series of its first-seed run (those stored)."""
+    rows = table[(table["scenario"] == scenario) & (table["status"] == "ok") & (table["seed"] == plan.seeds[0])]
+    found = {}
+    for c in plan.controllers:
+        match = rows[rows["controller"] == c.label]
+        path = out / "series" / f"{match['run_id'].iloc[0]}.npz" if len(match) else None
+        if path is not None and path.is_file():
+            with np.load(path) as data:
+                found[c.label] = {k: data[k] for k in data.files}
+    return found
+
+
+def _limits(series: dict, keep, key: str):
+    """Axis limits covering the series of the controllers in ``keep`` (those that did not fail), or None."""
+    values = [s[key] for name, s in series.items() if name in keep and np.all(np.isfinite(s[key]))]
+    if not values:
+        return None
+    lo, hi = min(float(np.min(v)) for v in values), max(float(np.max(v)) for v in values)
+    pad = 0.08 * max(hi - lo, 1e-6)
+    return lo - pad, hi + pad
+
+
+def plot_scenario(label: str, series: dict, path: Path, failed=()) -> Path | None:
+    """Overlay of the controllers' paths, error norms (log scale) and commands (v, omega) against time.
+
+    The axes are scaled to the controllers that did not fail (a failed one may leave the panel).
+    """
+    if not series:
+        return None
+    import matplotlib  # noqa: PLC0415
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    from flatrack.apps.plotting import save_figure  # noqa: PLC0415
+
+    fig, axes = plt.subplots(2, 2, figsize=(11.0, 8.0))
+    (ax_p, ax_e), (ax_v, ax_w) = axes
+    colors = plt.get_cmap("tab10").colors
+    first = next(iter(series.values()))
+    ax_p.plot(first["x_ref"], first["y_ref"], "k--", lw=1.2, label="reference")
+    for (name, s), color in zip(series.items(), colors):
+        err = np.hypot(s["x"] - s["x_ref"], s["y"] - s["y_ref"])
+        ax_p.plot(s["x"], s["y"], color=color, lw=1.2, label=name)
+        ax_e.semilogy(s["t"], np.maximum(err, 1e-9), color=color, lw=1.0, label=name)
+        ax_v.plot(s["t"], s["v"], color=color, lw=1.0)
+        ax_w.plot(s["t"], s["omega"], color=color, lw=1.0)
+    keep = [name for name in series if name not in failed]
+    for ax, key in ((ax_v, "v"), (ax_w, "omega")):
+        lim = _limits(series, keep, key)
+        if lim is not None:
+            ax.set_ylim(*lim)
+    xs, ys = _limits(series, keep, "x"), _limits(series, keep, "y")
+    if xs is not None and ys is not None:
+        ax_p.set_xlim(*xs)
+        ax_p.set_ylim(*ys)
+    ax_p.set_aspect("equal", adjustable="datalim")
+    for ax, xl, yl, title in ((ax_p, "x [m]", "y [m]", "path"), (ax_e, "t [s]", "|p - p_r| [m]", "error norm"),
+                              (ax_v, "t [s]", "v [m/s]", "speed command"),
+                              (ax_w, "t [s]", "omega [rad/s]", "turn-rate command")):
+        ax.set_xlabel(xl)
+        ax.set_ylabel(yl)
+        ax.set_title(title, fontsize=9)
+        ax.grid(True, alpha=0.3)
+    ax_p.legend(fontsize=7, loc="best")
+    fig.suptitle(label, fontsize=10)
+    return save_figure(fig, path)
+
+
+def plot_summary(plan, aggs: dict, path: Path) -> Path | None:
+    """RMS error per scenario and controller (log scale; hatched: failed)."""
+    import matplotlib  # noqa: PLC0415
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    from flatrack.apps.plotting import save_figure  # noqa: PLC0415
+
+    labels = [c.label for c in plan.controllers]
+    n_s, n_c = len(plan.scenarios), len(labels)
+    fig, ax = plt.subplots(figsize=(max(7.0, 1.6 * n_s + 2), 4.2))
+    width = 0.8 / n_c
+    colors = plt.get_cmap("tab10").colors
+    for j, lab in enumerate(labels):
+        values = [aggs[s.label].loc[lab, "rms_error_m"] for s in plan.scenarios]
+        failed = [aggs[s.label].loc[lab, "failed"] > 0 for s in plan.scenarios]
+        xs = np.arange(n_s) + (j - (n_c - 1) / 2) * width
+        bars = ax.bar(xs, np.nan_to_num(values, nan=0.0), width, color=colors[j % 10], label=lab)
+        for bar, bad in zip(bars, failed):
+            if bad:
+                bar.set_hatch("xx")
+                bar.set_alpha(0.5)
+    ax.set_yscale("log")
+    ax.set_xticks(np.arange(n_s))
+    ax.set_xticklabels([s.label for s in plan.scenarios], fontsize=7, rotation=15, ha="right")
+    ax.set_ylabel("RMS error [m]")
+    ax.grid(True, axis="y", alpha=0.3)
+    ax.legend(fontsize=7, ncol=min(n_c, 5), loc="upper left")
+    ax.set_title(f"{plan.name}: RMS tracking error (hatched: failed)", fontsize=9)
+    return save_figure(fig, path)
+
+
+def _setup_lines(plan, table: pd.DataFrame) -> list[str]:
+    ok = table[table["status"] == "ok"] if len(table) else table
+    period = {s: _fmt(1.0 / float(ok.loc[ok["scenario"] == s, "loop_period_s"].iloc[0]))
+              for s in ok["scenario"].unique()} if len(ok) else {}
+    lines = [f"# Controller comparison: {plan.name}", ""]
+    if plan.description:
+        lines += [plan.description, ""]
+    lines += [f"{len(plan.scenarios)} scenarios x {len(plan.controllers)} controllers x {len(plan.seeds)} seeds "
+              f"({len(table)} runs stored; {int((table['status'] != 'ok').sum()) if len(table) else 0} raised). "
+              "Every controller runs on the same plant, sensors, limits and reference; each figure is the median "
+              "over the seeds. Failure: non-finite outputs, *lost* (the error exceeded its initial value by more "
+              f"than {_fmt(plan.lost_m)} m) or *diverged* (the final error exceeds both its initial value and "
+              f"{_fmt(plan.lost_m)} m). Effort: the integral of the robot's squared acceleration from its "
+              "commands, (dv/dt)^2 + (v omega)^2. Compute: wall time of one controller step in this Python "
+              "process (percentiles over the run's steps).", ""]
+    if period:
+        lines += ["Loop rates: " + "; ".join(f"{s}: {r} Hz" for s, r in period.items()) + ".", ""]
+    return lines
+
+
+def write_report(plan, table: pd.DataFrame, out_dir) -> Path:
+    """Write ``comparison.md`` and the figures into ``out_dir``; return the Markdown path."""
+    out = Path(out_dir)
+    aggs = aggregate(table, plan)
+    md = _setup_lines(plan, table)
+    for scen in plan.scenarios:
+        agg = aggs[scen.label]
+        band = agg["settling_band_m"].dropna()
+        md += [f"## {scen.label}", ""] + _table(agg) + ["", scenario_paragraph(agg, float(band.iloc[0]) if len(band)
+                                                                              else 0.01), ""]
+        if plan.plots:
+            png = plot_scenario(scen.label, _series_for(table, plan, scen.label, out),
+                                out / f"compare_{_slug(scen.label)}.png", failed=set(agg.index[agg["failed"] > 0]))
+            if png is not None:
+                md += [f"![{scen.label}]({png.name})", ""]
+    md += overall_lines(plan, aggs)
+    if plan.plots and len(table):
+        png = plot_summary(plan, aggs, out / "summary.png")
+        if png is not None:
+            md += ["![RMS error per scenario and controller](summary.png)", ""]
+    path = out / "comparison.md"
+    path.write_text("\n".join(md))
+    return path
