@@ -23,9 +23,11 @@ limits and reference. Scenarios without sensor sections run through
 ``rate_hz``), scenarios with them through
 :func:`flatrack.simulation.sensing.loop.simulate_batch` at their own loop rates
 (ideal-sensor scenarios without an inner rate at ``rate_hz``). A run fails when
-its outputs are not finite, when its error ever exceeds its initial error by
-more than ``lost_m`` ("lost"), or when its final error exceeds both its initial
-error and ``lost_m`` ("diverged").
+its outputs are not finite, when its final error exceeds both its initial
+error and ``lost_m`` ("diverged"), or when its mean error over the
+steady-state window (the scenario's ``[metrics]``, default the last quarter)
+exceeds ``lost_m`` ("lost": it did not come back to the reference). Transient
+excursions are the ``max_deviation_m`` column, not a failure.
 
 More than one run goes through the sweep machinery
 (:func:`flatrack.apps.sweep.runner.run_sweep` on a Dask cluster; the store of
@@ -53,7 +55,7 @@ from typing import Any
 from flatrack.errors import FlatrackError, ScenarioError
 
 __all__ = ["SUITES", "ComparePlan", "ScenarioEntry", "ControllerEntry", "CompareOutcome", "TimedController",
-           "load_compare", "compare_from_dict", "compare", "run_plan", "register"]
+           "load_compare", "compare_from_dict", "compare", "run_plan", "run_one", "run_metrics", "register"]
 
 #: Shipped suites (``src/flatrack/scenarios/compare/<name>.toml``).
 SUITES = ("paper", "stress")
@@ -361,10 +363,10 @@ def run_metrics(series: dict, base: dict, step_ns, lost_m: float) -> dict:
     if not finite:
         reasons.append("non-finite")
     else:
-        if float(np.max(err)) > e0 + lost_m:
-            reasons.append("lost")
         if float(err[-1]) > max(e0, lost_m):
             reasons.append("diverged")
+        if base.get("steady_state_mean_error_m", 0.0) > lost_m:
+            reasons.append("lost")
     us = np.asarray(step_ns, float) / 1e3
     keys = ("max_deviation_m", "settling_time_s", "settling_band_m", "steady_state_mean_error_m", "rms_error_m",
             "iae_m_s", "final_error_m", "peak_radial_accel_m_s2", "time_saturated_s", "time_near_singular_s",
@@ -378,7 +380,11 @@ def run_metrics(series: dict, base: dict, step_ns, lost_m: float) -> dict:
     return out
 
 
-def _run_one(plan: ComparePlan, scenario, dt: float, entry: ControllerEntry, seed: int) -> tuple[dict, dict]:
+def run_one(plan: ComparePlan, scenario, dt: float, entry: ControllerEntry, seed: int) -> tuple[dict, dict]:
+    """One run in this process: its figures (:func:`run_metrics` plus the controller's diagnostics) and series.
+
+    ``scenario`` and ``dt`` as :meth:`ComparePlan.loop_settings` gives them.
+    """
     if scenario.sensing is not None:
         sensors = replace(scenario.sensing.sensors, seed=int(seed))
         scenario = scenario.replace(sensing=replace(scenario.sensing, sensors=sensors))
@@ -406,7 +412,7 @@ def run_points(plan: ComparePlan, out_dir: str, params: dict, runs: list[tuple])
         index, rid, point, seed = run
         started = time.perf_counter()
         try:
-            metrics, series = _run_one(plan, scenario, dt, ctl, seed)
+            metrics, series = run_one(plan, scenario, dt, ctl, seed)
         except Exception as exc:  # noqa: BLE001
             rows.append(_error_row(run, head, exc, time.perf_counter() - started))
             continue

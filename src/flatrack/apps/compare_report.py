@@ -111,7 +111,7 @@ def _why_winner(agg: pd.DataFrame, label: str) -> str:
     effort = pool["effort_m2_s3"].dropna()
     if len(effort) > 1 and math.isfinite(rec["effort_m2_s3"]) and effort.median() > 0:
         ratio = rec["effort_m2_s3"] / effort.median()
-        parts.append(f"at {_fmt(ratio, 2)}x the median control effort of the controllers that did not fail")
+        parts.append(f"at {_fmt(ratio, 3)}x the median control effort of the controllers that did not fail")
     radial = pool["peak_radial_accel_m_s2"].dropna()
     if len(radial) > 1 and rec["peak_radial_accel_m_s2"] >= radial.max() * (1 - 1e-9):
         parts.append(f"with the highest peak radial acceleration ({_fmt(rec['peak_radial_accel_m_s2'])} m/s^2)")
@@ -120,12 +120,20 @@ def _why_winner(agg: pd.DataFrame, label: str) -> str:
     return ", ".join(parts)
 
 
-def _paper_method(agg: pd.DataFrame, ranked) -> str:
-    """A sentence on the flatness tracker's rank and what the numbers say about it."""
-    labels = [lab for lab in agg.index if lab == PAPER_METHOD or lab.startswith(PAPER_METHOD + " ")]
-    if not labels or ranked is None:
+def _paper_variant(agg: pd.DataFrame, paper_labels) -> str | None:
+    """The best of the flatness tracker's variants here: lowest RMS among those that did not fail."""
+    labels = [lab for lab in paper_labels if lab in agg.index and agg.loc[lab, "runs"]]
+    if not labels:
+        return None
+    ok = [lab for lab in labels if not agg.loc[lab, "failed"] and math.isfinite(agg.loc[lab, "rms_error_m"])]
+    return min(ok, key=lambda lab: agg.loc[lab, "rms_error_m"]) if ok else labels[0]
+
+
+def _paper_method(agg: pd.DataFrame, ranked, paper_labels) -> str:
+    """A sentence on the flatness tracker's (best variant's) rank and what the numbers say about it."""
+    lab = _paper_variant(agg, paper_labels)
+    if lab is None or ranked is None:
         return ""
-    lab = labels[0]
     rec = agg.loc[lab]
     if rec["failed"]:
         return (f"The paper's flatness tracker ({lab}) failed here ({rec['failure']}; max error "
@@ -133,8 +141,9 @@ def _paper_method(agg: pd.DataFrame, ranked) -> str:
     if lab not in ranked.index:
         return ""
     rank, best = list(ranked.index).index(lab) + 1, float(ranked.iloc[0])
-    text = f"The paper's flatness tracker ({lab}) ranks {rank} of {len(ranked)} on RMS error"
-    text += "." if rank == 1 else f" ({_fmt(rec['rms_error_m'] / best, 2)}x the best)."
+    which = "its best variant here, " if len(paper_labels) > 1 else ""
+    text = f"The paper's flatness tracker ({which}{lab}) ranks {rank} of {len(ranked)} on RMS error"
+    text += "." if rank == 1 else f" ({_fmt(rec['rms_error_m'] / best, 3)}x the best)."
     notes = []
     if rec["time_near_singular_s"] > 0:
         notes.append(f"its speed state was within eps of 0 for {_fmt(rec['time_near_singular_s'])} s")
@@ -151,8 +160,11 @@ def _paper_method(agg: pd.DataFrame, ranked) -> str:
     return text + (" " + "; ".join(notes).capitalize() + "." if notes else "")
 
 
-def scenario_paragraph(agg: pd.DataFrame, band: float) -> str:
-    """The "who wins where, and why" paragraph of one scenario, from its aggregated figures."""
+def scenario_paragraph(agg: pd.DataFrame, band: float, paper_labels=()) -> str:
+    """The "who wins where, and why" paragraph of one scenario, from its aggregated figures.
+
+    ``paper_labels``: the labels of the flatness tracker's variants (the paper's method).
+    """
     ranked_rms = _best(agg, "rms_error_m")
     sentences = []
     failed = agg[agg["failed"] > 0]
@@ -172,12 +184,17 @@ def scenario_paragraph(agg: pd.DataFrame, band: float) -> str:
     steady = _best(agg, "steady_state_mean_error_m")
     if steady and steady[0] != label:
         sentences.append(f"Smallest steady-state error: {steady[0]} ({_fmt(steady[1])} m).")
+    gentle = _best(agg, "effort_m2_s3")
+    if gentle and gentle[0] != label:
+        rec = agg.loc[gentle[0]]
+        sentences.append(f"Least control effort: {gentle[0]} ({_fmt(gentle[1])} m^2/s^3, peak radial acceleration "
+                         f"{_fmt(rec['peak_radial_accel_m_s2'])} m/s^2, RMS {_fmt(rec['rms_error_m'])} m).")
     for lab, rec in failed.iterrows():
         sentences.append(f"{lab} failed ({rec['failure']}: max error {_fmt(rec['max_deviation_m'])} m from "
                          f"{_fmt(rec['initial_error_m'])} m at the start).")
     for lab, rec in agg[agg["errors"] > 0].iterrows():
         sentences.append(f"{lab} raised in {rec['errors']} of {rec['runs']} runs: {rec['error'][:120]}.")
-    sentences.append(_paper_method(agg, ranked))
+    sentences.append(_paper_method(agg, ranked, list(paper_labels)))
     cost = agg["compute_p50_us"].dropna()
     if len(cost) > 1:
         hi = cost.idxmax()
@@ -190,11 +207,9 @@ def _slug(text: str) -> str:
     return "".join(c if c.isalnum() else "_" for c in text).strip("_").lower()[:60] or "scenario"
 
 
-def _paper_label(plan):
-    for c in plan.controllers:
-        if c.name == PAPER_METHOD:
-            return c.label
-    return None
+def _paper_labels(plan) -> list[str]:
+    """Labels of the flatness tracker's variants in the comparison."""
+    return [c.label for c in plan.controllers if c.name == PAPER_METHOD]
 
 
 def overall_lines(plan, aggs: dict) -> list[str]:
@@ -212,28 +227,32 @@ def overall_lines(plan, aggs: dict) -> list[str]:
             cells.append(_fmt(rec["rms_error_m"]) + mark)
         cells.append(str(sum(1 for w in winners.values() if w == lab)))
         lines.append("| " + " | ".join(cells) + " |")
-    paper = _paper_label(plan)
-    if paper is None:
+    papers = _paper_labels(plan)
+    if not papers:
         return lines + [""]
     loses, wins = [], []
     for scen in plan.scenarios:
         agg = aggs[scen.label]
         best = _best(agg, "rms_error_m")
-        rec = agg.loc[paper]
-        if best is None:
+        paper = _paper_variant(agg, papers)
+        if best is None or paper is None:
             continue
+        rec = agg.loc[paper]
         if rec["failed"]:
             loses.append(f"- {scen.label}: {paper} failed ({rec['failure']}); best {best[0]}, RMS {_fmt(best[1])} m.")
         elif best[0] == paper:
             second = best[2]
-            tail = (f" ({_fmt(float(second.iloc[1]) / best[1], 2)}x lower than the next, {second.index[1]})"
+            tail = (f" ({_fmt(float(second.iloc[1]) / best[1], 3)}x lower than the next, {second.index[1]})"
                     if len(second) > 1 else "")
-            wins.append(f"- {scen.label}: RMS {_fmt(best[1])} m{tail}.")
+            wins.append(f"- {scen.label}: {paper}, RMS {_fmt(best[1])} m{tail}.")
         else:
-            loses.append(f"- {scen.label}: {best[0]} RMS {_fmt(best[1])} m against {_fmt(rec['rms_error_m'])} m "
-                         f"({_fmt(rec['rms_error_m'] / best[1], 2)}x); steady state {_fmt(agg.loc[best[0], 'steady_state_mean_error_m'])} "
-                         f"m against {_fmt(rec['steady_state_mean_error_m'])} m.")
-    lines += ["", f"### Where the paper's method ({paper}) loses", ""] + (loses or ["- nowhere in this comparison."])
+            win = agg.loc[best[0]]
+            loses.append(f"- {scen.label}: {best[0]} RMS {_fmt(best[1])} m against {_fmt(rec['rms_error_m'])} m for "
+                         f"{paper} ({_fmt(rec['rms_error_m'] / best[1], 3)}x); steady state "
+                         f"{_fmt(win['steady_state_mean_error_m'])} m against {_fmt(rec['steady_state_mean_error_m'])} m; "
+                         f"effort {_fmt(win['effort_m2_s3'])} against {_fmt(rec['effort_m2_s3'])} m^2/s^3.")
+    name = "its best variant of " + ", ".join(papers) if len(papers) > 1 else papers[0]
+    lines += ["", f"### Where the paper's method ({name}) loses", ""] + (loses or ["- nowhere in this comparison."])
     lines += ["", f"### Where it is the most accurate", ""] + (wins or ["- nowhere in this comparison."])
     return lines + [""]
 
@@ -351,9 +370,9 @@ def _setup_lines(plan, table: pd.DataFrame) -> list[str]:
     lines += [f"{len(plan.scenarios)} scenarios x {len(plan.controllers)} controllers x {len(plan.seeds)} seeds "
               f"({len(table)} runs stored; {int((table['status'] != 'ok').sum()) if len(table) else 0} raised). "
               "Every controller runs on the same plant, sensors, limits and reference; each figure is the median "
-              "over the seeds. Failure: non-finite outputs, *lost* (the error exceeded its initial value by more "
-              f"than {_fmt(plan.lost_m)} m) or *diverged* (the final error exceeds both its initial value and "
-              f"{_fmt(plan.lost_m)} m). Effort: the integral of the robot's squared acceleration from its "
+              "over the seeds. Failure: non-finite outputs, *diverged* (the final error exceeds both its initial "
+              f"value and {_fmt(plan.lost_m)} m) or *lost* (the steady-state mean error exceeds "
+              f"{_fmt(plan.lost_m)} m: it did not come back). Effort: the integral of the robot's squared acceleration from its "
               "commands, (dv/dt)^2 + (v omega)^2. Compute: wall time of one controller step in this Python "
               "process (percentiles over the run's steps).", ""]
     if period:
@@ -369,8 +388,8 @@ def write_report(plan, table: pd.DataFrame, out_dir) -> Path:
     for scen in plan.scenarios:
         agg = aggs[scen.label]
         band = agg["settling_band_m"].dropna()
-        md += [f"## {scen.label}", ""] + _table(agg) + ["", scenario_paragraph(agg, float(band.iloc[0]) if len(band)
-                                                                              else 0.01), ""]
+        paragraph = scenario_paragraph(agg, float(band.iloc[0]) if len(band) else 0.01, _paper_labels(plan))
+        md += [f"## {scen.label}", ""] + _table(agg) + ["", paragraph, ""]
         if plan.plots:
             png = plot_scenario(scen.label, _series_for(table, plan, scen.label, out),
                                 out / f"compare_{_slug(scen.label)}.png", failed=set(agg.index[agg["failed"] > 0]))

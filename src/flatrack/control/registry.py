@@ -32,8 +32,9 @@ from flatrack.core.law import DIRECTIONS
 __all__ = ["CONTROLLERS", "FLATNESS_DEFAULTS", "defaults", "build"]
 
 #: Options of the flatness tracker; None keeps the scenario's ``[controller]`` value.
-#: ``a``: double root (PD ``kd = 2a``, ``kp = a^2``), or ``kp``, ``kd`` (and ``ki`` for PID).
-FLATNESS_DEFAULTS = {"a": None, "kp": None, "kd": None, "ki": None, "eps": None}
+#: ``a``: a repeated root, PD ``(s + a)^2`` (``kd = 2a``, ``kp = a^2``) or with ``pid = true`` PID
+#: ``(s + a)^3`` (``kd = 3a``, ``kp = 3a^2``, ``ki = a^3``); or ``kp``, ``kd`` (and ``ki`` for PID).
+FLATNESS_DEFAULTS = {"a": None, "pid": False, "kp": None, "kd": None, "ki": None, "eps": None}
 
 
 def _direction(config, options: dict):
@@ -53,11 +54,13 @@ def _flatness(config, trajectory, *, dt=None, seed=0, **options):
     o = check_options(FLATNESS_DEFAULTS, options)
     if o["a"] is not None and any(o[k] is not None for k in ("kp", "kd", "ki")):
         raise OptionError("a", "give either a or kp/kd(/ki), not both")
+    if o["pid"] and o["a"] is None:
+        raise OptionError("pid", "goes with a (a triple root); give ki for other PID gains")
     g = config.gains
     if o["a"] is not None:
         if not o["a"] > 0:
             raise OptionError("a", f"must be > 0, got {o['a']}")
-        gains = Gains.double_root(o["a"])
+        gains = Gains.triple_root(o["a"]) if o["pid"] else Gains.double_root(o["a"])
     else:
         gains = Gains(kp=g.kp if o["kp"] is None else o["kp"], kd=g.kd if o["kd"] is None else o["kd"],
                       ki=g.ki if o["ki"] is None else o["ki"])
