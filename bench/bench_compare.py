@@ -51,19 +51,22 @@ def suite_figures(workers: int | None, keep: Path | None) -> tuple[dict, pd.Data
 
 def compute_table(table: pd.DataFrame) -> dict:
     per = {}
-    print(f"{'controller':16s} {'p50 us (median of cases)':>26s} {'p99 us (max of cases)':>22s} {'steps':>7s}")
-    for label, rows in table[table["status"] == "ok"].groupby("controller", sort=False):
+    print(f"{'controller':16s} {'p50 us':>10s} {'p99 us':>10s} {'p99 us, worst case':>20s} {'steps':>7s}   "
+          "(median over the six cases of each run's percentile)")
+    ok = table[table["status"] == "ok"]
+    for label in [c.label for c in load_compare("paper").controllers]:
+        rows = ok[ok["controller"] == label]
         per[label] = {"p50_us": round(float(rows["compute_p50_us"].median()), 1),
-                      "p99_us_max": round(float(rows["compute_p99_us"].max()), 1),
+                      "p99_us": round(float(rows["compute_p99_us"].median()), 1),
+                      "p99_us_worst_case": round(float(rows["compute_p99_us"].max()), 1),
                       "steps": int(rows["steps"].sum())}
-        print(f"{label:16s} {per[label]['p50_us']:26.1f} {per[label]['p99_us_max']:22.1f} {per[label]['steps']:7d}")
+        p = per[label]
+        print(f"{label:16s} {p['p50_us']:10.1f} {p['p99_us']:10.1f} {p['p99_us_worst_case']:20.1f} {p['steps']:7d}")
     return per
 
 
 def solver_figures() -> dict:
     """SQP against IPOPT on the six cases, run here one after the other (solve time per step, error)."""
-    from flatrack.apps.compare import _run_one  # noqa: PLC0415
-
     plan = load_compare("paper")
     out: dict = {}
     for solver in ("sqp", "ipopt"):

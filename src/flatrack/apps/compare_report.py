@@ -314,7 +314,7 @@ def plot_scenario(label: str, series: dict, path: Path, failed=()) -> Path | Non
     if xs is not None and ys is not None:
         ax_p.set_xlim(*xs)
         ax_p.set_ylim(*ys)
-    ax_p.set_aspect("equal", adjustable="datalim")
+    ax_p.set_aspect("equal", adjustable="box")
     for ax, xl, yl, title in ((ax_p, "x [m]", "y [m]", "path"), (ax_e, "t [s]", "|p - p_r| [m]", "error norm"),
                               (ax_v, "t [s]", "v [m/s]", "speed command"),
                               (ax_w, "t [s]", "omega [rad/s]", "turn-rate command")):
@@ -338,7 +338,7 @@ def plot_summary(plan, aggs: dict, path: Path) -> Path | None:
 
     labels = [c.label for c in plan.controllers]
     n_s, n_c = len(plan.scenarios), len(labels)
-    fig, ax = plt.subplots(figsize=(max(7.0, 1.6 * n_s + 2), 4.2))
+    fig, ax = plt.subplots(figsize=(max(7.0, 1.6 * n_s + 3.5), 4.2))
     width = 0.8 / n_c
     colors = plt.get_cmap("tab10").colors
     for j, lab in enumerate(labels):
@@ -355,7 +355,7 @@ def plot_summary(plan, aggs: dict, path: Path) -> Path | None:
     ax.set_xticklabels([s.label for s in plan.scenarios], fontsize=7, rotation=15, ha="right")
     ax.set_ylabel("RMS error [m]")
     ax.grid(True, axis="y", alpha=0.3)
-    ax.legend(fontsize=7, ncol=min(n_c, 5), loc="upper left")
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     ax.set_title(f"{plan.name}: RMS tracking error (hatched: failed)", fontsize=9)
     return save_figure(fig, path)
 
