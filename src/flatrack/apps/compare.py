@@ -492,15 +492,15 @@ def _python_scenarios(scenarios) -> list[ScenarioEntry]:
     found, objects = [], []
     for i, item in enumerate(items):
         if isinstance(item, Scenario):
-            objects.append((len(found) + len(objects), item))
+            objects.append(item)
         elif isinstance(item, (str, Path)):
-            found += [(k, p) for k, p in _scenario_entries([str(item)], "<python>", Path("."))]
+            found += _scenario_entries([str(item)], "<python>", Path("."))
         else:
             raise FlatrackError(f"scenarios[{i}]: give a scenario file, a suite name or a Scenario, "
                                 f"got {type(item).__name__}")
     entries = _load_scenarios(found, "<python>")
     labels = {e.label for e in entries}
-    for _pos, scenario in objects:
+    for scenario in objects:
         digest = hashlib.sha256(repr((scenario, getattr(scenario.trajectory, "spec", None))).encode()).hexdigest()
         entries.append(ScenarioEntry(label=_unique(scenario.name, labels), scenario=scenario, digest=digest[:16]))
     if not entries:

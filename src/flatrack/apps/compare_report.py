@@ -253,7 +253,7 @@ def overall_lines(plan, aggs: dict) -> list[str]:
                          f"effort {_fmt(win['effort_m2_s3'])} against {_fmt(rec['effort_m2_s3'])} m^2/s^3.")
     name = "its best variant of " + ", ".join(papers) if len(papers) > 1 else papers[0]
     lines += ["", f"### Where the paper's method ({name}) loses", ""] + (loses or ["- nowhere in this comparison."])
-    lines += ["", f"### Where it is the most accurate", ""] + (wins or ["- nowhere in this comparison."])
+    lines += ["", "### Where it is the most accurate", ""] + (wins or ["- nowhere in this comparison."])
     return lines + [""]
 
 
