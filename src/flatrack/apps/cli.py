@@ -19,6 +19,7 @@ import numpy as np
 
 from flatrack import __version__
 from flatrack.apps import analyze, synth_cli
+from flatrack.apps import compare as compare_cli
 from flatrack.apps.sweep import cli as sweep_cli
 from flatrack.errors import FlatrackError
 
@@ -191,6 +192,7 @@ def build_parser() -> argparse.ArgumentParser:
     synth_cli.register(sub)
     sweep_cli.register(sub)
     analyze.register(sub)
+    compare_cli.register(sub)
     return parser
 
 
