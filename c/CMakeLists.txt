@@ -24,6 +24,8 @@ set(FTK_SOURCES
   ${FTK_ROOT}/src/ftk_sim.c
   ${FTK_ROOT}/src/ftk_status.c
   ${FTK_ROOT}/src/ftk_observer.c
+  ${FTK_ROOT}/src/ftk_estimators.c
+  ${FTK_ROOT}/src/ftk_sensing.c
   ${FTK_ROOT}/gen/ftk_superellipse.c)
 # The batch simulator (flatrack_batch): ftk_simulate_batch on POSIX threads, linked to the core.
 set(FTK_BATCH_SOURCES ${FTK_ROOT}/src/ftk_batch.c)
@@ -100,7 +102,7 @@ function(ftk_unit_test name source lib)
   string(REGEX REPLACE "^test_" "" test_name ${name})
   add_test(NAME ${test_name} COMMAND ${name} ${FTK_VECTORS})
 endfunction()
-foreach(unit controller trajectory sim status superellipse observer)
+foreach(unit controller trajectory sim status superellipse observer estimators sensing)
   ftk_unit_test(test_ftk_${unit} test_ftk_${unit}.c flatrack)
 endforeach()
 ftk_unit_test(test_ftk_batch test_ftk_batch.c flatrack_batch)
@@ -155,4 +157,10 @@ if(EXISTS ${FTK_REPO}/bench/c/bench_step.c)
   target_include_directories(bench_step PRIVATE ${FTK_ROOT}/src)
   target_compile_options(bench_step PRIVATE -std=c99 -O2 -Wall -Wextra -ffp-contract=off)
   target_link_libraries(bench_step PRIVATE flatrack)
+endif()
+# Sensor-loop batch benchmark (run by bench/bench_speed.py, not by ctest).
+if(EXISTS ${FTK_REPO}/bench/c/bench_sensing.c)
+  add_executable(bench_sensing ${FTK_REPO}/bench/c/bench_sensing.c)
+  target_compile_options(bench_sensing PRIVATE -std=c99 -O2 -Wall -Wextra -ffp-contract=off)
+  target_link_libraries(bench_sensing PRIVATE flatrack_batch)
 endif()

@@ -1,6 +1,6 @@
 """Write the shared test vectors of the C core from the Python reference.
 
-Three files under ``tests/vectors/``, each as JSON (read by the Python tests)
+Four files under ``tests/vectors/``, each as JSON (read by the Python tests)
 and as a plain whitespace-separated text twin (read by the C tests, which have
 no JSON parser); both hold the same numbers, printed with ``repr`` so that
 they round-trip exactly:
@@ -13,6 +13,9 @@ they round-trip exactly:
 - ``sim``: short sampled closed-loop runs (:func:`flatrack.simulation.sampled.simulate_sampled`);
 - ``observer``: controller steps with the disturbance observer in the outer loop
   (:class:`flatrack.control.observer.ObserverController` / ``ftk_observer_step``).
+- ``sensing``: short runs of the sensor-in-the-loop multi-rate loop (the Python loop of
+  :func:`flatrack.simulation.sensing.simulate_batch`), with every random number of the run
+  (noise, biases, encoder phases, faults) so that the C loop reads the same numbers.
 
 Usage::
 
@@ -37,11 +40,12 @@ from flatrack.core import trajectories as tr
 from flatrack.control.flatness import ControllerConfig, Limits, Measurement, FlatnessController
 from flatrack.control.observer import ObserverConfig, ObserverController
 from flatrack.core.gains import Gains
+from flatrack.core.law import LIMIT_FLAGS
 from flatrack.core.robot import DifferentialDrive
 from flatrack.io.scenario import scenario_from_dict
 from flatrack.simulation.sampled import simulate_sampled
 
-VERSION = 1
+VERSION = 2
 SEED = 20261212
 OUT_DIR = Path(__file__).resolve().parents[1] / "tests" / "vectors"
 INF = math.inf
@@ -63,19 +67,43 @@ TOL = {
     # The observer repeats the Python operations too; C subtracts d_hat from the reference
     # acceleration before the PD terms, Python after them (one rounding).
     "observer": {"abs": 1e-12, "rel": 1e-12},
+    "sensing": {"abs": 1e-9, "rel": 1e-9},
 }
 
 CONTROLLER_INPUTS = ("t", "x", "y", "theta", "has_velocity", "vx", "vy", "px", "py", "dpx", "dpy", "ddpx", "ddpy")
 CONTROLLER_OUTPUTS = ("v", "omega", "wheel_left", "wheel_right", "a_t", "a_x", "a_y", "e_x", "e_y",
-                      "saturated", "near_singular", "u", "ix", "iy")
+                      "saturated", "near_singular", "u", "ix", "iy", "limits")
 CONFIG_FIELDS = ("kp", "kd", "ki", "direction", "eps", "v_max", "omega_max", "a_max", "wheel_speed_max",
                  "integral_max", "wheel_radius", "track_width")
 OBSERVER_OUTPUTS = CONTROLLER_OUTPUTS + tuple(f"xi_{axis}{i}" for axis in "xy" for i in range(4))
 SIM_COLUMNS = ("t", "x", "y", "theta", "u", "px", "py", "dpx", "dpy", "ddpx", "ddpy", "v", "omega",
-               "a_t", "a_x", "a_y", "saturated", "near_singular")
+               "a_t", "a_x", "a_y", "saturated", "near_singular", "limits", "e_x", "e_y", "wheel_left", "wheel_right")
+SENSING_COLUMNS = ("x", "y", "theta", "u", "x_hat", "y_hat", "theta_hat", "speed_hat", "fix_age", "v", "omega",
+                   "wheel_left", "wheel_right", "a_t", "a_x", "a_y", "wheel_left_applied", "wheel_right_applied",
+                   "saturated", "near_singular", "actuator_saturated", "limits")
+#: Draw arrays of a sensing case (the ftk_sensing_draws members), with their channels.
+SENSING_DRAWS = (("lps_noise", 2), ("lps_outlier", 2), ("gyro_noise", 2), ("gyro_bias", 1), ("gyro_outlier", 1),
+                 ("accel_noise", 2), ("accel_bias", 2), ("accel_outlier", 2), ("mag_noise", 2), ("mag_outlier", 1),
+                 ("encoder_offset", 2), ("encoder_outlier", 2), ("disturbance_noise", 2))
+#: The ftk_sensing_metrics fields, in order (metrics dict keys).
+SENSING_METRICS = ("max_deviation_m", "settling_time_s", "steady_state_mean_error_m", "rms_error_m", "iae_m_s",
+                   "ise_m2_s", "final_error_m", "peak_radial_accel_m_s2", "mean_radial_accel_m_s2",
+                   "control_effort_m2_s3", "time_saturated_s", "time_near_singular_s", "duration_s",
+                   "time_without_fix_s", "longest_fix_gap_s", "peak_error_m", "heading_rms_error_rad",
+                   "heading_max_error_rad", "position_estimate_rms_m", "time_actuator_saturated_s",
+                   "max_wheel_speed_rad_s", "max_abs_omega_rad_s", "outputs_finite")
+SENSING_VALID = ("lps_valid", "gyro_valid", "accel_valid", "mag_valid", "encoder_valid")
 #: Codes of the C enums ftk_direction and ftk_trajectory_kind.
 DIRECTION_CODE = {"forward": 0, "bidirectional": 1}
 KIND_CODE = {"sinusoid": 1, "figure_eight": 2, "superellipse": 3, "polynomial": 4, "circle": 5, "piecewise": 6}
+
+
+def limit_bits(flags) -> float:
+    """The C ``FTK_LIMIT_*`` bit set of per-limit flags (bit i for ``LIMIT_FLAGS[i]``), as a number.
+
+    ``flags`` maps each name of :data:`flatrack.core.law.LIMIT_FLAGS` to a bool or a bool array.
+    """
+    return sum(np.asarray(flags[name], bool).astype(float) * (1 << i) for i, name in enumerate(LIMIT_FLAGS))
 
 
 def config_dict(cfg: ControllerConfig) -> dict:
@@ -121,7 +149,8 @@ def controller_step_rows(cfg: ControllerConfig, reset: dict, inputs: list[list[f
         meas = Measurement(x, y, theta, vx, vy) if has_vel else Measurement(x, y, theta)
         cmd = ctl.step(t, meas)
         rows.append([cmd.v, cmd.omega, cmd.wheel_left, cmd.wheel_right, cmd.a_t, cmd.a_x, cmd.a_y, cmd.e_x,
-                     cmd.e_y, float(cmd.saturated), float(cmd.near_singular), ctl.u, ctl.ix, ctl.iy])
+                     cmd.e_y, float(cmd.saturated), float(cmd.near_singular), ctl.u, ctl.ix, ctl.iy,
+                     float(limit_bits({name: getattr(cmd, name) for name in LIMIT_FLAGS}))])
     return rows
 
 
@@ -338,7 +367,8 @@ def _sim_cases() -> list[dict]:
                                 res.commands["v"], res.commands["omega"], res.commands["a_t"],
                                 res.commands["a_x"], res.commands["a_y"],
                                 res.commands["saturated"].astype(float),
-                                res.commands["near_singular"].astype(float)])
+                                res.commands["near_singular"].astype(float), limit_bits(res.commands),
+                                res.error, res.commands["wheel_left"], res.commands["wheel_right"]])
         ini = scenario.initial
         cases.append({"name": name, "config": config_dict(scenario.controller), "kind": c_kind,
                       "kind_code": KIND_CODE[c_kind], "trajectory": traj_spec,
@@ -347,6 +377,134 @@ def _sim_cases() -> list[dict]:
                       "initial": {"x": ini.x, "y": ini.y, "theta": ini.theta, "u": ini.u},
                       "columns": list(SIM_COLUMNS), "expected": [list(map(float, r)) for r in rows],
                       "tolerance": TOL["sim"]})
+    return cases
+
+
+_SENSING_BASE = {
+    "name": "sensing",
+    "trajectory": {"kind": "circle", "center": [1.0, 4.0], "radius": 5.0, "speed": 2.0, "phase": -math.pi / 2},
+    "robot": {"initial": {"x": 4.2, "y": 0.8, "theta": 0.1, "u": 1.5}, "wheel_radius": 0.05, "track_width": 0.26},
+    "controller": {"a": 1.2},
+    "simulation": {"duration": 0.75},
+    "sensors": {"lps": {"rate_hz": 10.0, "noise_std": 0.02, "latency_s": 0.05}, "mag": {"rate_hz": 50.0}},
+    "loops": {"inner_rate_hz": 200.0, "outer_rate_hz": 10.0, "between": "predict", "substeps": 2},
+}
+
+
+def _sensing_specs() -> list[tuple[str, dict, int]]:
+    """(name, changes to the base scenario, seed) of every sensing case."""
+    return [
+        ("ekf_odometry_faults", {"sensors": {"lps": {"rate_hz": 20.0, "dropout_prob": 0.2, "outlier_prob": 0.2,
+                                                     "outlier_std": 0.5},
+                                             "gyro": {"dropout_prob": 0.1, "outlier_prob": 0.1, "outlier_std": 0.1},
+                                             "mag": {"outlier_prob": 0.2, "outlier_std": 0.5,
+                                                     "hard_iron": [0.05, -0.02],
+                                                     "soft_iron": [[1.05, 0.02], [-0.01, 0.97]]},
+                                             "encoders": {"dropout_prob": 0.1, "outlier_prob": 0.1,
+                                                          "outlier_std": 3.0}}}, 5),
+        ("complementary_imu_hold_latency", {"estimator": {"heading": "complementary", "position": "imu",
+                                                          "speed_gain": 0.2},
+                                            "sensors": {"accel": {"latency_s": 0.01, "dropout_prob": 0.1,
+                                                                  "outlier_prob": 0.1, "outlier_std": 1.0},
+                                                        "gyro": {"latency_s": 0.005, "bias": 0.01},
+                                                        "mag": {"latency_s": 0.02, "rate_hz": 30.0}},
+                                            "loops": {"between": "hold", "outer_rate_hz": 20.0}}, 7),
+        ("stuck_outage_estimated_velocity", {"sensors": {"lps": {"rate_hz": 20.0, "stuck_from_s": 0.5,
+                                                                 "outages": [[0.2, 0.35]]},
+                                                         "gyro": {"stuck_from_s": 0.6, "rate_hz": 100.0},
+                                                         "mag": {"stuck_from_s": 0.3},
+                                                         "encoders": {"stuck_from_s": 0.55, "rate_hz": 50.0,
+                                                                      "ticks_per_rev": 64}},
+                                             "controller": {"a": 1.2, "velocity": "estimated"}}, 3),
+        ("hold_position_pid_limits", {"estimator": {"position": "hold", "use_course": False},
+                                      "controller": {"a": 1.5, "type": "pid", "integral_max": 0.05},
+                                      "robot": {"v_max": 1.6, "omega_max": 0.8, "a_max": 1.0,
+                                                "wheel_speed_max": 30.0},
+                                      "loops": {"between": "hold"}}, 2),
+        ("truth_estimators_disturbed_plant", {"estimator": {"heading": "truth", "position": "truth"},
+                                              "disturbances": {"wheel_radius_scale": 1.03, "track_width_scale": 0.97,
+                                                               "longitudinal_slip": 0.05, "lateral_slip_s": 0.02,
+                                                               "accel": [0.1, -0.05], "accel_std": 0.3,
+                                                               "accel_time_constant_s": 0.5,
+                                                               "wheel_speed_max": 45.0, "wheel_accel_max": 60.0,
+                                                               "actuator_delay_s": 0.02}}, 9),
+        ("ideal_sensors_bidirectional_polynomial", {
+            "trajectory": {"kind": "polynomial", "x": [0.0, 0.15, -1.125e-2, 3.75e-4], "y": [0.0, 0.0, 9e-3, -3e-4]},
+            "robot": {"initial": {"x": 0.1, "y": 0.1, "theta": 0.5, "u": 0.3}},
+            "controller": {"a": 1.2, "direction": "bidirectional"},
+            "sensors": None, "estimator": None, "disturbances": {}}, 0),
+    ]
+
+
+def _merge(base: dict, changes: dict) -> dict:
+    out = json.loads(json.dumps(base))
+    for key, value in changes.items():
+        if value is None:
+            out.pop(key, None)
+        elif isinstance(value, dict) and isinstance(out.get(key), dict) and key != "trajectory":
+            out[key] = _merge(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
+def _sensing_draw_arrays(scenario, sc, seed: int, t, inner: float) -> dict:
+    """Robot 0's draws of a run by ftk_sensing_draws member: (samples, channels) arrays."""
+    from flatrack.simulation.sensing.backend_c import PLANT_FIELDS  # noqa: PLC0415
+    from flatrack.simulation.sensing.sensors import draw_normal  # noqa: PLC0415
+    from flatrack.simulation.sensing.stages import draw_sensors  # noqa: PLC0415
+
+    d = draw_sensors(sc, [seed], t, inner)
+    arrays = {"lps_noise": d.lps_noise, "gyro_noise": d.gyro_noise, "accel_noise": d.accel_noise,
+              "mag_noise": d.mag_noise, "gyro_bias": None if d.gyro_bias is None else d.gyro_bias[None, :, None],
+              "accel_bias": None if d.accel_bias is None else d.accel_bias[None],
+              "encoder_offset": None if d.encoder_offset is None else d.encoder_offset[None]}
+    for name, prefix in (("lps", "lps"), ("gyro", "gyro"), ("accel", "accel"), ("mag", "mag"), ("encoders", "encoder")):
+        valid, outlier = d.faults.get(name, (None, None))
+        arrays[f"{prefix}_outlier"] = outlier
+        arrays[f"{prefix}_valid"] = None if valid is None else valid.astype(float)[:, :, None]
+    if sc.disturbances.accel_std > 0:
+        arrays["disturbance_noise"] = draw_normal(d.generators["disturbance"], len(t), 2)
+    assert PLANT_FIELDS[4] == "accel_std"
+    return {k: None if v is None else np.asarray(v, float)[:, 0, :] for k, v in arrays.items()}
+
+
+def _sensing_cases() -> list[dict]:
+    from flatrack.simulation.sensing import simulate_batch  # noqa: PLC0415
+    from flatrack.simulation.sensing.backend_c import CONFIG_FIELDS, config_values, plant_values  # noqa: PLC0415
+    from flatrack.simulation.sensing.loop import _rates  # noqa: PLC0415
+
+    cases = []
+    for name, changes, seed in _sensing_specs():
+        data = _merge(_SENSING_BASE, changes)
+        data["name"] = name
+        scenario = scenario_from_dict(data)
+        sc = scenario.sensing
+        res = simulate_batch(scenario, [seed], backend="python")
+        assert res.info["backend"] == "python"
+        inner, outer = _rates(scenario, sc)
+        values = config_values(scenario, sc, sc.disturbances, inner, outer)
+        c = res.commands
+        limits = limit_bits({k: c[k][:, 0] for k in LIMIT_FLAGS})
+        cols = [res.truth["x"], res.truth["y"], res.truth["theta"], res.truth["u"], res.estimate["x"],
+                res.estimate["y"], res.estimate["theta"], res.estimate["speed"], res.estimate["fix_age"]]
+        cols += [c[k] for k in ("v", "omega", "wheel_left", "wheel_right", "a_t", "a_x", "a_y", "wheel_left_applied",
+                                "wheel_right_applied")]
+        cols += [c[k].astype(float) for k in ("saturated", "near_singular", "actuator_saturated")]
+        rows = np.column_stack([col[:, 0] for col in cols] + [limits])
+        draws = _sensing_draw_arrays(scenario, sc, seed, res.t, inner)
+        kind = scenario.trajectory.spec["kind"]
+        ini = scenario.initial
+        cases.append({"name": name, "seed": seed, "scenario": data, "config": config_dict(scenario.controller),
+                      "kind": kind, "kind_code": KIND_CODE[kind], "params": trajectory_params(kind, scenario.trajectory),
+                      "sensing": [float(values[f]) for f in CONFIG_FIELDS],
+                      "initial": {"x": ini.x, "y": ini.y, "theta": ini.theta, "u": ini.u},
+                      "plant": [float(v) for v in plant_values(scenario, sc.disturbances, 1)[0]],
+                      "draws": {k: v.tolist() for k, v in draws.items() if v is not None},
+                      "fixes_rejected": int(res.info["fixes_rejected"][0]), "columns": list(SENSING_COLUMNS),
+                      "metrics": [-1.0 if res.metrics[0][k] is None else float(res.metrics[0][k])
+                                  for k in SENSING_METRICS],
+                      "expected": [list(map(float, r)) for r in rows], "tolerance": TOL["sensing"]})
     return cases
 
 
@@ -420,10 +578,43 @@ def observer_text(cases: list[dict]) -> str:
     return "\n".join(out) + "\n"
 
 
+def sensing_text(cases: list[dict]) -> str:
+    out = [f"flatrack-vectors {VERSION} sensing", f"# seed {SEED}; generated by scripts/gen_vectors.py"]
+    for c in cases:
+        tol = c["tolerance"]
+        out.append(_line("case", c["name"], float(c["kind_code"]), float(len(c["expected"])), tol["abs"], tol["rel"]))
+        out.append(_line("config", *[c["config"][f] for f in CONFIG_FIELDS]))
+        out.append(_line("params", float(len(c["params"])), *c["params"]))
+        out.append(_line("sensing", float(len(c["sensing"])), *c["sensing"]))
+        i = c["initial"]
+        out.append(_line("initial", i["x"], i["y"], i["theta"], i["u"]))
+        out.append(_line("plant", *c["plant"]))
+        for name, _ in SENSING_DRAWS:
+            if name in c["draws"]:
+                rows = c["draws"][name]
+                out.append(_line("draws", name, float(len(rows)), float(len(rows[0])), *[v for r in rows for v in r]))
+        for name in SENSING_VALID:
+            if name in c["draws"]:
+                rows = c["draws"][name]
+                out.append(_line("valid", name, float(len(rows)), *[r[0] for r in rows]))
+        out.append(_line("rejected", float(c["fixes_rejected"])))
+        out.append(_line("metrics", float(len(c["metrics"])), *c["metrics"]))
+        for row in c["expected"]:
+            out.append(_line("row", *row))
+    out.append("end")
+    return "\n".join(out) + "\n"
+
+
 def _json(kind: str, cases: list[dict], extra: dict) -> str:
     payload = {"version": VERSION, "kind": kind, "seed": SEED, "generator": "scripts/gen_vectors.py",
                "flatrack_version": flatrack.__version__, **extra, "cases": cases}
     return json.dumps(payload, allow_nan=True) + "\n"
+
+
+def _sensing_fields():
+    from flatrack.simulation.sensing.backend_c import CONFIG_FIELDS as fields  # noqa: PLC0415
+
+    return fields
 
 
 def generate() -> dict[str, str]:
@@ -433,6 +624,7 @@ def generate() -> dict[str, str]:
     trj = _trajectory_cases(rng)
     sim = _sim_cases()
     obs = _observer_cases(np.random.default_rng(SEED + 1))
+    sensing = _sensing_cases()
     return {
         "controller.json": _json("controller", ctl, {"inputs": list(CONTROLLER_INPUTS),
                                                      "outputs": list(CONTROLLER_OUTPUTS),
@@ -446,6 +638,9 @@ def generate() -> dict[str, str]:
                                                  "outputs": list(OBSERVER_OUTPUTS),
                                                  "config_fields": list(CONFIG_FIELDS)}),
         "observer.txt": observer_text(obs),
+        "sensing.json": _json("sensing", sensing, {"config_fields": list(CONFIG_FIELDS),
+                                                   "sensing_fields": list(_sensing_fields())}),
+        "sensing.txt": sensing_text(sensing),
     }
 
 

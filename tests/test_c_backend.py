@@ -18,6 +18,7 @@ import pytest
 
 import flatrack
 from flatrack import FlatrackError
+from flatrack.core.law import LIMIT_FLAGS
 from flatrack.simulation.backend_c import available, simulate_batch, simulate_c
 from flatrack.simulation.sampled import simulate_sampled
 
@@ -61,10 +62,28 @@ def assert_same_run(py, c, tol=TOL):
         diff = np.abs(c.commands[name] - py.commands[name])
         k = int(np.argmax(diff))
         assert diff[k] <= tol * (1 + abs(py.commands[name][k])), f"{name}: largest difference {diff[k]:.3g} at {k}"
-    for name in ("saturated", "near_singular"):
+    for name in ("saturated", "near_singular") + LIMIT_FLAGS:
         np.testing.assert_array_equal(c.commands[name], py.commands[name], err_msg=name)
     assert set(c.metrics) == set(py.metrics)
-    assert set(c.commands) <= set(py.commands)
+    assert set(c.commands) == set(py.commands)
+
+
+def test_c_metrics_are_those_of_tracking_metrics():
+    # The C core computes the metrics of its rows as it writes them; core.metrics is the oracle.
+    from flatrack.core.metrics import tracking_metrics
+
+    scenario = flatrack.load_scenario(ROOT / "src" / "flatrack" / "scenarios" / "paper" / "case4_cubic_polynomial_A.toml")
+    scenario = scenario.replace(metrics=replace(scenario.metrics, settling_band=0.02, steady_state_window=3.0))
+    c = simulate_c(scenario)
+    cmd = c.commands
+    ref = tracking_metrics(c.t, c.error, cmd["v"], cmd["omega"], cmd["a_x"], cmd["a_y"], cmd["saturated"],
+                           cmd["near_singular"], settling_band=0.02, steady_state_window=3.0)
+    assert list(c.metrics) == list(ref)
+    for key, value in ref.items():
+        if isinstance(value, float):
+            assert c.metrics[key] == pytest.approx(value, rel=1e-11, abs=1e-15), key
+        else:
+            assert c.metrics[key] == value, key
 
 
 SHIPPED = _shipped()

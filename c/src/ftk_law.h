@@ -9,29 +9,16 @@
 #include "ftk_internal.h"
 
 /*
- * The law's arithmetic alone: inputs are not validated and a non-finite
- * result is left in out (ftk_law_core replaces it by the fallback command).
- * (c, s) = (cos theta, sin theta); velocity is the measured centre velocity
- * or NULL for u (cos theta, sin theta). The turn rate is num * (1 / u)
- * rather than Python's num / u (the same to within one rounding): u is known
- * early and num late, so the division leaves the chain of dependent
- * operations of a step and of the simulator's loop.
+ * The outer loop (flatrack.core.law.outer_loop): the acceleration command
+ * and the position error from the measured position, the velocity (vx, vy)
+ * of the derivative term and the PID integral. Written into out->a_x, a_y,
+ * e_x, e_y.
  */
-static FTK_ALWAYS_INLINE void ftk_law_eval(const ftk_config *cfg, ftk_real x, ftk_real y, ftk_real c, ftk_real s,
-                                           const ftk_measurement *velocity, ftk_real u, ftk_real ix, ftk_real iy,
-                                           const ftk_real *ref, ftk_law_output *out)
+static FTK_ALWAYS_INLINE void ftk_outer_eval(const ftk_config *cfg, ftk_real x, ftk_real y, ftk_real vx,
+                                             ftk_real vy, ftk_real ix, ftk_real iy, const ftk_real *ref,
+                                             ftk_law_output *out)
 {
-    const ftk_limits *lim = &cfg->limits;
-    ftk_real vx, vy, e_x, e_y, a_x, a_y, a_t, num, omega, u_lo, u_hi, v, u_dot;
-    int saturated = 0, near_singular;
-
-    if (velocity != NULL) {
-        vx = velocity->vx;
-        vy = velocity->vy;
-    } else {
-        vx = u * c;
-        vy = u * s;
-    }
+    ftk_real e_x, e_y, a_x, a_y;
     e_x = x - ref[0];
     e_y = y - ref[1];
     a_x = ref[4] - cfg->kd * (vx - ref[2]) - cfg->kp * e_x;
@@ -47,25 +34,50 @@ static FTK_ALWAYS_INLINE void ftk_law_eval(const ftk_config *cfg, ftk_real x, ft
             a_y -= i_y;
         }
     }
+    out->a_x = a_x;
+    out->a_y = a_y;
+    out->e_x = e_x;
+    out->e_y = e_y;
+}
+
+/*
+ * The inner loop (flatrack.core.law.inner_loop) from the outer output in
+ * out->a_x, a_y: limits, anti-windup and the singular-speed rule; writes the
+ * rest of out. Inputs are not validated and a non-finite result is left in
+ * out (ftk_law_fallback replaces it by the fallback command). (c, s) = (cos
+ * theta, sin theta). Unless exact, the turn rate is num * (1 / u) rather
+ * than Python's num / u (the same to within one rounding): u is known early
+ * and num late, so the division leaves the chain of dependent operations of
+ * a step and of the simulator's loop. The sensor loop divides exactly as
+ * Python does: near u = 0 the loop amplifies a difference of one rounding.
+ */
+static FTK_ALWAYS_INLINE void ftk_inner_eval_as(const ftk_config *cfg, ftk_real c, ftk_real s, ftk_real u,
+                                                ftk_law_output *out, int exact)
+{
+    const ftk_limits *lim = &cfg->limits;
+    const ftk_real a_x = out->a_x, a_y = out->a_y;
+    ftk_real a_t, num, omega, u_lo, u_hi, v, u_dot;
+    unsigned limits = 0;
+    int near_singular;
 
     a_t = a_x * c + a_y * s;
     if (FTK_FABS(a_t) > lim->a_max) {
         a_t = FTK_COPYSIGN(lim->a_max, a_t);
-        saturated = 1;
+        limits |= FTK_LIMIT_ACCEL;
     }
 
     num = a_y * c - a_x * s;
     if (cfg->direction == FTK_FORWARD) {
         const ftk_real divisor = cfg->eps > u ? cfg->eps : u;
         near_singular = u < cfg->eps;
-        omega = num * (FTK_R(1.0) / divisor);
+        omega = exact ? num / divisor : num * (FTK_R(1.0) / divisor);
     } else {
         near_singular = FTK_FABS(u) <= cfg->eps;
-        omega = near_singular ? FTK_R(0.0) : num * (FTK_R(1.0) / u);
+        omega = near_singular ? FTK_R(0.0) : (exact ? num / u : num * (FTK_R(1.0) / u));
     }
     if (FTK_FABS(omega) > lim->omega_max) {
         omega = FTK_COPYSIGN(lim->omega_max, omega);
-        saturated = 1;
+        limits |= FTK_LIMIT_TURN_RATE;
     }
 
     u_hi = lim->v_max;
@@ -74,7 +86,7 @@ static FTK_ALWAYS_INLINE void ftk_law_eval(const ftk_config *cfg, ftk_real x, ft
     u_dot = a_t;
     if ((u >= u_hi && a_t > 0) || (u <= u_lo && a_t < 0)) {
         u_dot = 0;
-        saturated = 1;
+        limits |= FTK_LIMIT_SPEED;
     }
 
     if (FTK_FINITE(lim->wheel_speed_max)) {
@@ -87,7 +99,7 @@ static FTK_ALWAYS_INLINE void ftk_law_eval(const ftk_config *cfg, ftk_real x, ft
             const ftk_real scale = lim->wheel_speed_max / peak;
             v *= scale;
             omega *= scale;
-            saturated = 1;
+            limits |= FTK_LIMIT_WHEEL;
             if (u_dot * u > 0) {
                 u_dot = 0;
             }
@@ -97,22 +109,48 @@ static FTK_ALWAYS_INLINE void ftk_law_eval(const ftk_config *cfg, ftk_real x, ft
     out->omega = omega;
     out->u_dot = u_dot;
     out->a_t = a_t;
-    out->a_x = a_x;
-    out->a_y = a_y;
-    out->e_x = e_x;
-    out->e_y = e_y;
-    out->saturated = saturated;
+    out->saturated = limits != 0;
     out->near_singular = near_singular;
+    out->limits = limits;
 }
 
-/* The law (ftk_law_eval) with its overflow rule (FTK_FALLBACK); inputs are not validated. */
-static FTK_ALWAYS_INLINE ftk_status ftk_law_core(const ftk_config *cfg, ftk_real x, ftk_real y, ftk_real c,
-                                                 ftk_real s, const ftk_measurement *velocity, ftk_real u, ftk_real ix,
-                                                 ftk_real iy, const ftk_real *ref, ftk_law_output *out)
+static FTK_ALWAYS_INLINE void ftk_inner_eval(const ftk_config *cfg, ftk_real c, ftk_real s, ftk_real u,
+                                             ftk_law_output *out)
+{
+    ftk_inner_eval_as(cfg, c, s, u, out, 0);
+}
+
+/*
+ * The law's arithmetic alone (both loops): inputs are not validated and a
+ * non-finite result is left in out (ftk_law_core replaces it by the fallback
+ * command). velocity is the measured centre velocity or NULL for
+ * u (cos theta, sin theta).
+ */
+static FTK_ALWAYS_INLINE void ftk_law_eval(const ftk_config *cfg, ftk_real x, ftk_real y, ftk_real c, ftk_real s,
+                                           const ftk_measurement *velocity, ftk_real u, ftk_real ix, ftk_real iy,
+                                           const ftk_real *ref, ftk_law_output *out)
+{
+    ftk_real vx, vy;
+    if (velocity != NULL) {
+        vx = velocity->vx;
+        vy = velocity->vy;
+    } else {
+        vx = u * c;
+        vy = u * s;
+    }
+    ftk_outer_eval(cfg, x, y, vx, vy, ix, iy, ref, out);
+    ftk_inner_eval(cfg, c, s, u, out);
+}
+
+/*
+ * The overflow rule of the law: if a result is not finite, hold the speed
+ * (within the wheel limit), stop turning and return FTK_FALLBACK
+ * (flatrack.core.law: held); FTK_OK otherwise. u is the speed state.
+ */
+static FTK_ALWAYS_INLINE ftk_status ftk_law_fallback(const ftk_config *cfg, ftk_real u, ftk_law_output *out)
 {
     const ftk_limits *lim = &cfg->limits;
     ftk_real sum;
-    ftk_law_eval(cfg, x, y, c, s, velocity, u, ix, iy, ref, out);
     /* One test of a sum first: it is finite if every term is (unless it overflows: a false alarm
      * that the exact test below settles). */
     sum = ((out->v + out->omega) + (out->u_dot + out->a_x)) + out->a_y;
@@ -135,9 +173,19 @@ static FTK_ALWAYS_INLINE ftk_status ftk_law_core(const ftk_config *cfg, ftk_real
         out->e_x = FTK_FINITE(out->e_x) ? out->e_x : FTK_R(0.0);
         out->e_y = FTK_FINITE(out->e_y) ? out->e_y : FTK_R(0.0);
         out->saturated = 1;
+        out->limits |= FTK_LIMIT_HELD;
         return FTK_FALLBACK;
     }
     return FTK_OK;
+}
+
+/* The law (ftk_law_eval) with its overflow rule (FTK_FALLBACK); inputs are not validated. */
+static FTK_ALWAYS_INLINE ftk_status ftk_law_core(const ftk_config *cfg, ftk_real x, ftk_real y, ftk_real c,
+                                                 ftk_real s, const ftk_measurement *velocity, ftk_real u, ftk_real ix,
+                                                 ftk_real iy, const ftk_real *ref, ftk_law_output *out)
+{
+    ftk_law_eval(cfg, x, y, c, s, velocity, u, ix, iy, ref, out);
+    return ftk_law_fallback(cfg, u, out);
 }
 
 /* Advance the controller state to time t by explicit Euler (FlatnessController._advance); t >= t_last. */

@@ -17,7 +17,8 @@ from cffi import FFI
 _ROOT = Path("c")
 # The core library's sources and the batch simulator (ftk_batch.c, POSIX threads).
 SOURCES = [str(_ROOT / "src" / n) for n in ("ftk_controller.c", "ftk_trajectory.c", "ftk_sim.c", "ftk_status.c",
-                                            "ftk_batch.c")] + [str(_ROOT / "gen" / "ftk_superellipse.c")]
+                                            "ftk_estimators.c", "ftk_sensing.c", "ftk_batch.c")] + \
+    [str(_ROOT / "gen" / "ftk_superellipse.c")]
 
 CDEF = """
 typedef double ftk_real;
@@ -45,11 +46,11 @@ typedef struct ftk_measurement {
 typedef struct ftk_reference_point { ftk_real ref[6]; } ftk_reference_point;
 typedef struct ftk_law_output {
     ftk_real v; ftk_real omega; ftk_real u_dot; ftk_real a_t; ftk_real a_x; ftk_real a_y; ftk_real e_x;
-    ftk_real e_y; int saturated; int near_singular;
+    ftk_real e_y; int saturated; int near_singular; unsigned limits;
 } ftk_law_output;
 typedef struct ftk_command {
     ftk_real v; ftk_real omega; ftk_real wheel_left; ftk_real wheel_right; ftk_real a_t; ftk_real a_x;
-    ftk_real a_y; ftk_real e_x; ftk_real e_y; int saturated; int near_singular;
+    ftk_real a_y; ftk_real e_x; ftk_real e_y; int saturated; int near_singular; unsigned limits;
 } ftk_command;
 typedef struct ftk_state {
     ftk_real u; ftk_real ix; ftk_real iy; ftk_real t_last; int has_last; ftk_real last_u_dot;
@@ -98,8 +99,26 @@ ftk_status ftk_unicycle_rk4(ftk_real *pose, ftk_real v, ftk_real omega, ftk_real
 typedef struct ftk_sim_settings { ftk_real duration; ftk_real rate_hz; int substeps; } ftk_sim_settings;
 enum ftk_sample_column {
     FTK_COL_T = 0, FTK_COL_X, FTK_COL_Y, FTK_COL_THETA, FTK_COL_U, FTK_COL_REF, FTK_COL_V = 11, FTK_COL_OMEGA,
-    FTK_COL_A_T, FTK_COL_A_X, FTK_COL_A_Y, FTK_COL_SATURATED, FTK_COL_NEAR_SINGULAR, FTK_SAMPLE_WIDTH
+    FTK_COL_A_T, FTK_COL_A_X, FTK_COL_A_Y, FTK_COL_SATURATED, FTK_COL_NEAR_SINGULAR, FTK_COL_LIMITS,
+    FTK_COL_E_X, FTK_COL_E_Y, FTK_COL_WHEEL_LEFT, FTK_COL_WHEEL_RIGHT, FTK_SAMPLE_WIDTH
 };
+typedef struct ftk_tracking_metrics {
+    ftk_real max_deviation_m; ftk_real settling_time_s; ftk_real steady_state_mean_error_m; ftk_real rms_error_m;
+    ftk_real iae_m_s; ftk_real ise_m2_s; ftk_real final_error_m; ftk_real peak_radial_accel_m_s2;
+    ftk_real mean_radial_accel_m_s2; ftk_real control_effort_m2_s3; ftk_real time_saturated_s;
+    ftk_real time_near_singular_s; ftk_real duration_s;
+} ftk_tracking_metrics;
+ftk_status ftk_sample_metrics(const ftk_real *rows, size_t n_rows, ftk_real settling_band_m,
+                              ftk_real steady_state_window_s, ftk_tracking_metrics *out);
+#define FTK_FLAG_NEAR_SINGULAR ...
+ftk_status ftk_simulate_metrics(const ftk_config *cfg, const ftk_trajectory *traj, const ftk_sim_settings *sim,
+                                const ftk_initial *initial, ftk_real *out, size_t capacity, ftk_real settling_band_m,
+                                ftk_real steady_state_window_s, unsigned char *flags, ftk_tracking_metrics *metrics);
+#define FTK_LIMIT_ACCEL ...
+#define FTK_LIMIT_TURN_RATE ...
+#define FTK_LIMIT_SPEED ...
+#define FTK_LIMIT_WHEEL ...
+#define FTK_LIMIT_HELD ...
 size_t ftk_sim_sample_count(const ftk_sim_settings *sim);
 ftk_status ftk_simulate(const ftk_config *cfg, const ftk_trajectory *traj, const ftk_sim_settings *sim,
                         const ftk_initial *initial, ftk_real *out, size_t capacity, ftk_initial *final,
@@ -110,6 +129,97 @@ typedef struct ftk_run_summary {
 ftk_status ftk_simulate_batch(const ftk_trajectory *traj, const ftk_sim_settings *sim, size_t n,
                               const ftk_config *configs, const ftk_initial *initials,
                               ftk_run_summary *summaries, int n_threads);
+typedef enum ftk_heading_filter {
+    FTK_HEADING_EKF = 0, FTK_HEADING_COMPLEMENTARY = 1, FTK_HEADING_TRUTH = 2
+} ftk_heading_filter;
+typedef enum ftk_position_mode {
+    FTK_POSITION_ODOMETRY = 0, FTK_POSITION_IMU = 1, FTK_POSITION_HOLD = 2, FTK_POSITION_TRUTH = 3
+} ftk_position_mode;
+typedef struct ftk_heading_ekf {
+    ftk_real theta; ftk_real bias; ftk_real p00; ftk_real p01; ftk_real p11; ftk_real q_gyro; ftk_real q_walk;
+    ftk_real gate_sigma;
+} ftk_heading_ekf;
+typedef struct ftk_complementary { ftk_real theta; ftk_real bias; ftk_real tau; ftk_real bias_tau; } ftk_complementary;
+typedef struct ftk_position_estimate {
+    ftk_real x, y; ftk_real speed; ftk_real gain; ftk_real speed_gain; ftk_real gate;
+} ftk_position_estimate;
+ftk_status ftk_wrap_angle(ftk_real a, ftk_real *out);
+ftk_status ftk_ekf_init(ftk_heading_ekf *f, ftk_real theta0, ftk_real theta_std, ftk_real bias_std,
+                        ftk_real gyro_noise_std, ftk_real bias_walk, ftk_real gate_sigma);
+ftk_status ftk_ekf_predict(ftk_heading_ekf *f, ftk_real gyro_rate, ftk_real dt);
+ftk_status ftk_ekf_update(ftk_heading_ekf *f, ftk_real measured, ftk_real variance, ftk_real reference,
+                          int *accepted);
+ftk_status ftk_complementary_init(ftk_complementary *f, ftk_real theta0, ftk_real tau, ftk_real bias_tau);
+ftk_status ftk_complementary_predict(ftk_complementary *f, ftk_real gyro_rate, ftk_real dt);
+ftk_status ftk_complementary_update(ftk_complementary *f, ftk_real measured, ftk_real interval, ftk_real reference);
+ftk_status ftk_position_predict(ftk_position_estimate *p, ftk_real speed, ftk_real theta_mid, ftk_real dt);
+ftk_status ftk_position_correct(ftk_position_estimate *p, ftk_real zx, ftk_real zy, ftk_real ref_x, ftk_real ref_y,
+                                ftk_real theta, ftk_real interval, int *accepted);
+typedef struct ftk_sensor_spec {
+    int enabled; ftk_real rate_hz; ftk_real noise_std; ftk_real latency_s; ftk_real stuck_from_s;
+} ftk_sensor_spec;
+typedef struct ftk_sensor_suite {
+    int ideal; ftk_sensor_spec lps; ftk_sensor_spec gyro; ftk_sensor_spec accel; ftk_sensor_spec mag;
+    ftk_sensor_spec encoders; ftk_real lps_bias[2]; ftk_real gyro_bias_walk; ftk_real mag_hard_iron[2];
+    ftk_real mag_soft_iron[4]; int encoder_ticks_per_rev;
+} ftk_sensor_suite;
+typedef struct ftk_estimator_spec {
+    ftk_heading_filter heading; ftk_position_mode position; ftk_real position_gain; ftk_real speed_gain;
+    ftk_real gate_m; ftk_real heading_gate_sigma; ftk_real complementary_tau_s; ftk_real bias_tau_s;
+    int use_magnetometer; int use_course; ftk_real course_min_speed; ftk_real initial_heading_std;
+    ftk_real gyro_bias_std; int estimated_velocity;
+} ftk_estimator_spec;
+typedef struct ftk_sensing_config {
+    ftk_sensor_suite sensors; ftk_estimator_spec estimator; ftk_real duration; ftk_real inner_rate_hz;
+    ftk_real outer_rate_hz; int predict_between; int substeps; ftk_real disturbance_accel[2];
+    ftk_real actuator_delay_s; ftk_real settling_band_m; ftk_real steady_state_window_s;
+} ftk_sensing_config;
+typedef struct ftk_plant_params {
+    ftk_real wheel_radius; ftk_real track_width; ftk_real longitudinal_slip; ftk_real lateral_slip_s;
+    ftk_real accel_std; ftk_real accel_time_constant_s; ftk_real wheel_speed_max; ftk_real wheel_accel_max;
+} ftk_plant_params;
+typedef struct ftk_draws { const ftk_real *data; size_t sample_stride; size_t robot_stride; } ftk_draws;
+typedef struct ftk_flag_draws { const unsigned char *data; size_t sample_stride; size_t robot_stride; } ftk_flag_draws;
+typedef struct ftk_sensing_draws {
+    ftk_draws lps_noise; ftk_draws lps_outlier; ftk_flag_draws lps_valid;
+    ftk_draws gyro_noise; ftk_draws gyro_bias; ftk_draws gyro_outlier; ftk_flag_draws gyro_valid;
+    ftk_draws accel_noise; ftk_draws accel_bias; ftk_draws accel_outlier; ftk_flag_draws accel_valid;
+    ftk_draws mag_noise; ftk_draws mag_outlier; ftk_flag_draws mag_valid;
+    ftk_draws encoder_offset; ftk_draws encoder_outlier; ftk_flag_draws encoder_valid;
+    ftk_draws disturbance_noise;
+} ftk_sensing_draws;
+typedef struct ftk_series { ftk_real *data; size_t sample_stride; size_t robot_stride; } ftk_series;
+typedef struct ftk_flag_series { unsigned char *data; size_t sample_stride; size_t robot_stride; } ftk_flag_series;
+typedef struct ftk_sensing_record {
+    ftk_series x, y, theta; ftk_series u; ftk_series true_v, true_omega;
+    ftk_series x_hat, y_hat, theta_hat, speed_hat; ftk_series fix_age;
+    ftk_series v, omega, wheel_left, wheel_right, a_t, a_x, a_y; ftk_series wheel_left_applied, wheel_right_applied;
+    ftk_flag_series saturated; ftk_flag_series near_singular; ftk_flag_series actuator_saturated;
+    ftk_flag_series limits; ftk_series lps; ftk_flag_series lps_valid; ftk_series gyro, mag, odometry;
+} ftk_sensing_record;
+typedef struct ftk_sensing_sizes {
+    size_t steps; size_t lps; size_t gyro; size_t accel; size_t mag; size_t encoders; size_t workspace;
+} ftk_sensing_sizes;
+typedef struct ftk_sensing_metrics {
+    ftk_tracking_metrics tracking; ftk_real time_without_fix_s; ftk_real longest_fix_gap_s;
+    ftk_real peak_error_m; ftk_real heading_rms_error_rad; ftk_real heading_max_error_rad;
+    ftk_real position_estimate_rms_m; ftk_real time_actuator_saturated_s; ftk_real max_wheel_speed_rad_s;
+    ftk_real max_abs_omega_rad_s; int outputs_finite;
+} ftk_sensing_metrics;
+typedef struct ftk_sensing_summary {
+    size_t fixes_rejected; ftk_status status; ftk_sensing_metrics metrics;
+} ftk_sensing_summary;
+ftk_status ftk_sensing_check(const ftk_sensing_config *scfg, ftk_sensing_sizes *sizes);
+ftk_status ftk_simulate_sensing(const ftk_config *cfg, const ftk_trajectory *traj, const ftk_sensing_config *scfg,
+                                const ftk_initial *initial, const ftk_plant_params *plant,
+                                const ftk_sensing_draws *draws, const ftk_sensing_record *record, ftk_real *workspace,
+                                size_t workspace_size, ftk_sensing_summary *summary);
+ftk_status ftk_simulate_sensing_batch(const ftk_config *cfg, const ftk_trajectory *traj,
+                                      const ftk_sensing_config *scfg, const ftk_initial *initial, size_t n,
+                                      const ftk_plant_params *plants, const ftk_sensing_draws *draws,
+                                      const ftk_sensing_record *record, ftk_real *workspace, size_t workspace_size,
+                                      ftk_sensing_summary *summaries, int n_threads);
+
 const char *ftk_status_string(ftk_status status);
 const char *ftk_version(void);
 ftk_status ftk_abi_check(int version, size_t real_size);

@@ -97,7 +97,6 @@ def sampling_warnings(scenario, info: dict) -> list[str]:
 
 
 def _cmd_run(args) -> int:
-    from flatrack.apps.plotting import plot_run
     from flatrack.api import load_scenario
     from flatrack.api import simulate
     from flatrack.errors import ScenarioError
@@ -122,14 +121,18 @@ def _cmd_run(args) -> int:
             print(f"flatrack: warning: {text}", file=sys.stderr)
     result.write_metrics(out / "metrics.json")
     result.write_csv(out / "trajectory.csv")
-    figures = [] if args.no_plots else plot_run(result, out)
-    if not args.no_plots and getattr(scenario.plant, "kind", None) == "mujoco":
-        from flatrack.apps.render import render_strip
+    figures = []
+    if not args.no_plots:
+        from flatrack.apps.plotting import plot_run  # noqa: PLC0415 (matplotlib only when figures are drawn)
 
-        strip, note = render_strip(result, out / "strip.png")
-        figures += [strip] if strip is not None else []
-        if note and not args.quiet:
-            print(note)
+        figures = plot_run(result, out)
+        if getattr(scenario.plant, "kind", None) == "mujoco":
+            from flatrack.apps.render import render_strip  # noqa: PLC0415
+
+            strip, note = render_strip(result, out / "strip.png")
+            figures += [strip] if strip is not None else []
+            if note and not args.quiet:
+                print(note)
     if not args.quiet:
         print(f"{scenario.name}: {result.info.get('mode')} simulation, {scenario.simulation.duration:g} s, "
               f"backend {result.info.get('backend')}, {elapsed:.2f} s wall")
@@ -171,8 +174,9 @@ def build_parser() -> argparse.ArgumentParser:
                                      "form, speed and heading). See docs/scenarios.md for the schema.")
     run.add_argument("scenario", help="scenario file (.toml)")
     run.add_argument("--out", required=True, metavar="DIR", help="output directory (created if missing)")
-    run.add_argument("--backend", choices=("python", "c"), default="python",
-                     help="python (default) or c: the compiled core, sampled mode (default: %(default)s)")
+    run.add_argument("--backend", choices=("auto", "python", "c"), default="auto",
+                     help="auto: the compiled C core for sensor scenarios (where it applies), python for the "
+                          "others; python; or c: the compiled core (sampled mode) (default: %(default)s)")
     run.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     run.add_argument("--quiet", "-q", action="store_true", help="print nothing on success")
     run.set_defaults(func=_cmd_run)

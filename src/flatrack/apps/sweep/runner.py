@@ -17,7 +17,9 @@ import logging
 import math
 import os
 import sys
+import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,7 +27,6 @@ from pathlib import Path
 from flatrack.errors import FlatrackError
 from flatrack.strict_json import dumps as json_dumps
 from flatrack.apps.sweep.spec import Run, SweepSpec, build_scenario
-from flatrack.apps.sweep.store import ResultStore
 
 __all__ = ["run_chunk", "run_merged_chunk", "run_sweep", "SweepOutcome", "plan_chunks", "MERGEABLE"]
 
@@ -53,7 +54,8 @@ def _row(run: tuple, params: dict, status: str, error: str, metrics: dict | None
     return row
 
 
-def run_chunk(base: dict, source: str, base_dir: str, params: dict, runs: list[tuple]) -> list[dict]:
+def run_chunk(base: dict, source: str, base_dir: str, params: dict, runs: list[tuple],
+              backend: str = "auto") -> list[dict]:
     """Simulate the runs of one parameter point; never raises for a failing run.
 
     Parameters
@@ -65,6 +67,8 @@ def run_chunk(base: dict, source: str, base_dir: str, params: dict, runs: list[t
     params : dict
         Dotted-key parameter values of this point.
     runs : list of (run_index, run_id, point, seed)
+    backend : {"auto", "python", "c"}
+        See :func:`flatrack.simulate`; a worker runs the C loop on one thread (one worker per core).
 
     Returns
     -------
@@ -81,7 +85,7 @@ def run_chunk(base: dict, source: str, base_dir: str, params: dict, runs: list[t
         from flatrack.simulation.sensing.loop import simulate_batch  # noqa: PLC0415
 
         try:
-            batch = simulate_batch(scenario, [r[3] for r in runs])
+            batch = simulate_batch(scenario, [r[3] for r in runs], backend=backend, threads=1, series=False)
             each = (time.perf_counter() - started) / len(runs)
             return [_row(r, params, "ok", "", m, each) for r, m in zip(runs, batch.metrics)]
         except Exception:  # noqa: BLE001 - retry one by one so that only the failing seeds fail
@@ -89,7 +93,7 @@ def run_chunk(base: dict, source: str, base_dir: str, params: dict, runs: list[t
         for r in runs:
             t0 = time.perf_counter()
             try:
-                m = simulate_batch(scenario, [r[3]]).metrics[0]
+                m = simulate_batch(scenario, [r[3]], backend=backend, threads=1, series=False).metrics[0]
                 rows.append(_row(r, params, "ok", "", m, time.perf_counter() - t0))
             except Exception as exc:  # noqa: BLE001
                 rows.append(_row(r, params, "error", _error_text(exc), None, time.perf_counter() - t0))
@@ -99,14 +103,14 @@ def run_chunk(base: dict, source: str, base_dir: str, params: dict, runs: list[t
     for r in runs:
         t0 = time.perf_counter()
         try:
-            m = simulate(scenario).metrics
+            m = simulate(scenario, backend=backend).metrics
             rows.append(_row(r, params, "ok", "", m, time.perf_counter() - t0))
         except Exception as exc:  # noqa: BLE001
             rows.append(_row(r, params, "error", _error_text(exc), None, time.perf_counter() - t0))
     return rows
 
 
-def run_merged_chunk(base: dict, source: str, base_dir: str, runs: list[tuple]) -> list[dict]:
+def run_merged_chunk(base: dict, source: str, base_dir: str, runs: list[tuple], backend: str = "auto") -> list[dict]:
     """Simulate runs of several points that differ only in :data:`MERGEABLE` disturbances, as one batch.
 
     ``runs`` is a list of ``(run_index, run_id, point, seed, params)``. Falls back to
@@ -138,7 +142,8 @@ def run_merged_chunk(base: dict, source: str, base_dir: str, runs: list[tuple]) 
             scenario = build_scenario(base, valid[0][0][4], source, Path(base_dir))
             fields = sorted({k.split(".", 1)[1] for r, _ in valid for k in r[4]})
             overrides = {f: [getattr(d, f) for _, d in valid] for f in fields}
-            batch = simulate_batch(scenario, [r[3] for r, _ in valid], disturbance_overrides=overrides)
+            batch = simulate_batch(scenario, [r[3] for r, _ in valid], disturbance_overrides=overrides,
+                                   backend=backend, threads=1, series=False)
             each = (time.perf_counter() - started) / len(runs)
             for (r, _), m in zip(valid, batch.metrics):
                 rows[r[0]] = _row(r[:4], r[4], "ok", "", m, each)
@@ -147,7 +152,8 @@ def run_merged_chunk(base: dict, source: str, base_dir: str, runs: list[tuple]) 
             for r, _ in valid:
                 by_point.setdefault(r[2], []).append(r)
             for point_runs in by_point.values():
-                for row in run_chunk(base, source, base_dir, point_runs[0][4], [r[:4] for r in point_runs]):
+                for row in run_chunk(base, source, base_dir, point_runs[0][4], [r[:4] for r in point_runs],
+                                     backend):
                     rows[row["run_index"]] = row
     return [rows[r[0]] for r in runs]
 
@@ -206,7 +212,7 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, *, scheduler: str | None = N
               processes: bool = True, progress: bool = True, summary: bool = True,
               retry_failed: bool = False, say: Callable[[str], None] | None = None,
               max_chunk: int = 25, task: Callable | None = None, inline: bool = False,
-              results_name: str = "results.parquet") -> SweepOutcome:
+              results_name: str = "results.parquet", backend: str = "auto") -> SweepOutcome:
     """Run (or resume) a sweep and write its results store.
 
     Parameters
@@ -235,7 +241,12 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, *, scheduler: str | None = N
         Run the chunks one after the other in this process (no cluster).
     results_name : str
         File name of the consolidated table in ``out_dir``.
+    backend : {"auto", "python", "c"}
+        Simulator of the runs (see :func:`flatrack.simulate`): ``auto`` runs sensor scenarios on
+        the C loop where it applies.
     """
+    from flatrack.apps.sweep.store import ResultStore  # noqa: PLC0415 (pandas and pyarrow: not in the workers)
+
     say = say or (lambda message: None)
     started = time.perf_counter()
     store = ResultStore(out_dir)
@@ -256,11 +267,21 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, *, scheduler: str | None = N
     pending = [r for r in spec.runs if r.run_id not in finished]
     skipped = len(spec.runs) - len(pending)
     done = failed = 0
+    closing = None
     if pending and inline:
-        done, failed = _execute_inline(spec, store, pending, task)
+        done, failed = _execute_inline(spec, store, pending, task, backend)
     elif pending:
-        done, failed = _execute(spec, store, pending, skipped, scheduler, workers, processes, progress,
-                                say, max_chunk, task)
+        done, failed, closing = _execute(spec, store, pending, skipped, scheduler, workers, processes, progress,
+                                         say, max_chunk, task, backend)
+    try:
+        return _finish(spec, store, summary, say, started, skipped, done, failed, results_name)
+    finally:
+        if closing is not None:
+            closing.join()
+
+
+def _finish(spec, store, summary, say, started, skipped, done, failed, results_name) -> SweepOutcome:
+    """Consolidate the store and write the summary (while the cluster shuts down)."""
     seen = len(store.notes)
     results, rows = store.consolidate([r.run_id for r in spec.runs], results_name)
     for note in store.notes[seen:]:
@@ -275,7 +296,7 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, *, scheduler: str | None = N
                         notes=list(store.notes), damaged=len(store.damaged))
 
 
-def _execute_inline(spec, store, pending, task) -> tuple[int, int]:
+def _execute_inline(spec, store, pending, task, backend) -> tuple[int, int]:
     """Every pending run in this process, one chunk per point."""
     done = failed = 0
     by_point: dict[int, list[Run]] = {}
@@ -285,14 +306,15 @@ def _execute_inline(spec, store, pending, task) -> tuple[int, int]:
     for chunk in by_point.values():
         runs = [(r.index, r.run_id, r.point, r.seed) for r in chunk]
         rows = (task(chunk[0].params, runs) if task is not None
-                else run_chunk(spec.base, str(spec.scenario_path), base_dir, chunk[0].params, runs))
+                else run_chunk(spec.base, str(spec.scenario_path), base_dir, chunk[0].params, runs, backend))
         for row in rows:
             store.write(row)
             done, failed = (done + 1, failed) if row["status"] == "ok" else (done, failed + 1)
     return done, failed
 
 
-def _execute(spec, store, pending, skipped, scheduler, workers, processes, progress, say, max_chunk, task=None):
+def _execute(spec, store, pending, skipped, scheduler, workers, processes, progress, say, max_chunk, task=None,
+             backend="auto"):
     try:
         from dask.distributed import Client, LocalCluster, as_completed  # noqa: PLC0415
     except ImportError as exc:  # pragma: no cover - dask[distributed] is a dependency
@@ -315,6 +337,10 @@ def _execute(spec, store, pending, skipped, scheduler, workers, processes, progr
         client = Client(cluster)
         say(f"local Dask cluster: {n_workers} workers")
     done = failed = 0
+    # The run files are written by two threads (Parquet encoding releases the interpreter lock):
+    # the client keeps up with the workers, and writes left at the end go at twice the pace.
+    writer = ThreadPoolExecutor(max_workers=2, thread_name_prefix="flatrack-store")
+    writes: list = []
     try:
         chunks = plan_chunks(spec, pending, n_workers, max_chunk)
         base_dir = str(spec.scenario_path.parent)
@@ -326,12 +352,12 @@ def _execute(spec, store, pending, skipped, scheduler, workers, processes, progr
                                     pure=False)
             elif merged:
                 runs = [(r.index, r.run_id, r.point, r.seed, r.params) for r in chunk]
-                fut = client.submit(run_merged_chunk, spec.base, str(spec.scenario_path), base_dir, runs,
+                fut = client.submit(run_merged_chunk, spec.base, str(spec.scenario_path), base_dir, runs, backend,
                                     pure=False)
             else:
                 runs = [(r.index, r.run_id, r.point, r.seed) for r in chunk]
                 fut = client.submit(run_chunk, spec.base, str(spec.scenario_path), base_dir, chunk[0].params,
-                                    runs, pure=False)
+                                    runs, backend, pure=False)
             futures[fut] = chunk
         bar = tqdm(total=len(spec.runs), initial=skipped, unit="run", disable=not progress,
                    file=sys.stderr, dynamic_ncols=True, desc=spec.name[:30])
@@ -344,7 +370,7 @@ def _execute(spec, store, pending, skipped, scheduler, workers, processes, progr
                 rows = [_row((r.index, r.run_id, r.point, r.seed), r.params, "error", _error_text(exc), None, 0.0)
                         for r in chunk]
             for row in rows:
-                store.write(row)
+                writes.append(writer.submit(store.write, row))
                 if row["status"] == "ok":
                     done += 1
                 else:
@@ -353,9 +379,21 @@ def _execute(spec, store, pending, skipped, scheduler, workers, processes, progr
             bar.set_postfix(done=done + skipped, failed=failed, remaining=remaining, refresh=False)
             bar.update(len(rows))
             fut.release()
+        for write in writes:
+            write.result()  # every row on disk (a failed write is an error of the sweep)
         bar.close()
+    except BaseException:
+        _close(client, cluster)
+        raise
     finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
-    return done, failed
+        writer.shutdown(wait=True)
+    # Every result is stored: the cluster shuts down (about a second) while the caller consolidates.
+    closing = threading.Thread(target=_close, args=(client, cluster), name="flatrack-sweep-close")
+    closing.start()
+    return done, failed, closing
+
+
+def _close(client, cluster) -> None:
+    client.close()
+    if cluster is not None:
+        cluster.close()
