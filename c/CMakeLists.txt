@@ -23,6 +23,7 @@ set(FTK_SOURCES
   ${FTK_ROOT}/src/ftk_trajectory.c
   ${FTK_ROOT}/src/ftk_sim.c
   ${FTK_ROOT}/src/ftk_status.c
+  ${FTK_ROOT}/src/ftk_observer.c
   ${FTK_ROOT}/src/ftk_estimators.c
   ${FTK_ROOT}/src/ftk_sensing.c
   ${FTK_ROOT}/gen/ftk_superellipse.c)
@@ -101,7 +102,7 @@ function(ftk_unit_test name source lib)
   string(REGEX REPLACE "^test_" "" test_name ${name})
   add_test(NAME ${test_name} COMMAND ${name} ${FTK_VECTORS})
 endfunction()
-foreach(unit controller trajectory sim status superellipse estimators sensing)
+foreach(unit controller trajectory sim status superellipse observer estimators sensing)
   ftk_unit_test(test_ftk_${unit} test_ftk_${unit}.c flatrack)
 endforeach()
 ftk_unit_test(test_ftk_batch test_ftk_batch.c flatrack_batch)

@@ -79,6 +79,11 @@ def simulate(scenario: Scenario, *, backend: str = "python", **options) -> Simul
         return simulate_sensing(scenario, backend=backend, **options)
     if backend == "auto":
         backend = "python"
+    if backend == "c" and scenario.outer_loop is not None:
+        raise FlatrackError(f"{scenario.name}: controller.{scenario.outer_loop.key} runs on the python backend only")
+    if backend == "c" and (scenario.plant is not None or scenario.controller.wheel_speed_feedback):
+        raise FlatrackError(f"{scenario.name}: the C backend runs the kinematic plant and the paper's law only "
+                            f"([plant] needs backend python)")
     if backend == "c":
         from flatrack.simulation.backend_c import simulate_c  # noqa: PLC0415 (compiled extension)
 

@@ -16,7 +16,8 @@ import warnings
 from pathlib import Path
 
 from flatrack import __version__
-from flatrack.apps import synth_cli
+from flatrack.apps import analyze, synth_cli
+from flatrack.apps import compare as compare_cli
 from flatrack.apps.sweep import cli as sweep_cli
 from flatrack.errors import FlatrackError
 
@@ -123,6 +124,13 @@ def _cmd_run(args) -> int:
         from flatrack.apps.plotting import plot_run  # noqa: PLC0415 (matplotlib only when figures are drawn)
 
         figures = plot_run(result, out)
+        if getattr(scenario.plant, "kind", None) == "mujoco":
+            from flatrack.apps.render import render_strip  # noqa: PLC0415
+
+            strip, note = render_strip(result, out / "strip.png")
+            figures += [strip] if strip is not None else []
+            if note and not args.quiet:
+                print(note)
     if not args.quiet:
         print(f"{scenario.name}: {result.info.get('mode')} simulation, {scenario.simulation.duration:g} s, "
               f"backend {result.info.get('backend')}, {elapsed:.2f} s wall")
@@ -185,6 +193,8 @@ def build_parser() -> argparse.ArgumentParser:
     # Each command module registers its own subcommand; their heavy imports wait for the handler.
     synth_cli.register(sub)
     sweep_cli.register(sub)
+    analyze.register(sub)
+    compare_cli.register(sub)
     return parser
 
 

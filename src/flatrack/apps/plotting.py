@@ -23,7 +23,11 @@ from pathlib import Path
 
 import numpy as np
 
+from flatrack._lazy import LazyModule
 from flatrack.simulation.result import SimulationResult
+
+#: pyplot, for the report sections that draw with it; imported on first use only.
+plt = LazyModule("matplotlib.pyplot")
 
 __all__ = ["plain_text", "new_figure", "save_figure", "plot_path", "plot_errors", "plot_speed_heading", "plot_run",
            "plot_comparison", "comparison_paths", "FigureData", "DPI"]

@@ -211,7 +211,8 @@ def _quiet_logs() -> None:
 def run_sweep(spec: SweepSpec, out_dir: str | Path, *, scheduler: str | None = None, workers: int | None = None,
               processes: bool = True, progress: bool = True, summary: bool = True,
               retry_failed: bool = False, say: Callable[[str], None] | None = None,
-              max_chunk: int = 25, backend: str = "auto") -> SweepOutcome:
+              max_chunk: int = 25, task: Callable | None = None, inline: bool = False,
+              results_name: str = "results.parquet", backend: str = "auto") -> SweepOutcome:
     """Run (or resume) a sweep and write its results store.
 
     Parameters
@@ -230,6 +231,16 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, *, scheduler: str | None = N
         Show a progress bar (runs done, failed, remaining, rate) on stderr.
     retry_failed : bool
         Rerun runs stored as failed instead of skipping them.
+    task : callable, optional
+        Runs one chunk instead of the scenario simulation: ``task(params, runs)``
+        with the point's parameters and its ``(run_index, run_id, point, seed)``
+        tuples, returning one row dict per run (with those four keys, ``status``
+        and ``error``); it must be picklable for a cluster. Other studies (the
+        controller comparison) reuse the store, the chunking and the cluster this way.
+    inline : bool
+        Run the chunks one after the other in this process (no cluster).
+    results_name : str
+        File name of the consolidated table in ``out_dir``.
     backend : {"auto", "python", "c"}
         Simulator of the runs (see :func:`flatrack.simulate`): ``auto`` runs sensor scenarios on
         the C loop where it applies.
@@ -257,20 +268,22 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, *, scheduler: str | None = N
     skipped = len(spec.runs) - len(pending)
     done = failed = 0
     closing = None
-    if pending:
+    if pending and inline:
+        done, failed = _execute_inline(spec, store, pending, task, backend)
+    elif pending:
         done, failed, closing = _execute(spec, store, pending, skipped, scheduler, workers, processes, progress,
-                                         say, max_chunk, backend)
+                                         say, max_chunk, task, backend)
     try:
-        return _finish(spec, store, summary, say, started, skipped, done, failed)
+        return _finish(spec, store, summary, say, started, skipped, done, failed, results_name)
     finally:
         if closing is not None:
             closing.join()
 
 
-def _finish(spec, store, summary, say, started, skipped, done, failed) -> SweepOutcome:
+def _finish(spec, store, summary, say, started, skipped, done, failed, results_name) -> SweepOutcome:
     """Consolidate the store and write the summary (while the cluster shuts down)."""
     seen = len(store.notes)
-    results, rows = store.consolidate([r.run_id for r in spec.runs])
+    results, rows = store.consolidate([r.run_id for r in spec.runs], results_name)
     for note in store.notes[seen:]:
         say(note)
     summary_path = None
@@ -283,7 +296,25 @@ def _finish(spec, store, summary, say, started, skipped, done, failed) -> SweepO
                         notes=list(store.notes), damaged=len(store.damaged))
 
 
-def _execute(spec, store, pending, skipped, scheduler, workers, processes, progress, say, max_chunk, backend):
+def _execute_inline(spec, store, pending, task, backend) -> tuple[int, int]:
+    """Every pending run in this process, one chunk per point."""
+    done = failed = 0
+    by_point: dict[int, list[Run]] = {}
+    for run in pending:
+        by_point.setdefault(run.point, []).append(run)
+    base_dir = str(spec.scenario_path.parent)
+    for chunk in by_point.values():
+        runs = [(r.index, r.run_id, r.point, r.seed) for r in chunk]
+        rows = (task(chunk[0].params, runs) if task is not None
+                else run_chunk(spec.base, str(spec.scenario_path), base_dir, chunk[0].params, runs, backend))
+        for row in rows:
+            store.write(row)
+            done, failed = (done + 1, failed) if row["status"] == "ok" else (done, failed + 1)
+    return done, failed
+
+
+def _execute(spec, store, pending, skipped, scheduler, workers, processes, progress, say, max_chunk, task=None,
+             backend="auto"):
     try:
         from dask.distributed import Client, LocalCluster, as_completed  # noqa: PLC0415
     except ImportError as exc:  # pragma: no cover - dask[distributed] is a dependency
@@ -314,9 +345,12 @@ def _execute(spec, store, pending, skipped, scheduler, workers, processes, progr
         chunks = plan_chunks(spec, pending, n_workers, max_chunk)
         base_dir = str(spec.scenario_path.parent)
         futures = {}
-        merged = mergeable(spec)
+        merged = task is None and mergeable(spec)
         for chunk in chunks:
-            if merged:
+            if task is not None:
+                fut = client.submit(task, chunk[0].params, [(r.index, r.run_id, r.point, r.seed) for r in chunk],
+                                    pure=False)
+            elif merged:
                 runs = [(r.index, r.run_id, r.point, r.seed, r.params) for r in chunk]
                 fut = client.submit(run_merged_chunk, spec.base, str(spec.scenario_path), base_dir, runs, backend,
                                     pure=False)

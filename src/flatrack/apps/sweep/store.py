@@ -368,10 +368,10 @@ class ResultStore:
             raise FlatrackError(f"{self.runs_dir}: the run files disagree on a column's type ({exc}); "
                                 "move the runs of the other sweep out or use another --out directory") from None
 
-    def consolidate(self, run_ids) -> tuple[Path, pd.DataFrame]:
-        """Write ``results.parquet`` with the rows of ``run_ids`` (atomically); return it and the rows."""
+    def consolidate(self, run_ids, name: str = "results.parquet") -> tuple[Path, pd.DataFrame]:
+        """Write ``name`` (default ``results.parquet``) with the rows of ``run_ids`` (atomically); return it and the rows."""
         df = self.read_runs(run_ids)
-        path = self.dir / "results.parquet"
+        path = self.dir / name
         tmp = temp_path(path)
         try:
             df.to_parquet(tmp, index=False)

@@ -58,6 +58,13 @@ def unsupported(scenario, controller=None, plant=None) -> str | None:
     if plant is not None or scenario.plant is not None:
         kind = getattr(plant if plant is not None else scenario.plant, "kind", None)
         return f"plant {kind or type(plant).__name__!r} (the C loop has the kinematic plant only)"
+    if getattr(scenario, "outer_loop", None) is not None:
+        return f"outer loop controller.{scenario.outer_loop.key} (the C loop has the PD/PID law only)"
+    if scenario.controller.wheel_speed_feedback:
+        return "wheel-speed feedback (Python only)"
+    sensing = scenario.sensing
+    if sensing is not None and getattr(sensing, "calibration", None) is not None:
+        return "online calibration (Python only)"
     span = scenario.trajectory.t_span
     if span is not None and not (span[0] - _SPAN_SLACK <= 0.0 and scenario.simulation.duration <= span[1] + _SPAN_SLACK):
         return "the run leaves the reference's time span"

@@ -41,20 +41,21 @@ from typing import Any
 
 import numpy as np
 
-from flatrack.control.flatness import FlatnessController
 from flatrack.control.interface import Measurement
 from flatrack.core.law import LIMIT_FLAGS
 from flatrack.core.metrics import tracking_metrics
 from flatrack.core import limits
 from flatrack.errors import FlatrackError
+from flatrack.simulation.controllers import make_controller
 from flatrack.simulation.plants import KinematicUnicycle
 from flatrack.simulation.result import SimulationResult
 from flatrack.simulation.scenario import Scenario
+from flatrack.simulation.sensing.calibration import OnlineCalibration
 from flatrack.simulation.sensing.config import DisturbanceSpec, SensingConfig
 from flatrack.simulation.sensing.sensors import sample_steps, wrap_angle
 from flatrack.simulation.sensing.stages import Estimator, Recorder, Sensors, draw_sensors
 
-__all__ = ["BatchResult", "simulate_batch", "simulate_sensing", "SensingResult", "EXTRA_METRIC_KEYS"]
+__all__ = ["BatchResult", "simulate_batch", "simulate_sensing", "SensingResult", "EXTRA_METRIC_KEYS", "loop_rates"]
 
 #: Metrics added to :data:`flatrack.core.metrics.METRIC_KEYS` by sensor-based runs.
 EXTRA_METRIC_KEYS = ("time_without_fix_s", "longest_fix_gap_s", "fixes_rejected", "peak_error_m",
@@ -90,6 +91,8 @@ class BatchResult:
         The raw sensor outputs at their sample steps: ``lps_step`` (n,),
         ``lps`` (n, R, 2) m, ``lps_valid`` (n, R); ``gyro_step``, ``gyro`` (rad/s);
         ``mag_step``, ``mag`` (heading, rad); ``encoder_step``, ``odometry_speed`` (m/s).
+    physics : dict of ndarray (N, R)
+        A physics plant's diagnostic columns (empty for the kinematic plant).
     """
 
     t: np.ndarray
@@ -101,6 +104,7 @@ class BatchResult:
     metrics: list
     info: dict = field(default_factory=dict)
     measurements: dict = field(default_factory=dict)
+    physics: dict = field(default_factory=dict)
 
     @property
     def error(self) -> np.ndarray:
@@ -130,6 +134,11 @@ def _disturbances(spec: DisturbanceSpec, overrides: dict | None, r: int) -> Dist
             raise FlatrackError(f"disturbance {key!r} must be a scalar or have shape ({r},)")
         changes[key] = arr
     return replace(spec, **changes)
+
+
+def loop_rates(scenario: Scenario, config: SensingConfig | None = None) -> tuple[float, float]:
+    """Inner and outer loop rates (Hz) at which :func:`simulate_batch` runs ``scenario``."""
+    return _rates(scenario, config or scenario.sensing or SensingConfig())
 
 
 def _rates(scenario: Scenario, sc: SensingConfig) -> tuple[float, float]:
@@ -174,7 +183,8 @@ def simulate_batch(scenario: Scenario, seeds: Sequence[int] | None = None, *,
     metrics : bool
         Compute the per-robot metrics dicts.
     controller : Controller, optional
-        Any batch-capable controller (default the scenario's flatness tracker).
+        Any batch-capable controller (default the scenario's, see
+        :func:`~flatrack.simulation.controllers.make_controller`).
     plant : Plant, optional
         Default: the scenario's ``plant`` if it has one, else the kinematic
         unicycle with the disturbances of the configuration.
@@ -226,15 +236,15 @@ def simulate_batch(scenario: Scenario, seeds: Sequence[int] | None = None, *,
             try:
                 truth, estimate, commands, measured, rejected, c_metrics, extra = c_loop.run_batch(
                     scenario, sc, dist, seeds, t, inner, outer, threads, series)
-                run = (truth, estimate, commands, measured, rejected, "flatness", "KinematicUnicycle")
+                run = (truth, estimate, commands, measured, rejected, "flatness", "KinematicUnicycle", None)
             except FlatrackError as exc:
                 reason = str(exc)
         if run is None:
             notes.append(f"sensor loop run in Python: {reason}")
     if run is None:
-        run = _python_loop(scenario, sc, dist, seeds, t, inner, outer, controller, plant)
+        run = _python_loop(scenario, sc, dist, seeds, t, inner, outer, controller, plant, disturbance_overrides)
         extra, c_metrics = {}, None
-    truth, estimate, commands, measured, rejected, ctl_name, plant_name = run
+    truth, estimate, commands, measured, rejected, ctl_name, plant_name, finish = run
     info = {"mode": "sensors", "backend": "python" if not extra else "c", "inner_rate_hz": inner,
             "outer_rate_hz": outer, "between": sc.loops.between, "substeps": sc.loops.substeps,
             "heading_estimator": "truth" if sc.sensors.ideal or sc.estimator.heading == "truth"
@@ -254,20 +264,25 @@ def simulate_batch(scenario: Scenario, seeds: Sequence[int] | None = None, *,
     if metrics:
         result.metrics = c_metrics if c_metrics is not None else _batch_metrics(scenario, result, sc.sensors,
                                                                                  rejected)
+    if finish is not None:
+        finish(result)
     return result
 
 
 def _python_loop(scenario: Scenario, sc: SensingConfig, dist: DisturbanceSpec, seeds, t, inner: float,
-                 outer: float, controller, plant):
+                 outer: float, controller, plant, disturbance_overrides=None):
     """The staged loop in Python; returns the recorded series, the fixes rejected and the parts' names."""
     R, n, dt = len(seeds), len(t) - 1, 1.0 / inner
     outer_mask = sample_steps(outer, inner, n)
     if sc.loops.between == "predict":
         outer_mask[:] = True
     cfg, ini = scenario.controller, scenario.initial
-    ctl = controller if controller is not None else FlatnessController(cfg, scenario.trajectory)
+    ctl = controller if controller is not None else make_controller(scenario)
     ctl.reset(0.0, ini.u, robots=R)
     u0 = np.asarray(ctl.speed_state, float)
+    if plant is None and scenario.plant is not None and (disturbance_overrides or dist != DisturbanceSpec()):
+        raise FlatrackError(f"{scenario.name}: [disturbances] shape the kinematic plant; a {scenario.plant.kind} "
+                            f"plant takes its physics from its own model")
     if plant is None:
         plant = (scenario.plant.make(scenario, robots=R, seeds=seeds) if scenario.plant is not None
                  else _plant(scenario, dist, seeds, sc.loops.substeps))
@@ -281,6 +296,8 @@ def _python_loop(scenario: Scenario, sc: SensingConfig, dist: DisturbanceSpec, s
     estimator = Estimator(sc, (ini.x, ini.y, ini.theta, u0), inner)
     use_estimated_velocity = sc.estimator.velocity == "estimated"
     fixes = not sc.sensors.ideal and sc.sensors.lps.enabled
+    feedback = bool(cfg.wheel_speed_feedback)
+    calib = OnlineCalibration(sc.calibration, R, n + 1, dt) if sc.calibration is not None and fixes else None
     for k in range(n + 1):
         tk = t[k]
         rec.pose(k, state)
@@ -288,21 +305,48 @@ def _python_loop(scenario: Scenario, sc: SensingConfig, dist: DisturbanceSpec, s
         estimator.propagate(k, state, sensors)
         if estimator.use_mag:
             estimator.magnetometer(k, sensors.magnetometer(k, tk, rec), rec)
-        estimator.fix(k, sensors.fix(k, tk, rec) if fixes else None, rec)
+        reading = sensors.fix(k, tk, rec) if fixes else None
+        estimator.fix(k, reading, rec)
+        if calib is not None:
+            calib.propagate(k, sensors.wheel_odo, estimator.theta, cfg.robot)
+            calib.fix(k, reading, estimator.last_fix_k == k)
+            calib.apply(sensors, cfg.robot)
         estimator.record(k, rec)
         pos, th_hat = estimator.position, estimator.theta
         velocity = {}
         if use_estimated_velocity:
             velocity = {"vx": pos.speed * np.cos(th_hat), "vy": pos.speed * np.sin(th_hat)}
+        if feedback:
+            wheels = sensors.wheel_odo or (state.wheel_left, state.wheel_right)
+            velocity.update(wheel_left=wheels[0], wheel_right=wheels[1])
         command = ctl.step(tk, Measurement(pos.x, pos.y, th_hat, **velocity), outer_update=bool(outer_mask[k]))
+        if calib is not None:
+            command = calib.drive(command, cfg.robot)
         speed_state = ctl.speed_state
         # The actuators' output at the last sample is recorded too; the motion after it is not.
         state = plant.advance(command, dt)
         rec.control(k, command, speed_state, state)
     truth = {k: rec.truth[k] for k in ("x", "y", "theta", "u")}
     measured = {name: np.array(values) for name, values in rec.measurements.items()}
+
+    def finish(result: BatchResult) -> None:
+        """What only the Python loop knows: controller and plant diagnostics, the calibration."""
+        if hasattr(ctl, "diagnostics"):
+            result.info["controller_diagnostics"] = ctl.diagnostics()  # e.g. the flat MPC's solves and fallbacks
+        if calib is not None:
+            result.measurements.update({f"calibration_{name}": np.array(values)
+                                        for name, values in calib.history.items()})
+            result.info["calibration"] = {"radius_scale": calib.radius_scale.tolist(),
+                                          "track_scale": calib.track_scale.tolist()}
+        if hasattr(plant, "diagnostics"):
+            extra = plant.diagnostics()
+            for met, more in zip(result.metrics, extra.metrics):
+                met.update(more)
+            result.physics = extra.columns
+            result.info["physics"] = extra.info
+
     return (truth, rec.estimate, rec.commands, measured, estimator.fixes_rejected,
-            getattr(ctl, "name", type(ctl).__name__), type(plant).__name__)
+            getattr(ctl, "name", type(ctl).__name__), type(plant).__name__, finish)
 
 
 def _batch_metrics(scenario: Scenario, res: BatchResult, sens, rejected: np.ndarray) -> list[dict]:
@@ -406,4 +450,5 @@ def simulate_sensing(scenario: Scenario, *, backend: str = "python", seed: int |
     closed = closed_form_error(scenario.controller.gains, e0, de0, batch.t - batch.t[0])
     return SensingResult(t=batch.t, state=state, reference=batch.reference, error=state[:, :2] - batch.reference[:, 0, :],
                          commands=commands, closed_form=closed, metrics=batch.metrics[0], scenario=scenario,
-                         info=info, estimates=estimates)
+                         info=info, estimates=estimates,
+                         extra_columns={k: v[:, 0] for k, v in batch.physics.items()})
