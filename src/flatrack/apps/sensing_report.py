@@ -19,7 +19,6 @@ import numpy as np
 
 from flatrack.api import load_scenario
 from flatrack.control.composite import SideBySide
-from flatrack.control.flatness import FlatnessController
 from flatrack.simulation.sensing.config import EstimatorSpec, SensingConfig, SensorSuite
 from flatrack.simulation.sensing.loop import simulate_batch
 
@@ -129,7 +128,8 @@ def paper_section(out_dir: Path, progress: Callable[[str], None] | None = None, 
         the seeds}}, the loop "PD" and those of ``extra_loops``.
     extra_loops : callable, optional
         ``extra_loops(filename, scenario)`` -> [(name, batch controller)]: more outer loops run on the
-        mismatch robots in the same batch (:class:`flatrack.control.composite.SideBySide`).
+        mismatch robots, side by side in one batch of their own
+        (:class:`flatrack.control.composite.SideBySide`; the flatness loop's batch stays on the C loop).
     backend : {"auto", "python", "c"}
         Sensor loop (:func:`flatrack.simulation.sensing.simulate_batch`): ``auto`` runs it in C.
     draw : callable, optional
@@ -161,24 +161,27 @@ def paper_section(out_dir: Path, progress: Callable[[str], None] | None = None, 
             [s if k == "wheel_radius_scale" else 1.0 for k, s in points], MISMATCH_SEEDS)])
         width = np.concatenate([np.ones(SEEDS), np.repeat(
             [s if k == "track_width_scale" else 1.0 for k, s in points], MISMATCH_SEEDS)])
-        # Other outer loops (the robust section's) ride along on the mismatch robots, side by side.
-        extra = extra_loops(filename, scenario) if extra_loops is not None else []
-        controller = None
-        if extra:
-            n_mis = len(points) * MISMATCH_SEEDS
-            controller = SideBySide([(FlatnessController(scenario.controller, scenario.trajectory), SEEDS + n_mis)]
-                                    + [(ctl, n_mis) for _, ctl in extra])
-            radius = np.concatenate([radius] + [radius[SEEDS:]] * len(extra))
-            width = np.concatenate([width] + [width[SEEDS:]] * len(extra))
-        everything = simulate_batch(scenario, seeds + list(range(MISMATCH_SEEDS)) * len(points) * (1 + len(extra)),
-                                    config=sc, controller=controller,
+        mismatch_seeds = list(range(MISMATCH_SEEDS)) * len(points)
+        everything = simulate_batch(scenario, seeds + mismatch_seeds, config=sc,
                                     disturbance_overrides={"wheel_radius_scale": radius,
                                                            "track_width_scale": width}, backend=backend,
                                     series=("truth",))
         batch_metrics = everything.metrics[:SEEDS]
         err = everything.error_norm[:, :SEEDS]
-        ss = np.array([m["steady_state_mean_error_m"] for m in everything.metrics[SEEDS:]]).reshape(
-            1 + len(extra), len(points), MISMATCH_SEEDS)
+        ss = [np.array([m["steady_state_mean_error_m"] for m in everything.metrics[SEEDS:]])]
+        # Other outer loops (the robust section's) on the same mismatch robots, side by side in a batch of
+        # their own: the flatness loop's robots above run on the C loop, these on the Python loop (robots
+        # are independent, so the split changes no run).
+        extra = extra_loops(filename, scenario) if extra_loops is not None else []
+        if extra:
+            n_mis = len(mismatch_seeds)
+            others = simulate_batch(scenario, mismatch_seeds * len(extra), config=sc,
+                                    controller=SideBySide([(ctl, n_mis) for _, ctl in extra]),
+                                    disturbance_overrides={"wheel_radius_scale": np.tile(radius[SEEDS:], len(extra)),
+                                                           "track_width_scale": np.tile(width[SEEDS:], len(extra))},
+                                    backend=backend, series=())
+            ss.append(np.array([m["steady_state_mean_error_m"] for m in others.metrics]))
+        ss = np.concatenate(ss).reshape(1 + len(extra), len(points), MISMATCH_SEEDS)
         mismatch[label] = {p: ss[0, i] for i, p in enumerate(points)}
         if studies is not None:
             studies[label] = {"PD": mismatch[label], **{name: {p: ss[j + 1, i] for i, p in enumerate(points)}
