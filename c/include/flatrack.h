@@ -106,7 +106,8 @@ typedef enum ftk_status {
     /** The reference could not be evaluated: the callback reported an error or
      *  returned a non-finite value. */
     FTK_ERR_REFERENCE = -6,
-    /** A caller-provided output buffer is too small. */
+    /** A caller-provided output buffer is too small, or an evaluation
+     *  budget is spent (ftk_continuous_rhs). */
     FTK_ERR_CAPACITY = -7,
     /** A worker thread could not be started (batch simulator). */
     FTK_ERR_THREAD = -8,
@@ -544,6 +545,37 @@ size_t ftk_sim_sample_count(const ftk_sim_settings *sim);
 ftk_status ftk_simulate(const ftk_config *cfg, const ftk_trajectory *traj, const ftk_sim_settings *sim,
                         const ftk_initial *initial, ftk_real *out, size_t capacity, ftk_initial *final,
                         ftk_real *max_error);
+
+/* ------------------------------------------------------------------ continuous closed loop
+ * (src/ftk_continuous.c; flatrack.simulation.continuous). The closed loop of the paper's law and
+ * the unicycle as one ODE in s = (x, y, theta, u, ix, iy) (m, m, rad, m/s, m s, m s), for an
+ * adaptive integrator the caller runs. */
+
+/** Number of components of the state of the continuous closed loop. */
+#define FTK_CONTINUOUS_STATES 6
+
+/** A count of right-hand-side evaluations and its limit (the caller owns it; set used = 0). */
+typedef struct ftk_eval_budget {
+    size_t used;   /**< evaluations so far */
+    size_t limit;  /**< evaluations allowed */
+} ftk_eval_budget;
+
+/**
+ * Right-hand side of the continuous closed loop at time t (s):
+ * ds = (v cos theta, v sin theta, omega, u_dot, dix, diy), with (v, omega, u_dot) of ftk_law on
+ * the exact pose, the speed state u and the integral (ix, iy), and the reference of traj at t.
+ * For PID gains (ki != 0) the integral integrates the error (dix = e_x) unless the command is
+ * saturated, or |ix| >= integral_max and ix e_x >= 0 (anti-windup; likewise y); otherwise 0.
+ *
+ * @param s       FTK_CONTINUOUS_STATES values
+ * @param ds      receives FTK_CONTINUOUS_STATES values (zeros on an error)
+ * @param budget  counts the call (may be NULL: no limit)
+ * @return FTK_OK; FTK_FALLBACK (the law's fallback command was used); FTK_ERR_CAPACITY if the
+ *         budget was already spent (the call is not counted); FTK_ERR_REFERENCE; FTK_ERR_NULL,
+ *         FTK_ERR_NONFINITE or FTK_ERR_RANGE for bad inputs (a non-finite state among them).
+ */
+ftk_status ftk_continuous_rhs(const ftk_config *cfg, const ftk_trajectory *traj, ftk_real t, const ftk_real *s,
+                              ftk_real *ds, ftk_eval_budget *budget);
 
 /** Result of one robot of a batch. */
 typedef struct ftk_run_summary {

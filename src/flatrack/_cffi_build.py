@@ -17,7 +17,8 @@ from cffi import FFI
 _ROOT = Path("c")
 # The core library's sources and the batch simulator (ftk_batch.c, POSIX threads).
 SOURCES = [str(_ROOT / "src" / n) for n in ("ftk_controller.c", "ftk_trajectory.c", "ftk_sim.c", "ftk_status.c",
-                                            "ftk_estimators.c", "ftk_sensing.c", "ftk_batch.c")] + \
+                                            "ftk_estimators.c", "ftk_sensing.c", "ftk_batch.c",
+                                            "ftk_continuous.c")] + \
     [str(_ROOT / "gen" / "ftk_superellipse.c")]
 
 CDEF = """
@@ -219,6 +220,11 @@ ftk_status ftk_simulate_sensing_batch(const ftk_config *cfg, const ftk_trajector
                                       const ftk_plant_params *plants, const ftk_sensing_draws *draws,
                                       const ftk_sensing_record *record, ftk_real *workspace, size_t workspace_size,
                                       ftk_sensing_summary *summaries, int n_threads);
+
+#define FTK_CONTINUOUS_STATES 6
+typedef struct ftk_eval_budget { size_t used; size_t limit; } ftk_eval_budget;
+ftk_status ftk_continuous_rhs(const ftk_config *cfg, const ftk_trajectory *traj, ftk_real t, const ftk_real *s,
+                              ftk_real *ds, ftk_eval_budget *budget);
 
 const char *ftk_status_string(ftk_status status);
 const char *ftk_version(void);

@@ -59,7 +59,12 @@ def simulate(scenario: Scenario, *, backend: str = "python", **options) -> Simul
         for everything else (a continuous scenario stays continuous).
     **options
         Passed to the simulator: ``seed`` for sensor-based runs, ``reference``
-        for the C backend, ``controller`` and ``plant`` for sampled runs.
+        for the C backend, ``controller`` and ``plant`` for sampled runs, ``rhs``
+        for continuous runs (``"auto"``, ``"c"`` or ``"python"``: the ODE's
+        right-hand side, see
+        :func:`~flatrack.simulation.continuous.simulate_continuous`; the
+        default ``"auto"`` is the C core's where the reference has a native
+        evaluator).
 
     Returns
     -------
@@ -89,11 +94,12 @@ def simulate(scenario: Scenario, *, backend: str = "python", **options) -> Simul
 
         return simulate_c(scenario, **options)
     if scenario.simulation.mode == "continuous":
-        if options:
-            raise FlatrackError(f"unknown simulation option(s): {', '.join(sorted(options))}")
+        unknown = set(options) - {"rhs"}
+        if unknown:
+            raise FlatrackError(f"unknown simulation option(s): {', '.join(sorted(unknown))}")
         from flatrack.simulation.continuous import simulate_continuous  # noqa: PLC0415
 
-        return simulate_continuous(scenario)
+        return simulate_continuous(scenario, **options)
     unknown = set(options) - {"controller", "plant"}
     if unknown:
         raise FlatrackError(f"unknown simulation option(s): {', '.join(sorted(unknown))}")
