@@ -149,11 +149,18 @@ def _max_position_difference(a, b):
 def test_paper_case_runs_agree_and_match_the_closed_form(path):
     scenario = flatrack.load_scenario(path)
     c = flatrack.simulate(scenario)
+    scipy_c = continuous.simulate_continuous(scenario, solver="scipy")
     py = continuous.simulate_continuous(scenario, rhs="python")
-    assert c.info["rhs"] == "c" and py.info["rhs"] == "python"
+    assert (c.info["rhs"], c.info["solver"]) == ("c", "c")
+    assert (scipy_c.info["rhs"], scipy_c.info["solver"]) == ("c", "scipy")
+    assert (py.info["rhs"], py.info["solver"]) == ("python", "scipy")
+    # The C DOP853 is SciPy's step for step: the same evaluations, the same states to rounding.
+    assert c.info["rhs_evaluations"] == scipy_c.info["rhs_evaluations"]
+    assert _max_position_difference(c, scipy_c) < 1e-12
     assert _max_position_difference(c, py) < 1e-10
+    assert _max_position_difference(scipy_c, py) < 1e-10
     np.testing.assert_allclose(c.commands["v"], py.commands["v"], rtol=0, atol=1e-9)
-    for result in (c, py):
+    for result in (c, scipy_c, py):
         diff = result.metrics["closed_form_max_abs_diff_m"]
         assert diff is None or diff < 1e-8, (result.info["rhs"], diff)
 
@@ -162,10 +169,27 @@ def test_paper_case_runs_agree_and_match_the_closed_form(path):
 def test_runs_with_active_limits_agree(controller):
     scenario = _scenario(NATIVE["figure_eight"], CONTROLLERS[controller],
                          {"initial": {"x": 0.1, "y": -0.1, "theta": 0.4, "u": 0.3}, "a_max": 0.8, "omega_max": 1.5})
-    c = continuous.simulate_continuous(scenario, rhs="c")
+    c = continuous.simulate_continuous(scenario)
+    scipy_c = continuous.simulate_continuous(scenario, rhs="c", solver="scipy")
     py = continuous.simulate_continuous(scenario, rhs="python")
     assert c.commands["saturated"].any(), "the limits must be active for the comparison to mean anything"
-    assert _max_position_difference(c, py) < 1e-10
+    # A limit puts a kink in the right-hand side: whether a step across it is accepted can flip
+    # on a rounding, and the runs then differ by the integration error (~1e-10 m here) rather
+    # than by rounding; 1e-9 m still separates them from any difference in the law (>= 1e-6 m).
+    for a, b in ((c, scipy_c), (c, py), (scipy_c, py)):
+        assert _max_position_difference(a, b) < 1e-9
+
+
+def test_the_c_solver_matches_the_closed_form_from_far_away():
+    # Metres off the reference, heading backwards: the closed form of the linearised error holds
+    # while the speed stays away from 0 (checked by the run's own metrics).
+    scenario = _scenario(NATIVE["circle"], {"a": 1.2},
+                         {"initial": {"x": 2.0, "y": -1.0, "theta": 2.5, "u": 1.0}}, duration=3.5)
+    c = continuous.simulate_continuous(scenario)
+    assert c.info["solver"] == "c"
+    assert c.metrics["time_near_singular_s"] == 0 and c.metrics["time_saturated_s"] == 0
+    assert c.metrics["closed_form_max_abs_diff_m"] < 1e-8
+    assert c.metrics["max_deviation_m"] > 1.0
 
 
 def test_a_reference_without_native_evaluator_uses_the_python_rhs():
@@ -181,17 +205,37 @@ def test_forcing_the_python_rhs_through_simulate():
     scenario = _scenario(NATIVE["circle"])
     assert flatrack.simulate(scenario, rhs="python").info["rhs"] == "python"
     assert flatrack.simulate(scenario, rhs="c").info["rhs"] == "c"
+    assert flatrack.simulate(scenario, solver="scipy").info["solver"] == "scipy"
+    with pytest.raises(flatrack.FlatrackError, match="solver"):
+        flatrack.simulate(scenario, rhs="python", solver="c")
+    with pytest.raises(flatrack.FlatrackError, match="solver must be"):
+        flatrack.simulate(scenario, solver="lsoda")
     # backend="c" is the sampled C run, as before
     sampled = flatrack.simulate(scenario, backend="c")
     assert sampled.info["mode"] == "sampled" and "rhs" not in sampled.info
 
 
-@pytest.mark.parametrize("rhs", ["c", "python"])
-def test_the_budget_stops_a_stalled_run(rhs, monkeypatch):
+@pytest.mark.parametrize("rhs, solver", [("c", "c"), ("c", "scipy"), ("python", "scipy")])
+def test_the_budget_stops_a_stalled_run(rhs, solver, monkeypatch):
     module = importlib.import_module("flatrack.simulation.continuous")
     monkeypatch.setattr(module, "RHS_BUDGET_MIN", 5_000)
     monkeypatch.setattr(module, "RHS_BUDGET_PER_SECOND", 500)
     stalled = _scenario(TRAJECTORY_TABLES["circle"], robot={"initial": {"x": 4.0, "y": 1.0, "theta": 0.0, "u": 5.0},
-                                                 "wheel_speed_max": 90.0}, duration=4.0)
+                                                            "wheel_speed_max": 90.0}, duration=4.0)
     with pytest.raises(flatrack.FlatrackError, match="stalled at t = .* after 5000 evaluations"):
-        continuous.simulate_continuous(stalled, rhs=rhs)
+        continuous.simulate_continuous(stalled, rhs=rhs, solver=solver)
+
+
+def test_the_c_solver_rejects_bad_settings():
+    scenario = _scenario(NATIVE["circle"])
+    loop = continuous._c_rhs(scenario, 10**6)
+    sim = scenario.simulation
+    with pytest.raises(flatrack.FlatrackError, match="C core"):
+        loop.solve(np.zeros(6), np.array([0.0, 2.0, 1.0]), sim)  # output times not increasing
+    with pytest.raises(flatrack.FlatrackError, match="C core"):
+        loop.solve(np.array([0, 0, 0, np.nan, 0, 0]), np.array([0.0, 1.0]), sim)
+
+
+def test_the_dop853_tableau_is_scipys():
+    gen = importlib.import_module("runpy").run_path(str(ROOT / "c" / "gen" / "gen_dop853.py"))
+    assert (ROOT / "c" / "gen" / "ftk_dop853_coefficients.h").read_text() == gen["render"]()

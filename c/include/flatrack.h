@@ -548,8 +548,8 @@ ftk_status ftk_simulate(const ftk_config *cfg, const ftk_trajectory *traj, const
 
 /* ------------------------------------------------------------------ continuous closed loop
  * (src/ftk_continuous.c; flatrack.simulation.continuous). The closed loop of the paper's law and
- * the unicycle as one ODE in s = (x, y, theta, u, ix, iy) (m, m, rad, m/s, m s, m s), for an
- * adaptive integrator the caller runs. */
+ * the unicycle as one ODE in s = (x, y, theta, u, ix, iy) (m, m, rad, m/s, m s, m s): its
+ * right-hand side, for an integrator the caller runs, and DOP853 on it. */
 
 /** Number of components of the state of the continuous closed loop. */
 #define FTK_CONTINUOUS_STATES 6
@@ -576,6 +576,43 @@ typedef struct ftk_eval_budget {
  */
 ftk_status ftk_continuous_rhs(const ftk_config *cfg, const ftk_trajectory *traj, ftk_real t, const ftk_real *s,
                               ftk_real *ds, ftk_eval_budget *budget);
+
+/** Settings of ftk_continuous_solve (flatrack.scenario.SimulationSettings, continuous mode). */
+typedef struct ftk_continuous_settings {
+    ftk_real t0;     /**< start time, s, finite */
+    ftk_real t_end;  /**< end time, s, finite, > t0 */
+    ftk_real rtol;   /**< relative tolerance, > 0 (raised to 100 machine epsilons if smaller, as SciPy does) */
+    ftk_real atol;   /**< absolute tolerance (in each state's unit), >= 0 */
+} ftk_continuous_settings;
+
+/** What a run of ftk_continuous_solve did. */
+typedef struct ftk_continuous_stats {
+    size_t evaluations;  /**< right-hand-side evaluations (SciPy's nfev) */
+    size_t steps;        /**< accepted steps */
+    ftk_real t_stop;     /**< s: t_end, or on an error the time of the evaluation or step that failed */
+    int step_too_small;  /**< 1 if the run stopped because the step size fell below the spacing of the times */
+} ftk_continuous_stats;
+
+/**
+ * Integrate the continuous closed loop (ftk_continuous_rhs) from s0 at t0 to t_end by DOP853
+ * (order 8, adaptive), the algorithm of SciPy's solve_ivp(method="DOP853", t_eval=t_out): its
+ * tableau, initial step, error norm and step control, and the states at the output times from
+ * its dense output; the results differ from SciPy's by rounding only.
+ *
+ * @param s0       FTK_CONTINUOUS_STATES initial values
+ * @param t_out    n_out output times, increasing, within [t0, t_end]
+ * @param s_out    receives n_out rows of FTK_CONTINUOUS_STATES values (row-major); zeros on an error
+ * @param budget   counts every evaluation (may be NULL: no limit)
+ * @param stats    receives the counts (may be NULL)
+ * @return FTK_OK; FTK_ERR_CAPACITY if the budget was spent (stats->t_stop: when);
+ *         FTK_ERR_RANGE for invalid settings or output times, or if the step size fell below the
+ *         spacing of the times (stats->step_too_small = 1);
+ *         FTK_ERR_NONFINITE if the state stopped being finite (or a non-finite input);
+ *         FTK_ERR_REFERENCE; FTK_ERR_NULL.
+ */
+ftk_status ftk_continuous_solve(const ftk_config *cfg, const ftk_trajectory *traj, const ftk_real *s0,
+                                const ftk_continuous_settings *settings, const ftk_real *t_out, size_t n_out,
+                                ftk_real *s_out, ftk_eval_budget *budget, ftk_continuous_stats *stats);
 
 /** Result of one robot of a batch. */
 typedef struct ftk_run_summary {

@@ -1,5 +1,6 @@
 /* Unit tests of ftk_continuous.c: the right-hand side against the law written out here, its
- * anti-windup and budget, and an RK4 integration of it against the closed form of the error. */
+ * anti-windup and budget, an RK4 integration of it against the closed form of the error, and
+ * the DOP853 solver against the closed form, with its budget and input checks. */
 #include "ftk_test.h"
 
 static const ftk_real PX[4] = {0.0, 0.15, -1.125e-2, 3.75e-4}, PY[4] = {0.0, 0.0, 9e-3, -3e-4};
@@ -163,6 +164,82 @@ static void test_closed_form(void)
     CHECK(worst < 1e-9);
 }
 
+/* The paper's case 4, controller A, by ftk_continuous_solve at rtol 1e-11 (the scenario's settings):
+ * the closed form at every output time (100 Hz, dense output between the steps). */
+static void test_solve_closed_form(void)
+{
+    static double t_out[2001], s_out[2001 * FTK_CONTINUOUS_STATES];
+    const ftk_config cfg = ftk_test_config();
+    const ftk_trajectory traj = paper_polynomial();
+    const double s0[FTK_CONTINUOUS_STATES] = {0.1, 0.1, 0.5, 0.5, 0, 0};
+    const ftk_continuous_settings settings = {0.0, 20.0, 1e-11, 1e-12};
+    const double a = 1.2, e0x = 0.1, e0y = 0.1, de0x = 0.5 * cos(0.5) - 0.15, de0y = 0.5 * sin(0.5);
+    ftk_continuous_stats stats;
+    double worst = 0;
+    int n;
+    for (n = 0; n <= 2000; ++n) {
+        t_out[n] = n * 0.01;
+    }
+    CHECK_STATUS(ftk_continuous_solve(&cfg, &traj, s0, &settings, t_out, 2001, s_out, NULL, &stats), FTK_OK);
+    for (n = 0; n <= 2000; ++n) {
+        const double t = t_out[n], *s = s_out + n * FTK_CONTINUOUS_STATES;
+        const double px = PX[0] + t * (PX[1] + t * (PX[2] + t * PX[3]));
+        const double py = PY[0] + t * (PY[1] + t * (PY[2] + t * PY[3]));
+        const double cx = ((a * e0x + de0x) * t + e0x) * exp(-a * t);
+        const double cy = ((a * e0y + de0y) * t + e0y) * exp(-a * t);
+        worst = fmax(worst, fmax(fabs(s[0] - px - cx), fabs(s[1] - py - cy)));
+    }
+    printf("case 4 by DOP853: %zu evaluations, %zu steps, max deviation from the closed form %.3g m\n",
+           stats.evaluations, stats.steps, worst);
+    CHECK(worst < 1e-9);
+    CHECK(s_out[0] == 0.1 && s_out[2] == 0.5); /* the first output time is the start */
+    /* SciPy's solve_ivp takes 2447 evaluations on this run; libm roundings may shift a step or two */
+    CHECK(stats.evaluations + 30 >= 2447 && stats.evaluations <= 2447 + 30);
+    CHECK(stats.t_stop == 20.0 && !stats.step_too_small);
+}
+
+static void test_solve_budget_and_errors(void)
+{
+    double t_out[3] = {0.0, 1.0, 2.0}, s_out[3 * FTK_CONTINUOUS_STATES];
+    const ftk_config cfg = ftk_test_config();
+    const ftk_trajectory traj = paper_polynomial();
+    double s0[FTK_CONTINUOUS_STATES] = {0.1, 0.1, 0.5, 0.5, 0, 0};
+    ftk_continuous_settings settings = {0.0, 2.0, 1e-11, 1e-12};
+    ftk_eval_budget budget = {0, 100};
+    ftk_continuous_stats stats;
+    int i;
+    CHECK_STATUS(ftk_continuous_solve(&cfg, &traj, s0, &settings, t_out, 3, s_out, &budget, &stats),
+                 FTK_ERR_CAPACITY);
+    CHECK(budget.used == 100 && stats.evaluations == 100);
+    CHECK(stats.t_stop > 0 && stats.t_stop < 2.0);
+    for (i = 0; i < 3 * FTK_CONTINUOUS_STATES; ++i) {
+        CHECK(s_out[i] == 0);
+    }
+    budget.used = 0;
+    budget.limit = 100000;
+    CHECK_STATUS(ftk_continuous_solve(&cfg, &traj, s0, &settings, t_out, 3, s_out, &budget, &stats), FTK_OK);
+    CHECK(budget.used == stats.evaluations && stats.steps > 0);
+    CHECK_STATUS(ftk_continuous_solve(&cfg, &traj, s0, &settings, NULL, 0, NULL, NULL, NULL), FTK_OK);
+    CHECK_STATUS(ftk_continuous_solve(NULL, &traj, s0, &settings, t_out, 3, s_out, NULL, NULL), FTK_ERR_NULL);
+    CHECK_STATUS(ftk_continuous_solve(&cfg, &traj, s0, &settings, NULL, 3, s_out, NULL, NULL), FTK_ERR_NULL);
+    t_out[1] = 3.0; /* beyond t_end */
+    CHECK_STATUS(ftk_continuous_solve(&cfg, &traj, s0, &settings, t_out, 3, s_out, NULL, NULL), FTK_ERR_RANGE);
+    t_out[1] = 2.0; /* not increasing */
+    CHECK_STATUS(ftk_continuous_solve(&cfg, &traj, s0, &settings, t_out, 3, s_out, NULL, NULL), FTK_ERR_RANGE);
+    t_out[1] = 1.0;
+    settings.t_end = 0.0;
+    CHECK_STATUS(ftk_continuous_solve(&cfg, &traj, s0, &settings, t_out, 1, s_out, NULL, NULL), FTK_ERR_RANGE);
+    settings.t_end = 2.0;
+    settings.rtol = 0.0;
+    CHECK_STATUS(ftk_continuous_solve(&cfg, &traj, s0, &settings, t_out, 3, s_out, NULL, NULL), FTK_ERR_RANGE);
+    settings.rtol = NAN;
+    CHECK_STATUS(ftk_continuous_solve(&cfg, &traj, s0, &settings, t_out, 3, s_out, NULL, NULL), FTK_ERR_NONFINITE);
+    settings.rtol = 1e-11;
+    s0[2] = INFINITY;
+    CHECK_STATUS(ftk_continuous_solve(&cfg, &traj, s0, &settings, t_out, 3, s_out, NULL, &stats), FTK_ERR_NONFINITE);
+    CHECK(stats.evaluations == 0);
+}
+
 int main(int argc, char **argv)
 {
     (void)argc;
@@ -171,5 +248,7 @@ int main(int argc, char **argv)
     test_anti_windup();
     test_budget_and_errors();
     test_closed_form();
+    test_solve_closed_form();
+    test_solve_budget_and_errors();
     return ftk_test_finish("test_ftk_continuous");
 }

@@ -60,10 +60,11 @@ def simulate(scenario: Scenario, *, backend: str = "python", **options) -> Simul
     **options
         Passed to the simulator: ``seed`` for sensor-based runs, ``reference``
         for the C backend, ``controller`` and ``plant`` for sampled runs, ``rhs``
-        for continuous runs (``"auto"``, ``"c"`` or ``"python"``: the ODE's
-        right-hand side, see
-        :func:`~flatrack.simulation.continuous.simulate_continuous`; the
-        default ``"auto"`` is the C core's where the reference has a native
+        and ``solver`` for continuous runs (the ODE's right-hand side,
+        ``"auto"``, ``"c"`` or ``"python"``, and its DOP853, ``"auto"``,
+        ``"c"`` or ``"scipy"``; see
+        :func:`~flatrack.simulation.continuous.simulate_continuous`: by
+        default both are the C core's where the reference has a native
         evaluator).
 
     Returns
@@ -94,7 +95,7 @@ def simulate(scenario: Scenario, *, backend: str = "python", **options) -> Simul
 
         return simulate_c(scenario, **options)
     if scenario.simulation.mode == "continuous":
-        unknown = set(options) - {"rhs"}
+        unknown = set(options) - {"rhs", "solver"}
         if unknown:
             raise FlatrackError(f"unknown simulation option(s): {', '.join(sorted(unknown))}")
         from flatrack.simulation.continuous import simulate_continuous  # noqa: PLC0415

@@ -20,7 +20,7 @@ from flatrack.errors import FlatrackError
 from flatrack.simulation.result import SimulationResult, build_result
 from flatrack.simulation.scenario import Scenario
 
-__all__ = ["simulate_continuous", "law_series", "RHS_BUDGET_MIN", "RHS_BUDGET_PER_SECOND", "RHS_CHOICES"]
+__all__ = ["simulate_continuous", "law_series", "RHS_BUDGET_MIN", "RHS_BUDGET_PER_SECOND", "RHS_CHOICES", "SOLVER_CHOICES"]
 
 #: Right-hand-side evaluations allowed: at least RHS_BUDGET_MIN, else RHS_BUDGET_PER_SECOND per
 #: simulated second (smooth runs use a few hundred per second).
@@ -49,6 +49,8 @@ def law_series(cfg, x, y, theta, u, ix, iy, ref: np.ndarray) -> dict:
 #: Right-hand sides of :func:`simulate_continuous`: "auto" is the C one where the reference has a native
 #: C evaluator, else the Python one.
 RHS_CHOICES = ("auto", "c", "python")
+#: Integrators of :func:`simulate_continuous`: "auto" is the C one where the right-hand side is C.
+SOLVER_CHOICES = ("auto", "c", "scipy")
 
 
 def _python_rhs(scenario: Scenario, budget: int, reference=None):
@@ -79,42 +81,71 @@ def _python_rhs(scenario: Scenario, budget: int, reference=None):
     return rhs
 
 
-def _c_rhs(scenario: Scenario, budget: int):
-    """The right-hand side in the C core (``ftk_continuous_rhs``), or None without a native reference.
+class _CLoop:
+    """The closed loop in the C core: its right-hand side (a call) and DOP853 on it (:meth:`solve`).
 
     The reference is the C backend's (:mod:`flatrack.simulation.backend_c`): a native evaluator
-    checked against the Python one, never a callback (the Python right-hand side is faster then).
+    checked against the Python one.
     """
+
+    def __init__(self, scenario: Scenario, ref, budget: int):
+        from flatrack.simulation import backend_c  # noqa: PLC0415 (compiled extension)
+
+        self._backend = backend_c
+        self.name = scenario.name
+        self.ffi, self.lib = backend_c.ffi, backend_c.lib
+        self.cfg = backend_c.c_config(scenario.controller)
+        self.ref = ref  # keeps the arrays the C trajectory points into alive
+        self.counter = self.ffi.new("ftk_eval_budget *")
+        self.counter.limit = budget
+        self.budget = budget
+
+    def __call__(self, t, s):
+        """The right-hand side for :func:`scipy.integrate.solve_ivp`: an array (6,) a call."""
+        # A fresh output array a call: the integrator keeps the derivatives it is given.
+        ds = np.empty(6)
+        from_buffer = self.ffi.from_buffer
+        status = self.lib.ftk_continuous_rhs(self.cfg, self.ref.traj, t, from_buffer("double[]", s),
+                                             from_buffer("double[]", ds), self.counter)
+        if status < 0:
+            if status == self.lib.FTK_ERR_CAPACITY:
+                raise _Stalled(t)
+            self._backend._check(status, f"{self.name}: continuous right-hand side at t = {t:.6g} s")
+        return ds
+
+    def solve(self, s0: np.ndarray, t_eval: np.ndarray, sim) -> tuple[np.ndarray, int]:
+        """DOP853 in C (``ftk_continuous_solve``): the states (N, 6) at ``t_eval`` and the evaluations."""
+        ffi, lib = self.ffi, self.lib
+        settings = ffi.new("ftk_continuous_settings *")
+        settings.t0, settings.t_end, settings.rtol, settings.atol = 0.0, sim.duration, sim.rtol, sim.atol
+        stats = ffi.new("ftk_continuous_stats *")
+        s0 = np.ascontiguousarray(s0, dtype=np.float64)
+        t_eval = np.ascontiguousarray(t_eval, dtype=np.float64)
+        out = np.empty((len(t_eval), 6))
+        status = lib.ftk_continuous_solve(self.cfg, self.ref.traj, ffi.from_buffer("double[]", s0), settings,
+                                          ffi.from_buffer("double[]", t_eval), len(t_eval),
+                                          ffi.from_buffer("double[]", out), self.counter, stats)
+        if status == lib.FTK_ERR_CAPACITY:
+            raise _Stalled(stats.t_stop)
+        if stats.step_too_small:
+            raise FlatrackError(f"{self.name}: integration failed at t = {stats.t_stop:.6g} s (the step size fell "
+                                f"below the spacing of the times)")
+        self._backend._check(status, f"{self.name}: continuous integration (stopped at t = {stats.t_stop:.6g} s)")
+        return out, int(stats.evaluations)
+
+
+def _c_rhs(scenario: Scenario, budget: int) -> _CLoop | None:
+    """The closed loop in C, or None without a compiled core or a native reference."""
     from flatrack.simulation import backend_c  # noqa: PLC0415 (compiled extension)
 
     if not backend_c.available():
         return None
+    # A callback reference would make the C right-hand side call back into Python: no gain.
     ref = backend_c._reference(scenario, "auto", scenario.simulation.duration)
-    if ref.source != "native":
-        return None
-    ffi, lib = backend_c.ffi, backend_c.lib
-    cfg = backend_c.c_config(scenario.controller)
-    counter = ffi.new("ftk_eval_budget *")
-    counter.limit = budget
-    fn, traj, from_buffer, empty = lib.ftk_continuous_rhs, ref.traj, ffi.from_buffer, np.empty
-    capacity, n_states = lib.FTK_ERR_CAPACITY, lib.FTK_CONTINUOUS_STATES
-    keep = ref.keep  # the arrays the C trajectory points into live as long as rhs
-
-    def rhs(t, s):
-        # A fresh output array a call: the integrator keeps the derivatives it is given.
-        ds = empty(n_states)
-        status = fn(cfg, traj, t, from_buffer("double[]", s), from_buffer("double[]", ds), counter)
-        if status < 0:
-            if status == capacity:
-                raise _Stalled(t)
-            backend_c._check(status, f"{scenario.name}: continuous right-hand side at t = {t:.6g} s")
-        return ds
-
-    rhs.keep = keep
-    return rhs
+    return _CLoop(scenario, ref, budget) if ref.source == "native" else None
 
 
-def simulate_continuous(scenario: Scenario, *, rhs: str = "auto") -> SimulationResult:
+def simulate_continuous(scenario: Scenario, *, rhs: str = "auto", solver: str = "auto") -> SimulationResult:
     """Simulate the scenario's closed loop as one ODE (see the module docstring).
 
     Parameters
@@ -126,20 +157,25 @@ def simulate_continuous(scenario: Scenario, *, rhs: str = "auto") -> SimulationR
         native C evaluator), ``"python"`` :func:`flatrack.core.law.control_law` on floats with the
         Python reference, ``"auto"`` the C one where it applies. Both evaluate the same law and
         reference (to rounding), so the runs agree to integrator precision.
+    solver : {"auto", "c", "scipy"}
+        The DOP853 that integrates it: ``"scipy"`` :func:`scipy.integrate.solve_ivp`, ``"c"`` the
+        C core's (``ftk_continuous_solve``, SciPy's algorithm step for step; needs the C
+        right-hand side), ``"auto"`` the C one with the C right-hand side.
 
     Returns
     -------
     SimulationResult
-        ``info["rhs"]`` says which right-hand side ran (``"c"`` or ``"python"``),
-        ``info["rhs_evaluations"]`` how many times.
+        ``info["rhs"]`` and ``info["solver"]`` say which ran (``"c"`` or ``"python"``; ``"c"`` or
+        ``"scipy"``), ``info["rhs_evaluations"]`` how many evaluations.
     """
-    from scipy.integrate import solve_ivp  # noqa: PLC0415 (keeps `import flatrack` light)
-
     if rhs not in RHS_CHOICES:
         raise FlatrackError(f"rhs must be {', '.join(RHS_CHOICES)}, got {rhs!r}")
+    if solver not in SOLVER_CHOICES:
+        raise FlatrackError(f"solver must be {', '.join(SOLVER_CHOICES)}, got {solver!r}")
+    if solver == "c" and rhs == "python":
+        raise FlatrackError("solver \"c\" integrates the C right-hand side only (rhs \"c\" or \"auto\")")
     cfg = scenario.controller
     sim = scenario.simulation
-    traj = scenario.trajectory
     lo, hi = cfg.u_bounds
     ini = scenario.initial
     s0 = np.array([ini.x, ini.y, ini.theta, min(max(ini.u, lo), hi), 0.0, 0.0])
@@ -148,27 +184,35 @@ def simulate_continuous(scenario: Scenario, *, rhs: str = "auto") -> SimulationR
     # steps for ever. A smooth run needs a few hundred evaluations per simulated second,
     # so stop with a clear message far beyond that instead of hanging.
     budget = int(max(RHS_BUDGET_MIN, RHS_BUDGET_PER_SECOND * sim.duration))
-    chosen = None if rhs == "python" else _c_rhs(scenario, budget)
-    if chosen is None and rhs == "c":
+    loop = None if rhs == "python" else _c_rhs(scenario, budget)
+    if loop is None and (rhs == "c" or solver == "c"):
         raise FlatrackError(f"{scenario.name}: the C right-hand side needs a reference with a native C evaluator")
-    used = "python" if chosen is None else "c"
-    fun = _python_rhs(scenario, budget) if chosen is None else chosen
-
     n = int(round(sim.duration * sim.output_rate_hz))
     t_eval = np.linspace(0.0, sim.duration, n + 1)
+    used_solver = "c" if loop is not None and solver != "scipy" else "scipy"
     try:
-        sol = solve_ivp(fun, (0.0, sim.duration), s0, method="DOP853", t_eval=t_eval,
-                        rtol=sim.rtol, atol=sim.atol)
+        if used_solver == "c":
+            s, nfev = loop.solve(s0, t_eval, sim)
+        else:
+            s, nfev = _solve_scipy(scenario, _python_rhs(scenario, budget) if loop is None else loop, s0, t_eval)
     except _Stalled as stall:
         raise FlatrackError(
             f"{scenario.name}: continuous integration stalled at t = {stall.t:.6g} s after {budget} "
             f"evaluations (an active limit makes the closed loop discontinuous); use "
             f'simulation.mode = "sampled" or a looser simulation.rtol') from None
+    ref = np.moveaxis(scenario.trajectory.derivatives(t_eval, 2), -1, 0)
+    cmds = law_series(cfg, s[:, 0], s[:, 1], s[:, 2], s[:, 3], s[:, 4], s[:, 5], ref)
+    info = {"mode": "continuous", "backend": "python", "integrator": "DOP853", "rhs": "python" if loop is None else "c",
+            "solver": used_solver, "rtol": sim.rtol, "atol": sim.atol, "rhs_evaluations": nfev}
+    return build_result(scenario, t_eval, s[:, :4].copy(), ref, cmds, info)
+
+
+def _solve_scipy(scenario: Scenario, fun, s0: np.ndarray, t_eval: np.ndarray) -> tuple[np.ndarray, int]:
+    """SciPy's DOP853 on ``fun``: the states (N, 6) at ``t_eval`` and the evaluations."""
+    from scipy.integrate import solve_ivp  # noqa: PLC0415 (keeps `import flatrack` light)
+
+    sim = scenario.simulation
+    sol = solve_ivp(fun, (0.0, sim.duration), s0, method="DOP853", t_eval=t_eval, rtol=sim.rtol, atol=sim.atol)
     if sol.status != 0:
         raise FlatrackError(f"{scenario.name}: integration failed ({sol.message})")
-    s = sol.y.T
-    ref = np.moveaxis(traj.derivatives(t_eval, 2), -1, 0)
-    cmds = law_series(cfg, s[:, 0], s[:, 1], s[:, 2], s[:, 3], s[:, 4], s[:, 5], ref)
-    info = {"mode": "continuous", "backend": "python", "integrator": "DOP853", "rhs": used,
-            "rtol": sim.rtol, "atol": sim.atol, "rhs_evaluations": int(sol.nfev)}
-    return build_result(scenario, t_eval, s[:, :4].copy(), ref, cmds, info)
+    return sol.y.T, int(sol.nfev)
