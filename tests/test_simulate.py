@@ -207,13 +207,14 @@ def test_replace_validates_again():
         plain.replace(initial=replace(plain.initial, x=math.inf))
 
 
-def test_integration_failure_is_reported(monkeypatch):
+@pytest.mark.parametrize("rhs", ["c", "python"])
+def test_integration_failure_is_reported(monkeypatch, rhs):
     class Failed:
         status, message, nfev = -1, "step size too small", 0
 
     monkeypatch.setattr("scipy.integrate.solve_ivp", lambda *a, **k: Failed())
     with pytest.raises(FlatrackError, match="integration failed"):
-        flatrack.simulate(make_scenario("polynomial", simulation={"duration": 0.5}))
+        flatrack.simulate(make_scenario("polynomial", simulation={"duration": 0.5}), rhs=rhs, solver="scipy")
 
 
 @pytest.mark.parametrize("theta", [1e15, -3e8, 7.0, 4.0])

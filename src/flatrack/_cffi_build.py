@@ -225,7 +225,9 @@ ftk_status ftk_simulate_sensing_batch(const ftk_config *cfg, const ftk_trajector
 typedef struct ftk_eval_budget { size_t used; size_t limit; } ftk_eval_budget;
 ftk_status ftk_continuous_rhs(const ftk_config *cfg, const ftk_trajectory *traj, ftk_real t, const ftk_real *s,
                               ftk_real *ds, ftk_eval_budget *budget);
-typedef struct ftk_continuous_settings { ftk_real t0; ftk_real t_end; ftk_real rtol; ftk_real atol; } ftk_continuous_settings;
+typedef struct ftk_continuous_settings {
+    ftk_real t0; ftk_real t_end; ftk_real rtol; ftk_real atol;
+} ftk_continuous_settings;
 typedef struct ftk_continuous_stats {
     size_t evaluations; size_t steps; ftk_real t_stop; int step_too_small;
 } ftk_continuous_stats;

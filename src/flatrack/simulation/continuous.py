@@ -3,10 +3,22 @@
 The state ``s = (x, y, theta, u, ix, iy)`` (m, m, rad, m/s, m s, m s) of the
 unicycle, the controller's speed state and the PID integral is integrated by
 DOP853 (8th order, adaptive) with tight tolerances; the output is a uniform
-grid at ``output_rate_hz``. The right-hand side evaluates the law of
-:mod:`flatrack.core.law` on floats; the outputs on the grid are evaluated by
-the same function on arrays over time. With PD gains and no active limit the
-simulated error matches the closed form to integrator precision.
+grid at ``output_rate_hz``. With PD gains and no active limit the simulated
+error matches the closed form to integrator precision.
+
+Two right-hand sides evaluate the same law and reference (to rounding):
+
+- ``"c"``: ``ftk_continuous_rhs`` of the C core (the reference of the C
+  backend's native evaluator, the law of ``c/src/ftk_law.h``), integrated by
+  the C core's DOP853 (``ftk_continuous_solve``, SciPy's ``solve_ivp``
+  algorithm step for step) or, with ``solver="scipy"``, by SciPy;
+- ``"python"``: :func:`flatrack.core.law.control_law` on floats with the
+  reference's ``derivatives``, integrated by SciPy; used for references
+  without a native C evaluator (``expression``, trajectory objects of other
+  types) and when asked for.
+
+Either way the outputs on the grid are evaluated by
+:func:`flatrack.core.law.control_law` on arrays over time (:func:`law_series`).
 """
 
 from __future__ import annotations
@@ -20,7 +32,8 @@ from flatrack.errors import FlatrackError
 from flatrack.simulation.result import SimulationResult, build_result
 from flatrack.simulation.scenario import Scenario
 
-__all__ = ["simulate_continuous", "law_series", "RHS_BUDGET_MIN", "RHS_BUDGET_PER_SECOND", "RHS_CHOICES", "SOLVER_CHOICES"]
+__all__ = ["simulate_continuous", "law_series", "RHS_BUDGET_MIN", "RHS_BUDGET_PER_SECOND", "RHS_CHOICES",
+           "SOLVER_CHOICES"]
 
 #: Right-hand-side evaluations allowed: at least RHS_BUDGET_MIN, else RHS_BUDGET_PER_SECOND per
 #: simulated second (smooth runs use a few hundred per second).
