@@ -124,6 +124,20 @@ size_t ftk_sim_sample_count(const ftk_sim_settings *sim);
 ftk_status ftk_simulate(const ftk_config *cfg, const ftk_trajectory *traj, const ftk_sim_settings *sim,
                         const ftk_initial *initial, ftk_real *out, size_t capacity, ftk_initial *final,
                         ftk_real *max_error);
+#define FTK_CONTINUOUS_STATES 6
+typedef struct ftk_eval_budget { size_t used; size_t limit; } ftk_eval_budget;
+ftk_status ftk_continuous_rhs(const ftk_config *cfg, const ftk_trajectory *traj, ftk_real t, const ftk_real *s,
+                              ftk_real *ds, ftk_eval_budget *budget);
+typedef struct ftk_continuous_settings {
+    ftk_real t0; ftk_real t_end; ftk_real rtol; ftk_real atol;
+} ftk_continuous_settings;
+typedef struct ftk_continuous_stats {
+    size_t evaluations; size_t steps; ftk_real t_stop; int step_too_small;
+} ftk_continuous_stats;
+ftk_status ftk_continuous_solve(const ftk_config *cfg, const ftk_trajectory *traj, const ftk_real *s0,
+                                const ftk_continuous_settings *settings, const ftk_real *t_out, size_t n_out,
+                                ftk_real *s_out, ftk_eval_budget *budget, ftk_continuous_stats *stats);
+
 typedef struct ftk_run_summary {
     ftk_initial final; ftk_real max_error; ftk_real final_error; ftk_status status;
 } ftk_run_summary;
@@ -220,20 +234,6 @@ ftk_status ftk_simulate_sensing_batch(const ftk_config *cfg, const ftk_trajector
                                       const ftk_plant_params *plants, const ftk_sensing_draws *draws,
                                       const ftk_sensing_record *record, ftk_real *workspace, size_t workspace_size,
                                       ftk_sensing_summary *summaries, int n_threads);
-
-#define FTK_CONTINUOUS_STATES 6
-typedef struct ftk_eval_budget { size_t used; size_t limit; } ftk_eval_budget;
-ftk_status ftk_continuous_rhs(const ftk_config *cfg, const ftk_trajectory *traj, ftk_real t, const ftk_real *s,
-                              ftk_real *ds, ftk_eval_budget *budget);
-typedef struct ftk_continuous_settings {
-    ftk_real t0; ftk_real t_end; ftk_real rtol; ftk_real atol;
-} ftk_continuous_settings;
-typedef struct ftk_continuous_stats {
-    size_t evaluations; size_t steps; ftk_real t_stop; int step_too_small;
-} ftk_continuous_stats;
-ftk_status ftk_continuous_solve(const ftk_config *cfg, const ftk_trajectory *traj, const ftk_real *s0,
-                                const ftk_continuous_settings *settings, const ftk_real *t_out, size_t n_out,
-                                ftk_real *s_out, ftk_eval_budget *budget, ftk_continuous_stats *stats);
 
 const char *ftk_status_string(ftk_status status);
 const char *ftk_version(void);
