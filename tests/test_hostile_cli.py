@@ -124,7 +124,7 @@ def _read_only_dir(tmp_path: Path) -> Path | None:
     return None
 
 
-@pytest.mark.parametrize("command", ["run", "sweep", "paper"])
+@pytest.mark.parametrize("command", ["run", "sweep", "paper", "synth", "analyze"])
 @pytest.mark.parametrize("kind", ["file", "beneath a file", "read-only dir", "beneath a read-only dir"])
 def test_out_that_cannot_be_written_is_one_line_before_work_starts(tmp_path, capsys, command, kind):
     scenario = write(tmp_path, scenario_text())
@@ -140,7 +140,9 @@ def test_out_that_cannot_be_written_is_one_line_before_work_starts(tmp_path, cap
         if ro is None:
             pytest.skip("no read-only directory available")
         out, words = (ro, "not writable") if kind == "read-only dir" else (ro / "sub", "cannot create")
-    args = {"run": ["run", scenario], "sweep": ["sweep", sweep, "--workers", "1"], "paper": ["paper", "--case", "1"]}
+    model = Path(__file__).resolve().parents[1] / "examples" / "models" / "ddwmr_forward.toml"
+    args = {"run": ["run", scenario], "sweep": ["sweep", sweep, "--workers", "1"], "paper": ["paper", "--case", "1"],
+            "synth": ["synth", model, "--quiet"], "analyze": ["analyze", scenario, "--no-plots", "--quiet"]}
     status, stdout, stderr = main(capsys, *args[command], "--out", out)
     one_error_line(status, stdout, stderr, f"--out {out}: ", words)
     assert blocker.read_text() == "not a directory\n"

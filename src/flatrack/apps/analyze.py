@@ -13,7 +13,6 @@ and ``DIR/bode_noise.png`` (see :mod:`flatrack.control.analysis`, docs/robust.md
 from __future__ import annotations
 
 import argparse
-import json
 import math
 from pathlib import Path
 
@@ -152,8 +151,10 @@ def _plots(analyses, out: Path) -> list[Path]:
 def handler(args) -> int:
     """Run ``flatrack analyze``; returns the exit status."""
     from flatrack.api import load_scenario  # noqa: PLC0415
+    from flatrack.apps.cli import prepare_out  # noqa: PLC0415
     from flatrack.control.analysis import analyse_loop, standard_loops  # noqa: PLC0415
     from flatrack.errors import FlatrackError  # noqa: PLC0415
+    from flatrack.strict_json import write_json  # noqa: PLC0415
 
     if not (math.isfinite(args.delta) and -0.5 < args.delta < 1.0):
         raise FlatrackError(f"--delta: must be a relative error in (-0.5, 1), got {args.delta:g}")
@@ -165,13 +166,12 @@ def handler(args) -> int:
     noise = None
     if sens is not None and not sens.sensors.ideal and sens.sensors.lps.enabled:
         noise = (sens.sensors.lps.noise_std, sens.sensors.lps.rate_hz)
-    out = Path(args.out) if args.out else Path(f"analysis_{Path(args.scenario).stem}")
-    out.mkdir(parents=True, exist_ok=True)
+    out = prepare_out(args.out if args.out else f"analysis_{Path(args.scenario).stem}")
     payload = {"scenario": scenario.name, "source": str(args.scenario), "wheel_radius_delta": args.delta,
                "reference_speed_m_s": speed, "reference_path_rate_rad_s": rate,
                "todays_formula_m": scenario.controller.gains.kd * speed * args.delta / scenario.controller.gains.kp,
                "loops": [a.as_dict() for a in analyses]}
-    (out / "analysis.json").write_text(json.dumps(payload, indent=2) + "\n")
+    write_json(out / "analysis.json", payload)
     written = ["analysis.json"] + ([] if args.no_plots else [p.name for p in _plots(analyses, out)])
     if not args.quiet:
         print(_report(scenario, analyses, speed, rate, args.delta, noise))

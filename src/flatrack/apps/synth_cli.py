@@ -37,6 +37,10 @@ def handler(args) -> int:
     from flatrack.synthesis import derivation_text, load_model, synthesize, write_outputs  # noqa: PLC0415
 
     try:
+        if args.out is not None:
+            from flatrack.apps.cli import prepare_out  # noqa: PLC0415
+
+            prepare_out(args.out)          # a bad --out fails before the synthesis
         model = load_model(args.model, keep_symbolic=getattr(args, "symbolic", False))
         result = synthesize(model)
         if not args.quiet:

@@ -18,11 +18,11 @@ null), ``rho_solutions``, ``condition1_det``, ``singular_set`` (text),
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import sympy as sp
 
+from flatrack.strict_json import dumps as json_dumps
 from flatrack.synthesis.engine import Synthesis
 
 __all__ = ["to_dict", "to_json", "derivation_markdown", "derivation_text", "write_outputs"]
@@ -75,7 +75,7 @@ def to_dict(res: Synthesis, model_file: str | None = None) -> dict:
 
 def to_json(res: Synthesis, model_file: str | None = None) -> str:
     """``synthesis.json`` text (indented, trailing newline; no timing, so it is reproducible)."""
-    return json.dumps(to_dict(res, model_file), indent=2) + "\n"
+    return json_dumps(to_dict(res, model_file), indent=2) + "\n"
 
 
 def _tex_vec(exprs) -> str:
