@@ -233,159 +233,187 @@ def parse_expression(text: str, symbols: Mapping[str, sp.Symbol] | Iterable[str]
         table = dict(symbols)
     else:
         table = {name: sp.Symbol(name, real=True) for name in symbols}
-    funcs = FUNCTIONS if functions is None else functions
-    shown = _show(text)
+    compiler = _Compiler(table, FUNCTIONS if functions is None else functions, _show(text))
+    expr, _ = compiler.build(tree, 0, 0)
+    check_real_finite(expr, f"expression {compiler.shown}")
+    return expr
 
-    def refuse_constant(node: ast.AST, problem: str) -> ExpressionError:
+
+def _has_name(node: ast.AST, names) -> bool:
+    return any(isinstance(n, ast.Name) and n.id in names for n in ast.walk(node))
+
+
+class _Compiler:
+    """The bounded compiler of one expression: syntax node -> (SymPy expression, float value if constant).
+
+    ``depth`` counts syntax levels (bounded by :data:`MAX_DEPTH`), ``fdepth`` nested
+    functions and variable powers (bounded by :data:`MAX_FUNCTION_DEPTH`).
+    """
+
+    def __init__(self, table: dict, funcs: Mapping[str, object], shown: str):
+        self.table = table
+        self.funcs = funcs
+        self.shown = shown
+
+    def refuse_constant(self, node: ast.AST, problem: str) -> ExpressionError:
         try:
             part = ast.unparse(node)
         except Exception:  # noqa: BLE001 - only for the message
             part = "a constant"
         if len(part) > 40:
             part = part[:37] + "..."
-        return ExpressionError(f"constant {part!r} {problem} in {shown}")
+        return ExpressionError(f"constant {part!r} {problem} in {self.shown}")
 
-    def value_of(expr: sp.Expr, node: ast.AST) -> float | None:
+    def value_of(self, expr: sp.Expr, node: ast.AST) -> float | None:
         """Float value of a constant SymPy result reached by cancellation (t - t), else None."""
         if expr.free_symbols:
             return None
         if expr.is_Number:
             problem = _number_problem(expr)
             if problem:
-                raise refuse_constant(node, problem)
+                raise self.refuse_constant(node, problem)
             return float(expr)
-        check_real_finite(expr, f"constant {ast.unparse(node)!r} in {shown}")
+        check_real_finite(expr, f"constant {ast.unparse(node)!r} in {self.shown}")
         try:
             value = complex(expr.evalf(20))
         except (TypeError, ValueError, OverflowError):
-            raise refuse_constant(node, "is not a finite real number") from None
+            raise self.refuse_constant(node, "is not a finite real number") from None
         if abs(value.imag) > 1e-12 * max(1.0, abs(value.real)):
-            raise refuse_constant(node, "is not a real number")
+            raise self.refuse_constant(node, "is not a real number")
         return value.real
 
-    def build(node: ast.AST, depth: int, fdepth: int) -> tuple[sp.Expr, float | None]:
+    def checked_float(self, node: ast.AST, compute, *, function: bool = False) -> float:
+        """``compute()`` on constants in floating point, refused unless finite, real and in range.
+
+        For an operator a zero divisor is a division by zero; for a ``function`` call, like a
+        domain error, a value that is not a finite real number.
+        """
+        try:
+            value = compute()
+        except OverflowError:
+            raise self.refuse_constant(node, f"exceeds {MAX_CONSTANT:g} in magnitude") from None
+        except ZeroDivisionError:
+            if function:
+                raise self.refuse_constant(node, "is not a finite real number") from None
+            raise ExpressionError(f"division by zero in {self.shown}") from None
+        except ValueError:
+            raise self.refuse_constant(node, "is not a finite real number" if function
+                                       else "is not a real number") from None
+        problem = _float_problem(value)
+        if problem:
+            raise self.refuse_constant(node, problem)
+        return value
+
+    def nesting(self, fdepth: int) -> None:
+        if fdepth > MAX_FUNCTION_DEPTH:
+            raise ExpressionError(f"expression {self.shown} nests functions and powers more than "
+                                  f"{MAX_FUNCTION_DEPTH} deep")
+
+    def build(self, node: ast.AST, depth: int, fdepth: int) -> tuple[sp.Expr, float | None]:
         """SymPy expression of ``node`` and, when it is constant, its float value."""
         if depth > MAX_DEPTH:
-            raise ExpressionError(f"expression {shown} is nested too deeply (more than {MAX_DEPTH} levels)")
+            raise ExpressionError(f"expression {self.shown} is nested too deeply (more than {MAX_DEPTH} levels)")
         if isinstance(node, ast.Expression):
-            return build(node.body, depth + 1, fdepth)
+            return self.build(node.body, depth + 1, fdepth)
         if isinstance(node, ast.Constant):
-            value = node.value
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ExpressionError(f"only numbers are allowed as constants in {shown}")
-            if isinstance(value, float) and not math.isfinite(value):
-                raise ExpressionError(f"non-finite number in {shown}")
-            if isinstance(value, int):
-                if _too_many_digits(value):
-                    raise refuse_constant(node, f"has more than {MAX_DIGITS} digits")
-                return sp.Integer(value), float(value)
-            problem = _float_problem(value)
-            if problem:
-                raise refuse_constant(node, problem)
-            return sp.Float(repr(value), 17), value
+            return self.constant(node)
         if isinstance(node, ast.Name):
-            if node.id in table:
-                return table[node.id], None
-            if node.id in CONSTANTS:
-                return CONSTANTS[node.id], float(CONSTANTS[node.id])
-            allowed = ", ".join(sorted(table)) or "none"
-            raise ExpressionError(f"unknown name {node.id!r} in {shown} (allowed: {allowed}, pi, e)")
+            return self.name(node)
         if isinstance(node, ast.BinOp) and type(node.op) in _BINOPS:
-            is_pow = isinstance(node.op, ast.Pow)
-            (left, lval) = build(node.left, depth + 1, fdepth)
-            exp_is_constant = is_pow and not _has_name(node.right, table)
-            inner = fdepth + 1 if is_pow and not exp_is_constant else fdepth
-            if inner > MAX_FUNCTION_DEPTH:
-                raise ExpressionError(f"expression {shown} nests functions and powers more than "
-                                      f"{MAX_FUNCTION_DEPTH} deep")
-            (right, rval) = build(node.right, depth + 1, inner)
-            if is_pow and rval is not None and abs(rval) > MAX_EXPONENT:
-                raise ExpressionError(f"exponent larger than {MAX_EXPONENT} in {shown}")
-            if isinstance(node.op, ast.Div) and (rval == 0 or right == sp.S.Zero):
-                raise ExpressionError(f"division by zero in {shown}")
-            if is_pow and (lval == 0 or left == sp.S.Zero) and rval is not None and rval < 0:
-                raise ExpressionError(f"0 to a negative power (division by zero) in {shown}")
-            value = None
-            if lval is not None and rval is not None:
-                # Checked in floating point before SymPy computes it (9**64**64 would not end).
-                try:
-                    value = _FLOAT_BINOPS[type(node.op)](lval, rval)
-                except ZeroDivisionError:
-                    raise ExpressionError(f"division by zero in {shown}") from None
-                except OverflowError:
-                    raise refuse_constant(node, f"exceeds {MAX_CONSTANT:g} in magnitude") from None
-                except ValueError:
-                    raise refuse_constant(node, "is not a real number") from None
-                problem = _float_problem(value)
-                if problem:
-                    raise refuse_constant(node, problem)
-            result = _BINOPS[type(node.op)](left, right)
-            if result.is_Number:
-                problem = _number_problem(result)
-                if problem:
-                    raise refuse_constant(node, problem)
-            elif is_pow:
-                # (t*10**300)**64 has a coefficient of 19200 digits: refused before it grows further.
-                for number in result.atoms(sp.Number):
-                    problem = _number_problem(number)
-                    if problem:
-                        raise refuse_constant(node, problem)
-            if value is None:
-                value = value_of(result, node)
-            return result, value
+            return self.binop(node, depth, fdepth)
         if isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.UAdd, ast.USub)):
-            operand, val = build(node.operand, depth + 1, fdepth)
+            operand, val = self.build(node.operand, depth + 1, fdepth)
             if isinstance(node.op, ast.USub):
                 return -operand, (None if val is None else -val)
             return operand, val
         if isinstance(node, ast.Call):
-            if not isinstance(node.func, ast.Name) or node.func.id not in funcs:
-                name = node.func.id if isinstance(node.func, ast.Name) else ast.unparse(node.func)
-                raise ExpressionError(
-                    f"function {name!r} is not allowed in {shown} "
-                    f"(allowed: {', '.join(sorted(funcs))})")
-            if node.keywords:
-                raise ExpressionError(f"keyword arguments are not allowed in {shown}")
-            if fdepth + 1 > MAX_FUNCTION_DEPTH:
-                raise ExpressionError(f"expression {shown} nests functions and powers more than "
-                                      f"{MAX_FUNCTION_DEPTH} deep")
-            built = [build(arg, depth + 1, fdepth + 1) for arg in node.args]
-            args = [b[0] for b in built]
-            vals = [b[1] for b in built]
-            fname = node.func.id
-            value = None
-            if vals and all(v is not None for v in vals) and fname in _FLOAT_FUNCTIONS \
-                    and funcs.get(fname) is FUNCTIONS.get(fname):
-                try:
-                    value = _FLOAT_FUNCTIONS[fname](*vals)
-                except TypeError:
-                    raise ExpressionError(f"wrong number of arguments to {fname} in {shown}") from None
-                except OverflowError:
-                    raise refuse_constant(node, f"exceeds {MAX_CONSTANT:g} in magnitude") from None
-                except (ValueError, ZeroDivisionError):
-                    raise refuse_constant(node, "is not a finite real number") from None
-                problem = _float_problem(value)
+            return self.call(node, depth, fdepth)
+        raise ExpressionError(f"{type(node).__name__} syntax is not allowed in {self.shown}")
+
+    def constant(self, node: ast.Constant) -> tuple[sp.Expr, float]:
+        value = node.value
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ExpressionError(f"only numbers are allowed as constants in {self.shown}")
+        if isinstance(value, float) and not math.isfinite(value):
+            raise ExpressionError(f"non-finite number in {self.shown}")
+        if isinstance(value, int):
+            if _too_many_digits(value):
+                raise self.refuse_constant(node, f"has more than {MAX_DIGITS} digits")
+            return sp.Integer(value), float(value)
+        problem = _float_problem(value)
+        if problem:
+            raise self.refuse_constant(node, problem)
+        return sp.Float(repr(value), 17), value
+
+    def name(self, node: ast.Name) -> tuple[sp.Expr, float | None]:
+        if node.id in self.table:
+            return self.table[node.id], None
+        if node.id in CONSTANTS:
+            return CONSTANTS[node.id], float(CONSTANTS[node.id])
+        allowed = ", ".join(sorted(self.table)) or "none"
+        raise ExpressionError(f"unknown name {node.id!r} in {self.shown} (allowed: {allowed}, pi, e)")
+
+    def binop(self, node: ast.BinOp, depth: int, fdepth: int) -> tuple[sp.Expr, float | None]:
+        is_pow = isinstance(node.op, ast.Pow)
+        (left, lval) = self.build(node.left, depth + 1, fdepth)
+        exp_is_constant = is_pow and not _has_name(node.right, self.table)
+        inner = fdepth + 1 if is_pow and not exp_is_constant else fdepth
+        self.nesting(inner)
+        (right, rval) = self.build(node.right, depth + 1, inner)
+        if is_pow and rval is not None and abs(rval) > MAX_EXPONENT:
+            raise ExpressionError(f"exponent larger than {MAX_EXPONENT} in {self.shown}")
+        if isinstance(node.op, ast.Div) and (rval == 0 or right == sp.S.Zero):
+            raise ExpressionError(f"division by zero in {self.shown}")
+        if is_pow and (lval == 0 or left == sp.S.Zero) and rval is not None and rval < 0:
+            raise ExpressionError(f"0 to a negative power (division by zero) in {self.shown}")
+        value = None
+        if lval is not None and rval is not None:
+            # Checked in floating point before SymPy computes it (9**64**64 would not end).
+            value = self.checked_float(node, lambda: _FLOAT_BINOPS[type(node.op)](lval, rval))
+        result = _BINOPS[type(node.op)](left, right)
+        if result.is_Number:
+            problem = _number_problem(result)
+            if problem:
+                raise self.refuse_constant(node, problem)
+        elif is_pow:
+            # (t*10**300)**64 has a coefficient of 19200 digits: refused before it grows further.
+            for number in result.atoms(sp.Number):
+                problem = _number_problem(number)
                 if problem:
-                    raise refuse_constant(node, problem)
+                    raise self.refuse_constant(node, problem)
+        if value is None:
+            value = self.value_of(result, node)
+        return result, value
+
+    def call(self, node: ast.Call, depth: int, fdepth: int) -> tuple[sp.Expr, float | None]:
+        funcs = self.funcs
+        if not isinstance(node.func, ast.Name) or node.func.id not in funcs:
+            name = node.func.id if isinstance(node.func, ast.Name) else ast.unparse(node.func)
+            raise ExpressionError(
+                f"function {name!r} is not allowed in {self.shown} "
+                f"(allowed: {', '.join(sorted(funcs))})")
+        if node.keywords:
+            raise ExpressionError(f"keyword arguments are not allowed in {self.shown}")
+        self.nesting(fdepth + 1)
+        built = [self.build(arg, depth + 1, fdepth + 1) for arg in node.args]
+        args = [b[0] for b in built]
+        vals = [b[1] for b in built]
+        fname = node.func.id
+        value = None
+        if vals and all(v is not None for v in vals) and fname in _FLOAT_FUNCTIONS \
+                and funcs.get(fname) is FUNCTIONS.get(fname):
             try:
-                result = funcs[fname](*args)
+                value = self.checked_float(node, lambda: _FLOAT_FUNCTIONS[fname](*vals), function=True)
             except TypeError:
-                raise ExpressionError(f"wrong number of arguments to {fname} in {shown}") from None
-            except (ValueError, ZeroDivisionError, ArithmeticError) as exc:
-                raise ExpressionError(f"{fname} cannot be applied in {shown} ({exc})") from None
-            if result.is_Number and _number_problem(result):  # atan2(0, 0) is nan
-                raise refuse_constant(node, _number_problem(result))
-            if value is None:
-                value = value_of(result, node)
-            return result, value
-        raise ExpressionError(f"{type(node).__name__} syntax is not allowed in {shown}")
-
-    def _has_name(node: ast.AST, names) -> bool:
-        return any(isinstance(n, ast.Name) and n.id in names for n in ast.walk(node))
-
-    expr, _ = build(tree, 0, 0)
-    check_real_finite(expr, f"expression {shown}")
-    return expr
-
-
-
+                raise ExpressionError(f"wrong number of arguments to {fname} in {self.shown}") from None
+        try:
+            result = funcs[fname](*args)
+        except TypeError:
+            raise ExpressionError(f"wrong number of arguments to {fname} in {self.shown}") from None
+        except (ValueError, ZeroDivisionError, ArithmeticError) as exc:
+            raise ExpressionError(f"{fname} cannot be applied in {self.shown} ({exc})") from None
+        if result.is_Number and _number_problem(result):  # atan2(0, 0) is nan
+            raise self.refuse_constant(node, _number_problem(result))
+        if value is None:
+            value = self.value_of(result, node)
+        return result, value
