@@ -253,10 +253,7 @@ def model_from_dict(data: Mapping, source: str = "<dict>", *, params: Mapping | 
     """
     p = _Parser(source, data, params, keep_symbolic)
     top = p.top
-    name = top.string("name", Path(source).stem if source != "<dict>" else "model")
-    c_name = re.sub(r"[^A-Za-z0-9_]", "_", name)
-    if not c_name or c_name[0].isdigit():
-        c_name = "model_" + c_name
+    name = _c_identifier(top.string("name", Path(source).stem if source != "<dict>" else "model"))
     description = top.string("description", "")
 
     sys_sec = top.table("system")
@@ -270,18 +267,10 @@ def model_from_dict(data: Mapping, source: str = "<dict>", *, params: Mapping | 
             raise sys_sec.error(f"assume.{name_}", "is not a state or input of [system]")
 
     flat_given = lin_sec.has("flat_output")
-    chart_given = lin_sec.has("chart")
-    if flat_given == chart_given:
+    if flat_given == lin_sec.has("chart"):
         raise lin_sec.error("chart", "give exactly one of chart or flat_output")
     if flat_given:
-        lin_states_raw = lin_sec.raw("states", None)
-        lin_inputs_raw = lin_sec.raw("inputs", None)
-        n_flat = len(lin_sec.data["flat_output"]) if isinstance(lin_sec.data["flat_output"], list) else 0
-        if lin_inputs_raw is None:
-            lin_sec.data["inputs"] = [f"v{i + 1}" for i in range(max(n_flat, 1))]
-        if lin_states_raw is None:
-            blocks = max(len(states) // max(n_flat, 1), 1)
-            lin_sec.data["states"] = [f"z{j + 1}_{i + 1}" for j in range(blocks) for i in range(max(n_flat, 1))]
+        _default_linear_names(lin_sec, len(states))
     lin_states = p.names(lin_sec, "states", "a state of [linear]", lin_assume)
     lin_inputs = p.names(lin_sec, "inputs", "an input of [linear]", lin_assume)
     for name_ in lin_assume:
@@ -289,45 +278,14 @@ def model_from_dict(data: Mapping, source: str = "<dict>", *, params: Mapping | 
             raise lin_sec.error(f"assume.{name_}", "is not a state or input of [linear]")
     p.read_params(sys_sec)
 
-    y_table = {s.name: s for s in states}
     yw_table = {s.name: s for s in states + inputs}
-    definitions: dict[str, sp.Expr] = {}
-    if sys_sec.has("definitions"):
-        defs = sys_sec.table("definitions")
-        for def_name, text in defs.data.items():
-            defs.used.add(def_name)
-            if (not _IDENTIFIER.match(def_name) or def_name in FUNCTIONS or def_name in CONSTANTS
-                    or keyword.iskeyword(def_name)):
-                raise defs.error(def_name, "is not a valid name")
-            if def_name in p.reserved:
-                raise defs.error(def_name, f"{def_name!r} is already used as {p.reserved[def_name]}")
-            table = dict(yw_table)
-            table.update(definitions)
-            definitions[def_name] = p.expression(defs, def_name, text, table,
-                                                 "definitions may use states, inputs, parameters and "
-                                                 "earlier definitions")
-            p.reserved[def_name] = "a definition"
     dyn_table = dict(yw_table)
-    dyn_table.update(definitions)
+    dyn_table.update(_definitions(p, sys_sec, yw_table))
     dynamics = p.expressions(sys_sec, "dynamics", len(states), dyn_table,
                              "dynamics may use the states and inputs of [system]",
                              "one per state")
     sys_sec.finish()
-
-    x_table = {s.name: s for s in lin_states}
-    chart = inverse = flat_output = None
-    if chart_given:
-        chart = p.expressions(lin_sec, "chart", len(states), x_table,
-                              "the chart y = M(x) may use only the states of [linear]",
-                              "one per state of [system]")
-        if lin_sec.has("inverse"):
-            inverse = p.expressions(lin_sec, "inverse", len(lin_states), y_table,
-                                    "the inverse chart x = M^-1(y) may use only the states of [system]",
-                                    "one per state of [linear]")
-    else:
-        flat_output = p.expressions(lin_sec, "flat_output", len(lin_inputs), yw_table,
-                                    "the flat output may use only the states of [system]",
-                                    "one per input of [linear]")
+    chart, inverse, flat_output = _linear_maps(p, lin_sec, flat_given, states, inputs, lin_states, lin_inputs)
     lin_sec.finish()
     top.finish()
 
@@ -341,12 +299,68 @@ def model_from_dict(data: Mapping, source: str = "<dict>", *, params: Mapping | 
         symbolic = sorted(list(p.symbolic.values()) + list(p.param_symbols.values()), key=lambda s: s.name)
     text = {"dynamics": list(sys_sec.data["dynamics"]), "states": [s.name for s in states],
             "inputs": [s.name for s in inputs]}
-    return Model(name=c_name, source=source, states=states, inputs=inputs, dynamics=num(dynamics),
+    return Model(name=name, source=source, states=states, inputs=inputs, dynamics=num(dynamics),
                  linear_states=lin_states, linear_inputs=lin_inputs, chart=num(chart),
                  inverse=num(inverse), flat_output=num(flat_output),
                  params={s: v for s, v in subs.items()}, symbolic_params=symbolic,
                  description=description, text=text,
                  unused_params=sorted(set(p.param_symbols) - p.used_params))
+
+
+def _c_identifier(name: str) -> str:
+    """The model name as a C identifier (generated code uses it as a prefix)."""
+    c_name = re.sub(r"[^A-Za-z0-9_]", "_", name)
+    return "model_" + c_name if not c_name or c_name[0].isdigit() else c_name
+
+
+def _default_linear_names(lin_sec, n_states: int) -> None:
+    """With a flat output and no names given: inputs v1.., states z{block}_{input} (one chain per flat output)."""
+    n_flat = len(lin_sec.data["flat_output"]) if isinstance(lin_sec.data["flat_output"], list) else 0
+    if lin_sec.raw("inputs", None) is None:
+        lin_sec.data["inputs"] = [f"v{i + 1}" for i in range(max(n_flat, 1))]
+    if lin_sec.raw("states", None) is None:
+        blocks = max(n_states // max(n_flat, 1), 1)
+        lin_sec.data["states"] = [f"z{j + 1}_{i + 1}" for j in range(blocks) for i in range(max(n_flat, 1))]
+
+
+def _definitions(p: _Parser, sys_sec, yw_table: dict) -> dict[str, sp.Expr]:
+    """``[system.definitions]``: named subexpressions, each over states, inputs, parameters and earlier ones."""
+    definitions: dict[str, sp.Expr] = {}
+    if not sys_sec.has("definitions"):
+        return definitions
+    defs = sys_sec.table("definitions")
+    for def_name, text in defs.data.items():
+        defs.used.add(def_name)
+        if (not _IDENTIFIER.match(def_name) or def_name in FUNCTIONS or def_name in CONSTANTS
+                or keyword.iskeyword(def_name)):
+            raise defs.error(def_name, "is not a valid name")
+        if def_name in p.reserved:
+            raise defs.error(def_name, f"{def_name!r} is already used as {p.reserved[def_name]}")
+        table = dict(yw_table)
+        table.update(definitions)
+        definitions[def_name] = p.expression(defs, def_name, text, table,
+                                             "definitions may use states, inputs, parameters and "
+                                             "earlier definitions")
+        p.reserved[def_name] = "a definition"
+    return definitions
+
+
+def _linear_maps(p: _Parser, lin_sec, flat_given: bool, states, inputs, lin_states, lin_inputs):
+    """``(chart, inverse, flat_output)`` of ``[linear]``: the chart (and its inverse, if given) or the flat output."""
+    if flat_given:
+        flat_output = p.expressions(lin_sec, "flat_output", len(lin_inputs), {s.name: s for s in states + inputs},
+                                    "the flat output may use only the states of [system]",
+                                    "one per input of [linear]")
+        return None, None, flat_output
+    chart = p.expressions(lin_sec, "chart", len(states), {s.name: s for s in lin_states},
+                          "the chart y = M(x) may use only the states of [linear]",
+                          "one per state of [system]")
+    inverse = None
+    if lin_sec.has("inverse"):
+        inverse = p.expressions(lin_sec, "inverse", len(lin_states), {s.name: s for s in states},
+                                "the inverse chart x = M^-1(y) may use only the states of [system]",
+                                "one per state of [linear]")
+    return chart, inverse, None
 
 
 def load_model(path: str | Path, *, params: Mapping | None = None, keep_symbolic: bool = False) -> Model:
