@@ -582,8 +582,9 @@ def synthesize(model: Model) -> Synthesis:
 
 
 def _chart_mode(model: Model, res: Synthesis) -> None:
-    n, k = model.n, model.k
-    x, u, y, w = model.linear_states, model.linear_inputs, model.states, model.inputs
+    """Given the chart M: the structural rows of J f = g(M(x), w), rho from the input rows, Condition 1,
+    then (with M^-1) the flat output and the feedback in measured coordinates."""
+    x, u, y = model.linear_states, model.linear_inputs, model.states
     chart = [sp.sympify(e) for e in model.chart]
     res.chart = chart
     jac = _jacobian(chart, x).applyfunc(_simp)
@@ -593,16 +594,33 @@ def _chart_mode(model: Model, res: Synthesis) -> None:
         res.fail("the chart Jacobian det(dM/dx) is identically 0: M is not a local diffeomorphism")
         return
     res.chart_singular_set = "; ".join(zero_set(det_j, list(model.symbolic_params) + list(model.params))) or "none"
-    f = list(x[n:]) + list(u)
+    f = list(x[model.n:]) + list(u)
     lhs = [_simp(e) for e in (jac * sp.Matrix(f))]
     on_chart = dict(zip(y, chart))
     rhs = [_simp(sp.sympify(gi).xreplace(on_chart)) for gi in model.dynamics]
+    input_rows = _structural_rows(model, res, lhs, rhs)
+    if input_rows is None:
+        return
+    solved = _solve_rho(model, res, lhs, rhs, input_rows)
+    if solved is None:
+        return
+    rho, implicit = solved
+    det_x = implicit if implicit is not None else _simp(_jacobian(rho, u).det())
+    res.condition1_det_x = det_x
+    if is_identically_zero(det_x)[0]:
+        res.fail("Condition 1 fails: det(d rho/du) is identically 0, rho(x, .) is not invertible")
+        return
+    res.exists = True
+    _measured_feedback(model, res, chart, rho, implicit, det_x)
 
+
+def _structural_rows(model: Model, res: Synthesis, lhs: list, rhs: list) -> list[int] | None:
+    """Check the rows of J f = g(M(x)) free of w identically; the indices of the rows with w, or None on failure."""
     failures = []
     input_rows = []
-    for i, (li, ri, yi) in enumerate(zip(lhs, rhs, y), start=1):
+    for i, (li, ri, yi) in enumerate(zip(lhs, rhs, model.states), start=1):
         label = f"d({yi.name})/dt"
-        if ri.has(*w):
+        if ri.has(*model.inputs):
             input_rows.append(i - 1)
             continue
         residual = _simp(li - ri)
@@ -613,27 +631,35 @@ def _chart_mode(model: Model, res: Synthesis) -> None:
                             f"residual {sp.sstr(residual)} is not identically 0")
     if failures:
         res.fail("; ".join(failures))
-        return
+        return None
     if not input_rows:
         res.fail("no row of g(y, w) involves the input w: nothing determines rho")
-        return
+        return None
+    return input_rows
+
+
+def _solve_rho(model: Model, res: Synthesis, lhs: list, rhs: list, input_rows: list[int]):
+    """Solve the input rows for w = rho(x, u) and verify the solutions; ``(rho, implicit det or None)`` or None."""
+    w, y = model.inputs, model.states
     eqs = [lhs[i] - rhs[i] for i in input_rows]
     rows_text = ", ".join(str(i + 1) for i in input_rows)
-    try:
-        solutions, how, implicit = _solve_for(eqs, w, u)
-    except _NoClosedForm as exc:
-        res.give_up(f"equations {rows_text} (J f = g(M(x), w)): {exc}")
+
+    def unsolved() -> None:
         for i in input_rows:
             res.rows.append(RowCheck(i + 1, f"d({y[i].name})/dt", "input", lhs[i], rhs[i],
                                      sp.sympify(lhs[i] - rhs[i]), False, "unsolved"))
-        return
+
+    try:
+        solutions, how, implicit = _solve_for(eqs, w, model.linear_inputs)
+    except _NoClosedForm as exc:
+        res.give_up(f"equations {rows_text} (J f = g(M(x), w)): {exc}")
+        unsolved()
+        return None
     if not solutions:
         res.fail(f"equations {rows_text} (J f = g(M(x), w)) have no solution for "
                  f"w = ({', '.join(s.name for s in w)}): {how}")
-        for i in input_rows:
-            res.rows.append(RowCheck(i + 1, f"d({y[i].name})/dt", "input", lhs[i], rhs[i],
-                                     sp.sympify(lhs[i] - rhs[i]), False, "unsolved"))
-        return
+        unsolved()
+        return None
     verified = []
     for sol in solutions:
         subs = dict(zip(w, sol))
@@ -642,7 +668,7 @@ def _chart_mode(model: Model, res: Synthesis) -> None:
             verified.append((sol, checks))
     if not verified:
         res.fail(f"the solutions of equations {rows_text} for w do not satisfy them identically")
-        return
+        return None
     res.rho_solutions = [sol for sol, _ in verified]
     rho, checks = verified[0]
     for i, (ok, how_) in zip(input_rows, checks):
@@ -655,15 +681,11 @@ def _chart_mode(model: Model, res: Synthesis) -> None:
     if implicit is not None:
         res.notes.append(f"w solves a polynomial equation P = 0 ({how}); Condition 1 is "
                          f"det d rho/du = -P_u/P_w read at w = rho (implicit function theorem)")
-        det_x = implicit
-    else:
-        det_x = _simp(_jacobian(rho, u).det())
-    res.condition1_det_x = det_x
-    if is_identically_zero(det_x)[0]:
-        res.fail("Condition 1 fails: det(d rho/du) is identically 0, rho(x, .) is not invertible")
-        return
-    res.exists = True
+    return rho, implicit
 
+
+def _measured_feedback(model: Model, res: Synthesis, chart: list, rho, implicit, det_x) -> None:
+    """With M^-1 (given or found): the flat output, the feedback in measured coordinates, Condition 1 there."""
     inverse, source = _chart_inverse(model, res, chart)
     if inverse is None:
         res.notes.append("M^-1 was not found in closed form; give it as [linear] inverse to get the "
@@ -672,13 +694,13 @@ def _chart_mode(model: Model, res: Synthesis) -> None:
         res.singular_set = _singular_text(det_x, "x", model)
         return
     res.inverse, res.inverse_source = inverse, source
-    res.flat_output = inverse[:n]
-    to_x = dict(zip(x, inverse))
+    res.flat_output = inverse[:model.n]
+    to_x = dict(zip(model.linear_states, inverse))
     res.feedback = [_simp(e.xreplace(to_x)) for e in rho]
     if implicit is not None:
         res.condition1_det = _simp(implicit.xreplace(to_x))
     else:
-        res.condition1_det = _simp(_jacobian(res.feedback, u).det())
+        res.condition1_det = _simp(_jacobian(res.feedback, model.linear_inputs).det())
     res.singular_set = _singular_text(res.condition1_det, "y", model)
 
 
