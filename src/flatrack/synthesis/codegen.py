@@ -193,15 +193,24 @@ def generate(result: Synthesis, model_file: str | None = None) -> GeneratedCode:
     if not result.exists or result.feedback is None:
         raise FlatrackError(f"{model.source}: no feedback in measured coordinates to generate code for")
     banner = banner_text(model_file or model.source)
-    y, v, w, x = model.states, model.linear_inputs, model.inputs, model.linear_states
-    params = list(model.symbolic_params)
     feedback = [sp.sympify(e) for e in result.feedback]
     inverse = [sp.sympify(e) for e in result.inverse] if result.inverse is not None else None
     _check_supported(feedback + (inverse or []), model.source)
-    name = model.name
-    fb_sym, inv_sym = f"{name}_feedback", f"{name}_chart_inverse"
+    fb_sym, inv_sym = f"{model.name}_feedback", f"{model.name}_chart_inverse"
+    python = _numpy_module(result, banner, feedback, inverse)
+    c_source, header = _c_files(result, banner, feedback, inverse, fb_sym, inv_sym)
+    return GeneratedCode(python=python, c_source=c_source, c_header=header, feedback_symbol=fb_sym,
+                         inverse_symbol=inv_sym if inverse is not None else None,
+                         n_states=len(model.states), n_inputs=len(model.linear_inputs),
+                         n_params=len(model.symbolic_params))
 
-    # ---- numpy
+
+def _numpy_module(result: Synthesis, banner: str, feedback: list, inverse: list | None) -> str:
+    """The generated numpy module: ``feedback`` and, with M^-1, ``chart_inverse``."""
+    model = result.model
+    y, v, w, x = model.states, model.linear_inputs, model.inputs, model.linear_states
+    params = list(model.symbolic_params)
+    name = model.name
     npp = NumPyPrinter({"fully_qualified_modules": True})
     names = lambda syms: "(" + "".join(f"{s.name!r}, " for s in syms) + ")"  # noqa: E731
     py = [f"# {banner}", f'"""Linearizing feedback synthesized for {name} (class C transformation).', "",
@@ -224,20 +233,26 @@ def generate(result: Synthesis, model_file: str | None = None) -> GeneratedCode:
         py += _py_function("chart_inverse", list(y) + params, inverse,
                            f"x = M^-1(y): ({', '.join(s.name for s in x)}); the first {result.n} "
                            "are the flat output.", npp)
-    python = "\n".join(py) + "\n"
+    return "\n".join(py) + "\n"
 
-    # ---- C99
+
+def _c_files(result: Synthesis, banner: str, feedback: list, inverse: list | None, fb_sym: str,
+             inv_sym: str) -> tuple[str, str]:
+    """``(controller.c, controller.h)``: C99, no allocation, no global state."""
+    model = result.model
+    y, v, w, x = model.states, model.linear_inputs, model.inputs, model.linear_states
+    params = list(model.symbolic_params)
     cp = _C()
     pdecl = ", const double p[%d]" % len(params) if params else ""
     fb_sig = f"void {fb_sym}(const double y[{len(y)}], const double v[{len(v)}]{pdecl}, double w[{len(w)}])"
     inv_sig = f"void {inv_sym}(const double y[{len(y)}]{pdecl}, double x[{len(x)}])"
-    guard = f"{name.upper()}_CONTROLLER_H"
+    guard = f"{model.name.upper()}_CONTROLLER_H"
 
     def idx(syms):
         return ", ".join(f"[{i}] {s.name}" for i, s in enumerate(syms))
 
     hdr = [f"/* {banner} */", f"#ifndef {guard}", f"#define {guard}", "",
-           f"/* Linearizing feedback synthesized for {name}.",
+           f"/* Linearizing feedback synthesized for {model.name}.",
            f" *   y: state of system B     {idx(y)}",
            f" *   v: input of T({result.n}, {result.k})       {idx(v)}",
            f" *   w: input of system B     {idx(w)}",
@@ -258,7 +273,4 @@ def generate(result: Synthesis, model_file: str | None = None) -> GeneratedCode:
     if inverse is not None:
         src.append("")
         src += _c_function(inv_sig, [("y", y)] + ([("p", params)] if params else []), inverse, "x", cp)
-    c_source = "\n".join(src) + "\n"
-    return GeneratedCode(python=python, c_source=c_source, c_header=header, feedback_symbol=fb_sym,
-                         inverse_symbol=inv_sym if inverse is not None else None,
-                         n_states=len(y), n_inputs=len(v), n_params=len(params))
+    return "\n".join(src) + "\n", header
