@@ -428,6 +428,15 @@ def _sensing_specs() -> list[tuple[str, dict, int]]:
                                                                "accel_time_constant_s": 0.5,
                                                                "wheel_speed_max": 45.0, "wheel_accel_max": 60.0,
                                                                "actuator_delay_s": 0.02}}, 9),
+        ("observer_order1_hold_estimated_velocity", {
+            "controller": {"a": 1.2, "velocity": "estimated", "observer": {"bandwidth": 4.0, "order": 1}},
+            "loops": {"between": "hold", "outer_rate_hz": 20.0},
+            "disturbances": {"wheel_radius_scale": 1.05, "accel": [0.2, -0.1]}}, 4),
+        ("observer_order2_pid_predict_mismatch", {
+            "controller": {"a": 1.5, "type": "pid", "integral_max": 0.05, "observer": {"bandwidth": 6.0, "order": 2}},
+            "robot": {"v_max": 2.5, "omega_max": 1.5, "a_max": 3.0},
+            "sensors": {"lps": {"rate_hz": 20.0, "dropout_prob": 0.2}},
+            "disturbances": {"wheel_radius_scale": 0.95, "track_width_scale": 1.03, "lateral_slip_s": 0.02}}, 6),
         ("ideal_sensors_bidirectional_polynomial", {
             "trajectory": {"kind": "polynomial", "x": [0.0, 0.15, -1.125e-2, 3.75e-4], "y": [0.0, 0.0, 9e-3, -3e-4]},
             "robot": {"initial": {"x": 0.1, "y": 0.1, "theta": 0.5, "u": 0.3}},

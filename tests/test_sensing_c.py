@@ -5,7 +5,9 @@ reference the C loop (c/src/ftk_sensing.c) mirrors; both consume the same
 random numbers (drawn once in Python from each robot's seed). Every feature
 of the loop is switched on in some case: the heading filters, the position
 estimators, faults of every kind, latencies, the outer-loop modes, PID and
-limits, the disturbances of the plant and the actuators. Tolerance: 1e-9 in
+limits, the disturbances of the plant and the actuators; besides the
+scenario's own controller, given ones: PID, the disturbance observer (orders 1
+and 2) and a SideBySide of them (one C batch per block). Tolerance: 1e-9 in
 SI units (m, rad, m/s, ...) relative to 1 + |value|; flags and counts exactly.
 
 The two loops agree to rounding, not bit for bit: numpy's vectorised arctan2,
@@ -202,14 +204,88 @@ class _KinematicSpec:
         return KinematicUnicycle.from_robot(scenario.controller.robot, substeps=2)
 
 
-def test_unsupported_runs_fall_back_to_python_with_a_note():
+def _outer_loops(scenario):
+    """The outer loops the C loop runs besides the scenario's: PID and the observer of both orders."""
+    from dataclasses import replace
+
+    from flatrack.control.flatness import FlatnessController
+    from flatrack.control.observer import ObserverConfig, ObserverController
+    from flatrack.core.gains import Gains
+
+    cfg = scenario.controller
+    pid = replace(cfg, gains=Gains.triple_root(cfg.gains.kd / 2.0))
+    return {"pid": FlatnessController(pid, scenario.trajectory),
+            "observer_1": ObserverController(cfg, scenario.trajectory, ObserverConfig(4.0, 1)),
+            "observer_2_pid": ObserverController(pid, scenario.trajectory, ObserverConfig(6.0, 2))}
+
+
+MISMATCH = {"wheel_radius_scale": np.array([1.05, 0.95]), "track_width_scale": np.array([1.0, 1.03])}
+
+
+@pytest.mark.parametrize("case", ["ekf_odometry_predict", "complementary_imu_hold", "estimated_velocity",
+                                  "faults_everywhere", "pid_limits_bidirectional"])
+@pytest.mark.parametrize("loop", ["pid", "observer_1", "observer_2_pid"])
+def test_given_controllers_run_on_the_c_loop(case, loop):
+    # PID and the disturbance observer (both orders, predicted every step and corrected at the outer
+    # updates, "hold" and "predict" between them) on robots whose wheels and track differ from the model.
+    scenario = _scenario(case)
+    ctl = _outer_loops(scenario)[loop]
+    py = simulate_batch(scenario, [0, 11], backend="python", controller=ctl, disturbance_overrides=MISMATCH)
+    c = simulate_batch(scenario, [0, 11], backend="c", controller=ctl, disturbance_overrides=MISMATCH, threads=2)
+    assert c.info["controller"] == py.info["controller"] == ctl.name
+    assert_same_batch(py, c)
+
+
+def test_scenario_observer_runs_on_the_c_loop():
+    # [controller] observer = {...}: the scenario's own outer loop, no controller given.
+    scenario = flatrack.scenario_from_dict(_merge(BASE, {"controller": {"a": 1.2, "observer": {"bandwidth": 5.0,
+                                                                                                "order": 2}}}))
+    py = simulate_batch(scenario, [3], backend="python", disturbance_overrides={"wheel_radius_scale": 1.05})
+    c = simulate_batch(scenario, [3], backend="c", disturbance_overrides={"wheel_radius_scale": 1.05})
+    assert c.info["controller"] == "flatness+observer"
+    assert_same_batch(py, c)
+    # the observer acts: without it the same robot tracks differently
+    pd = simulate_batch(scenario.replace(outer_loop=None), [3], backend="c",
+                        disturbance_overrides={"wheel_radius_scale": 1.05})
+    assert np.max(np.abs(pd.truth["x"] - c.truth["x"])) > 1e-3
+
+
+def test_side_by_side_splits_into_c_batches_in_robot_order():
+    from flatrack.control.composite import SideBySide
     from flatrack.control.flatness import FlatnessController
 
+    scenario = _scenario("faults_everywhere")
+    loops = _outer_loops(scenario)
+    blocks = [(FlatnessController(scenario.controller, scenario.trajectory), 2), (loops["observer_2_pid"], 3),
+              (loops["pid"], 1)]
+    seeds = [0, 11, 5, 0, 11, 7]
+    overrides = {"wheel_radius_scale": np.array([1.0, 1.05, 0.95, 1.05, 1.0, 1.02])}
+    py = simulate_batch(scenario, seeds, backend="python", controller=SideBySide(blocks),
+                        disturbance_overrides=overrides)
+    c = simulate_batch(scenario, seeds, backend="c", controller=SideBySide(blocks), disturbance_overrides=overrides)
+    assert c.info["c_batches"] == 3
+    assert_same_batch(py, c)
+    # robot 3 (the observer's second) is the same run alone
+    alone = simulate_batch(scenario, [0], backend="c", controller=loops["observer_2_pid"],
+                           disturbance_overrides={"wheel_radius_scale": 1.05})
+    np.testing.assert_array_equal(alone.truth["x"][:, 0], c.truth["x"][:, 3])
+    assert alone.metrics[0] == c.metrics[3]
+
+
+def test_unsupported_runs_fall_back_to_python_with_a_note():
+    from flatrack.control.composite import SideBySide
+    from flatrack.control.flatness import FlatnessController
+    from flatrack.core.trajectories import circle
+
     scenario = _scenario("ekf_odometry_predict")
-    ctl = FlatnessController(scenario.controller, scenario.trajectory)
-    res = simulate_batch(scenario, [0], backend="c", controller=ctl)
+    other = FlatnessController(scenario.controller, circle((1.0, 4.0), 5.5, 2.0))
+    res = simulate_batch(scenario, [0], backend="c", controller=other)
     assert res.info["backend"] == "python"
-    assert any("controller" in note for note in res.info["notes"])
+    assert any("another reference" in note for note in res.info["notes"])
+    # one block the C loop cannot run sends the whole side-by-side batch to Python
+    own = FlatnessController(scenario.controller, scenario.trajectory)
+    mixed = simulate_batch(scenario, [0, 1], backend="c", controller=SideBySide([(own, 1), (other, 1)]))
+    assert mixed.info["backend"] == "python" and any("another reference" in n for n in mixed.info["notes"])
     single = flatrack.simulate(scenario.replace(plant=_KinematicSpec()), backend="c")
     assert single.info["backend"] == "python" and any("plant" in note for note in single.info["notes"])
     auto = simulate_batch(scenario, [0], backend="auto")

@@ -808,6 +808,10 @@ typedef struct ftk_sensing_config {
     ftk_real actuator_delay_s;     /**< command-to-wheel dead time, s, >= 0 (rounded to inner steps) */
     ftk_real settling_band_m;      /**< metrics: band of the settling time, m, >= 0 */
     ftk_real steady_state_window_s;/**< metrics: final window of the steady-state figures, s, >= 0 */
+    /** The outer loop's disturbance observer (flatrack ObserverController): predicted every inner
+     *  step, corrected at every outer update with the estimated position; order 0: none (the
+     *  PD/PID law with the velocity of estimated_velocity). */
+    ftk_observer_config observer;
 } ftk_sensing_config;
 
 /** The true robot of one run (all ftk_real: an (R, 8) array of them casts to ftk_plant_params[R]). */

@@ -188,27 +188,6 @@ static ftk_status step_input_status(const ftk_config *cfg, const ftk_state *stat
     return FTK_OK;
 }
 
-/*
- * The step with every input validated on every call (a state not bound to
- * cfg by ftk_reset, or an input that the fast path found not finite).
- * Pointers are not NULL.
- */
-/* Euler advance of the speed state and the PID integral over t - t_last (FlatnessController._advance). */
-static FTK_ALWAYS_INLINE void advance_state(const ftk_config *cfg, const ftk_state *state, ftk_real t,
-                                            ftk_real *u, ftk_real *ix, ftk_real *iy)
-{
-    const ftk_limits *lim = &cfg->limits;
-    const ftk_real dt = t - state->t_last;
-    const ftk_real u_hi = lim->v_max;
-    const ftk_real u_lo = cfg->direction == FTK_FORWARD ? FTK_R(0.0) : -lim->v_max;
-    *u = ftk_clamp(*u + state->last_u_dot * dt, u_lo, u_hi);
-    if (cfg->ki != 0 && !state->last_saturated) {
-        const ftk_real imax = lim->integral_max;
-        *ix = ftk_clamp(*ix + state->last_e_x * dt, -imax, imax);
-        *iy = ftk_clamp(*iy + state->last_e_y * dt, -imax, imax);
-    }
-}
-
 /* Keep the values the next step advances from. */
 static FTK_ALWAYS_INLINE void commit_state(ftk_state *state, ftk_real t, ftk_real u, ftk_real ix, ftk_real iy,
                                            const ftk_law_output *out)
@@ -253,6 +232,11 @@ static FTK_ALWAYS_INLINE void write_command(ftk_command *cmd, const ftk_law_outp
     cmd->limits = out->limits;
 }
 
+/*
+ * The step with every input validated on every call (a state not bound to
+ * cfg by ftk_reset, or an input that the fast path found not finite).
+ * Pointers are not NULL.
+ */
 static ftk_status step_checked(const ftk_config *cfg, ftk_state *state, ftk_real t, const ftk_measurement *meas,
                                const ftk_reference_point *ref, ftk_command *cmd)
 {
@@ -290,7 +274,7 @@ static ftk_status step_checked(const ftk_config *cfg, ftk_state *state, ftk_real
     ix = state->ix;
     iy = state->iy;
     if (state->has_last) {
-        advance_state(cfg, state, t, &u, &ix, &iy);
+        ftk_advance_values(cfg, state, t, &u, &ix, &iy);
         if (FTK_Z(u) + FTK_Z(ix) + FTK_Z(iy) != 0) {
             /* u + u_dot dt overflowed (absurd time step): refuse rather than carry inf. */
             zero_command(cmd);
@@ -359,7 +343,7 @@ ftk_status ftk_step(const ftk_config *cfg, ftk_state *state, ftk_real t, const f
      * settles); one inf or NaN makes it inf or NaN. */
     sum = ((t + u) + (ix + iy)) + ((state->t_last + state->last_u_dot) + (state->last_e_x + state->last_e_y));
     if (state->has_last) {
-        advance_state(cfg, state, t, &u, &ix, &iy);
+        ftk_advance_values(cfg, state, t, &u, &ix, &iy);
     }
     ftk_law_eval(cfg, meas->x, meas->y, c, s, meas->has_velocity ? meas : NULL, u, ix, iy, ref->ref, &out);
     half = FTK_R(0.5) * cfg->track_width;

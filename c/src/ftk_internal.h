@@ -79,4 +79,12 @@ ftk_status ftk_reference_eval_unchecked(const ftk_trajectory *traj, ftk_real t, 
  * about its centre, out[2k + i] = d^k/dt^k of coordinate i, k = 0..2. */
 void ftk_superellipse_derivatives(ftk_real radius, ftk_real w, ftk_real n, ftk_real t, ftk_real *out);
 
+/* The disturbance observer's parts (ftk_observer.c; inputs not validated), which ftk_observer_step and
+ * the sensor loop's multi-rate outer loop (predictions every step, corrections at outer updates) share. */
+void ftk_observer_gains_core(const ftk_observer_config *ocfg, ftk_real span, ftk_real *k);
+void ftk_observer_predict_axis(int order, const ftk_real *xi, ftk_real a, ftk_real span, ftk_real *out);
+void ftk_observer_correct_axis(int order, ftk_real *xi, const ftk_real *k, ftk_real y);
+void ftk_observer_start(ftk_observer *obs, ftk_real x, ftk_real y, ftk_real vx, ftk_real vy);
+void ftk_observer_hold(ftk_observer *obs, ftk_real u_dot, ftk_real v, ftk_real omega, ftk_real c, ftk_real s);
+
 #endif /* FTK_INTERNAL_H */

@@ -188,21 +188,31 @@ static FTK_ALWAYS_INLINE ftk_status ftk_law_core(const ftk_config *cfg, ftk_real
     return ftk_law_fallback(cfg, u, out);
 }
 
-/* Advance the controller state to time t by explicit Euler (FlatnessController._advance); t >= t_last. */
+/*
+ * The explicit Euler advance of the speed state and the PID integral over t - t_last
+ * (FlatnessController._advance): u, ix, iy hold the state's values on entry and the advanced ones
+ * on return. The one copy of this rule: ftk_step, the observer's start and the simulators call it.
+ */
+static FTK_ALWAYS_INLINE void ftk_advance_values(const ftk_config *cfg, const ftk_state *state, ftk_real t,
+                                                 ftk_real *u, ftk_real *ix, ftk_real *iy)
+{
+    const ftk_limits *lim = &cfg->limits;
+    const ftk_real dt = t - state->t_last;
+    const ftk_real u_hi = lim->v_max;
+    const ftk_real u_lo = cfg->direction == FTK_FORWARD ? FTK_R(0.0) : -lim->v_max;
+    *u = ftk_clamp(*u + state->last_u_dot * dt, u_lo, u_hi);
+    if (cfg->ki != 0 && !state->last_saturated) {
+        const ftk_real imax = lim->integral_max;
+        *ix = ftk_clamp(*ix + state->last_e_x * dt, -imax, imax);
+        *iy = ftk_clamp(*iy + state->last_e_y * dt, -imax, imax);
+    }
+}
+
+/* Advance the controller state to time t in place (t >= t_last); nothing before the first step. */
 static FTK_ALWAYS_INLINE void ftk_advance_core(const ftk_config *cfg, ftk_state *state, ftk_real t)
 {
-    ftk_real dt, lo, hi;
-    if (!state->has_last) {
-        return;
-    }
-    dt = t - state->t_last;
-    hi = cfg->limits.v_max;
-    lo = cfg->direction == FTK_FORWARD ? FTK_R(0.0) : -cfg->limits.v_max;
-    state->u = ftk_clamp(state->u + state->last_u_dot * dt, lo, hi);
-    if (cfg->ki != 0 && !state->last_saturated) {
-        const ftk_real imax = cfg->limits.integral_max;
-        state->ix = ftk_clamp(state->ix + state->last_e_x * dt, -imax, imax);
-        state->iy = ftk_clamp(state->iy + state->last_e_y * dt, -imax, imax);
+    if (state->has_last) {
+        ftk_advance_values(cfg, state, t, &state->u, &state->ix, &state->iy);
     }
 }
 

@@ -28,7 +28,7 @@ ftk_status ftk_observer_config_check(const ftk_observer_config *ocfg)
 }
 
 /* The gains of a checked configuration (observer_gains in Python). */
-static void gains_of(const ftk_observer_config *ocfg, ftk_real span, ftk_real *k)
+void ftk_observer_gains_core(const ftk_observer_config *ocfg, ftk_real span, ftk_real *k)
 {
     ftk_real beta, q;
     int i;
@@ -66,7 +66,7 @@ ftk_status ftk_observer_gains(const ftk_observer_config *ocfg, ftk_real span, ft
     if (!FTK_FINITE(span)) {
         return FTK_ERR_NONFINITE;
     }
-    gains_of(ocfg, span, gains);
+    ftk_observer_gains_core(ocfg, span, gains);
     return FTK_OK;
 }
 
@@ -92,14 +92,11 @@ ftk_status ftk_observer_reset(const ftk_observer_config *ocfg, ftk_observer *obs
     return FTK_OK;
 }
 
-/* One axis predicted over span with the model acceleration a held, then corrected (observer_predict, _correct). */
-static void predict_correct(int order, const ftk_real *xi, ftk_real a, ftk_real span, const ftk_real *k, ftk_real y,
-                            ftk_real *out)
+/* One axis advanced over span with the model acceleration a held (observer_predict in Python). */
+void ftk_observer_predict_axis(int order, const ftk_real *xi, ftk_real a, ftk_real span, ftk_real *out)
 {
     const ftk_real half = FTK_R(0.5) * span * span;
     const ftk_real acc = a + xi[2];
-    ftk_real residual;
-    int i;
     if (order == 1) {
         out[0] = xi[0] + span * xi[1] + half * acc;
         out[1] = xi[1] + span * acc;
@@ -112,10 +109,40 @@ static void predict_correct(int order, const ftk_real *xi, ftk_real a, ftk_real 
         out[2] = xi[2] + span * xi[3];
         out[3] = xi[3];
     }
-    residual = y - out[0];
+}
+
+/* One axis corrected with the measured position y and the gains k (_correct in Python). */
+void ftk_observer_correct_axis(int order, ftk_real *xi, const ftk_real *k, ftk_real y)
+{
+    const ftk_real residual = y - xi[0];
+    int i;
     for (i = 0; i < order + 2; ++i) {
-        out[i] = out[i] + k[i] * residual;
+        xi[i] = xi[i] + k[i] * residual;
     }
+}
+
+/* The observer's start (ObserverController._observe): the measured position, the law's velocity, d = 0. */
+void ftk_observer_start(ftk_observer *obs, ftk_real x, ftk_real y, ftk_real vx, ftk_real vy)
+{
+    int axis, i;
+    for (axis = 0; axis < 2; ++axis) {
+        for (i = 0; i < FTK_OBSERVER_MAX_STATES; ++i) {
+            obs->xi[axis][i] = 0;
+        }
+    }
+    obs->xi[0][0] = x;
+    obs->xi[0][1] = vx;
+    obs->xi[1][0] = y;
+    obs->xi[1][1] = vy;
+    obs->started = 1;
+}
+
+/* The model acceleration a command realises (held until the next step): u' (c, s) + v omega (-s, c). */
+void ftk_observer_hold(ftk_observer *obs, ftk_real u_dot, ftk_real v, ftk_real omega, ftk_real c, ftk_real s)
+{
+    const ftk_real turn = v * omega;
+    obs->a_model[0] = u_dot * c - turn * s;
+    obs->a_model[1] = u_dot * s + turn * c;
 }
 
 static void zero_command(ftk_command *cmd)
@@ -170,30 +197,24 @@ ftk_status ftk_observer_step(const ftk_config *cfg, ftk_state *state, const ftk_
     next = *obs;
     if (!obs->started) {
         /* Start from the law's velocity: measured, or the speed state advanced as ftk_step will. */
-        ftk_real v0[2];
+        ftk_real vx, vy;
         if (meas->has_velocity) {
-            v0[0] = meas->vx;
-            v0[1] = meas->vy;
+            vx = meas->vx;
+            vy = meas->vy;
         } else {
             ftk_state advanced = *state;
             ftk_advance_core(cfg, &advanced, t);
-            v0[0] = advanced.u * FTK_COS(meas->theta);
-            v0[1] = advanced.u * FTK_SIN(meas->theta);
+            vx = advanced.u * FTK_COS(meas->theta);
+            vy = advanced.u * FTK_SIN(meas->theta);
         }
-        for (axis = 0; axis < 2; ++axis) {
-            int i;
-            for (i = 0; i < FTK_OBSERVER_MAX_STATES; ++i) {
-                next.xi[axis][i] = 0;
-            }
-            next.xi[axis][0] = y[axis];
-            next.xi[axis][1] = v0[axis];
-        }
+        ftk_observer_start(&next, y[0], y[1], vx, vy);
     } else {
         const ftk_real span = t - obs->t_last;
         ftk_real k[FTK_OBSERVER_MAX_STATES];
-        gains_of(ocfg, span, k);
+        ftk_observer_gains_core(ocfg, span, k);
         for (axis = 0; axis < 2; ++axis) {
-            predict_correct(ocfg->order, obs->xi[axis], obs->a_model[axis], span, k, y[axis], next.xi[axis]);
+            ftk_observer_predict_axis(ocfg->order, obs->xi[axis], obs->a_model[axis], span, next.xi[axis]);
+            ftk_observer_correct_axis(ocfg->order, next.xi[axis], k, y[axis]);
         }
     }
     next.t_last = t;
@@ -209,10 +230,7 @@ ftk_status ftk_observer_step(const ftk_config *cfg, ftk_state *state, const ftk_
     status = ftk_step(cfg, state, t, &law_meas, &law_ref, cmd);
     if (status >= 0) {
         /* The acceleration this command realises in the model, held until the next step. */
-        const ftk_real c = FTK_COS(meas->theta), s = FTK_SIN(meas->theta);
-        const ftk_real turn = cmd->v * cmd->omega;
-        next.a_model[0] = state->last_u_dot * c - turn * s;
-        next.a_model[1] = state->last_u_dot * s + turn * c;
+        ftk_observer_hold(&next, state->last_u_dot, cmd->v, cmd->omega, FTK_COS(meas->theta), FTK_SIN(meas->theta));
         *obs = next;
     }
     return status;

@@ -95,6 +95,12 @@ static ftk_status check_config(const ftk_sensing_config *c)
         !FTK_FINITE(e->complementary_tau_s) || !FTK_FINITE(e->bias_tau_s)) {
         return FTK_ERR_NONFINITE;
     }
+    if (c->observer.order != 0) {
+        const ftk_status status = ftk_observer_config_check(&c->observer); /* order 0: no observer */
+        if (status != FTK_OK) {
+            return status;
+        }
+    }
     if (!(c->duration > 0) || !(c->inner_rate_hz > 0) || !(c->outer_rate_hz > 0) || c->inner_rate_hz > FTK_R(1e9) ||
         c->substeps < 1 || c->substeps > FTK_MAX_SUBSTEPS || c->actuator_delay_s < 0 || c->settling_band_m < 0 ||
         c->steady_state_window_s < 0 ||
@@ -760,31 +766,73 @@ static void stage_record_estimate(ftk_sensing_robot *r, size_t k)
 /* ------------------------------------------------------------------ controller, actuators, plant */
 
 /*
+ * The disturbance observer of the outer loop at t (ObserverController._observe): started with the
+ * estimated position and the law's velocity, then predicted over every step with the model
+ * acceleration of the last command and corrected at outer updates (`correct`) with the estimated
+ * position, the gains for the time since the last correction.
+ */
+static void stage_observe(ftk_sensing_robot *r, ftk_real t, ftk_real c, ftk_real s, int correct)
+{
+    const ftk_observer_config *ocfg = &r->plan->scfg->observer;
+    ftk_observer *obs = &r->obs;
+    ftk_real k[FTK_OBSERVER_MAX_STATES], xi[FTK_OBSERVER_MAX_STATES];
+    const ftk_real y[2] = {r->pos.x, r->pos.y};
+    int axis;
+    if (!obs->started) {
+        const ftk_real speed = r->plan->scfg->estimator.estimated_velocity ? r->pos.speed : r->u;
+        ftk_observer_start(obs, r->pos.x, r->pos.y, speed * c, speed * s);
+        obs->t_last = t;
+        return;
+    }
+    for (axis = 0; axis < 2; ++axis) {
+        ftk_observer_predict_axis(ocfg->order, obs->xi[axis], obs->a_model[axis], t - r->t_last, xi);
+        memcpy(obs->xi[axis], xi, sizeof xi);
+    }
+    if (correct) {
+        ftk_observer_gains_core(ocfg, t - obs->t_last, k);
+        for (axis = 0; axis < 2; ++axis) {
+            ftk_observer_correct_axis(ocfg->order, obs->xi[axis], k, y[axis]);
+        }
+        obs->t_last = t;
+    }
+}
+
+/*
  * Stage 4: the flatness controller in its multi-rate form (FlatnessController
  * with outer_update): the outer loop at its schedule (the PID integral advanced
  * over the outer period unless a limit was active since the last update),
- * the inner loop every step from the estimated heading.
+ * the inner loop every step from the estimated heading. With the observer
+ * (ObserverController) the outer loop's derivative term uses the observer's
+ * velocity and its disturbance estimate is subtracted from the acceleration.
  */
 static void stage_control(ftk_sensing_robot *r, const ftk_sensing_clock *clk, const ftk_real *ref,
                           ftk_law_output *law)
 {
     const ftk_config *cfg = r->plan->cfg;
     const ftk_real t = clk->t, c = FTK_COS(r->theta_hat), s = FTK_SIN(r->theta_hat);
+    const int update = clk->due[FTK_SCHED_OUTER] || !r->has_outer;
+    const int observer = r->plan->scfg->observer.order != 0;
     ftk_real lo, hi;
     ftk_u_bounds(cfg, &lo, &hi);
     r->c_hat = c;
     r->s_hat = s;
+    if (observer) {
+        stage_observe(r, t, c, s, update);
+    }
     if (r->has_last) {
         r->u = ftk_clamp(r->u + r->u_dot * (t - r->t_last), lo, hi);
     }
-    if (clk->due[FTK_SCHED_OUTER] || !r->has_outer) {
+    if (update) {
         ftk_real vx, vy;
         if (cfg->ki != 0 && r->has_outer && !r->since_saturated) {
             const ftk_real imax = cfg->limits.integral_max, span = t - r->t_outer;
             r->ix = ftk_clamp(r->ix + r->outer.e_x * span, -imax, imax);
             r->iy = ftk_clamp(r->iy + r->outer.e_y * span, -imax, imax);
         }
-        if (r->plan->scfg->estimator.estimated_velocity) {
+        if (observer) {
+            vx = r->obs.xi[0][1];
+            vy = r->obs.xi[1][1];
+        } else if (r->plan->scfg->estimator.estimated_velocity) {
             vx = r->pos.speed * c;
             vy = r->pos.speed * s;
         } else {
@@ -792,6 +840,10 @@ static void stage_control(ftk_sensing_robot *r, const ftk_sensing_clock *clk, co
             vy = r->u * s;
         }
         ftk_outer_eval(cfg, r->pos.x, r->pos.y, vx, vy, r->ix, r->iy, ref, &r->outer);
+        if (observer) {
+            r->outer.a_x = r->outer.a_x - r->obs.xi[0][2];
+            r->outer.a_y = r->outer.a_y - r->obs.xi[1][2];
+        }
         r->t_outer = t;
         r->has_outer = 1;
         r->since_saturated = 0;
@@ -809,6 +861,9 @@ static void stage_control(ftk_sensing_robot *r, const ftk_sensing_clock *clk, co
     r->t_last = t;
     r->has_last = 1;
     r->u_dot = law->u_dot;
+    if (observer) {
+        ftk_observer_hold(&r->obs, law->u_dot, law->v, law->omega, c, s);
+    }
 }
 
 /* Delay, acceleration and speed limits of the actuators (KinematicUnicycle._actuate). */

@@ -93,6 +93,7 @@ typedef struct ftk_sensing_robot {
     ftk_real u, ix, iy, u_dot, t_last, t_outer;
     ftk_law_output outer; /* a_x, a_y, e_x, e_y of the last outer update (errors of the last step) */
     int has_last, has_outer, since_saturated;
+    ftk_observer obs;     /* the disturbance observer (scfg->observer.order > 0); t_last: its last correction */
     ftk_status status;
 } ftk_sensing_robot;
 

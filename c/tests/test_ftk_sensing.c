@@ -8,6 +8,8 @@ static const char *const COLUMN_NAMES[] = {
     "actuator_saturated", "limits"};
 #define N_COLUMNS 22
 #define MAX_ROWS 2048
+/* Values of ftk_sensing_config (flatrack.simulation.sensing.backend_c.CONFIG_FIELDS). */
+#define N_CONFIG 62
 
 static const char *const METRIC_NAMES[] = {
     "max_deviation_m", "settling_time_s", "steady_state_mean_error_m", "rms_error_m", "iae_m_s", "ise_m2_s",
@@ -100,7 +102,7 @@ static void sensor_from(ftk_sensor_spec *s, const double *v)
     s->stuck_from_s = v[4];
 }
 
-/* The 60 values in the order of flatrack.simulation.sensing.backend_c.CONFIG_FIELDS. */
+/* The N_CONFIG values in the order of flatrack.simulation.sensing.backend_c.CONFIG_FIELDS. */
 static void config_from(ftk_sensing_config *c, const double *v)
 {
     ftk_sensor_suite *s = &c->sensors;
@@ -145,6 +147,8 @@ static void config_from(ftk_sensing_config *c, const double *v)
     c->actuator_delay_s = v[57];
     c->settling_band_m = v[58];
     c->steady_state_window_s = v[59];
+    c->observer.bandwidth = v[60];
+    c->observer.order = (int)v[61];
 }
 
 static int index_of(const char *const *names, int n, const char *name)
@@ -225,7 +229,7 @@ static void run_case(ftk_vec_file *vf, const char *name, int *cases)
     static double cols[18][MAX_ROWS];
     static unsigned char flags[4][MAX_ROWS];
     static ftk_real workspace[1 << 16];
-    double values[60], ini[4], plant_v[8], expected_metrics[N_METRICS], got_metrics[N_METRICS];
+    double values[N_CONFIG], ini[4], plant_v[8], expected_metrics[N_METRICS], got_metrics[N_METRICS];
     ftk_sensing_config scfg;
     ftk_sensing_sizes sizes;
     ftk_sensing_draws draws;
@@ -245,8 +249,8 @@ static void run_case(ftk_vec_file *vf, const char *name, int *cases)
     cfg = ftk_vec_config(vf);
     ftk_vec_trajectory(vf, kind, &vt);
     ftk_vec_expect(vf, "sensing");
-    CHECK((size_t)ftk_vec_number(vf) == 60);
-    ftk_vec_numbers(vf, values, 60);
+    CHECK((size_t)ftk_vec_number(vf) == N_CONFIG);
+    ftk_vec_numbers(vf, values, N_CONFIG);
     config_from(&scfg, values);
     ftk_vec_expect(vf, "initial");
     ftk_vec_numbers(vf, ini, 4);
@@ -328,9 +332,9 @@ static void test_vectors(const char *dir)
 static ftk_sensing_config plain_config(void)
 {
     ftk_sensing_config c;
-    double v[60];
+    double v[N_CONFIG];
     int i;
-    for (i = 0; i < 60; ++i) {
+    for (i = 0; i < N_CONFIG; ++i) {
         v[i] = 0;
     }
     for (i = 0; i < 5; ++i) {
@@ -381,6 +385,19 @@ static void test_check_and_sizes(void)
     c.duration = 1e-4; /* shorter than one inner step */
     CHECK_STATUS(ftk_sensing_check(&c, NULL), FTK_ERR_RANGE);
     CHECK_STATUS(ftk_sensing_check(NULL, NULL), FTK_ERR_NULL);
+    /* the observer: order 0 is none (its bandwidth unread), else a valid observer configuration */
+    c = plain_config();
+    c.observer.bandwidth = NAN;
+    CHECK_STATUS(ftk_sensing_check(&c, NULL), FTK_OK);
+    c.observer.order = 2;
+    CHECK_STATUS(ftk_sensing_check(&c, NULL), FTK_ERR_NONFINITE);
+    c.observer.bandwidth = 3;
+    CHECK_STATUS(ftk_sensing_check(&c, NULL), FTK_OK);
+    c.observer.order = 3;
+    CHECK_STATUS(ftk_sensing_check(&c, NULL), FTK_ERR_RANGE);
+    c.observer.order = 1;
+    c.observer.bandwidth = -1;
+    CHECK_STATUS(ftk_sensing_check(&c, NULL), FTK_ERR_RANGE);
     /* a longer latency needs a longer history */
     c = plain_config();
     {

@@ -15,9 +15,9 @@ from cffi import FFI
 
 # Paths relative to the project root (setuptools runs this from there).
 _ROOT = Path("c")
-# The core library's sources and the batch simulator (ftk_batch.c, POSIX threads).
+# The core library's sources (c/CMakeLists.txt FTK_SOURCES) and the batch simulator (ftk_batch.c, POSIX threads).
 SOURCES = [str(_ROOT / "src" / n) for n in ("ftk_controller.c", "ftk_trajectory.c", "ftk_sim.c", "ftk_status.c",
-                                            "ftk_estimators.c", "ftk_sensing.c", "ftk_batch.c")] + \
+                                            "ftk_estimators.c", "ftk_observer.c", "ftk_sensing.c", "ftk_batch.c")] + \
     [str(_ROOT / "gen" / "ftk_superellipse.c")]
 
 CDEF = """
@@ -169,10 +169,12 @@ typedef struct ftk_estimator_spec {
     int use_magnetometer; int use_course; ftk_real course_min_speed; ftk_real initial_heading_std;
     ftk_real gyro_bias_std; int estimated_velocity;
 } ftk_estimator_spec;
+typedef struct ftk_observer_config { ftk_real bandwidth; int order; } ftk_observer_config;
 typedef struct ftk_sensing_config {
     ftk_sensor_suite sensors; ftk_estimator_spec estimator; ftk_real duration; ftk_real inner_rate_hz;
     ftk_real outer_rate_hz; int predict_between; int substeps; ftk_real disturbance_accel[2];
     ftk_real actuator_delay_s; ftk_real settling_band_m; ftk_real steady_state_window_s;
+    ftk_observer_config observer;
 } ftk_sensing_config;
 typedef struct ftk_plant_params {
     ftk_real wheel_radius; ftk_real track_width; ftk_real longitudinal_slip; ftk_real lateral_slip_s;

@@ -40,6 +40,11 @@ class SideBySide:
     def robots(self) -> int:
         return int(self._bounds[-1])
 
+    @property
+    def parts(self) -> list[slice]:
+        """The robots of each block, in block order (slices of the batch's robot index)."""
+        return list(self._parts)
+
     def reset(self, t0: float = 0.0, u0=0.0, *, robots: int | None = None) -> None:
         """Reset every block; ``robots`` must be the total (a batch only)."""
         if robots != self.robots:

@@ -7,19 +7,27 @@ from each robot's seed, and the plant's disturbance stream) and hands the
 arrays to C, so that both consume the same numbers and a robot's run agrees
 with the Python loop to rounding (1e-9 m is promised and tested).
 
-It applies to the scenario's own flatness controller and the kinematic
-plant built from ``[disturbances]``; :func:`unsupported` says why not
-otherwise, and :func:`flatrack.simulation.sensing.loop.simulate_batch` then
-runs the Python loop and notes it in ``info["notes"]``.
+It applies to the flatness law (PD or PID) and to its disturbance observer
+(:class:`~flatrack.control.observer.ObserverController`) on the scenario's
+reference and robot geometry -- the scenario's own controller, one given, or
+the blocks of a :class:`~flatrack.control.composite.SideBySide`, which
+:func:`run_blocks` runs as one C batch each -- and to the kinematic plant
+built from ``[disturbances]``; :func:`unsupported` says why not otherwise, and
+:func:`flatrack.simulation.sensing.loop.simulate_batch` then runs the Python
+loop and notes it in ``info["notes"]``.
 """
 
 from __future__ import annotations
 
 import math
 import os
+from dataclasses import replace
 
 import numpy as np
 
+from flatrack.control.composite import SideBySide
+from flatrack.control.flatness import FlatnessController
+from flatrack.control.observer import ObserverConfig, ObserverController
 from flatrack.core.law import LIMIT_FLAGS
 from flatrack.errors import FlatrackError
 from flatrack.simulation import backend_c as core
@@ -27,7 +35,7 @@ from flatrack.simulation.sensing.config import DisturbanceSpec, SensingConfig
 from flatrack.simulation.sensing.sensors import draw_normal
 from flatrack.simulation.sensing.stages import MEASUREMENT_NAMES, draw_sensors
 
-__all__ = ["unsupported", "run_batch", "default_threads", "config_values", "plant_values", "CONFIG_FIELDS",
+__all__ = ["unsupported", "run_batch", "run_blocks", "default_threads", "config_values", "plant_values", "CONFIG_FIELDS",
            "PLANT_FIELDS"]
 
 #: Slack (s) at the ends of a reference's time span, as FlatnessController allows.
@@ -49,17 +57,39 @@ def default_threads() -> int:
     return max(1, min(cpus, 64))
 
 
+def _controller_reason(scenario, controller) -> str | None:
+    """Why the C loop cannot run ``controller`` (not a SideBySide) on ``scenario``, or None."""
+    name = getattr(controller, "name", type(controller).__name__)
+    if type(controller) not in (FlatnessController, ObserverController):
+        return f"controller {name!r} (the C loop has the flatness law, PD/PID, and its disturbance observer)"
+    if controller.trajectory is not scenario.trajectory:
+        return f"controller {name!r} follows another reference than the scenario's"
+    if controller.config.robot != scenario.controller.robot:
+        return f"controller {name!r} assumes another robot geometry than the scenario's"
+    if controller.config.wheel_speed_feedback:
+        return "wheel-speed feedback (Python only)"
+    return None
+
+
 def unsupported(scenario, controller=None, plant=None) -> str | None:
-    """Why the C loop cannot run this batch, or None if it can."""
+    """Why the C loop cannot run this batch, or None if it can.
+
+    ``controller`` (default the scenario's, :func:`~flatrack.simulation.controllers.make_controller`)
+    may be a :class:`FlatnessController` or an :class:`ObserverController` on the scenario's
+    reference and robot, or a :class:`SideBySide` of them.
+    """
     if not core.available():
         return "the C extension is not built"
     if controller is not None:
-        return f"controller {getattr(controller, 'name', type(controller).__name__)!r} given"
+        for ctl in ([c for c, _ in controller.blocks] if isinstance(controller, SideBySide) else [controller]):
+            reason = _controller_reason(scenario, ctl)
+            if reason is not None:
+                return reason
+    elif scenario.outer_loop is not None and not isinstance(scenario.outer_loop, ObserverConfig):
+        return f"outer loop controller.{scenario.outer_loop.key} (the C loop has the PD/PID law and the observer)"
     if plant is not None or scenario.plant is not None:
         kind = getattr(plant if plant is not None else scenario.plant, "kind", None)
         return f"plant {kind or type(plant).__name__!r} (the C loop has the kinematic plant only)"
-    if getattr(scenario, "outer_loop", None) is not None:
-        return f"outer loop controller.{scenario.outer_loop.key} (the C loop has the PD/PID law only)"
     if scenario.controller.wheel_speed_feedback:
         return "wheel-speed feedback (Python only)"
     sensing = scenario.sensing
@@ -69,6 +99,13 @@ def unsupported(scenario, controller=None, plant=None) -> str | None:
     if span is not None and not (span[0] - _SPAN_SLACK <= 0.0 and scenario.simulation.duration <= span[1] + _SPAN_SLACK):
         return "the run leaves the reference's time span"
     return None
+
+
+def _observer_of(scenario, controller) -> ObserverConfig | None:
+    """The disturbance observer of the run's outer loop (the controller's, else the scenario's), if any."""
+    if controller is None:
+        return scenario.outer_loop if isinstance(scenario.outer_loop, ObserverConfig) else None
+    return controller.observer if isinstance(controller, ObserverController) else None
 
 
 #: The flat fields of ftk_sensing_config in order (dotted paths into the struct; the vector files use it).
@@ -84,14 +121,19 @@ CONFIG_FIELDS = (("sensors.ideal",)
                      "initial_heading_std", "gyro_bias_std", "estimated_velocity"))
                  + ("duration", "inner_rate_hz", "outer_rate_hz", "predict_between", "substeps",
                     "disturbance_accel[0]", "disturbance_accel[1]", "actuator_delay_s", "settling_band_m",
-                    "steady_state_window_s"))
+                    "steady_state_window_s", "observer.bandwidth", "observer.order"))
 #: Codes of the C enums ftk_heading_filter and ftk_position_mode.
 HEADING_CODE = {"ekf": 0, "complementary": 1, "truth": 2}
 POSITION_CODE = {"odometry": 0, "imu": 1, "hold": 2, "truth": 3}
 
 
-def config_values(scenario, sc: SensingConfig, dist: DisturbanceSpec, inner: float, outer: float) -> dict:
-    """The ftk_sensing_config of a run as numbers by :data:`CONFIG_FIELDS` path."""
+def config_values(scenario, sc: SensingConfig, dist: DisturbanceSpec, inner: float, outer: float,
+                  controller=None) -> dict:
+    """The ftk_sensing_config of a run as numbers by :data:`CONFIG_FIELDS` path.
+
+    ``controller`` (a FlatnessController or ObserverController, default the scenario's) gives the
+    observer (order 0: none).
+    """
     sens, est, loops = sc.sensors, sc.estimator, sc.loops
     v: dict = {"sensors.ideal": int(sens.ideal)}
     for name, spec, enabled in (("lps", sens.lps, sens.lps.enabled), ("gyro", sens.gyro, True),
@@ -125,6 +167,9 @@ def config_values(scenario, sc: SensingConfig, dist: DisturbanceSpec, inner: flo
               "predict_between": int(loops.between == "predict"), "substeps": loops.substeps,
               "actuator_delay_s": float(dist.actuator_delay_s), "settling_band_m": scenario.metrics.settling_band,
               "steady_state_window_s": t_end / 4.0 if window is None else float(min(window, t_end))})
+    observer = _observer_of(scenario, controller)
+    v["observer.bandwidth"] = 0.0 if observer is None else observer.bandwidth
+    v["observer.order"] = 0 if observer is None else observer.order
     return v
 
 
@@ -266,9 +311,41 @@ def _metrics(m, rejected: int, band: float, window: float) -> dict:
     return out
 
 
+def _part(dist: DisturbanceSpec, part: slice, r: int) -> DisturbanceSpec:
+    """The disturbances of the robots ``part`` of a batch of ``r`` (per-robot arrays sliced)."""
+    changes = {f: value[part] for f, value in vars(dist).items() if isinstance(value, np.ndarray) and value.shape == (r,)}
+    return replace(dist, **changes) if changes else dist
+
+
+def _join(parts: list[dict]) -> dict:
+    """Per-robot arrays of the blocks joined along the robot axis (1); the shared 1-D ones (steps) kept."""
+    return {k: parts[0][k] if np.ndim(parts[0][k]) < 2 else np.concatenate([p[k] for p in parts], axis=1)
+            for k in parts[0]}
+
+
+def run_blocks(scenario, sc: SensingConfig, dist: DisturbanceSpec, seeds: np.ndarray, t: np.ndarray, inner: float,
+               outer: float, threads: int | None = None, series: bool = True, controller=None):
+    """:func:`run_batch` for a controller, or for each block of a :class:`SideBySide` (robots are
+    independent: the blocks' results joined in robot order are those of one batch)."""
+    if not isinstance(controller, SideBySide):
+        return run_batch(scenario, sc, dist, seeds, t, inner, outer, threads, series, controller)
+    r = len(seeds)
+    if controller.robots != r:
+        raise FlatrackError(f"SideBySide runs {controller.robots} robots, the batch has {r}")
+    runs = []
+    for (ctl, _), part in zip(controller.blocks, controller.parts):
+        runs.append(run_batch(scenario, sc, _part(dist, part, r), seeds[part], t, inner, outer, threads, series, ctl))
+    truth, estimate, commands, measured = (_join([run[i] for run in runs]) for i in range(4))
+    rejected = np.concatenate([run[4] for run in runs])
+    metrics = [m for run in runs for m in run[5]]
+    info = dict(runs[0][6], c_batches=len(runs))
+    return truth, estimate, commands, measured, rejected, metrics, info
+
+
 def run_batch(scenario, sc: SensingConfig, dist: DisturbanceSpec, seeds: np.ndarray, t: np.ndarray, inner: float,
-              outer: float, threads: int | None = None, series: bool = True):
-    """Simulate the robots of ``seeds`` in C.
+              outer: float, threads: int | None = None, series: bool = True, controller=None):
+    """Simulate the robots of ``seeds`` in C (``controller``: a FlatnessController or ObserverController
+    that :func:`unsupported` accepts; default the scenario's).
 
     Returns ``(truth, estimate, commands, measurements, rejected, metrics, info)``: the recorded
     series (empty dicts unless ``series``), the fixes rejected (R,), the metrics dict of each robot
@@ -278,7 +355,7 @@ def run_batch(scenario, sc: SensingConfig, dist: DisturbanceSpec, seeds: np.ndar
     ffi, lib = core.ffi, core.lib
     r, n_samples = len(seeds), len(t)
     scfg = ffi.new("ftk_sensing_config *")
-    values = config_values(scenario, sc, dist, inner, outer)
+    values = config_values(scenario, sc, dist, inner, outer, controller)
     _fill_config(scfg, values)
     sizes = ffi.new("ftk_sensing_sizes *")
     core._check(lib.ftk_sensing_check(scfg, sizes), f"{scenario.name}: sensing configuration")
@@ -299,7 +376,7 @@ def run_batch(scenario, sc: SensingConfig, dist: DisturbanceSpec, seeds: np.ndar
     if unknown:
         raise ValueError(f"unknown series {', '.join(sorted(unknown))} (of {', '.join(SERIES_GROUPS)})")
     out = _bind_record(b, rec, n_samples, r, draws, groups)
-    cfg = core.c_config(scenario.controller)
+    cfg = core.c_config(scenario.controller if controller is None else controller.config)
     ref = core._reference(scenario, "auto", scenario.simulation.duration)
     ini = ffi.new("ftk_initial *")
     i0 = scenario.initial

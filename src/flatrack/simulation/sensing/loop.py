@@ -191,9 +191,11 @@ def simulate_batch(scenario: Scenario, seeds: Sequence[int] | None = None, *,
     backend : {"python", "c", "auto"}
         ``"c"`` and ``"auto"``: the compiled C loop
         (:mod:`flatrack.simulation.sensing.backend_c`; the same runs to 1e-9 m)
-        where it applies -- the scenario's flatness controller on the
-        kinematic plant -- and the Python loop otherwise, with the reason in
-        ``info["notes"]``.
+        where it applies -- the flatness law (PD/PID) and its disturbance
+        observer on the scenario's reference and robot, also side by side
+        (:class:`~flatrack.control.composite.SideBySide`: one C batch per
+        block), on the kinematic plant -- and the Python loop otherwise, with
+        the reason in ``info["notes"]``.
     threads : int, optional
         Worker threads of the C loop (default: the CPUs available).
     series : bool or collection of str
@@ -234,9 +236,11 @@ def simulate_batch(scenario: Scenario, seeds: Sequence[int] | None = None, *,
         reason = c_loop.unsupported(scenario, controller, plant)
         if reason is None:
             try:
-                truth, estimate, commands, measured, rejected, c_metrics, extra = c_loop.run_batch(
-                    scenario, sc, dist, seeds, t, inner, outer, threads, series)
-                run = (truth, estimate, commands, measured, rejected, "flatness", "KinematicUnicycle", None)
+                truth, estimate, commands, measured, rejected, c_metrics, extra = c_loop.run_blocks(
+                    scenario, sc, dist, seeds, t, inner, outer, threads, series, controller)
+                ctl = controller if controller is not None else make_controller(scenario)
+                run = (truth, estimate, commands, measured, rejected, getattr(ctl, "name", type(ctl).__name__),
+                       "KinematicUnicycle", None)
             except FlatrackError as exc:
                 reason = str(exc)
         if run is None:
