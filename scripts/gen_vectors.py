@@ -437,6 +437,12 @@ def _sensing_specs() -> list[tuple[str, dict, int]]:
             "robot": {"v_max": 2.5, "omega_max": 1.5, "a_max": 3.0},
             "sensors": {"lps": {"rate_hz": 20.0, "dropout_prob": 0.2}},
             "disturbances": {"wheel_radius_scale": 0.95, "track_width_scale": 1.03, "lateral_slip_s": 0.02}}, 6),
+        ("calibration_faults_latency", {
+            "sensors": {"lps": {"rate_hz": 20.0, "dropout_prob": 0.2, "latency_s": 0.05},
+                        "encoders": {"dropout_prob": 0.1, "outlier_prob": 0.1, "outlier_std": 3.0}},
+            "calibration": {"window_s": 0.15, "forgetting": 0.9, "prior_m2": 0.001, "min_distance_m": 0.02,
+                            "min_turn_rad": 0.01},
+            "disturbances": {"wheel_radius_scale": 1.08, "track_width_scale": 0.95}}, 8),
         ("ideal_sensors_bidirectional_polynomial", {
             "trajectory": {"kind": "polynomial", "x": [0.0, 0.15, -1.125e-2, 3.75e-4], "y": [0.0, 0.0, 9e-3, -3e-4]},
             "robot": {"initial": {"x": 0.1, "y": 0.1, "theta": 0.5, "u": 0.3}},

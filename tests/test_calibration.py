@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import tomllib
 
 import numpy as np
 import pytest
@@ -11,6 +12,7 @@ from flatrack.api import load_scenario
 from flatrack.core.robot import DifferentialDrive
 from flatrack.errors import ScenarioError
 from flatrack.io.scenario import scenario_from_dict
+from flatrack.simulation.backend_c import available as c_available
 from flatrack.simulation.sensing.calibration import CalibrationSpec, OnlineCalibration
 from flatrack.simulation.sensing.loop import simulate_batch
 
@@ -54,6 +56,52 @@ def test_convergence_in_the_sensor_loop():
     assert np.all(np.abs(track[-1] - 0.97) < 0.01)
     # The mismatch is gone from the tracking error (0.34 m without the calibration).
     assert max(mm["steady_state_mean_error_m"] for mm in batch.metrics) < 0.03
+
+
+@pytest.mark.skipif(not c_available(), reason="C extension not built")
+@pytest.mark.parametrize("changes", [
+    {},
+    # faults, latency, a short window and a given controller (PID) side by side with the scenario's
+    {"sensors": {"lps": {"rate_hz": 20.0, "dropout_prob": 0.2, "latency_s": 0.05},
+                 "encoders": {"dropout_prob": 0.1, "outlier_prob": 0.1, "outlier_std": 3.0}},
+     "calibration": {"window_s": 0.3, "forgetting": 0.9, "min_turn_rad": 0.01}},
+])
+def test_c_loop_calibrates_as_the_python_loop(changes):
+    """The C sensor loop's calibration: the same runs, history and final scales, to 1e-9 (m, and relative)."""
+    from dataclasses import replace
+
+    from flatrack.control.composite import SideBySide
+    from flatrack.control.flatness import FlatnessController
+    from flatrack.core.gains import Gains
+
+    with open("src/flatrack/scenarios/robust/circle_calibration.toml", "rb") as f:
+        data = tomllib.load(f)
+    for section, values in changes.items():
+        for key, value in values.items():
+            data[section][key] = {**data[section].get(key, {}), **value} if isinstance(value, dict) else value
+    data["simulation"]["duration"] = 4.0
+    scenario = scenario_from_dict(data)
+    sc = scenario.sensing
+    pid = FlatnessController(replace(scenario.controller, gains=Gains.triple_root(1.2)), scenario.trajectory)
+    controller = SideBySide([(FlatnessController(scenario.controller, scenario.trajectory), 2), (pid, 1)])
+    runs = {backend: simulate_batch(scenario, [0, 1, 2], backend=backend, controller=controller)
+            for backend in ("python", "c")}
+    py, c = runs["python"], runs["c"]
+    assert c.info["backend"] == "c" and py.info["backend"] == "python"
+    for key in ("x", "y", "theta", "u"):
+        np.testing.assert_allclose(c.truth[key], py.truth[key], rtol=0, atol=1e-9, err_msg=key)
+    for key in ("wheel_left", "wheel_right"):
+        np.testing.assert_allclose(c.commands[key], py.commands[key], rtol=1e-9, atol=1e-9, err_msg=key)
+    np.testing.assert_array_equal(c.measurements["calibration_t"], py.measurements["calibration_t"])
+    assert len(py.measurements["calibration_t"]) >= 3
+    for key in ("calibration_radius_scale", "calibration_track_scale"):
+        np.testing.assert_allclose(c.measurements[key], py.measurements[key], rtol=1e-9, atol=0, err_msg=key)
+    for key in ("radius_scale", "track_scale"):
+        np.testing.assert_allclose(c.info["calibration"][key], py.info["calibration"][key], rtol=1e-9)
+    # the calibration acts: the scales moved off 1 and the run differs from one without it
+    assert np.all(np.abs(np.array(c.info["calibration"]["radius_scale"]) - 1.0) > 0.01)
+    off = simulate_batch(scenario.replace(sensing=replace(sc, calibration=None)), [0], backend="c")
+    assert np.max(np.abs(off.truth["x"][:, 0] - c.truth["x"][:, 0])) > 1e-3
 
 
 BASE = {"trajectory": {"kind": "polynomial", "x": [0.0, 0.5], "y": [0.0]}, "controller": {"a": 1.0},

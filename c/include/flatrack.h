@@ -795,6 +795,25 @@ typedef struct ftk_estimator_spec {
     int estimated_velocity;        /**< derivative term with the estimator's speed (else the speed state u) */
 } ftk_estimator_spec;
 
+/**
+ * Online calibration of the wheel-radius and track-width scales (flatrack.simulation.sensing.calibration):
+ * at accepted positioning fixes at least window_s apart, the chord between the fixes against the chord
+ * of dead reckoning (nominal radius, estimated heading) and the change of the estimated heading against
+ * the odometry's (nominal geometry) update two recursive least-squares ratios with forgetting; the loop
+ * then uses the calibrated radius for odometry and the calibrated geometry for the wheel commands.
+ * Active only with positioning fixes (not ideal sensors, lps enabled).
+ */
+typedef struct ftk_calibration_config {
+    int enabled;              /**< nonzero: calibrate (the other fields are then checked) */
+    ftk_real window_s;        /**< shortest time between the two fixes of a sample, s, > 0 */
+    ftk_real forgetting;      /**< weight of the past per sample, (0, 1] */
+    ftk_real prior_m2;        /**< weight of the nominal value at the start, m^2 (and rad^2), > 0 */
+    ftk_real min_distance_m;  /**< windows with less dead-reckoning travel are skipped, m */
+    ftk_real min_turn_rad;    /**< windows with less odometry turn leave the turn ratio, rad */
+    ftk_real scale_min;       /**< lower bound of the scales, (0, 1) */
+    ftk_real scale_max;       /**< upper bound of the scales, > 1 */
+} ftk_calibration_config;
+
 /** Everything a sensor-in-the-loop run needs beyond the controller and the reference. */
 typedef struct ftk_sensing_config {
     ftk_sensor_suite sensors;
@@ -812,6 +831,7 @@ typedef struct ftk_sensing_config {
      *  step, corrected at every outer update with the estimated position; order 0: none (the
      *  PD/PID law with the velocity of estimated_velocity). */
     ftk_observer_config observer;
+    ftk_calibration_config calibration; /**< online calibration (enabled 0: none) */
 } ftk_sensing_config;
 
 /** The true robot of one run (all ftk_real: an (R, 8) array of them casts to ftk_plant_params[R]). */
@@ -899,6 +919,10 @@ typedef struct ftk_sensing_record {
     ftk_series lps;                  /**< fixes as delivered, m, 2 channels */
     ftk_flag_series lps_valid;       /**< the fix is usable (present, not stuck) */
     ftk_series gyro, mag, odometry;  /**< rad/s, rad, m/s */
+    /** Online calibration, per positioning sample: the scales after it (true / nominal) and whether
+     *  the sample updated the estimate (a complete window between two accepted fixes). */
+    ftk_series radius_scale, track_scale;
+    ftk_flag_series calibration_used;
 } ftk_sensing_record;
 
 /** Sizes of a run (ftk_sensing_check). */

@@ -101,6 +101,18 @@ static ftk_status check_config(const ftk_sensing_config *c)
             return status;
         }
     }
+    if (c->calibration.enabled) {
+        const ftk_calibration_config *k = &c->calibration;
+        if (!FTK_FINITE(k->window_s) || !FTK_FINITE(k->forgetting) || !FTK_FINITE(k->prior_m2) ||
+            !FTK_FINITE(k->min_distance_m) || !FTK_FINITE(k->min_turn_rad) || !FTK_FINITE(k->scale_min) ||
+            !FTK_FINITE(k->scale_max)) {
+            return FTK_ERR_NONFINITE;
+        }
+        if (!(k->window_s > 0) || !(k->forgetting > 0) || k->forgetting > 1 || !(k->prior_m2 > 0) ||
+            !(k->scale_min > 0) || !(k->scale_min < 1) || !(k->scale_max > 1)) {
+            return FTK_ERR_RANGE;
+        }
+    }
     if (!(c->duration > 0) || !(c->inner_rate_hz > 0) || !(c->outer_rate_hz > 0) || c->inner_rate_hz > FTK_R(1e9) ||
         c->substeps < 1 || c->substeps > FTK_MAX_SUBSTEPS || c->actuator_delay_s < 0 || c->settling_band_m < 0 ||
         c->steady_state_window_s < 0 ||
@@ -171,6 +183,7 @@ static void derive(ftk_sensing_plan *p)
     p->use_mag = s->mag.enabled && c->estimator.use_magnetometer && !p->truth_heading;
     p->fixes = !s->ideal && s->lps.enabled;
     p->need_accel = !s->ideal && c->estimator.position == FTK_POSITION_IMU;
+    p->calibrate = c->calibration.enabled && p->fixes;
     /* Look-back of the latencies, and of the course: the heading midway between two fixes at most
      * course_span_max apart. */
     gap = (size_t)(p->course_span_max / p->dt) + 1;
@@ -358,9 +371,10 @@ static void bind_robot(ftk_sensing_robot *r, const ftk_sensing_draws *draws, con
                        &r->rec.x_hat, &r->rec.y_hat, &r->rec.theta_hat, &r->rec.speed_hat, &r->rec.fix_age,
                        &r->rec.v, &r->rec.omega, &r->rec.wheel_left, &r->rec.wheel_right, &r->rec.a_t,
                        &r->rec.a_x, &r->rec.a_y, &r->rec.wheel_left_applied, &r->rec.wheel_right_applied,
-                       &r->rec.lps, &r->rec.gyro, &r->rec.mag, &r->rec.odometry};
+                       &r->rec.lps, &r->rec.gyro, &r->rec.mag, &r->rec.odometry, &r->rec.radius_scale,
+                       &r->rec.track_scale};
     ftk_flag_series *g[] = {&r->rec.saturated, &r->rec.near_singular, &r->rec.actuator_saturated, &r->rec.limits,
-                            &r->rec.lps_valid};
+                            &r->rec.lps_valid, &r->rec.calibration_used};
     size_t i;
     r->draws = *draws;
     if (record != NULL) {
@@ -455,6 +469,13 @@ void ftk_sensing_robot_init(ftk_sensing_robot *r, const ftk_sensing_plan *plan, 
                c->disturbance_accel[0] == 0 && c->disturbance_accel[1] == 0;
     r->decay = FTK_EXP(-plan->dt / plant->accel_time_constant_s);
     r->gain_drift = plant->accel_time_constant_s;
+    r->r_nom = plan->cfg->wheel_radius;
+    r->cal.radius_scale = 1;
+    r->cal.track_scale = 1;
+    r->cal.sqq = c->calibration.prior_m2;
+    r->cal.szq = c->calibration.prior_m2;
+    r->cal.spp = c->calibration.prior_m2;
+    r->cal.szp = c->calibration.prior_m2;
     r->wl0 = plan->u0 / plan->cfg->wheel_radius;
     r->wr0 = r->wl0;
     r->wl = r->wl0;
@@ -561,9 +582,16 @@ static void sense_encoders(ftk_sensing_robot *r, const ftk_sensing_clock *clk)
         ftk_real wheel[2];
         wheel[0] = (ticks[0] - r->ticks[0]) * scale;
         wheel[1] = (ticks[1] - r->ticks[1]) * scale;
-        if (channel_apply(&r->channel[CH_ENCODERS], 2, &r->draws.encoder_outlier, &r->draws.encoder_valid, j, clk->t,
-                          plan->scfg->sensors.encoders.stuck_from_s, wheel)) {
-            r->v_odo = FTK_R(0.5) * plan->cfg->wheel_radius * (wheel[0] + wheel[1]);
+        const int ok = channel_apply(&r->channel[CH_ENCODERS], 2, &r->draws.encoder_outlier, &r->draws.encoder_valid,
+                                     j, clk->t, plan->scfg->sensors.encoders.stuck_from_s, wheel);
+        if (ok) {
+            r->v_odo = FTK_R(0.5) * r->r_nom * (wheel[0] + wheel[1]);
+        }
+        if (ok || !r->cal.has_wheel) {
+            /* the calibration's wheel speeds: the last usable ones (the first sample in any case) */
+            r->cal.wheel[0] = wheel[0];
+            r->cal.wheel[1] = wheel[1];
+            r->cal.has_wheel = 1;
         }
         PUT(r->rec.odometry, r->odometry_count, r->v_odo);
         ++r->odometry_count;
@@ -761,6 +789,98 @@ static void stage_record_estimate(ftk_sensing_robot *r, size_t k)
     PUT(r->rec.theta_hat, k, r->theta_hat);
     PUT(r->rec.speed_hat, k, r->pos.speed);
     PUT(r->rec.fix_age, k, (ftk_real)(k - r->last_fix_k) * r->plan->dt);
+}
+
+/* ------------------------------------------------------------------ online calibration */
+
+/* Dead reckoning to step k with the encoders' wheel speeds and the nominal geometry (OnlineCalibration.propagate). */
+static void calibration_propagate(ftk_sensing_robot *r, size_t k)
+{
+    const ftk_sensing_plan *plan = r->plan;
+    const ftk_config *cfg = plan->cfg;
+    const ftk_real *before;
+    ftk_real *h = hist(r, k);
+    if (k == 0) {
+        h[FTK_H_QX] = 0;
+        h[FTK_H_QY] = 0;
+        h[FTK_H_PHI] = 0;
+        return;
+    }
+    before = hist(r, k - 1);
+    if (!r->cal.has_wheel) { /* no encoder sample yet: no travel measured */
+        h[FTK_H_QX] = before[FTK_H_QX];
+        h[FTK_H_QY] = before[FTK_H_QY];
+        h[FTK_H_PHI] = before[FTK_H_PHI];
+    } else {
+        const ftk_real left = r->cal.wheel[0], right = r->cal.wheel[1];
+        const ftk_real v = FTK_R(0.5) * cfg->wheel_radius * (left + right);
+        const ftk_real omega = cfg->wheel_radius * (right - left) / cfg->track_width;
+        /* the heading midway through the step, as the estimator */
+        const ftk_real mid = FTK_R(0.5) * (before[FTK_H_THETA_HAT] + r->theta_hat);
+        h[FTK_H_QX] = before[FTK_H_QX] + plan->dt * (v * FTK_COS(mid));
+        h[FTK_H_QY] = before[FTK_H_QY] + plan->dt * (v * FTK_SIN(mid));
+        h[FTK_H_PHI] = before[FTK_H_PHI] + plan->dt * omega;
+    }
+}
+
+static void calibration_anchor(ftk_calibration_state *cal, size_t kk, const ftk_real *z, const ftk_real *then,
+                               ftk_real psi, int accepted)
+{
+    cal->anchor_k = kk;
+    cal->anchor_z[0] = z[0];
+    cal->anchor_z[1] = z[1];
+    cal->anchor_q[0] = then[FTK_H_QX];
+    cal->anchor_q[1] = then[FTK_H_QY];
+    cal->anchor_phi = then[FTK_H_PHI];
+    cal->anchor_psi = psi;
+    cal->anchor_ok = accepted;
+    cal->has_anchor = 1;
+}
+
+/*
+ * A fix (delayed step kk, position z) arriving at step k, `accepted` by the estimator
+ * (OnlineCalibration.fix): once the window since the anchor fix is complete and both fixes were
+ * accepted, the chords and heading changes update the regressions; then the odometry takes the
+ * calibrated radius (OnlineCalibration.apply). Recorded per positioning sample j.
+ */
+static void calibration_fix(ftk_sensing_robot *r, size_t k, size_t kk, const ftk_real *z, int accepted, size_t j)
+{
+    const ftk_sensing_plan *plan = r->plan;
+    const ftk_calibration_config *spec = &plan->scfg->calibration;
+    ftk_calibration_state *cal = &r->cal;
+    const ftk_real *then = hist(r, kk);
+    const ftk_real psi = kk < k ? then[FTK_H_THETA_HAT] : r->theta_hat;
+    const ftk_real lo = spec->scale_min, hi = spec->scale_max, lam = spec->forgetting;
+    int due, use = 0;
+    if (!cal->has_anchor) {
+        calibration_anchor(cal, kk, z, then, psi, accepted);
+    } else {
+        const ftk_real dz[2] = {z[0] - cal->anchor_z[0], z[1] - cal->anchor_z[1]};
+        const ftk_real dq[2] = {then[FTK_H_QX] - cal->anchor_q[0], then[FTK_H_QY] - cal->anchor_q[1]};
+        const ftk_real dpsi = psi - cal->anchor_psi, dphi = then[FTK_H_PHI] - cal->anchor_phi;
+        ftk_real ratio;
+        due = (ftk_real)(kk - cal->anchor_k) * plan->dt >= spec->window_s - FTK_R(1e-9);
+        use = due && cal->anchor_ok && accepted;
+        if (use && FTK_HYPOT(dq[0], dq[1]) >= spec->min_distance_m) {
+            cal->sqq = lam * cal->sqq + (dq[0] * dq[0] + dq[1] * dq[1]);
+            cal->szq = lam * cal->szq + (dz[0] * dq[0] + dz[1] * dq[1]);
+        }
+        if (use && FTK_FABS(dphi) >= spec->min_turn_rad) {
+            cal->spp = lam * cal->spp + dphi * dphi;
+            cal->szp = lam * cal->szp + dpsi * dphi;
+        }
+        cal->radius_scale = ftk_clamp(cal->szq / cal->sqq, lo, hi);
+        ratio = ftk_clamp(cal->szp / cal->spp, lo, hi); /* s_r / s_d */
+        cal->track_scale = ftk_clamp(cal->radius_scale / ratio, lo, hi);
+        /* a new window starts at this fix once this one is complete or its anchor was not accepted */
+        if (due || !cal->anchor_ok) {
+            calibration_anchor(cal, kk, z, then, psi, accepted);
+        }
+    }
+    r->r_nom = plan->cfg->wheel_radius * cal->radius_scale;
+    PUT(r->rec.radius_scale, j, cal->radius_scale);
+    PUT(r->rec.track_scale, j, cal->track_scale);
+    PUT(r->rec.calibration_used, j, (unsigned char)use);
 }
 
 /* ------------------------------------------------------------------ controller, actuators, plant */
@@ -1065,11 +1185,26 @@ void ftk_sensing_robot_step(ftk_sensing_robot *r, const ftk_sensing_clock *clk, 
         stage_magnetometer(r, clk);
     }
     stage_fix(r, clk);
+    if (plan->calibrate) {
+        calibration_propagate(r, k);
+        if (clk->due[FTK_SCHED_LPS]) {
+            calibration_fix(r, k, delayed(k, plan->lat_lps), r->last_raw_fix, r->last_fix_k == k,
+                            r->j[CH_LPS] - 1);
+        }
+    }
     stage_record_estimate(r, k);
     stage_control(r, clk, ref, &law);
-    half = FTK_R(0.5) * cfg->track_width;
-    wl = (law.v - law.omega * half) / cfg->wheel_radius;
-    wr = (law.v + law.omega * half) / cfg->wheel_radius;
+    if (plan->calibrate) {
+        /* the wheel commands of the calibrated geometry (OnlineCalibration.drive) */
+        const ftk_real radius = cfg->wheel_radius * r->cal.radius_scale;
+        half = FTK_R(0.5) * cfg->track_width * r->cal.track_scale;
+        wl = (law.v - law.omega * half) / radius;
+        wr = (law.v + law.omega * half) / radius;
+    } else {
+        half = FTK_R(0.5) * cfg->track_width;
+        wl = (law.v - law.omega * half) / cfg->wheel_radius;
+        wr = (law.v + law.omega * half) / cfg->wheel_radius;
+    }
     PUT(r->rec.u, k, r->u);
     PUT(r->rec.v, k, law.v);
     PUT(r->rec.omega, k, law.omega);

@@ -17,9 +17,10 @@
 enum { FTK_SCHED_LPS = 0, FTK_SCHED_GYRO, FTK_SCHED_ACCEL, FTK_SCHED_MAG, FTK_SCHED_ENCODERS, FTK_SCHED_OUTER,
        FTK_SCHED_COUNT };
 
-/* Values of a step in the history ring (true state, then the recorded estimate). */
+/* Values of a step in the history ring (true state, the recorded estimate, the calibration's dead
+ * reckoning: position with the nominal radius along the estimated heading, m, and odometry heading, rad). */
 enum { FTK_H_X = 0, FTK_H_Y, FTK_H_THETA, FTK_H_V, FTK_H_OMEGA, FTK_H_X_HAT, FTK_H_Y_HAT, FTK_H_THETA_HAT,
-       FTK_H_WIDTH };
+       FTK_H_QX, FTK_H_QY, FTK_H_PHI, FTK_H_WIDTH };
 
 /* What every robot of a run shares: validated inputs and the constants derived from them. */
 typedef struct ftk_sensing_plan {
@@ -33,7 +34,7 @@ typedef struct ftk_sensing_plan {
     size_t lat_lps, lat_gyro, lat_accel, lat_mag, delay; /* in inner steps */
     size_t history;                 /* steps kept in the history ring (a power of two) */
     ftk_real fix_interval, mag_interval, mag_var, tick, course_span_max, course_noise_floor;
-    int truth_heading, truth_position, use_mag, fixes, need_accel;
+    int truth_heading, truth_position, use_mag, fixes, need_accel, calibrate;
     ftk_real u0;                    /* initial speed state (clamped), m/s */
     ftk_real ss_start;              /* metrics: first time of the steady-state window, s */
     ftk_real fix_age_limit;         /* metrics: a fix older than this counts as missing, s */
@@ -61,6 +62,17 @@ typedef struct ftk_metrics_sum {
     size_t ss_count, samples;
     int prev_without_fix, prev_actuator, finite;
 } ftk_metrics_sum;
+
+/* The online calibration of one robot (OnlineCalibration): sums of the two regressions, the scales,
+ * the dead reckoning of the current step and the anchor fix of the open window. */
+typedef struct ftk_calibration_state {
+    ftk_real radius_scale, track_scale;   /* true / nominal */
+    ftk_real sqq, szq, spp, szp;          /* m^2, m^2, rad^2, rad^2 */
+    ftk_real wheel[2];                    /* the encoders' last usable wheel speeds, rad/s */
+    ftk_real anchor_z[2], anchor_q[2], anchor_phi, anchor_psi; /* at the anchor fix's step */
+    size_t anchor_k;                      /* step the anchor fix was taken at */
+    int has_wheel, has_anchor, anchor_ok;
+} ftk_calibration_state;
 
 typedef struct ftk_sensing_robot {
     const ftk_sensing_plan *plan;
@@ -94,6 +106,8 @@ typedef struct ftk_sensing_robot {
     ftk_law_output outer; /* a_x, a_y, e_x, e_y of the last outer update (errors of the last step) */
     int has_last, has_outer, since_saturated;
     ftk_observer obs;     /* the disturbance observer (scfg->observer.order > 0); t_last: its last correction */
+    ftk_calibration_state cal; /* plan->calibrate */
+    ftk_real r_nom;       /* wheel radius of the odometry: nominal, or calibrated, m */
     ftk_status status;
 } ftk_sensing_robot;
 

@@ -9,7 +9,7 @@ static const char *const COLUMN_NAMES[] = {
 #define N_COLUMNS 22
 #define MAX_ROWS 2048
 /* Values of ftk_sensing_config (flatrack.simulation.sensing.backend_c.CONFIG_FIELDS). */
-#define N_CONFIG 62
+#define N_CONFIG 70
 
 static const char *const METRIC_NAMES[] = {
     "max_deviation_m", "settling_time_s", "steady_state_mean_error_m", "rms_error_m", "iae_m_s", "ise_m2_s",
@@ -149,6 +149,14 @@ static void config_from(ftk_sensing_config *c, const double *v)
     c->steady_state_window_s = v[59];
     c->observer.bandwidth = v[60];
     c->observer.order = (int)v[61];
+    c->calibration.enabled = v[62] != 0;
+    c->calibration.window_s = v[63];
+    c->calibration.forgetting = v[64];
+    c->calibration.prior_m2 = v[65];
+    c->calibration.min_distance_m = v[66];
+    c->calibration.min_turn_rad = v[67];
+    c->calibration.scale_min = v[68];
+    c->calibration.scale_max = v[69];
 }
 
 static int index_of(const char *const *names, int n, const char *name)
@@ -397,6 +405,23 @@ static void test_check_and_sizes(void)
     CHECK_STATUS(ftk_sensing_check(&c, NULL), FTK_ERR_RANGE);
     c.observer.order = 1;
     c.observer.bandwidth = -1;
+    CHECK_STATUS(ftk_sensing_check(&c, NULL), FTK_ERR_RANGE);
+    /* the calibration: checked only when enabled */
+    c = plain_config();
+    c.calibration.window_s = NAN;
+    CHECK_STATUS(ftk_sensing_check(&c, NULL), FTK_OK);
+    c.calibration.enabled = 1;
+    CHECK_STATUS(ftk_sensing_check(&c, NULL), FTK_ERR_NONFINITE);
+    c.calibration.window_s = 1;
+    c.calibration.forgetting = 0.98;
+    c.calibration.prior_m2 = 0.01;
+    c.calibration.scale_min = 0.5;
+    c.calibration.scale_max = 2;
+    CHECK_STATUS(ftk_sensing_check(&c, NULL), FTK_OK);
+    c.calibration.forgetting = 1.5;
+    CHECK_STATUS(ftk_sensing_check(&c, NULL), FTK_ERR_RANGE);
+    c.calibration.forgetting = 1;
+    c.calibration.scale_max = 0.9;
     CHECK_STATUS(ftk_sensing_check(&c, NULL), FTK_ERR_RANGE);
     /* a longer latency needs a longer history */
     c = plain_config();

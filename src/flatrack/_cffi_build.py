@@ -170,11 +170,15 @@ typedef struct ftk_estimator_spec {
     ftk_real gyro_bias_std; int estimated_velocity;
 } ftk_estimator_spec;
 typedef struct ftk_observer_config { ftk_real bandwidth; int order; } ftk_observer_config;
+typedef struct ftk_calibration_config {
+    int enabled; ftk_real window_s; ftk_real forgetting; ftk_real prior_m2; ftk_real min_distance_m;
+    ftk_real min_turn_rad; ftk_real scale_min; ftk_real scale_max;
+} ftk_calibration_config;
 typedef struct ftk_sensing_config {
     ftk_sensor_suite sensors; ftk_estimator_spec estimator; ftk_real duration; ftk_real inner_rate_hz;
     ftk_real outer_rate_hz; int predict_between; int substeps; ftk_real disturbance_accel[2];
     ftk_real actuator_delay_s; ftk_real settling_band_m; ftk_real steady_state_window_s;
-    ftk_observer_config observer;
+    ftk_observer_config observer; ftk_calibration_config calibration;
 } ftk_sensing_config;
 typedef struct ftk_plant_params {
     ftk_real wheel_radius; ftk_real track_width; ftk_real longitudinal_slip; ftk_real lateral_slip_s;
@@ -198,6 +202,7 @@ typedef struct ftk_sensing_record {
     ftk_series v, omega, wheel_left, wheel_right, a_t, a_x, a_y; ftk_series wheel_left_applied, wheel_right_applied;
     ftk_flag_series saturated; ftk_flag_series near_singular; ftk_flag_series actuator_saturated;
     ftk_flag_series limits; ftk_series lps; ftk_flag_series lps_valid; ftk_series gyro, mag, odometry;
+    ftk_series radius_scale, track_scale; ftk_flag_series calibration_used;
 } ftk_sensing_record;
 typedef struct ftk_sensing_sizes {
     size_t steps; size_t lps; size_t gyro; size_t accel; size_t mag; size_t encoders; size_t workspace;

@@ -11,8 +11,9 @@ It applies to the flatness law (PD or PID) and to its disturbance observer
 (:class:`~flatrack.control.observer.ObserverController`) on the scenario's
 reference and robot geometry -- the scenario's own controller, one given, or
 the blocks of a :class:`~flatrack.control.composite.SideBySide`, which
-:func:`run_blocks` runs as one C batch each -- and to the kinematic plant
-built from ``[disturbances]``; :func:`unsupported` says why not otherwise, and
+:func:`run_blocks` runs as one C batch each -- with or without the online
+calibration (``[calibration]``), on the kinematic plant built from
+``[disturbances]``; :func:`unsupported` says why not otherwise, and
 :func:`flatrack.simulation.sensing.loop.simulate_batch` then runs the Python
 loop and notes it in ``info["notes"]``.
 """
@@ -92,9 +93,6 @@ def unsupported(scenario, controller=None, plant=None) -> str | None:
         return f"plant {kind or type(plant).__name__!r} (the C loop has the kinematic plant only)"
     if scenario.controller.wheel_speed_feedback:
         return "wheel-speed feedback (Python only)"
-    sensing = scenario.sensing
-    if sensing is not None and getattr(sensing, "calibration", None) is not None:
-        return "online calibration (Python only)"
     span = scenario.trajectory.t_span
     if span is not None and not (span[0] - _SPAN_SLACK <= 0.0 and scenario.simulation.duration <= span[1] + _SPAN_SLACK):
         return "the run leaves the reference's time span"
@@ -121,7 +119,9 @@ CONFIG_FIELDS = (("sensors.ideal",)
                      "initial_heading_std", "gyro_bias_std", "estimated_velocity"))
                  + ("duration", "inner_rate_hz", "outer_rate_hz", "predict_between", "substeps",
                     "disturbance_accel[0]", "disturbance_accel[1]", "actuator_delay_s", "settling_band_m",
-                    "steady_state_window_s", "observer.bandwidth", "observer.order"))
+                    "steady_state_window_s", "observer.bandwidth", "observer.order")
+                 + tuple(f"calibration.{key}" for key in ("enabled", "window_s", "forgetting", "prior_m2",
+                                                          "min_distance_m", "min_turn_rad", "scale_min", "scale_max")))
 #: Codes of the C enums ftk_heading_filter and ftk_position_mode.
 HEADING_CODE = {"ekf": 0, "complementary": 1, "truth": 2}
 POSITION_CODE = {"odometry": 0, "imu": 1, "hold": 2, "truth": 3}
@@ -170,7 +170,17 @@ def config_values(scenario, sc: SensingConfig, dist: DisturbanceSpec, inner: flo
     observer = _observer_of(scenario, controller)
     v["observer.bandwidth"] = 0.0 if observer is None else observer.bandwidth
     v["observer.order"] = 0 if observer is None else observer.order
+    cal = sc.calibration
+    v["calibration.enabled"] = int(cal is not None)
+    for key in ("window_s", "forgetting", "prior_m2", "min_distance_m", "min_turn_rad"):
+        v[f"calibration.{key}"] = 0.0 if cal is None else float(getattr(cal, key))
+    v["calibration.scale_min"], v["calibration.scale_max"] = (0.0, 0.0) if cal is None else map(float, cal.scale_range)
     return v
+
+
+def _calibrates(sc: SensingConfig) -> bool:
+    """Whether the loop calibrates: a ``[calibration]`` and positioning fixes (as the Python loop decides)."""
+    return sc.calibration is not None and not sc.sensors.ideal and sc.sensors.lps.enabled
 
 
 def _fill_config(c, values: dict) -> None:
@@ -328,18 +338,35 @@ def run_blocks(scenario, sc: SensingConfig, dist: DisturbanceSpec, seeds: np.nda
     """:func:`run_batch` for a controller, or for each block of a :class:`SideBySide` (robots are
     independent: the blocks' results joined in robot order are those of one batch)."""
     if not isinstance(controller, SideBySide):
-        return run_batch(scenario, sc, dist, seeds, t, inner, outer, threads, series, controller)
-    r = len(seeds)
-    if controller.robots != r:
-        raise FlatrackError(f"SideBySide runs {controller.robots} robots, the batch has {r}")
-    runs = []
-    for (ctl, _), part in zip(controller.blocks, controller.parts):
-        runs.append(run_batch(scenario, sc, _part(dist, part, r), seeds[part], t, inner, outer, threads, series, ctl))
+        runs = [run_batch(scenario, sc, dist, seeds, t, inner, outer, threads, series, controller)]
+    else:
+        r = len(seeds)
+        if controller.robots != r:
+            raise FlatrackError(f"SideBySide runs {controller.robots} robots, the batch has {r}")
+        runs = [run_batch(scenario, sc, _part(dist, part, r), seeds[part], t, inner, outer, threads, series, ctl)
+                for (ctl, _), part in zip(controller.blocks, controller.parts)]
     truth, estimate, commands, measured = (_join([run[i] for run in runs]) for i in range(4))
     rejected = np.concatenate([run[4] for run in runs])
     metrics = [m for run in runs for m in run[5]]
-    info = dict(runs[0][6], c_batches=len(runs))
+    info = dict(runs[0][6])
+    if len(runs) > 1:
+        info["c_batches"] = len(runs)
+    calibration = info.pop("_calibration", None)
+    if calibration is not None:
+        _calibration_outputs(_join([run[6]["_calibration"] for run in runs]), measured, info)
     return truth, estimate, commands, measured, rejected, metrics, info
+
+
+def _calibration_outputs(cal: dict, measured: dict, info: dict) -> None:
+    """The calibration's history as the Python loop keeps it: a row at each fix (its arrival time, s) that
+    updated some robot of the batch, and the final scales."""
+    rows = np.any(cal["used"].astype(bool), axis=1)
+    history = {"t": cal["t"][rows], "radius_scale": cal["radius_scale"][rows], "track_scale": cal["track_scale"][rows]}
+    measured.update({f"calibration_{name}": values if len(values) else np.array([])
+                     for name, values in history.items()})
+    last = {name: cal[name][-1] if len(cal[name]) else np.ones(cal[name].shape[1]) for name in ("radius_scale",
+                                                                                               "track_scale")}
+    info["calibration"] = {name: values.tolist() for name, values in last.items()}
 
 
 def run_batch(scenario, sc: SensingConfig, dist: DisturbanceSpec, seeds: np.ndarray, t: np.ndarray, inner: float,
@@ -376,6 +403,14 @@ def run_batch(scenario, sc: SensingConfig, dist: DisturbanceSpec, seeds: np.ndar
     if unknown:
         raise ValueError(f"unknown series {', '.join(sorted(unknown))} (of {', '.join(SERIES_GROUPS)})")
     out = _bind_record(b, rec, n_samples, r, draws, groups)
+    calibration = None
+    if _calibrates(sc):
+        count = len(draws.times["lps"])
+        calibration = {"t": draws.times["lps"], "radius_scale": np.ones((count, r)), "track_scale": np.ones((count, r)),
+                       "used": np.zeros((count, r), np.uint8)}
+        b.real(rec.radius_scale, calibration["radius_scale"], r, 1, False)
+        b.real(rec.track_scale, calibration["track_scale"], r, 1, False)
+        b.flags(rec.calibration_used, calibration["used"], r, 1, False)
     cfg = core.c_config(scenario.controller if controller is None else controller.config)
     ref = core._reference(scenario, "auto", scenario.simulation.duration)
     ini = ffi.new("ftk_initial *")
@@ -397,6 +432,8 @@ def run_batch(scenario, sc: SensingConfig, dist: DisturbanceSpec, seeds: np.ndar
     band, window = values["settling_band_m"], values["steady_state_window_s"]
     metrics = [_metrics(summaries[i].metrics, rejected[i], band, window) for i in range(r)]
     info = {"reference": ref.source, "threads": max(1, min(threads, r, 64))}
+    if calibration is not None:
+        info["_calibration"] = calibration
     truth = {key: out[name] for (group, key), name in _SERIES.items() if group == "truth" and name in out}
     estimate = {key: out[name] for (group, key), name in _SERIES.items() if group == "estimate" and name in out}
     commands = {}

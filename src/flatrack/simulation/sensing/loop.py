@@ -194,8 +194,9 @@ def simulate_batch(scenario: Scenario, seeds: Sequence[int] | None = None, *,
         where it applies -- the flatness law (PD/PID) and its disturbance
         observer on the scenario's reference and robot, also side by side
         (:class:`~flatrack.control.composite.SideBySide`: one C batch per
-        block), on the kinematic plant -- and the Python loop otherwise, with
-        the reason in ``info["notes"]``.
+        block), with or without the online calibration, on the kinematic
+        plant -- and the Python loop otherwise, with the reason in
+        ``info["notes"]``.
     threads : int, optional
         Worker threads of the C loop (default: the CPUs available).
     series : bool or collection of str
