@@ -51,6 +51,20 @@ static ftk_status check_sensor(const ftk_sensor_spec *s)
     return FTK_OK;
 }
 
+static ftk_status check_calibration(const ftk_calibration_config *k)
+{
+    if (!FTK_FINITE(k->window_s) || !FTK_FINITE(k->forgetting) || !FTK_FINITE(k->prior_m2) ||
+        !FTK_FINITE(k->min_distance_m) || !FTK_FINITE(k->min_turn_rad) || !FTK_FINITE(k->scale_min) ||
+        !FTK_FINITE(k->scale_max)) {
+        return FTK_ERR_NONFINITE;
+    }
+    if (!(k->window_s > 0) || !(k->forgetting > 0) || k->forgetting > 1 || !(k->prior_m2 > 0) ||
+        !(k->scale_min > 0) || !(k->scale_min < 1) || !(k->scale_max > 1)) {
+        return FTK_ERR_RANGE;
+    }
+    return FTK_OK;
+}
+
 static ftk_status check_config(const ftk_sensing_config *c)
 {
     const ftk_sensor_suite *s = &c->sensors;
@@ -102,15 +116,9 @@ static ftk_status check_config(const ftk_sensing_config *c)
         }
     }
     if (c->calibration.enabled) {
-        const ftk_calibration_config *k = &c->calibration;
-        if (!FTK_FINITE(k->window_s) || !FTK_FINITE(k->forgetting) || !FTK_FINITE(k->prior_m2) ||
-            !FTK_FINITE(k->min_distance_m) || !FTK_FINITE(k->min_turn_rad) || !FTK_FINITE(k->scale_min) ||
-            !FTK_FINITE(k->scale_max)) {
-            return FTK_ERR_NONFINITE;
-        }
-        if (!(k->window_s > 0) || !(k->forgetting > 0) || k->forgetting > 1 || !(k->prior_m2 > 0) ||
-            !(k->scale_min > 0) || !(k->scale_min < 1) || !(k->scale_max > 1)) {
-            return FTK_ERR_RANGE;
+        const ftk_status status = check_calibration(&c->calibration);
+        if (status != FTK_OK) {
+            return status;
         }
     }
     if (!(c->duration > 0) || !(c->inner_rate_hz > 0) || !(c->outer_rate_hz > 0) || c->inner_rate_hz > FTK_R(1e9) ||
@@ -883,7 +891,34 @@ static void calibration_fix(ftk_sensing_robot *r, size_t k, size_t kk, const ftk
     PUT(r->rec.calibration_used, j, (unsigned char)use);
 }
 
+/* Stage 3c: the calibration after the estimator's fix (OnlineCalibration.propagate, fix and apply). */
+static void stage_calibration(ftk_sensing_robot *r, const ftk_sensing_clock *clk)
+{
+    const size_t k = clk->k;
+    calibration_propagate(r, k);
+    if (clk->due[FTK_SCHED_LPS]) {
+        /* the fix as the sensor delivered it (stage_fix keeps it) and whether the estimator accepted it */
+        calibration_fix(r, k, delayed(k, r->plan->lat_lps), r->last_raw_fix, r->last_fix_k == k, r->j[CH_LPS] - 1);
+    }
+}
+
 /* ------------------------------------------------------------------ controller, actuators, plant */
+
+/* The wheel commands of (v, omega): the nominal geometry, or the calibrated one (OnlineCalibration.drive). */
+static void wheel_commands(const ftk_sensing_robot *r, const ftk_law_output *law, ftk_real *wl, ftk_real *wr)
+{
+    const ftk_config *cfg = r->plan->cfg;
+    ftk_real half, radius;
+    if (r->plan->calibrate) {
+        radius = cfg->wheel_radius * r->cal.radius_scale;
+        half = FTK_R(0.5) * cfg->track_width * r->cal.track_scale;
+    } else {
+        radius = cfg->wheel_radius;
+        half = FTK_R(0.5) * cfg->track_width;
+    }
+    *wl = (law->v - law->omega * half) / radius;
+    *wr = (law->v + law->omega * half) / radius;
+}
 
 /*
  * The disturbance observer of the outer loop at t (ObserverController._observe): started with the
@@ -1164,11 +1199,10 @@ void ftk_sensing_robot_metrics(const ftk_sensing_robot *r, ftk_sensing_metrics *
 void ftk_sensing_robot_step(ftk_sensing_robot *r, const ftk_sensing_clock *clk, const ftk_real *ref)
 {
     const ftk_sensing_plan *plan = r->plan;
-    const ftk_config *cfg = plan->cfg;
     const size_t k = clk->k;
     ftk_real *h = hist(r, k);
     ftk_law_output law;
-    ftk_real half, wl, wr;
+    ftk_real wl, wr;
     h[FTK_H_X] = r->x;
     h[FTK_H_Y] = r->y;
     h[FTK_H_THETA] = r->theta;
@@ -1186,25 +1220,11 @@ void ftk_sensing_robot_step(ftk_sensing_robot *r, const ftk_sensing_clock *clk, 
     }
     stage_fix(r, clk);
     if (plan->calibrate) {
-        calibration_propagate(r, k);
-        if (clk->due[FTK_SCHED_LPS]) {
-            calibration_fix(r, k, delayed(k, plan->lat_lps), r->last_raw_fix, r->last_fix_k == k,
-                            r->j[CH_LPS] - 1);
-        }
+        stage_calibration(r, clk);
     }
     stage_record_estimate(r, k);
     stage_control(r, clk, ref, &law);
-    if (plan->calibrate) {
-        /* the wheel commands of the calibrated geometry (OnlineCalibration.drive) */
-        const ftk_real radius = cfg->wheel_radius * r->cal.radius_scale;
-        half = FTK_R(0.5) * cfg->track_width * r->cal.track_scale;
-        wl = (law.v - law.omega * half) / radius;
-        wr = (law.v + law.omega * half) / radius;
-    } else {
-        half = FTK_R(0.5) * cfg->track_width;
-        wl = (law.v - law.omega * half) / cfg->wheel_radius;
-        wr = (law.v + law.omega * half) / cfg->wheel_radius;
-    }
+    wheel_commands(r, &law, &wl, &wr);
     PUT(r->rec.u, k, r->u);
     PUT(r->rec.v, k, law.v);
     PUT(r->rec.omega, k, law.omega);
