@@ -14,7 +14,9 @@ The two loops agree to rounding, not bit for bit: numpy's vectorised arctan2,
 hypot and exp differ from the C library's in the last bit for a few percent
 of arguments (sin and cos agree). The measured differences are ~1e-13; a run
 that drives the speed state into the singular set (u < eps) would amplify
-them (the turn rate divides by eps), so no case here does.
+them (the turn rate divides by eps), so no case here does. The observer's
+gains amplify them a little more than the PD law (about 1e-11 m over the 20 s
+paper cases with omega_o = 6 rad/s); the same 1e-9 holds.
 """
 
 from __future__ import annotations
