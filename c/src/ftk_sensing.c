@@ -51,6 +51,20 @@ static ftk_status check_sensor(const ftk_sensor_spec *s)
     return FTK_OK;
 }
 
+static ftk_status check_calibration(const ftk_calibration_config *k)
+{
+    if (!FTK_FINITE(k->window_s) || !FTK_FINITE(k->forgetting) || !FTK_FINITE(k->prior_m2) ||
+        !FTK_FINITE(k->min_distance_m) || !FTK_FINITE(k->min_turn_rad) || !FTK_FINITE(k->scale_min) ||
+        !FTK_FINITE(k->scale_max)) {
+        return FTK_ERR_NONFINITE;
+    }
+    if (!(k->window_s > 0) || !(k->forgetting > 0) || k->forgetting > 1 || !(k->prior_m2 > 0) ||
+        !(k->scale_min > 0) || !(k->scale_min < 1) || !(k->scale_max > 1)) {
+        return FTK_ERR_RANGE;
+    }
+    return FTK_OK;
+}
+
 static ftk_status check_config(const ftk_sensing_config *c)
 {
     const ftk_sensor_suite *s = &c->sensors;
@@ -94,6 +108,18 @@ static ftk_status check_config(const ftk_sensing_config *c)
         !FTK_FINITE(c->steady_state_window_s) || FTK_ISNAN(e->gate_m) || FTK_ISNAN(e->heading_gate_sigma) ||
         !FTK_FINITE(e->complementary_tau_s) || !FTK_FINITE(e->bias_tau_s)) {
         return FTK_ERR_NONFINITE;
+    }
+    if (c->observer.order != 0) {
+        const ftk_status status = ftk_observer_config_check(&c->observer); /* order 0: no observer */
+        if (status != FTK_OK) {
+            return status;
+        }
+    }
+    if (c->calibration.enabled) {
+        const ftk_status status = check_calibration(&c->calibration);
+        if (status != FTK_OK) {
+            return status;
+        }
     }
     if (!(c->duration > 0) || !(c->inner_rate_hz > 0) || !(c->outer_rate_hz > 0) || c->inner_rate_hz > FTK_R(1e9) ||
         c->substeps < 1 || c->substeps > FTK_MAX_SUBSTEPS || c->actuator_delay_s < 0 || c->settling_band_m < 0 ||
@@ -165,6 +191,7 @@ static void derive(ftk_sensing_plan *p)
     p->use_mag = s->mag.enabled && c->estimator.use_magnetometer && !p->truth_heading;
     p->fixes = !s->ideal && s->lps.enabled;
     p->need_accel = !s->ideal && c->estimator.position == FTK_POSITION_IMU;
+    p->calibrate = c->calibration.enabled && p->fixes;
     /* Look-back of the latencies, and of the course: the heading midway between two fixes at most
      * course_span_max apart. */
     gap = (size_t)(p->course_span_max / p->dt) + 1;
@@ -352,9 +379,10 @@ static void bind_robot(ftk_sensing_robot *r, const ftk_sensing_draws *draws, con
                        &r->rec.x_hat, &r->rec.y_hat, &r->rec.theta_hat, &r->rec.speed_hat, &r->rec.fix_age,
                        &r->rec.v, &r->rec.omega, &r->rec.wheel_left, &r->rec.wheel_right, &r->rec.a_t,
                        &r->rec.a_x, &r->rec.a_y, &r->rec.wheel_left_applied, &r->rec.wheel_right_applied,
-                       &r->rec.lps, &r->rec.gyro, &r->rec.mag, &r->rec.odometry};
+                       &r->rec.lps, &r->rec.gyro, &r->rec.mag, &r->rec.odometry, &r->rec.radius_scale,
+                       &r->rec.track_scale};
     ftk_flag_series *g[] = {&r->rec.saturated, &r->rec.near_singular, &r->rec.actuator_saturated, &r->rec.limits,
-                            &r->rec.lps_valid};
+                            &r->rec.lps_valid, &r->rec.calibration_used};
     size_t i;
     r->draws = *draws;
     if (record != NULL) {
@@ -449,6 +477,13 @@ void ftk_sensing_robot_init(ftk_sensing_robot *r, const ftk_sensing_plan *plan, 
                c->disturbance_accel[0] == 0 && c->disturbance_accel[1] == 0;
     r->decay = FTK_EXP(-plan->dt / plant->accel_time_constant_s);
     r->gain_drift = plant->accel_time_constant_s;
+    r->r_nom = plan->cfg->wheel_radius;
+    r->cal.radius_scale = 1;
+    r->cal.track_scale = 1;
+    r->cal.sqq = c->calibration.prior_m2;
+    r->cal.szq = c->calibration.prior_m2;
+    r->cal.spp = c->calibration.prior_m2;
+    r->cal.szp = c->calibration.prior_m2;
     r->wl0 = plan->u0 / plan->cfg->wheel_radius;
     r->wr0 = r->wl0;
     r->wl = r->wl0;
@@ -555,9 +590,16 @@ static void sense_encoders(ftk_sensing_robot *r, const ftk_sensing_clock *clk)
         ftk_real wheel[2];
         wheel[0] = (ticks[0] - r->ticks[0]) * scale;
         wheel[1] = (ticks[1] - r->ticks[1]) * scale;
-        if (channel_apply(&r->channel[CH_ENCODERS], 2, &r->draws.encoder_outlier, &r->draws.encoder_valid, j, clk->t,
-                          plan->scfg->sensors.encoders.stuck_from_s, wheel)) {
-            r->v_odo = FTK_R(0.5) * plan->cfg->wheel_radius * (wheel[0] + wheel[1]);
+        const int ok = channel_apply(&r->channel[CH_ENCODERS], 2, &r->draws.encoder_outlier, &r->draws.encoder_valid,
+                                     j, clk->t, plan->scfg->sensors.encoders.stuck_from_s, wheel);
+        if (ok) {
+            r->v_odo = FTK_R(0.5) * r->r_nom * (wheel[0] + wheel[1]);
+        }
+        if (ok || !r->cal.has_wheel) {
+            /* the calibration's wheel speeds: the last usable ones (the first sample in any case) */
+            r->cal.wheel[0] = wheel[0];
+            r->cal.wheel[1] = wheel[1];
+            r->cal.has_wheel = 1;
         }
         PUT(r->rec.odometry, r->odometry_count, r->v_odo);
         ++r->odometry_count;
@@ -757,34 +799,195 @@ static void stage_record_estimate(ftk_sensing_robot *r, size_t k)
     PUT(r->rec.fix_age, k, (ftk_real)(k - r->last_fix_k) * r->plan->dt);
 }
 
+/* ------------------------------------------------------------------ online calibration */
+
+/* Dead reckoning to step k with the encoders' wheel speeds and the nominal geometry (OnlineCalibration.propagate). */
+static void calibration_propagate(ftk_sensing_robot *r, size_t k)
+{
+    const ftk_sensing_plan *plan = r->plan;
+    const ftk_config *cfg = plan->cfg;
+    const ftk_real *before;
+    ftk_real *h = hist(r, k);
+    if (k == 0) {
+        h[FTK_H_QX] = 0;
+        h[FTK_H_QY] = 0;
+        h[FTK_H_PHI] = 0;
+        return;
+    }
+    before = hist(r, k - 1);
+    if (!r->cal.has_wheel) { /* no encoder sample yet: no travel measured */
+        h[FTK_H_QX] = before[FTK_H_QX];
+        h[FTK_H_QY] = before[FTK_H_QY];
+        h[FTK_H_PHI] = before[FTK_H_PHI];
+    } else {
+        const ftk_real left = r->cal.wheel[0], right = r->cal.wheel[1];
+        const ftk_real v = FTK_R(0.5) * cfg->wheel_radius * (left + right);
+        const ftk_real omega = cfg->wheel_radius * (right - left) / cfg->track_width;
+        /* the heading midway through the step, as the estimator */
+        const ftk_real mid = FTK_R(0.5) * (before[FTK_H_THETA_HAT] + r->theta_hat);
+        h[FTK_H_QX] = before[FTK_H_QX] + plan->dt * (v * FTK_COS(mid));
+        h[FTK_H_QY] = before[FTK_H_QY] + plan->dt * (v * FTK_SIN(mid));
+        h[FTK_H_PHI] = before[FTK_H_PHI] + plan->dt * omega;
+    }
+}
+
+static void calibration_anchor(ftk_calibration_state *cal, size_t kk, const ftk_real *z, const ftk_real *then,
+                               ftk_real psi, int accepted)
+{
+    cal->anchor_k = kk;
+    cal->anchor_z[0] = z[0];
+    cal->anchor_z[1] = z[1];
+    cal->anchor_q[0] = then[FTK_H_QX];
+    cal->anchor_q[1] = then[FTK_H_QY];
+    cal->anchor_phi = then[FTK_H_PHI];
+    cal->anchor_psi = psi;
+    cal->anchor_ok = accepted;
+    cal->has_anchor = 1;
+}
+
+/*
+ * A fix (delayed step kk, position z) arriving at step k, `accepted` by the estimator
+ * (OnlineCalibration.fix): once the window since the anchor fix is complete and both fixes were
+ * accepted, the chords and heading changes update the regressions; then the odometry takes the
+ * calibrated radius (OnlineCalibration.apply). Recorded per positioning sample j.
+ */
+static void calibration_fix(ftk_sensing_robot *r, size_t k, size_t kk, const ftk_real *z, int accepted, size_t j)
+{
+    const ftk_sensing_plan *plan = r->plan;
+    const ftk_calibration_config *spec = &plan->scfg->calibration;
+    ftk_calibration_state *cal = &r->cal;
+    const ftk_real *then = hist(r, kk);
+    const ftk_real psi = kk < k ? then[FTK_H_THETA_HAT] : r->theta_hat;
+    const ftk_real lo = spec->scale_min, hi = spec->scale_max, lam = spec->forgetting;
+    int due, use = 0;
+    if (!cal->has_anchor) {
+        calibration_anchor(cal, kk, z, then, psi, accepted);
+    } else {
+        const ftk_real dz[2] = {z[0] - cal->anchor_z[0], z[1] - cal->anchor_z[1]};
+        const ftk_real dq[2] = {then[FTK_H_QX] - cal->anchor_q[0], then[FTK_H_QY] - cal->anchor_q[1]};
+        const ftk_real dpsi = psi - cal->anchor_psi, dphi = then[FTK_H_PHI] - cal->anchor_phi;
+        ftk_real ratio;
+        due = (ftk_real)(kk - cal->anchor_k) * plan->dt >= spec->window_s - FTK_R(1e-9);
+        use = due && cal->anchor_ok && accepted;
+        if (use && FTK_HYPOT(dq[0], dq[1]) >= spec->min_distance_m) {
+            cal->sqq = lam * cal->sqq + (dq[0] * dq[0] + dq[1] * dq[1]);
+            cal->szq = lam * cal->szq + (dz[0] * dq[0] + dz[1] * dq[1]);
+        }
+        if (use && FTK_FABS(dphi) >= spec->min_turn_rad) {
+            cal->spp = lam * cal->spp + dphi * dphi;
+            cal->szp = lam * cal->szp + dpsi * dphi;
+        }
+        cal->radius_scale = ftk_clamp(cal->szq / cal->sqq, lo, hi);
+        ratio = ftk_clamp(cal->szp / cal->spp, lo, hi); /* s_r / s_d */
+        cal->track_scale = ftk_clamp(cal->radius_scale / ratio, lo, hi);
+        /* a new window starts at this fix once this one is complete or its anchor was not accepted */
+        if (due || !cal->anchor_ok) {
+            calibration_anchor(cal, kk, z, then, psi, accepted);
+        }
+    }
+    r->r_nom = plan->cfg->wheel_radius * cal->radius_scale;
+    PUT(r->rec.radius_scale, j, cal->radius_scale);
+    PUT(r->rec.track_scale, j, cal->track_scale);
+    PUT(r->rec.calibration_used, j, (unsigned char)use);
+}
+
+/* Stage 3c: the calibration after the estimator's fix (OnlineCalibration.propagate, fix and apply). */
+static void stage_calibration(ftk_sensing_robot *r, const ftk_sensing_clock *clk)
+{
+    const size_t k = clk->k;
+    calibration_propagate(r, k);
+    if (clk->due[FTK_SCHED_LPS]) {
+        /* the fix as the sensor delivered it (stage_fix keeps it) and whether the estimator accepted it */
+        calibration_fix(r, k, delayed(k, r->plan->lat_lps), r->last_raw_fix, r->last_fix_k == k, r->j[CH_LPS] - 1);
+    }
+}
+
 /* ------------------------------------------------------------------ controller, actuators, plant */
+
+/* The wheel commands of (v, omega): the nominal geometry, or the calibrated one (OnlineCalibration.drive). */
+static void wheel_commands(const ftk_sensing_robot *r, const ftk_law_output *law, ftk_real *wl, ftk_real *wr)
+{
+    const ftk_config *cfg = r->plan->cfg;
+    ftk_real half, radius;
+    if (r->plan->calibrate) {
+        radius = cfg->wheel_radius * r->cal.radius_scale;
+        half = FTK_R(0.5) * cfg->track_width * r->cal.track_scale;
+    } else {
+        radius = cfg->wheel_radius;
+        half = FTK_R(0.5) * cfg->track_width;
+    }
+    *wl = (law->v - law->omega * half) / radius;
+    *wr = (law->v + law->omega * half) / radius;
+}
+
+/*
+ * The disturbance observer of the outer loop at t (ObserverController._observe): started with the
+ * estimated position and the law's velocity, then predicted over every step with the model
+ * acceleration of the last command and corrected at outer updates (`correct`) with the estimated
+ * position, the gains for the time since the last correction.
+ */
+static void stage_observe(ftk_sensing_robot *r, ftk_real t, ftk_real c, ftk_real s, int correct)
+{
+    const ftk_observer_config *ocfg = &r->plan->scfg->observer;
+    ftk_observer *obs = &r->obs;
+    ftk_real k[FTK_OBSERVER_MAX_STATES], xi[FTK_OBSERVER_MAX_STATES];
+    const ftk_real y[2] = {r->pos.x, r->pos.y};
+    int axis;
+    if (!obs->started) {
+        const ftk_real speed = r->plan->scfg->estimator.estimated_velocity ? r->pos.speed : r->u;
+        ftk_observer_start(obs, r->pos.x, r->pos.y, speed * c, speed * s);
+        obs->t_last = t;
+        return;
+    }
+    for (axis = 0; axis < 2; ++axis) {
+        ftk_observer_predict_axis(ocfg->order, obs->xi[axis], obs->a_model[axis], t - r->t_last, xi);
+        memcpy(obs->xi[axis], xi, sizeof xi);
+    }
+    if (correct) {
+        ftk_observer_gains_core(ocfg, t - obs->t_last, k);
+        for (axis = 0; axis < 2; ++axis) {
+            ftk_observer_correct_axis(ocfg->order, obs->xi[axis], k, y[axis]);
+        }
+        obs->t_last = t;
+    }
+}
 
 /*
  * Stage 4: the flatness controller in its multi-rate form (FlatnessController
  * with outer_update): the outer loop at its schedule (the PID integral advanced
  * over the outer period unless a limit was active since the last update),
- * the inner loop every step from the estimated heading.
+ * the inner loop every step from the estimated heading. With the observer
+ * (ObserverController) the outer loop's derivative term uses the observer's
+ * velocity and its disturbance estimate is subtracted from the acceleration.
  */
 static void stage_control(ftk_sensing_robot *r, const ftk_sensing_clock *clk, const ftk_real *ref,
                           ftk_law_output *law)
 {
     const ftk_config *cfg = r->plan->cfg;
     const ftk_real t = clk->t, c = FTK_COS(r->theta_hat), s = FTK_SIN(r->theta_hat);
+    const int update = clk->due[FTK_SCHED_OUTER] || !r->has_outer;
+    const int observer = r->plan->scfg->observer.order != 0;
     ftk_real lo, hi;
     ftk_u_bounds(cfg, &lo, &hi);
     r->c_hat = c;
     r->s_hat = s;
+    if (observer) {
+        stage_observe(r, t, c, s, update);
+    }
     if (r->has_last) {
         r->u = ftk_clamp(r->u + r->u_dot * (t - r->t_last), lo, hi);
     }
-    if (clk->due[FTK_SCHED_OUTER] || !r->has_outer) {
+    if (update) {
         ftk_real vx, vy;
         if (cfg->ki != 0 && r->has_outer && !r->since_saturated) {
             const ftk_real imax = cfg->limits.integral_max, span = t - r->t_outer;
             r->ix = ftk_clamp(r->ix + r->outer.e_x * span, -imax, imax);
             r->iy = ftk_clamp(r->iy + r->outer.e_y * span, -imax, imax);
         }
-        if (r->plan->scfg->estimator.estimated_velocity) {
+        if (observer) {
+            vx = r->obs.xi[0][1];
+            vy = r->obs.xi[1][1];
+        } else if (r->plan->scfg->estimator.estimated_velocity) {
             vx = r->pos.speed * c;
             vy = r->pos.speed * s;
         } else {
@@ -792,6 +995,10 @@ static void stage_control(ftk_sensing_robot *r, const ftk_sensing_clock *clk, co
             vy = r->u * s;
         }
         ftk_outer_eval(cfg, r->pos.x, r->pos.y, vx, vy, r->ix, r->iy, ref, &r->outer);
+        if (observer) {
+            r->outer.a_x = r->outer.a_x - r->obs.xi[0][2];
+            r->outer.a_y = r->outer.a_y - r->obs.xi[1][2];
+        }
         r->t_outer = t;
         r->has_outer = 1;
         r->since_saturated = 0;
@@ -809,6 +1016,9 @@ static void stage_control(ftk_sensing_robot *r, const ftk_sensing_clock *clk, co
     r->t_last = t;
     r->has_last = 1;
     r->u_dot = law->u_dot;
+    if (observer) {
+        ftk_observer_hold(&r->obs, law->u_dot, law->v, law->omega, c, s);
+    }
 }
 
 /* Delay, acceleration and speed limits of the actuators (KinematicUnicycle._actuate). */
@@ -989,11 +1199,10 @@ void ftk_sensing_robot_metrics(const ftk_sensing_robot *r, ftk_sensing_metrics *
 void ftk_sensing_robot_step(ftk_sensing_robot *r, const ftk_sensing_clock *clk, const ftk_real *ref)
 {
     const ftk_sensing_plan *plan = r->plan;
-    const ftk_config *cfg = plan->cfg;
     const size_t k = clk->k;
     ftk_real *h = hist(r, k);
     ftk_law_output law;
-    ftk_real half, wl, wr;
+    ftk_real wl, wr;
     h[FTK_H_X] = r->x;
     h[FTK_H_Y] = r->y;
     h[FTK_H_THETA] = r->theta;
@@ -1010,11 +1219,12 @@ void ftk_sensing_robot_step(ftk_sensing_robot *r, const ftk_sensing_clock *clk, 
         stage_magnetometer(r, clk);
     }
     stage_fix(r, clk);
+    if (plan->calibrate) {
+        stage_calibration(r, clk);
+    }
     stage_record_estimate(r, k);
     stage_control(r, clk, ref, &law);
-    half = FTK_R(0.5) * cfg->track_width;
-    wl = (law.v - law.omega * half) / cfg->wheel_radius;
-    wr = (law.v + law.omega * half) / cfg->wheel_radius;
+    wheel_commands(r, &law, &wl, &wr);
     PUT(r->rec.u, k, r->u);
     PUT(r->rec.v, k, law.v);
     PUT(r->rec.omega, k, law.omega);
