@@ -7,19 +7,28 @@ from each robot's seed, and the plant's disturbance stream) and hands the
 arrays to C, so that both consume the same numbers and a robot's run agrees
 with the Python loop to rounding (1e-9 m is promised and tested).
 
-It applies to the scenario's own flatness controller and the kinematic
-plant built from ``[disturbances]``; :func:`unsupported` says why not
-otherwise, and :func:`flatrack.simulation.sensing.loop.simulate_batch` then
-runs the Python loop and notes it in ``info["notes"]``.
+It applies to the flatness law (PD or PID) and to its disturbance observer
+(:class:`~flatrack.control.observer.ObserverController`) on the scenario's
+reference and robot geometry -- the scenario's own controller, one given, or
+the blocks of a :class:`~flatrack.control.composite.SideBySide`, which
+:func:`run_blocks` runs as one C batch each -- with or without the online
+calibration (``[calibration]``), on the kinematic plant built from
+``[disturbances]``; :func:`unsupported` says why not otherwise, and
+:func:`flatrack.simulation.sensing.loop.simulate_batch` then runs the Python
+loop and notes it in ``info["notes"]``.
 """
 
 from __future__ import annotations
 
 import math
 import os
+from dataclasses import replace
 
 import numpy as np
 
+from flatrack.control.composite import SideBySide
+from flatrack.control.flatness import FlatnessController
+from flatrack.control.observer import ObserverConfig, ObserverController
 from flatrack.core.law import LIMIT_FLAGS
 from flatrack.errors import FlatrackError
 from flatrack.simulation import backend_c as core
@@ -27,7 +36,7 @@ from flatrack.simulation.sensing.config import DisturbanceSpec, SensingConfig
 from flatrack.simulation.sensing.sensors import draw_normal
 from flatrack.simulation.sensing.stages import MEASUREMENT_NAMES, draw_sensors
 
-__all__ = ["unsupported", "run_batch", "default_threads", "config_values", "plant_values", "CONFIG_FIELDS",
+__all__ = ["unsupported", "run_batch", "run_blocks", "default_threads", "config_values", "plant_values", "CONFIG_FIELDS",
            "PLANT_FIELDS"]
 
 #: Slack (s) at the ends of a reference's time span, as FlatnessController allows.
@@ -49,26 +58,52 @@ def default_threads() -> int:
     return max(1, min(cpus, 64))
 
 
+def _controller_reason(scenario, controller) -> str | None:
+    """Why the C loop cannot run ``controller`` (not a SideBySide) on ``scenario``, or None."""
+    name = getattr(controller, "name", type(controller).__name__)
+    if type(controller) not in (FlatnessController, ObserverController):
+        return f"controller {name!r} (the C loop has the flatness law, PD/PID, and its disturbance observer)"
+    if controller.trajectory is not scenario.trajectory:
+        return f"controller {name!r} follows another reference than the scenario's"
+    if controller.config.robot != scenario.controller.robot:
+        return f"controller {name!r} assumes another robot geometry than the scenario's"
+    if controller.config.wheel_speed_feedback:
+        return "wheel-speed feedback (Python only)"
+    return None
+
+
 def unsupported(scenario, controller=None, plant=None) -> str | None:
-    """Why the C loop cannot run this batch, or None if it can."""
+    """Why the C loop cannot run this batch, or None if it can.
+
+    ``controller`` (default the scenario's, :func:`~flatrack.simulation.controllers.make_controller`)
+    may be a :class:`FlatnessController` or an :class:`ObserverController` on the scenario's
+    reference and robot, or a :class:`SideBySide` of them.
+    """
     if not core.available():
         return "the C extension is not built"
     if controller is not None:
-        return f"controller {getattr(controller, 'name', type(controller).__name__)!r} given"
+        for ctl in ([c for c, _ in controller.blocks] if isinstance(controller, SideBySide) else [controller]):
+            reason = _controller_reason(scenario, ctl)
+            if reason is not None:
+                return reason
+    elif scenario.outer_loop is not None and not isinstance(scenario.outer_loop, ObserverConfig):
+        return f"outer loop controller.{scenario.outer_loop.key} (the C loop has the PD/PID law and the observer)"
     if plant is not None or scenario.plant is not None:
         kind = getattr(plant if plant is not None else scenario.plant, "kind", None)
         return f"plant {kind or type(plant).__name__!r} (the C loop has the kinematic plant only)"
-    if getattr(scenario, "outer_loop", None) is not None:
-        return f"outer loop controller.{scenario.outer_loop.key} (the C loop has the PD/PID law only)"
     if scenario.controller.wheel_speed_feedback:
         return "wheel-speed feedback (Python only)"
-    sensing = scenario.sensing
-    if sensing is not None and getattr(sensing, "calibration", None) is not None:
-        return "online calibration (Python only)"
     span = scenario.trajectory.t_span
     if span is not None and not (span[0] - _SPAN_SLACK <= 0.0 and scenario.simulation.duration <= span[1] + _SPAN_SLACK):
         return "the run leaves the reference's time span"
     return None
+
+
+def _observer_of(scenario, controller) -> ObserverConfig | None:
+    """The disturbance observer of the run's outer loop (the controller's, else the scenario's), if any."""
+    if controller is None:
+        return scenario.outer_loop if isinstance(scenario.outer_loop, ObserverConfig) else None
+    return controller.observer if isinstance(controller, ObserverController) else None
 
 
 #: The flat fields of ftk_sensing_config in order (dotted paths into the struct; the vector files use it).
@@ -84,14 +119,21 @@ CONFIG_FIELDS = (("sensors.ideal",)
                      "initial_heading_std", "gyro_bias_std", "estimated_velocity"))
                  + ("duration", "inner_rate_hz", "outer_rate_hz", "predict_between", "substeps",
                     "disturbance_accel[0]", "disturbance_accel[1]", "actuator_delay_s", "settling_band_m",
-                    "steady_state_window_s"))
+                    "steady_state_window_s", "observer.bandwidth", "observer.order")
+                 + tuple(f"calibration.{key}" for key in ("enabled", "window_s", "forgetting", "prior_m2",
+                                                          "min_distance_m", "min_turn_rad", "scale_min", "scale_max")))
 #: Codes of the C enums ftk_heading_filter and ftk_position_mode.
 HEADING_CODE = {"ekf": 0, "complementary": 1, "truth": 2}
 POSITION_CODE = {"odometry": 0, "imu": 1, "hold": 2, "truth": 3}
 
 
-def config_values(scenario, sc: SensingConfig, dist: DisturbanceSpec, inner: float, outer: float) -> dict:
-    """The ftk_sensing_config of a run as numbers by :data:`CONFIG_FIELDS` path."""
+def config_values(scenario, sc: SensingConfig, dist: DisturbanceSpec, inner: float, outer: float,
+                  controller=None) -> dict:
+    """The ftk_sensing_config of a run as numbers by :data:`CONFIG_FIELDS` path.
+
+    ``controller`` (a FlatnessController or ObserverController, default the scenario's) gives the
+    observer (order 0: none).
+    """
     sens, est, loops = sc.sensors, sc.estimator, sc.loops
     v: dict = {"sensors.ideal": int(sens.ideal)}
     for name, spec, enabled in (("lps", sens.lps, sens.lps.enabled), ("gyro", sens.gyro, True),
@@ -125,7 +167,20 @@ def config_values(scenario, sc: SensingConfig, dist: DisturbanceSpec, inner: flo
               "predict_between": int(loops.between == "predict"), "substeps": loops.substeps,
               "actuator_delay_s": float(dist.actuator_delay_s), "settling_band_m": scenario.metrics.settling_band,
               "steady_state_window_s": t_end / 4.0 if window is None else float(min(window, t_end))})
+    observer = _observer_of(scenario, controller)
+    v["observer.bandwidth"] = 0.0 if observer is None else observer.bandwidth
+    v["observer.order"] = 0 if observer is None else observer.order
+    cal = sc.calibration
+    v["calibration.enabled"] = int(cal is not None)
+    for key in ("window_s", "forgetting", "prior_m2", "min_distance_m", "min_turn_rad"):
+        v[f"calibration.{key}"] = 0.0 if cal is None else float(getattr(cal, key))
+    v["calibration.scale_min"], v["calibration.scale_max"] = (0.0, 0.0) if cal is None else map(float, cal.scale_range)
     return v
+
+
+def _calibrates(sc: SensingConfig) -> bool:
+    """Whether the loop calibrates: a ``[calibration]`` and positioning fixes (as the Python loop decides)."""
+    return sc.calibration is not None and not sc.sensors.ideal and sc.sensors.lps.enabled
 
 
 def _fill_config(c, values: dict) -> None:
@@ -266,9 +321,58 @@ def _metrics(m, rejected: int, band: float, window: float) -> dict:
     return out
 
 
+def _part(dist: DisturbanceSpec, part: slice, r: int) -> DisturbanceSpec:
+    """The disturbances of the robots ``part`` of a batch of ``r`` (per-robot arrays sliced)."""
+    changes = {f: value[part] for f, value in vars(dist).items() if isinstance(value, np.ndarray) and value.shape == (r,)}
+    return replace(dist, **changes) if changes else dist
+
+
+def _join(parts: list[dict]) -> dict:
+    """Per-robot arrays of the blocks joined along the robot axis (1); the shared 1-D ones (steps) kept."""
+    return {k: parts[0][k] if np.ndim(parts[0][k]) < 2 else np.concatenate([p[k] for p in parts], axis=1)
+            for k in parts[0]}
+
+
+def run_blocks(scenario, sc: SensingConfig, dist: DisturbanceSpec, seeds: np.ndarray, t: np.ndarray, inner: float,
+               outer: float, threads: int | None = None, series: bool = True, controller=None):
+    """:func:`run_batch` for a controller, or for each block of a :class:`SideBySide` (robots are
+    independent: the blocks' results joined in robot order are those of one batch)."""
+    if not isinstance(controller, SideBySide):
+        runs = [run_batch(scenario, sc, dist, seeds, t, inner, outer, threads, series, controller)]
+    else:
+        r = len(seeds)
+        if controller.robots != r:
+            raise FlatrackError(f"SideBySide runs {controller.robots} robots, the batch has {r}")
+        runs = [run_batch(scenario, sc, _part(dist, part, r), seeds[part], t, inner, outer, threads, series, ctl)
+                for (ctl, _), part in zip(controller.blocks, controller.parts)]
+    truth, estimate, commands, measured = (_join([run[i] for run in runs]) for i in range(4))
+    rejected = np.concatenate([run[4] for run in runs])
+    metrics = [m for run in runs for m in run[5]]
+    info = dict(runs[0][6])
+    if len(runs) > 1:
+        info["c_batches"] = len(runs)
+    calibration = info.pop("_calibration", None)
+    if calibration is not None:
+        _calibration_outputs(_join([run[6]["_calibration"] for run in runs]), measured, info)
+    return truth, estimate, commands, measured, rejected, metrics, info
+
+
+def _calibration_outputs(cal: dict, measured: dict, info: dict) -> None:
+    """The calibration's history as the Python loop keeps it: a row at each fix (its arrival time, s) that
+    updated some robot of the batch, and the final scales."""
+    rows = np.any(cal["used"].astype(bool), axis=1)
+    history = {"t": cal["t"][rows], "radius_scale": cal["radius_scale"][rows], "track_scale": cal["track_scale"][rows]}
+    measured.update({f"calibration_{name}": values if len(values) else np.array([])
+                     for name, values in history.items()})
+    last = {name: cal[name][-1] if len(cal[name]) else np.ones(cal[name].shape[1]) for name in ("radius_scale",
+                                                                                               "track_scale")}
+    info["calibration"] = {name: values.tolist() for name, values in last.items()}
+
+
 def run_batch(scenario, sc: SensingConfig, dist: DisturbanceSpec, seeds: np.ndarray, t: np.ndarray, inner: float,
-              outer: float, threads: int | None = None, series: bool = True):
-    """Simulate the robots of ``seeds`` in C.
+              outer: float, threads: int | None = None, series: bool = True, controller=None):
+    """Simulate the robots of ``seeds`` in C (``controller``: a FlatnessController or ObserverController
+    that :func:`unsupported` accepts; default the scenario's).
 
     Returns ``(truth, estimate, commands, measurements, rejected, metrics, info)``: the recorded
     series (empty dicts unless ``series``), the fixes rejected (R,), the metrics dict of each robot
@@ -278,7 +382,7 @@ def run_batch(scenario, sc: SensingConfig, dist: DisturbanceSpec, seeds: np.ndar
     ffi, lib = core.ffi, core.lib
     r, n_samples = len(seeds), len(t)
     scfg = ffi.new("ftk_sensing_config *")
-    values = config_values(scenario, sc, dist, inner, outer)
+    values = config_values(scenario, sc, dist, inner, outer, controller)
     _fill_config(scfg, values)
     sizes = ffi.new("ftk_sensing_sizes *")
     core._check(lib.ftk_sensing_check(scfg, sizes), f"{scenario.name}: sensing configuration")
@@ -299,7 +403,15 @@ def run_batch(scenario, sc: SensingConfig, dist: DisturbanceSpec, seeds: np.ndar
     if unknown:
         raise ValueError(f"unknown series {', '.join(sorted(unknown))} (of {', '.join(SERIES_GROUPS)})")
     out = _bind_record(b, rec, n_samples, r, draws, groups)
-    cfg = core.c_config(scenario.controller)
+    calibration = None
+    if _calibrates(sc):
+        count = len(draws.times["lps"])
+        calibration = {"t": draws.times["lps"], "radius_scale": np.ones((count, r)), "track_scale": np.ones((count, r)),
+                       "used": np.zeros((count, r), np.uint8)}
+        b.real(rec.radius_scale, calibration["radius_scale"], r, 1, False)
+        b.real(rec.track_scale, calibration["track_scale"], r, 1, False)
+        b.flags(rec.calibration_used, calibration["used"], r, 1, False)
+    cfg = core.c_config(scenario.controller if controller is None else controller.config)
     ref = core._reference(scenario, "auto", scenario.simulation.duration)
     ini = ffi.new("ftk_initial *")
     i0 = scenario.initial
@@ -320,6 +432,8 @@ def run_batch(scenario, sc: SensingConfig, dist: DisturbanceSpec, seeds: np.ndar
     band, window = values["settling_band_m"], values["steady_state_window_s"]
     metrics = [_metrics(summaries[i].metrics, rejected[i], band, window) for i in range(r)]
     info = {"reference": ref.source, "threads": max(1, min(threads, r, 64))}
+    if calibration is not None:
+        info["_calibration"] = calibration
     truth = {key: out[name] for (group, key), name in _SERIES.items() if group == "truth" and name in out}
     estimate = {key: out[name] for (group, key), name in _SERIES.items() if group == "estimate" and name in out}
     commands = {}
