@@ -111,7 +111,6 @@ class _CLoop:
         self.ref = ref  # keeps the arrays the C trajectory points into alive
         self.counter = self.ffi.new("ftk_eval_budget *")
         self.counter.limit = budget
-        self.budget = budget
 
     def __call__(self, t, s):
         """The right-hand side for :func:`scipy.integrate.solve_ivp`: an array (6,) a call."""
@@ -132,6 +131,7 @@ class _CLoop:
         settings = ffi.new("ftk_continuous_settings *")
         settings.t0, settings.t_end, settings.rtol, settings.atol = 0.0, sim.duration, sim.rtol, sim.atol
         stats = ffi.new("ftk_continuous_stats *")
+        self.counter.used = 0  # the budget is per run
         s0 = np.ascontiguousarray(s0, dtype=np.float64)
         t_eval = np.ascontiguousarray(t_eval, dtype=np.float64)
         out = np.empty((len(t_eval), 6))
