@@ -55,7 +55,7 @@ extern "C" {
 /** Version of this API (of this header): FTK_VERSION is major * 10000 +
  *  minor * 100 + patch; ftk_version() gives the library's as "major.minor.patch",
  *  and FTK_ABI_CHECK() compares the two. */
-#define FTK_VERSION_MAJOR 3
+#define FTK_VERSION_MAJOR 4
 #define FTK_VERSION_MINOR 0
 #define FTK_VERSION_PATCH 0
 #define FTK_VERSION (FTK_VERSION_MAJOR * 10000 + FTK_VERSION_MINOR * 100 + FTK_VERSION_PATCH)

@@ -50,7 +50,7 @@ else:
     _IMPORT_ERROR = None
 
 #: The C API this module is written for (FTK_VERSION of c/include/flatrack.h: major * 10000 + minor * 100 + patch).
-_C_API_VERSION = 30000
+_C_API_VERSION = 40000
 
 
 def _check_library() -> None:
