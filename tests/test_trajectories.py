@@ -409,3 +409,57 @@ def test_csv_that_is_not_text_is_a_clear_error(tmp_path):
     path.write_bytes(b"t,x,y\n0,\xff\xfe,1\n")
     with pytest.raises(FlatrackError, match="binary.csv: cannot read"):
         refs.from_csv(path)
+
+
+HARMONIC_CASES = [
+    ("circle", {"center": [1.0, 4.0], "radius": 5.0, "speed": 5.0, "phase": -0.6435011087932844}),
+    ("circle", {"center": [-2.0, 0.5], "radius": 0.8, "speed": -1.1, "phase": 2.0}),
+    ("sinusoid", {}),
+    ("sinusoid", {"speed": -0.7, "amplitude": 2.5, "omega": 1.3, "phase": 0.4, "offset": [1.5, -2.0]}),
+    ("figure_eight", {}),
+    ("figure_eight", {"x_amplitude": 3.0, "y_amplitude": -1.5, "period": 13.0, "center": [0.5, 0.25]}),
+]
+
+
+@pytest.mark.parametrize("kind, params", HARMONIC_CASES)
+def test_closed_form_kinds_equal_their_sympy_derivatives(kind, params):
+    """The numeric closed forms of circle, sinusoid and figure eight against SymPy's derivatives of the
+    same expressions (compiled by SymbolicTrajectory), orders 0..3, on arrays and on single times; the
+    two differ only by rounding (the arguments w t are rounded in another order), far below 1e-12."""
+    traj = getattr(tr, kind)(**params)
+    assert traj.spec["kind"] == kind
+    oracle = tr.SymbolicTrajectory(traj.x_expr, traj.y_expr)
+    t = np.linspace(-7.0, 60.0, 2001)
+    expected = oracle.derivatives(t, 3)
+    got = traj.derivatives(t, 3)
+    scale = np.maximum(1.0, np.abs(expected))
+    assert np.max(np.abs(got - expected) / scale) < 1e-12
+    for ti in t[::97]:
+        one = traj.derivatives(float(ti), 3)
+        assert one.shape == (4, 2)
+        ref = oracle.derivatives(float(ti), 3)
+        assert np.max(np.abs(one - ref) / np.maximum(1.0, np.abs(ref))) < 1e-12
+    for order in range(4):
+        assert traj.derivatives(t[:5], order).shape == (order + 1, 2, 5)
+    assert len(traj.exprs) == 4
+
+
+def test_closed_form_kinds_do_not_import_sympy():
+    """Building and evaluating a circle, sinusoid or figure eight leaves SymPy unimported (a fresh
+    interpreter: the import is most of a scenario load's time)."""
+    import subprocess
+    import sys
+
+    code = ("import sys\nfrom flatrack.core import trajectories as tr\n"
+            "for f in (tr.circle, tr.sinusoid, tr.figure_eight):\n"
+            "    f().derivatives(1.0, 3); f().derivatives([0.0, 1.0], 3)\n"
+            "print('sympy' in sys.modules)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
+
+
+def test_closed_form_reports_a_non_finite_time():
+    with pytest.raises(FlatrackError, match="not finite"):
+        tr.circle().derivatives(np.array([0.0, np.inf]), 1)
+    with pytest.raises(FlatrackError, match="not finite"):
+        tr.sinusoid().derivatives(math.inf, 0)

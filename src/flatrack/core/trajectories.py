@@ -19,8 +19,8 @@ the defaults live in the factory signatures only.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -31,7 +31,7 @@ from flatrack.errors import FlatrackError
 sp = LazyModule("sympy")
 
 __all__ = [
-    "Trajectory", "SymbolicTrajectory", "PolynomialTrajectory", "PiecewisePolynomialTrajectory",
+    "Trajectory", "SymbolicTrajectory", "HarmonicTrajectory", "Harmonic", "PolynomialTrajectory", "PiecewisePolynomialTrajectory",
     "sinusoid", "figure_eight", "superellipse", "polynomial", "circle", "waypoints", "from_samples",
     "time_symbol", "with_spec", "first_nonfinite", "REFERENCE_MAX",
 ]
@@ -145,6 +145,115 @@ class SymbolicTrajectory(Trajectory):
         return out
 
 
+class Harmonic:
+    """One coordinate ``c(t) = offset + rate t + amplitude trig(frequency t + phase)``, trig cos or sin.
+
+    Parameters
+    ----------
+    offset : float
+        m.
+    rate : float
+        m/s.
+    amplitude : float
+        m.
+    frequency : float
+        rad/s.
+    phase : float
+        rad.
+    trig : {"cos", "sin"}
+    """
+
+    __slots__ = ("offset", "rate", "amplitude", "frequency", "phase", "trig", "_coef")
+
+    def __init__(self, offset: float = 0.0, rate: float = 0.0, amplitude: float = 0.0, frequency: float = 0.0,
+                 phase: float = 0.0, trig: str = "cos"):
+        if trig not in ("cos", "sin"):
+            raise ValueError(f"trig must be cos or sin, got {trig!r}")
+        self.offset, self.rate, self.amplitude = float(offset), float(rate), float(amplitude)
+        self.frequency, self.phase, self.trig = float(frequency), float(phase), trig
+        # k-th derivative = _coef[k][0] * cos(arg) + _coef[k][1] * sin(arg); the products are taken in
+        # the order of the C core's closed forms (amplitude * w * w ...), so both round alike.
+        a, w = self.amplitude, self.frequency
+        aw = a * w
+        aww = aw * w
+        awww = aww * w
+        if trig == "cos":
+            self._coef = ((a, 0.0), (0.0, -aw), (-aww, 0.0), (0.0, awww))
+        else:
+            self._coef = ((0.0, a), (aw, 0.0), (0.0, -aww), (-awww, 0.0))
+
+    def values(self, t, order: int, cos, sin) -> list:
+        """``[c, c', ..., c^(order)]`` at ``t`` (s) with the given cos/sin (math or numpy)."""
+        arg = self.frequency * t + self.phase if self.amplitude else None
+        cs = cos(arg) if arg is not None else 0.0
+        sn = sin(arg) if arg is not None else 0.0
+        out = []
+        for k in range(order + 1):
+            value = self.offset if k == 0 else (self.rate if k == 1 else 0.0)
+            if k == 0 and self.rate:
+                value = value + self.rate * t
+            if arg is not None:
+                ca, sa = self._coef[k]
+                value = value + (ca * cs if ca else sa * sn)
+            out.append(value)
+        return out
+
+    def expression(self, t):
+        """The SymPy expression of this coordinate in the symbol ``t``."""
+        trig = sp.cos if self.trig == "cos" else sp.sin
+        return self.offset + self.rate * t + self.amplitude * trig(self.frequency * t + self.phase)
+
+
+class HarmonicTrajectory(Trajectory):
+    """A reference whose coordinates are :class:`Harmonic` (circle, sinusoid, figure eight).
+
+    The derivatives are evaluated from their closed forms, in floats for one time and with NumPy
+    for arrays, without SymPy. ``x_expr``, ``y_expr`` and ``exprs`` (the SymPy expressions of
+    :class:`SymbolicTrajectory`) are built on first access.
+    """
+
+    def __init__(self, x: Harmonic, y: Harmonic, name: str = "harmonic"):
+        self.name = name
+        self.max_order = 3
+        self.harmonics = (x, y)
+        self._exprs = None
+
+    def _derivatives(self, t: np.ndarray, order: int) -> np.ndarray:
+        if t.ndim == 0 and math.isfinite(float(t)):   # math.sin raises at inf; numpy gives nan
+            tf = float(t)
+            cols = [h.values(tf, order, math.cos, math.sin) for h in self.harmonics]
+            out = np.array(cols).T
+        else:
+            out = np.empty((order + 1, 2) + t.shape)
+            with np.errstate(all="ignore"):
+                for i, h in enumerate(self.harmonics):
+                    for k, value in enumerate(h.values(t, order, np.cos, np.sin)):
+                        out[k, i] = value
+        if not np.all(np.isfinite(out)):
+            raise FlatrackError(f"trajectory {self.name!r} is not finite at some requested time")
+        return out
+
+    @property
+    def x_expr(self):
+        """SymPy expression of x(t) (m)."""
+        return self.exprs[0][0]
+
+    @property
+    def y_expr(self):
+        """SymPy expression of y(t) (m)."""
+        return self.exprs[0][1]
+
+    @property
+    def exprs(self) -> list:
+        """``[(x, y), (x', y'), ...]`` as SymPy expressions up to ``max_order`` (built on first access)."""
+        if self._exprs is None:
+            t = time_symbol()
+            x, y = (h.expression(t) for h in self.harmonics)
+            self._exprs = list(zip(bounded_derivatives(x, t, self.max_order),
+                                   bounded_derivatives(y, t, self.max_order)))
+        return self._exprs
+
+
 class PolynomialTrajectory(Trajectory):
     """``x(t) = sum_i cx[i] t^i``, ``y(t) = sum_i cy[i] t^i`` (ascending powers, SI units)."""
 
@@ -218,31 +327,33 @@ def with_spec(traj: Trajectory, kind: str, **params) -> Trajectory:
 
 
 def sinusoid(speed: float = 1.0, amplitude: float = 1.0, omega: float = 0.5,
-             phase: float = 0.0, offset: Sequence[float] = (0.0, 0.0)) -> SymbolicTrajectory:
+             phase: float = 0.0, offset: Sequence[float] = (0.0, 0.0)) -> HarmonicTrajectory:
     """Paper trajectory 1: ``x = x0 + speed t``, ``y = y0 + A sin(omega t + phase)``.
 
     Parameters: speed (m/s), amplitude A (m), omega (rad/s), phase (rad),
     offset ``(x0, y0)`` (m).
     """
     x0, y0 = map(float, offset)
-    t = time_symbol()
-    traj = SymbolicTrajectory(x0 + speed * t, y0 + amplitude * sp.sin(omega * t + phase),
+    traj = HarmonicTrajectory(Harmonic(offset=x0, rate=speed),
+                              Harmonic(offset=y0, amplitude=amplitude, frequency=omega, phase=phase, trig="sin"),
                               name=f"sinusoid (A={amplitude:g} m, omega={omega:g} rad/s)")
     return with_spec(traj, "sinusoid", speed=speed, amplitude=amplitude, omega=omega, phase=phase,
                      offset=[x0, y0])
 
 
 def figure_eight(x_amplitude: float = 2.0, y_amplitude: float = 1.0, period: float = 20.0,
-                 center: Sequence[float] = (0.0, 0.0)) -> SymbolicTrajectory:
+                 center: Sequence[float] = (0.0, 0.0)) -> HarmonicTrajectory:
     """Paper trajectory 2: ``x = ax cos(w t)``, ``y = ay sin(2 w t)``, ``w = 2 pi / period``.
 
     The doubled frequency in y makes the lemniscate-like figure eight (the
     paper's text prints ``sin(w t)``, an ellipse; see docs/method.md, section 5).
     """
-    t = time_symbol()
-    w = 2 * sp.pi / period
+    if period == 0:
+        raise FlatrackError("figure_eight: period must be non-zero")
+    w = 2 * math.pi / period
     cx, cy = map(float, center)
-    traj = SymbolicTrajectory(cx + x_amplitude * sp.cos(w * t), cy + y_amplitude * sp.sin(2 * w * t),
+    traj = HarmonicTrajectory(Harmonic(offset=cx, amplitude=x_amplitude, frequency=w),
+                              Harmonic(offset=cy, amplitude=y_amplitude, frequency=2 * w, trig="sin"),
                               name=f"figure eight ({x_amplitude:g} x {y_amplitude:g} m, T={period:g} s)")
     return with_spec(traj, "figure_eight", x_amplitude=x_amplitude, y_amplitude=y_amplitude, period=period,
                      center=[cx, cy])
@@ -276,7 +387,7 @@ def polynomial(x: Sequence[float], y: Sequence[float]) -> PolynomialTrajectory:
 
 
 def circle(center: Sequence[float] = (0.0, 0.0), radius: float = 1.0, speed: float = 1.0,
-           phase: float = 0.0) -> SymbolicTrajectory:
+           phase: float = 0.0) -> HarmonicTrajectory:
     """Circle at constant speed.
 
     Parameters
@@ -290,10 +401,10 @@ def circle(center: Sequence[float] = (0.0, 0.0), radius: float = 1.0, speed: flo
     phase : float
         Polar angle of the start point seen from the centre, rad.
     """
-    t = time_symbol()
     cx, cy = map(float, center)
     w = speed / radius
-    traj = SymbolicTrajectory(cx + radius * sp.cos(w * t + phase), cy + radius * sp.sin(w * t + phase),
+    traj = HarmonicTrajectory(Harmonic(offset=cx, amplitude=radius, frequency=w, phase=phase),
+                              Harmonic(offset=cy, amplitude=radius, frequency=w, phase=phase, trig="sin"),
                               name=f"circle (R={radius:g} m, {speed:g} m/s)")
     return with_spec(traj, "circle", center=[cx, cy], radius=radius, speed=speed, phase=phase)
 
