@@ -141,15 +141,44 @@ def sweep_dict(params: dict, **sw) -> dict:
     return {"sweep": {"scenario": "base.toml", **sw}, "parameters": params}
 
 
-@pytest.fixture(scope="module")
-def reference(base_dir):
-    """One real sweep (2 points x 3 seeds), stored once; members work on copies of it."""
+@pytest.fixture(scope="module", params=["chunks", "one-row files"])
+def reference(base_dir, request):
+    """One real sweep (2 points x 3 seeds), stored once; members work on copies of it.
+
+    Two layouts of ``DIR/runs``: the chunk files a sweep writes (per point one file of two runs and one of one), and
+    the one-row files named by run id of stores written by earlier versions.
+    """
     spec = load_sweep(base_dir / "sweep.toml")
-    out = base_dir / "reference"
+    out = base_dir / f"reference-{request.param.replace(' ', '-')}"
     outcome = run_sweep(spec, out, workers=1, processes=False, progress=False, summary=False)
     assert (outcome.total, outcome.done, outcome.failed) == (6, 6, 0)
     df = pd.read_parquet(out / "results.parquet")
+    files = list((out / "runs").glob("*.parquet"))
+    assert len(files) == 4 and stored_ids(out) == sorted(df["run_id"])       # per point: 2 + 1 runs
+    if request.param == "one-row files":
+        store = ResultStore(out)
+        store.open(manifest(spec))
+        for f in files:
+            f.unlink()
+        for row in df.to_dict("records"):
+            store.write(row)
+        assert sorted(p.stem for p in (out / "runs").glob("*.parquet")) == sorted(df["run_id"])
     return spec, out, df
+
+
+def runs_of(path: Path) -> list[str]:
+    """Run ids stored in one run file."""
+    return pq.read_table(path, columns=["run_id"]).column("run_id").to_pylist()
+
+
+def file_of(out: Path, rid: str) -> Path:
+    """The run file of ``out`` that holds run ``rid``."""
+    return next(p for p in sorted((out / "runs").glob("*.parquet")) if rid in runs_of(p))
+
+
+def stored_ids(out: Path) -> list[str]:
+    """Every run id in the run files of ``out``, sorted (a run stored twice appears twice)."""
+    return sorted(rid for p in (out / "runs").glob("*.parquet") for rid in runs_of(p))
 
 
 def copy_store(reference, tmp_path) -> tuple:
@@ -342,8 +371,8 @@ def _truncate(n):
 
 
 def _other_row(spec, store_dir, rid):
-    """A good run file of another run under this run's name."""
-    other = next(p for p in (store_dir / "runs").glob("*.parquet") if p.stem != rid)
+    """A good run file of other runs, to be copied under this run's file name."""
+    other = next(p for p in (store_dir / "runs").glob("*.parquet") if rid not in runs_of(p))
     return other.read_bytes()
 
 
@@ -374,15 +403,16 @@ DAMAGE = {
 def test_a_damaged_run_file_is_set_aside_not_finished(reference, tmp_path, kind):
     spec, out, df = copy_store(reference, tmp_path)
     rid = spec.runs[2].run_id
-    path = out / "runs" / f"{rid}.parquet"
+    path = file_of(out, rid)
+    lost = runs_of(path)
     path.write_bytes(DAMAGE[kind](path.read_bytes()))
     store = ResultStore(out)
     store.open(manifest(spec))
-    assert rid not in store.statuses() and len(store.statuses()) == 5
+    assert rid not in store.statuses() and len(store.statuses()) == 6 - len(lost)
     assert not path.exists() and len(list((out / "damaged").iterdir())) == 1
     assert any("1 damaged run file" in note for note in store.notes)
     _, rows = store.consolidate([r.run_id for r in spec.runs])          # no ArrowInvalid
-    assert len(rows) == 5 and rid not in set(rows["run_id"])
+    assert len(rows) == 6 - len(lost) and not set(lost) & set(rows["run_id"])
     again = ResultStore(out)
     again.open(manifest(spec))
     assert not again.notes                                                # healed: nothing left to repair
@@ -391,7 +421,7 @@ def test_a_damaged_run_file_is_set_aside_not_finished(reference, tmp_path, kind)
 def test_a_run_file_under_another_runs_name_is_damaged(reference, tmp_path):
     spec, out, df = copy_store(reference, tmp_path)
     rid = spec.runs[0].run_id
-    path = out / "runs" / f"{rid}.parquet"
+    path = file_of(out, rid)
     path.write_bytes(_other_row(spec, out, rid))
     store = ResultStore(out)
     store.open(manifest(spec))
@@ -401,7 +431,7 @@ def test_a_run_file_under_another_runs_name_is_damaged(reference, tmp_path):
 def test_a_directory_in_place_of_a_run_file_is_set_aside(reference, tmp_path):
     spec, out, df = copy_store(reference, tmp_path)
     rid = spec.runs[1].run_id
-    path = out / "runs" / f"{rid}.parquet"
+    path = file_of(out, rid)
     path.unlink()
     path.mkdir()
     store = ResultStore(out)
@@ -411,13 +441,13 @@ def test_a_directory_in_place_of_a_run_file_is_set_aside(reference, tmp_path):
 
 def test_a_rerun_redoes_damaged_runs_and_reports_them(reference, tmp_path):
     spec, out, df = copy_store(reference, tmp_path)
-    damaged = [spec.runs[i].run_id for i in (0, 3, 5)]
-    for rid, kind in zip(damaged, ("truncated_to_half", "garbage_same_size", "truncated_to_0")):
-        path = out / "runs" / f"{rid}.parquet"
+    damaged = [file_of(out, spec.runs[i].run_id) for i in (0, 3, 5)]
+    lost = {rid for path in damaged for rid in runs_of(path)}
+    for path, kind in zip(damaged, ("truncated_to_half", "garbage_same_size", "truncated_to_0")):
         path.write_bytes(DAMAGE[kind](path.read_bytes()))
     said = []
     outcome = run_sweep(spec, out, workers=1, processes=False, progress=False, summary=False, say=said.append)
-    assert (outcome.skipped, outcome.done, outcome.damaged) == (3, 3, 3)
+    assert (outcome.skipped, outcome.done, outcome.damaged) == (6 - len(lost), len(lost), 3)
     assert any("3 damaged run files" in line and "redone" in line for line in said), said
     rows = pd.read_parquet(out / "results.parquet")
     assert list(rows["run_id"]) == list(df["run_id"])
@@ -499,7 +529,7 @@ def test_cli_emptied_sweep_json_and_a_changed_base_is_one_line(reference, tmp_pa
     sweep.write_text(SWEEP)
     proc = cli("sweep", sweep, "--out", out, "--workers", "1", "--no-progress", timeout=60)
     one_error_line(proc, "different base scenario", "another --out")
-    assert sorted(p.stem for p in (out / "runs").glob("*.parquet")) == sorted(df["run_id"])
+    assert stored_ids(out) == sorted(df["run_id"])
 
 
 def test_a_run_file_of_another_base_is_refused_even_with_a_good_sweep_json(reference, tmp_path):
@@ -564,7 +594,9 @@ def test_temporary_files_of_live_writers_survive_and_stale_ones_go(tmp_path, liv
 def test_a_second_writer_leaves_the_first_writers_file_in_flight(reference, tmp_path):
     spec, out, df = copy_store(reference, tmp_path)
     rid = spec.runs[4].run_id
-    (out / "runs" / f"{rid}.parquet").unlink()
+    path = file_of(out, rid)
+    lost = runs_of(path)
+    path.unlink()
     # The first writer: a live process that has written a temporary run file and not yet moved it.
     code = ("import os, sys, time\n"
             "from pathlib import Path\n"
@@ -575,8 +607,8 @@ def test_a_second_writer_leaves_the_first_writers_file_in_flight(reference, tmp_
             "print(tmp, flush=True)\n"
             "sys.stdin.readline()\n"
             "os.replace(tmp, final)\n")
-    donor = next((reference[1] / "runs").glob(f"{rid}.parquet"))
-    first = subprocess.Popen([sys.executable, "-c", code, str(out / "runs" / f"{rid}.parquet"), str(donor)],
+    donor = reference[1] / "runs" / path.name
+    first = subprocess.Popen([sys.executable, "-c", code, str(path), str(donor)],
                              stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=_env())
     try:
         tmp = Path(first.stdout.readline().strip())
@@ -584,7 +616,7 @@ def test_a_second_writer_leaves_the_first_writers_file_in_flight(reference, tmp_
         said = []
         second = run_sweep(spec, out, workers=1, processes=False, progress=False, summary=False, say=said.append)
         assert tmp.exists(), "the second writer removed the first writer's temporary file"
-        assert second.done == 1
+        assert second.done == len(lost)
         first.communicate("go\n", timeout=30)
     finally:
         first.kill()

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import pyarrow.parquet as pq
 import pytest
 
 from flatrack.errors import FlatrackError
@@ -196,6 +197,11 @@ def _group_gone(pgid: int, timeout: float = 15.0) -> bool:
     return False
 
 
+def _stored_ids(out):
+    return sorted(rid for p in (out / "runs").glob("*.parquet") if not p.name.startswith(".")
+                  for rid in pq.read_table(p, columns=["run_id"]).column("run_id").to_pylist())
+
+
 def test_sigkill_during_a_real_sweep_then_resume_loses_and_duplicates_nothing(tmp_path):
     # 4 points x 10 seeds = 40 runs of 20 s at 200 Hz, 2 worker processes, killed with SIGKILL
     # (the whole process group: client, scheduler, nannies and workers) as soon as a run is stored.
@@ -219,7 +225,7 @@ seeds = 10
         deadline = time.monotonic() + 60.0
         while time.monotonic() < deadline and proc.poll() is None:
             runs = out / "runs"
-            stored = len(list(runs.glob("*.parquet"))) if runs.is_dir() else 0
+            stored = len([p for p in runs.glob("*.parquet") if not p.name.startswith(".")]) if runs.is_dir() else 0
             if stored >= 1:
                 break
             time.sleep(0.02)
@@ -234,8 +240,8 @@ seeds = 10
         proc.wait(timeout=30)
     assert _group_gone(pgid), "processes of the killed sweep are still alive"
     assert proc.returncode == -signal.SIGKILL
-    stored_at_kill = len(list((out / "runs").glob("*.parquet")))
-    assert 1 <= stored_at_kill < 40
+    stored_at_kill = _stored_ids(out)
+    assert 1 <= len(stored_at_kill) < 40 and len(set(stored_at_kill)) == len(stored_at_kill)
 
     resumed = subprocess.run(cmd[:-3] + ["--resume", "--no-progress", "--quiet"], capture_output=True,
                              timeout=120, start_new_session=True)
@@ -249,7 +255,7 @@ seeds = 10
     assert len(got) == 40 and got.index.is_unique
     assert list(got.index) == list(want.index)
     assert (got["status"] == "ok").all()
-    assert len(list((out / "runs").glob("*.parquet"))) == 40
+    assert _stored_ids(out) == sorted(want.index)          # every run in exactly one run file
     assert not list((out / "runs").glob(".tmp-*"))
     for col in METRIC_COLUMNS + ["seed", "disturbances.wheel_radius_scale", "run_index"]:
         assert np.array_equal(got[col].to_numpy(), want[col].to_numpy()), col

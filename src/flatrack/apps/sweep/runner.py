@@ -260,10 +260,7 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, *, scheduler: str | None = N
     statuses = store.statuses()          # runs whose file read back whole (damaged ones were moved aside)
     finished = set(statuses)
     if retry_failed and finished:
-        for r in spec.runs:
-            if statuses.get(r.run_id, "ok") != "ok":
-                (store.runs_dir / f"{r.run_id}.parquet").unlink(missing_ok=True)
-                finished.discard(r.run_id)
+        finished -= store.drop_failed()
     pending = [r for r in spec.runs if r.run_id not in finished]
     skipped = len(spec.runs) - len(pending)
     done = failed = 0
@@ -307,8 +304,8 @@ def _execute_inline(spec, store, pending, task, backend) -> tuple[int, int]:
         runs = [(r.index, r.run_id, r.point, r.seed) for r in chunk]
         rows = (task(chunk[0].params, runs) if task is not None
                 else run_chunk(spec.base, str(spec.scenario_path), base_dir, chunk[0].params, runs, backend))
+        store.write_rows(rows)
         for row in rows:
-            store.write(row)
             done, failed = (done + 1, failed) if row["status"] == "ok" else (done, failed + 1)
     return done, failed
 
@@ -369,8 +366,8 @@ def _execute(spec, store, pending, skipped, scheduler, workers, processes, progr
             except Exception as exc:  # noqa: BLE001 - a lost worker or unpicklable result
                 rows = [_row((r.index, r.run_id, r.point, r.seed), r.params, "error", _error_text(exc), None, 0.0)
                         for r in chunk]
+            writes.append(writer.submit(store.write_rows, rows))
             for row in rows:
-                writes.append(writer.submit(store.write, row))
                 if row["status"] == "ok":
                     done += 1
                 else:

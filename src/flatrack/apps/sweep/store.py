@@ -49,12 +49,13 @@ from pathlib import Path
 
 import pandas as pd
 import pyarrow as pa
+import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from flatrack.errors import FlatrackError
 from flatrack.strict_json import dumps as json_dumps
 
-__all__ = ["ResultStore", "row_frame", "temp_path", "is_stale_temp", "STALE_TEMP_S", "BASE_HASH_KEY"]
+__all__ = ["ResultStore", "row_frame", "chunk_name", "temp_path", "is_stale_temp", "STALE_TEMP_S", "BASE_HASH_KEY"]
 
 #: A temporary file of another live writer is removed only after this many seconds (6 h);
 #: writing one run file takes milliseconds, consolidating a million rows about a minute.
@@ -65,6 +66,7 @@ BASE_HASH_KEY = b"flatrack.base_hash"
 
 _HOST = hashlib.sha256(socket.gethostname().encode()).hexdigest()[:8]
 _TEMP = re.compile(r"^\.tmp-(?P<pid>\d+)-(?P<token>[0-9a-f]{12})-(?P<host>[0-9a-f]{8})-")
+CHUNK_PREFIX = "c-"             # run ids are hex digits: a chunk file's name never is one
 _SLICE = 2_000                   # run files read and concatenated at a time (about 100 MB)
 _ID_COLUMNS = ("run_index", "run_id", "point", "seed", "status", "error")
 
@@ -148,11 +150,27 @@ def _arrow_kinds() -> dict:
 
 def _row_table(row: dict) -> pa.Table:
     """The one-row Arrow table of :func:`row_frame` (the same schema), built without pandas: a tenth
-    of the time, which counts once per run of a sweep."""
+    of the time."""
+    return _rows_table([row])
+
+
+def _rows_table(rows: list[dict]) -> pa.Table:
+    """The Arrow table of several rows (columns in order of first appearance; a cell missing in a
+    row, e.g. the metrics of a failed run, is null)."""
     kinds = _arrow_kinds()
+    clean = [_clean_row(row) for row in rows]
+    columns: dict[str, type] = {}
+    for row in clean:
+        for key, value in row.items():
+            columns.setdefault(key, type(value))
     # from_pandas: NaN is stored as null, as pandas hands it to Arrow
-    return pa.table({key: pa.array([value], type=kinds[type(value)], from_pandas=True)
-                     for key, value in _clean_row(row).items()})
+    return pa.table({key: pa.array([row.get(key) for row in clean], type=kinds[kind], from_pandas=True)
+                     for key, kind in columns.items()})
+
+
+def chunk_name(run_ids) -> str:
+    """File stem of a chunk file: ``c-`` and the first 24 hex digits of SHA-256 of its run ids in order."""
+    return CHUNK_PREFIX + hashlib.sha256("\n".join(run_ids).encode()).hexdigest()[:24]
 
 
 class ResultStore:
@@ -174,6 +192,7 @@ class ResultStore:
         self.base_hash: str | None = None
         self._vouched = False           # sweep.json names this base: legacy run files without a hash are trusted
         self._status: dict[str, str] = {}
+        self._holders: dict[str, list[Path]] = {}     # run_id -> the verified files holding its row
         self.notes: list[str] = []
         self.damaged: list[Path] = []
 
@@ -239,16 +258,25 @@ class ResultStore:
         except Exception as exc:  # noqa: BLE001 - whatever a damaged file raises, it is damaged
             return "damaged", None, f"{type(exc).__name__}: {exc}"
         names = set(table.column_names)
-        if table.num_rows != 1 or not {"run_id", "run_index", "status"} <= names:
+        if table.num_rows < 1 or not {"run_id", "run_index", "status"} <= names:
+            return "damaged", None, "no run rows"
+        if not pa.types.is_string(table.schema.field("run_id").type) and \
+                not pa.types.is_large_string(table.schema.field("run_id").type):
+            return "damaged", None, "run_id is not text"
+        ids = table.column("run_id").to_pylist()
+        if path.stem.startswith(CHUNK_PREFIX):
+            if path.stem != chunk_name(ids):
+                return "damaged", None, "its run ids do not hash to the file name"
+        elif table.num_rows != 1:
             return "damaged", None, "not one run row"
-        if table.column("run_id")[0].as_py() != path.stem:
+        elif ids[0] != path.stem:
             return "damaged", None, "run_id differs from the file name"
         stored = (table.schema.metadata or {}).get(BASE_HASH_KEY)
         if stored is None:
             if self.base_hash is not None and not self._vouched:
                 return "damaged", None, "no base-scenario hash and no sweep.json to vouch for it"
-        elif self.base_hash is not None and stored.decode() != self.base_hash:
-            return "foreign", None, stored.decode()
+        elif self.base_hash is not None and stored.decode(errors="replace") != self.base_hash:
+            return "foreign", None, stored.decode(errors="replace")
         return "ok", table, ""
 
     def _set_aside(self, path: Path, why: str) -> None:
@@ -272,7 +300,7 @@ class ResultStore:
         """Check ``files``; move the damaged ones aside; raise for a run of another base scenario.
 
         Returns ``path -> (verdict, payload, why)`` where the payload of a good file
-        is its table (``keep``) or its status.
+        is its table (``keep``) or its ``[(run_id, status), ...]``.
         """
         stats = {}
         for f in files:
@@ -285,13 +313,17 @@ class ResultStore:
         def check(f):
             verdict, table, why = self._check(f)
             if verdict == "ok" and not keep:
-                return verdict, table.column("status")[0].as_py(), why
+                return verdict, list(zip(table.column("run_id").to_pylist(),
+                                         table.column("status").to_pylist())), why
             return verdict, table, why
 
         # Reading many small files is latency-bound; pyarrow releases the GIL, so a few threads help
-        # (about 0.5 ms per run file on two cores).
-        with ThreadPoolExecutor(max_workers=4) as pool:
-            checked = dict(zip(files, pool.map(check, files)))
+        # (about 0.5 ms per one-row file on two cores).
+        if len(files) > 8:
+            with ThreadPoolExecutor(max_workers=4) as pool:
+                checked = dict(zip(files, pool.map(check, files)))
+        else:
+            checked = {f: check(f) for f in files}
         moved = 0
         for f, (verdict, _, why) in checked.items():
             if verdict == "foreign":
@@ -314,7 +346,16 @@ class ResultStore:
 
     def _verify_all(self) -> dict[str, str]:
         checked = self._verify(self._run_files())
-        return {f.stem: status for f, (verdict, status, _) in checked.items() if verdict == "ok"}
+        status: dict[str, str] = {}
+        self._holders = {}
+        for f, (verdict, pairs, _) in checked.items():
+            if verdict != "ok":
+                continue
+            for rid, st in pairs:
+                self._holders.setdefault(rid, []).append(f)
+                if status.get(rid) != "ok":        # a run stored twice (two writers): ok wins
+                    status[rid] = st
+        return status
 
     def finished(self) -> set[str]:
         """Run ids with a stored row that reads back whole (damaged files are moved aside)."""
@@ -325,15 +366,55 @@ class ResultStore:
         """``run_id -> status`` of the runs verified by the last :meth:`open` or :meth:`finished`."""
         return dict(self._status)
 
+    def drop_failed(self) -> set[str]:
+        """Remove the rows of the runs stored as failed (for ``--retry-failed``); return their run ids.
+
+        A file holding failed and finished runs is replaced by a chunk file of the finished ones
+        (written atomically) before it is removed: a process killed in between leaves both files,
+        whose common rows :meth:`read_runs` keeps once.
+        """
+        failed = {rid for rid, st in self._status.items() if st != "ok"}
+        files = sorted({f for rid in failed for f in self._holders.get(rid, [])})
+        for f in files:
+            verdict, table, _ = self._check(f)
+            if verdict != "ok":
+                continue                # gone or replaced since open(): the next open() sorts it out
+            keep = pc.equal(table.column("status"), "ok")
+            kept = table.filter(pc.fill_null(keep, False))
+            if kept.num_rows:
+                self._write_table(kept)
+            f.unlink(missing_ok=True)
+        for rid in failed:
+            self._status.pop(rid, None)
+        return failed
+
     # ------------------------------------------------------------------ writing and reading
 
     def write(self, row: dict) -> Path:
-        """Store one run's row atomically (temporary file + os.replace), with the base-scenario hash."""
-        final = self.runs_dir / f"{row['run_id']}.parquet"
+        """Store one run's row as a one-row file named by its run id (the layout of earlier versions)."""
+        return self._write_table(_row_table(row), self.runs_dir / f"{row['run_id']}.parquet")
+
+    def write_rows(self, rows: list[dict]) -> Path:
+        """Store the rows of finished runs (a task's chunk) as one chunk file, atomically.
+
+        The file is named by :func:`chunk_name` of its run ids and carries the base-scenario hash.
+        """
+        if not rows:
+            raise ValueError("write_rows needs at least one row")
+        try:
+            table = _rows_table(rows)
+        except (pa.ArrowInvalid, pa.ArrowTypeError) as exc:
+            raise FlatrackError(f"{self.runs_dir}: the runs of a chunk disagree on a column's type ({exc})") from None
+        return self._write_table(table)
+
+    def _write_table(self, table: pa.Table, final: Path | None = None) -> Path:
+        """Write ``table`` (temporary file + os.replace) with the base-scenario hash; default name: its chunk name."""
+        if final is None:
+            final = self.runs_dir / f"{chunk_name(table.column('run_id').to_pylist())}.parquet"
         tmp = temp_path(final)
-        # No pandas metadata and no column statistics (useless for one row): about 8 kB a file
+        # No pandas metadata and no column statistics (useless here): about 8 kB for one row
         # instead of 23 kB.
-        table = _row_table(row).replace_schema_metadata(
+        table = table.replace_schema_metadata(
             None if self.base_hash is None else {BASE_HASH_KEY: self.base_hash.encode()})
         try:
             pq.write_table(table, tmp, write_statistics=False)
@@ -343,11 +424,12 @@ class ResultStore:
         return final
 
     def read_runs(self, run_ids=None) -> pd.DataFrame:
-        """All stored rows (or those of ``run_ids``), sorted by ``run_index``; damaged files are moved aside."""
+        """All stored rows (or those of ``run_ids``), sorted by ``run_index``, each run once;
+        damaged files are moved aside."""
         files = self._run_files()
-        if run_ids is not None:
-            wanted = set(run_ids)
-            files = [f for f in files if f.stem in wanted]
+        wanted = None if run_ids is None else set(run_ids)
+        if wanted is not None:
+            files = [f for f in files if f.stem.startswith(CHUNK_PREFIX) or f.stem in wanted]
         # In slices, so that a million one-row tables never sit in memory at once.
         parts = []
         for i in range(0, len(files), _SLICE):
@@ -357,8 +439,14 @@ class ResultStore:
                 parts.append(self._concat(tables))
         if not parts:
             return pd.DataFrame(columns=list(_ID_COLUMNS))
-        df = self._concat(parts).to_pandas()
-        return df.sort_values("run_index", kind="stable").reset_index(drop=True)
+        table = self._concat(parts)
+        if wanted is not None:
+            table = table.filter(pc.is_in(table.column("run_id"), value_set=pa.array(sorted(wanted), pa.string())))
+        df = table.to_pandas()
+        # A run stored twice (two writers, or --retry-failed killed half-way) is kept once, ok first.
+        order = df.assign(_failed=df["status"] != "ok").sort_values(["run_index", "_failed"], kind="stable")
+        df = order.drop(columns="_failed").drop_duplicates("run_id", keep="first")
+        return df.reset_index(drop=True)
 
     def _concat(self, tables: list) -> pa.Table:
         # Failed runs have no metric columns: unify the schemas (missing values become null).
