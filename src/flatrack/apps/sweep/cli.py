@@ -25,7 +25,10 @@ def _handler(args) -> int:
         if not args.quiet:
             print(message, file=sys.stderr, flush=True)
 
+    if args.scheduler and args.processes:
+        raise FlatrackError("--processes applies to the local workers; an existing --scheduler brings its own")
     outcome = run_sweep(spec, args.out, scheduler=args.scheduler, workers=args.workers,
+                        processes=True if args.processes else None,
                         progress=not (args.quiet or args.no_progress), summary=not args.no_summary,
                         retry_failed=args.retry_failed, say=say, backend=args.backend)
     if outcome.skipped:
@@ -51,7 +54,10 @@ def register(subparsers) -> None:
     p.add_argument("--scheduler", metavar="tcp://HOST:PORT",
                    help="address of an existing Dask scheduler (default: a local cluster on this machine)")
     p.add_argument("--workers", type=int, metavar="N",
-                   help="worker processes of the local cluster (default: the number of CPU cores)")
+                   help="local workers (default: the number of CPU cores)")
+    p.add_argument("--processes", action="store_true",
+                   help="local workers in processes (a Dask LocalCluster) even when every run goes to the "
+                        "compiled C sensor loop, which runs in threads of this process by default")
     p.add_argument("--resume", action="store_true",
                    help="continue a sweep in DIR (stored runs are always skipped; this states the intent)")
     p.add_argument("--backend", choices=("auto", "python", "c"), default="auto",

@@ -28,7 +28,8 @@ from flatrack.errors import FlatrackError
 from flatrack.strict_json import dumps as json_dumps
 from flatrack.apps.sweep.spec import Run, SweepSpec, build_scenario
 
-__all__ = ["run_chunk", "run_merged_chunk", "run_sweep", "SweepOutcome", "plan_chunks", "MERGEABLE"]
+__all__ = ["run_chunk", "run_merged_chunk", "run_sweep", "runs_on_c_loop", "SweepOutcome", "plan_chunks",
+           "MERGEABLE"]
 
 #: Disturbance fields that :func:`flatrack.simulation.sensing.simulate_batch` accepts per robot: a sweep over
 #: these only runs many parameter points in one vectorised batch.
@@ -209,7 +210,7 @@ def _quiet_logs() -> None:
 
 
 def run_sweep(spec: SweepSpec, out_dir: str | Path, *, scheduler: str | None = None, workers: int | None = None,
-              processes: bool = True, progress: bool = True, summary: bool = True,
+              processes: bool | None = None, progress: bool = True, summary: bool = True,
               retry_failed: bool = False, say: Callable[[str], None] | None = None,
               max_chunk: int = 25, task: Callable | None = None, inline: bool = False,
               results_name: str = "results.parquet", backend: str = "auto") -> SweepOutcome:
@@ -225,8 +226,11 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, *, scheduler: str | None = N
         ``LocalCluster`` on this machine.
     workers : int, optional
         Local cluster worker count (one thread each); default the CPU count.
-    processes : bool
-        Local cluster with worker processes (default) or threads.
+    processes : bool, optional
+        Local workers in processes (a Dask ``LocalCluster``) or threads of this process (a thread
+        pool, no Dask). Default: threads when every run goes to the compiled C sensor loop
+        (:func:`runs_on_c_loop`; it releases the interpreter lock) and no ``task`` is given,
+        processes otherwise.
     progress : bool
         Show a progress bar (runs done, failed, remaining, rate) on stderr.
     retry_failed : bool
@@ -263,6 +267,8 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, *, scheduler: str | None = N
         finished -= store.drop_failed()
     pending = [r for r in spec.runs if r.run_id not in finished]
     skipped = len(spec.runs) - len(pending)
+    if processes is None and pending and not inline and not scheduler:
+        processes = task is not None or not runs_on_c_loop(spec, backend)
     done = failed = 0
     closing = None
     if pending and inline:
@@ -310,14 +316,60 @@ def _execute_inline(spec, store, pending, task, backend) -> tuple[int, int]:
     return done, failed
 
 
-def _execute(spec, store, pending, skipped, scheduler, workers, processes, progress, say, max_chunk, task=None,
-             backend="auto"):
+def runs_on_c_loop(spec: SweepSpec, backend: str = "auto", sample: int = 100) -> bool:
+    """True when the sweep's runs go to the compiled C sensor loop (which releases the interpreter lock).
+
+    A sweep over :data:`MERGEABLE` disturbances only is decided by its first point; otherwise up to
+    ``sample`` points spread over the sweep are built and checked (about 2 ms each). The answer only
+    chooses threads or processes for the local workers: the results are the same either way.
+    """
+    if backend == "python" or not spec.points:
+        return False
+    from flatrack.simulation.sensing import backend_c  # noqa: PLC0415 (compiled extension)
+
+    step = 1 if mergeable(spec) else max(1, math.ceil(len(spec.points) / sample))
+    points = spec.points[:1] if mergeable(spec) else spec.points[::step]
+    for params in points:
+        try:
+            scenario = spec.scenario(params)
+        except Exception:  # noqa: BLE001 - a point that fails is stored as failed; it decides nothing
+            continue
+        if scenario.sensing is None or backend_c.unsupported(scenario) is not None:
+            return False
+    return True
+
+
+class _Threads:
+    """Local thread workers with the part of a Dask client that :func:`_execute` uses."""
+
+    def __init__(self, n_workers: int):
+        self.pool = ThreadPoolExecutor(max_workers=n_workers, thread_name_prefix="flatrack-sweep")
+
+    def submit(self, fn, *args, pure=False):  # noqa: ARG002 - Dask's signature
+        return self.pool.submit(fn, *args)
+
+    @staticmethod
+    def as_completed(futures):
+        from concurrent.futures import as_completed  # noqa: PLC0415
+
+        return as_completed(futures)
+
+    def close(self):
+        self.pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _connect(scheduler, workers, processes, say):
+    """``(client, cluster, as_completed, n_workers)``: an existing scheduler, a local cluster of worker
+    processes, or local threads (no Dask at all: a cluster of threads would only add its start-up)."""
+    if not scheduler and not processes:
+        n_workers = workers or os.cpu_count() or 1
+        client = _Threads(n_workers)
+        say(f"local workers: {n_workers} threads")
+        return client, None, client.as_completed, n_workers
     try:
         from dask.distributed import Client, LocalCluster, as_completed  # noqa: PLC0415
     except ImportError as exc:  # pragma: no cover - dask[distributed] is a dependency
         raise FlatrackError(f"dask.distributed is not available ({exc})") from None
-    from tqdm import tqdm  # noqa: PLC0415
-
     _quiet_logs()
     cluster = None
     if scheduler:
@@ -329,33 +381,45 @@ def _execute(spec, store, pending, skipped, scheduler, workers, processes, progr
         say(f"connected to {scheduler} ({n_workers} workers)")
     else:
         n_workers = workers or os.cpu_count() or 1
-        cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=processes,
+        cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
                                dashboard_address=None, silence_logs=logging.ERROR)
         client = Client(cluster)
-        say(f"local Dask cluster: {n_workers} workers")
+        say(f"local Dask cluster: {n_workers} worker processes")
+    return client, cluster, as_completed, n_workers
+
+
+def _submit_all(client, spec, chunks, task, backend) -> dict:
+    base_dir = str(spec.scenario_path.parent)
+    futures = {}
+    merged = task is None and mergeable(spec)
+    for chunk in chunks:
+        if task is not None:
+            fut = client.submit(task, chunk[0].params, [(r.index, r.run_id, r.point, r.seed) for r in chunk],
+                                pure=False)
+        elif merged:
+            runs = [(r.index, r.run_id, r.point, r.seed, r.params) for r in chunk]
+            fut = client.submit(run_merged_chunk, spec.base, str(spec.scenario_path), base_dir, runs, backend,
+                                pure=False)
+        else:
+            runs = [(r.index, r.run_id, r.point, r.seed) for r in chunk]
+            fut = client.submit(run_chunk, spec.base, str(spec.scenario_path), base_dir, chunk[0].params,
+                                runs, backend, pure=False)
+        futures[fut] = chunk
+    return futures
+
+
+def _execute(spec, store, pending, skipped, scheduler, workers, processes, progress, say, max_chunk, task=None,
+             backend="auto"):
+    from tqdm import tqdm  # noqa: PLC0415
+
+    client, cluster, as_completed, n_workers = _connect(scheduler, workers, processes, say)
     done = failed = 0
-    # The run files are written by two threads (Parquet encoding releases the interpreter lock):
-    # the client keeps up with the workers, and writes left at the end go at twice the pace.
-    writer = ThreadPoolExecutor(max_workers=2, thread_name_prefix="flatrack-store")
+    # The chunk files are written by a thread (Parquet encoding releases the interpreter lock), so
+    # that the client keeps up with the workers.
+    writer = ThreadPoolExecutor(max_workers=1, thread_name_prefix="flatrack-store")
     writes: list = []
     try:
-        chunks = plan_chunks(spec, pending, n_workers, max_chunk)
-        base_dir = str(spec.scenario_path.parent)
-        futures = {}
-        merged = task is None and mergeable(spec)
-        for chunk in chunks:
-            if task is not None:
-                fut = client.submit(task, chunk[0].params, [(r.index, r.run_id, r.point, r.seed) for r in chunk],
-                                    pure=False)
-            elif merged:
-                runs = [(r.index, r.run_id, r.point, r.seed, r.params) for r in chunk]
-                fut = client.submit(run_merged_chunk, spec.base, str(spec.scenario_path), base_dir, runs, backend,
-                                    pure=False)
-            else:
-                runs = [(r.index, r.run_id, r.point, r.seed) for r in chunk]
-                fut = client.submit(run_chunk, spec.base, str(spec.scenario_path), base_dir, chunk[0].params,
-                                    runs, backend, pure=False)
-            futures[fut] = chunk
+        futures = _submit_all(client, spec, plan_chunks(spec, pending, n_workers, max_chunk), task, backend)
         bar = tqdm(total=len(spec.runs), initial=skipped, unit="run", disable=not progress,
                    file=sys.stderr, dynamic_ncols=True, desc=spec.name[:30])
         remaining = len(pending)
@@ -375,7 +439,8 @@ def _execute(spec, store, pending, skipped, scheduler, workers, processes, progr
                 remaining -= 1
             bar.set_postfix(done=done + skipped, failed=failed, remaining=remaining, refresh=False)
             bar.update(len(rows))
-            fut.release()
+            if hasattr(fut, "release"):
+                fut.release()
         for write in writes:
             write.result()  # every row on disk (a failed write is an error of the sweep)
         bar.close()
