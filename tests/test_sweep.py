@@ -202,10 +202,21 @@ def _stored_ids(out):
                   for rid in pq.read_table(p, columns=["run_id"]).column("run_id").to_pylist())
 
 
-def test_sigkill_during_a_real_sweep_then_resume_loses_and_duplicates_nothing(tmp_path):
-    # 4 points x 10 seeds = 40 runs of 20 s at 200 Hz, 2 worker processes, killed with SIGKILL
-    # (the whole process group: client, scheduler, nannies and workers) as soon as a run is stored.
-    write_base(tmp_path, duration=20.0, rate=200.0)
+KILL_CASES = {
+    # 40 runs of 60 s at 1 kHz on the C loop: local worker threads in one process (long enough runs
+    # that the kill comes before the last chunk is stored).
+    "threads": (60.0, 1000.0, []),
+    # 40 runs of 20 s at 200 Hz: 2 worker processes (a Dask LocalCluster: client, scheduler, nannies, workers).
+    "worker processes": (20.0, 200.0, ["--processes"]),
+}
+
+
+@pytest.mark.parametrize("case", sorted(KILL_CASES))
+def test_sigkill_during_a_real_sweep_then_resume_loses_and_duplicates_nothing(tmp_path, case):
+    # 4 points x 10 seeds = 40 runs, killed with SIGKILL (the whole process group: client and, with
+    # processes, scheduler, nannies and workers) as soon as a chunk of runs is stored.
+    duration, rate, workers = KILL_CASES[case]
+    write_base(tmp_path, duration=duration, rate=rate)
     sweep = write_sweep(tmp_path, """
 [sweep]
 name = "kill test"
@@ -216,7 +227,7 @@ seeds = 10
 """)
     out = tmp_path / "killed"
     cmd = [sys.executable, "-m", "flatrack.apps.cli", "sweep", str(sweep), "--out", str(out), "--workers", "2",
-           "--no-progress", "--no-summary", "--quiet"]
+           *workers, "--no-progress", "--no-summary", "--quiet"]
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     proc = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
     pgid = os.getpgid(proc.pid)
@@ -301,3 +312,36 @@ seeds = 2
         assert cluster.scheduler_address.startswith("tcp://")
     assert (outcome.done, outcome.failed) == (4, 0)
     assert len(pd.read_parquet(tmp_path / "out" / "results.parquet")) == 4
+
+
+def test_local_workers_are_threads_only_when_every_run_goes_to_the_c_loop(tmp_path):
+    from flatrack.apps.sweep.runner import runs_on_c_loop
+    from flatrack.simulation import backend_c as c_core
+
+    write_base(tmp_path)
+    sensing = load_sweep(write_sweep(tmp_path, """
+[sweep]
+scenario = "base.toml"
+seeds = 2
+[parameters]
+"disturbances.wheel_radius_scale" = [0.98, 1.02]
+"""))
+    per_point = load_sweep(write_sweep(tmp_path, """
+[sweep]
+scenario = "base.toml"
+seeds = 2
+[parameters]
+"controller.a" = [1.0, 2.0]
+""", name="a.toml"))
+    built = c_core.available()
+    assert runs_on_c_loop(sensing) is built and runs_on_c_loop(per_point) is built
+    assert runs_on_c_loop(sensing, backend="python") is False
+    (tmp_path / "plain.toml").write_text((tmp_path / "base.toml").read_text().split("[sensors]")[0])
+    plain = sweep_from_dict({"sweep": {"scenario": "plain.toml"}, "parameters": {"controller.a": [1.0, 3.0]}},
+                            source=str(tmp_path / "s.toml"), base_dir=tmp_path)
+    assert runs_on_c_loop(plain) is False                   # no sensors: not the C sensor loop
+    said = []
+    outcome = run_sweep(sensing, tmp_path / "out", workers=2, progress=False, summary=False, say=said.append)
+    assert outcome.done == 4
+    assert any(line == ("local workers: 2 threads" if built else "local Dask cluster: 2 worker processes")
+               for line in said), said

@@ -12,6 +12,7 @@ with ``status = "error"`` and its message, and the sweep goes on.
 
 from __future__ import annotations
 
+import importlib
 import json
 import logging
 import math
@@ -269,6 +270,8 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, *, scheduler: str | None = N
     skipped = len(spec.runs) - len(pending)
     if processes is None and pending and not inline and not scheduler:
         processes = task is not None or not runs_on_c_loop(spec, backend)
+    if pending and not inline:
+        _prefetch(summary)
     done = failed = 0
     closing = None
     if pending and inline:
@@ -281,6 +284,25 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, *, scheduler: str | None = N
     finally:
         if closing is not None:
             closing.join()
+
+
+def _prefetch(summary: bool) -> None:
+    """Import what consolidation and the summary need in a background thread while the workers run.
+
+    The main thread only waits for results then, and the workers' C loop leaves the interpreter
+    lock free most of the time; the imports (pandas, matplotlib: about half a second) then cost
+    next to no wall time. A failed import is left for the real import to report.
+    """
+    names = ["pandas"] + (["matplotlib.figure", "matplotlib.backends.backend_agg"] if summary else [])
+
+    def load():
+        for name in names:
+            try:
+                importlib.import_module(name)
+            except Exception:  # noqa: BLE001, S112 - reported by the import that needs it
+                return
+
+    threading.Thread(target=load, name="flatrack-sweep-imports", daemon=True).start()
 
 
 def _finish(spec, store, summary, say, started, skipped, done, failed, results_name) -> SweepOutcome:
@@ -343,6 +365,10 @@ class _Threads:
     """Local thread workers with the part of a Dask client that :func:`_execute` uses."""
 
     def __init__(self, n_workers: int):
+        # The chunks' imports done here, once: the worker threads then never import concurrently
+        # with each other or with the background imports of _prefetch.
+        for name in ("flatrack.simulation.sensing.loop", "flatrack.io.sensing_sections", "flatrack.api"):
+            importlib.import_module(name)
         self.pool = ThreadPoolExecutor(max_workers=n_workers, thread_name_prefix="flatrack-sweep")
 
     def submit(self, fn, *args, pure=False):  # noqa: ARG002 - Dask's signature

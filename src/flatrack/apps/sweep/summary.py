@@ -79,7 +79,12 @@ def _plot(spec: SweepSpec, ok: pd.DataFrame, param: str, path: Path) -> Path | N
     if not metrics or not _numeric(ok[param]):
         return None
     others = [p for p in spec.parameters if p != param and p in ok.columns]
-    fig, axes = new_figure((4.6 * len(metrics), 3.6), 1, len(metrics), squeeze=False)
+    width, height = 4.6 * len(metrics), 3.6
+    # Fixed margins in inches (room for tick labels, axis labels and the title): a tight layout
+    # would measure every text first, about a third of the figure's time.
+    margins = {"left": 0.8 / width, "right": 1 - 0.2 / width, "bottom": 0.5 / height, "top": 1 - 0.45 / height,
+               "wspace": 0.35}
+    fig, axes = new_figure((width, height), 1, len(metrics), margins=margins, squeeze=False)
     for ax, m in zip(axes[0], metrics):
         values = pd.to_numeric(ok[m], errors="coerce")
         if spec.mode == "random":
