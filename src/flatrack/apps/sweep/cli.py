@@ -1,4 +1,4 @@
-"""``flatrack sweep SWEEP.toml --out DIR``: run or resume a sweep on a Dask cluster."""
+"""``flatrack sweep SWEEP.toml --out DIR``: run or resume a sweep on local workers or a Dask cluster."""
 
 from __future__ import annotations
 
@@ -46,11 +46,11 @@ def _handler(args) -> int:
 def register(subparsers) -> None:
     """Add the ``sweep`` subcommand to the ``flatrack`` argument parser."""
     p = subparsers.add_parser(
-        "sweep", help="run a parameter sweep / Monte Carlo study on a Dask cluster",
+        "sweep", help="run a parameter sweep / Monte Carlo study on local workers or a Dask cluster",
         description="Run a grid or random sweep over scenario parameters (dotted keys such as controller.a, "
                     "disturbances.wheel_radius_scale, sensors.lps.noise_std) with several seeds per point. "
-                    "Each finished run is stored at once in DIR/runs/ (Parquet, one row per run); rerunning "
-                    "skips stored runs, so an interrupted sweep resumes where it stopped. Failed runs are "
+                    "The runs of each finished task are stored at once in DIR/runs/ (Parquet, one file per "
+                    "chunk of runs); rerunning skips stored runs, so an interrupted sweep resumes where it stopped. Failed runs are "
                     "stored with their error. Writes DIR/results.parquet, DIR/summary.md and PNG plots. "
                     "See docs/sweeps.md.")
     p.add_argument("sweep", help="sweep file (.toml)")

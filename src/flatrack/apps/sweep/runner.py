@@ -1,13 +1,17 @@
-"""Running a sweep on a Dask ``distributed`` cluster.
+"""Running a sweep on local worker threads or processes, or on a Dask ``distributed`` cluster.
 
 The runs of one parameter point are grouped in chunks (several seeds); a chunk
 is one task. For sensor-based scenarios the seeds of a chunk are simulated as
 one vectorised batch (:func:`flatrack.simulation.sensing.simulate_batch`); other
 scenarios run :func:`flatrack.simulate` once per seed (they are
 deterministic, so their seeds repeat the same run). The client collects
-finished tasks with ``as_completed`` and stores every run at once
-(:class:`~flatrack.apps.sweep.store.ResultStore`); a run that raises is stored
-with ``status = "error"`` and its message, and the sweep goes on.
+finished tasks as they complete and stores each one's rows at once, as one
+chunk file (:class:`~flatrack.apps.sweep.store.ResultStore`); a run that raises
+is stored with ``status = "error"`` and its message, and the sweep goes on.
+
+Local workers are threads of this process when every run goes to the compiled
+C sensor loop, which releases the interpreter lock (:func:`runs_on_c_loop`),
+and the worker processes of a Dask ``LocalCluster`` otherwise.
 """
 
 from __future__ import annotations

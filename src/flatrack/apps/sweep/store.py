@@ -1,25 +1,32 @@
-"""The results store of a sweep: one Parquet file per finished run, then one table.
+"""The results store of a sweep: one Parquet file per finished task (a chunk of runs), then one table.
 
 Layout of the output directory::
 
-    DIR/sweep.json            what was swept (and the base scenario's hash)
-    DIR/runs/<run_id>.parquet one row per finished run, written atomically
-    DIR/results.parquet       all rows of the sweep, in run order (rewritten at the end)
-    DIR/damaged/              run files that did not read back whole (moved aside, redone)
-    DIR/summary.md, DIR/*.png summary table and plots
+    DIR/sweep.json               what was swept (and the base scenario's hash)
+    DIR/runs/c-<hash>.parquet    the rows of one finished task, written atomically; <hash> is
+                                 :func:`chunk_name` of its run ids (SHA-256, in order)
+    DIR/runs/<run_id>.parquet    one row: the layout of earlier versions, still read
+    DIR/results.parquet          all rows of the sweep, in run order (rewritten at the end)
+    DIR/damaged/                 run files that did not read back whole (moved aside, redone)
+    DIR/summary.md, DIR/*.png    summary table and plots
 
 A run file is written to a temporary name in the same directory and moved in
 place with :func:`os.replace`, so a process killed at any moment leaves either
-the complete file or none; rerunning the sweep skips the runs whose file
-exists, so no row is lost or duplicated.
+the complete file or none; rerunning the sweep skips the runs stored in the
+files that exist, so no row is lost or duplicated.
 
 The store heals (see ``docs/limits.md``, "Results store"):
 
 - **Verified on read.** A run file counts as finished only if it reads back
-  whole: one row whose ``run_id`` is the file's name and whose base-scenario
-  hash (Parquet schema metadata ``flatrack.base_hash``) is this sweep's. A
-  truncated, empty or garbage file is moved to ``DIR/damaged/`` and its run is
-  redone; the caller is told how many (:attr:`ResultStore.notes`).
+  whole: rows whose run ids hash to the file's name (a chunk file), or one row
+  whose ``run_id`` is the file's name (a one-row file), and the base-scenario
+  hash (Parquet schema metadata ``flatrack.base_hash``) of this sweep. A
+  truncated, empty or garbage file is moved to ``DIR/damaged/`` and its runs
+  are redone; the caller is told how many (:attr:`ResultStore.notes`).
+- **A run stored twice is read once** (two writers on one directory, or
+  ``--retry-failed`` killed half-way), a finished row before a failed one.
+  :meth:`ResultStore.drop_failed` rewrites a chunk without its failed rows by
+  writing the chunk of the finished ones first, then removing the old file.
 - **The base check does not depend on sweep.json.** Every run file carries the
   hash of its base scenario, so a damaged, emptied or deleted ``sweep.json``
   cannot let rows of two base scenarios mix: a run file with another hash
@@ -178,7 +185,7 @@ def chunk_name(run_ids) -> str:
 
 
 class ResultStore:
-    """Per-run Parquet files in ``DIR/runs`` and the consolidated ``DIR/results.parquet``.
+    """Chunk files (Parquet, one per finished task) in ``DIR/runs`` and the consolidated ``DIR/results.parquet``.
 
     Attributes
     ----------
