@@ -11,9 +11,10 @@
    (the C batch alone, one and two threads, against the sensor-less batch on the same grid),
    and ``simulate_batch`` through Python (noise drawn in Python, metrics from C) against the
    Python loop.
-4. **The 1 000-run sweep** ``scenarios/sensing/sweep_circle_1000.toml`` on the local cluster:
-   wall of ``flatrack sweep`` (a fresh process, cluster start-up counted), where the time goes
-   (an instrumented run in this process), and the same sweep with ``--backend python``.
+4. **The 1 000-run sweep** ``scenarios/sensing/sweep_circle_1000.toml`` on local workers:
+   wall of ``flatrack sweep`` (a fresh process, worker start-up counted; threads, as the C loop
+   runs these runs), where the time goes (an instrumented run in this process), the same sweep
+   on a Dask LocalCluster of worker processes (``--processes``) and with ``--backend python``.
 5. ``flatrack paper``: wall and CPU time of a fresh process.
 
 Every figure is a median over repeats (spread ``[min, max]``); variants compared with each
@@ -203,7 +204,7 @@ def _sweep_phases(out: Path) -> dict:
     marks: dict[str, float] = {}
     acc = {"write": 0.0}
     originals = (runner._execute, store_mod.ResultStore.consolidate, summary_mod.write_summary,
-                 store_mod.ResultStore.write)
+                 store_mod.ResultStore.write_rows)
 
     def execute(*a, **k):
         marks["cluster, runs, store writes"] = time.perf_counter()
@@ -211,14 +212,21 @@ def _sweep_phases(out: Path) -> dict:
         marks["results in"] = time.perf_counter()
         return r
 
-    def write(self, row):
+    def write_rows(self, rows):
         t0 = time.perf_counter()
-        r = originals[3](self, row)
+        r = originals[3](self, rows)
         acc["write"] += time.perf_counter() - t0
         return r
 
+    def consolidate(self, *a, **k):
+        marks["consolidate"] = time.perf_counter()
+        r = originals[1](self, *a, **k)
+        marks["summary"] = time.perf_counter()
+        return r
+
     runner._execute = execute
-    store_mod.ResultStore.write = write
+    store_mod.ResultStore.write_rows = write_rows
+    store_mod.ResultStore.consolidate = consolidate
     try:
         t0 = time.perf_counter()
         spec = load_sweep(SENSING / "sweep_circle_1000.toml")
@@ -226,12 +234,13 @@ def _sweep_phases(out: Path) -> dict:
         runner.run_sweep(spec, out, progress=False)
         t2 = time.perf_counter()
     finally:
-        runner._execute, store_mod.ResultStore.consolidate, summary_mod.write_summary, store_mod.ResultStore.write = (
-            originals)
-    return {"load_sweep_s": t1 - t0, "until_cluster_s": marks["cluster, runs, store writes"] - t1,
-            "cluster_runs_writes_s": marks["results in"] - marks["cluster, runs, store writes"],
-            "store_writes_s": acc["write"], "consolidate_summary_close_s": t2 - marks["results in"],
-            "total_s": t2 - t0}
+        runner._execute, store_mod.ResultStore.consolidate, summary_mod.write_summary, \
+            store_mod.ResultStore.write_rows = originals
+    return {"load_sweep_s": t1 - t0, "until_workers_s": marks["cluster, runs, store writes"] - t1,
+            "workers_runs_writes_s": marks["results in"] - marks["cluster, runs, store writes"],
+            "store_writes_s": acc["write"], "chunk_files": len(list((out / "runs").glob("c-*.parquet"))),
+            "consolidate_s": marks["summary"] - marks["consolidate"],
+            "summary_close_s": t2 - marks["summary"], "total_s": t2 - t0}
 
 
 def bench_sweep(quick: bool, python_sweep: bool) -> dict:
@@ -246,6 +255,12 @@ def bench_sweep(quick: bool, python_sweep: bool) -> dict:
                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
             walls.append(time.perf_counter() - start)
         entry = {"cli_wall_s": summary(walls), "phases_in_process": _sweep_phases(work / "phases")}
+        # The same sweep on a Dask LocalCluster of worker processes (what --processes forces; the
+        # default runs these C-loop runs on threads of the flatrack process).
+        start = time.perf_counter()
+        subprocess.run(CLI + ["sweep", sweep, "--out", str(work / "proc"), "-q", "--processes"], check=True, env=ENV,
+                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        entry["cli_wall_processes_s"] = time.perf_counter() - start
         if python_sweep:
             start = time.perf_counter()
             subprocess.run(CLI + ["sweep", sweep, "--out", str(work / "py"), "-q", "--backend", "python"], check=True,
