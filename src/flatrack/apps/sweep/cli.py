@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import gc
+import os
 import sys
 
 __all__ = ["register"]
@@ -37,10 +38,17 @@ def _handler(args) -> int:
     say(f"{outcome.done} runs ok, {outcome.failed} failed this time; {outcome.total} in the sweep; "
         f"{outcome.wall_time_s:.1f} s wall")
     say(f"results: {outcome.results}" + (f"; summary: {outcome.summary}" if outcome.summary else ""))
-    # The command is done and the process ends next: exempting the objects of pandas, pyarrow and
-    # matplotlib from the collections at interpreter exit saves about 0.3 s of teardown.
-    gc.freeze()
+    if _console_process():
+        # The process ends next: exempting the objects of pandas, pyarrow and matplotlib from the
+        # collections at interpreter exit saves about 0.3 s of teardown.
+        gc.freeze()
     return 0
+
+
+def _console_process() -> bool:
+    """True when this process is the ``flatrack`` command (not a program calling its ``main``)."""
+    spec = getattr(sys.modules.get("__main__"), "__spec__", None)
+    return (spec is not None and spec.name == "flatrack.apps.cli") or os.path.basename(sys.argv[0]) == "flatrack"
 
 
 def register(subparsers) -> None:
