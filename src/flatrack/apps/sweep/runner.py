@@ -294,8 +294,9 @@ def _prefetch(summary: bool) -> None:
     """Import what consolidation and the summary need in a background thread while the workers run.
 
     The main thread only waits for results then, and the workers' C loop leaves the interpreter
-    lock free most of the time; the imports (pandas, matplotlib: about half a second) then cost
-    next to no wall time. A failed import is left for the real import to report.
+    lock free most of the time, so the imports (pandas, matplotlib: about half a second of CPU)
+    use time that would otherwise pass on one core after the runs. A failed import is left for
+    the real import to report.
     """
     names = ["pandas"] + (["matplotlib.figure", "matplotlib.backends.backend_agg"] if summary else [])
 
