@@ -452,7 +452,8 @@ class ResultStore:
             return pd.DataFrame(columns=list(_ID_COLUMNS))
         table = self._concat(parts)
         if wanted is not None:
-            table = table.filter(pc.is_in(table.column("run_id"), value_set=pa.array(sorted(wanted), pa.string())))
+            ids = table.column("run_id")
+            table = table.filter(pc.is_in(ids, value_set=pa.array(sorted(wanted), ids.type)))
         df = table.to_pandas()
         # A run stored twice (two writers, or --retry-failed killed half-way) is kept once, ok first.
         order = df.assign(_failed=df["status"] != "ok").sort_values(["run_index", "_failed"], kind="stable")
