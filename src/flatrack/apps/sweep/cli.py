@@ -1,7 +1,9 @@
-"""``flatrack sweep SWEEP.toml --out DIR``: run or resume a sweep on a Dask cluster."""
+"""``flatrack sweep SWEEP.toml --out DIR``: run or resume a sweep on local workers or a Dask cluster."""
 
 from __future__ import annotations
 
+import gc
+import os
 import sys
 
 __all__ = ["register"]
@@ -25,7 +27,10 @@ def _handler(args) -> int:
         if not args.quiet:
             print(message, file=sys.stderr, flush=True)
 
+    if args.scheduler and args.processes:
+        raise FlatrackError("--processes applies to the local workers; an existing --scheduler brings its own")
     outcome = run_sweep(spec, args.out, scheduler=args.scheduler, workers=args.workers,
+                        processes=True if args.processes else None,
                         progress=not (args.quiet or args.no_progress), summary=not args.no_summary,
                         retry_failed=args.retry_failed, say=say, backend=args.backend)
     if outcome.skipped:
@@ -33,17 +38,27 @@ def _handler(args) -> int:
     say(f"{outcome.done} runs ok, {outcome.failed} failed this time; {outcome.total} in the sweep; "
         f"{outcome.wall_time_s:.1f} s wall")
     say(f"results: {outcome.results}" + (f"; summary: {outcome.summary}" if outcome.summary else ""))
+    if _console_process():
+        # The process ends next: exempting the objects of pandas, pyarrow and matplotlib from the
+        # collections at interpreter exit saves about 0.3 s of teardown.
+        gc.freeze()
     return 0
+
+
+def _console_process() -> bool:
+    """True when this process is the ``flatrack`` command (not a program calling its ``main``)."""
+    spec = getattr(sys.modules.get("__main__"), "__spec__", None)
+    return (spec is not None and spec.name == "flatrack.apps.cli") or os.path.basename(sys.argv[0]) == "flatrack"
 
 
 def register(subparsers) -> None:
     """Add the ``sweep`` subcommand to the ``flatrack`` argument parser."""
     p = subparsers.add_parser(
-        "sweep", help="run a parameter sweep / Monte Carlo study on a Dask cluster",
+        "sweep", help="run a parameter sweep / Monte Carlo study on local workers or a Dask cluster",
         description="Run a grid or random sweep over scenario parameters (dotted keys such as controller.a, "
                     "disturbances.wheel_radius_scale, sensors.lps.noise_std) with several seeds per point. "
-                    "Each finished run is stored at once in DIR/runs/ (Parquet, one row per run); rerunning "
-                    "skips stored runs, so an interrupted sweep resumes where it stopped. Failed runs are "
+                    "The runs of each finished task are stored at once in DIR/runs/ (Parquet, one file per "
+                    "chunk of runs); rerunning skips stored runs, so an interrupted sweep resumes where it stopped. Failed runs are "
                     "stored with their error. Writes DIR/results.parquet, DIR/summary.md and PNG plots. "
                     "See docs/sweeps.md.")
     p.add_argument("sweep", help="sweep file (.toml)")
@@ -51,7 +66,10 @@ def register(subparsers) -> None:
     p.add_argument("--scheduler", metavar="tcp://HOST:PORT",
                    help="address of an existing Dask scheduler (default: a local cluster on this machine)")
     p.add_argument("--workers", type=int, metavar="N",
-                   help="worker processes of the local cluster (default: the number of CPU cores)")
+                   help="local workers (default: the number of CPU cores)")
+    p.add_argument("--processes", action="store_true",
+                   help="local workers in processes (a Dask LocalCluster) even when every run goes to the "
+                        "compiled C sensor loop, which runs in threads of this process by default")
     p.add_argument("--resume", action="store_true",
                    help="continue a sweep in DIR (stored runs are always skipped; this states the intent)")
     p.add_argument("--backend", choices=("auto", "python", "c"), default="auto",
