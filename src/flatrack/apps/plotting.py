@@ -29,8 +29,8 @@ from flatrack.simulation.result import SimulationResult
 #: pyplot, for the report sections that draw with it; imported on first use only.
 plt = LazyModule("matplotlib.pyplot")
 
-__all__ = ["plain_text", "new_figure", "save_figure", "plot_path", "plot_errors", "plot_speed_heading", "plot_run",
-           "plot_comparison", "comparison_paths", "FigureData", "DPI"]
+__all__ = ["plain_text", "new_figure", "save_figure", "preload_figures", "plot_path", "plot_errors", "plot_speed_heading", "plot_run",
+           "plot_comparison", "comparison_paths", "FigureData", "DPI", "PANEL_ROW_MARGINS"]
 
 _COLORS = ("tab:blue", "tab:red", "tab:green", "tab:purple", "tab:orange")
 DPI = 110
@@ -40,6 +40,8 @@ _PNG = {"compress_level": 1}
 #: Fixed margins (figure fractions) of the figure kinds drawn here.
 _PATH_MARGINS = {"left": 0.13, "right": 0.97, "bottom": 0.1, "top": 0.93}
 _PANELS_MARGINS = {"left": 0.12, "right": 0.97, "bottom": 0.1, "top": 0.93, "hspace": 0.1}
+#: Fixed margins of a row of panels about 11 x 3.5 inches (the report's sensor, robust and physics figures).
+PANEL_ROW_MARGINS = {"left": 0.065, "right": 0.985, "bottom": 0.14, "top": 0.92, "wspace": 0.26}
 
 
 def new_figure(figsize, nrows: int = 1, ncols: int = 1, margins: dict | None = None, **subplots):
@@ -63,6 +65,15 @@ def new_figure(figsize, nrows: int = 1, ncols: int = 1, margins: dict | None = N
         fig.subplots_adjust(**margins)
     fig._flatrack_fixed = bool(margins)
     return fig, axes
+
+
+def preload_figures() -> None:
+    """Import what drawing a figure needs (matplotlib's Figure and Agg canvas, about 0.3 s).
+
+    Called before forking worker processes that draw, so that they share one import.
+    """
+    import matplotlib.backends.backend_agg  # noqa: F401, PLC0415
+    import matplotlib.figure  # noqa: F401, PLC0415
 
 
 def plain_text(text) -> str:

@@ -23,7 +23,8 @@ from flatrack import __version__
 from flatrack.core import trajectories
 from flatrack.core.closed_form import initial_error
 from flatrack.core.gains import Gains
-from flatrack.apps.plotting import FigureData, comparison_paths, new_figure, plot_comparison, save_figure
+from flatrack.apps.plotting import new_figure, plot_comparison, preload_figures, save_figure
+from flatrack.apps.tasks import Task, cpu_count, run_tasks
 from flatrack.api import load_scenario
 from flatrack.api import simulate
 from flatrack.simulation.result import SimulationResult
@@ -177,7 +178,7 @@ def _draw_energy(rates: list, rows: list, path: Path) -> Path:
     return save_figure(fig, path)
 
 
-def _energy_section(out: Path, say, draw) -> list[str]:
+def _energy_section(say, out: Path) -> list[str]:
     """Convergence rate against radial acceleration on case 4, over the double-root a (section 6)."""
     base = load_scenario(paper_scenario_path("case4_cubic_polynomial_A.toml"))
     rates = [0.4, 0.6, 0.8, 1.2, 1.6, 2.4, 3.2, 4.8, 6.0]
@@ -191,7 +192,7 @@ def _energy_section(out: Path, say, draw) -> list[str]:
         rows.append((a, res.metrics))
     how = (f"sampled at {base.simulation.rate_hz:g} Hz on the C core" if backend == "c"
            else "continuous, as the cases above")
-    draw(_draw_energy, rates, rows, out / "energy_case4.png")
+    _draw_energy(rates, rows, out / "energy_case4.png")
     lines = ["## Convergence rate and radial acceleration (section 6)", "",
              "The paper argues that faster convergence costs larger radial (centripetal) acceleration of the "
              "robot centre, so more energy and more risk of slip, and that one should pick the slowest rate "
@@ -294,25 +295,40 @@ def _claims(case: PaperCase, results: dict[str, SimulationResult], extra: dict) 
 
 
 def reproduce_paper(out: Path, progress: Callable[[str], None] | None = None, cases=None,
-                    sensors: bool = True) -> Path:
+                    sensors: bool = True, workers: int | None = None) -> Path:
     """Run the paper's cases and write ``out/report.md`` with figures; returns the report path.
+
+    The sections are independent tasks (:mod:`flatrack.apps.tasks`) run side by side in forked
+    worker processes, one per CPU, each drawing its own figures; the report is put together here
+    in its fixed order, so it does not depend on which task finished first.
 
     Parameters
     ----------
     out : Path
         Output directory (created).
     progress : callable, optional
-        Called with a short message as each run starts and ends.
+        Called with a short message as each run starts and ends (from whichever task runs it).
     cases : iterable of int, optional
-        Case numbers to run (default all, 1-6).
+        Case numbers to run (default all, 1-6; the energy and physics sections only with all).
     sensors : bool
-        Include the sensor-based section when ``flatrack.simulation.sensing`` is installed.
+        Include the sensor-based and robust sections when ``flatrack.simulation.sensing`` is installed.
+    workers : int, optional
+        Worker processes (default one per CPU; 1 runs every section in this process).
+
+    Raises
+    ------
+    FlatrackError
+        A section met bad input; :class:`flatrack.apps.tasks.TaskError` when it failed otherwise.
     """
     out = Path(out)
-    (out / "figures").mkdir(parents=True, exist_ok=True)
+    figures = out / "figures"
+    figures.mkdir(parents=True, exist_ok=True)
     say = progress or (lambda message: None)
     selected = [c for c in PAPER_CASES if not cases or c.number in cases]
     started = time.perf_counter()
+    tasks, robust_parts = _plan(selected, figures, everything=not cases, sensors=sensors)
+    preload_figures()      # before the workers fork: they share the imported plotting modules
+    values, seconds = run_tasks(tasks, say, workers)
     md = ["# flatrack: reproduction of the paper's simulation cases", "",
           "Krasavin et al., *Sensor-Based Differential Flatness-Based Trajectory Tracking Method and Its "
           "Application to Wheeled Mobile Robot Control*, Sensors 2026. Every case below is a scenario file "
@@ -324,33 +340,25 @@ def reproduce_paper(out: Path, progress: Callable[[str], None] | None = None, ca
                "abs(sim - closed form) [m] |", "|---|---|---|---|---|---|---|"]
     body: list[str] = []
     all_claims: list[tuple[int, tuple[str, str, str]]] = []
-    with _FigureDrawing() as drawing:
-        _run_cases(selected, out, say, summary, body, all_claims, drawing)
-        md += ["## Summary", ""] + summary + [""] + body
-        if all_claims:
-            md += ["## The paper's claims and our figures", "",
-                   "| case | paper's claim | our figure | verdict (computed from the figures) |", "|---|---|---|---|"]
-            md += [f"| {n} | {c} | {o} | {w} |" for n, (c, o, w) in all_claims] + [""]
-        if not cases:
-            md += _energy_section(out / "figures", say, drawing.submit)
-        if sensors:
-            try:
-                from flatrack.apps.sensing_report import paper_section
-            except ModuleNotFoundError:
-                paper_section = None
-            if paper_section is not None:
-                say("sensor-based section")
-                from flatrack.apps.robust_report import extra_loops
-                from flatrack.apps.robust_report import paper_section as robust_section
+    for case in selected:
+        rows, lines, claims = values[f"case{case.number}"]
+        summary += rows
+        body += lines
+        all_claims += [(case.number, claim) for claim in claims]
+    md += ["## Summary", ""] + summary + [""] + body
+    if all_claims:
+        md += ["## The paper's claims and our figures", "",
+               "| case | paper's claim | our figure | verdict (computed from the figures) |", "|---|---|---|---|"]
+        md += [f"| {n} | {c} | {o} | {w} |" for n, (c, o, w) in all_claims] + [""]
+    md += values.get("energy", [])
+    if "sensing" in values:
+        from flatrack.apps.robust_report import timing_line  # noqa: PLC0415
 
-                studies: dict = {}
-                md += [paper_section(out / "figures", say, draw=drawing.submit, studies=studies,
-                                     extra_loops=extra_loops), ""]
-                md += [robust_section(out / "figures", say, studies=studies), ""]
-        if not cases:
-            from flatrack.apps.physics_report import paper_section as physics_section
-
-            md += [physics_section(out / "figures", say), ""]
+        md += [values["sensing"][0], ""]
+        md += [values["robust"] + timing_line(sum(seconds[name] for name in robust_parts),
+                                              parallel=len(robust_parts) > 1 and _forked(workers)), ""]
+    if "physics" in values:
+        md += [values["physics"], ""]
     md += ["## Run", "", f"flatrack {__version__}, Python {platform.python_version()}, "
            f"{platform.machine()}, {time.perf_counter() - started:.1f} s wall.", ""]
     report = out / "report.md"
@@ -358,79 +366,109 @@ def reproduce_paper(out: Path, progress: Callable[[str], None] | None = None, ca
     return report
 
 
-def _run_cases(selected, out: Path, say, summary: list, body: list, all_claims: list, drawing) -> None:
-    """Simulate each case, queue its figures, and add its rows, text and claims."""
-    for case in selected:
-        results: dict[str, SimulationResult] = {}
-        assumptions: list[str] = []
-        for label, filename in case.files.items():
-            path = paper_scenario_path(filename)
-            scenario = load_scenario(path)
-            say(f"case {case.number} ({case.title}), controller {label}: simulating")
-            results[label] = simulate(scenario)
-            m = results[label].metrics
-            say(f"case {case.number}, controller {label}: max |e| {m['max_deviation_m']:.3f} m, "
-                f"closed-form diff {_fmt(m['closed_form_max_abs_diff_m'], 'm')}")
-            for a in _assumptions(path):
-                if a not in assumptions:
-                    assumptions.append(a)
-            summary.append(f"| {case.number} {case.title} | {label} | {scenario.controller.gains.describe()} | "
-                           f"{m['max_deviation_m']:.4g} | {_fmt(m['settling_time_s'])} | "
-                           f"{_fmt(m['steady_state_mean_error_m'])} | {_fmt(m['closed_form_max_abs_diff_m'])} |")
-        extra = {}
-        if case.number == 6:
-            alt = load_scenario(paper_scenario_path(case.files["A"]))
-            alt = alt.replace(trajectory=trajectories.circle((1.0, 4.0), 5.0, 5.0, -math.pi / 4))
-            extra["circle_alt"] = simulate(alt)
-        stem = f"case{case.number}"
-        say(f"case {case.number}: plotting")
-        figures = comparison_paths(out / "figures", stem)
-        drawing.submit(plot_comparison, {label: FigureData.of(r) for label, r in results.items()}, out / "figures",
-                       stem, f"Case {case.number}, {case.title.lower()}")
-        first = next(iter(results.values())).scenario
-        body += [f"## Case {case.number}: {case.title}", "", f"Reference: {first.trajectory.name}. "
-                 f"Paper: {case.paper_text}", ""]
-        if assumptions:
-            body += ["Assumptions (from the scenario files):", ""] + [f"- {a}" for a in assumptions] + [""]
-        body += _metrics_table(results) + ["", "Closed-form check (eq. 62-63):", ""] + _closed_form_lines(results)
-        body += [""] + [f"![{p.stem}](figures/{p.name})" for p in figures] + [""]
-        for claim in _claims(case, results, extra):
-            all_claims.append((case.number, claim))
+def _forked(workers: int | None) -> bool:
+    return os.name == "posix" and (cpu_count() if workers is None else workers) > 1
 
 
-class _FigureDrawing:
-    """Draws the case figures in a second process while the main one goes on simulating.
+def _sensing_installed() -> bool:
+    try:
+        import flatrack.apps.sensing_report  # noqa: F401, PLC0415 (the sensing package is optional)
+    except ModuleNotFoundError:
+        return False
+    return True
 
-    Figure drawing is as costly as the cases' simulations and independent of them: on a POSIX
-    machine with more than one CPU a forked process draws them (it inherits the imported modules,
-    so it starts at once); otherwise they are drawn here, in order. Leaving the ``with`` block
-    waits for every figure and raises the first drawing error.
+
+def _plan(selected, figures: Path, everything: bool, sensors: bool) -> tuple[list[Task], tuple]:
+    """The report's tasks, the longest first (so the CPUs finish together), and the robust section's parts.
+
+    Measured shares of one report (s of CPU, this order): the sensor-based batches, the calibration
+    runs on the Python sensor loop, the physics runs, the cases with their figures (rounded
+    rectangle and circle the longest), the observer analysis (python-control's import), the flat
+    MPC, the TurtleBot on MuJoCo, the energy study; the robust section's tables and mismatch
+    figure last, once the sensor section's study is in.
     """
+    by_number = {c.number: c for c in selected}
+    case = {n: Task(f"case{n}", f"case {n}", _case_task, (by_number[n], figures)) for n in by_number}
+    first, later = [case.pop(n) for n in (3, 6) if n in case], list(case.values())
+    tasks: list[Task] = []
+    robust_parts: tuple = ()
+    if sensors and _sensing_installed():
+        from flatrack.apps import robust_report as rr  # noqa: PLC0415
 
-    def __init__(self):
-        self._pool = None
-        self._futures: list = []
+        tasks += [Task("sensing", "the sensor-based section", _sensing_task, (figures,)),
+                  Task("robust.calibration", "the robust section (online calibration)", rr.calibration_runs,
+                       (figures,))]
+        parts = [Task("robust.analysis", "the robust section (observer analysis)", rr.observer_analysis),
+                 Task("robust.mpc", "the robust section (flat MPC)", rr.mpc_lines),
+                 Task("robust.turtlebot", "the robust section (TurtleBot on MuJoCo)", rr.turtlebot_errors)]
+    else:
+        parts = []
+    if everything:
+        tasks.append(Task("physics", "the physics-engine section", _physics_task, (figures,)))
+    tasks += first + parts[:1] + later + parts[1:]
+    if everything:
+        tasks.append(Task("energy", "the energy study", _energy_section, (figures,)))
+    if parts:
+        names = ("robust.calibration", "robust.analysis", "robust.mpc", "robust.turtlebot")
+        tasks.append(Task("robust", "the robust section", _robust_task, (figures,), ("sensing",) + names))
+        robust_parts = names + ("robust",)
+    return tasks, robust_parts
 
-    def __enter__(self) -> "_FigureDrawing":
-        if os.name == "posix" and (os.cpu_count() or 1) > 1:
-            import multiprocessing  # noqa: PLC0415
-            from concurrent.futures import ProcessPoolExecutor  # noqa: PLC0415
 
-            self._pool = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("fork"))
-        return self
+def _physics_task(say, figures: Path) -> str:
+    from flatrack.apps.physics_report import paper_section  # noqa: PLC0415
 
-    def submit(self, fn, *args) -> None:
-        if self._pool is None:
-            fn(*args)
-        else:
-            self._futures.append(self._pool.submit(fn, *args))
+    return paper_section(figures, say)
 
-    def __exit__(self, *exc) -> None:
-        if self._pool is None:
-            return
-        try:
-            for future in self._futures:
-                if exc[0] is None:
-                    future.result()
-        finally:
-            self._pool.shutdown(wait=True, cancel_futures=exc[0] is not None)
+
+def _sensing_task(say, figures: Path) -> tuple[str, dict]:
+    """The sensor-based section with the robust section's loops on its mismatch robots: (Markdown, study)."""
+    from flatrack.apps.robust_report import extra_loops  # noqa: PLC0415
+    from flatrack.apps.sensing_report import paper_section  # noqa: PLC0415
+
+    say("sensor-based section")
+    studies: dict = {}
+    md = paper_section(figures, say, studies=studies, extra_loops=extra_loops)
+    return md, studies
+
+
+def _robust_task(say, figures: Path, sensing, calibration, analysis, mpc, turtlebot) -> str:
+    from flatrack.apps.robust_report import assemble  # noqa: PLC0415
+
+    return assemble(figures, sensing[1], calibration, analysis, mpc, turtlebot)
+
+
+def _case_task(say, case: PaperCase, figures: Path) -> tuple[list[str], list[str], list]:
+    """Simulate one case and draw its figures; its summary rows, its section's lines and its claims."""
+    results: dict[str, SimulationResult] = {}
+    assumptions: list[str] = []
+    summary: list[str] = []
+    for label, filename in case.files.items():
+        path = paper_scenario_path(filename)
+        scenario = load_scenario(path)
+        say(f"case {case.number} ({case.title}), controller {label}: simulating")
+        results[label] = simulate(scenario)
+        m = results[label].metrics
+        say(f"case {case.number}, controller {label}: max |e| {m['max_deviation_m']:.3f} m, "
+            f"closed-form diff {_fmt(m['closed_form_max_abs_diff_m'], 'm')}")
+        for a in _assumptions(path):
+            if a not in assumptions:
+                assumptions.append(a)
+        summary.append(f"| {case.number} {case.title} | {label} | {scenario.controller.gains.describe()} | "
+                       f"{m['max_deviation_m']:.4g} | {_fmt(m['settling_time_s'])} | "
+                       f"{_fmt(m['steady_state_mean_error_m'])} | {_fmt(m['closed_form_max_abs_diff_m'])} |")
+    extra = {}
+    if case.number == 6:
+        alt = results["A"].scenario.replace(trajectory=trajectories.circle((1.0, 4.0), 5.0, 5.0, -math.pi / 4))
+        extra["circle_alt"] = simulate(alt)
+    stem = f"case{case.number}"
+    say(f"case {case.number}: plotting")
+    paths = plot_comparison(results, figures, stem, f"Case {case.number}, {case.title.lower()}")
+    first = next(iter(results.values())).scenario
+    body = [f"## Case {case.number}: {case.title}", "", f"Reference: {first.trajectory.name}. "
+            f"Paper: {case.paper_text}", ""]
+    if assumptions:
+        body += ["Assumptions (from the scenario files):", ""] + [f"- {a}" for a in assumptions] + [""]
+    body += _metrics_table(results) + ["", "Closed-form check (eq. 62-63):", ""] + _closed_form_lines(results)
+    body += [""] + [f"![{p.stem}](figures/{p.name})" for p in paths] + [""]
+    return summary, body, _claims(case, results, extra)

@@ -1,0 +1,230 @@
+"""Independent report tasks run side by side in forked worker processes.
+
+``flatrack paper`` is a set of sections that do not depend on one another
+(the cases, the sensor-based studies, the physics runs, ...) and a few that
+need another's result (the robust section reads the sensor section's
+mismatch study). :func:`run_tasks` runs them on a pool of forked processes,
+one per CPU, handing each task the values of the tasks it waits for, so the
+wall time is about the total over the CPUs rather than the sum. Each task
+draws its own figures; only its return value (Markdown lines, numbers)
+travels back, pickled.
+
+- **Progress**: a task's ``say(message)`` writes one line to a pipe the
+  parent reads and passes on to its own ``say`` as it arrives (a write of
+  under ``PIPE_BUF`` bytes is atomic, so lines from two workers never mix).
+- **Failures**: a task that raises gives one line, naming the task:
+  :class:`flatrack.errors.FlatrackError` for bad input as raised, and
+  :class:`TaskError` for anything else, a worker that died, or a value that
+  cannot travel back. The other workers are stopped; nothing waits forever.
+- Where processes cannot be forked (not POSIX) or there is one CPU, the tasks
+  run here, one after another, in the order given.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+from flatrack.errors import FlatrackError
+
+__all__ = ["Task", "TaskError", "run_tasks", "cpu_count"]
+
+#: Longest progress line sent from a worker, bytes: below POSIX's PIPE_BUF (512 at least, 4096 on Linux).
+_LINE_BYTES = 500
+
+
+class TaskError(FlatrackError):
+    """A task failed for another reason than bad input (a bug, a crashed worker); one line."""
+
+
+@dataclass(frozen=True)
+class Task:
+    """One unit of work: ``fn(say, *args, *values of after)`` in a worker.
+
+    Attributes
+    ----------
+    name : str
+        Key of the task's value in :func:`run_tasks`'s result.
+    title : str
+        What a failure message calls it ("the sensor-based section").
+    fn : callable
+        A module-level function (it is sent to the worker by reference).
+    args : tuple
+        Its arguments after ``say`` (picklable).
+    after : tuple of str
+        Tasks whose values are appended to ``args``, in this order; the task starts when they are done.
+    """
+
+    name: str
+    title: str
+    fn: Callable
+    args: tuple = ()
+    after: tuple = ()
+
+
+def cpu_count() -> int:
+    """CPUs this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # pragma: no cover - not Linux
+        return os.cpu_count() or 1
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
+def run_tasks(tasks: Sequence[Task], say: Callable[[str], None], workers: int | None = None):
+    """Run ``tasks`` (in worker processes when possible); their values and durations.
+
+    Parameters
+    ----------
+    tasks : sequence of Task
+        In the order to start them (the longest first balances the CPUs best); a task's ``after``
+        must name tasks listed before it.
+    say : callable
+        ``say(message)``: the progress lines of every task, as they come.
+    workers : int, optional
+        Worker processes (default: one per CPU, at most one per task); 1 runs the tasks here.
+
+    Returns
+    -------
+    (dict, dict)
+        Task name -> value, and task name -> its run time in its process, s.
+    """
+    names = [t.name for t in tasks]
+    for i, t in enumerate(tasks):
+        if names.count(t.name) > 1 or any(d not in names[:i] for d in t.after):
+            raise ValueError(f"task {t.name!r}: duplicate, or waits for a task not listed before it")
+    workers = min(cpu_count() if workers is None else workers, len(tasks))
+    if workers < 2 or os.name != "posix":
+        return _run_here(tasks, say)
+    return _run_forked(tasks, say, workers)
+
+
+def _outcome(fn, args, say):
+    """``("ok", value, seconds)`` or ``("error", message, was_bad_input)``: exceptions as one line."""
+    started = time.perf_counter()
+    try:
+        value = fn(say, *args)
+    except FlatrackError as exc:
+        return "error", str(exc), True
+    except Exception as exc:  # noqa: BLE001 - every failure of a section becomes one line
+        return "error", _one_line(exc), False
+    return "ok", value, time.perf_counter() - started
+
+
+def _raise(task: Task, message: str, bad_input: bool):
+    if bad_input:
+        raise FlatrackError(message)
+    raise TaskError(f"{task.title} failed: {message}")
+
+
+def _run_here(tasks, say):
+    values, seconds = {}, {}
+    for t in tasks:
+        status, value, extra = _outcome(t.fn, t.args + tuple(values[d] for d in t.after), say)
+        if status == "error":
+            _raise(t, value, extra)
+        values[t.name], seconds[t.name] = value, extra
+    return values, seconds
+
+
+# ------------------------------------------------------------------ worker side
+
+_PIPE: int | None = None
+
+
+def _worker_init(fd: int) -> None:
+    global _PIPE
+    _PIPE = fd
+
+
+def _worker_say(message: str) -> None:
+    data = (" ".join(str(message).split()).encode()[:_LINE_BYTES - 1] + b"\n")
+    os.write(_PIPE, data)
+
+
+def _worker_call(fn, args):
+    return _outcome(fn, args, _worker_say)
+
+
+# ------------------------------------------------------------------ parent side
+
+def _relay(fd: int, say) -> None:
+    """Pass the workers' lines on until every write end is closed (the workers have exited)."""
+    pending = b""
+    with os.fdopen(fd, "rb", buffering=0) as pipe:
+        while chunk := pipe.read(65536):
+            *lines, pending = (pending + chunk).split(b"\n")
+            for line in lines:
+                try:
+                    say(line.decode(errors="replace"))
+                except Exception:  # noqa: BLE001 - keep draining, or a worker would block on a full pipe
+                    pass
+
+
+def _stop(pool) -> None:
+    """Stop the pool's worker processes (this pool's own children, by their process ids)."""
+    for process in list(getattr(pool, "_processes", {}).values()):
+        if process.is_alive():
+            process.terminate()
+    pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _run_forked(tasks, say, workers: int):
+    import multiprocessing  # noqa: PLC0415
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait  # noqa: PLC0415
+
+    read_fd, write_fd = os.pipe()
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("fork"),
+                               initializer=_worker_init, initargs=(write_fd,))
+    relay = threading.Thread(target=_relay, args=(read_fd, say), name="flatrack-progress", daemon=True)
+    values, seconds, running, waiting = {}, {}, {}, list(tasks)
+    failed = None
+    try:
+        def start_ready():
+            for t in [t for t in waiting if all(d in values for d in t.after)]:
+                waiting.remove(t)
+                running[pool.submit(_worker_call, t.fn, t.args + tuple(values[d] for d in t.after))] = t
+
+        start_ready()
+        # The first submit forked every worker with a copy of the write end: close ours, so that the
+        # relay sees the end of the pipe when the last worker exits (or dies).
+        os.close(write_fd)
+        write_fd = None
+        relay.start()
+        while running and failed is None:
+            done, _ = wait(running, return_when=FIRST_COMPLETED)
+            for future in done:
+                t = running.pop(future)
+                try:
+                    status, value, extra = future.result()
+                except Exception as exc:  # noqa: BLE001 - a dead worker, a value that did not pickle
+                    failed = (t, f"its worker process stopped or its result could not be returned "
+                                 f"({_one_line(exc)})", False)
+                    break
+                if status == "error":
+                    failed = (t, value, extra)
+                    break
+                values[t.name], seconds[t.name] = value, extra
+            if failed is None:
+                start_ready()
+    finally:
+        if write_fd is not None:
+            os.close(write_fd)
+        if failed is not None or running or waiting:
+            _stop(pool)
+        else:
+            pool.shutdown(wait=True)
+        if relay.ident is not None:
+            relay.join()
+        else:
+            os.close(read_fd)
+    if failed is not None:
+        _raise(*failed)
+    return values, seconds
