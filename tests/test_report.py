@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -78,3 +79,100 @@ assert "matplotlib.pyplot" not in sys.modules
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
                           env={**os.environ, "PYTHONPATH": str(ROOT / "src")})
     assert proc.returncode == 0, proc.stderr
+
+
+# ---------------------------------------------------------------- the report's tasks in worker processes
+
+def _twice(say, x):
+    say(f"twice {x}")
+    return 2 * x
+
+
+def _add(say, a, b):
+    say(f"add {a} {b}")
+    return a + b
+
+
+def _fails(say, *args):
+    raise RuntimeError("no luck\nat all")
+
+
+def _bad_input(say, *args):
+    from flatrack.errors import FlatrackError
+
+    raise FlatrackError("scenario.x: must be a number")
+
+
+def _dies(say, *args):
+    os._exit(7)
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_tasks_get_the_values_they_wait_for_and_report_progress(workers):
+    from flatrack.apps.tasks import Task, run_tasks
+
+    tasks = [Task("a", "task a", _twice, (3,)), Task("b", "task b", _twice, (5,)),
+             Task("c", "task c", _add, (), ("a", "b")), Task("d", "task d", _add, (1,), ("c",))]
+    lines = []
+    values, seconds = run_tasks(tasks, lines.append, workers)
+    assert values == {"a": 6, "b": 10, "c": 16, "d": 17}
+    assert set(seconds) == set(values) and all(s >= 0 for s in seconds.values())
+    assert sorted(lines) == ["add 1 16", "add 6 10", "twice 3", "twice 5"]
+    assert lines.index("add 6 10") < lines.index("add 1 16")
+    with pytest.raises(ValueError, match="not listed before"):
+        run_tasks([Task("c", "task c", _add, (), ("a", "b"))] + tasks[:2], lines.append, workers)
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_a_failing_task_is_one_line_naming_it(workers):
+    from flatrack.apps.tasks import Task, TaskError, run_tasks
+    from flatrack.errors import FlatrackError
+
+    ok = Task("a", "task a", _twice, (1,))
+    with pytest.raises(TaskError) as info:
+        run_tasks([ok, Task("b", "the second section", _fails)], lambda m: None, workers)
+    assert str(info.value) == "the second section failed: RuntimeError: no luck at all"
+    with pytest.raises(FlatrackError, match="^scenario.x: must be a number$") as info:
+        run_tasks([ok, Task("b", "the second section", _bad_input)], lambda m: None, workers)
+    assert not isinstance(info.value, TaskError)
+
+
+def test_a_worker_that_dies_fails_its_task_without_hanging():
+    import signal
+
+    from flatrack.apps.tasks import Task, TaskError, run_tasks
+
+    signal.signal(signal.SIGALRM, signal.default_int_handler)
+    signal.alarm(120)  # a hang would be a KeyboardInterrupt here, not a stuck test run
+    try:
+        with pytest.raises(TaskError, match="the dying section failed: its worker process stopped"):
+            run_tasks([Task("a", "the dying section", _dies), Task("b", "task b", _twice, (1,))],
+                      lambda m: None, 2)
+    finally:
+        signal.alarm(0)
+
+
+@pytest.mark.parametrize("cases", [["--case", "4"], ["--case", "1", "--case", "4"]])
+def test_paper_section_failure_is_one_line_exit_1(tmp_path, capsys, monkeypatch, cases):
+    from flatrack.apps import report
+    from flatrack.apps.cli import main
+
+    monkeypatch.setattr(report, "_case_task", _fails)
+    assert main(["paper", "--out", str(tmp_path), "--no-sensors", "-q"] + cases) == 1
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    lines = captured.err.strip().splitlines()
+    # With two failing cases, whichever fails first is reported.
+    assert len(lines) == 1 and re.fullmatch(r"flatrack: error: case [14] failed: RuntimeError: no luck at all", lines[0])
+
+
+def test_report_is_the_same_run_here_or_in_workers(tmp_path):
+    from flatrack.apps.report import reproduce_paper
+
+    texts = []
+    for workers in (1, 2):
+        report = reproduce_paper(tmp_path / str(workers), cases=[1, 4], sensors=False, workers=workers)
+        texts.append([line for line in report.read_text().splitlines() if not line.startswith("flatrack 0")])
+        assert sorted(p.name for p in (tmp_path / str(workers) / "figures").iterdir()) == sorted(
+            f"case{n}_{kind}.png" for n in (1, 4) for kind in ("path", "error", "speed_heading"))
+    assert texts[0] == texts[1] and "## Case 4: Cubic polynomial" in "\n".join(texts[0])

@@ -150,8 +150,15 @@ def _cmd_paper(args) -> int:
         if not args.quiet:
             print(f"[{time.perf_counter() - started:6.1f} s] {message}", flush=True)
 
+    from flatrack.apps.tasks import TaskError
+
     prepare_out(out)
-    report = reproduce_paper(out, progress=progress, cases=args.case, sensors=not args.no_sensors)
+    try:
+        report = reproduce_paper(out, progress=progress, cases=args.case, sensors=not args.no_sensors)
+    except TaskError as exc:
+        # A section failed for another reason than bad input (exit 2): a failure, not a usage error.
+        print(f"flatrack: error: {exc}", file=sys.stderr)
+        return EXIT_FAILURE
     progress(f"report written to {report}")
     return EXIT_OK
 
