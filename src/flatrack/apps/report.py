@@ -163,7 +163,7 @@ def _c_available() -> bool:
 
 def _draw_energy(rates: list, rows: list, path: Path) -> Path:
     """Settling time and radial acceleration against the double root a."""
-    fig, ax1 = new_figure((6.5, 4.0))
+    fig, ax1 = new_figure((6.5, 4.0), margins={"left": 0.12, "right": 0.87, "bottom": 0.12, "top": 0.92})
     ax1.plot(rates, [m["settling_time_s"] or float("nan") for _, m in rows], "o-", color="tab:blue")
     ax1.set_xlabel("double root a [1/s]")
     ax1.set_ylabel("settling time, band 0.01 m [s]", color="tab:blue")
