@@ -44,11 +44,17 @@ class ScaledTrajectory(Trajectory):
         self.name = f"{base.name}, scaled x{self.space:.3g} in space, x{self.time:.3g} in time"
         self.max_order = base.max_order
         self.t_span = None if base.t_span is None else (base.t_span[0] * self.time, base.t_span[1] * self.time)
+        self._factors: dict = {}
 
     def _derivatives(self, t: np.ndarray, order: int) -> np.ndarray:
         out = self.base.derivatives(t / self.time, order)
-        factors = self.space * self.time ** -np.arange(order + 1, dtype=float)
-        return out * factors.reshape((-1,) + (1,) * (out.ndim - 1))
+        key = (order, out.ndim)
+        factors = self._factors.get(key)
+        if factors is None:
+            # c k^-j for derivative j, shaped to broadcast over the samples (a run asks every step).
+            factors = self._factors[key] = (self.space * self.time ** -np.arange(order + 1, dtype=float)).reshape(
+                (-1,) + (1,) * (out.ndim - 1))
+        return out * factors
 
 
 @dataclass(frozen=True)
@@ -123,12 +129,11 @@ def _run(scenario, robot: str, radius_error: float, physics: bool, feedback: flo
 def physics_gap(cases=REPORT_CASES, robots=tuple(ROBOT_FIGURES), radius_errors=(0.0, 0.05), say=None,
                 feedback: float = 0.0) -> list[dict]:
     """Kinematic against MuJoCo on the scaled paper cases: one row per case, robot and radius error."""
-    from flatrack.api import load_scenario  # noqa: PLC0415
-    from flatrack.apps.report import PAPER_CASES, paper_scenario_path  # noqa: PLC0415
+    from flatrack.apps.report import PAPER_CASES, load_paper_scenario  # noqa: PLC0415
 
     rows = []
     for case in (c for c in PAPER_CASES if c.number in cases):
-        base = load_scenario(paper_scenario_path(next(iter(case.files.values()))))
+        base = load_paper_scenario(next(iter(case.files.values())))
         for robot in robots:
             for err in radius_errors:
                 if say:

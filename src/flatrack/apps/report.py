@@ -14,6 +14,7 @@ import platform
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from functools import lru_cache
 from importlib import resources
 from pathlib import Path
 
@@ -29,7 +30,7 @@ from flatrack.api import load_scenario
 from flatrack.api import simulate
 from flatrack.simulation.result import SimulationResult
 
-__all__ = ["PAPER_CASES", "PaperCase", "paper_scenario_path", "reproduce_paper"]
+__all__ = ["PAPER_CASES", "PaperCase", "paper_scenario_path", "load_paper_scenario", "reproduce_paper"]
 
 #: Tolerance of the closed-form check, m: integrator precision (DOP853, rtol 1e-11) over 20 s.
 CLOSED_FORM_TOLERANCE_M = 1e-8
@@ -78,6 +79,18 @@ PAPER_CASES = (
 def paper_scenario_path(filename: str) -> Path:
     """Path of a shipped paper scenario file."""
     return Path(str(resources.files("flatrack") / "scenarios" / "paper" / filename))
+
+
+def load_paper_scenario(filename: str):
+    """The shipped paper scenario ``filename``, loaded once per process while the file is unchanged
+    (the cases, the energy study and the physics section share case 4)."""
+    path = paper_scenario_path(filename)
+    return _load_cached(str(path), path.stat().st_mtime_ns)
+
+
+@lru_cache(maxsize=32)
+def _load_cached(path: str, modified: int):
+    return load_scenario(path)
 
 
 def _assumptions(path: Path) -> list[str]:
@@ -180,7 +193,7 @@ def _draw_energy(rates: list, rows: list, path: Path) -> Path:
 
 def _energy_section(say, out: Path) -> list[str]:
     """Convergence rate against radial acceleration on case 4, over the double-root a (section 6)."""
-    base = load_scenario(paper_scenario_path("case4_cubic_polynomial_A.toml"))
+    base = load_paper_scenario("case4_cubic_polynomial_A.toml")
     rates = [0.4, 0.6, 0.8, 1.2, 1.6, 2.4, 3.2, 4.8, 6.0]
     say(f"energy study: case 4 over {len(rates)} values of a")
     rows = []
@@ -445,7 +458,7 @@ def _case_task(say, case: PaperCase, figures: Path) -> tuple[list[str], list[str
     summary: list[str] = []
     for label, filename in case.files.items():
         path = paper_scenario_path(filename)
-        scenario = load_scenario(path)
+        scenario = load_paper_scenario(filename)
         say(f"case {case.number} ({case.title}), controller {label}: simulating")
         results[label] = simulate(scenario)
         m = results[label].metrics

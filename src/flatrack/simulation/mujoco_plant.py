@@ -331,6 +331,10 @@ class MujocoPlant:
             raise FlatrackError(f"plant.timestep: the control period {dt:g} s is not a whole number of physics "
                                 f"steps of {h:g} s")
         self._substeps, self._dt, self._steps = n, dt, int(steps)
+        # What every control period needs, unpacked once: actuators, control scale (gear x sign), control
+        # range and the torque bounds of the servos.
+        (gl, gr), (sl, sr) = rob.gear, rob.sign
+        self._servo = (rob.actuators, (gl * sl, gr * sr), rob.ctrl_range, rob.force_max)
         batch = isinstance(x, np.ndarray)
         self._batch = batch
         size = len(x) if batch else 1
@@ -369,15 +373,20 @@ class MujocoPlant:
         return self.state
 
     def _advance_one(self, tr: _Track, cmd_left: float, cmd_right: float):
-        """Hold the wheel commands for one control period; the new state and the step's diagnostics."""
-        rob, m, d = self.robot, self.robot.model, tr.data
-        (al, ar), (gl, gr), (sl, sr) = rob.actuators, rob.gear, rob.sign
-        (lo_l, hi_l), (lo_r, hi_r) = rob.ctrl_range
-        ctrl_l, ctrl_r = gl * sl * cmd_left, gr * sr * cmd_right
+        """Hold the wheel commands for one control period; the new state and the step's diagnostics.
+
+        The servos' forces are read after every physics step (their sum gives the mean shaft torque,
+        and a step counts as torque-limited when either force is at its bound), so the period is
+        stepped one physics step at a time: ``mj_step`` itself is most of the cost (about 7 us a step
+        for the shipped robots against about 1 us of this loop).
+        """
+        m, d = self.robot.model, tr.data
+        (al, ar), (kl, kr), ((lo_l, hi_l), (lo_r, hi_r)), (fmax_l, fmax_r) = self._servo
+        ctrl_l, ctrl_r = kl * cmd_left, kr * cmd_right
         clipped = not (lo_l <= ctrl_l <= hi_l and lo_r <= ctrl_r <= hi_r)
-        d.ctrl[al], d.ctrl[ar] = ctrl_l, ctrl_r
+        ctrl = d.ctrl
+        ctrl[al], ctrl[ar] = ctrl_l, ctrl_r
         force = d.actuator_force
-        fmax_l, fmax_r = rob.force_max
         sum_l = sum_r = 0.0
         limited = 0
         step = mujoco.mj_step
@@ -390,6 +399,7 @@ class MujocoPlant:
                 limited += 1
         if d.warning[_BAD_STATE].number:
             # MuJoCo resets a diverged state and carries on: the run would be meaningless.
+            rob = self.robot
             raise FlatrackError(f"plant: the physics of {rob.path.name} went unstable before t = {d.time:.4g} s "
                                 f"(MuJoCo: NaN or huge accelerations); wheel-speed servos need "
                                 f'<option integrator="implicitfast"/> (or a smaller timestep)')
