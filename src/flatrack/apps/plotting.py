@@ -67,13 +67,44 @@ def new_figure(figsize, nrows: int = 1, ncols: int = 1, margins: dict | None = N
     return fig, axes
 
 
-def preload_figures() -> None:
-    """Import what drawing a figure needs (matplotlib's Figure and Agg canvas, about 0.3 s).
+#: Figures kept by :func:`plot_comparison` for its next call, per kind: creating a figure's axes and
+#: their ticks is about a third of drawing it, and the report draws each kind once per case.
+_KEPT: dict = {}
 
-    Called before forking worker processes that draw, so that they share one import.
+
+def _figure(kind: str, reuse: bool, figsize, nrows: int = 1, ncols: int = 1, margins: dict | None = None,
+            **subplots):
+    """:func:`new_figure`, or with ``reuse`` the last figure of this kind emptied of its lines and legends
+    (its axes, labels, grid, aspect and margins are those every figure of the kind sets again)."""
+    if not reuse:
+        return new_figure(figsize, nrows, ncols, margins, **subplots)
+    kept = _KEPT.get(kind)
+    if kept is None:
+        kept = _KEPT[kind] = new_figure(figsize, nrows, ncols, margins, **subplots)
+        return kept
+    for ax in np.atleast_1d(kept[1]):
+        for line in list(ax.lines):
+            line.remove()
+        if ax.get_legend() is not None:
+            ax.get_legend().remove()
+        ax.relim()   # no artists left: the data limits start afresh, as in a new figure
+    return kept
+
+
+def preload_figures() -> None:
+    """Import and warm up what drawing needs: matplotlib's Figure and Agg canvas, the font, the PNG
+    writer and the mathtext parser of log-axis labels (about 0.5 s the first time in a process).
+
+    Called before forking worker processes that draw, so that they share it instead of each paying it.
     """
-    import matplotlib.backends.backend_agg  # noqa: F401, PLC0415
-    import matplotlib.figure  # noqa: F401, PLC0415
+    import io  # noqa: PLC0415
+
+    fig, ax = new_figure((1.0, 1.0), margins=_PATH_MARGINS)
+    ax.plot([1.0, 10.0], [1.0, 10.0], label="x")
+    ax.set_yscale("log")
+    ax.set_title("x")
+    ax.legend()
+    fig.savefig(io.BytesIO(), format="png", dpi=DPI, pil_kwargs=_PNG)
 
 
 def plain_text(text) -> str:
@@ -133,10 +164,10 @@ def _style_time_panels(axes, ylabels, title: str, legend_size: int) -> None:
     axes[0].set_title(plain_text(title))
 
 
-def plot_path(results, path: Path, title: str | None = None) -> Path:
-    """Path of the robot centre against the reference, equal axes, m."""
+def plot_path(results, path: Path, title: str | None = None, *, reuse: bool = False) -> Path:
+    """Path of the robot centre against the reference, equal axes, m (``reuse``: see :func:`plot_comparison`)."""
     results = _as_mapping(results)
-    fig, ax = new_figure((6.0, 5.0), margins=_PATH_MARGINS)
+    fig, ax = _figure("path", reuse, (6.0, 5.0), margins=_PATH_MARGINS)
     first = next(iter(results.values()))
     ax.plot(first.reference[:, 0, 0], first.reference[:, 0, 1], "k--", lw=1.2, label="reference")
     for (label, res), color in zip(results.items(), _COLORS):
@@ -151,10 +182,10 @@ def plot_path(results, path: Path, title: str | None = None) -> Path:
     return save_figure(fig, path)
 
 
-def plot_errors(results, path: Path, title: str | None = None) -> Path:
+def plot_errors(results, path: Path, title: str | None = None, *, reuse: bool = False) -> Path:
     """``e_x`` and ``e_y`` (m) vs time, simulation solid and closed form dashed."""
     results = _as_mapping(results)
-    fig, axes = new_figure((7.0, 5.0), 2, 1, margins=_PANELS_MARGINS, sharex=True)
+    fig, axes = _figure("errors", reuse, (7.0, 5.0), 2, 1, margins=_PANELS_MARGINS, sharex=True)
     for (label, res), color in zip(results.items(), _COLORS):
         for axis, ax in enumerate(axes):
             ax.plot(res.t, res.error[:, axis], color=color, lw=1.5, label=f"{label}: simulation")
@@ -167,10 +198,10 @@ def plot_errors(results, path: Path, title: str | None = None) -> Path:
     return save_figure(fig, path)
 
 
-def plot_speed_heading(results, path: Path, title: str | None = None) -> Path:
+def plot_speed_heading(results, path: Path, title: str | None = None, *, reuse: bool = False) -> Path:
     """Speed state ``u`` (m/s) and heading ``theta`` (rad) vs time."""
     results = _as_mapping(results)
-    fig, axes = new_figure((7.0, 5.0), 2, 1, margins=_PANELS_MARGINS, sharex=True)
+    fig, axes = _figure("speed_heading", reuse, (7.0, 5.0), 2, 1, margins=_PANELS_MARGINS, sharex=True)
     for (label, res), color in zip(results.items(), _COLORS):
         axes[0].plot(res.t, res.u, color=color, lw=1.5, label=label)
         axes[1].plot(res.t, res.theta, color=color, lw=1.5, label=label)
@@ -193,8 +224,12 @@ def comparison_paths(out_dir: Path, stem: str) -> list[Path]:
 
 def plot_comparison(results: Mapping[str, SimulationResult], out_dir: Path, stem: str,
                     title: str) -> list[Path]:
-    """The three figures for several results (or their :class:`FigureData`) on common axes, files ``{stem}_*.png``."""
+    """The three figures for several results (or their :class:`FigureData`) on common axes, files ``{stem}_*.png``.
+
+    Each call draws into the figures of the previous call, emptied (``reuse``), instead of new ones:
+    the files are the same, for about two thirds of the time. Not for concurrent use from threads.
+    """
     path, error, speed = comparison_paths(out_dir, stem)
-    return [plot_path(results, path, f"{title}: path"),
-            plot_errors(results, error, f"{title}: tracking error"),
-            plot_speed_heading(results, speed, f"{title}: speed and heading")]
+    return [plot_path(results, path, f"{title}: path", reuse=True),
+            plot_errors(results, error, f"{title}: tracking error", reuse=True),
+            plot_speed_heading(results, speed, f"{title}: speed and heading", reuse=True)]
