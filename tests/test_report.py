@@ -176,3 +176,25 @@ def test_report_is_the_same_run_here_or_in_workers(tmp_path):
         assert sorted(p.name for p in (tmp_path / str(workers) / "figures").iterdir()) == sorted(
             f"case{n}_{kind}.png" for n in (1, 4) for kind in ("path", "error", "speed_heading"))
     assert texts[0] == texts[1] and "## Case 4: Cubic polynomial" in "\n".join(texts[0])
+
+
+def test_comparison_figures_drawn_into_kept_figures_are_the_same_pixels(tmp_path):
+    from dataclasses import replace
+
+    from matplotlib.image import imread
+
+    from flatrack.apps import plotting
+
+    def short(name):
+        sc = load_scenario(paper_scenario_path(name))
+        return simulate(sc.replace(simulation=replace(sc.simulation, duration=2.0)))
+
+    first = {"A": short("case6_circle_A.toml")}
+    second = {"A": short("case1_sinusoid_A.toml"), "B": short("case1_sinusoid_B.toml")}
+    plotting._KEPT.clear()
+    plotting.plot_comparison(first, tmp_path, "first", "first")
+    kept = plotting.plot_comparison(second, tmp_path, "kept", "second")
+    plotting._KEPT.clear()
+    fresh = plotting.plot_comparison(second, tmp_path, "fresh", "second")
+    for a, b in zip(kept, fresh):
+        assert (imread(a) == imread(b)).all(), a.name
