@@ -23,6 +23,7 @@ travels back, pickled.
 from __future__ import annotations
 
 import os
+import signal
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -142,6 +143,9 @@ _PIPE: int | None = None
 def _worker_init(fd: int) -> None:
     global _PIPE
     _PIPE = fd
+    # Ctrl-C reaches the whole process group: the parent stops the workers, which must not each
+    # print a traceback of their own.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def _worker_say(message: str) -> None:
