@@ -163,7 +163,8 @@ def test_paper_section_failure_is_one_line_exit_1(tmp_path, capsys, monkeypatch,
     assert captured.out == ""
     lines = captured.err.strip().splitlines()
     # With two failing cases, whichever fails first is reported.
-    assert len(lines) == 1 and re.fullmatch(r"flatrack: error: case [14] failed: RuntimeError: no luck at all", lines[0])
+    assert len(lines) == 1
+    assert re.fullmatch(r"flatrack: error: case [14] failed: RuntimeError: no luck at all", lines[0])
 
 
 def test_report_is_the_same_run_here_or_in_workers(tmp_path):

@@ -29,7 +29,8 @@ from flatrack.simulation.result import SimulationResult
 #: pyplot, for the report sections that draw with it; imported on first use only.
 plt = LazyModule("matplotlib.pyplot")
 
-__all__ = ["plain_text", "new_figure", "save_figure", "preload_figures", "plot_path", "plot_errors", "plot_speed_heading", "plot_run",
+__all__ = ["plain_text", "new_figure", "save_figure", "preload_figures", "plot_path", "plot_errors",
+           "plot_speed_heading", "plot_run",
            "plot_comparison", "comparison_paths", "FigureData", "DPI", "PANEL_ROW_MARGINS"]
 
 _COLORS = ("tab:blue", "tab:red", "tab:green", "tab:purple", "tab:orange")

@@ -340,7 +340,7 @@ def reproduce_paper(out: Path, progress: Callable[[str], None] | None = None, ca
     selected = [c for c in PAPER_CASES if not cases or c.number in cases]
     started = time.perf_counter()
     tasks, robust_parts = _plan(selected, figures, everything=not cases, sensors=sensors)
-    preload_figures()      # before the workers fork: they share the imported plotting modules
+    preload_figures()      # before the workers fork: they share matplotlib, imported and warmed up
     values, seconds = run_tasks(tasks, say, workers)
     md = ["# flatrack: reproduction of the paper's simulation cases", "",
           "Krasavin et al., *Sensor-Based Differential Flatness-Based Trajectory Tracking Method and Its "

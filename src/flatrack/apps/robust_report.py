@@ -105,7 +105,8 @@ def _acceptance(results: dict, predictions: dict, turtlebot: tuple) -> list[str]
     verdict = {True: "met", False: "**not met**"}
     md = ["| acceptance figure | today (PD) | with the observer | target | |", "|---|---|---|---|---|",
           f"| circle at 5 m/s, paper sensors, +5 % wheel radius | {c_pd:.3g} m | {c_obs:.3g} m "
-          f"(settled prediction {predictions[c_label]['mismatch_error_m']:.2g} m) | <= 0.05 m | {verdict[c_obs <= 0.05]} |",
+          f"(settled prediction {predictions[c_label]['mismatch_error_m']:.2g} m) | <= 0.05 m | "
+          f"{verdict[c_obs <= 0.05]} |",
           f"| cubic polynomial, true radius | {p_pd:.3g} m | {p_obs:.3g} m ({100 * (p_obs / p_pd - 1):+.0f} %) | "
           f"<= +20 % | {verdict[p_obs <= 1.2 * p_pd]} |",
           f"| cubic polynomial, +5 % wheel radius | {q_pd:.3g} m | {q_obs:.3g} m | better than today | "
