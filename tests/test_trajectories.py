@@ -418,16 +418,22 @@ HARMONIC_CASES = [
     ("sinusoid", {"speed": -0.7, "amplitude": 2.5, "omega": 1.3, "phase": 0.4, "offset": [1.5, -2.0]}),
     ("figure_eight", {}),
     ("figure_eight", {"x_amplitude": 3.0, "y_amplitude": -1.5, "period": 13.0, "center": [0.5, 0.25]}),
+    ("superellipse", {}),
+    ("superellipse", {"radius": 0.7, "period": 4.0, "exponent": 2.0, "center": [-1.0, 2.0]}),
+    ("superellipse", {"radius": 3.0, "period": 25.0, "exponent": 64, "center": [0.5, 0.5]}),
 ]
 
 
 @pytest.mark.parametrize("kind, params", HARMONIC_CASES)
 def test_closed_form_kinds_equal_their_sympy_derivatives(kind, params):
-    """The numeric closed forms of circle, sinusoid and figure eight against SymPy's derivatives of the
-    same expressions (compiled by SymbolicTrajectory), orders 0..3, on arrays and on single times; the
-    two differ only by rounding (the arguments w t are rounded in another order), far below 1e-12."""
+    """The numeric closed forms of circle, sinusoid, figure eight and the even-exponent superellipse
+    (Taylor series) against SymPy's derivatives of the same expressions (compiled by
+    SymbolicTrajectory), orders 0..3, on arrays and on single times; the two differ only by rounding
+    (the arguments w t are rounded in another order, the series sum in another order), far below
+    1e-12 relative to max(1, |value|)."""
     traj = getattr(tr, kind)(**params)
     assert traj.spec["kind"] == kind
+    assert not isinstance(traj, tr.SymbolicTrajectory)
     oracle = tr.SymbolicTrajectory(traj.x_expr, traj.y_expr)
     t = np.linspace(-7.0, 60.0, 2001)
     expected = oracle.derivatives(t, 3)
@@ -445,13 +451,13 @@ def test_closed_form_kinds_equal_their_sympy_derivatives(kind, params):
 
 
 def test_closed_form_kinds_do_not_import_sympy():
-    """Building and evaluating a circle, sinusoid or figure eight leaves SymPy unimported (a fresh
+    """Building and evaluating a circle, sinusoid, figure eight or superellipse (n = 16) leaves SymPy unimported (a fresh
     interpreter: the import is most of a scenario load's time)."""
     import subprocess
     import sys
 
     code = ("import sys\nfrom flatrack.core import trajectories as tr\n"
-            "for f in (tr.circle, tr.sinusoid, tr.figure_eight):\n"
+            "for f in (tr.circle, tr.sinusoid, tr.figure_eight, tr.superellipse):\n"
             "    f().derivatives(1.0, 3); f().derivatives([0.0, 1.0], 3)\n"
             "print('sympy' in sys.modules)\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
@@ -463,3 +469,15 @@ def test_closed_form_reports_a_non_finite_time():
         tr.circle().derivatives(np.array([0.0, np.inf]), 1)
     with pytest.raises(FlatrackError, match="not finite"):
         tr.sinusoid().derivatives(math.inf, 0)
+    with pytest.raises(FlatrackError, match="not finite"):
+        tr.superellipse().derivatives(np.array([0.0, np.nan]), 2)
+
+
+def test_superellipse_with_another_exponent_stays_symbolic():
+    """An odd or fractional exponent needs abs(cos), abs(sin): the symbolic path. Checked where one of
+    cos, sin is 0 (t = 0, T/4, T/2), at which r = R for any exponent."""
+    for n in (15, 7.5):
+        traj = tr.superellipse(radius=2.0, period=8.0, exponent=n)
+        assert isinstance(traj, tr.SymbolicTrajectory)
+        p = traj.derivatives(np.array([0.0, 2.0, 4.0]), 0)[0]
+        assert np.allclose(np.hypot(p[0], p[1]), 2.0, rtol=0, atol=1e-12)

@@ -394,33 +394,33 @@ def _sensing_installed() -> bool:
 def _plan(selected, figures: Path, everything: bool, sensors: bool) -> tuple[list[Task], tuple]:
     """The report's tasks, the longest first (so the CPUs finish together), and the robust section's parts.
 
-    Measured shares of one report (s of CPU, this order): the sensor-based batches, the calibration
-    runs on the Python sensor loop, the physics runs, the cases with their figures (rounded
-    rectangle and circle the longest), the observer analysis (python-control's import), the flat
-    MPC, the TurtleBot on MuJoCo, the energy study; the robust section's tables and mismatch
-    figure last, once the sensor section's study is in.
+    Measured shares of one report (s of CPU on the 2-core machine of bench/README.md, this order):
+    the physics runs (2.1, MuJoCo and the Python sampled loop), the sensor-based batches (1.9, half
+    of it their figures), the observer analysis (1.2, python-control's import), the flat MPC (0.9),
+    the TurtleBot on MuJoCo (0.7), the cases with their figures (0.3 to 0.5 each), the energy study
+    and the calibration runs (0.2 to 0.3); the robust section's tables and mismatch figure last,
+    once the sensor section's study is in.
     """
     by_number = {c.number: c for c in selected}
     case = {n: Task(f"case{n}", f"case {n}", _case_task, (by_number[n], figures)) for n in by_number}
-    first, later = [case.pop(n) for n in (3, 6) if n in case], list(case.values())
     tasks: list[Task] = []
-    robust_parts: tuple = ()
+    if everything:
+        tasks.append(Task("physics", "the physics-engine section", _physics_task, (figures,)))
+    parts: list[Task] = []
     if sensors and _sensing_installed():
         from flatrack.apps import robust_report as rr  # noqa: PLC0415
 
-        tasks += [Task("sensing", "the sensor-based section", _sensing_task, (figures,)),
-                  Task("robust.calibration", "the robust section (online calibration)", rr.calibration_runs,
-                       (figures,))]
+        tasks.append(Task("sensing", "the sensor-based section", _sensing_task, (figures,)))
         parts = [Task("robust.analysis", "the robust section (observer analysis)", rr.observer_analysis),
                  Task("robust.mpc", "the robust section (flat MPC)", rr.mpc_lines),
-                 Task("robust.turtlebot", "the robust section (TurtleBot on MuJoCo)", rr.turtlebot_errors)]
-    else:
-        parts = []
-    if everything:
-        tasks.append(Task("physics", "the physics-engine section", _physics_task, (figures,)))
-    tasks += first + parts[:1] + later + parts[1:]
+                 Task("robust.turtlebot", "the robust section (TurtleBot on MuJoCo)", rr.turtlebot_errors),
+                 Task("robust.calibration", "the robust section (online calibration)", rr.calibration_runs,
+                      (figures,))]
+    tasks += parts[:3] + [case.pop(n) for n in (5, 6, 3) if n in case] + list(case.values())
     if everything:
         tasks.append(Task("energy", "the energy study", _energy_section, (figures,)))
+    tasks += parts[3:]
+    robust_parts: tuple = ()
     if parts:
         names = ("robust.calibration", "robust.analysis", "robust.mpc", "robust.turtlebot")
         tasks.append(Task("robust", "the robust section", _robust_task, (figures,), ("sensing",) + names))

@@ -158,7 +158,7 @@ def calibration_runs(say, out: Path) -> list[dict]:
         scenario = load_scenario(robust_scenario_path(filename))
         scenario = scenario.replace(simulation=replace(scenario.simulation, duration=duration))
         dist = scenario.sensing.disturbances
-        batch = simulate_batch(scenario, [0, 1, 2])
+        batch = simulate_batch(scenario, [0, 1, 2], backend="auto")   # the C loop (equal to 1e-9 m)
         m = batch.measurements
         ss = [mm["steady_state_mean_error_m"] for mm in batch.metrics]
         r_end, w_end = m["calibration_radius_scale"][-1], m["calibration_track_scale"][-1]

@@ -31,7 +31,8 @@ from flatrack.errors import FlatrackError
 sp = LazyModule("sympy")
 
 __all__ = [
-    "Trajectory", "SymbolicTrajectory", "HarmonicTrajectory", "Harmonic", "PolynomialTrajectory", "PiecewisePolynomialTrajectory",
+    "Trajectory", "SymbolicTrajectory", "HarmonicTrajectory", "Harmonic", "SuperellipseTrajectory",
+    "PolynomialTrajectory", "PiecewisePolynomialTrajectory",
     "sinusoid", "figure_eight", "superellipse", "polynomial", "circle", "waypoints", "from_samples",
     "time_symbol", "with_spec", "first_nonfinite", "REFERENCE_MAX",
 ]
@@ -254,6 +255,109 @@ class HarmonicTrajectory(Trajectory):
         return self._exprs
 
 
+def _jet_mul(a: list, b: list) -> list:
+    """Product of two truncated Taylor series (coefficients ``f^(k)(t) / k!``, k = 0..len - 1)."""
+    return [sum(a[j] * b[k - j] for j in range(k + 1)) for k in range(len(a))]
+
+
+def _jet_cos_sin(u: list, cos, sin) -> tuple[list, list]:
+    """Taylor series of ``cos(u)`` and ``sin(u)`` from that of ``u`` (from c' = -s u', s' = c u')."""
+    c, s = [cos(u[0])], [sin(u[0])]
+    for k in range(1, len(u)):
+        c.append(-sum(j * u[j] * s[k - j] for j in range(1, k + 1)) / k)
+        s.append(sum(j * u[j] * c[k - j] for j in range(1, k + 1)) / k)
+    return c, s
+
+
+def _jet_int_power(a: list, n: int) -> list:
+    """``a ** n`` for an integer n >= 1, by squaring (exact for any sign of ``a``)."""
+    result, base = None, a
+    while n:
+        if n & 1:
+            result = base if result is None else _jet_mul(result, base)
+        n >>= 1
+        if n:
+            base = _jet_mul(base, base)
+    return result
+
+
+def _jet_power(g: list, p: float) -> list:
+    """``g ** p`` for ``g[0] > 0`` (from h' g = p h g')."""
+    h = [g[0] ** p]
+    for k in range(1, len(g)):
+        h.append(sum((p * j - (k - j)) * g[j] * h[k - j] for j in range(1, k + 1)) / (k * g[0]))
+    return h
+
+
+class SuperellipseTrajectory(Trajectory):
+    """Paper trajectory 3 with an even integer exponent, evaluated without SymPy.
+
+    ``r = R (cos^n phi + sin^n phi)^(-1/n)``, ``phi = w t``: the derivatives come from truncated Taylor
+    series of the composition (products, the integer power by squaring, the real power of the positive
+    sum by its recurrence), in floats for one time and with NumPy for arrays; they equal the symbolic
+    derivatives to rounding (``tests/test_trajectories.py``). ``x_expr``, ``y_expr`` and ``exprs`` are
+    built with SymPy on first access.
+    """
+
+    def __init__(self, radius: float, period: float, exponent: int, center: tuple[float, float], name: str):
+        self.name = name
+        self.max_order = 3
+        self.radius, self.period, self.exponent = float(radius), float(period), int(exponent)
+        self.center = (float(center[0]), float(center[1]))
+        self.w = 2.0 * math.pi / self.period
+        self._exprs = None
+
+    def _series(self, t, order: int, cos, sin) -> tuple[list, list]:
+        phi = [self.w * t, self.w] + [0.0] * (order - 1) if order >= 1 else [self.w * t]
+        c, s = _jet_cos_sin(phi, cos, sin)
+        n = self.exponent
+        f = [a + b for a, b in zip(_jet_int_power(c, n), _jet_int_power(s, n))]
+        r = [self.radius * v for v in _jet_power(f, -1.0 / n)]
+        x, y = _jet_mul(r, c), _jet_mul(r, s)
+        x[0] = x[0] + self.center[0]
+        y[0] = y[0] + self.center[1]
+        return x, y
+
+    def _derivatives(self, t: np.ndarray, order: int) -> np.ndarray:
+        factorial = [1.0, 1.0, 2.0, 6.0]
+        if t.ndim == 0 and math.isfinite(float(t)):
+            x, y = self._series(float(t), order, math.cos, math.sin)
+            out = np.array([[factorial[k] * x[k], factorial[k] * y[k]] for k in range(order + 1)])
+        else:
+            out = np.empty((order + 1, 2) + t.shape)
+            with np.errstate(all="ignore"):
+                x, y = self._series(t, order, np.cos, np.sin)
+                for k in range(order + 1):
+                    out[k, 0] = factorial[k] * x[k]
+                    out[k, 1] = factorial[k] * y[k]
+        if not np.all(np.isfinite(out)):
+            raise FlatrackError(f"trajectory {self.name!r} is not finite at some requested time")
+        return out
+
+    @property
+    def x_expr(self):
+        """SymPy expression of x(t) (m)."""
+        return self.exprs[0][0]
+
+    @property
+    def y_expr(self):
+        """SymPy expression of y(t) (m)."""
+        return self.exprs[0][1]
+
+    @property
+    def exprs(self) -> list:
+        """``[(x, y), (x', y'), ...]`` as SymPy expressions up to ``max_order`` (built on first access)."""
+        if self._exprs is None:
+            t = time_symbol()
+            w = 2 * sp.pi / self.period
+            c, s = sp.cos(w * t), sp.sin(w * t)
+            r = self.radius * (c ** self.exponent + s ** self.exponent) ** (sp.Integer(-1) / self.exponent)
+            x, y = self.center[0] + r * c, self.center[1] + r * s
+            self._exprs = list(zip(bounded_derivatives(x, t, self.max_order),
+                                   bounded_derivatives(y, t, self.max_order)))
+        return self._exprs
+
+
 class PolynomialTrajectory(Trajectory):
     """``x(t) = sum_i cx[i] t^i``, ``y(t) = sum_i cy[i] t^i`` (ascending powers, SI units)."""
 
@@ -360,12 +464,19 @@ def figure_eight(x_amplitude: float = 2.0, y_amplitude: float = 1.0, period: flo
 
 
 def superellipse(radius: float = 2.0, period: float = 10.0, exponent: float = 16.0,
-                 center: Sequence[float] = (0.0, 0.0)) -> SymbolicTrajectory:
+                 center: Sequence[float] = (0.0, 0.0)) -> Trajectory:
     """Paper trajectory 3, a rounded rectangle in polar form.
 
     ``r(t) = R (|cos w t|^n + |sin w t|^n)^(-1/n)``, ``phi = w t``, ``w = 2 pi / period``;
-    the exponent n (paper: 16) sets how sharp the corners are.
+    the exponent n (paper: 16) sets how sharp the corners are. An even integer exponent up to 64
+    is evaluated without SymPy (:class:`SuperellipseTrajectory`); any other one symbolically.
     """
+    cx, cy = map(float, center)
+    name = f"rounded rectangle (R={radius:g} m, n={exponent:g}, T={period:g} s)"
+    if float(exponent).is_integer() and int(exponent) % 2 == 0 and 2 <= int(exponent) <= 64:
+        # cos^n + sin^n with n even needs no abs(): evaluated without SymPy
+        traj = SuperellipseTrajectory(radius, period, int(exponent), (cx, cy), name)
+        return with_spec(traj, "superellipse", radius=radius, period=period, exponent=exponent, center=[cx, cy])
     t = time_symbol()
     w = 2 * sp.pi / period
     n = sp.nsimplify(exponent)
@@ -374,9 +485,7 @@ def superellipse(radius: float = 2.0, period: float = 10.0, exponent: float = 16
         r = radius * (c ** n + s ** n) ** (-1 / n)
     else:
         r = radius * (sp.Abs(c) ** n + sp.Abs(s) ** n) ** (-1 / n)
-    cx, cy = map(float, center)
-    traj = SymbolicTrajectory(cx + r * c, cy + r * s,
-                              name=f"rounded rectangle (R={radius:g} m, n={exponent:g}, T={period:g} s)")
+    traj = SymbolicTrajectory(cx + r * c, cy + r * s, name=name)
     return with_spec(traj, "superellipse", radius=radius, period=period, exponent=exponent, center=[cx, cy])
 
 

@@ -34,13 +34,23 @@ def robot_generators(seeds: Sequence[int]) -> dict[str, list[np.random.Generator
 
 
 def draw_normal(gens: list[np.random.Generator], n: int, channels: int) -> np.ndarray:
-    """Standard normal draws, shape ``(n, R, channels)``, each robot from its own generator."""
-    return np.stack([g.standard_normal((n, channels)) for g in gens], axis=1)
+    """Standard normal draws, shape ``(n, R, channels)``, each robot from its own generator.
+
+    The array is a view of robot-major storage ``(R, n, channels)``: each robot's draws are written
+    in place, and the C loop reads them in that order without a copy.
+    """
+    out = np.empty((len(gens), n, channels))
+    for g, row in zip(gens, out):
+        g.standard_normal((n, channels), out=row)
+    return out.swapaxes(0, 1)
 
 
 def draw_uniform(gens: list[np.random.Generator], n: int) -> np.ndarray:
-    """Uniform [0, 1) draws, shape ``(n, R)``."""
-    return np.stack([g.random(n) for g in gens], axis=1)
+    """Uniform [0, 1) draws, shape ``(n, R)`` (a view of robot-major storage, as :func:`draw_normal`)."""
+    out = np.empty((len(gens), n))
+    for g, row in zip(gens, out):
+        g.random(n, out=row)
+    return out.swapaxes(0, 1)
 
 
 def sample_steps(rate_hz: float, inner_rate_hz: float, n_steps: int) -> np.ndarray:
