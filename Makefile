@@ -34,10 +34,9 @@ test-c:
 
 # libFuzzer on the controller step (clang installed from Debian when missing).
 FUZZ_TIME ?= 60
-# The core library's sources (the batch, c/src/ftk_batch.c, is not fuzzed and needs no threads here).
-FTK_C_SOURCES := c/src/ftk_controller.c c/src/ftk_trajectory.c c/src/ftk_sim.c c/src/ftk_status.c \
-  c/src/ftk_estimators.c c/src/ftk_sensing.c \
-  c/gen/ftk_superellipse.c
+# The core library's sources: every C file of c/src but the batch (c/src/ftk_batch.c, threads, not
+# fuzzed), and the generated ones, so that a new source file needs no edit here.
+FTK_C_SOURCES := $(filter-out c/src/ftk_batch.c,$(wildcard c/src/*.c)) $(wildcard c/gen/*.c)
 c/build-fuzz/fuzz_step: c/fuzz/fuzz_step.c $(FTK_C_SOURCES) c/include/flatrack.h $(wildcard c/src/*.h)
 	sh scripts/install_clang.sh
 	mkdir -p c/build-fuzz/corpus
