@@ -205,7 +205,37 @@ class Harmonic:
         return self.offset + self.rate * t + self.amplitude * trig(self.frequency * t + self.phase)
 
 
-class HarmonicTrajectory(Trajectory):
+class _LazyExpressions:
+    """``x_expr``, ``y_expr`` and ``exprs`` of :class:`SymbolicTrajectory` for a reference evaluated
+    numerically: built with SymPy from ``expressions(t)`` on first access (oracles, reports)."""
+
+    _exprs = None
+
+    def expressions(self, t) -> tuple:  # pragma: no cover - every subclass defines it
+        raise NotImplementedError
+
+    @property
+    def x_expr(self):
+        """SymPy expression of x(t) (m)."""
+        return self.exprs[0][0]
+
+    @property
+    def y_expr(self):
+        """SymPy expression of y(t) (m)."""
+        return self.exprs[0][1]
+
+    @property
+    def exprs(self) -> list:
+        """``[(x, y), (x', y'), ...]`` as SymPy expressions up to ``max_order`` (built on first access)."""
+        if self._exprs is None:
+            t = time_symbol()
+            x, y = self.expressions(t)
+            self._exprs = list(zip(bounded_derivatives(x, t, self.max_order),
+                                   bounded_derivatives(y, t, self.max_order)))
+        return self._exprs
+
+
+class HarmonicTrajectory(_LazyExpressions, Trajectory):
     """A reference whose coordinates are :class:`Harmonic` (circle, sinusoid, figure eight).
 
     The derivatives are evaluated from their closed forms, in floats for one time and with NumPy
@@ -234,25 +264,9 @@ class HarmonicTrajectory(Trajectory):
             raise FlatrackError(f"trajectory {self.name!r} is not finite at some requested time")
         return out
 
-    @property
-    def x_expr(self):
-        """SymPy expression of x(t) (m)."""
-        return self.exprs[0][0]
-
-    @property
-    def y_expr(self):
-        """SymPy expression of y(t) (m)."""
-        return self.exprs[0][1]
-
-    @property
-    def exprs(self) -> list:
-        """``[(x, y), (x', y'), ...]`` as SymPy expressions up to ``max_order`` (built on first access)."""
-        if self._exprs is None:
-            t = time_symbol()
-            x, y = (h.expression(t) for h in self.harmonics)
-            self._exprs = list(zip(bounded_derivatives(x, t, self.max_order),
-                                   bounded_derivatives(y, t, self.max_order)))
-        return self._exprs
+    def expressions(self, t) -> tuple:
+        """``(x(t), y(t))`` as SymPy expressions of the symbol ``t`` (m)."""
+        return tuple(h.expression(t) for h in self.harmonics)
 
 
 def _jet_mul(a: list, b: list) -> list:
@@ -289,7 +303,7 @@ def _jet_power(g: list, p: float) -> list:
     return h
 
 
-class SuperellipseTrajectory(Trajectory):
+class SuperellipseTrajectory(_LazyExpressions, Trajectory):
     """Paper trajectory 3 with an even integer exponent, evaluated without SymPy.
 
     ``r = R (cos^n phi + sin^n phi)^(-1/n)``, ``phi = w t``: the derivatives come from truncated Taylor
@@ -334,28 +348,12 @@ class SuperellipseTrajectory(Trajectory):
             raise FlatrackError(f"trajectory {self.name!r} is not finite at some requested time")
         return out
 
-    @property
-    def x_expr(self):
-        """SymPy expression of x(t) (m)."""
-        return self.exprs[0][0]
-
-    @property
-    def y_expr(self):
-        """SymPy expression of y(t) (m)."""
-        return self.exprs[0][1]
-
-    @property
-    def exprs(self) -> list:
-        """``[(x, y), (x', y'), ...]`` as SymPy expressions up to ``max_order`` (built on first access)."""
-        if self._exprs is None:
-            t = time_symbol()
-            w = 2 * sp.pi / self.period
-            c, s = sp.cos(w * t), sp.sin(w * t)
-            r = self.radius * (c ** self.exponent + s ** self.exponent) ** (sp.Integer(-1) / self.exponent)
-            x, y = self.center[0] + r * c, self.center[1] + r * s
-            self._exprs = list(zip(bounded_derivatives(x, t, self.max_order),
-                                   bounded_derivatives(y, t, self.max_order)))
-        return self._exprs
+    def expressions(self, t) -> tuple:
+        """``(x(t), y(t))`` as SymPy expressions of the symbol ``t`` (m)."""
+        w = 2 * sp.pi / self.period
+        c, s = sp.cos(w * t), sp.sin(w * t)
+        r = self.radius * (c ** self.exponent + s ** self.exponent) ** (sp.Integer(-1) / self.exponent)
+        return self.center[0] + r * c, self.center[1] + r * s
 
 
 class PolynomialTrajectory(Trajectory):
