@@ -147,54 +147,20 @@ def paper_section(out_dir: Path, progress: Callable[[str], None] | None = None, 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
-    seeds = list(range(SEEDS))
     md = ["## Sensor-based operation", ""]
     panels: list[dict] = []
     mismatch: dict[str, dict] = {}
-    described = False
+    scenarios = {}
     for label, filename in CASES:
-        scenario = load_scenario(scenario_path(filename))
-        sc = scenario.sensing
         say(f"sensor-based: {label}, {SEEDS} seeds and the mismatch study")
-        # One batch holds the Monte Carlo seeds and the mismatch points (robots are independent).
-        points = [("wheel_radius_scale", s) for s in MISMATCH_SCALES] + \
-                 [("track_width_scale", s) for s in MISMATCH_SCALES if s != 1.0]
-        radius = np.concatenate([np.ones(SEEDS), np.repeat(
-            [s if k == "wheel_radius_scale" else 1.0 for k, s in points], MISMATCH_SEEDS)])
-        width = np.concatenate([np.ones(SEEDS), np.repeat(
-            [s if k == "track_width_scale" else 1.0 for k, s in points], MISMATCH_SEEDS)])
-        mismatch_seeds = list(range(MISMATCH_SEEDS)) * len(points)
-        everything = simulate_batch(scenario, seeds + mismatch_seeds, config=sc,
-                                    disturbance_overrides={"wheel_radius_scale": radius,
-                                                           "track_width_scale": width}, backend=backend,
-                                    series=("truth",))
-        batch_metrics = everything.metrics[:SEEDS]
-        err = everything.error_norm[:, :SEEDS]
-        ss = [np.array([m["steady_state_mean_error_m"] for m in everything.metrics[SEEDS:]])]
-        # Other outer loops (the robust section's) on the same mismatch robots, side by side in a batch of
-        # their own: the flatness loop's robots above run on the C loop, these on the Python loop (robots
-        # are independent, so the split changes no run).
-        extra = extra_loops(filename, scenario) if extra_loops is not None else []
-        if extra:
-            n_mis = len(mismatch_seeds)
-            others = simulate_batch(scenario, mismatch_seeds * len(extra), config=sc,
-                                    controller=SideBySide([(ctl, n_mis) for _, ctl in extra]),
-                                    disturbance_overrides={"wheel_radius_scale": np.tile(radius[SEEDS:], len(extra)),
-                                                           "track_width_scale": np.tile(width[SEEDS:], len(extra))},
-                                    backend=backend, series=())
-            ss.append(np.array([m["steady_state_mean_error_m"] for m in others.metrics]))
-        ss = np.concatenate(ss).reshape(1 + len(extra), len(points), MISMATCH_SEEDS)
-        mismatch[label] = {p: ss[0, i] for i, p in enumerate(points)}
+        study = _case_study(filename, backend, extra_loops)
+        scenarios[label] = study["scenario"]
+        mismatch[label] = study["loops"]["PD"]
         if studies is not None:
-            studies[label] = {"PD": mismatch[label], **{name: {p: ss[j + 1, i] for i, p in enumerate(points)}
-                                                        for j, (name, _) in enumerate(extra)}}
-        batch = everything
-        ideal_cfg = replace(sc, sensors=SensorSuite(ideal=True),
-                            estimator=EstimatorSpec(heading="truth", position="truth", velocity=sc.estimator.velocity),
-                            loops=replace(sc.loops, inner_rate_hz=batch.info["inner_rate_hz"],
-                                          outer_rate_hz=batch.info["inner_rate_hz"]))
-        ideal = simulate_batch(scenario, [0], config=ideal_cfg, backend=backend, series=("truth",))
-        if not described:
+            studies[label] = study["loops"]
+        batch, ideal = study["batch"], study["ideal"]
+        if len(panels) == 0:
+            sc = study["scenario"].sensing
             md += ["The paper's circle and cubic-polynomial cases (controller A, a = 1.2 1/s) on a robot with "
                    "realistic sensors (scenario files `scenarios/sensing/circle_sensors.toml` and "
                    "`polynomial_sensors.toml`): " + _sensor_text(sc, batch.info["inner_rate_hz"],
@@ -202,9 +168,8 @@ def paper_section(out_dir: Path, progress: Callable[[str], None] | None = None, 
                    "", f"Statistics over {SEEDS} seeds (each seed draws all sensor noise, biases and encoder "
                    "phases); the *ideal sensors* column is the same multi-rate loop fed with the true state. "
                    "Steady state: the last quarter of the run.", ""]
-            described = True
-        md += [f"### {label}", ""] + _stats_table("metric", batch_metrics, ideal.metrics[0]) + [""]
-        q05, median, q95 = np.quantile(err, (0.05, 0.5, 0.95), axis=1)
+        md += [f"### {label}", ""] + _stats_table("metric", batch.metrics[:SEEDS], ideal.metrics[0]) + [""]
+        q05, median, q95 = np.quantile(batch.error_norm[:, :SEEDS], (0.05, 0.5, 0.95), axis=1)
         panels.append({"label": label, "t": batch.t, "q05": q05, "median": median, "q95": q95,
                        "ideal": ideal.error_norm[:, 0], "seeds": SEEDS})
 
@@ -212,12 +177,70 @@ def paper_section(out_dir: Path, progress: Callable[[str], None] | None = None, 
     draw(_draw_error_bands, panels, out / name)
     link = out.name
     md += [f"![tracking error with sensors]({link}/{name})", ""]
-
-    md += ["### Model mismatch", "",
-           "The plant's true wheel radius or track width differs from the controller's nominal value "
-           f"(`[disturbances] wheel_radius_scale`, `track_width_scale`); {MISMATCH_SEEDS} seeds per point, "
-           "same sensors. Steady-state mean abs(e) in m, median [5 %, 95 %]:", ""]
     labels = [label for label, _ in CASES]
+    md += _mismatch_lines(mismatch, labels, scenarios)
+    name = "sensing_mismatch.png"
+    draw(_draw_mismatch, mismatch, labels, out / name)
+    md += [f"![model mismatch]({link}/{name})", "",
+           f"Sensor-based section: {time.perf_counter() - started:.1f} s wall. Larger studies: "
+           "`flatrack sweep` (see docs/sweeps.md), e.g. `scenarios/sensing/sweep_circle_mismatch.toml`.", ""]
+    return "\n".join(md)
+
+
+def _mismatch_points() -> list[tuple[str, float]]:
+    """The mismatch study's points: every wheel-radius scale, and the track-width scales but the nominal one."""
+    return [("wheel_radius_scale", s) for s in MISMATCH_SCALES] + \
+        [("track_width_scale", s) for s in MISMATCH_SCALES if s != 1.0]
+
+
+def _case_study(filename: str, backend: str, extra_loops: Callable | None) -> dict:
+    """One sensing case: the Monte Carlo seeds and the mismatch robots in one batch, the extra loops'
+    mismatch robots in a batch of their own, and the ideal-sensor run.
+
+    Returns ``scenario``, ``batch`` (the seeds first, then the mismatch robots), ``ideal`` and
+    ``loops``: loop name ("PD" and those of ``extra_loops``) -> {(kind, scale): steady-state errors (m)}.
+    """
+    scenario = load_scenario(scenario_path(filename))
+    sc = scenario.sensing
+    points = _mismatch_points()
+    radius = np.concatenate([np.ones(SEEDS), np.repeat(
+        [s if k == "wheel_radius_scale" else 1.0 for k, s in points], MISMATCH_SEEDS)])
+    width = np.concatenate([np.ones(SEEDS), np.repeat(
+        [s if k == "track_width_scale" else 1.0 for k, s in points], MISMATCH_SEEDS)])
+    mismatch_seeds = list(range(MISMATCH_SEEDS)) * len(points)
+    # One batch holds the Monte Carlo seeds and the mismatch points (robots are independent).
+    batch = simulate_batch(scenario, list(range(SEEDS)) + mismatch_seeds, config=sc,
+                           disturbance_overrides={"wheel_radius_scale": radius, "track_width_scale": width},
+                           backend=backend, series=("truth",))
+    ss = [np.array([m["steady_state_mean_error_m"] for m in batch.metrics[SEEDS:]])]
+    # Other outer loops (the robust section's) on the same mismatch robots, side by side in a batch of their
+    # own, one C batch per loop (robots are independent, so the split changes no run).
+    extra = extra_loops(filename, scenario) if extra_loops is not None else []
+    if extra:
+        n_mis = len(mismatch_seeds)
+        others = simulate_batch(scenario, mismatch_seeds * len(extra), config=sc,
+                                controller=SideBySide([(ctl, n_mis) for _, ctl in extra]),
+                                disturbance_overrides={"wheel_radius_scale": np.tile(radius[SEEDS:], len(extra)),
+                                                       "track_width_scale": np.tile(width[SEEDS:], len(extra))},
+                                backend=backend, series=())
+        ss.append(np.array([m["steady_state_mean_error_m"] for m in others.metrics]))
+    ss = np.concatenate(ss).reshape(1 + len(extra), len(points), MISMATCH_SEEDS)
+    names = ["PD"] + [name for name, _ in extra]
+    loops = {name: {p: ss[j, i] for i, p in enumerate(points)} for j, name in enumerate(names)}
+    ideal_cfg = replace(sc, sensors=SensorSuite(ideal=True),
+                        estimator=EstimatorSpec(heading="truth", position="truth", velocity=sc.estimator.velocity),
+                        loops=replace(sc.loops, inner_rate_hz=batch.info["inner_rate_hz"],
+                                      outer_rate_hz=batch.info["inner_rate_hz"]))
+    ideal = simulate_batch(scenario, [0], config=ideal_cfg, backend=backend, series=("truth",))
+    return {"scenario": scenario, "batch": batch, "ideal": ideal, "loops": loops}
+
+
+def _mismatch_lines(mismatch: dict, labels: list[str], scenarios: dict) -> list[str]:
+    """The mismatch table and its reading; the predicted error kd V delta / kp from the circle's gains and speed."""
+    md = ["### Model mismatch", "",
+          "The plant's true wheel radius or track width differs from the controller's nominal value "
+          f"(`[disturbances] wheel_radius_scale`, `track_width_scale`); {MISMATCH_SEEDS} seeds per point, "
+          "same sensors. Steady-state mean abs(e) in m, median [5 %, 95 %]:", ""]
     md += ["| true / nominal | " + " | ".join(f"{lab}: wheel radius | {lab}: track width" for lab in labels) + " |",
            "|---|" + "---|---|" * len(labels)]
     for s in MISMATCH_SCALES:
@@ -228,20 +251,19 @@ def paper_section(out_dir: Path, progress: Callable[[str], None] | None = None, 
                 cells.append(f"{np.median(v):.3g} [{np.quantile(v, 0.05):.2g}, {np.quantile(v, 0.95):.2g}]")
         md.append("| " + " | ".join(cells) + " |")
     circle, poly = (mismatch[lab] for lab in labels)
+    circle_scenario = scenarios[labels[0]]
+    gains = circle_scenario.controller.gains
+    speed = abs(circle_scenario.trajectory.spec["speed"])
+    delta = max(MISMATCH_SCALES) - 1.0
     md += ["", "A wheel-radius error scales the true speed against the controller's speed state `u`, which the "
            "derivative term uses (`velocity = \"state\"`): at the reference speed V the loop settles with an "
            "along-track error of about kd V delta / kp (delta the relative radius error), linear in delta: "
-           f"{np.median(circle[('wheel_radius_scale', 1.05)]):.2g} m at +5 % on the 5 m/s circle "
-           f"(kd V delta / kp = {2.4 * 5 * 0.05 / 1.44:.2g} m). On the slow polynomial path (at most 0.15 m/s) "
-           f"the same error is {np.median(poly[('wheel_radius_scale', 1.05)]):.2g} m, of the order of the "
+           f"{np.median(circle[('wheel_radius_scale', 1.0 + delta)]):.2g} m at +{100 * delta:g} % on the "
+           f"{speed:g} m/s circle (kd V delta / kp = {gains.kd * speed * delta / gains.kp:.2g} m). On the slow "
+           f"polynomial path (at most 0.15 m/s) the same error is "
+           f"{np.median(poly[('wheel_radius_scale', 1.0 + delta)]):.2g} m, of the order of the "
            "sensor-noise floor. A track-width error scales the turn rate only; the heading fusion absorbs most "
            "of it. This is the sensitivity to model mismatch the paper names (section 6). Odometry does not "
            "remove it (encoders measure wheel rotation, converted with the nominal radius); the positioning "
            "fixes correct the position, not the speed bias in the derivative term.", ""]
-
-    name = "sensing_mismatch.png"
-    draw(_draw_mismatch, mismatch, labels, out / name)
-    md += [f"![model mismatch]({link}/{name})", "",
-           f"Sensor-based section: {time.perf_counter() - started:.1f} s wall. Larger studies: "
-           "`flatrack sweep` (see docs/sweeps.md), e.g. `scenarios/sensing/sweep_circle_mismatch.toml`.", ""]
-    return "\n".join(md)
+    return md
