@@ -220,45 +220,18 @@ def simulate_batch(scenario: Scenario, seeds: Sequence[int] | None = None, *,
     if R == 0:
         raise FlatrackError("simulate_batch needs at least one seed")
     dist = _disturbances(sc.disturbances, disturbance_overrides, R)
-    inner, outer = _rates(scenario, sc)
-    duration = scenario.simulation.duration
-    n = int(round(duration * inner))
-    if n < 1:
-        raise FlatrackError(f"{scenario.name}: duration {duration:g} s is shorter than one inner step")
-    if n > limits.MAX_SAMPLES_PER_RUN or n * R > limits.MAX_BATCH_STEPS:
-        raise FlatrackError(f"{scenario.name}: {n} steps x {R} robots is too large a batch (caps: "
-                            f"{limits.MAX_SAMPLES_PER_RUN} steps per run, {limits.MAX_BATCH_STEPS} per batch)")
-    t = np.arange(n + 1) * (1.0 / inner)
+    inner, outer, t = _time_grid(scenario, sc, R)
     notes: list[str] = []
-    run = None
+    run, c_metrics, extra = None, None, {}
     if backend != "python":
-        from flatrack.simulation.sensing import backend_c as c_loop  # noqa: PLC0415 (compiled extension)
-
-        reason = c_loop.unsupported(scenario, controller, plant)
-        if reason is None:
-            try:
-                truth, estimate, commands, measured, rejected, c_metrics, extra = c_loop.run_blocks(
-                    scenario, sc, dist, seeds, t, inner, outer, threads, series, controller)
-                ctl = controller if controller is not None else make_controller(scenario)
-                run = (truth, estimate, commands, measured, rejected, getattr(ctl, "name", type(ctl).__name__),
-                       "KinematicUnicycle", None)
-            except FlatrackError as exc:
-                reason = str(exc)
+        run, c_metrics, extra, reason = _c_run(scenario, sc, dist, seeds, t, inner, outer, threads, series,
+                                               controller, plant)
         if run is None:
             notes.append(f"sensor loop run in Python: {reason}")
     if run is None:
         run = _python_loop(scenario, sc, dist, seeds, t, inner, outer, controller, plant, disturbance_overrides)
-        extra, c_metrics = {}, None
     truth, estimate, commands, measured, rejected, ctl_name, plant_name, finish = run
-    info = {"mode": "sensors", "backend": "python" if not extra else "c", "inner_rate_hz": inner,
-            "outer_rate_hz": outer, "between": sc.loops.between, "substeps": sc.loops.substeps,
-            "heading_estimator": "truth" if sc.sensors.ideal or sc.estimator.heading == "truth"
-            else sc.estimator.heading,
-            "position_estimator": "truth" if sc.sensors.ideal or sc.estimator.position == "truth"
-            else sc.estimator.position,
-            "velocity": sc.estimator.velocity, "ideal_sensors": sc.sensors.ideal,
-            "integrator": "RK4 (fixed step), wheel speeds held over each inner step",
-            "controller": ctl_name, "plant": plant_name, **extra}
+    info = _batch_info(sc, inner, outer, "python" if not extra else "c", ctl_name, plant_name, extra)
     if notes:
         info["notes"] = notes
     result = BatchResult(t=t, seeds=seeds, truth=truth, estimate=estimate, commands=commands,
@@ -272,6 +245,51 @@ def simulate_batch(scenario: Scenario, seeds: Sequence[int] | None = None, *,
     if finish is not None:
         finish(result)
     return result
+
+
+def _time_grid(scenario: Scenario, sc: SensingConfig, robots: int) -> tuple[float, float, np.ndarray]:
+    """``(inner rate Hz, outer rate Hz, inner-step times (n + 1,) s)``, the batch size checked against the caps."""
+    inner, outer = _rates(scenario, sc)
+    duration = scenario.simulation.duration
+    n = int(round(duration * inner))
+    if n < 1:
+        raise FlatrackError(f"{scenario.name}: duration {duration:g} s is shorter than one inner step")
+    if n > limits.MAX_SAMPLES_PER_RUN or n * robots > limits.MAX_BATCH_STEPS:
+        raise FlatrackError(f"{scenario.name}: {n} steps x {robots} robots is too large a batch (caps: "
+                            f"{limits.MAX_SAMPLES_PER_RUN} steps per run, {limits.MAX_BATCH_STEPS} per batch)")
+    return inner, outer, np.arange(n + 1) * (1.0 / inner)
+
+
+def _c_run(scenario, sc, dist, seeds, t, inner, outer, threads, series, controller, plant):
+    """The batch on the C loop: ``(run, metrics, info extras, None)``, or ``(None, None, {}, why not)``."""
+    from flatrack.simulation.sensing import backend_c as c_loop  # noqa: PLC0415 (compiled extension)
+
+    reason = c_loop.unsupported(scenario, controller, plant)
+    if reason is not None:
+        return None, None, {}, reason
+    try:
+        truth, estimate, commands, measured, rejected, c_metrics, extra = c_loop.run_blocks(
+            scenario, sc, dist, seeds, t, inner, outer, threads, series, controller)
+    except FlatrackError as exc:
+        return None, None, {}, str(exc)
+    ctl = controller if controller is not None else make_controller(scenario)
+    run = (truth, estimate, commands, measured, rejected, getattr(ctl, "name", type(ctl).__name__),
+           "KinematicUnicycle", None)
+    return run, c_metrics, extra, None
+
+
+def _batch_info(sc: SensingConfig, inner: float, outer: float, backend: str, controller: str, plant: str,
+                extra: dict) -> dict:
+    """``BatchResult.info``: the loop's rates, estimators, integrator, controller and plant."""
+    return {"mode": "sensors", "backend": backend, "inner_rate_hz": inner,
+            "outer_rate_hz": outer, "between": sc.loops.between, "substeps": sc.loops.substeps,
+            "heading_estimator": "truth" if sc.sensors.ideal or sc.estimator.heading == "truth"
+            else sc.estimator.heading,
+            "position_estimator": "truth" if sc.sensors.ideal or sc.estimator.position == "truth"
+            else sc.estimator.position,
+            "velocity": sc.estimator.velocity, "ideal_sensors": sc.sensors.ideal,
+            "integrator": "RK4 (fixed step), wheel speeds held over each inner step",
+            "controller": controller, "plant": plant, **extra}
 
 
 def _python_loop(scenario: Scenario, sc: SensingConfig, dist: DisturbanceSpec, seeds, t, inner: float,
