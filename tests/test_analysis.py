@@ -12,7 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from flatrack.control.analysis import OuterLoop, analyse_loop, outer_loop_system, standard_loops
+from flatrack.control.analysis import (FREQUENCIES, OuterLoop, analyse_loop, frequency_response, outer_loop_system,
+                                       standard_loops)
 from flatrack.control.observer import ObserverConfig
 from flatrack.core.gains import Gains
 
@@ -84,6 +85,31 @@ def test_wheel_radius_error_prediction():
     d_n = speed * omega * (1 - 1 / (1 + delta) ** 2)
     expected = abs(g.kd * w + 1j * d_n) / abs(g.kp - omega ** 2 + 1j * g.kd * omega)
     assert circle.mismatch_error_m == pytest.approx(expected, rel=1e-9)
+
+
+@pytest.mark.parametrize("loop", [OuterLoop("pd", Gains.double_root(1.2)), OuterLoop("pid", Gains.triple_root(0.8)),
+                                  OuterLoop("obs1", Gains.double_root(1.2), ObserverConfig(6.0, 1)),
+                                  OuterLoop("obs2", Gains.triple_root(2.0), ObserverConfig(3.0, 2)),
+                                  OuterLoop("unstable", Gains(kp=1.0, kd=-0.5))], ids=lambda lp: lp.name)
+def test_numpy_figures_equal_python_control(loop):
+    """The analysis evaluates the loop with NumPy; python-control's StateSpace (an independent
+    implementation) gives the same response, poles and DC gain to rounding (1e-10 relative)."""
+    sys = outer_loop_system(loop)
+    s = 1j * FREQUENCIES[::50]
+    np.testing.assert_allclose(frequency_response(loop, s), np.asarray(sys(s))[0].T, rtol=1e-10, atol=1e-14)
+    a = analyse_loop(loop, transfer_functions=False)
+    np.testing.assert_allclose(np.sort_complex(a.poles), np.sort_complex(np.asarray(sys.poles())), rtol=1e-9)
+    if a.hurwitz:
+        assert a.dc_disturbance == pytest.approx(float(np.real(np.asarray(sys.dcgain())[0, 0])), rel=1e-10, abs=1e-14)
+    assert "transfer_functions" not in a.extra and "transfer_functions" in analyse_loop(loop).extra
+
+
+def test_report_analysis_does_not_import_python_control():
+    code = ("import sys\nfrom flatrack.apps.robust_report import observer_analysis\nobserver_analysis()\n"
+            "print('control' in sys.modules)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         env={**os.environ, "PYTHONPATH": str(ROOT / "src")})
+    assert out.stdout.strip() == "False"
 
 
 def test_standard_loops():

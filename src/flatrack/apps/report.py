@@ -395,11 +395,10 @@ def _plan(selected, figures: Path, everything: bool, sensors: bool) -> tuple[lis
     """The report's tasks, the longest first (so the CPUs finish together), and the robust section's parts.
 
     Measured shares of one report (s of CPU on the 2-core machine of bench/README.md, this order):
-    the physics runs (2.1, MuJoCo and the Python sampled loop), the sensor-based batches (1.9, half
-    of it their figures), the observer analysis (1.2, python-control's import), the flat MPC (0.9),
-    the TurtleBot on MuJoCo (0.7), the cases with their figures (0.3 to 0.5 each), the energy study
-    and the calibration runs (0.2 to 0.3); the robust section's tables and mismatch figure last,
-    once the sensor section's study is in.
+    the physics runs (1.6, MuJoCo and the Python sampled loop), the sensor-based batches (1.2, half
+    of it their figures), the TurtleBot on MuJoCo (0.5), the flat MPC (0.4-0.6), the cases with their
+    figures (0.2 to 0.3 each), the energy study, the calibration runs and the observer analysis (0.1
+    to 0.2); the robust section's tables and mismatch figure last, once the sensor section's study is in.
     """
     by_number = {c.number: c for c in selected}
     case = {n: Task(f"case{n}", f"case {n}", _case_task, (by_number[n], figures)) for n in by_number}
@@ -411,15 +410,15 @@ def _plan(selected, figures: Path, everything: bool, sensors: bool) -> tuple[lis
         from flatrack.apps import robust_report as rr  # noqa: PLC0415
 
         tasks.append(Task("sensing", "the sensor-based section", _sensing_task, (figures,)))
-        parts = [Task("robust.analysis", "the robust section (observer analysis)", rr.observer_analysis),
+        parts = [Task("robust.turtlebot", "the robust section (TurtleBot on MuJoCo)", rr.turtlebot_errors),
                  Task("robust.mpc", "the robust section (flat MPC)", rr.mpc_lines),
-                 Task("robust.turtlebot", "the robust section (TurtleBot on MuJoCo)", rr.turtlebot_errors),
                  Task("robust.calibration", "the robust section (online calibration)", rr.calibration_runs,
-                      (figures,))]
-    tasks += parts[:3] + [case.pop(n) for n in (5, 6, 3) if n in case] + list(case.values())
+                      (figures,)),
+                 Task("robust.analysis", "the robust section (observer analysis)", rr.observer_analysis)]
+    tasks += parts[:2] + [case.pop(n) for n in (5, 6, 3) if n in case] + list(case.values())
     if everything:
         tasks.append(Task("energy", "the energy study", _energy_section, (figures,)))
-    tasks += parts[3:]
+    tasks += parts[2:]
     robust_parts: tuple = ()
     if parts:
         names = ("robust.calibration", "robust.analysis", "robust.mpc", "robust.turtlebot")

@@ -246,7 +246,7 @@ def observer_analysis(say=None) -> dict:
     ``hurwitz``, ``criterion2``, ``disturbance_peak`` (s^2) at ``disturbance_peak_frequency``
     (rad/s), ``mismatch_error_m`` (the settled error of a +5 % radius) and ``noise_h2`` (1/sqrt(s)).
     """
-    from flatrack.control.analysis import OuterLoop, analyse_loop  # noqa: PLC0415 (python-control: ~1 s)
+    from flatrack.control.analysis import OuterLoop, analyse_loop  # noqa: PLC0415
 
     if say:
         say("robust outer loops: the observer's analysis")
@@ -255,7 +255,9 @@ def observer_analysis(say=None) -> dict:
         base = load_scenario(scenario_path(filename))
         observer = load_scenario(robust_scenario_path(OBSERVER_SCENARIOS[filename])).outer_loop
         speed, rate = reference_motion(base)
-        a = analyse_loop(OuterLoop("obs", base.controller.gains, observer), delta=0.05, speed=speed, path_rate=rate)
+        # Plain figures only: no transfer functions, so python-control (about 1 s to import) stays unloaded.
+        a = analyse_loop(OuterLoop("obs", base.controller.gains, observer), delta=0.05, speed=speed, path_rate=rate,
+                         transfer_functions=False)
         figures[label] = {"bandwidth": observer.bandwidth, "order": observer.order, "hurwitz": a.hurwitz,
                           "criterion2": a.criterion2, "disturbance_peak": a.disturbance_peak,
                           "disturbance_peak_frequency": a.disturbance_peak_frequency,

@@ -44,7 +44,7 @@ import numpy as np
 from flatrack.control.observer import ObserverConfig
 from flatrack.core.gains import Gains
 
-__all__ = ["OuterLoop", "LoopAnalysis", "outer_loop_system", "analyse_loop", "observer_poles_gains",
+__all__ = ["frequency_response", "OuterLoop", "LoopAnalysis", "outer_loop_system", "analyse_loop", "observer_poles_gains",
            "wheel_radius_error", "standard_loops", "FREQUENCIES"]
 
 #: Frequency grid of the peak gains and the Bode plots, rad/s.
@@ -171,29 +171,57 @@ def wheel_radius_error(loop: OuterLoop, frequency_response, delta: float, speed:
     return float(abs(gain) * abs(forcing))
 
 
-def analyse_loop(loop: OuterLoop, *, delta: float | None = None, speed: float = 0.0,
-                 path_rate: float = 0.0) -> LoopAnalysis:
-    """Criterion 1 and 2, the noise figures and (with ``delta``) the wheel-radius error of one loop."""
-    import control as ct  # noqa: PLC0415
+def frequency_response(loop: OuterLoop, s) -> np.ndarray:
+    """``C (s I - A)^-1 B`` of the loop at the complex frequencies ``s`` (shape (F,)): shape (F, 2), the
+    columns E/D (s^2) and E/N. The same figures as python-control's ``StateSpace`` evaluation
+    (:func:`outer_loop_system`; ``tests/test_analysis.py`` compares them), without its import."""
+    a_mat, b_mat, c_mat = _matrices(loop)
+    s = np.atleast_1d(np.asarray(s, dtype=complex))
+    pencil = s[:, None, None] * np.eye(a_mat.shape[0]) - a_mat
+    try:
+        return (c_mat @ np.linalg.solve(pencil, np.broadcast_to(b_mat, (len(s),) + b_mat.shape)))[:, 0, :]
+    except np.linalg.LinAlgError:        # s on a pole: python-control's evaluation (inf there)
+        return np.asarray(outer_loop_system(loop)(s))[0].T
 
-    sys = outer_loop_system(loop)
-    poles = np.asarray(sys.poles())
-    resp = np.asarray(sys(1j * FREQUENCIES))[0]                 # (inputs, frequencies)
+
+def analyse_loop(loop: OuterLoop, *, delta: float | None = None, speed: float = 0.0,
+                 path_rate: float = 0.0, transfer_functions: bool = True) -> LoopAnalysis:
+    """Criterion 1 and 2, the noise figures and (with ``delta``) the wheel-radius error of one loop.
+
+    The figures come from the loop's state-space matrices with NumPy (poles, the frequency response on
+    :data:`FREQUENCIES`, the DC gain) and SciPy (the H2 norm); ``transfer_functions`` adds E/D and E/N
+    as python-control transfer functions (minimal realisations) in ``extra["transfer_functions"]``.
+    """
+    a_mat, b_mat, c_mat = _matrices(loop)
+    poles = np.linalg.eigvals(a_mat)
+    resp = frequency_response(loop, 1j * FREQUENCIES).T          # (inputs, frequencies)
     dist, noise = np.abs(resp[0]), np.abs(resp[1])
     k = int(np.argmax(dist))
     hurwitz = bool(np.all(poles.real < 0))
     result = LoopAnalysis(loop=loop, poles=poles, hurwitz=hurwitz, disturbance_peak=float(dist[k]),
                           disturbance_peak_frequency=float(FREQUENCIES[k]), noise_peak=float(np.max(noise)),
-                          noise_h2=_h2(sys.A, np.asarray(sys.B)[:, 1], sys.C) if hurwitz else math.inf,
-                          dc_disturbance=float(np.real(np.asarray(sys.dcgain())[0, 0])))
-    result.extra["transfer_functions"] = {
-        "disturbance": ct.minreal(ct.ss2tf(sys[0, 0]), verbose=False),
-        "noise": ct.minreal(ct.ss2tf(sys[0, 1]), verbose=False)}
+                          noise_h2=_h2(a_mat, b_mat[:, 1], c_mat) if hurwitz else math.inf,
+                          dc_disturbance=_dc_disturbance(loop, a_mat, b_mat, c_mat))
+    if transfer_functions:
+        import control as ct  # noqa: PLC0415 (python-control only where transfer functions are shown)
+
+        sys = outer_loop_system(loop)
+        result.extra["transfer_functions"] = {
+            "disturbance": ct.minreal(ct.ss2tf(sys[0, 0]), verbose=False),
+            "noise": ct.minreal(ct.ss2tf(sys[0, 1]), verbose=False)}
     if delta is not None:
-        result.mismatch_error_m = wheel_radius_error(loop, lambda s: complex(np.asarray(sys(s))[0, 0]), delta,
-                                                     speed, path_rate)
+        result.mismatch_error_m = wheel_radius_error(loop, lambda s: complex(frequency_response(loop, s)[0, 0]),
+                                                     delta, speed, path_rate)
         result.extra.update({"wheel_radius_delta": delta, "speed_m_s": speed, "path_rate_rad_s": path_rate})
     return result
+
+
+def _dc_disturbance(loop: OuterLoop, a_mat, b_mat, c_mat) -> float:
+    """E/D at s = 0 (s^2): ``-C A^-1 B``; with a pole at 0, python-control's ``dcgain`` (inf or nan)."""
+    try:
+        return float(np.real((c_mat @ np.linalg.solve(-a_mat, b_mat))[0, 0]))
+    except np.linalg.LinAlgError:
+        return float(np.real(np.asarray(outer_loop_system(loop).dcgain())[0, 0]))
 
 
 def standard_loops(gains: Gains, observer: ObserverConfig | None = None) -> list[OuterLoop]:
