@@ -110,48 +110,14 @@ def simulate_model(scenario, *, backend: str = "python", **options) -> Simulatio
         model's whole state is ``result.model_state`` (dict name -> (N,)).
     """
     _check_model_run(scenario, backend, options)
-    spec, sim, traj = scenario.model, scenario.simulation, scenario.trajectory
-    res = spec.synthesis
-    k, n = res.k, res.n
+    traj, res = scenario.trajectory, scenario.model.synthesis
+    k = res.k
     coeffs, integral = error_polynomial(scenario, k)
-    # Outer-loop gains: c[i] multiplies e_(k - i + 1), i = 1..k; c[k + 1] the integral.
-    c = np.asarray(coeffs, float)
-    fns = spec.functions()
+    law, rhs, s0 = _closed_loop(scenario, coeffs, integral)
     m = len(res.model.states)
-
-    def law(t, y, integ):
-        z = np.asarray(fns.inverse(*y), float).reshape(k, n)
-        ref = traj.derivatives(t, k)
-        e = z - ref[:k]
-        u = chain_outer_loop(c, e, ref[k], integ if integral else None)
-        w = np.asarray(fns.feedback(*y, *u), float)
-        return z, e, u, w
-
-    def rhs(t, s):
-        y = s[:m]
-        _, e, _, w = law(t, y, s[m:])
-        dy = np.asarray(fns.dynamics(*y, *w), float)
-        if not np.all(np.isfinite(dy)):
-            raise FlatrackError(f"{scenario.name}: the synthesized feedback is undefined at t = {t:.6g} s "
-                                f"(singular set: {res.singular_set})")
-        return np.concatenate([dy, e[0]]) if integral else dy
-
-    s0 = np.concatenate([spec.initial, np.zeros(n)]) if integral else np.array(spec.initial, float)
-    count = int(round(sim.duration * sim.output_rate_hz))
-    t_eval = np.linspace(0.0, sim.duration, count + 1)
-    sol = solve_ivp(rhs, (0.0, sim.duration), s0, method="DOP853", t_eval=t_eval,
-                    rtol=sim.rtol, atol=sim.atol)
-    if sol.status != 0:
-        raise FlatrackError(f"{scenario.name}: integration failed ({sol.message})")
+    sol, t_eval = _integrate(scenario, rhs, s0)
     s = sol.y.T
-    z_all, u_all, w_all = [], [], []
-    for i, tk in enumerate(t_eval):
-        z, _, u, w = law(tk, s[i, :m], s[i, m:])
-        z_all.append(z)
-        u_all.append(u)
-        w_all.append(w)
-    z_all, u_all, w_all = np.array(z_all), np.array(u_all), np.array(w_all)
-
+    z_all, u_all, w_all = _along(law, t_eval, s, m)
     ref = np.moveaxis(traj.derivatives(t_eval, 2), -1, 0)
     ref_k = np.moveaxis(traj.derivatives(t_eval, k), -1, 0)
     error = z_all[:, 0, :] - ref[:, 0, :]
@@ -178,6 +144,62 @@ def simulate_model(scenario, *, backend: str = "python", **options) -> Simulatio
                               closed_form=closed, metrics=met, scenario=scenario, info=info)
     result.model_state = model_state
     return result
+
+
+def _closed_loop(scenario, coeffs, integral: bool):
+    """``(law, rhs, s0)`` of a model scenario: ``law(t, y, integral) -> (z, e, u, w)`` (flat output and
+    its derivatives, their errors, the outer-loop command, the input of system B), the ODE's
+    right-hand side in ``s = (y, integral)`` and its initial state."""
+    spec, traj = scenario.model, scenario.trajectory
+    res = spec.synthesis
+    k, n = res.k, res.n
+    # Outer-loop gains: c[i] multiplies e_(k - i + 1), i = 1..k; c[k + 1] the integral.
+    c = np.asarray(coeffs, float)
+    fns = spec.functions()
+    m = len(res.model.states)
+
+    def law(t, y, integ):
+        z = np.asarray(fns.inverse(*y), float).reshape(k, n)
+        ref = traj.derivatives(t, k)
+        e = z - ref[:k]
+        u = chain_outer_loop(c, e, ref[k], integ if integral else None)
+        w = np.asarray(fns.feedback(*y, *u), float)
+        return z, e, u, w
+
+    def rhs(t, s):
+        y = s[:m]
+        _, e, _, w = law(t, y, s[m:])
+        dy = np.asarray(fns.dynamics(*y, *w), float)
+        if not np.all(np.isfinite(dy)):
+            raise FlatrackError(f"{scenario.name}: the synthesized feedback is undefined at t = {t:.6g} s "
+                                f"(singular set: {res.singular_set})")
+        return np.concatenate([dy, e[0]]) if integral else dy
+
+    s0 = np.concatenate([spec.initial, np.zeros(n)]) if integral else np.array(spec.initial, float)
+    return law, rhs, s0
+
+
+def _integrate(scenario, rhs, s0):
+    """DOP853 at the scenario's tolerances; ``(solution, output times (N,) s)``."""
+    sim = scenario.simulation
+    count = int(round(sim.duration * sim.output_rate_hz))
+    t_eval = np.linspace(0.0, sim.duration, count + 1)
+    sol = solve_ivp(rhs, (0.0, sim.duration), s0, method="DOP853", t_eval=t_eval, rtol=sim.rtol, atol=sim.atol)
+    if sol.status != 0:
+        raise FlatrackError(f"{scenario.name}: integration failed ({sol.message})")
+    return sol, t_eval
+
+
+def _along(law, t_eval, s, m: int):
+    """The law along the solution on the output grid (the same function as in the right-hand side):
+    arrays of z (N, k, n), u (N, n) and w (N, inputs)."""
+    z_all, u_all, w_all = [], [], []
+    for i, tk in enumerate(t_eval):
+        z, _, u, w = law(tk, s[i, :m], s[i, m:])
+        z_all.append(z)
+        u_all.append(u)
+        w_all.append(w)
+    return np.array(z_all), np.array(u_all), np.array(w_all)
 
 
 def _model_commands(res, k: int, z_all, u_all, w_all) -> dict:

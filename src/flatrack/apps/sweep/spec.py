@@ -247,33 +247,23 @@ def _draws(sec: Section, key: str, count: int, rng: np.random.Generator) -> list
     return [float(v) for v in values]
 
 
-def sweep_from_dict(data: dict, source: str = "<dict>", base_dir: Path | None = None) -> SweepSpec:
-    """Validate a sweep table (as loaded from TOML)."""
-    top = Section(source, "", data, base_dir)
-    sw = top.table("sweep")
-    name = sw.string("name", Path(source).stem if source != "<dict>" else "sweep")
-    scenario_path = sw.path("scenario")
-    mode = sw.string("mode", "grid", choices=MODES)
+def _seeds(sw: Section) -> list[int]:
+    """``[sweep] seeds``: a count (from ``seed_start``) or a list of distinct whole numbers >= 0."""
     seeds_raw = sw.raw("seeds", 1)
     if isinstance(seeds_raw, list):
         if not seeds_raw or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds_raw):
             raise sw.error("seeds", "must be a count or a non-empty list of whole numbers >= 0")
         if len(set(seeds_raw)) != len(seeds_raw):
             raise sw.error("seeds", "lists a seed twice")
-        seeds = [int(s) for s in seeds_raw]
         sw.raw("seed_start", 0)
-    else:
-        count = sw.number("seeds", 1, lo=1, hi=limits.MAX_SEEDS, integer=True)
-        start = sw.number("seed_start", 0, lo=0, hi=2 ** 62, integer=True)
-        seeds = list(range(start, start + count))
-    points_n = sw.number("points", None, lo=1, hi=limits.MAX_SWEEP_RUNS, integer=True)
-    random_seed = sw.number("random_seed", 0, lo=0, hi=2 ** 62, integer=True)
-    metrics_raw = sw.raw("summary_metrics", list(DEFAULT_METRICS))
-    if not isinstance(metrics_raw, list) or not metrics_raw or not all(isinstance(m, str) for m in metrics_raw):
-        raise sw.error("summary_metrics", "must be a non-empty list of metric names")
-    sw.finish()
+        return [int(s) for s in seeds_raw]
+    count = sw.number("seeds", 1, lo=1, hi=limits.MAX_SEEDS, integer=True)
+    start = sw.number("seed_start", 0, lo=0, hi=2 ** 62, integer=True)
+    return list(range(start, start + count))
 
-    params = top.table("parameters")
+
+def _swept_keys(params: Section, source: str) -> list[str]:
+    """The dotted keys of ``[parameters]``: at least one, each into the scenario and sweepable."""
     keys = list(params.data)
     if not keys:
         raise ScenarioError(source, "parameters", "name at least one parameter to vary")
@@ -282,6 +272,26 @@ def sweep_from_dict(data: dict, source: str = "<dict>", base_dir: Path | None = 
             raise params.error(key, "must be a dotted key into the scenario, e.g. controller.a")
         if key.split(".")[0] in ("name", "description") or key == "trajectory.kind":
             raise params.error(key, "cannot be swept")
+    return keys
+
+
+def sweep_from_dict(data: dict, source: str = "<dict>", base_dir: Path | None = None) -> SweepSpec:
+    """Validate a sweep table (as loaded from TOML)."""
+    top = Section(source, "", data, base_dir)
+    sw = top.table("sweep")
+    name = sw.string("name", Path(source).stem if source != "<dict>" else "sweep")
+    scenario_path = sw.path("scenario")
+    mode = sw.string("mode", "grid", choices=MODES)
+    seeds = _seeds(sw)
+    points_n = sw.number("points", None, lo=1, hi=limits.MAX_SWEEP_RUNS, integer=True)
+    random_seed = sw.number("random_seed", 0, lo=0, hi=2 ** 62, integer=True)
+    metrics_raw = sw.raw("summary_metrics", list(DEFAULT_METRICS))
+    if not isinstance(metrics_raw, list) or not metrics_raw or not all(isinstance(m, str) for m in metrics_raw):
+        raise sw.error("summary_metrics", "must be a non-empty list of metric names")
+    sw.finish()
+
+    params = top.table("parameters")
+    keys = _swept_keys(params, source)
     # Every size is computed from the counts (exact integers) and checked against the caps
     # of flatrack.core.limits before any point, value or draw is built.
     if mode == "grid":

@@ -213,14 +213,9 @@ def simulate_batch(scenario: Scenario, seeds: Sequence[int] | None = None, *,
     if backend not in ("python", "c", "auto"):
         raise FlatrackError(f"unknown backend {backend!r} (python, c or auto)")
     sc = config or scenario.sensing or SensingConfig()
-    if seeds is None:
-        seeds = [sc.sensors.seed]
-    seeds = np.asarray(list(seeds), dtype=np.int64)
-    R = len(seeds)
-    if R == 0:
-        raise FlatrackError("simulate_batch needs at least one seed")
-    dist = _disturbances(sc.disturbances, disturbance_overrides, R)
-    inner, outer, t = _time_grid(scenario, sc, R)
+    seeds = _seed_array(seeds, sc)
+    dist = _disturbances(sc.disturbances, disturbance_overrides, len(seeds))
+    inner, outer, t = _time_grid(scenario, sc, len(seeds))
     notes: list[str] = []
     run, c_metrics, extra = None, None, {}
     if backend != "python":
@@ -245,6 +240,14 @@ def simulate_batch(scenario: Scenario, seeds: Sequence[int] | None = None, *,
     if finish is not None:
         finish(result)
     return result
+
+
+def _seed_array(seeds, sc: SensingConfig) -> np.ndarray:
+    """One int64 seed per robot (R,); default the configuration's ``[sensors] seed``."""
+    seeds = np.asarray(list([sc.sensors.seed] if seeds is None else seeds), dtype=np.int64)
+    if len(seeds) == 0:
+        raise FlatrackError("simulate_batch needs at least one seed")
+    return seeds
 
 
 def _time_grid(scenario: Scenario, sc: SensingConfig, robots: int) -> tuple[float, float, np.ndarray]:
