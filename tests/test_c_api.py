@@ -37,10 +37,10 @@ def test_status_values(ftk):
 
 def test_check_accepts_non_negative_statuses(ftk):
     _, lib = ftk
-    backend_c._check(lib.FTK_OK, "ok")
-    backend_c._check(lib.FTK_FALLBACK, "fallback")
+    backend_c.check_status(lib.FTK_OK, "ok")
+    backend_c.check_status(lib.FTK_FALLBACK, "fallback")
     with pytest.raises(FlatrackError, match=r"status -5"):
-        backend_c._check(lib.FTK_ERR_OVERFLOW, "overflow")
+        backend_c.check_status(lib.FTK_ERR_OVERFLOW, "overflow")
 
 
 def test_version_and_abi_check(ftk):

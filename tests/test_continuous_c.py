@@ -80,7 +80,7 @@ finite = {"allow_nan": False, "allow_infinity": False}
 
 def _c_reference(scenario):
     """The scenario's reference evaluated by its native C evaluator, as an array (3, 2)."""
-    ref = backend_c._reference(scenario, "native", DURATION)
+    ref = backend_c.prepare_reference(scenario, "native", DURATION)
     point = backend_c.ffi.new("ftk_reference_point *")
 
     def evaluate(t):

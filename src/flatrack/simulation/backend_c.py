@@ -38,7 +38,7 @@ from flatrack.simulation.result import SimulationResult, build_result
 from flatrack.simulation.scenario import Scenario
 from flatrack.core.trajectories import PiecewisePolynomialTrajectory, PolynomialTrajectory, Trajectory
 
-__all__ = ["simulate_c", "simulate_batch", "available", "BatchResult", "native_reference", "c_config", "limit_flags",
+__all__ = ["simulate_c", "simulate_batch", "available", "BatchResult", "native_reference", "prepare_reference", "check_status", "c_config", "limit_flags",
            "tracking_metrics_dict"]
 
 try:  # the compiled extension; absent only if the package was not installed with pip
@@ -102,7 +102,7 @@ def _require() -> None:
         raise FlatrackError(f"the C backend is not built ({_IMPORT_ERROR}); reinstall with `pip install -e .`")
 
 
-def _check(status: int, what: str) -> None:
+def check_status(status: int, what: str) -> None:
     """Raise FlatrackError for an error status (< 0); FTK_OK and FTK_FALLBACK (>= 0) are success."""
     if status < 0:
         raise FlatrackError(f"C core: {what}: {ffi.string(lib.ftk_status_string(status)).decode()} (status {status})")
@@ -113,7 +113,7 @@ def c_config(cfg: ControllerConfig):
     _require()
     c = ffi.new("ftk_config *")
     _fill_config(c, cfg)
-    _check(lib.ftk_config_check(c), "controller configuration")
+    check_status(lib.ftk_config_check(c), "controller configuration")
     return c
 
 
@@ -243,7 +243,11 @@ def _agrees(ref: _Reference, trajectory: Trajectory, duration: float) -> bool:
     return True
 
 
-def _reference(scenario: Scenario, reference: str, duration: float) -> _Reference:
+def prepare_reference(scenario: Scenario, reference: str, duration: float) -> _Reference:
+    """The scenario's reference for the C core over ``[0, duration]`` s: ``"native"`` (a C evaluator,
+    checked against the Python one), ``"callback"`` (the Python reference called from C) or ``"auto"``
+    (native where it reproduces the Python reference, else callback); ``.traj`` is the ``ftk_trajectory *``
+    and ``.source`` says which."""
     if reference not in ("auto", "native", "callback"):
         raise FlatrackError(f"reference must be auto, native or callback, got {reference!r}")
     if reference != "callback":
@@ -329,7 +333,7 @@ def simulate_c(scenario: Scenario, *, reference: str = "auto", **options) -> Sim
     n_rows = int(lib.ftk_sim_sample_count(sim))
     if n_rows == 0:
         raise FlatrackError(f"{scenario.name}: invalid simulation settings for the C core")
-    ref = _reference(scenario, reference, scenario.simulation.duration)
+    ref = prepare_reference(scenario, reference, scenario.simulation.duration)
     ini = ffi.new("ftk_initial *")
     i0 = scenario.initial
     ini.x, ini.y, ini.theta, ini.u = i0.x, i0.y, i0.theta, i0.u
@@ -347,7 +351,7 @@ def simulate_c(scenario: Scenario, *, reference: str = "auto", **options) -> Sim
         if isinstance(err, FlatrackError):
             raise err
         raise FlatrackError(f"{scenario.name}: the reference failed during the C run ({err})") from err
-    _check(status, scenario.name)
+    check_status(status, scenario.name)
     # The series are views of the rows (no copies); the time grid is the C one, k / rate_hz.
     t = np.arange(n_rows, dtype=np.float64)
     t *= 1.0 / scenario.simulation.rate_hz  # k * dt, in place
@@ -445,7 +449,7 @@ def simulate_batch(scenario: Scenario, initial_states, gains=None, *, threads: i
         if not (math.isfinite(duration) and duration > 0):
             raise FlatrackError(f"duration must be finite and > 0, got {duration}")
         sim.duration = duration
-    ref = _reference(scenario, reference, float(sim.duration))
+    ref = prepare_reference(scenario, reference, float(sim.duration))
     configs = ffi.new("ftk_config[]", max(n, 1))
     base = scenario.controller
     for i in range(n):
@@ -457,13 +461,13 @@ def simulate_batch(scenario: Scenario, initial_states, gains=None, *, threads: i
     summaries = ffi.new("ftk_run_summary[]", max(n, 1))
     if lib.ftk_sim_sample_count(sim) == 0:
         raise FlatrackError(f"{scenario.name}: invalid simulation settings for the C core")
-    _check(lib.ftk_trajectory_check(ref.traj), f"{scenario.name}: reference")
+    check_status(lib.ftk_trajectory_check(ref.traj), f"{scenario.name}: reference")
     # With the shared inputs valid, any remaining error is per robot (in summaries[i].status).
     status = lib.ftk_simulate_batch(ref.traj, sim, n, configs, initials, summaries, int(threads))
     if ref.error:
         raise FlatrackError(f"{scenario.name}: the reference failed during the C batch ({ref.error[0]})")
     if status == lib.FTK_ERR_THREAD:
-        _check(status, "batch")
+        check_status(status, "batch")
     final = np.empty((n, 4))
     max_err = np.empty(n)
     final_err = np.empty(n)

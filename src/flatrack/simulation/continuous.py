@@ -122,7 +122,7 @@ class _CLoop:
         if status < 0:
             if status == self.lib.FTK_ERR_CAPACITY:
                 raise _Stalled(t)
-            self._backend._check(status, f"{self.name}: continuous right-hand side at t = {t:.6g} s")
+            self._backend.check_status(status, f"{self.name}: continuous right-hand side at t = {t:.6g} s")
         return ds
 
     def solve(self, s0: np.ndarray, t_eval: np.ndarray, sim) -> tuple[np.ndarray, int]:
@@ -143,7 +143,7 @@ class _CLoop:
         if stats.step_too_small:
             raise FlatrackError(f"{self.name}: integration failed at t = {stats.t_stop:.6g} s (the step size fell "
                                 f"below the spacing of the times)")
-        self._backend._check(status, f"{self.name}: continuous integration (stopped at t = {stats.t_stop:.6g} s)")
+        self._backend.check_status(status, f"{self.name}: continuous integration (stopped at t = {stats.t_stop:.6g} s)")
         return out, int(stats.evaluations)
 
 
@@ -154,7 +154,7 @@ def _c_rhs(scenario: Scenario, budget: int) -> _CLoop | None:
     if not backend_c.available():
         return None
     # A callback reference would make the C right-hand side call back into Python: no gain.
-    ref = backend_c._reference(scenario, "auto", scenario.simulation.duration)
+    ref = backend_c.prepare_reference(scenario, "auto", scenario.simulation.duration)
     return _CLoop(scenario, ref, budget) if ref.source == "native" else None
 
 

@@ -385,7 +385,7 @@ def run_batch(scenario, sc: SensingConfig, dist: DisturbanceSpec, seeds: np.ndar
     values = config_values(scenario, sc, dist, inner, outer, controller)
     _fill_config(scfg, values)
     sizes = ffi.new("ftk_sensing_sizes *")
-    core._check(lib.ftk_sensing_check(scfg, sizes), f"{scenario.name}: sensing configuration")
+    core.check_status(lib.ftk_sensing_check(scfg, sizes), f"{scenario.name}: sensing configuration")
     draws = draw_sensors(sc, seeds, t, inner)
     counts = {k: len(v) for k, v in draws.times.items()}
     if sizes.steps != n_samples - 1 or any(getattr(sizes, k) != counts[k] for k in counts):
@@ -412,7 +412,7 @@ def run_batch(scenario, sc: SensingConfig, dist: DisturbanceSpec, seeds: np.ndar
         b.real(rec.track_scale, calibration["track_scale"], r, 1, False)
         b.flags(rec.calibration_used, calibration["used"], r, 1, False)
     cfg = core.c_config(scenario.controller if controller is None else controller.config)
-    ref = core._reference(scenario, "auto", scenario.simulation.duration)
+    ref = core.prepare_reference(scenario, "auto", scenario.simulation.duration)
     ini = ffi.new("ftk_initial *")
     i0 = scenario.initial
     ini.x, ini.y, ini.theta, ini.u = i0.x, i0.y, i0.theta, i0.u
@@ -427,7 +427,7 @@ def run_batch(scenario, sc: SensingConfig, dist: DisturbanceSpec, seeds: np.ndar
         err = ref.error[0]
         raise err if isinstance(err, FlatrackError) else FlatrackError(
             f"{scenario.name}: the reference failed during the C run ({err})")
-    core._check(status, f"{scenario.name}: C sensor loop")
+    core.check_status(status, f"{scenario.name}: C sensor loop")
     rejected = np.array([summaries[i].fixes_rejected for i in range(r)], dtype=int)
     band, window = values["settling_band_m"], values["steady_state_window_s"]
     metrics = [_metrics(summaries[i].metrics, rejected[i], band, window) for i in range(r)]
