@@ -159,15 +159,10 @@ def _arrow_kinds() -> dict:
     return {int: schema.field("i").type, float: schema.field("f").type, str: schema.field("s").type}
 
 
-def _row_table(row: dict) -> pa.Table:
-    """The one-row Arrow table of :func:`row_frame` (the same schema), built without pandas: a tenth
-    of the time."""
-    return _rows_table([row])
-
-
 def _rows_table(rows: list[dict]) -> pa.Table:
-    """The Arrow table of several rows (columns in order of first appearance; a cell missing in a
-    row, e.g. the metrics of a failed run, is null)."""
+    """The Arrow table of several rows, with the schema :func:`row_frame` gives one row, built without
+    pandas (a tenth of the time); columns in order of first appearance, a cell missing in a row
+    (e.g. the metrics of a failed run) is null."""
     kinds = _arrow_kinds()
     clean = [_clean_row(row) for row in rows]
     columns: dict[str, type] = {}
@@ -403,7 +398,7 @@ class ResultStore:
 
     def write(self, row: dict) -> Path:
         """Store one run's row as a one-row file named by its run id (the layout of earlier versions)."""
-        return self._write_table(_row_table(row), self.runs_dir / f"{row['run_id']}.parquet")
+        return self._write_table(_rows_table([row]), self.runs_dir / f"{row['run_id']}.parquet")
 
     def write_rows(self, rows: list[dict]) -> Path:
         """Store the rows of finished runs (a task's chunk) as one chunk file, atomically.
