@@ -203,9 +203,10 @@ def _stored_ids(out):
 
 
 KILL_CASES = {
-    # 40 runs of 60 s at 1 kHz on the C loop: local worker threads in one process (long enough runs
-    # that the kill comes before the last chunk is stored).
-    "threads": (60.0, 1000.0, []),
+    # 40 runs of 600 s at 1 kHz on the C loop: local worker threads in one process. The chunks land
+    # 0.1-0.6 s apart and the last about 2 s after the first (at 60 s runs the whole sweep took 0.1 s
+    # and the kill could come after the last chunk was stored).
+    "threads": (600.0, 1000.0, []),
     # 40 runs of 20 s at 200 Hz: 2 worker processes (a Dask LocalCluster: client, scheduler, nannies, workers).
     "worker processes": (20.0, 200.0, ["--processes"]),
 }
