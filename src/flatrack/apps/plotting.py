@@ -58,10 +58,15 @@ def new_figure(figsize, nrows: int = 1, ncols: int = 1, margins: dict | None = N
         Fixed subplot parameters (``left``, ``right``, ``bottom``, ``top``, ``hspace``, ``wspace``);
         without them :func:`save_figure` lays the figure out tightly.
     """
-    from matplotlib.figure import Figure  # noqa: PLC0415 (matplotlib when a figure is drawn, not at import)
+    from matplotlib import rc_context  # noqa: PLC0415 (matplotlib when a figure is drawn, not at import)
+    from matplotlib.figure import Figure  # noqa: PLC0415
 
     fig = Figure(figsize=figsize)
-    axes = fig.subplots(nrows, ncols, **subplots)
+    # Titles at the top of the axes (plus the usual pad): none of these figures has ticks or labels on
+    # top, so matplotlib's automatic title placement, which lays out every tick label to find such an
+    # overlap, would put them there anyway, at up to 0.15 s per axes of the drawing.
+    with rc_context({"axes.titley": 1.0}):
+        axes = fig.subplots(nrows, ncols, **subplots)
     if margins:
         fig.subplots_adjust(**margins)
     fig._flatrack_fixed = bool(margins)
