@@ -98,11 +98,11 @@ def bench_case4(quick: bool) -> dict:
 
     import flatrack
     from flatrack._ftk import ffi, lib
-    from flatrack.simulation.backend_c import _reference, _settings, c_config
+    from flatrack.simulation.backend_c import _settings, c_config, prepare_reference
 
     scenario = flatrack.load_scenario(CASE4)
     cfg, sim = c_config(scenario.controller), _settings(scenario)
-    ref = _reference(scenario, "native", scenario.simulation.duration)
+    ref = prepare_reference(scenario, "native", scenario.simulation.duration)
     ini = ffi.new("ftk_initial *", {"x": scenario.initial.x, "y": scenario.initial.y,
                                     "theta": scenario.initial.theta, "u": scenario.initial.u})
     n_rows = int(lib.ftk_sim_sample_count(sim))
