@@ -15,7 +15,9 @@
    wall of ``flatrack sweep`` (a fresh process, worker start-up counted; threads, as the C loop
    runs these runs), where the time goes (an instrumented run in this process), the same sweep
    on a Dask LocalCluster of worker processes (``--processes``) and with ``--backend python``.
-5. ``flatrack paper``: wall and CPU time of a fresh process.
+5. ``flatrack paper``: wall and CPU time of a fresh process, against the same report in one
+   process (``--workers 1``) and next to a fixed piece of Python work (the machine's speed at
+   that minute).
 
 Every figure is a median over repeats (spread ``[min, max]``); variants compared with each
 other run round-robin. The results go to ``bench/results.json`` under ``"speed"``.
@@ -284,10 +286,29 @@ def bench_sweep(quick: bool, python_sweep: bool) -> dict:
 # ----------------------------------------------------------------------------- 5. the report
 
 
+#: A fixed amount of single-threaded Python work: its time says how fast the machine is at that minute.
+SPEED_PROBE = [sys.executable, "-c", "s = 0\nfor i in range(3_000_000):\n    s += i * i\n"]
+
+
 def bench_paper(quick: bool) -> dict:
+    """``flatrack paper`` on every CPU and in one process (``--workers 1``, the baseline), round-robin,
+    each next to a run of :data:`SPEED_PROBE` (the machine's speed varies from minute to minute)."""
+    walls = {"default": [], "workers 1": [], "speed probe": []}
+    cpus = {"default": [], "workers 1": []}
     with tempfile.TemporaryDirectory() as tmp:
-        r = _wall(CLI + ["paper", "--out", str(Path(tmp) / "paper"), "-q"], 1 if quick else 3)
-    return {**r, "target_wall_s": 5.0}
+        for i in range(1 if quick else 3):
+            walls["speed probe"].append(_wall(SPEED_PROBE, 1)["wall_s"]["median"])
+            for name, extra in (("default", []), ("workers 1", ["--workers", "1"])):
+                r = _wall(CLI + ["paper", "--out", str(Path(tmp) / f"paper{i}{len(extra)}"), "-q", *extra], 1)
+                walls[name].append(r["wall_s"]["median"])
+                cpus[name].append(r["cpu_s"]["median"])
+    default = statistics.median(walls["default"])
+    return {"wall_s": summary(walls["default"]), "cpu_s": summary(cpus["default"]),
+            "workers_1": {"wall_s": summary(walls["workers 1"]), "cpu_s": summary(cpus["workers 1"])},
+            "speedup_over_workers_1": statistics.median(walls["workers 1"]) / default,
+            "speed_probe_s": summary(walls["speed probe"]),
+            "wall_over_speed_probe": default / statistics.median(walls["speed probe"]),
+            "cpus": len(os.sched_getaffinity(0)), "target_wall_s": 5.0}
 
 
 def main(argv=None) -> int:

@@ -115,3 +115,16 @@ def test_paper_single_case(tmp_path, capsys):
     for line in report.splitlines():
         if line.startswith("![") and "](" in line:
             assert (tmp_path / line.split("](")[1].rstrip(")")).exists()
+
+
+def test_paper_workers_reach_the_report(tmp_path, monkeypatch):
+    # --workers N is the report's worker processes (1: every section in this process).
+    from flatrack.apps import report
+
+    seen = []
+    real = report.run_tasks
+    monkeypatch.setattr(report, "run_tasks", lambda tasks, say, workers=None: seen.append(workers)
+                        or real(tasks, say, workers))
+    assert main(["paper", "--out", str(tmp_path), "--case", "1", "--case", "4", "--no-sensors", "-q",
+                 "--workers", "1"]) == 0
+    assert seen == [1] and (tmp_path / "report.md").is_file()

@@ -148,6 +148,20 @@ def test_out_that_cannot_be_written_is_one_line_before_work_starts(tmp_path, cap
     assert blocker.read_text() == "not a directory\n"
 
 
+@pytest.mark.parametrize("workers", [0, -3, 10 ** 9])
+@pytest.mark.parametrize("command", ["sweep", "compare", "paper"])
+def test_local_worker_counts_are_bounded_before_any_work(capsys, tmp_path, command, workers):
+    # A billion local worker processes would exhaust the machine: refused before the out directory
+    # is made or a file is read.
+    from flatrack.apps.tasks import cpu_count
+
+    out = tmp_path / "out"
+    args = {"sweep": ["sweep", tmp_path / "missing.toml"], "compare": ["compare", "paper"], "paper": ["paper"]}
+    status, stdout, stderr = main(capsys, *args[command], "--workers", workers, "--out", out)
+    one_error_line(status, stdout, stderr, f"--workers must be 1 to {8 * cpu_count()} on this machine", str(workers))
+    assert not out.exists()
+
+
 def test_out_checks_in_a_child_process(tmp_path):
     scenario = write(tmp_path, scenario_text())
     blocker = tmp_path / "a_file"

@@ -78,6 +78,24 @@ def prepare_out(path: str | Path, option: str = "--out") -> Path:
     return out
 
 
+#: Local workers per CPU at most: more buys nothing and, as processes, can exhaust the memory.
+WORKERS_PER_CPU = 8
+
+
+def check_workers(workers: int | None, option: str = "--workers") -> int | None:
+    """``workers`` when it is None or 1 to :data:`WORKERS_PER_CPU` per CPU of this machine, else one
+    :class:`FlatrackError` line naming the option (checked before any work starts)."""
+    if workers is None:
+        return None
+    from flatrack.apps.tasks import cpu_count  # noqa: PLC0415
+
+    most = WORKERS_PER_CPU * cpu_count()
+    if not 1 <= workers <= most:
+        raise FlatrackError(f"{option} must be 1 to {most} on this machine ({WORKERS_PER_CPU} per CPU), "
+                            f"got {workers}")
+    return workers
+
+
 def sampling_warnings(scenario, info: dict) -> list[str]:
     """Warnings about the run: a sampled controller slower than the gains' stability bound."""
     mode = info.get("mode")
@@ -152,9 +170,11 @@ def _cmd_paper(args) -> int:
 
     from flatrack.apps.tasks import TaskError
 
+    workers = check_workers(args.workers)
     prepare_out(out)
     try:
-        report = reproduce_paper(out, progress=progress, cases=args.case, sensors=not args.no_sensors)
+        report = reproduce_paper(out, progress=progress, cases=args.case, sensors=not args.no_sensors,
+                                 workers=workers)
     except TaskError as exc:
         # A section failed for another reason than bad input (exit 2): a failure, not a usage error.
         print(f"flatrack: error: {exc}", file=sys.stderr)
@@ -194,6 +214,8 @@ def build_parser() -> argparse.ArgumentParser:
     paper.add_argument("--case", action="append", type=int, choices=range(1, 7), metavar="N",
                        help="only case N (1-6); repeatable (default: all)")
     paper.add_argument("--no-sensors", action="store_true", help="skip the sensor-based section")
+    paper.add_argument("--workers", type=int, metavar="N",
+                       help="worker processes for the report's sections (default: one per CPU; 1: in this process)")
     paper.add_argument("--quiet", "-q", action="store_true", help="no progress output")
     paper.set_defaults(func=_cmd_paper)
 

@@ -572,8 +572,9 @@ def compare(scenarios, controllers=None, *, out, seeds=1, rate_hz: float | None 
 
 
 def _handler(args) -> int:
-    if args.workers is not None and args.workers < 1:
-        raise FlatrackError(f"--workers must be >= 1, got {args.workers}")
+    from flatrack.apps.cli import check_workers  # noqa: PLC0415
+
+    check_workers(args.workers)
     plan = load_compare(args.compare)
     if args.no_plots:
         plan.plots = False

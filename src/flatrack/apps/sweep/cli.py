@@ -14,8 +14,9 @@ def _handler(args) -> int:
     from flatrack.apps.sweep.runner import run_sweep
     from flatrack.apps.sweep.spec import load_sweep
 
-    if args.workers is not None and args.workers < 1:
-        raise FlatrackError(f"--workers must be >= 1, got {args.workers}")
+    from flatrack.apps.cli import check_workers  # noqa: PLC0415
+
+    check_workers(args.workers)
     if args.scheduler and args.workers is not None:
         raise FlatrackError("--workers applies to the local cluster; an existing --scheduler brings its own workers")
     spec = load_sweep(args.sweep)
