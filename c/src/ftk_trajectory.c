@@ -164,96 +164,116 @@ static ftk_real ppoly_eval(const ftk_real *seg, int coord, ftk_real s, int dx)
     return res;
 }
 
+/* Each kind's position, velocity, acceleration at t: ref = (x, y, x', y', x'', y''). */
+static void sinusoid_eval(const ftk_sinusoid *q, ftk_real t, ftk_real *ref)
+{
+    const ftk_real arg = q->omega * t + q->phase;
+    const ftk_real sn = FTK_SIN(arg), cs = FTK_COS(arg);
+    ref[0] = q->x0 + q->speed * t;
+    ref[1] = q->y0 + q->amplitude * sn;
+    ref[2] = q->speed;
+    ref[3] = q->amplitude * q->omega * cs;
+    ref[4] = 0;
+    ref[5] = -q->amplitude * q->omega * q->omega * sn;
+}
+
+static void figure_eight_eval(const ftk_figure_eight *q, ftk_real t, ftk_real *ref)
+{
+    const ftk_real w = 2 * FTK_PI / q->period;
+    const ftk_real c1 = FTK_COS(w * t), s1 = FTK_SIN(w * t);
+    const ftk_real c2 = FTK_COS(2 * w * t), s2 = FTK_SIN(2 * w * t);
+    ref[0] = q->cx + q->x_amplitude * c1;
+    ref[1] = q->cy + q->y_amplitude * s2;
+    ref[2] = -q->x_amplitude * w * s1;
+    ref[3] = 2 * q->y_amplitude * w * c2;
+    ref[4] = -q->x_amplitude * w * w * c1;
+    ref[5] = -4 * q->y_amplitude * w * w * s2;
+}
+
+static void superellipse_eval(const ftk_superellipse *q, ftk_real t, ftk_real *ref)
+{
+    ftk_superellipse_derivatives(q->radius, 2 * FTK_PI / q->period, q->exponent, t, ref);
+    ref[0] += q->cx;
+    ref[1] += q->cy;
+}
+
+static void polynomial_eval(const ftk_polynomial *q, ftk_real t, ftk_real *ref)
+{
+    size_t k;
+    for (k = 0; k < 3; ++k) {
+        ref[2 * k] = poly_derivative(q->x, q->nx, k, t);
+        ref[2 * k + 1] = poly_derivative(q->y, q->ny, k, t);
+    }
+}
+
+static void circle_eval(const ftk_circle *q, ftk_real t, ftk_real *ref)
+{
+    const ftk_real w = q->speed / q->radius;
+    const ftk_real arg = w * t + q->phase;
+    const ftk_real cs = FTK_COS(arg), sn = FTK_SIN(arg);
+    ref[0] = q->cx + q->radius * cs;
+    ref[1] = q->cy + q->radius * sn;
+    ref[2] = -q->radius * w * sn;
+    ref[3] = q->radius * w * cs;
+    ref[4] = -q->radius * w * w * cs;
+    ref[5] = -q->radius * w * w * sn;
+}
+
+static void piecewise_eval(const ftk_piecewise *q, ftk_real t, ftk_real *ref)
+{
+    const size_t seg = find_interval(q->breaks, q->n_segments, t);
+    const ftk_real s = t - q->breaks[seg];
+    int k;
+    for (k = 0; k < 3; ++k) {
+        ref[2 * k] = ppoly_eval(q->coeffs + seg * 8, 0, s, k);
+        ref[2 * k + 1] = ppoly_eval(q->coeffs + seg * 8, 1, s, k);
+    }
+}
+
+/* A failed evaluation leaves zeros, never a partial or non-finite point. */
+static ftk_status refuse(ftk_real *ref, ftk_status status)
+{
+    int i;
+    for (i = 0; i < 6; ++i) {
+        ref[i] = 0;
+    }
+    return status;
+}
+
 ftk_status ftk_reference_eval_unchecked(const ftk_trajectory *traj, ftk_real t, ftk_real *ref)
 {
     const ftk_trajectory_params *p = &traj->params;
     int i;
     switch (traj->kind) {
-    case FTK_TRAJ_SINUSOID: {
-        const ftk_sinusoid *q = &p->sinusoid;
-        const ftk_real arg = q->omega * t + q->phase;
-        const ftk_real sn = FTK_SIN(arg), cs = FTK_COS(arg);
-        ref[0] = q->x0 + q->speed * t;
-        ref[1] = q->y0 + q->amplitude * sn;
-        ref[2] = q->speed;
-        ref[3] = q->amplitude * q->omega * cs;
-        ref[4] = 0;
-        ref[5] = -q->amplitude * q->omega * q->omega * sn;
+    case FTK_TRAJ_SINUSOID:
+        sinusoid_eval(&p->sinusoid, t, ref);
         break;
-    }
-    case FTK_TRAJ_FIGURE_EIGHT: {
-        const ftk_figure_eight *q = &p->figure_eight;
-        const ftk_real w = 2 * FTK_PI / q->period;
-        const ftk_real c1 = FTK_COS(w * t), s1 = FTK_SIN(w * t);
-        const ftk_real c2 = FTK_COS(2 * w * t), s2 = FTK_SIN(2 * w * t);
-        ref[0] = q->cx + q->x_amplitude * c1;
-        ref[1] = q->cy + q->y_amplitude * s2;
-        ref[2] = -q->x_amplitude * w * s1;
-        ref[3] = 2 * q->y_amplitude * w * c2;
-        ref[4] = -q->x_amplitude * w * w * c1;
-        ref[5] = -4 * q->y_amplitude * w * w * s2;
+    case FTK_TRAJ_FIGURE_EIGHT:
+        figure_eight_eval(&p->figure_eight, t, ref);
         break;
-    }
-    case FTK_TRAJ_SUPERELLIPSE: {
-        const ftk_superellipse *q = &p->superellipse;
-        ftk_superellipse_derivatives(q->radius, 2 * FTK_PI / q->period, q->exponent, t, ref);
-        ref[0] += q->cx;
-        ref[1] += q->cy;
+    case FTK_TRAJ_SUPERELLIPSE:
+        superellipse_eval(&p->superellipse, t, ref);
         break;
-    }
-    case FTK_TRAJ_POLYNOMIAL: {
-        const ftk_polynomial *q = &p->polynomial;
-        size_t k;
-        for (k = 0; k < 3; ++k) {
-            ref[2 * k] = poly_derivative(q->x, q->nx, k, t);
-            ref[2 * k + 1] = poly_derivative(q->y, q->ny, k, t);
-        }
+    case FTK_TRAJ_POLYNOMIAL:
+        polynomial_eval(&p->polynomial, t, ref);
         break;
-    }
-    case FTK_TRAJ_CIRCLE: {
-        const ftk_circle *q = &p->circle;
-        const ftk_real w = q->speed / q->radius;
-        const ftk_real arg = w * t + q->phase;
-        const ftk_real cs = FTK_COS(arg), sn = FTK_SIN(arg);
-        ref[0] = q->cx + q->radius * cs;
-        ref[1] = q->cy + q->radius * sn;
-        ref[2] = -q->radius * w * sn;
-        ref[3] = q->radius * w * cs;
-        ref[4] = -q->radius * w * w * cs;
-        ref[5] = -q->radius * w * w * sn;
+    case FTK_TRAJ_CIRCLE:
+        circle_eval(&p->circle, t, ref);
         break;
-    }
-    case FTK_TRAJ_PIECEWISE: {
-        const ftk_piecewise *q = &p->piecewise;
-        const size_t seg = find_interval(q->breaks, q->n_segments, t);
-        const ftk_real s = t - q->breaks[seg];
-        int k;
-        for (k = 0; k < 3; ++k) {
-            ref[2 * k] = ppoly_eval(q->coeffs + seg * 8, 0, s, k);
-            ref[2 * k + 1] = ppoly_eval(q->coeffs + seg * 8, 1, s, k);
-        }
+    case FTK_TRAJ_PIECEWISE:
+        piecewise_eval(&p->piecewise, t, ref);
         break;
-    }
     case FTK_TRAJ_CALLBACK:
         if (p->callback.fn(p->callback.user, t, ref) != 0) {
-            for (i = 0; i < 6; ++i) {
-                ref[i] = 0;
-            }
-            return FTK_ERR_REFERENCE;
+            return refuse(ref, FTK_ERR_REFERENCE);
         }
         break;
     default:
-        for (i = 0; i < 6; ++i) {
-            ref[i] = 0;
-        }
-        return FTK_ERR_RANGE;
+        return refuse(ref, FTK_ERR_RANGE);
     }
     for (i = 0; i < 6; ++i) {
         if (!FTK_FINITE(ref[i])) {
-            for (i = 0; i < 6; ++i) {
-                ref[i] = 0;
-            }
-            return FTK_ERR_REFERENCE;
+            return refuse(ref, FTK_ERR_REFERENCE);
         }
     }
     return FTK_OK;
