@@ -20,7 +20,9 @@
    that minute).
 
 Every figure is a median over repeats (spread ``[min, max]``); variants compared with each
-other run round-robin. The results go to ``bench/results.json`` under ``"speed"``.
+other run round-robin. The speed probe (a fixed piece of Python work, 0.33-0.66 s on the machine of
+bench/README.md depending on the minute) runs before the first section and after each, into
+``machine.speed_probe_s``. The results go to ``bench/results.json`` under ``"speed"``.
 
 Usage: ``python bench/bench_speed.py [--quick] [--no-write] [--skip-python-sweep]``
 """
@@ -318,6 +320,7 @@ def main(argv=None) -> int:
     parser.add_argument("--skip-python-sweep", action="store_true", help="no sweep on the python backend")
     args = parser.parse_args(argv)
     res = {"machine": machine(), "date_utc": time.strftime("%Y-%m-%d %H:%M", time.gmtime())}
+    probes = [_wall(SPEED_PROBE, 1)["wall_s"]["median"]]
     for name, fn in (("startup", lambda: bench_startup(args.quick)), ("case4", lambda: bench_case4(args.quick)),
                      ("sensing", lambda: bench_sensing(args.quick)),
                      ("sweep", lambda: bench_sweep(args.quick, not args.skip_python_sweep)),
@@ -325,7 +328,10 @@ def main(argv=None) -> int:
         start = time.perf_counter()
         res[name] = fn()
         print(f"{name}: {time.perf_counter() - start:.0f} s", file=sys.stderr, flush=True)
+        probes.append(_wall(SPEED_PROBE, 1)["wall_s"]["median"])
     res["machine"]["load_average_at_end"] = list(os.getloadavg())
+    # The speed probe before the first section and after each: how fast the machine was meanwhile.
+    res["machine"]["speed_probe_s"] = probes
     print(json.dumps(res, indent=2))
     if not args.no_write:
         store_results("speed", res)
