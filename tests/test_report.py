@@ -6,6 +6,7 @@ import os
 import re
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -147,6 +148,28 @@ def test_a_worker_that_dies_fails_its_task_without_hanging():
     try:
         with pytest.raises(TaskError, match="the dying section failed: its worker process stopped"):
             run_tasks([Task("a", "the dying section", _dies), Task("b", "task b", _twice, (1,))],
+                      lambda m: None, 2)
+    finally:
+        signal.alarm(0)
+
+
+def _sleeps(say, seconds):
+    time.sleep(seconds)
+    return seconds
+
+
+def test_a_dying_worker_is_named_even_when_another_task_fails_with_it():
+    # The pool fails every running task when one worker dies: the one-line error must name the task
+    # of the process that died, not the first of the tasks that were running.
+    import signal
+
+    from flatrack.apps.tasks import Task, TaskError, run_tasks
+
+    signal.signal(signal.SIGALRM, signal.default_int_handler)
+    signal.alarm(120)
+    try:
+        with pytest.raises(TaskError, match="^the dying section failed: its worker process stopped"):
+            run_tasks([Task("a", "the sleeping section", _sleeps, (30.0,)), Task("b", "the dying section", _dies)],
                       lambda m: None, 2)
     finally:
         signal.alarm(0)

@@ -169,7 +169,8 @@ def gap_table(rows: list[dict]) -> list[str]:
 def _figure(rows: list[dict], path: Path):
     from flatrack.apps.plotting import PANEL_ROW_MARGINS, new_figure, save_figure  # noqa: PLC0415
 
-    fig, axes = new_figure((10, 3.6), 1, len({r["robot"] for r in rows}), margins=PANEL_ROW_MARGINS, squeeze=False)
+    fig, axes = new_figure((10, 3.6), 1, len({r["robot"] for r in rows}), margins=PANEL_ROW_MARGINS,
+                           titles_at_top=True, squeeze=False)  # log axes: no offset text
     case = rows[0]["case"]
     for ax, robot in zip(axes[0], dict.fromkeys(r["robot"] for r in rows)):
         for r in (r for r in rows if r["robot"] == robot and r["case"] == case):

@@ -45,7 +45,8 @@ _PANELS_MARGINS = {"left": 0.12, "right": 0.97, "bottom": 0.1, "top": 0.93, "hsp
 PANEL_ROW_MARGINS = {"left": 0.065, "right": 0.985, "bottom": 0.14, "top": 0.92, "wspace": 0.26}
 
 
-def new_figure(figsize, nrows: int = 1, ncols: int = 1, margins: dict | None = None, **subplots):
+def new_figure(figsize, nrows: int = 1, ncols: int = 1, margins: dict | None = None, *,
+               titles_at_top: bool = False, **subplots):
     """A figure and its axes, without pyplot.
 
     Parameters
@@ -57,15 +58,17 @@ def new_figure(figsize, nrows: int = 1, ncols: int = 1, margins: dict | None = N
     margins : dict, optional
         Fixed subplot parameters (``left``, ``right``, ``bottom``, ``top``, ``hspace``, ``wspace``);
         without them :func:`save_figure` lays the figure out tightly.
+    titles_at_top : bool
+        Axes titles at the top of their axes (plus the usual pad) instead of matplotlib's automatic
+        placement, which lays out every tick label of the axes (up to 0.15 s per axes) to lift a
+        title above top ticks or a y-axis offset text (``1e-5``). For figures that have neither
+        whatever their data, such as log-scale or fixed-range panels.
     """
     from matplotlib import rc_context  # noqa: PLC0415 (matplotlib when a figure is drawn, not at import)
     from matplotlib.figure import Figure  # noqa: PLC0415
 
     fig = Figure(figsize=figsize)
-    # Titles at the top of the axes (plus the usual pad): none of these figures has ticks or labels on
-    # top, so matplotlib's automatic title placement, which lays out every tick label to find such an
-    # overlap, would put them there anyway, at up to 0.15 s per axes of the drawing.
-    with rc_context({"axes.titley": 1.0}):
+    with rc_context({"axes.titley": 1.0} if titles_at_top else {}):
         axes = fig.subplots(nrows, ncols, **subplots)
     if margins:
         fig.subplots_adjust(**margins)

@@ -82,7 +82,8 @@ def _mismatch_figure(results: dict, path: Path) -> Path:
     """Steady-state error against the wheel-radius mismatch, one panel per case, one line per loop."""
     from flatrack.apps.plotting import PANEL_ROW_MARGINS, new_figure, save_figure  # noqa: PLC0415
 
-    fig, axes = new_figure((11, 3.6), 1, len(results), margins=PANEL_ROW_MARGINS, squeeze=False)
+    fig, axes = new_figure((11, 3.6), 1, len(results), margins=PANEL_ROW_MARGINS, titles_at_top=True,
+                           squeeze=False)  # log axes: no offset text
     for ax, (label, by_loop) in zip(axes[0], results.items()):
         for loop, marker in zip(LOOPS, ("o", "s", "^")):
             vals = [_point(by_loop[loop], "wheel_radius_scale", s) for s in MISMATCH_SCALES]

@@ -74,7 +74,8 @@ def _draw_error_bands(panels: list[dict], path: Path) -> Path:
     """One panel per case: the 5-95 % band and median of |e| over the seeds, and the ideal-sensor run."""
     from flatrack.apps.plotting import PANEL_ROW_MARGINS, new_figure, save_figure  # noqa: PLC0415 (when drawing)
 
-    fig, axes = new_figure((11, 3.8), 1, len(panels), margins=PANEL_ROW_MARGINS, squeeze=False)
+    fig, axes = new_figure((11, 3.8), 1, len(panels), margins=PANEL_ROW_MARGINS, titles_at_top=True,
+                           squeeze=False)  # log axes: no offset text
     axes = axes[0]
     for ax, p in zip(axes, panels):
         ax.fill_between(p["t"], p["q05"], p["q95"], alpha=0.3, label=f"5-95 % of {p['seeds']} seeds")
@@ -94,7 +95,8 @@ def _draw_mismatch(mismatch: dict, labels: list[str], path: Path) -> Path:
     """Steady-state error against the wheel-radius and track-width mismatch, median and 5-95 %."""
     from flatrack.apps.plotting import PANEL_ROW_MARGINS, new_figure, save_figure  # noqa: PLC0415 (when drawing)
 
-    fig, axes = new_figure((11, 3.6), 1, len(labels), margins=PANEL_ROW_MARGINS, squeeze=False)
+    fig, axes = new_figure((11, 3.6), 1, len(labels), margins=PANEL_ROW_MARGINS, titles_at_top=True,
+                           squeeze=False)  # log axes: no offset text
     axes = axes[0]
     for ax, lab in zip(axes, labels):
         for kind, marker in (("wheel_radius_scale", "o"), ("track_width_scale", "s")):

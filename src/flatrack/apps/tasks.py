@@ -16,6 +16,9 @@ travels back, pickled.
   :class:`flatrack.errors.FlatrackError` for bad input as raised, and
   :class:`TaskError` for anything else, a worker that died, or a value that
   cannot travel back. The other workers are stopped; nothing waits forever.
+  When a worker dies, every task still running fails with it; the failure
+  names the task that was running in the process that died (each worker
+  says on the pipe which task it starts).
 - Where processes cannot be forked (not POSIX) or there is one CPU, the tasks
   run here, one after another, in the order given.
 """
@@ -35,6 +38,8 @@ __all__ = ["Task", "TaskError", "run_tasks", "cpu_count"]
 
 #: Longest progress line sent from a worker, bytes: below POSIX's PIPE_BUF (512 at least, 4096 on Linux).
 _LINE_BYTES = 500
+#: First byte of a line that says which task a worker starts (``\x00<pid> <task name>``), not progress.
+_STARTS = b"\x00"
 
 
 class TaskError(FlatrackError):
@@ -153,19 +158,25 @@ def _worker_say(message: str) -> None:
     os.write(_PIPE, data)
 
 
-def _worker_call(fn, args):
+def _worker_call(name, fn, args):
+    os.write(_PIPE, _STARTS + f"{os.getpid()} {name}".encode()[:_LINE_BYTES - 2] + b"\n")
     return _outcome(fn, args, _worker_say)
 
 
 # ------------------------------------------------------------------ parent side
 
-def _relay(fd: int, say) -> None:
-    """Pass the workers' lines on until every write end is closed (the workers have exited)."""
+def _relay(fd: int, say, started: dict) -> None:
+    """Pass the workers' lines on until every write end is closed (the workers have exited); the
+    task each worker process started last goes into ``started`` (process id -> task name)."""
     pending = b""
     with os.fdopen(fd, "rb", buffering=0) as pipe:
         while chunk := pipe.read(65536):
             *lines, pending = (pending + chunk).split(b"\n")
             for line in lines:
+                if line.startswith(_STARTS):
+                    pid, _, name = line[1:].decode(errors="replace").partition(" ")
+                    started[int(pid)] = name
+                    continue
                 try:
                     say(line.decode(errors="replace"))
                 except Exception:  # noqa: BLE001 - keep draining, or a worker would block on a full pipe
@@ -187,16 +198,18 @@ def _run_forked(tasks, say, workers: int):
     read_fd, write_fd = os.pipe()
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("fork"),
                                initializer=_worker_init, initargs=(write_fd,))
-    relay = threading.Thread(target=_relay, args=(read_fd, say), name="flatrack-progress", daemon=True)
+    started: dict[int, str] = {}
+    relay = threading.Thread(target=_relay, args=(read_fd, say, started), name="flatrack-progress", daemon=True)
     values, seconds, running, waiting = {}, {}, {}, list(tasks)
     failed = None
     try:
         def start_ready():
             for t in [t for t in waiting if all(d in values for d in t.after)]:
                 waiting.remove(t)
-                running[pool.submit(_worker_call, t.fn, t.args + tuple(values[d] for d in t.after))] = t
+                running[pool.submit(_worker_call, t.name, t.fn, t.args + tuple(values[d] for d in t.after))] = t
 
         start_ready()
+        processes = list(getattr(pool, "_processes", {}).values())  # forked at the first submit
         # The first submit forked every worker with a copy of the write end: close ours, so that the
         # relay sees the end of the pipe when the last worker exits (or dies).
         os.close(write_fd)
@@ -204,13 +217,14 @@ def _run_forked(tasks, say, workers: int):
         relay.start()
         while running and failed is None:
             done, _ = wait(running, return_when=FIRST_COMPLETED)
-            for future in done:
+            for future in sorted(done, key=lambda f: tasks.index(running[f])):
                 t = running.pop(future)
                 try:
                     status, value, extra = future.result()
                 except Exception as exc:  # noqa: BLE001 - a dead worker, a value that did not pickle
+                    # None: attributed to the task of the worker that died, once the relay has read all.
                     failed = (t, f"its worker process stopped or its result could not be returned "
-                                 f"({_one_line(exc)})", False)
+                                 f"({_one_line(exc)})", None)
                     break
                 if status == "error":
                     failed = (t, value, extra)
@@ -230,5 +244,16 @@ def _run_forked(tasks, say, workers: int):
         else:
             os.close(read_fd)
     if failed is not None:
+        if failed[2] is None:
+            failed = (_died(processes, started, tasks) or failed[0],) + failed[1:]
         _raise(*failed)
     return values, seconds
+
+
+def _died(processes, started: dict, tasks):
+    """The task that was running in the one worker process that died (not stopped by the pool), if known."""
+    dead = [p.pid for p in processes if p.exitcode not in (None, 0, -signal.SIGTERM)]
+    names = {started.get(pid) for pid in dead}
+    if len(dead) == 1 and None not in names:
+        return next(t for t in tasks if t.name in names)
+    return None
