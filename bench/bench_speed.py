@@ -30,6 +30,7 @@ Usage: ``python bench/bench_speed.py [--quick] [--no-write] [--skip-python-sweep
 from __future__ import annotations
 
 import argparse
+import compileall
 import json
 import os
 import shutil
@@ -50,6 +51,9 @@ SENSING = ROOT / "src" / "flatrack" / "scenarios" / "sensing"
 CASE4 = PAPER / "case4_cubic_polynomial_A.toml"
 BUILD = ROOT / "c" / "build"
 ENV = {**os.environ, "PYTHONPATH": str(ROOT / "src") + os.pathsep + os.environ.get("PYTHONPATH", "")}
+# Compiled bytecode kept, as on a user's machine after the first run (some machines set
+# PYTHONDONTWRITEBYTECODE, and every fresh process would compile flatrack's modules again).
+ENV.pop("PYTHONDONTWRITEBYTECODE", None)
 CLI = [sys.executable, "-m", "flatrack.apps.cli"]
 
 
@@ -320,6 +324,7 @@ def main(argv=None) -> int:
     parser.add_argument("--skip-python-sweep", action="store_true", help="no sweep on the python backend")
     args = parser.parse_args(argv)
     res = {"machine": machine(), "date_utc": time.strftime("%Y-%m-%d %H:%M", time.gmtime())}
+    compileall.compile_dir(ROOT / "src" / "flatrack", quiet=1)
     probes = [_wall(SPEED_PROBE, 1)["wall_s"]["median"]]
     for name, fn in (("startup", lambda: bench_startup(args.quick)), ("case4", lambda: bench_case4(args.quick)),
                      ("sensing", lambda: bench_sensing(args.quick)),
