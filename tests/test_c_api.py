@@ -31,8 +31,8 @@ def test_status_values(ftk):
     # >= 0: the outputs are valid (FTK_FALLBACK: the safe fallback command); < 0: an error
     assert lib.FTK_OK == 0 and lib.FTK_FALLBACK == 1
     errors = [lib.FTK_ERR_NULL, lib.FTK_ERR_NONFINITE, lib.FTK_ERR_RANGE, lib.FTK_ERR_TIME, lib.FTK_ERR_OVERFLOW,
-              lib.FTK_ERR_REFERENCE, lib.FTK_ERR_CAPACITY, lib.FTK_ERR_THREAD, lib.FTK_ERR_ABI]
-    assert errors == list(range(-1, -10, -1))
+              lib.FTK_ERR_REFERENCE, lib.FTK_ERR_CAPACITY, lib.FTK_ERR_THREAD, lib.FTK_ERR_ABI, lib.FTK_ERR_BUDGET]
+    assert errors == list(range(-1, -11, -1))
 
 
 def test_check_accepts_non_negative_statuses(ftk):

@@ -106,14 +106,16 @@ typedef enum ftk_status {
     /** The reference could not be evaluated: the callback reported an error or
      *  returned a non-finite value. */
     FTK_ERR_REFERENCE = -6,
-    /** A caller-provided output buffer is too small, or an evaluation
-     *  budget is spent (ftk_continuous_rhs). */
+    /** A caller-provided output buffer or workspace is too small. */
     FTK_ERR_CAPACITY = -7,
     /** A worker thread could not be started (batch simulator). */
     FTK_ERR_THREAD = -8,
     /** The program and the library disagree on the API version or on ftk_real
      *  (FTK_USE_FLOAT); see ftk_abi_check. */
-    FTK_ERR_ABI = -9
+    FTK_ERR_ABI = -9,
+    /** An evaluation budget (ftk_eval_budget) is spent: ftk_continuous_rhs,
+     *  ftk_continuous_solve. */
+    FTK_ERR_BUDGET = -10
 } ftk_status;
 
 /** Motion direction rule (the eps rule at the singular speed u = 0). */
@@ -570,7 +572,7 @@ typedef struct ftk_eval_budget {
  * @param s       FTK_CONTINUOUS_STATES values
  * @param ds      receives FTK_CONTINUOUS_STATES values (zeros on an error)
  * @param budget  counts the call (may be NULL: no limit)
- * @return FTK_OK; FTK_FALLBACK (the law's fallback command was used); FTK_ERR_CAPACITY if the
+ * @return FTK_OK; FTK_FALLBACK (the law's fallback command was used); FTK_ERR_BUDGET if the
  *         budget was already spent (the call is not counted); FTK_ERR_REFERENCE; FTK_ERR_NULL,
  *         FTK_ERR_NONFINITE or FTK_ERR_RANGE for bad inputs (a non-finite state among them).
  */
@@ -604,7 +606,7 @@ typedef struct ftk_continuous_stats {
  * @param s_out    receives n_out rows of FTK_CONTINUOUS_STATES values (row-major); zeros on an error
  * @param budget   counts every evaluation (may be NULL: no limit)
  * @param stats    receives the counts (may be NULL)
- * @return FTK_OK; FTK_ERR_CAPACITY if the budget was spent (stats->t_stop: when);
+ * @return FTK_OK; FTK_ERR_BUDGET if the budget was spent (stats->t_stop: when);
  *         FTK_ERR_RANGE for invalid settings or output times, or if the step size fell below the
  *         spacing of the times (stats->step_too_small = 1);
  *         FTK_ERR_NONFINITE if the state stopped being finite (or a non-finite input);

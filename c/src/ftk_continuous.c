@@ -39,7 +39,7 @@ static ftk_status rhs_core(const ftk_config *cfg, const ftk_trajectory *traj, ft
     if (budget != NULL) {
         /* Counted before anything else can fail, as the Python right-hand side counts every call. */
         if (budget->used >= budget->limit) {
-            return FTK_ERR_CAPACITY;
+            return FTK_ERR_BUDGET;
         }
         ++budget->used;
     }

@@ -29,6 +29,8 @@ const char *ftk_status_string(ftk_status status)
         return "a worker thread could not be started";
     case FTK_ERR_ABI:
         return "the program and the library disagree on the version or on ftk_real";
+    case FTK_ERR_BUDGET:
+        return "the evaluation budget is spent";
     }
     return "unknown status";
 }

@@ -106,7 +106,7 @@ static void test_budget_and_errors(void)
     CHECK_STATUS(ftk_continuous_rhs(&cfg, &traj, 0.0, s, ds, &budget), FTK_OK);
     CHECK_STATUS(ftk_continuous_rhs(&cfg, &traj, 0.1, s, ds, &budget), FTK_OK);
     CHECK(budget.used == 2);
-    CHECK_STATUS(ftk_continuous_rhs(&cfg, &traj, 0.2, s, ds, &budget), FTK_ERR_CAPACITY);
+    CHECK_STATUS(ftk_continuous_rhs(&cfg, &traj, 0.2, s, ds, &budget), FTK_ERR_BUDGET);
     CHECK(budget.used == 2);
     for (i = 0; i < FTK_CONTINUOUS_STATES; ++i) {
         CHECK(ds[i] == 0);
@@ -209,7 +209,7 @@ static void test_solve_budget_and_errors(void)
     ftk_continuous_stats stats;
     int i;
     CHECK_STATUS(ftk_continuous_solve(&cfg, &traj, s0, &settings, t_out, 3, s_out, &budget, &stats),
-                 FTK_ERR_CAPACITY);
+                 FTK_ERR_BUDGET);
     CHECK(budget.used == 100 && stats.evaluations == 100);
     CHECK(stats.t_stop > 0 && stats.t_stop < 2.0);
     for (i = 0; i < 3 * FTK_CONTINUOUS_STATES; ++i) {

@@ -14,7 +14,7 @@ static void test_status_values(void)
     CHECK(FTK_OK == 0 && FTK_FALLBACK == 1);
     CHECK(FTK_ERR_NULL == -1 && FTK_ERR_NONFINITE == -2 && FTK_ERR_RANGE == -3 && FTK_ERR_TIME == -4);
     CHECK(FTK_ERR_OVERFLOW == -5 && FTK_ERR_REFERENCE == -6 && FTK_ERR_CAPACITY == -7);
-    CHECK(FTK_ERR_THREAD == -8 && FTK_ERR_ABI == -9);
+    CHECK(FTK_ERR_THREAD == -8 && FTK_ERR_ABI == -9 && FTK_ERR_BUDGET == -10);
 }
 
 static void test_status_strings(void)
@@ -25,11 +25,11 @@ static void test_status_strings(void)
     CHECK(strcmp(ftk_status_string((ftk_status)2), "unknown status") == 0);
     CHECK(strcmp(ftk_status_string(FTK_OK), "ok") == 0);
     /* every status has its own description */
-    for (s = FTK_ERR_ABI; s <= FTK_FALLBACK; ++s) {
+    for (s = FTK_ERR_BUDGET; s <= FTK_FALLBACK; ++s) {
         int t;
         const char *text = ftk_status_string((ftk_status)s);
         CHECK(text != NULL && strlen(text) > 0 && strcmp(text, unknown) != 0);
-        for (t = FTK_ERR_ABI; t < s; ++t) {
+        for (t = FTK_ERR_BUDGET; t < s; ++t) {
             CHECK(strcmp(text, ftk_status_string((ftk_status)t)) != 0);
         }
     }

@@ -30,7 +30,7 @@ typedef double ftk_real;
 typedef enum ftk_status {
     FTK_OK = 0, FTK_FALLBACK = 1, FTK_ERR_NULL = -1, FTK_ERR_NONFINITE = -2, FTK_ERR_RANGE = -3,
     FTK_ERR_TIME = -4, FTK_ERR_OVERFLOW = -5, FTK_ERR_REFERENCE = -6, FTK_ERR_CAPACITY = -7,
-    FTK_ERR_THREAD = -8, FTK_ERR_ABI = -9
+    FTK_ERR_THREAD = -8, FTK_ERR_ABI = -9, FTK_ERR_BUDGET = -10
 } ftk_status;
 typedef enum ftk_direction { FTK_FORWARD = 0, FTK_BIDIRECTIONAL = 1 } ftk_direction;
 

@@ -120,7 +120,7 @@ class _CLoop:
         status = self.lib.ftk_continuous_rhs(self.cfg, self.ref.traj, t, from_buffer("double[]", s),
                                              from_buffer("double[]", ds), self.counter)
         if status < 0:
-            if status == self.lib.FTK_ERR_CAPACITY:
+            if status == self.lib.FTK_ERR_BUDGET:
                 raise _Stalled(t)
             self._backend.check_status(status, f"{self.name}: continuous right-hand side at t = {t:.6g} s")
         return ds
@@ -138,7 +138,7 @@ class _CLoop:
         status = lib.ftk_continuous_solve(self.cfg, self.ref.traj, ffi.from_buffer("double[]", s0), settings,
                                           ffi.from_buffer("double[]", t_eval), len(t_eval),
                                           ffi.from_buffer("double[]", out), self.counter, stats)
-        if status == lib.FTK_ERR_CAPACITY:
+        if status == lib.FTK_ERR_BUDGET:
             raise _Stalled(stats.t_stop)
         if stats.step_too_small:
             raise FlatrackError(f"{self.name}: integration failed at t = {stats.t_stop:.6g} s (the step size fell "
