@@ -299,6 +299,8 @@ SPEED_PROBE = [sys.executable, "-c", "s = 0\nfor i in range(3_000_000):\n    s +
 def bench_paper(quick: bool) -> dict:
     """``flatrack paper`` on every CPU and in one process (``--workers 1``, the baseline), round-robin,
     each next to a run of :data:`SPEED_PROBE` (the machine's speed varies from minute to minute)."""
+    from flatrack.cpus import cpu_count
+
     walls = {"default": [], "workers 1": [], "speed probe": []}
     cpus = {"default": [], "workers 1": []}
     with tempfile.TemporaryDirectory() as tmp:
@@ -314,7 +316,7 @@ def bench_paper(quick: bool) -> dict:
             "speedup_over_workers_1": statistics.median(walls["workers 1"]) / default,
             "speed_probe_s": summary(walls["speed probe"]),
             "wall_over_speed_probe": default / statistics.median(walls["speed probe"]),
-            "cpus": len(os.sched_getaffinity(0)), "target_wall_s": 5.0}
+            "cpus": cpu_count(), "target_wall_s": 5.0}
 
 
 def main(argv=None) -> int:

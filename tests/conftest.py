@@ -59,3 +59,16 @@ def trajectory_of_kind(kind: str) -> tr.Trajectory:
 def cubic():
     """The paper's cubic polynomial reference (case 4)."""
     return tr.polynomial(CUBIC_X, CUBIC_Y)
+
+
+def runs_of(path: Path) -> list[str]:
+    """Run ids stored in one run file of a sweep's results store."""
+    import pyarrow.parquet as pq
+
+    return pq.read_table(path, columns=["run_id"]).column("run_id").to_pylist()
+
+
+def stored_ids(out: Path) -> list[str]:
+    """Every run id in the run files of the results store ``out`` (a sweep's ``--out``), sorted; a run
+    stored twice appears twice. Private temporary files (``.tmp-...``) are not run files."""
+    return sorted(rid for p in (out / "runs").glob("*.parquet") if not p.name.startswith(".") for rid in runs_of(p))

@@ -33,6 +33,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
+from conftest import runs_of, stored_ids
 from flatrack.apps.sweep import ResultStore, load_sweep, run_sweep, sweep_from_dict
 from flatrack.apps.sweep.store import BASE_HASH_KEY, STALE_TEMP_S, is_stale_temp, temp_path
 from flatrack.errors import FlatrackError
@@ -166,19 +167,9 @@ def reference(base_dir, request):
     return spec, out, df
 
 
-def runs_of(path: Path) -> list[str]:
-    """Run ids stored in one run file."""
-    return pq.read_table(path, columns=["run_id"]).column("run_id").to_pylist()
-
-
 def file_of(out: Path, rid: str) -> Path:
     """The run file of ``out`` that holds run ``rid``."""
     return next(p for p in sorted((out / "runs").glob("*.parquet")) if rid in runs_of(p))
-
-
-def stored_ids(out: Path) -> list[str]:
-    """Every run id in the run files of ``out``, sorted (a run stored twice appears twice)."""
-    return sorted(rid for p in (out / "runs").glob("*.parquet") for rid in runs_of(p))
 
 
 def copy_store(reference, tmp_path) -> tuple:

@@ -9,9 +9,9 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-import pyarrow.parquet as pq
 import pytest
 
+from conftest import stored_ids
 from flatrack.errors import FlatrackError
 from flatrack.apps.sweep import ResultStore, load_sweep, run_id, run_sweep, sweep_from_dict
 from flatrack.apps.sweep.store import temp_path
@@ -197,11 +197,6 @@ def _group_gone(pgid: int, timeout: float = 15.0) -> bool:
     return False
 
 
-def _stored_ids(out):
-    return sorted(rid for p in (out / "runs").glob("*.parquet") if not p.name.startswith(".")
-                  for rid in pq.read_table(p, columns=["run_id"]).column("run_id").to_pylist())
-
-
 KILL_CASES = {
     # 40 runs of 600 s at 1 kHz on the C loop: local worker threads in one process. The chunks land
     # 0.1-0.6 s apart and the last about 2 s after the first (at 60 s runs the whole sweep took 0.1 s
@@ -252,7 +247,7 @@ seeds = 10
         proc.wait(timeout=30)
     assert _group_gone(pgid), "processes of the killed sweep are still alive"
     assert proc.returncode == -signal.SIGKILL
-    stored_at_kill = _stored_ids(out)
+    stored_at_kill = stored_ids(out)
     assert 1 <= len(stored_at_kill) < 40 and len(set(stored_at_kill)) == len(stored_at_kill)
 
     resumed = subprocess.run(cmd[:-3] + ["--resume", "--no-progress", "--quiet"], capture_output=True,
@@ -267,7 +262,7 @@ seeds = 10
     assert len(got) == 40 and got.index.is_unique
     assert list(got.index) == list(want.index)
     assert (got["status"] == "ok").all()
-    assert _stored_ids(out) == sorted(want.index)          # every run in exactly one run file
+    assert stored_ids(out) == sorted(want.index)          # every run in exactly one run file
     assert not list((out / "runs").glob(".tmp-*"))
     for col in METRIC_COLUMNS + ["seed", "disturbances.wheel_radius_scale", "run_index"]:
         assert np.array_equal(got[col].to_numpy(), want[col].to_numpy()), col

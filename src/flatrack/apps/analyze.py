@@ -79,10 +79,12 @@ def _poles_text(poles) -> str:
 
 
 def _report(scenario, analyses, speed, rate, delta, noise) -> str:
+    from flatrack.control.analysis import todays_formula  # noqa: PLC0415
+
     g = scenario.controller.gains
     lines = [f"{scenario.name}: outer loops per axis of p'' = a + d, y = p + n (docs/robust.md)",
              f"  wheel-radius error {delta:+.3g} at the reference's V = {speed:.3g} m/s, path rate "
-             f"Omega = {rate:.3g} rad/s; today's formula kd V delta / kp = {g.kd * speed * delta / g.kp:.3g} m"]
+             f"Omega = {rate:.3g} rad/s; today's formula kd V delta / kp = {todays_formula(g, speed, delta):.3g} m"]
     for a in analyses:
         tf = a.extra["transfer_functions"]
         lines += ["", f"{a.loop.name} ({a.loop.gains.describe()})",
@@ -152,7 +154,7 @@ def handler(args) -> int:
     """Run ``flatrack analyze``; returns the exit status."""
     from flatrack.api import load_scenario  # noqa: PLC0415
     from flatrack.apps.cli import prepare_out  # noqa: PLC0415
-    from flatrack.control.analysis import analyse_loop, standard_loops  # noqa: PLC0415
+    from flatrack.control.analysis import analyse_loop, standard_loops, todays_formula  # noqa: PLC0415
     from flatrack.errors import FlatrackError  # noqa: PLC0415
     from flatrack.strict_json import write_json  # noqa: PLC0415
 
@@ -169,7 +171,7 @@ def handler(args) -> int:
     out = prepare_out(args.out if args.out else f"analysis_{Path(args.scenario).stem}")
     payload = {"scenario": scenario.name, "source": str(args.scenario), "wheel_radius_delta": args.delta,
                "reference_speed_m_s": speed, "reference_path_rate_rad_s": rate,
-               "todays_formula_m": scenario.controller.gains.kd * speed * args.delta / scenario.controller.gains.kp,
+               "todays_formula_m": todays_formula(scenario.controller.gains, speed, args.delta),
                "loops": [a.as_dict() for a in analyses]}
     write_json(out / "analysis.json", payload)
     written = ["analysis.json"] + ([] if args.no_plots else [p.name for p in _plots(analyses, out)])

@@ -7,6 +7,7 @@ with status 2; nothing already written is removed.
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import os
 import sys
@@ -168,17 +169,9 @@ def _cmd_paper(args) -> int:
         if not args.quiet:
             print(f"[{time.perf_counter() - started:6.1f} s] {message}", flush=True)
 
-    from flatrack.apps.tasks import TaskError
-
     workers = check_workers(args.workers)
     prepare_out(out)
-    try:
-        report = reproduce_paper(out, progress=progress, cases=args.case, sensors=not args.no_sensors,
-                                 workers=workers)
-    except TaskError as exc:
-        # A section failed for another reason than bad input (exit 2): a failure, not a usage error.
-        print(f"flatrack: error: {exc}", file=sys.stderr)
-        return EXIT_FAILURE
+    report = reproduce_paper(out, progress=progress, cases=args.case, sensors=not args.no_sensors, workers=workers)
     progress(f"report written to {report}")
     return EXIT_OK
 
@@ -240,10 +233,21 @@ def main(argv: list[str] | None = None) -> int:
     # a failing run is one error line. Child processes (sweep workers) inherit the filter.
     saved = os.environ.get("PYTHONWARNINGS")
     os.environ["PYTHONWARNINGS"] = ",".join(filter(None, [saved, "ignore::RuntimeWarning"]))
+    from flatrack.apps.tasks import TaskError  # noqa: PLC0415
+
     try:
         with warnings.catch_warnings(), np.errstate(all="ignore"):
             warnings.simplefilter("ignore", RuntimeWarning)
-            return int(args.func(args) or 0)
+            status = int(args.func(args) or 0)
+        if _console_process():
+            # The process ends next: exempting the objects of pandas, pyarrow and matplotlib from the
+            # collections at interpreter exit saves about 0.3 s of teardown.
+            gc.freeze()
+        return status
+    except TaskError as exc:
+        # A report section failed for another reason than bad input: a failure, not a usage error.
+        print(f"flatrack: error: {exc}", file=sys.stderr)
+        return EXIT_FAILURE
     except FlatrackError as exc:
         print(f"flatrack: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
@@ -258,6 +262,12 @@ def main(argv: list[str] | None = None) -> int:
             os.environ.pop("PYTHONWARNINGS", None)
         else:
             os.environ["PYTHONWARNINGS"] = saved
+
+
+def _console_process() -> bool:
+    """True when this process is the ``flatrack`` command (not a program calling :func:`main`)."""
+    spec = getattr(sys.modules.get("__main__"), "__spec__", None)
+    return (spec is not None and spec.name == "flatrack.apps.cli") or os.path.basename(sys.argv[0]) == "flatrack"
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -129,11 +129,12 @@ def _run(scenario, robot: str, radius_error: float, physics: bool, feedback: flo
 def physics_gap(cases=REPORT_CASES, robots=tuple(ROBOT_FIGURES), radius_errors=(0.0, 0.05), say=None,
                 feedback: float = 0.0) -> list[dict]:
     """Kinematic against MuJoCo on the scaled paper cases: one row per case, robot and radius error."""
-    from flatrack.apps.report import PAPER_CASES, load_paper_scenario  # noqa: PLC0415
+    from flatrack.api import load_scenario  # noqa: PLC0415
+    from flatrack.apps.report import PAPER_CASES, paper_scenario_path  # noqa: PLC0415
 
     rows = []
     for case in (c for c in PAPER_CASES if c.number in cases):
-        base = load_paper_scenario(next(iter(case.files.values())))
+        base = load_scenario(paper_scenario_path(next(iter(case.files.values()))))
         for robot in robots:
             for err in radius_errors:
                 if say:
@@ -167,12 +168,12 @@ def gap_table(rows: list[dict]) -> list[str]:
 
 
 def _figure(rows: list[dict], path: Path):
-    from flatrack.apps.plotting import PANEL_ROW_MARGINS, new_figure, save_figure  # noqa: PLC0415
+    from flatrack.apps.plotting import panel_row, save_figure  # noqa: PLC0415
 
-    fig, axes = new_figure((10, 3.6), 1, len({r["robot"] for r in rows}), margins=PANEL_ROW_MARGINS,
-                           titles_at_top=True, squeeze=False)  # log axes: no offset text
+    robots = dict.fromkeys(r["robot"] for r in rows)
+    fig, axes = panel_row((10, 3.6), len(robots), log_y=True)
     case = rows[0]["case"]
-    for ax, robot in zip(axes[0], dict.fromkeys(r["robot"] for r in rows)):
+    for ax, robot in zip(axes, robots):
         for r in (r for r in rows if r["robot"] == robot and r["case"] == case):
             for plant, style in (("kinematic", "--"), ("mujoco", "-")):
                 res = r[f"{plant}_result"]

@@ -31,7 +31,7 @@ plt = LazyModule("matplotlib.pyplot")
 
 __all__ = ["plain_text", "new_figure", "save_figure", "preload_figures", "plot_path", "plot_errors",
            "plot_speed_heading", "plot_run",
-           "plot_comparison", "comparison_paths", "FigureData", "DPI", "PANEL_ROW_MARGINS"]
+           "plot_comparison", "comparison_paths", "FigureData", "DPI", "PANEL_ROW_MARGINS", "panel_row"]
 
 _COLORS = ("tab:blue", "tab:red", "tab:green", "tab:purple", "tab:orange")
 DPI = 110
@@ -74,6 +74,14 @@ def new_figure(figsize, nrows: int = 1, ncols: int = 1, margins: dict | None = N
         fig.subplots_adjust(**margins)
     fig._flatrack_fixed = bool(margins)
     return fig, axes
+
+
+def panel_row(figsize, n: int, *, log_y: bool = False):
+    """A row of ``n`` panels with the report's fixed margins (:data:`PANEL_ROW_MARGINS`): the figure and
+    its axes, shape (n,). ``log_y``: panels on a log-scale y axis, which shows no offset text, so their
+    titles go at the top without matplotlib's placement (``titles_at_top`` of :func:`new_figure`)."""
+    fig, axes = new_figure(figsize, 1, n, margins=PANEL_ROW_MARGINS, titles_at_top=log_y, squeeze=False)
+    return fig, axes[0]
 
 
 #: Figures kept by :func:`plot_comparison` for its next call, per kind: creating a figure's axes and

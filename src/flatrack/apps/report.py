@@ -9,12 +9,10 @@ the report verbatim, so the report and the inputs cannot drift apart.
 from __future__ import annotations
 
 import math
-import os
 import platform
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from functools import lru_cache
 from importlib import resources
 from pathlib import Path
 
@@ -25,12 +23,12 @@ from flatrack.core import trajectories
 from flatrack.core.closed_form import initial_error
 from flatrack.core.gains import Gains
 from flatrack.apps.plotting import new_figure, plot_comparison, preload_figures, save_figure
-from flatrack.apps.tasks import Task, cpu_count, run_tasks
+from flatrack.apps.tasks import Task, pool_size, run_tasks
 from flatrack.api import load_scenario
 from flatrack.api import simulate
 from flatrack.simulation.result import SimulationResult
 
-__all__ = ["PAPER_CASES", "PaperCase", "paper_scenario_path", "load_paper_scenario", "reproduce_paper"]
+__all__ = ["PAPER_CASES", "PaperCase", "paper_scenario_path", "reproduce_paper"]
 
 #: Tolerance of the closed-form check, m: integrator precision (DOP853, rtol 1e-11) over 20 s.
 CLOSED_FORM_TOLERANCE_M = 1e-8
@@ -79,18 +77,6 @@ PAPER_CASES = (
 def paper_scenario_path(filename: str) -> Path:
     """Path of a shipped paper scenario file."""
     return Path(str(resources.files("flatrack") / "scenarios" / "paper" / filename))
-
-
-def load_paper_scenario(filename: str):
-    """The shipped paper scenario ``filename``, loaded once per process while the file is unchanged
-    (the cases, the energy study and the physics section share case 4)."""
-    path = paper_scenario_path(filename)
-    return _load_cached(str(path), path.stat().st_mtime_ns)
-
-
-@lru_cache(maxsize=32)
-def _load_cached(path: str, modified: int):
-    return load_scenario(path)
 
 
 def _assumptions(path: Path) -> list[str]:
@@ -193,7 +179,7 @@ def _draw_energy(rates: list, rows: list, path: Path) -> Path:
 
 def _energy_section(say, out: Path) -> list[str]:
     """Convergence rate against radial acceleration on case 4, over the double-root a (section 6)."""
-    base = load_paper_scenario("case4_cubic_polynomial_A.toml")
+    base = load_scenario(paper_scenario_path("case4_cubic_polynomial_A.toml"))
     rates = [0.4, 0.6, 0.8, 1.2, 1.6, 2.4, 3.2, 4.8, 6.0]
     say(f"energy study: case 4 over {len(rates)} values of a")
     rows = []
@@ -369,7 +355,8 @@ def reproduce_paper(out: Path, progress: Callable[[str], None] | None = None, ca
 
         md += [values["sensing"][0], ""]
         md += [values["robust"] + timing_line(sum(seconds[name] for name in robust_parts),
-                                              parallel=len(robust_parts) > 1 and _forked(workers)), ""]
+                                              parallel=len(robust_parts) > 1 and pool_size(workers, len(tasks)) > 1),
+               ""]
     if "physics" in values:
         md += [values["physics"], ""]
     md += ["## Run", "", f"flatrack {__version__}, Python {platform.python_version()}, "
@@ -377,10 +364,6 @@ def reproduce_paper(out: Path, progress: Callable[[str], None] | None = None, ca
     report = out / "report.md"
     report.write_text("\n".join(md))
     return report
-
-
-def _forked(workers: int | None) -> bool:
-    return os.name == "posix" and (cpu_count() if workers is None else workers) > 1
 
 
 def _sensing_installed() -> bool:
@@ -457,7 +440,7 @@ def _case_task(say, case: PaperCase, figures: Path) -> tuple[list[str], list[str
     summary: list[str] = []
     for label, filename in case.files.items():
         path = paper_scenario_path(filename)
-        scenario = load_paper_scenario(filename)
+        scenario = load_scenario(path)
         say(f"case {case.number} ({case.title}), controller {label}: simulating")
         results[label] = simulate(scenario)
         m = results[label].metrics

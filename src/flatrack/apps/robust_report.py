@@ -65,8 +65,8 @@ def _point(study: dict, kind: str, scale: float):
 def _mismatch_tables(results: dict, analysis: dict) -> list[str]:
     md = []
     for label, by_loop in results.items():
-        obs = analysis[label]
-        md += [f"#### {label}: observer omega_o = {obs['bandwidth']:g} rad/s, order {obs['order']}", "",
+        obs = analysis[label].loop.observer
+        md += [f"#### {label}: observer omega_o = {obs.bandwidth:g} rad/s, order {obs.order}", "",
                "| true / nominal | " + " | ".join(f"{loop}: wheel radius" for loop in LOOPS) + " | "
                + " | ".join(f"{loop}: track width" for loop in LOOPS) + " |",
                "|---|" + "---|" * (2 * len(LOOPS))]
@@ -80,11 +80,10 @@ def _mismatch_tables(results: dict, analysis: dict) -> list[str]:
 
 def _mismatch_figure(results: dict, path: Path) -> Path:
     """Steady-state error against the wheel-radius mismatch, one panel per case, one line per loop."""
-    from flatrack.apps.plotting import PANEL_ROW_MARGINS, new_figure, save_figure  # noqa: PLC0415
+    from flatrack.apps.plotting import panel_row, save_figure  # noqa: PLC0415
 
-    fig, axes = new_figure((11, 3.6), 1, len(results), margins=PANEL_ROW_MARGINS, titles_at_top=True,
-                           squeeze=False)  # log axes: no offset text
-    for ax, (label, by_loop) in zip(axes[0], results.items()):
+    fig, axes = panel_row((11, 3.6), len(results), log_y=True)
+    for ax, (label, by_loop) in zip(axes, results.items()):
         for loop, marker in zip(LOOPS, ("o", "s", "^")):
             vals = [_point(by_loop[loop], "wheel_radius_scale", s) for s in MISMATCH_SCALES]
             ax.plot([100 * (s - 1) for s in MISMATCH_SCALES], [np.median(v) for v in vals], marker=marker, label=loop)
@@ -106,7 +105,7 @@ def _acceptance(results: dict, predictions: dict, turtlebot: tuple) -> list[str]
     verdict = {True: "met", False: "**not met**"}
     md = ["| acceptance figure | today (PD) | with the observer | target | |", "|---|---|---|---|---|",
           f"| circle at 5 m/s, paper sensors, +5 % wheel radius | {c_pd:.3g} m | {c_obs:.3g} m "
-          f"(settled prediction {predictions[c_label]['mismatch_error_m']:.2g} m) | <= 0.05 m | "
+          f"(settled prediction {predictions[c_label].mismatch_error_m:.2g} m) | <= 0.05 m | "
           f"{verdict[c_obs <= 0.05]} |",
           f"| cubic polynomial, true radius | {p_pd:.3g} m | {p_obs:.3g} m ({100 * (p_obs / p_pd - 1):+.0f} %) | "
           f"<= +20 % | {verdict[p_obs <= 1.2 * p_pd]} |",
@@ -114,11 +113,12 @@ def _acceptance(results: dict, predictions: dict, turtlebot: tuple) -> list[str]
           f"{verdict[q_obs < q_pd]} |",
           _turtlebot_row(verdict, *turtlebot), ""]
     for label, a in predictions.items():
-        md.append(f"- {label}, observer omega_o = {a['bandwidth']:g} rad/s, order {a['order']}: Criterion 1 "
-                  f"{'holds' if a['hurwitz'] else 'fails'}, Criterion 2 {'holds' if a['criterion2'] else '**fails**'} "
-                  f"(peak |W_f| = {a['disturbance_peak']:.3g} s^2 at {a['disturbance_peak_frequency']:.2g} rad/s); "
-                  f"settled error of a +5 % radius {a['mismatch_error_m']:.2g} m; noise H2 norm "
-                  f"{a['noise_h2']:.3g} 1/sqrt(s).")
+        obs = a.loop.observer
+        md.append(f"- {label}, observer omega_o = {obs.bandwidth:g} rad/s, order {obs.order}: Criterion 1 "
+                  f"{'holds' if a.hurwitz else 'fails'}, Criterion 2 {'holds' if a.criterion2 else '**fails**'} "
+                  f"(peak |W_f| = {a.disturbance_peak:.3g} s^2 at {a.disturbance_peak_frequency:.2g} rad/s); "
+                  f"settled error of a +5 % radius {a.mismatch_error_m:.2g} m; noise H2 norm "
+                  f"{a.noise_h2:.3g} 1/sqrt(s).")
     md += ["", "The observer's bandwidth trades disturbance against noise. On the circle the disturbance of a "
            "radius error rotates with the path at 1 rad/s and needs omega_o = 6 rad/s with the ramp model. On "
            "the slow polynomial the 2 cm fixes dominate: an observer fast enough for Criterion 2 (omega_o >= 2 "
@@ -173,10 +173,10 @@ def calibration_runs(say, out: Path) -> list[dict]:
 
 
 def _calibration_figure(runs: list[dict], path: Path) -> Path:
-    from flatrack.apps.plotting import PANEL_ROW_MARGINS, new_figure, save_figure  # noqa: PLC0415
+    from flatrack.apps.plotting import panel_row, save_figure  # noqa: PLC0415
 
-    fig, axes = new_figure((11, 3.4), 1, len(runs), margins=PANEL_ROW_MARGINS, squeeze=False)
-    for ax, run in zip(axes[0], runs):
+    fig, axes = panel_row((11, 3.4), len(runs))
+    for ax, run in zip(axes, runs):
         for i in range(run["radius"].shape[1]):
             ax.plot(run["t"], run["radius"][:, i], color="tab:blue", lw=1.0,
                     label="wheel radius scale" if i == 0 else None)
@@ -243,27 +243,21 @@ def mpc_lines(say=None) -> list[str]:
 def observer_analysis(say=None) -> dict:
     """The observer loop of each sensing case analysed (:func:`flatrack.control.analysis.analyse_loop`).
 
-    Returns case label -> plain figures: the observer's ``bandwidth`` (rad/s) and ``order``,
-    ``hurwitz``, ``criterion2``, ``disturbance_peak`` (s^2) at ``disturbance_peak_frequency``
-    (rad/s), ``mismatch_error_m`` (the settled error of a +5 % radius) and ``noise_h2`` (1/sqrt(s)).
+    Returns case label -> :class:`~flatrack.control.analysis.LoopAnalysis` without transfer functions
+    (so python-control, about 1 s to import, stays unloaded; it travels between processes as it is).
     """
     from flatrack.control.analysis import OuterLoop, analyse_loop  # noqa: PLC0415
 
     if say:
         say("robust outer loops: the observer's analysis")
-    figures = {}
+    analyses = {}
     for label, filename in CASES:
         base = load_scenario(scenario_path(filename))
         observer = load_scenario(robust_scenario_path(OBSERVER_SCENARIOS[filename])).outer_loop
         speed, rate = reference_motion(base)
-        # Plain figures only: no transfer functions, so python-control (about 1 s to import) stays unloaded.
-        a = analyse_loop(OuterLoop("obs", base.controller.gains, observer), delta=0.05, speed=speed, path_rate=rate,
-                         transfer_functions=False)
-        figures[label] = {"bandwidth": observer.bandwidth, "order": observer.order, "hurwitz": a.hurwitz,
-                          "criterion2": a.criterion2, "disturbance_peak": a.disturbance_peak,
-                          "disturbance_peak_frequency": a.disturbance_peak_frequency,
-                          "mismatch_error_m": a.mismatch_error_m, "noise_h2": a.noise_h2}
-    return figures
+        analyses[label] = analyse_loop(OuterLoop("obs", base.controller.gains, observer), delta=0.05, speed=speed,
+                                       path_rate=rate, transfer_functions=False)
+    return analyses
 
 
 def assemble(out: Path, studies: dict, calibration: list[dict], analysis: dict, mpc: list[str],

@@ -18,6 +18,8 @@ from pathlib import Path
 import numpy as np
 
 from flatrack.api import load_scenario
+from flatrack.apps.analyze import reference_motion
+from flatrack.control.analysis import todays_formula
 from flatrack.control.composite import SideBySide
 from flatrack.simulation.sensing.config import EstimatorSpec, SensingConfig, SensorSuite
 from flatrack.simulation.sensing.loop import simulate_batch
@@ -72,11 +74,9 @@ def _mismatch_values(study: dict, kind: str, scale: float):
 
 def _draw_error_bands(panels: list[dict], path: Path) -> Path:
     """One panel per case: the 5-95 % band and median of |e| over the seeds, and the ideal-sensor run."""
-    from flatrack.apps.plotting import PANEL_ROW_MARGINS, new_figure, save_figure  # noqa: PLC0415 (when drawing)
+    from flatrack.apps.plotting import panel_row, save_figure  # noqa: PLC0415 (when drawing)
 
-    fig, axes = new_figure((11, 3.8), 1, len(panels), margins=PANEL_ROW_MARGINS, titles_at_top=True,
-                           squeeze=False)  # log axes: no offset text
-    axes = axes[0]
+    fig, axes = panel_row((11, 3.8), len(panels), log_y=True)
     for ax, p in zip(axes, panels):
         ax.fill_between(p["t"], p["q05"], p["q95"], alpha=0.3, label=f"5-95 % of {p['seeds']} seeds")
         ax.plot(p["t"], p["median"], lw=1.2, label="median, with sensors")
@@ -93,11 +93,9 @@ def _draw_error_bands(panels: list[dict], path: Path) -> Path:
 
 def _draw_mismatch(mismatch: dict, labels: list[str], path: Path) -> Path:
     """Steady-state error against the wheel-radius and track-width mismatch, median and 5-95 %."""
-    from flatrack.apps.plotting import PANEL_ROW_MARGINS, new_figure, save_figure  # noqa: PLC0415 (when drawing)
+    from flatrack.apps.plotting import panel_row, save_figure  # noqa: PLC0415 (when drawing)
 
-    fig, axes = new_figure((11, 3.6), 1, len(labels), margins=PANEL_ROW_MARGINS, titles_at_top=True,
-                           squeeze=False)  # log axes: no offset text
-    axes = axes[0]
+    fig, axes = panel_row((11, 3.6), len(labels), log_y=True)
     for ax, lab in zip(axes, labels):
         for kind, marker in (("wheel_radius_scale", "o"), ("track_width_scale", "s")):
             xs = [s for s in MISMATCH_SCALES]
@@ -255,13 +253,13 @@ def _mismatch_lines(mismatch: dict, labels: list[str], scenarios: dict) -> list[
     circle, poly = (mismatch[lab] for lab in labels)
     circle_scenario = scenarios[labels[0]]
     gains = circle_scenario.controller.gains
-    speed = abs(circle_scenario.trajectory.spec["speed"])
+    speed = reference_motion(circle_scenario)[0]
     delta = max(MISMATCH_SCALES) - 1.0
     md += ["", "A wheel-radius error scales the true speed against the controller's speed state `u`, which the "
            "derivative term uses (`velocity = \"state\"`): at the reference speed V the loop settles with an "
            "along-track error of about kd V delta / kp (delta the relative radius error), linear in delta: "
            f"{np.median(circle[('wheel_radius_scale', 1.0 + delta)]):.2g} m at +{100 * delta:g} % on the "
-           f"{speed:g} m/s circle (kd V delta / kp = {gains.kd * speed * delta / gains.kp:.2g} m). On the slow "
+           f"{speed:g} m/s circle (kd V delta / kp = {todays_formula(gains, speed, delta):.2g} m). On the slow "
            f"polynomial path (at most 0.15 m/s) the same error is "
            f"{np.median(poly[('wheel_radius_scale', 1.0 + delta)]):.2g} m, of the order of the "
            "sensor-noise floor. A track-width error scales the turn rate only; the heading fusion absorbs most "

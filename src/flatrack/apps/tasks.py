@@ -32,9 +32,10 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
+from flatrack.cpus import cpu_count
 from flatrack.errors import FlatrackError
 
-__all__ = ["Task", "TaskError", "run_tasks", "cpu_count"]
+__all__ = ["Task", "TaskError", "run_tasks", "pool_size", "cpu_count"]
 
 #: Longest progress line sent from a worker, bytes: below POSIX's PIPE_BUF (512 at least, 4096 on Linux).
 _LINE_BYTES = 500
@@ -71,14 +72,6 @@ class Task:
     after: tuple = ()
 
 
-def cpu_count() -> int:
-    """CPUs this process may run on."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):  # pragma: no cover - not Linux
-        return os.cpu_count() or 1
-
-
 def _one_line(exc: BaseException) -> str:
     text = " ".join(str(exc).split())
     return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
@@ -106,10 +99,17 @@ def run_tasks(tasks: Sequence[Task], say: Callable[[str], None], workers: int | 
     for i, t in enumerate(tasks):
         if names.count(t.name) > 1 or any(d not in names[:i] for d in t.after):
             raise ValueError(f"task {t.name!r}: duplicate, or waits for a task not listed before it")
-    workers = min(cpu_count() if workers is None else workers, len(tasks))
-    if workers < 2 or os.name != "posix":
+    workers = pool_size(workers, len(tasks))
+    if workers < 2:
         return _run_here(tasks, say)
     return _run_forked(tasks, say, workers)
+
+
+def pool_size(workers: int | None, n_tasks: int) -> int:
+    """Worker processes :func:`run_tasks` forks for ``n_tasks`` tasks (1: it runs them here, in turn)."""
+    if os.name != "posix":
+        return 1
+    return max(1, min(cpu_count() if workers is None else workers, n_tasks))
 
 
 def _outcome(fn, args, say):

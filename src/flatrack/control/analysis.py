@@ -45,7 +45,7 @@ from flatrack.control.observer import ObserverConfig
 from flatrack.core.gains import Gains
 
 __all__ = ["frequency_response", "OuterLoop", "LoopAnalysis", "outer_loop_system", "analyse_loop", "observer_poles_gains",
-           "wheel_radius_error", "standard_loops", "FREQUENCIES"]
+           "wheel_radius_error", "todays_formula", "standard_loops", "FREQUENCIES"]
 
 #: Frequency grid of the peak gains and the Bode plots, rad/s.
 FREQUENCIES = np.geomspace(1e-3, 1e3, 2001)
@@ -169,6 +169,12 @@ def wheel_radius_error(loop: OuterLoop, frequency_response, delta: float, speed:
     gain = frequency_response(1j * abs(path_rate))
     forcing = complex(0.0, d_n) if loop.observer is not None else complex(loop.gains.kd * w, d_n)
     return float(abs(gain) * abs(forcing))
+
+
+def todays_formula(gains, speed: float, delta: float) -> float:
+    """``kd V delta / kp`` (m): the along-track error the PD law settles at under a relative wheel-radius
+    error ``delta`` at the reference speed ``V`` (m/s), to first order in ``delta`` on a straight path."""
+    return gains.kd * speed * delta / gains.kp
 
 
 def frequency_response(loop: OuterLoop, s) -> np.ndarray:

@@ -25,7 +25,6 @@ The extension module :mod:`flatrack._ftk` is built by cffi during
 from __future__ import annotations
 
 import math
-import os
 import weakref
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -33,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from flatrack.core.law import LIMIT_FLAGS, ControllerConfig
+from flatrack.cpus import cpu_count
 from flatrack.errors import FlatrackError
 from flatrack.simulation.result import SimulationResult, build_result
 from flatrack.simulation.scenario import Scenario
@@ -100,6 +100,11 @@ def available() -> bool:
 def _require() -> None:
     if lib is None:
         raise FlatrackError(f"the C backend is not built ({_IMPORT_ERROR}); reinstall with `pip install -e .`")
+
+
+def default_threads() -> int:
+    """Worker threads of a C batch: the CPUs this process may use (at most 64)."""
+    return max(1, min(cpu_count(), 64))
 
 
 def check_status(status: int, what: str) -> None:
@@ -443,7 +448,7 @@ def simulate_batch(scenario: Scenario, initial_states, gains=None, *, threads: i
         if g.shape != (n, 3):
             raise FlatrackError(f"gains must have shape ({n}, 3) (kp, kd, ki), got {g.shape}")
     if threads is None:
-        threads = min(len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1, 64)
+        threads = default_threads()
     sim = _settings(scenario)
     if duration is not None:
         if not (math.isfinite(duration) and duration > 0):

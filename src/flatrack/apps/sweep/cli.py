@@ -2,34 +2,29 @@
 
 from __future__ import annotations
 
-import gc
-import os
 import sys
 
 __all__ = ["register"]
 
 
 def _handler(args) -> int:
-    from flatrack.errors import FlatrackError
+    from flatrack.apps.cli import check_workers, prepare_out  # noqa: PLC0415
     from flatrack.apps.sweep.runner import run_sweep
     from flatrack.apps.sweep.spec import load_sweep
-
-    from flatrack.apps.cli import check_workers  # noqa: PLC0415
+    from flatrack.errors import FlatrackError
 
     check_workers(args.workers)
     if args.scheduler and args.workers is not None:
         raise FlatrackError("--workers applies to the local cluster; an existing --scheduler brings its own workers")
+    if args.scheduler and args.processes:
+        raise FlatrackError("--processes applies to the local workers; an existing --scheduler brings its own")
     spec = load_sweep(args.sweep)
-    from flatrack.apps.cli import prepare_out  # noqa: PLC0415
-
     prepare_out(args.out)
 
     def say(message: str) -> None:
         if not args.quiet:
             print(message, file=sys.stderr, flush=True)
 
-    if args.scheduler and args.processes:
-        raise FlatrackError("--processes applies to the local workers; an existing --scheduler brings its own")
     outcome = run_sweep(spec, args.out, scheduler=args.scheduler, workers=args.workers,
                         processes=True if args.processes else None,
                         progress=not (args.quiet or args.no_progress), summary=not args.no_summary,
@@ -39,17 +34,7 @@ def _handler(args) -> int:
     say(f"{outcome.done} runs ok, {outcome.failed} failed this time; {outcome.total} in the sweep; "
         f"{outcome.wall_time_s:.1f} s wall")
     say(f"results: {outcome.results}" + (f"; summary: {outcome.summary}" if outcome.summary else ""))
-    if _console_process():
-        # The process ends next: exempting the objects of pandas, pyarrow and matplotlib from the
-        # collections at interpreter exit saves about 0.3 s of teardown.
-        gc.freeze()
     return 0
-
-
-def _console_process() -> bool:
-    """True when this process is the ``flatrack`` command (not a program calling its ``main``)."""
-    spec = getattr(sys.modules.get("__main__"), "__spec__", None)
-    return (spec is not None and spec.name == "flatrack.apps.cli") or os.path.basename(sys.argv[0]) == "flatrack"
 
 
 def register(subparsers) -> None:

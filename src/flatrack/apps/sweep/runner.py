@@ -20,7 +20,6 @@ import importlib
 import json
 import logging
 import math
-import os
 import sys
 import threading
 import time
@@ -29,6 +28,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from flatrack.cpus import cpu_count
 from flatrack.errors import FlatrackError
 from flatrack.strict_json import dumps as json_dumps
 from flatrack.apps.sweep.spec import Run, SweepSpec, build_scenario
@@ -266,8 +266,7 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, *, scheduler: str | None = N
     say(f"{spec.name}: {len(spec.points)} points x {len(spec.seeds)} seeds = {len(spec.runs)} runs -> {out_dir}")
     for note in store.notes:
         say(note)
-    statuses = store.statuses()          # runs whose file read back whole (damaged ones were moved aside)
-    finished = set(statuses)
+    finished = set(store.statuses())     # runs whose file read back whole (damaged ones were moved aside)
     if retry_failed and finished:
         finished -= store.drop_failed()
     pending = [r for r in spec.runs if r.run_id not in finished]
@@ -354,8 +353,8 @@ def runs_on_c_loop(spec: SweepSpec, backend: str = "auto", sample: int = 100) ->
         return False
     from flatrack.simulation.sensing import backend_c  # noqa: PLC0415 (compiled extension)
 
-    step = 1 if mergeable(spec) else max(1, math.ceil(len(spec.points) / sample))
-    points = spec.points[:1] if mergeable(spec) else spec.points[::step]
+    points = (spec.points[:1] if mergeable(spec)
+              else spec.points[::max(1, math.ceil(len(spec.points) / sample))])
     for params in points:
         try:
             scenario = spec.scenario(params)
@@ -392,8 +391,8 @@ class _Threads:
 def _connect(scheduler, workers, processes, say):
     """``(client, cluster, as_completed, n_workers)``: an existing scheduler, a local cluster of worker
     processes, or local threads (no Dask at all: a cluster of threads would only add its start-up)."""
+    n_workers = workers or cpu_count()
     if not scheduler and not processes:
-        n_workers = workers or os.cpu_count() or 1
         client = _Threads(n_workers)
         say(f"local workers: {n_workers} threads")
         return client, None, client.as_completed, n_workers
@@ -411,7 +410,6 @@ def _connect(scheduler, workers, processes, say):
         n_workers = max(1, len(client.scheduler_info().get("workers", {})))
         say(f"connected to {scheduler} ({n_workers} workers)")
     else:
-        n_workers = workers or os.cpu_count() or 1
         cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
                                dashboard_address=None, silence_logs=logging.ERROR)
         client = Client(cluster)
@@ -424,15 +422,14 @@ def _submit_all(client, spec, chunks, task, backend) -> dict:
     futures = {}
     merged = task is None and mergeable(spec)
     for chunk in chunks:
+        runs = [(r.index, r.run_id, r.point, r.seed) for r in chunk]
         if task is not None:
-            fut = client.submit(task, chunk[0].params, [(r.index, r.run_id, r.point, r.seed) for r in chunk],
-                                pure=False)
+            fut = client.submit(task, chunk[0].params, runs, pure=False)
         elif merged:
-            runs = [(r.index, r.run_id, r.point, r.seed, r.params) for r in chunk]
+            runs = [run + (r.params,) for run, r in zip(runs, chunk)]
             fut = client.submit(run_merged_chunk, spec.base, str(spec.scenario_path), base_dir, runs, backend,
                                 pure=False)
         else:
-            runs = [(r.index, r.run_id, r.point, r.seed) for r in chunk]
             fut = client.submit(run_chunk, spec.base, str(spec.scenario_path), base_dir, chunk[0].params,
                                 runs, backend, pure=False)
         futures[fut] = chunk

@@ -21,7 +21,6 @@ loop and notes it in ``info["notes"]``.
 from __future__ import annotations
 
 import math
-import os
 from dataclasses import replace
 
 import numpy as np
@@ -36,7 +35,7 @@ from flatrack.simulation.sensing.config import DisturbanceSpec, SensingConfig
 from flatrack.simulation.sensing.sensors import draw_normal
 from flatrack.simulation.sensing.stages import MEASUREMENT_NAMES, draw_sensors
 
-__all__ = ["unsupported", "run_batch", "run_blocks", "default_threads", "config_values", "plant_values", "CONFIG_FIELDS",
+__all__ = ["unsupported", "run_batch", "run_blocks", "config_values", "plant_values", "CONFIG_FIELDS",
            "PLANT_FIELDS"]
 
 #: Slack (s) at the ends of a reference's time span, as FlatnessController allows.
@@ -50,12 +49,6 @@ _SERIES = {("truth", "x"): "x", ("truth", "y"): "y", ("truth", "theta"): "theta"
 _COMMANDS = ("v", "omega", "wheel_left", "wheel_right", "a_t", "a_x", "a_y", "wheel_left_applied",
              "wheel_right_applied")
 _FLAGS = ("saturated", "near_singular", "actuator_saturated")
-
-
-def default_threads() -> int:
-    """Worker threads of a C batch: the CPUs this process may use (at most 64)."""
-    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    return max(1, min(cpus, 64))
 
 
 def _controller_reason(scenario, controller) -> str | None:
@@ -418,7 +411,7 @@ def run_batch(scenario, sc: SensingConfig, dist: DisturbanceSpec, seeds: np.ndar
     ini.x, ini.y, ini.theta, ini.u = i0.x, i0.y, i0.theta, i0.u
     workspace = np.empty(max(r * sizes.workspace, 1))
     summaries = ffi.new("ftk_sensing_summary[]", r)
-    threads = default_threads() if threads is None else int(threads)
+    threads = core.default_threads() if threads is None else int(threads)
     status = lib.ftk_simulate_sensing_batch(cfg, ref.traj, scfg, ini, r,
                                             ffi.cast("ftk_plant_params *", ffi.from_buffer(plants)), d, rec,
                                             ffi.cast("double *", ffi.from_buffer(workspace)), len(workspace),
