@@ -115,7 +115,7 @@ class _CLoop:
     def __call__(self, t, s):
         """The right-hand side for :func:`scipy.integrate.solve_ivp`: an array (6,) a call."""
         # A fresh output array a call: the integrator keeps the derivatives it is given.
-        ds = np.empty(6)
+        ds = np.empty(self.lib.FTK_CONTINUOUS_STATES)
         from_buffer = self.ffi.from_buffer
         status = self.lib.ftk_continuous_rhs(self.cfg, self.ref.traj, t, from_buffer("double[]", s),
                                              from_buffer("double[]", ds), self.counter)
@@ -134,7 +134,7 @@ class _CLoop:
         self.counter.used = 0  # the budget is per run
         s0 = np.ascontiguousarray(s0, dtype=np.float64)
         t_eval = np.ascontiguousarray(t_eval, dtype=np.float64)
-        out = np.empty((len(t_eval), 6))
+        out = np.empty((len(t_eval), lib.FTK_CONTINUOUS_STATES))
         status = lib.ftk_continuous_solve(self.cfg, self.ref.traj, ffi.from_buffer("double[]", s0), settings,
                                           ffi.from_buffer("double[]", t_eval), len(t_eval),
                                           ffi.from_buffer("double[]", out), self.counter, stats)

@@ -31,6 +31,7 @@ from flatrack.control.observer import ObserverConfig, ObserverController
 from flatrack.core.law import LIMIT_FLAGS
 from flatrack.errors import FlatrackError
 from flatrack.simulation import backend_c as core
+from flatrack.simulation.sensing.calibration import calibrates, calibration_results
 from flatrack.simulation.sensing.config import DisturbanceSpec, SensingConfig
 from flatrack.simulation.sensing.sensors import draw_normal
 from flatrack.simulation.sensing.stages import MEASUREMENT_NAMES, draw_sensors
@@ -99,6 +100,8 @@ def _observer_of(scenario, controller) -> ObserverConfig | None:
     return controller.observer if isinstance(controller, ObserverController) else None
 
 
+#: The calibration's settings that are copied as they are into ftk_calibration_config.
+_CALIBRATION_KEYS = ("window_s", "forgetting", "prior_m2", "min_distance_m", "min_turn_rad")
 #: The flat fields of ftk_sensing_config in order (dotted paths into the struct; the vector files use it).
 CONFIG_FIELDS = (("sensors.ideal",)
                  + tuple(f"sensors.{sensor}.{key}" for sensor in ("lps", "gyro", "accel", "mag", "encoders")
@@ -113,8 +116,8 @@ CONFIG_FIELDS = (("sensors.ideal",)
                  + ("duration", "inner_rate_hz", "outer_rate_hz", "predict_between", "substeps",
                     "disturbance_accel[0]", "disturbance_accel[1]", "actuator_delay_s", "settling_band_m",
                     "steady_state_window_s", "observer.bandwidth", "observer.order")
-                 + tuple(f"calibration.{key}" for key in ("enabled", "window_s", "forgetting", "prior_m2",
-                                                          "min_distance_m", "min_turn_rad", "scale_min", "scale_max")))
+                 + ("calibration.enabled",) + tuple(f"calibration.{key}" for key in _CALIBRATION_KEYS)
+                 + ("calibration.scale_min", "calibration.scale_max"))
 #: Codes of the C enums ftk_heading_filter and ftk_position_mode.
 HEADING_CODE = {"ekf": 0, "complementary": 1, "truth": 2}
 POSITION_CODE = {"odometry": 0, "imu": 1, "hold": 2, "truth": 3}
@@ -165,15 +168,10 @@ def config_values(scenario, sc: SensingConfig, dist: DisturbanceSpec, inner: flo
     v["observer.order"] = 0 if observer is None else observer.order
     cal = sc.calibration
     v["calibration.enabled"] = int(cal is not None)
-    for key in ("window_s", "forgetting", "prior_m2", "min_distance_m", "min_turn_rad"):
+    for key in _CALIBRATION_KEYS:
         v[f"calibration.{key}"] = 0.0 if cal is None else float(getattr(cal, key))
     v["calibration.scale_min"], v["calibration.scale_max"] = (0.0, 0.0) if cal is None else map(float, cal.scale_range)
     return v
-
-
-def _calibrates(sc: SensingConfig) -> bool:
-    """Whether the loop calibrates: a ``[calibration]`` and positioning fixes (as the Python loop decides)."""
-    return sc.calibration is not None and not sc.sensors.ideal and sc.sensors.lps.enabled
 
 
 def _fill_config(c, values: dict) -> None:
@@ -344,22 +342,19 @@ def run_blocks(scenario, sc: SensingConfig, dist: DisturbanceSpec, seeds: np.nda
     info = dict(runs[0][6])
     if len(runs) > 1:
         info["c_batches"] = len(runs)
-    calibration = info.pop("_calibration", None)
-    if calibration is not None:
-        _calibration_outputs(_join([run[6]["_calibration"] for run in runs]), measured, info)
+    if runs[0][7] is not None:
+        more, info["calibration"] = _calibration_outputs(_join([run[7] for run in runs]))
+        measured.update(more)
     return truth, estimate, commands, measured, rejected, metrics, info
 
 
-def _calibration_outputs(cal: dict, measured: dict, info: dict) -> None:
-    """The calibration's history as the Python loop keeps it: a row at each fix (its arrival time, s) that
-    updated some robot of the batch, and the final scales."""
+def _calibration_outputs(cal: dict) -> tuple[dict, dict]:
+    """:func:`~flatrack.simulation.sensing.calibration.calibration_results` of the C record: a row at each
+    fix (its arrival time, s) that updated some robot of the batch, and the final scales."""
     rows = np.any(cal["used"].astype(bool), axis=1)
-    history = {"t": cal["t"][rows], "radius_scale": cal["radius_scale"][rows], "track_scale": cal["track_scale"][rows]}
-    measured.update({f"calibration_{name}": values if len(values) else np.array([])
-                     for name, values in history.items()})
-    last = {name: cal[name][-1] if len(cal[name]) else np.ones(cal[name].shape[1]) for name in ("radius_scale",
-                                                                                               "track_scale")}
-    info["calibration"] = {name: values.tolist() for name, values in last.items()}
+    final = [cal[name][-1] if len(cal[name]) else np.ones(cal[name].shape[1]) for name in ("radius_scale",
+                                                                                          "track_scale")]
+    return calibration_results(cal["t"][rows], cal["radius_scale"][rows], cal["track_scale"][rows], *final)
 
 
 def run_batch(scenario, sc: SensingConfig, dist: DisturbanceSpec, seeds: np.ndarray, t: np.ndarray, inner: float,
@@ -367,9 +362,10 @@ def run_batch(scenario, sc: SensingConfig, dist: DisturbanceSpec, seeds: np.ndar
     """Simulate the robots of ``seeds`` in C (``controller``: a FlatnessController or ObserverController
     that :func:`unsupported` accepts; default the scenario's).
 
-    Returns ``(truth, estimate, commands, measurements, rejected, metrics, info)``: the recorded
-    series (empty dicts unless ``series``), the fixes rejected (R,), the metrics dict of each robot
-    (computed in C as the run goes) and run details. Raises FlatrackError if the C core rejects an
+    Returns ``(truth, estimate, commands, measurements, rejected, metrics, info, calibration)``: the
+    recorded series (empty dicts unless ``series``), the fixes rejected (R,), the metrics dict of each
+    robot (computed in C as the run goes), run details, and the calibration's record (``t`` (s) of
+    each fix, ``radius_scale``, ``track_scale`` and ``used`` per fix and robot; None without one). Raises FlatrackError if the C core rejects an
     input or a robot's state stops being finite (the caller then runs the Python loop).
     """
     ffi, lib = core.ffi, core.lib
@@ -397,7 +393,7 @@ def run_batch(scenario, sc: SensingConfig, dist: DisturbanceSpec, seeds: np.ndar
         raise ValueError(f"unknown series {', '.join(sorted(unknown))} (of {', '.join(SERIES_GROUPS)})")
     out = _bind_record(b, rec, n_samples, r, draws, groups)
     calibration = None
-    if _calibrates(sc):
+    if calibrates(sc):
         count = len(draws.times["lps"])
         calibration = {"t": draws.times["lps"], "radius_scale": np.ones((count, r)), "track_scale": np.ones((count, r)),
                        "used": np.zeros((count, r), np.uint8)}
@@ -425,8 +421,6 @@ def run_batch(scenario, sc: SensingConfig, dist: DisturbanceSpec, seeds: np.ndar
     band, window = values["settling_band_m"], values["steady_state_window_s"]
     metrics = [_metrics(summaries[i].metrics, rejected[i], band, window) for i in range(r)]
     info = {"reference": ref.source, "threads": max(1, min(threads, r, 64))}
-    if calibration is not None:
-        info["_calibration"] = calibration
     truth = {key: out[name] for (group, key), name in _SERIES.items() if group == "truth" and name in out}
     estimate = {key: out[name] for (group, key), name in _SERIES.items() if group == "estimate" and name in out}
     commands = {}
@@ -435,4 +429,4 @@ def run_batch(scenario, sc: SensingConfig, dist: DisturbanceSpec, seeds: np.ndar
         commands.update({name: out[name].astype(bool) for name in _FLAGS})
         commands.update(core.limit_flags(out["limits"]))
     measured = _measurements(out, draws) if "measurements" in groups else {}
-    return truth, estimate, commands, measured, rejected, metrics, info
+    return truth, estimate, commands, measured, rejected, metrics, info, calibration

@@ -28,7 +28,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-__all__ = ["CalibrationSpec", "OnlineCalibration"]
+__all__ = ["CalibrationSpec", "OnlineCalibration", "calibrates", "calibration_results"]
 
 
 @dataclass(frozen=True)
@@ -151,3 +151,24 @@ class OnlineCalibration:
         half = 0.5 * robot.track_width * self.track_scale
         return replace(command, wheel_left=(command.v - command.omega * half) / r,
                        wheel_right=(command.v + command.omega * half) / r)
+
+
+def calibrates(sc) -> bool:
+    """Whether a sensor loop with settings ``sc`` (a SensingConfig) calibrates: a ``[calibration]``
+    and positioning fixes to calibrate against."""
+    return sc.calibration is not None and not sc.sensors.ideal and sc.sensors.lps.enabled
+
+
+def calibration_results(t, radius_scale, track_scale, final_radius, final_track) -> tuple[dict, dict]:
+    """A run's calibration as a result carries it: ``(measurements, info)``.
+
+    ``t`` (s), ``radius_scale``, ``track_scale``: the history, a row (R,) at each fix that updated
+    some robot; ``final_radius``, ``final_track`` (R,): the scales at the end. The measurements are
+    ``calibration_t``, ``calibration_radius_scale`` and ``calibration_track_scale`` (an empty
+    history is an empty array); the info is ``{"radius_scale": [...], "track_scale": [...]}``.
+    """
+    history = {"t": t, "radius_scale": radius_scale, "track_scale": track_scale}
+    measurements = {f"calibration_{name}": np.array(values) if len(values) else np.array([])
+                    for name, values in history.items()}
+    return measurements, {"radius_scale": np.asarray(final_radius).tolist(),
+                          "track_scale": np.asarray(final_track).tolist()}

@@ -50,7 +50,7 @@ from flatrack.simulation.controllers import make_controller
 from flatrack.simulation.plants import KinematicUnicycle
 from flatrack.simulation.result import SimulationResult
 from flatrack.simulation.scenario import Scenario
-from flatrack.simulation.sensing.calibration import OnlineCalibration
+from flatrack.simulation.sensing.calibration import OnlineCalibration, calibrates, calibration_results
 from flatrack.simulation.sensing.config import DisturbanceSpec, SensingConfig
 from flatrack.simulation.sensing.sensors import sample_steps, wrap_angle
 from flatrack.simulation.sensing.stages import Estimator, Recorder, Sensors, draw_sensors
@@ -323,7 +323,7 @@ def _python_loop(scenario: Scenario, sc: SensingConfig, dist: DisturbanceSpec, s
     use_estimated_velocity = sc.estimator.velocity == "estimated"
     fixes = not sc.sensors.ideal and sc.sensors.lps.enabled
     feedback = bool(cfg.wheel_speed_feedback)
-    calib = OnlineCalibration(sc.calibration, R, n + 1, dt) if sc.calibration is not None and fixes else None
+    calib = OnlineCalibration(sc.calibration, R, n + 1, dt) if calibrates(sc) else None
     for k in range(n + 1):
         tk = t[k]
         rec.pose(k, state)
@@ -360,10 +360,10 @@ def _python_loop(scenario: Scenario, sc: SensingConfig, dist: DisturbanceSpec, s
         if hasattr(ctl, "diagnostics"):
             result.info["controller_diagnostics"] = ctl.diagnostics()  # e.g. the flat MPC's solves and fallbacks
         if calib is not None:
-            result.measurements.update({f"calibration_{name}": np.array(values)
-                                        for name, values in calib.history.items()})
-            result.info["calibration"] = {"radius_scale": calib.radius_scale.tolist(),
-                                          "track_scale": calib.track_scale.tolist()}
+            h = calib.history
+            measurements, result.info["calibration"] = calibration_results(
+                h["t"], h["radius_scale"], h["track_scale"], calib.radius_scale, calib.track_scale)
+            result.measurements.update(measurements)
         if hasattr(plant, "diagnostics"):
             extra = plant.diagnostics()
             for met, more in zip(result.metrics, extra.metrics):
