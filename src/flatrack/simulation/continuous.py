@@ -200,14 +200,13 @@ def simulate_continuous(scenario: Scenario, *, rhs: str = "auto", solver: str = 
     loop = None if rhs == "python" else _c_rhs(scenario, budget)
     if loop is None and (rhs == "c" or solver == "c"):
         raise FlatrackError(f"{scenario.name}: the C right-hand side needs a reference with a native C evaluator")
-    n = int(round(sim.duration * sim.output_rate_hz))
-    t_eval = np.linspace(0.0, sim.duration, n + 1)
+    t_eval = output_times(sim)
     used_solver = "c" if loop is not None and solver != "scipy" else "scipy"
     try:
         if used_solver == "c":
             s, nfev = loop.solve(s0, t_eval, sim)
         else:
-            s, nfev = _solve_scipy(scenario, _python_rhs(scenario, budget) if loop is None else loop, s0, t_eval)
+            s, nfev = solve_scipy(scenario, _python_rhs(scenario, budget) if loop is None else loop, s0, t_eval)
     except _Stalled as stall:
         raise FlatrackError(
             f"{scenario.name}: continuous integration stalled at t = {stall.t:.6g} s after {budget} "
@@ -220,8 +219,14 @@ def simulate_continuous(scenario: Scenario, *, rhs: str = "auto", solver: str = 
     return build_result(scenario, t_eval, s[:, :4].copy(), ref, cmds, info)
 
 
-def _solve_scipy(scenario: Scenario, fun, s0: np.ndarray, t_eval: np.ndarray) -> tuple[np.ndarray, int]:
-    """SciPy's DOP853 on ``fun``: the states (N, 6) at ``t_eval`` and the evaluations."""
+def output_times(sim) -> np.ndarray:
+    """The output grid of a continuous run (s): ``0`` to ``duration`` at ``output_rate_hz``, shape (N,)."""
+    return np.linspace(0.0, sim.duration, int(round(sim.duration * sim.output_rate_hz)) + 1)
+
+
+def solve_scipy(scenario: Scenario, fun, s0: np.ndarray, t_eval: np.ndarray) -> tuple[np.ndarray, int]:
+    """SciPy's DOP853 on ``fun`` at the scenario's tolerances: the states (N, len(s0)) at ``t_eval``
+    and the evaluations; a failed integration is a FlatrackError."""
     from scipy.integrate import solve_ivp  # noqa: PLC0415 (keeps `import flatrack` light)
 
     sim = scenario.simulation

@@ -25,12 +25,12 @@ from __future__ import annotations
 
 import numpy as np
 import sympy as sp
-from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
 from flatrack.errors import FlatrackError, ScenarioError
 from flatrack.core.law import chain_outer_loop
 from flatrack.core.metrics import tracking_metrics
+from flatrack.simulation.continuous import output_times, solve_scipy
 from flatrack.simulation.result import SimulationResult
 
 __all__ = ["simulate_model", "error_polynomial", "closed_form_error_k"]
@@ -115,13 +115,12 @@ def simulate_model(scenario, *, backend: str = "python", **options) -> Simulatio
     coeffs, integral = error_polynomial(scenario, k)
     law, rhs, s0 = _closed_loop(scenario, coeffs, integral)
     m = len(res.model.states)
-    sol, t_eval = _integrate(scenario, rhs, s0)
-    s = sol.y.T
+    t_eval = output_times(scenario.simulation)
+    s, nfev = solve_scipy(scenario, rhs, s0, t_eval)
     z_all, u_all, w_all = _along(law, t_eval, s, m)
     ref = np.moveaxis(traj.derivatives(t_eval, 2), -1, 0)
-    ref_k = np.moveaxis(traj.derivatives(t_eval, k), -1, 0)
     error = z_all[:, 0, :] - ref[:, 0, :]
-    e0 = z_all[0] - ref_k[0, :k]
+    e0 = z_all[0] - np.moveaxis(traj.derivatives(t_eval[:1], k), -1, 0)[0, :k]   # derivatives 0..k-1 at t = 0
     closed = closed_form_error_k(coeffs, integral, e0, t_eval)
     cf_diff = float(np.max(np.abs(error - closed)))
 
@@ -139,7 +138,7 @@ def simulate_model(scenario, *, backend: str = "python", **options) -> Simulatio
                            settling_band=scenario.metrics.settling_band,
                            steady_state_window=scenario.metrics.steady_state_window,
                            closed_form_diff=cf_diff)
-    info = _model_info(scenario, sol, coeffs, integral)
+    info = _model_info(scenario, nfev, coeffs, integral)
     result = SimulationResult(t=t_eval, state=state, reference=ref, error=error, commands=commands,
                               closed_form=closed, metrics=met, scenario=scenario, info=info)
     result.model_state = model_state
@@ -177,17 +176,6 @@ def _closed_loop(scenario, coeffs, integral: bool):
 
     s0 = np.concatenate([spec.initial, np.zeros(n)]) if integral else np.array(spec.initial, float)
     return law, rhs, s0
-
-
-def _integrate(scenario, rhs, s0):
-    """DOP853 at the scenario's tolerances; ``(solution, output times (N,) s)``."""
-    sim = scenario.simulation
-    count = int(round(sim.duration * sim.output_rate_hz))
-    t_eval = np.linspace(0.0, sim.duration, count + 1)
-    sol = solve_ivp(rhs, (0.0, sim.duration), s0, method="DOP853", t_eval=t_eval, rtol=sim.rtol, atol=sim.atol)
-    if sol.status != 0:
-        raise FlatrackError(f"{scenario.name}: integration failed ({sol.message})")
-    return sol, t_eval
 
 
 def _along(law, t_eval, s, m: int):
@@ -239,12 +227,12 @@ def _check_model_run(scenario, backend: str, options: dict) -> None:
                             f"this trajectory gives {scenario.trajectory.max_order}")
 
 
-def _model_info(scenario, sol, coeffs, integral: bool) -> dict:
+def _model_info(scenario, nfev: int, coeffs, integral: bool) -> dict:
     sim, spec = scenario.simulation, scenario.model
     res = spec.synthesis
     n, k = res.n, res.k
     info = {"mode": "continuous", "backend": "python", "integrator": "DOP853", "rtol": sim.rtol,
-            "atol": sim.atol, "rhs_evaluations": int(sol.nfev), "model": spec.path.name,
+            "atol": sim.atol, "rhs_evaluations": nfev, "model": spec.path.name,
             "linear_system": f"T({n}, {k})", "flat_output": [sp.sstr(e) for e in res.flat_output],
             "feedback": [sp.sstr(e) for e in res.feedback],
             "error_polynomial": [float(x) for x in coeffs], "integral_action": integral,
