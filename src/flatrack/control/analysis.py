@@ -152,10 +152,9 @@ def outer_loop_system(loop: OuterLoop):
 
 
 def _h2(a_mat, b_col, c_mat) -> float:
+    """The H2 norm of a stable (Hurwitz) single-input system."""
     from scipy.linalg import solve_continuous_lyapunov  # noqa: PLC0415
 
-    if not np.all(np.linalg.eigvals(a_mat).real < 0):
-        return math.inf
     gram = solve_continuous_lyapunov(a_mat, -np.outer(b_col, b_col))
     c_mat = np.asarray(c_mat, float).reshape(1, -1)
     return float(math.sqrt(max(float((c_mat @ gram @ c_mat.T)[0, 0]), 0.0)))
@@ -181,7 +180,11 @@ def frequency_response(loop: OuterLoop, s) -> np.ndarray:
     """``C (s I - A)^-1 B`` of the loop at the complex frequencies ``s`` (shape (F,)): shape (F, 2), the
     columns E/D (s^2) and E/N. The same figures as python-control's ``StateSpace`` evaluation
     (:func:`outer_loop_system`; ``tests/test_analysis.py`` compares them), without its import."""
-    a_mat, b_mat, c_mat = _matrices(loop)
+    return _response(loop, *_matrices(loop), s)
+
+
+def _response(loop: OuterLoop, a_mat, b_mat, c_mat, s) -> np.ndarray:
+    """:func:`frequency_response` from the loop's matrices."""
     s = np.atleast_1d(np.asarray(s, dtype=complex))
     pencil = s[:, None, None] * np.eye(a_mat.shape[0]) - a_mat
     try:
@@ -200,7 +203,7 @@ def analyse_loop(loop: OuterLoop, *, delta: float | None = None, speed: float = 
     """
     a_mat, b_mat, c_mat = _matrices(loop)
     poles = np.linalg.eigvals(a_mat)
-    resp = frequency_response(loop, 1j * FREQUENCIES).T          # (inputs, frequencies)
+    resp = _response(loop, a_mat, b_mat, c_mat, 1j * FREQUENCIES).T          # (inputs, frequencies)
     dist, noise = np.abs(resp[0]), np.abs(resp[1])
     k = int(np.argmax(dist))
     hurwitz = bool(np.all(poles.real < 0))
@@ -216,8 +219,8 @@ def analyse_loop(loop: OuterLoop, *, delta: float | None = None, speed: float = 
             "disturbance": ct.minreal(ct.ss2tf(sys[0, 0]), verbose=False),
             "noise": ct.minreal(ct.ss2tf(sys[0, 1]), verbose=False)}
     if delta is not None:
-        result.mismatch_error_m = wheel_radius_error(loop, lambda s: complex(frequency_response(loop, s)[0, 0]),
-                                                     delta, speed, path_rate)
+        result.mismatch_error_m = wheel_radius_error(
+            loop, lambda s: complex(_response(loop, a_mat, b_mat, c_mat, s)[0, 0]), delta, speed, path_rate)
         result.extra.update({"wheel_radius_delta": delta, "speed_m_s": speed, "path_rate_rad_s": path_rate})
     return result
 
