@@ -140,10 +140,14 @@ class SymbolicTrajectory(Trajectory):
         return out
 
     def _derivatives(self, t: np.ndarray, order: int) -> np.ndarray:
-        out = self._raw_derivatives(t, order)
-        if not np.all(np.isfinite(out)):
-            raise FlatrackError(f"trajectory {self.name!r} is not finite at some requested time")
-        return out
+        return _finite(self, self._raw_derivatives(t, order))
+
+
+def _finite(traj: Trajectory, out: np.ndarray) -> np.ndarray:
+    """``out`` (the derivatives of ``traj``), refused where a value is not finite."""
+    if not np.all(np.isfinite(out)):
+        raise FlatrackError(f"trajectory {traj.name!r} is not finite at some requested time")
+    return out
 
 
 class Harmonic:
@@ -206,13 +210,29 @@ class Harmonic:
 
 
 class _LazyExpressions:
-    """``x_expr``, ``y_expr`` and ``exprs`` of :class:`SymbolicTrajectory` for a reference evaluated
-    numerically: built with SymPy from ``expressions(t)`` on first access (oracles, reports)."""
+    """A reference evaluated numerically from ``_values`` (in floats for one time, with NumPy for
+    arrays), with the ``x_expr``, ``y_expr`` and ``exprs`` of :class:`SymbolicTrajectory` built with
+    SymPy from ``expressions(t)`` on first access (oracles, reports)."""
 
     _exprs = None
 
     def expressions(self, t) -> tuple:  # pragma: no cover - every subclass defines it
         raise NotImplementedError
+
+    def _values(self, t, order: int, cos, sin) -> tuple[list, list]:  # pragma: no cover - every subclass
+        """The derivatives 0..order of x and of y at ``t`` (a float, or an array with NumPy's cos, sin)."""
+        raise NotImplementedError
+
+    def _derivatives(self, t: np.ndarray, order: int) -> np.ndarray:
+        if t.ndim == 0 and math.isfinite(float(t)):   # math.sin raises at inf; numpy gives nan
+            out = np.array(self._values(float(t), order, math.cos, math.sin)).T
+        else:
+            out = np.empty((order + 1, 2) + t.shape)
+            with np.errstate(all="ignore"):
+                for i, values in enumerate(self._values(t, order, np.cos, np.sin)):
+                    for k, value in enumerate(values):
+                        out[k, i] = value
+        return _finite(self, out)
 
     @property
     def x_expr(self):
@@ -245,24 +265,10 @@ class HarmonicTrajectory(_LazyExpressions, Trajectory):
 
     def __init__(self, x: Harmonic, y: Harmonic, name: str = "harmonic"):
         self.name = name
-        self.max_order = 3
         self.harmonics = (x, y)
-        self._exprs = None
 
-    def _derivatives(self, t: np.ndarray, order: int) -> np.ndarray:
-        if t.ndim == 0 and math.isfinite(float(t)):   # math.sin raises at inf; numpy gives nan
-            tf = float(t)
-            cols = [h.values(tf, order, math.cos, math.sin) for h in self.harmonics]
-            out = np.array(cols).T
-        else:
-            out = np.empty((order + 1, 2) + t.shape)
-            with np.errstate(all="ignore"):
-                for i, h in enumerate(self.harmonics):
-                    for k, value in enumerate(h.values(t, order, np.cos, np.sin)):
-                        out[k, i] = value
-        if not np.all(np.isfinite(out)):
-            raise FlatrackError(f"trajectory {self.name!r} is not finite at some requested time")
-        return out
+    def _values(self, t, order: int, cos, sin) -> tuple[list, list]:
+        return tuple(h.values(t, order, cos, sin) for h in self.harmonics)
 
     def expressions(self, t) -> tuple:
         """``(x(t), y(t))`` as SymPy expressions of the symbol ``t`` (m)."""
@@ -315,11 +321,9 @@ class SuperellipseTrajectory(_LazyExpressions, Trajectory):
 
     def __init__(self, radius: float, period: float, exponent: int, center: tuple[float, float], name: str):
         self.name = name
-        self.max_order = 3
         self.radius, self.period, self.exponent = float(radius), float(period), int(exponent)
         self.center = (float(center[0]), float(center[1]))
         self.w = 2.0 * math.pi / self.period
-        self._exprs = None
 
     def _series(self, t, order: int, cos, sin) -> tuple[list, list]:
         phi = [self.w * t, self.w] + [0.0] * (order - 1) if order >= 1 else [self.w * t]
@@ -332,28 +336,27 @@ class SuperellipseTrajectory(_LazyExpressions, Trajectory):
         y[0] = y[0] + self.center[1]
         return x, y
 
-    def _derivatives(self, t: np.ndarray, order: int) -> np.ndarray:
+    def _values(self, t, order: int, cos, sin) -> tuple[list, list]:
         factorial = [1.0, 1.0, 2.0, 6.0]
-        if t.ndim == 0 and math.isfinite(float(t)):
-            x, y = self._series(float(t), order, math.cos, math.sin)
-            out = np.array([[factorial[k] * x[k], factorial[k] * y[k]] for k in range(order + 1)])
-        else:
-            out = np.empty((order + 1, 2) + t.shape)
-            with np.errstate(all="ignore"):
-                x, y = self._series(t, order, np.cos, np.sin)
-                for k in range(order + 1):
-                    out[k, 0] = factorial[k] * x[k]
-                    out[k, 1] = factorial[k] * y[k]
-        if not np.all(np.isfinite(out)):
-            raise FlatrackError(f"trajectory {self.name!r} is not finite at some requested time")
-        return out
+        x, y = self._series(t, order, cos, sin)
+        return [factorial[k] * x[k] for k in range(order + 1)], [factorial[k] * y[k] for k in range(order + 1)]
 
     def expressions(self, t) -> tuple:
         """``(x(t), y(t))`` as SymPy expressions of the symbol ``t`` (m)."""
-        w = 2 * sp.pi / self.period
-        c, s = sp.cos(w * t), sp.sin(w * t)
-        r = self.radius * (c ** self.exponent + s ** self.exponent) ** (sp.Integer(-1) / self.exponent)
-        return self.center[0] + r * c, self.center[1] + r * s
+        return _superellipse_xy(t, self.radius, self.period, self.exponent, self.center)
+
+
+def _superellipse_xy(t, radius: float, period: float, exponent: float, center) -> tuple:
+    """``(x(t), y(t))`` of the rounded rectangle as SymPy expressions of ``t`` (m); ``abs`` only where
+    the exponent is not an even integer (``cos^n + sin^n`` needs none then)."""
+    w = 2 * sp.pi / period
+    n = sp.nsimplify(exponent)
+    c, s = sp.cos(w * t), sp.sin(w * t)
+    if n.is_integer and int(n) % 2 == 0:
+        r = radius * (c ** n + s ** n) ** (-1 / n)
+    else:
+        r = radius * (sp.Abs(c) ** n + sp.Abs(s) ** n) ** (-1 / n)
+    return center[0] + r * c, center[1] + r * s
 
 
 class PolynomialTrajectory(Trajectory):
@@ -472,18 +475,9 @@ def superellipse(radius: float = 2.0, period: float = 10.0, exponent: float = 16
     cx, cy = map(float, center)
     name = f"rounded rectangle (R={radius:g} m, n={exponent:g}, T={period:g} s)"
     if float(exponent).is_integer() and int(exponent) % 2 == 0 and 2 <= int(exponent) <= 64:
-        # cos^n + sin^n with n even needs no abs(): evaluated without SymPy
-        traj = SuperellipseTrajectory(radius, period, int(exponent), (cx, cy), name)
-        return with_spec(traj, "superellipse", radius=radius, period=period, exponent=exponent, center=[cx, cy])
-    t = time_symbol()
-    w = 2 * sp.pi / period
-    n = sp.nsimplify(exponent)
-    c, s = sp.cos(w * t), sp.sin(w * t)
-    if n.is_integer and int(n) % 2 == 0:
-        r = radius * (c ** n + s ** n) ** (-1 / n)
+        traj = SuperellipseTrajectory(radius, period, int(exponent), (cx, cy), name)   # without SymPy
     else:
-        r = radius * (sp.Abs(c) ** n + sp.Abs(s) ** n) ** (-1 / n)
-    traj = SymbolicTrajectory(cx + r * c, cy + r * s, name=name)
+        traj = SymbolicTrajectory(*_superellipse_xy(time_symbol(), radius, period, exponent, (cx, cy)), name=name)
     return with_spec(traj, "superellipse", radius=radius, period=period, exponent=exponent, center=[cx, cy])
 
 
