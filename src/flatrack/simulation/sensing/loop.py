@@ -270,12 +270,12 @@ def _c_run(scenario, sc, dist, seeds, t, inner, outer, threads, series, controll
     reason = c_loop.unsupported(scenario, controller, plant)
     if reason is not None:
         return None, None, {}, reason
+    ctl = controller if controller is not None else make_controller(scenario)
     try:
         truth, estimate, commands, measured, rejected, c_metrics, extra = c_loop.run_blocks(
-            scenario, sc, dist, seeds, t, inner, outer, threads, series, controller)
+            scenario, sc, dist, seeds, t, inner, outer, threads, series, ctl)
     except FlatrackError as exc:
         return None, None, {}, str(exc)
-    ctl = controller if controller is not None else make_controller(scenario)
     run = (truth, estimate, commands, measured, rejected, getattr(ctl, "name", type(ctl).__name__),
            "KinematicUnicycle", None)
     return run, c_metrics, extra, None
