@@ -1,7 +1,8 @@
 /*
  * The continuous closed loop (flatrack.simulation.continuous): the right-hand
  * side of the ODE in s = (x, y, theta, u, ix, iy), with the reference of a C
- * trajectory and the law of ftk_law.h, and DOP853 on it.
+ * trajectory (prepared as the sampled loops prepare it, ftk_robot.h) and the
+ * law of ftk_law.h, and DOP853 on it.
  *
  * The integrator is SciPy's solve_ivp(method="DOP853", t_eval=...) step for
  * step (scipy/integrate/_ivp/rk.py and common.py, SciPy 1.17): the same
@@ -10,32 +11,31 @@
  * output times of each step. Sums of products are taken in index order, so
  * results differ from SciPy's (whose dot products are BLAS's) by rounding.
  */
-#include "ftk_law.h"
+#include "ftk_robot.h"
 #include "../gen/ftk_dop853_coefficients.h"
 
 #define N_STATES FTK_CONTINUOUS_STATES
-#ifdef FTK_USE_FLOAT
-#define FTK_EPSILON FLT_EPSILON
-#define FTK_NEXTAFTER nextafterf
-#else
-#define FTK_EPSILON DBL_EPSILON
-#define FTK_NEXTAFTER nextafter
-#endif
 #define SAFETY FTK_R(0.9)
 #define MIN_FACTOR FTK_R(0.2)
 #define MAX_FACTOR FTK_R(10.0)
 
-/* The right-hand side on validated cfg and traj and a finite t. */
-static ftk_status rhs_core(const ftk_config *cfg, const ftk_trajectory *traj, ftk_real t, const ftk_real *s,
+static void zero_states(ftk_real *v, size_t n)
+{
+    size_t i;
+    for (i = 0; i < n; ++i) {
+        v[i] = 0;
+    }
+}
+
+/* The right-hand side on validated cfg, the reference prepared from a validated trajectory and a finite t. */
+static ftk_status rhs_core(const ftk_config *cfg, const ftk_reference_plan *plan, ftk_real t, const ftk_real *s,
                            ftk_real *ds, ftk_eval_budget *budget)
 {
-    ftk_real ref[6];
+    ftk_real ref[6], c, sn;
     ftk_law_output out;
     ftk_status status;
     int i;
-    for (i = 0; i < N_STATES; ++i) {
-        ds[i] = 0;
-    }
+    zero_states(ds, N_STATES);
     if (budget != NULL) {
         /* Counted before anything else can fail, as the Python right-hand side counts every call. */
         if (budget->used >= budget->limit) {
@@ -48,13 +48,15 @@ static ftk_status rhs_core(const ftk_config *cfg, const ftk_trajectory *traj, ft
             return FTK_ERR_NONFINITE;
         }
     }
-    status = ftk_reference_eval_unchecked(traj, t, ref);
+    status = plan_eval(plan, t, ref);
     if (status != FTK_OK) {
         return status;
     }
-    status = ftk_law_core(cfg, s[0], s[1], FTK_COS(s[2]), FTK_SIN(s[2]), NULL, s[3], s[4], s[5], ref, &out);
-    ds[0] = out.v * FTK_COS(s[2]);
-    ds[1] = out.v * FTK_SIN(s[2]);
+    c = FTK_COS(s[2]);
+    sn = FTK_SIN(s[2]);
+    status = ftk_law_core(cfg, s[0], s[1], c, sn, NULL, s[3], s[4], s[5], ref, &out);
+    ds[0] = out.v * c;
+    ds[1] = out.v * sn;
     ds[2] = out.omega;
     ds[3] = out.u_dot;
     if (cfg->ki != 0 && !out.saturated) {
@@ -75,25 +77,21 @@ static ftk_status check_loop(const ftk_config *cfg, const ftk_trajectory *traj)
 ftk_status ftk_continuous_rhs(const ftk_config *cfg, const ftk_trajectory *traj, ftk_real t, const ftk_real *s,
                               ftk_real *ds, ftk_eval_budget *budget)
 {
+    ftk_reference_plan plan;
     ftk_status status;
-    int i;
     if (ds == NULL) {
         return FTK_ERR_NULL;
     }
-    for (i = 0; i < N_STATES; ++i) {
-        ds[i] = 0;
+    status = (cfg == NULL || traj == NULL || s == NULL) ? FTK_ERR_NULL : check_loop(cfg, traj);
+    if (status == FTK_OK && !FTK_FINITE(t)) {
+        status = FTK_ERR_NONFINITE;
     }
-    if (cfg == NULL || traj == NULL || s == NULL) {
-        return FTK_ERR_NULL;
-    }
-    status = check_loop(cfg, traj);
     if (status != FTK_OK) {
+        zero_states(ds, N_STATES);
         return status;
     }
-    if (!FTK_FINITE(t)) {
-        return FTK_ERR_NONFINITE;
-    }
-    return rhs_core(cfg, traj, t, s, ds, budget);
+    ftk_sim_plan_reference(&plan, traj);
+    return rhs_core(cfg, &plan, t, s, ds, budget);
 }
 
 /* ------------------------------------------------------------------ DOP853 */
@@ -101,7 +99,7 @@ ftk_status ftk_continuous_rhs(const ftk_config *cfg, const ftk_trajectory *traj,
 /* What one run of the integrator works on (all on the caller's stack). */
 typedef struct dop_run {
     const ftk_config *cfg;
-    const ftk_trajectory *traj;
+    ftk_reference_plan reference;                     /* the trajectory, prepared once for the run */
     ftk_eval_budget *budget;
     ftk_real rtol, atol, t_end;
     ftk_real t_fail;                                  /* time of the evaluation or step that failed */
@@ -111,7 +109,7 @@ typedef struct dop_run {
 
 static ftk_status dop_rhs(dop_run *r, ftk_real t, const ftk_real *s, ftk_real *ds)
 {
-    const ftk_status status = rhs_core(r->cfg, r->traj, t, s, ds, r->budget);
+    const ftk_status status = rhs_core(r->cfg, &r->reference, t, s, ds, r->budget);
     if (status < 0) {
         r->t_fail = t;
     }
@@ -254,7 +252,7 @@ static ftk_status dop_step(dop_run *r, ftk_real t, const ftk_real *y, ftk_real *
         h = min_step;
     }
     for (;;) {
-        ftk_real err;
+        ftk_real err, factor;
         ftk_status status;
         if (h < min_step) {
             r->step_too_small = 1;
@@ -271,22 +269,17 @@ static ftk_status dop_step(dop_run *r, ftk_real t, const ftk_real *y, ftk_real *
             return status;
         }
         err = error_norm(r, y, y_new, h);
+        /* a zero error only occurs on an accepted step, which then grows by MAX_FACTOR */
+        factor = err == 0 ? MAX_FACTOR : SAFETY * FTK_POW(err, FTK_R(-1.0) / FTK_R(8.0));
         if (err < 1) {
-            ftk_real factor = MAX_FACTOR;
-            if (err != 0) {
-                factor = SAFETY * FTK_POW(err, FTK_R(-1.0) / FTK_R(8.0));
-                factor = factor < MAX_FACTOR ? factor : MAX_FACTOR;
-            }
+            factor = factor < MAX_FACTOR ? factor : MAX_FACTOR;
             if (rejected && factor > 1) {
                 factor = 1;
             }
             *h_abs = h * factor;
             return FTK_OK;
         }
-        {
-            const ftk_real factor = SAFETY * FTK_POW(err, FTK_R(-1.0) / FTK_R(8.0));
-            h *= factor > MIN_FACTOR ? factor : MIN_FACTOR;
-        }
+        h *= factor > MIN_FACTOR ? factor : MIN_FACTOR;
         rejected = 1;
     }
 }
@@ -436,7 +429,6 @@ ftk_status ftk_continuous_solve(const ftk_config *cfg, const ftk_trajectory *tra
     ftk_eval_budget unlimited;
     ftk_continuous_stats local;
     ftk_status status;
-    size_t i;
     size_t used0;
     if (stats == NULL) {
         stats = &local;
@@ -446,33 +438,27 @@ ftk_status ftk_continuous_solve(const ftk_config *cfg, const ftk_trajectory *tra
     stats->t_stop = 0;
     stats->step_too_small = 0;
     status = check_solve(cfg, traj, s0, settings, t_out, n_out, s_out);
-    if (status == FTK_OK && budget == NULL) {
-        unlimited.used = 0;
-        unlimited.limit = (size_t)-1;
-        budget = &unlimited;
-    }
-    if (status != FTK_OK) {
-        for (i = 0; s_out != NULL && i < n_out * N_STATES; ++i) {
-            s_out[i] = 0;
+    if (status == FTK_OK) {
+        if (budget == NULL) {
+            unlimited.used = 0;
+            unlimited.limit = (size_t)-1;
+            budget = &unlimited;
         }
-        return status;
+        run.cfg = cfg;
+        ftk_sim_plan_reference(&run.reference, traj);
+        run.budget = budget;
+        /* SciPy raises a smaller relative tolerance to 100 machine epsilons (validate_tol). */
+        run.rtol = settings->rtol > 100 * FTK_EPSILON ? settings->rtol : 100 * FTK_EPSILON;
+        run.atol = settings->atol;
+        run.t_end = settings->t_end;
+        run.t_fail = settings->t0;
+        run.step_too_small = 0;
+        used0 = budget->used;
+        status = solve(&run, settings->t0, s0, t_out, n_out, s_out, stats);
+        stats->evaluations = budget->used - used0;
     }
-    run.cfg = cfg;
-    run.traj = traj;
-    run.budget = budget;
-    /* SciPy raises a smaller relative tolerance to 100 machine epsilons (validate_tol). */
-    run.rtol = settings->rtol > 100 * FTK_EPSILON ? settings->rtol : 100 * FTK_EPSILON;
-    run.atol = settings->atol;
-    run.t_end = settings->t_end;
-    run.t_fail = settings->t0;
-    run.step_too_small = 0;
-    used0 = budget->used;
-    status = solve(&run, settings->t0, s0, t_out, n_out, s_out, stats);
-    stats->evaluations = budget->used - used0;
-    if (status < 0) {
-        for (i = 0; i < n_out * N_STATES; ++i) {
-            s_out[i] = 0;
-        }
+    if (status < 0 && s_out != NULL) {
+        zero_states(s_out, n_out * N_STATES);
     }
     return status;
 }

@@ -58,12 +58,6 @@ ftk_status ftk_config_default(ftk_config *cfg, ftk_real kp, ftk_real kd)
     return config_check(cfg);
 }
 
-void ftk_u_bounds(const ftk_config *cfg, ftk_real *lo, ftk_real *hi)
-{
-    *hi = cfg->limits.v_max;
-    *lo = cfg->direction == FTK_FORWARD ? FTK_R(0.0) : -cfg->limits.v_max;
-}
-
 static void zero_output(ftk_law_output *out)
 {
     out->v = 0;

@@ -26,6 +26,8 @@
 #define FTK_EXP expf
 #define FTK_R(x) x##f
 #define FTK_REAL_MAX FLT_MAX
+#define FTK_EPSILON FLT_EPSILON
+#define FTK_NEXTAFTER nextafterf
 #else
 #define FTK_COS cos
 #define FTK_SIN sin
@@ -41,6 +43,8 @@
 #define FTK_EXP exp
 #define FTK_R(x) x
 #define FTK_REAL_MAX DBL_MAX
+#define FTK_EPSILON DBL_EPSILON
+#define FTK_NEXTAFTER nextafter
 #endif
 
 #define FTK_PI FTK_R(3.14159265358979323846)
@@ -70,7 +74,11 @@ static inline ftk_real ftk_clamp(ftk_real x, ftk_real lo, ftk_real hi)
 }
 
 /* Speed-state range (lo, hi) of the direction rule, m/s. */
-void ftk_u_bounds(const ftk_config *cfg, ftk_real *lo, ftk_real *hi);
+static FTK_ALWAYS_INLINE void ftk_u_bounds(const ftk_config *cfg, ftk_real *lo, ftk_real *hi)
+{
+    *hi = cfg->limits.v_max;
+    *lo = cfg->direction == FTK_FORWARD ? FTK_R(0.0) : -cfg->limits.v_max;
+}
 
 /* Reference evaluation without parameter checks; returns FTK_ERR_REFERENCE if not finite. */
 ftk_status ftk_reference_eval_unchecked(const ftk_trajectory *traj, ftk_real t, ftk_real *ref);
@@ -80,10 +88,12 @@ ftk_status ftk_reference_eval_unchecked(const ftk_trajectory *traj, ftk_real t, 
 void ftk_superellipse_derivatives(ftk_real radius, ftk_real w, ftk_real n, ftk_real t, ftk_real *out);
 
 /* The disturbance observer's parts (ftk_observer.c; inputs not validated), which ftk_observer_step and
- * the sensor loop's multi-rate outer loop (predictions every step, corrections at outer updates) share. */
-void ftk_observer_gains_core(const ftk_observer_config *ocfg, ftk_real span, ftk_real *k);
-void ftk_observer_predict_axis(int order, const ftk_real *xi, ftk_real a, ftk_real span, ftk_real *out);
-void ftk_observer_correct_axis(int order, ftk_real *xi, const ftk_real *k, ftk_real y);
+ * the sensor loop's multi-rate outer loop (predictions every step, corrections at outer updates) share.
+ * ftk_observer_advance predicts both axes over predict_span with the held model acceleration (observer_predict
+ * in Python) and then, if correct, corrects them with the measured position y[0], y[1] and the gains for
+ * gain_span (_correct); it leaves t_last to the caller. */
+void ftk_observer_advance(const ftk_observer_config *ocfg, ftk_observer *obs, ftk_real predict_span, int correct,
+                          ftk_real gain_span, const ftk_real *y);
 void ftk_observer_start(ftk_observer *obs, ftk_real x, ftk_real y, ftk_real vx, ftk_real vy);
 void ftk_observer_hold(ftk_observer *obs, ftk_real u_dot, ftk_real v, ftk_real omega, ftk_real c, ftk_real s);
 

@@ -80,8 +80,7 @@ static FTK_ALWAYS_INLINE void ftk_inner_eval_as(const ftk_config *cfg, ftk_real 
         limits |= FTK_LIMIT_TURN_RATE;
     }
 
-    u_hi = lim->v_max;
-    u_lo = cfg->direction == FTK_FORWARD ? FTK_R(0.0) : -lim->v_max;
+    ftk_u_bounds(cfg, &u_lo, &u_hi);
     v = ftk_clamp(u, u_lo, u_hi);
     u_dot = a_t;
     if ((u >= u_hi && a_t > 0) || (u <= u_lo && a_t < 0)) {
@@ -158,9 +157,9 @@ static FTK_ALWAYS_INLINE ftk_status ftk_law_fallback(const ftk_config *cfg, ftk_
                            !FTK_FINITE(out->a_x) || !FTK_FINITE(out->a_y))) {
         /* Overflow from absurd inputs: hold the speed and stop turning rather than emit inf/NaN. */
         const ftk_real v_wheels = lim->wheel_speed_max * cfg->wheel_radius; /* held speed within the wheel limit */
-        const ftk_real u_hi = lim->v_max;
-        const ftk_real u_lo = cfg->direction == FTK_FORWARD ? FTK_R(0.0) : -lim->v_max;
-        ftk_real v_hold = FTK_FINITE(u) ? ftk_clamp(u, u_lo, u_hi) : FTK_R(0.0);
+        ftk_real u_lo, u_hi, v_hold;
+        ftk_u_bounds(cfg, &u_lo, &u_hi);
+        v_hold = FTK_FINITE(u) ? ftk_clamp(u, u_lo, u_hi) : FTK_R(0.0);
         if (FTK_FABS(v_hold) > v_wheels) {
             v_hold = FTK_COPYSIGN(v_wheels, v_hold);
         }
@@ -198,8 +197,8 @@ static FTK_ALWAYS_INLINE void ftk_advance_values(const ftk_config *cfg, const ft
 {
     const ftk_limits *lim = &cfg->limits;
     const ftk_real dt = t - state->t_last;
-    const ftk_real u_hi = lim->v_max;
-    const ftk_real u_lo = cfg->direction == FTK_FORWARD ? FTK_R(0.0) : -lim->v_max;
+    ftk_real u_lo, u_hi;
+    ftk_u_bounds(cfg, &u_lo, &u_hi);
     *u = ftk_clamp(*u + state->last_u_dot * dt, u_lo, u_hi);
     if (cfg->ki != 0 && !state->last_saturated) {
         const ftk_real imax = lim->integral_max;

@@ -28,7 +28,7 @@ ftk_status ftk_observer_config_check(const ftk_observer_config *ocfg)
 }
 
 /* The gains of a checked configuration (observer_gains in Python). */
-void ftk_observer_gains_core(const ftk_observer_config *ocfg, ftk_real span, ftk_real *k)
+static void ftk_observer_gains_core(const ftk_observer_config *ocfg, ftk_real span, ftk_real *k)
 {
     ftk_real beta, q;
     int i;
@@ -93,7 +93,7 @@ ftk_status ftk_observer_reset(const ftk_observer_config *ocfg, ftk_observer *obs
 }
 
 /* One axis advanced over span with the model acceleration a held (observer_predict in Python). */
-void ftk_observer_predict_axis(int order, const ftk_real *xi, ftk_real a, ftk_real span, ftk_real *out)
+static void ftk_observer_predict_axis(int order, const ftk_real *xi, ftk_real a, ftk_real span, ftk_real *out)
 {
     const ftk_real half = FTK_R(0.5) * span * span;
     const ftk_real acc = a + xi[2];
@@ -112,12 +112,31 @@ void ftk_observer_predict_axis(int order, const ftk_real *xi, ftk_real a, ftk_re
 }
 
 /* One axis corrected with the measured position y and the gains k (_correct in Python). */
-void ftk_observer_correct_axis(int order, ftk_real *xi, const ftk_real *k, ftk_real y)
+static void ftk_observer_correct_axis(int order, ftk_real *xi, const ftk_real *k, ftk_real y)
 {
     const ftk_real residual = y - xi[0];
     int i;
     for (i = 0; i < order + 2; ++i) {
         xi[i] = xi[i] + k[i] * residual;
+    }
+}
+
+void ftk_observer_advance(const ftk_observer_config *ocfg, ftk_observer *obs, ftk_real predict_span, int correct,
+                          ftk_real gain_span, const ftk_real *y)
+{
+    ftk_real k[FTK_OBSERVER_MAX_STATES], xi[FTK_OBSERVER_MAX_STATES];
+    int axis, i;
+    for (axis = 0; axis < 2; ++axis) {
+        ftk_observer_predict_axis(ocfg->order, obs->xi[axis], obs->a_model[axis], predict_span, xi);
+        for (i = 0; i < FTK_OBSERVER_MAX_STATES; ++i) {
+            obs->xi[axis][i] = xi[i];
+        }
+    }
+    if (correct) {
+        ftk_observer_gains_core(ocfg, gain_span, k);
+        for (axis = 0; axis < 2; ++axis) {
+            ftk_observer_correct_axis(ocfg->order, obs->xi[axis], k, y[axis]);
+        }
     }
 }
 
@@ -171,7 +190,6 @@ ftk_status ftk_observer_step(const ftk_config *cfg, ftk_state *state, const ftk_
     ftk_reference_point law_ref;
     ftk_real y[2];
     ftk_status status;
-    int axis;
 
     if (cfg == NULL || state == NULL || obs == NULL || meas == NULL || ref == NULL || cmd == NULL) {
         zero_command(cmd);
@@ -210,12 +228,7 @@ ftk_status ftk_observer_step(const ftk_config *cfg, ftk_state *state, const ftk_
         ftk_observer_start(&next, y[0], y[1], vx, vy);
     } else {
         const ftk_real span = t - obs->t_last;
-        ftk_real k[FTK_OBSERVER_MAX_STATES];
-        ftk_observer_gains_core(ocfg, span, k);
-        for (axis = 0; axis < 2; ++axis) {
-            ftk_observer_predict_axis(ocfg->order, obs->xi[axis], obs->a_model[axis], span, next.xi[axis]);
-            ftk_observer_correct_axis(ocfg->order, next.xi[axis], k, y[axis]);
-        }
+        ftk_observer_advance(ocfg, &next, span, 1, span, y);
     }
     next.t_last = t;
     next.started = 1;

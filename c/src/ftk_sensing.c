@@ -404,13 +404,24 @@ static void bind_robot(ftk_sensing_robot *r, const ftk_sensing_draws *draws, con
     }
 }
 
+/* Speed v = r (wl + wr) / 2 (m/s) and, unless omega is NULL, turn rate r (wr - wl) / track (rad/s) of wheel
+ * speeds through a geometry. */
+static FTK_ALWAYS_INLINE void wheels_to_body(ftk_real radius, ftk_real track, ftk_real wl, ftk_real wr, ftk_real *v,
+                                             ftk_real *omega)
+{
+    *v = FTK_R(0.5) * radius * (wl + wr);
+    if (omega != NULL) {
+        *omega = radius * (wr - wl) / track;
+    }
+}
+
 /* Body speeds (m/s, rad/s) from applied wheel speeds through the true geometry and the slip. */
 static FTK_ALWAYS_INLINE void body_speeds(const ftk_sensing_robot *r, ftk_real wl, ftk_real wr, ftk_real *v,
                                           ftk_real *omega)
 {
-    const ftk_real radius = r->plant->wheel_radius;
-    *v = FTK_R(0.5) * radius * (wl + wr) * r->keep;
-    *omega = radius * (wr - wl) / r->plant->track_width * r->keep;
+    wheels_to_body(r->plant->wheel_radius, r->plant->track_width, wl, wr, v, omega);
+    *v = *v * r->keep;
+    *omega = *omega * r->keep;
 }
 
 static void init_estimator(ftk_sensing_robot *r)
@@ -593,7 +604,7 @@ static void sense_encoders(ftk_sensing_robot *r, const ftk_sensing_clock *clk)
         const int ok = channel_apply(&r->channel[CH_ENCODERS], 2, &r->draws.encoder_outlier, &r->draws.encoder_valid,
                                      j, clk->t, plan->scfg->sensors.encoders.stuck_from_s, wheel);
         if (ok) {
-            r->v_odo = FTK_R(0.5) * r->r_nom * (wheel[0] + wheel[1]);
+            wheels_to_body(r->r_nom, plan->cfg->track_width, wheel[0], wheel[1], &r->v_odo, NULL);
         }
         if (ok || !r->cal.has_wheel) {
             /* the calibration's wheel speeds: the last usable ones (the first sample in any case) */
@@ -820,11 +831,10 @@ static void calibration_propagate(ftk_sensing_robot *r, size_t k)
         h[FTK_H_QY] = before[FTK_H_QY];
         h[FTK_H_PHI] = before[FTK_H_PHI];
     } else {
-        const ftk_real left = r->cal.wheel[0], right = r->cal.wheel[1];
-        const ftk_real v = FTK_R(0.5) * cfg->wheel_radius * (left + right);
-        const ftk_real omega = cfg->wheel_radius * (right - left) / cfg->track_width;
         /* the heading midway through the step, as the estimator */
         const ftk_real mid = FTK_R(0.5) * (before[FTK_H_THETA_HAT] + r->theta_hat);
+        ftk_real v, omega;
+        wheels_to_body(cfg->wheel_radius, cfg->track_width, r->cal.wheel[0], r->cal.wheel[1], &v, &omega);
         h[FTK_H_QX] = before[FTK_H_QX] + plan->dt * (v * FTK_COS(mid));
         h[FTK_H_QY] = before[FTK_H_QY] + plan->dt * (v * FTK_SIN(mid));
         h[FTK_H_PHI] = before[FTK_H_PHI] + plan->dt * omega;
@@ -904,20 +914,16 @@ static void stage_calibration(ftk_sensing_robot *r, const ftk_sensing_clock *clk
 
 /* ------------------------------------------------------------------ controller, actuators, plant */
 
-/* The wheel commands of (v, omega): the nominal geometry, or the calibrated one (OnlineCalibration.drive). */
+/*
+ * The wheel commands of (v, omega): the nominal geometry, or the calibrated one (OnlineCalibration.drive).
+ * r_nom is the nominal radius times radius_scale; without calibration both scales stay 1 and the
+ * products are the nominal values exactly.
+ */
 static void wheel_commands(const ftk_sensing_robot *r, const ftk_law_output *law, ftk_real *wl, ftk_real *wr)
 {
-    const ftk_config *cfg = r->plan->cfg;
-    ftk_real half, radius;
-    if (r->plan->calibrate) {
-        radius = cfg->wheel_radius * r->cal.radius_scale;
-        half = FTK_R(0.5) * cfg->track_width * r->cal.track_scale;
-    } else {
-        radius = cfg->wheel_radius;
-        half = FTK_R(0.5) * cfg->track_width;
-    }
-    *wl = (law->v - law->omega * half) / radius;
-    *wr = (law->v + law->omega * half) / radius;
+    const ftk_real half = FTK_R(0.5) * r->plan->cfg->track_width * r->cal.track_scale;
+    *wl = (law->v - law->omega * half) / r->r_nom;
+    *wr = (law->v + law->omega * half) / r->r_nom;
 }
 
 /*
@@ -930,24 +936,15 @@ static void stage_observe(ftk_sensing_robot *r, ftk_real t, ftk_real c, ftk_real
 {
     const ftk_observer_config *ocfg = &r->plan->scfg->observer;
     ftk_observer *obs = &r->obs;
-    ftk_real k[FTK_OBSERVER_MAX_STATES], xi[FTK_OBSERVER_MAX_STATES];
     const ftk_real y[2] = {r->pos.x, r->pos.y};
-    int axis;
     if (!obs->started) {
         const ftk_real speed = r->plan->scfg->estimator.estimated_velocity ? r->pos.speed : r->u;
         ftk_observer_start(obs, r->pos.x, r->pos.y, speed * c, speed * s);
         obs->t_last = t;
         return;
     }
-    for (axis = 0; axis < 2; ++axis) {
-        ftk_observer_predict_axis(ocfg->order, obs->xi[axis], obs->a_model[axis], t - r->t_last, xi);
-        memcpy(obs->xi[axis], xi, sizeof xi);
-    }
+    ftk_observer_advance(ocfg, obs, t - r->t_last, correct, t - obs->t_last, y);
     if (correct) {
-        ftk_observer_gains_core(ocfg, t - obs->t_last, k);
-        for (axis = 0; axis < 2; ++axis) {
-            ftk_observer_correct_axis(ocfg->order, obs->xi[axis], k, y[axis]);
-        }
         obs->t_last = t;
     }
 }

@@ -130,17 +130,33 @@ static void test_budget_and_errors(void)
     CHECK_STATUS(ftk_continuous_rhs(&cfg, &traj, 0.0, s, ds, NULL), FTK_ERR_REFERENCE);
 }
 
-/* Fixed-step RK4 of the right-hand side: the paper's case 4, controller A (a double root at -1.2),
- * against the closed form e(t) = ((a e0 + e0') t + e0) exp(-a t) of the linearised error. */
+/* The start of the closed-form runs: e0 = (0.1, 0.1), e0' = 0.5 (cos 0.5, sin 0.5) - p_d'(0). */
+static const double CASE4_S0[FTK_CONTINUOUS_STATES] = {0.1, 0.1, 0.5, 0.5, 0, 0};
+
+/* The paper's case 4, controller A (a double root at -a) from CASE4_S0: the larger deviation of the
+ * position in s at t from the reference plus the closed form e(t) = ((a e0 + e0') t + e0) exp(-a t)
+ * of the linearised error. */
+static double closed_form_deviation(double t, const double *s)
+{
+    const double a = 1.2, e0x = 0.1, e0y = 0.1, de0x = 0.5 * cos(0.5) - 0.15, de0y = 0.5 * sin(0.5);
+    const double px = PX[0] + t * (PX[1] + t * (PX[2] + t * PX[3]));
+    const double py = PY[0] + t * (PY[1] + t * (PY[2] + t * PY[3]));
+    const double cx = ((a * e0x + de0x) * t + e0x) * exp(-a * t);
+    const double cy = ((a * e0y + de0y) * t + e0y) * exp(-a * t);
+    return fmax(fabs(s[0] - px - cx), fabs(s[1] - py - cy));
+}
+
+/* Fixed-step RK4 of the right-hand side against the closed form of case 4. */
 static void test_closed_form(void)
 {
     const ftk_config cfg = ftk_test_config();
     const ftk_trajectory traj = paper_polynomial();
-    double s[FTK_CONTINUOUS_STATES] = {0.1, 0.1, 0.5, 0.5, 0, 0};
+    double s[FTK_CONTINUOUS_STATES];
     double k1[6], k2[6], k3[6], k4[6], tmp[6];
-    const double a = 1.2, h = 1e-3, e0x = 0.1, e0y = 0.1, de0x = 0.5 * cos(0.5) - 0.15, de0y = 0.5 * sin(0.5);
+    const double h = 1e-3;
     double worst = 0;
     int n, i;
+    memcpy(s, CASE4_S0, sizeof s);
     for (n = 0; n < 20000; ++n) {
         const double t = n * h;
         CHECK_STATUS(ftk_continuous_rhs(&cfg, &traj, t, s, k1, NULL), FTK_OK);
@@ -151,14 +167,7 @@ static void test_closed_form(void)
         for (i = 0; i < 6; ++i) tmp[i] = s[i] + h * k3[i];
         CHECK_STATUS(ftk_continuous_rhs(&cfg, &traj, t + h, tmp, k4, NULL), FTK_OK);
         for (i = 0; i < 6; ++i) s[i] += h / 6 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i]);
-        {
-            const double tn = (n + 1) * h;
-            const double px = PX[0] + tn * (PX[1] + tn * (PX[2] + tn * PX[3]));
-            const double py = PY[0] + tn * (PY[1] + tn * (PY[2] + tn * PY[3]));
-            const double cx = ((a * e0x + de0x) * tn + e0x) * exp(-a * tn);
-            const double cy = ((a * e0y + de0y) * tn + e0y) * exp(-a * tn);
-            worst = fmax(worst, fmax(fabs(s[0] - px - cx), fabs(s[1] - py - cy)));
-        }
+        worst = fmax(worst, closed_form_deviation((n + 1) * h, s));
     }
     printf("case 4 by RK4 at 1 ms: max deviation from the closed form %.3g m\n", worst);
     CHECK(worst < 1e-9);
@@ -171,23 +180,16 @@ static void test_solve_closed_form(void)
     static double t_out[2001], s_out[2001 * FTK_CONTINUOUS_STATES];
     const ftk_config cfg = ftk_test_config();
     const ftk_trajectory traj = paper_polynomial();
-    const double s0[FTK_CONTINUOUS_STATES] = {0.1, 0.1, 0.5, 0.5, 0, 0};
     const ftk_continuous_settings settings = {0.0, 20.0, 1e-11, 1e-12};
-    const double a = 1.2, e0x = 0.1, e0y = 0.1, de0x = 0.5 * cos(0.5) - 0.15, de0y = 0.5 * sin(0.5);
     ftk_continuous_stats stats;
     double worst = 0;
     int n;
     for (n = 0; n <= 2000; ++n) {
         t_out[n] = n * 0.01;
     }
-    CHECK_STATUS(ftk_continuous_solve(&cfg, &traj, s0, &settings, t_out, 2001, s_out, NULL, &stats), FTK_OK);
+    CHECK_STATUS(ftk_continuous_solve(&cfg, &traj, CASE4_S0, &settings, t_out, 2001, s_out, NULL, &stats), FTK_OK);
     for (n = 0; n <= 2000; ++n) {
-        const double t = t_out[n], *s = s_out + n * FTK_CONTINUOUS_STATES;
-        const double px = PX[0] + t * (PX[1] + t * (PX[2] + t * PX[3]));
-        const double py = PY[0] + t * (PY[1] + t * (PY[2] + t * PY[3]));
-        const double cx = ((a * e0x + de0x) * t + e0x) * exp(-a * t);
-        const double cy = ((a * e0y + de0y) * t + e0y) * exp(-a * t);
-        worst = fmax(worst, fmax(fabs(s[0] - px - cx), fabs(s[1] - py - cy)));
+        worst = fmax(worst, closed_form_deviation(t_out[n], s_out + n * FTK_CONTINUOUS_STATES));
     }
     printf("case 4 by DOP853: %zu evaluations, %zu steps, max deviation from the closed form %.3g m\n",
            stats.evaluations, stats.steps, worst);
