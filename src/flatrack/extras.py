@@ -43,6 +43,9 @@ OPTIONAL: dict[str, OptionalLibrary] = {
     "casadi": OptionalLibrary("casadi", "compare", "CasADi"),
     "osqp": OptionalLibrary("osqp", "compare", "OSQP"),
     "control": OptionalLibrary("control", "compare", "python-control"),
+    "toppra": OptionalLibrary("toppra", "path", "TOPP-RA"),
+    "cyclonedds": OptionalLibrary("cyclonedds", "ros2", "Cyclone DDS"),
+    "rosbags": OptionalLibrary("rosbags", "ros2", "rosbags"),
 }
 
 
