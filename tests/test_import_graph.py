@@ -20,7 +20,7 @@ SRC = Path(__file__).resolve().parents[1] / "src"
 #: package itself (``flatrack.__version__``) and the modules every layer uses.
 LAYERS = (
     ("flatrack", "flatrack.errors", "flatrack.extras", "flatrack._lazy", "flatrack.cpus",
-     "flatrack.strict_json", "flatrack._cffi_build"),
+     "flatrack.strict_json", "flatrack._cffi_build", "flatrack.safe_files"),
     ("flatrack.core",),
     ("flatrack.control",),
     ("flatrack.simulation",),

@@ -48,3 +48,28 @@ def count_text(n: float) -> str:
         if int(float(mantissa) * 10 ** 3) * 10 ** (int(exponent) - 3) == n:
             return f"{mantissa}e{int(exponent)}"
     return str(n)
+
+
+# File sizes: every file is checked to be a regular file within its cap before it is opened
+# (flatrack.safe_files); at most cap + 1 bytes are ever read.
+__all__ += ["TOML_MAX_BYTES", "CSV_MAX_BYTES", "MJCF_MAX_BYTES", "MJCF_ASSET_MAX_BYTES", "MJCF_MAX_FILES",
+            "MJCF_MAX_TOTAL_BYTES", "MJCF_MAX_DEPTH", "STORE_FILE_MAX_BYTES", "MANIFEST_MAX_BYTES"]
+
+#: Largest scenario, model or sweep file read, bytes (4 MiB).
+TOML_MAX_BYTES = 4 * 1024 * 1024
+#: Largest CSV reference read, bytes (64 MiB).
+CSV_MAX_BYTES = 64 * 1024 * 1024
+#: Largest MJCF file read (the model and each file it includes), bytes (16 MiB).
+MJCF_MAX_BYTES = 16 * 1024 * 1024
+#: Largest file an MJCF model references (a mesh, texture, heightfield or skin), bytes (256 MiB).
+MJCF_ASSET_MAX_BYTES = 256 * 1024 * 1024
+#: Files of one MJCF model: the model, its includes and every file they reference.
+MJCF_MAX_FILES = 1000
+#: Bytes of all the files of one MJCF model together (1 GiB).
+MJCF_MAX_TOTAL_BYTES = 1024 * 1024 * 1024
+#: Element nesting of an MJCF model with its includes (MuJoCo's own XML parser stops near 500).
+MJCF_MAX_DEPTH = 400
+#: Largest file of a results store read back: a run file, a stored series, the consolidated table (2 GiB).
+STORE_FILE_MAX_BYTES = 2 * 1024 * 1024 * 1024
+#: Largest ``sweep.json`` read back, bytes (64 MiB); a larger one counts as damaged and is rewritten.
+MANIFEST_MAX_BYTES = 64 * 1024 * 1024

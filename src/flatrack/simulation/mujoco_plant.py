@@ -39,6 +39,7 @@ import numpy as np
 
 from flatrack.core.robot import body_speeds
 from flatrack.errors import FlatrackError
+from flatrack.simulation.mjcf_files import MjcfFileError, read_mjcf
 from flatrack.simulation.plants import PlantDiagnostics, PlantState
 
 # Offscreen rendering needs an OpenGL platform chosen before MuJoCo loads; without a display
@@ -117,17 +118,25 @@ def _one_line(text: str) -> str:
 
 
 def compile_model(path: Path) -> mujoco.MjModel:
-    """Compile an MJCF file, adding a floor plane at z = 0 if the model has no plane geom."""
+    """Compile an MJCF file, adding a floor plane at z = 0 if the model has no plane geom.
+
+    The model and every file it references are read by :func:`~flatrack.simulation.mjcf_files.read_mjcf`
+    (regular files within their caps, inside the model's folder) and MuJoCo compiles them from memory:
+    it opens no file itself.
+    """
     path = Path(path)
-    if not path.is_file():
-        raise MujocoModelError("model", f"file not found: {path}")
     try:
-        spec = mujoco.MjSpec.from_file(str(path))
+        source = read_mjcf(path)
+    except MjcfFileError as exc:
+        raise MujocoModelError("model", str(exc)) from None
+    try:
+        spec = mujoco.MjSpec.from_string(source.xml, assets=source.assets)
         if not any(g.type == mujoco.mjtGeom.mjGEOM_PLANE for g in spec.geoms):
             spec.worldbody.add_geom(name="flatrack_floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05])
         return spec.compile()
     except (ValueError, RuntimeError, mujoco.FatalError) as exc:
-        raise MujocoModelError("model", f"{path.name}: not a valid MJCF model ({_one_line(exc)})") from None
+        raise MujocoModelError("model", f"{path.name}: not a valid MJCF model "
+                                        f"({source.explain(_one_line(exc))})") from None
 
 
 def _find(m, objtype, name: str, key: str, what: str, path: Path) -> int:
