@@ -430,6 +430,103 @@ def test_a_directory_in_place_of_a_run_file_is_set_aside(reference, tmp_path):
     assert rid not in store.statuses() and not path.exists()
 
 
+#: What can stand in place of a file the store wrote: never opened (a FIFO would block, /dev/zero never
+#: ends), never followed (a link to a good run file elsewhere is not this store's file).
+NOT_REGULAR = ("fifo", "dev_zero", "dev_null", "link_to_passwd", "link_to_good_file_outside", "symlink_loop",
+               "link_to_fifo", "socket")
+
+
+def _plant_not_regular(path: Path, member: str, good: bytes) -> Path | None:
+    """Put ``member`` at ``path``; returns the outside file a link points to (that must stay unchanged)."""
+    if member == "fifo":
+        os.mkfifo(path)
+    elif member in ("dev_zero", "dev_null"):
+        path.symlink_to(f"/dev/{member[4:]}")
+    elif member == "link_to_passwd":
+        path.symlink_to("/etc/passwd")
+    elif member == "link_to_good_file_outside":
+        outside = path.parents[2] / "outside.parquet"
+        outside.write_bytes(good)
+        path.symlink_to(outside)
+        return outside
+    elif member == "symlink_loop":
+        path.symlink_to(path.name + ".loop")
+        path.with_name(path.name + ".loop").symlink_to(path.name)
+    elif member == "link_to_fifo":
+        os.mkfifo(path.parents[2] / "pipe")
+        path.symlink_to(path.parents[2] / "pipe")
+    elif member == "socket":
+        import socket  # noqa: PLC0415
+
+        server = socket.socket(socket.AF_UNIX)
+        server.bind(str(path))
+        server.close()
+    return None
+
+
+class _Alarm(Exception):
+    pass
+
+
+def _alarm(signum, frame):
+    raise _Alarm("blocked: more than 20 s")
+
+
+@pytest.mark.parametrize("member", NOT_REGULAR)
+def test_a_run_file_that_is_not_a_regular_file_is_damaged_unopened(reference, tmp_path, member):
+    import signal  # noqa: PLC0415
+
+    spec, out, df = copy_store(reference, tmp_path)
+    rid = spec.runs[2].run_id
+    path = file_of(out, rid)
+    good = path.read_bytes()
+    path.unlink()
+    outside = _plant_not_regular(path, member, good)
+    previous = signal.signal(signal.SIGALRM, _alarm)
+    signal.alarm(20)                   # a blocking open is interrupted: the test fails instead of hanging
+    try:
+        store = ResultStore(out)
+        store.open(manifest(spec))
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, previous)
+    assert rid not in store.statuses() and not os.path.lexists(path)
+    assert any("1 damaged run file" in note for note in store.notes), store.notes
+    if outside is not None:
+        assert outside.read_bytes() == good
+
+
+@pytest.mark.parametrize("member", ["fifo", "dev_zero", "link_to_passwd", "symlink_loop", "socket"])
+def test_a_sweep_json_that_is_not_a_regular_file_is_rewritten_unopened(reference, tmp_path, member):
+    spec, out, df = copy_store(reference, tmp_path)
+    (out / "sweep.json").unlink()
+    _plant_not_regular(out / "sweep.json", member, b"")
+    store = ResultStore(out)
+    store.open(manifest(spec))
+    assert any("sweep.json was unreadable" in note for note in store.notes), store.notes
+    assert os.path.isfile(out / "sweep.json") and not os.path.islink(out / "sweep.json")
+    assert json.loads((out / "sweep.json").read_text())["base_hash"] == spec.base_hash
+    assert len(store.statuses()) == 6
+
+
+def test_cli_fifos_as_sweep_json_and_as_a_run_file_do_not_hang(reference, tmp_path):
+    """``flatrack sweep`` on an --out whose sweep.json and one run file are FIFOs: it finishes (time limit)."""
+    spec, out, df = copy_store(reference, tmp_path)
+    rid = spec.runs[4].run_id
+    path = file_of(out, rid)
+    lost = runs_of(path)
+    path.unlink()
+    os.mkfifo(path)
+    (out / "sweep.json").unlink()
+    os.mkfifo(out / "sweep.json")
+    proc = cli("sweep", spec.source, "--out", out, "--workers", "1", "--no-progress", timeout=120)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    said = proc.stdout + proc.stderr
+    assert "1 damaged run file" in said and "sweep.json was unreadable" in said, said
+    assert os.path.isfile(out / "sweep.json") and len(pd.read_parquet(out / "results.parquet")) == 6
+    assert set(lost) <= set(pd.read_parquet(out / "results.parquet")["run_id"])
+
+
 def test_a_rerun_redoes_damaged_runs_and_reports_them(reference, tmp_path):
     spec, out, df = copy_store(reference, tmp_path)
     damaged = [file_of(out, spec.runs[i].run_id) for i in (0, 3, 5)]

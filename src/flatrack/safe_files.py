@@ -43,10 +43,10 @@ from typing import IO, Iterator
 from flatrack.errors import ScenarioError
 
 __all__ = ["open_checked", "read_bytes", "read_text", "describe_mode", "atomic_output", "write_bytes",
-           "write_text", "temp_path", "TEMP_NAME", "OutputError"]
+           "write_text", "temp_path", "TEMP_NAME", "HOST_TAG", "OutputError"]
 
 #: A short tag of this host in temporary names, so that a writer tells its own host's files apart.
-_HOST = hashlib.sha256(socket.gethostname().encode()).hexdigest()[:8]
+HOST_TAG = hashlib.sha256(socket.gethostname().encode()).hexdigest()[:8]
 #: Temporary names made by :func:`temp_path`: ``.tmp-<pid>-<token>-<host>-<name>``.
 TEMP_NAME = re.compile(r"^\.tmp-(?P<pid>\d+)-(?P<token>[0-9a-f]{12})-(?P<host>[0-9a-f]{8})-")
 #: Bytes of the output's own name kept in a temporary name (a file name has at most 255).
@@ -176,7 +176,7 @@ def temp_path(final: str | Path) -> Path:
     """A private temporary name next to ``final``: ``.tmp-<pid>-<token>-<host>-<name>`` (:data:`TEMP_NAME`)."""
     final = Path(final)
     keep = final.name.encode()[:_TEMP_NAME_KEEP].decode(errors="ignore")
-    return final.with_name(f".tmp-{os.getpid()}-{secrets.token_hex(6)}-{_HOST}-{keep}")
+    return final.with_name(f".tmp-{os.getpid()}-{secrets.token_hex(6)}-{HOST_TAG}-{keep}")
 
 
 def _output_error(exc: OSError, path: Path) -> OutputError:

@@ -15,6 +15,8 @@ import os
 from pathlib import Path
 from typing import Any
 
+from flatrack.safe_files import write_text
+
 __all__ = ["strict", "dumps", "write_json"]
 
 
@@ -45,7 +47,6 @@ def dumps(value: Any, **kwargs) -> str:
 
 
 def write_json(path: str | Path, value: Any, *, indent: int | None = 2) -> Path:
-    """Write ``value`` as strict JSON (:func:`dumps`) plus a newline; returns the path."""
-    path = Path(path)
-    path.write_text(dumps(value, indent=indent) + "\n")
-    return path
+    """Write ``value`` as strict JSON (:func:`dumps`) plus a newline, atomically
+    (:func:`flatrack.safe_files.write_text`); returns the path."""
+    return write_text(path, dumps(value, indent=indent) + "\n")

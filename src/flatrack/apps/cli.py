@@ -22,7 +22,7 @@ from flatrack import __version__
 from flatrack.apps import analyze, synth_cli
 from flatrack.apps import tune as tune_cli
 from flatrack.apps import compare as compare_cli
-from flatrack.apps.cli_common import EXIT_FAILURE, EXIT_OK, EXIT_USAGE, check_workers, prepare_out
+from flatrack.apps.cli_common import EXIT_FAILURE, EXIT_OK, EXIT_USAGE, check_workers, os_error_text, prepare_out
 from flatrack.apps.sweep import cli as sweep_cli
 from flatrack.errors import FlatrackError
 from flatrack.extras import MissingExtraError
@@ -236,7 +236,7 @@ def main(argv: list[str] | None = None) -> int:
         print("flatrack: interrupted", file=sys.stderr)
         return 130
     except OSError as exc:
-        print(f"flatrack: error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
+        print(f"flatrack: error: {os_error_text(exc)}", file=sys.stderr)
         return EXIT_FAILURE
     finally:
         if saved is None:

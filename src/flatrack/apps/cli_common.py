@@ -11,8 +11,10 @@ from pathlib import Path
 
 from flatrack.cpus import cpu_count
 from flatrack.errors import FlatrackError
+from flatrack.safe_files import OutputError
 
-__all__ = ["EXIT_OK", "EXIT_FAILURE", "EXIT_USAGE", "WORKERS_PER_CPU", "prepare_out", "check_workers"]
+__all__ = ["EXIT_OK", "EXIT_FAILURE", "EXIT_USAGE", "WORKERS_PER_CPU", "prepare_out", "check_workers",
+           "os_error_text"]
 
 EXIT_OK = 0
 #: A run that failed for another reason than its input (a report section, a missing optional library).
@@ -55,3 +57,19 @@ def check_workers(workers: int | None, option: str = "--workers") -> int | None:
         raise FlatrackError(f"{option} must be 1 to {most} on this machine ({WORKERS_PER_CPU} per CPU), "
                             f"got {workers}")
     return workers
+
+
+def os_error_text(exc: OSError) -> str:
+    """The one line of an operating-system failure, naming the file whenever there is one.
+
+    An output that could not be written (:class:`flatrack.safe_files.OutputError`) says
+    ``cannot write OUT/metrics.json: No space left on device``; another error with a file
+    ``PATH: reason`` (``PATH -> OTHER: reason`` for a rename); one without a file its reason alone.
+    """
+    if isinstance(exc, OutputError):
+        return str(exc)
+    reason = exc.strerror or str(exc) or type(exc).__name__
+    if not exc.filename:
+        return reason
+    names = f"{exc.filename} -> {exc.filename2}" if exc.filename2 else f"{exc.filename}"
+    return f"{names}: {reason}"

@@ -351,7 +351,10 @@ def _check_runs(plan: ComparePlan, source: str) -> None:
 
 
 def _digest(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()[:16]
+    from flatrack.core.limits import TOML_MAX_BYTES  # noqa: PLC0415
+    from flatrack.safe_files import read_bytes  # noqa: PLC0415
+
+    return hashlib.sha256(read_bytes(path, TOML_MAX_BYTES)).hexdigest()[:16]
 
 
 def _scenario_entries(items, source: str, base_dir: Path, depth: int = 0) -> list[tuple[str, Path]]:
@@ -725,11 +728,11 @@ def _store_series(directory: Path, run_id: str, series: dict) -> None:
     """The run's time series as ``series/<run_id>.npz``, written atomically."""
     import numpy as np  # noqa: PLC0415
 
+    from flatrack.safe_files import atomic_output  # noqa: PLC0415
+
     directory.mkdir(parents=True, exist_ok=True)
-    tmp = directory / f".tmp-{run_id}.npz"
-    with tmp.open("wb") as fh:
+    with atomic_output(directory / f"{run_id}.npz") as fh:
         np.savez(fh, **{k: np.asarray(v, float) for k, v in series.items()})
-    tmp.replace(directory / f"{run_id}.npz")
 
 
 # --------------------------------------------------------------------------- running
@@ -770,7 +773,11 @@ def run_plan(plan: ComparePlan, out_dir: str | Path, *, scheduler: str | None = 
                         inline=inline, results_name="comparison.parquet")
     import pandas as pd  # noqa: PLC0415
 
-    table = pd.read_parquet(outcome.results)
+    from flatrack.core.limits import STORE_FILE_MAX_BYTES  # noqa: PLC0415
+    from flatrack.safe_files import open_checked  # noqa: PLC0415
+
+    with open_checked(outcome.results, STORE_FILE_MAX_BYTES, follow_symlinks=False) as fh:
+        table = pd.read_parquet(fh)
     report = write_report(plan, table, out)
     return CompareOutcome(total=outcome.total, skipped=outcome.skipped, done=outcome.done, failed=outcome.failed,
                           wall_time_s=time.perf_counter() - started, table=table, report=report,

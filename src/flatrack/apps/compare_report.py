@@ -11,11 +11,16 @@ time at a limit, time near the singular speed, compute per step).
 from __future__ import annotations
 
 import math
+import os
+import zipfile
 from pathlib import Path
 
 import numpy as np
 
+from flatrack.core.limits import STORE_FILE_MAX_BYTES
+from flatrack.errors import ScenarioError
 from flatrack.extras import require
+from flatrack.safe_files import open_checked, write_text
 
 pd = require("pandas", feature="a comparison report")
 
@@ -287,10 +292,21 @@ def _series_for(table: pd.DataFrame, plan, scenario: str, out: Path) -> dict:
     for c in plan.controllers:
         match = rows[rows["controller"] == c.label]
         path = out / "series" / f"{match['run_id'].iloc[0]}.npz" if len(match) else None
-        if path is not None and path.is_file():
-            with np.load(path) as data:
-                found[c.label] = {k: data[k] for k in data.files}
+        if path is not None and os.path.lexists(path):
+            found_series = _read_series(path)
+            if found_series is not None:
+                found[c.label] = found_series
     return found
+
+
+def _read_series(path: Path) -> dict | None:
+    """The arrays of a stored series file; None when it is not a regular file within the cap or unreadable."""
+    try:
+        with open_checked(path, STORE_FILE_MAX_BYTES, follow_symlinks=False) as fh, \
+                np.load(fh, allow_pickle=False) as data:
+            return {k: data[k] for k in data.files}
+    except (ScenarioError, OSError, ValueError, EOFError, zipfile.BadZipFile):
+        return None           # a damaged or planted file only loses that controller's curve
 
 
 def _limits(series: dict, keep, key: str):
@@ -648,5 +664,5 @@ def write_report(plan, table: pd.DataFrame, out_dir) -> Path:
             md += ["![RMS error per scenario and controller](summary.png)", ""]
     md += pareto_lines(plan, table, out)
     path = out / "comparison.md"
-    path.write_text("\n".join(md))
+    write_text(path, "\n".join(md))
     return path

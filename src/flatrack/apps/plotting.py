@@ -166,10 +166,15 @@ def _as_mapping(results) -> Mapping[str, SimulationResult]:
 
 
 def save_figure(fig, path: Path) -> Path:
-    """Write as PNG at the common resolution (tight layout unless the margins are fixed); returns the path."""
+    """Write as PNG at the common resolution (tight layout unless the margins are fixed), atomically
+    (:func:`flatrack.safe_files.atomic_output`: a symbolic link named ``path`` is replaced, not
+    followed); returns the path."""
+    from flatrack.safe_files import atomic_output  # noqa: PLC0415
+
     if not getattr(fig, "_flatrack_fixed", False):
         fig.tight_layout()
-    fig.savefig(path, dpi=DPI, pil_kwargs=_PNG)
+    with atomic_output(path) as fh:
+        fig.savefig(fh, format="png", dpi=DPI, pil_kwargs=_PNG)
     return Path(path)
 
 

@@ -27,6 +27,8 @@ from flatrack.apps.plotting import new_figure, plot_comparison, preload_figures,
 from flatrack.apps.tasks import Task, pool_size, run_tasks
 from flatrack.api import load_scenario
 from flatrack.api import simulate
+from flatrack.core.limits import TOML_MAX_BYTES
+from flatrack.safe_files import read_text, write_text
 from flatrack.simulation.result import SimulationResult
 
 __all__ = ["PAPER_CASES", "PaperCase", "paper_scenario_path", "reproduce_paper"]
@@ -48,7 +50,7 @@ def double_root(gains) -> float | None:
 def _assumptions(path: Path) -> list[str]:
     """The ASSUMPTION sentences of a scenario file's header comments."""
     comments = []
-    for line in path.read_text().splitlines():
+    for line in read_text(path, TOML_MAX_BYTES).splitlines():
         if not line.startswith("#"):
             break
         comments.append(line.lstrip("# ").rstrip())
@@ -331,7 +333,7 @@ def reproduce_paper(out: Path, progress: Callable[[str], None] | None = None, ca
     md += ["## Run", "", f"flatrack {__version__}, Python {platform.python_version()}, "
            f"{platform.machine()}, {time.perf_counter() - started:.1f} s wall.", ""]
     report = out / "report.md"
-    report.write_text("\n".join(md))
+    write_text(report, "\n".join(md))
     return report
 
 

@@ -30,6 +30,7 @@ Every refusal is one :class:`MjcfFileError` naming the file and the reason.
 
 from __future__ import annotations
 
+import errno
 import os
 import re
 import xml.etree.ElementTree as ET
@@ -108,7 +109,11 @@ class _Reader:
 
     def inside(self, path: Path, what: str, written: str) -> Path:
         """``path`` with every symbolic link resolved, refused unless it lies within the model's folder."""
-        real = os.path.realpath(path)
+        try:
+            real = os.path.realpath(path, strict=True)
+        except OSError as exc:          # a link loop, or a link to nothing
+            reason = "a symbolic link loop" if exc.errno == errno.ELOOP else exc.strerror or str(exc)
+            raise MjcfFileError(f"{self.model.name}: {what} {path}: cannot read ({reason})") from None
         if os.path.commonpath([real, self.real_folder]) != self.real_folder:
             raise MjcfFileError(f"{self.model.name}: {what} {written!r} resolves to {real}, outside the model's "
                                 f"folder {self.real_folder}; flatrack reads only files within it")

@@ -24,6 +24,7 @@ import numpy as np
 from flatrack.core.closed_form import closed_form_error, initial_error
 from flatrack.core.metrics import tracking_metrics
 from flatrack.simulation.scenario import Scenario
+from flatrack.safe_files import atomic_output
 from flatrack.strict_json import write_json
 
 __all__ = ["SimulationResult", "build_result", "CSV_COLUMNS"]
@@ -123,7 +124,7 @@ class SimulationResult:
         cols = self.columns()
         names = list(cols)
         data = np.column_stack([np.asarray(cols[n], float) for n in names])
-        with Path(path).open("w", newline="") as fh:
+        with atomic_output(path, "w", newline="") as fh:
             writer = csv.writer(fh)
             writer.writerow(names)
             for row in data:

@@ -26,6 +26,7 @@ from sympy.printing.c import C99CodePrinter
 from sympy.printing.numpy import NumPyPrinter
 
 from flatrack.errors import FlatrackError
+from flatrack.safe_files import write_text
 from flatrack.synthesis.engine import Synthesis
 
 __all__ = ["GeneratedCode", "generate", "banner_text", "c_declarations"]
@@ -67,7 +68,7 @@ class GeneratedCode:
         for name, text in (("controller.py", self.python), ("controller.c", self.c_source),
                            ("controller.h", self.c_header)):
             path = out / name
-            path.write_text(text, encoding="utf-8")
+            write_text(path, text)
             paths.append(path)
         return paths
 

@@ -22,6 +22,7 @@ from pathlib import Path
 
 import sympy as sp
 
+from flatrack.safe_files import write_text
 from flatrack.strict_json import dumps as json_dumps
 from flatrack.synthesis.engine import Synthesis
 
@@ -223,8 +224,8 @@ def write_outputs(res: Synthesis, out_dir: str | Path, model_file: str | None = 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths = [out / "synthesis.json", out / "derivation.md"]
-    paths[0].write_text(to_json(res, model_file), encoding="utf-8")
-    paths[1].write_text(derivation_markdown(res, model_file), encoding="utf-8")
+    write_text(paths[0], to_json(res, model_file))
+    write_text(paths[1], derivation_markdown(res, model_file))
     if res.exists and res.feedback is not None:
         paths += generate(res, model_file).write(out)
     return paths

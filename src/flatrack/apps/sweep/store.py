@@ -47,16 +47,16 @@ import hashlib
 import json
 import math
 import os
-import re
 import secrets
-import socket
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from flatrack._lazy import LazyModule
-from flatrack.errors import FlatrackError
+from flatrack.core.limits import MANIFEST_MAX_BYTES, STORE_FILE_MAX_BYTES
+from flatrack.errors import FlatrackError, ScenarioError
 from flatrack.extras import require
+from flatrack.safe_files import HOST_TAG, TEMP_NAME, atomic_output, open_checked, read_text, temp_path, write_text
 from flatrack.strict_json import dumps as json_dumps
 
 pa, pc, pq = require("pyarrow", "pyarrow.compute", "pyarrow.parquet", feature="a sweep's results store")
@@ -74,17 +74,9 @@ STALE_TEMP_S = 6 * 3600
 #: Parquet schema-metadata key holding the base scenario's hash in every run file.
 BASE_HASH_KEY = b"flatrack.base_hash"
 
-_HOST = hashlib.sha256(socket.gethostname().encode()).hexdigest()[:8]
-_TEMP = re.compile(r"^\.tmp-(?P<pid>\d+)-(?P<token>[0-9a-f]{12})-(?P<host>[0-9a-f]{8})-")
 CHUNK_PREFIX = "c-"             # run ids are hex digits: a chunk file's name never is one
 _SLICE = 2_000                   # run files read and concatenated at a time (about 100 MB)
 _ID_COLUMNS = ("run_index", "run_id", "point", "seed", "status", "error")
-
-
-def temp_path(final: Path) -> Path:
-    """A private temporary name next to ``final``: ``.tmp-<pid>-<token>-<host>-<name>``."""
-    final = Path(final)
-    return final.with_name(f".tmp-{os.getpid()}-{secrets.token_hex(6)}-{_HOST}-{final.name}")
 
 
 def _pid_alive(pid: int) -> bool:
@@ -111,8 +103,8 @@ def is_stale_temp(path: Path, now: float | None = None, max_age: float = STALE_T
         return False
     if age > max_age:
         return True
-    match = _TEMP.match(path.name)
-    if match is None or match["host"] != _HOST:
+    match = TEMP_NAME.match(path.name)
+    if match is None or match["host"] != HOST_TAG:
         return False
     pid = int(match["pid"])
     return pid != os.getpid() and not _pid_alive(pid)
@@ -224,20 +216,18 @@ class ResultStore:
         self._status = self._verify_all()
         if problem:
             self.notes.append(f"{path} was {problem}; rewritten (every run file carries the base-scenario hash)")
-        try:
-            self._atomic_write_text(path, json_dumps(manifest, indent=2) + "\n")
-        except OSError as exc:
-            raise FlatrackError(f"cannot write {path}: {exc.strerror or exc}") from None
+        write_text(path, json_dumps(manifest, indent=2) + "\n")
 
     @staticmethod
     def _read_manifest(path: Path) -> tuple[dict | None, str | None]:
         """``(manifest, None)``, ``(None, what is wrong)``, or ``(None, None)`` when there is none."""
-        try:
-            text = path.read_text()
-        except FileNotFoundError:
+        if not os.path.lexists(path):
             return None, None
-        except (OSError, UnicodeDecodeError) as exc:
-            return None, f"unreadable ({exc})"
+        try:
+            # Not following a symbolic link, and refusing a FIFO or a device unopened: flatrack wrote this file.
+            text = read_text(path, MANIFEST_MAX_BYTES, follow_symlinks=False)
+        except ScenarioError as exc:
+            return None, f"unreadable ({exc.message})"
         try:
             data = json.loads(text)
         except ValueError:
@@ -258,8 +248,11 @@ class ResultStore:
     def _check(self, path: Path) -> tuple[str, pa.Table | None, str]:
         """``("ok", table, "")``, ``("damaged", None, why)`` or ``("foreign", None, hash)`` for one run file."""
         try:
-            with pq.ParquetFile(path) as pf:
+            # A symbolic link, a FIFO or a device is damaged, refused before it is opened.
+            with open_checked(path, STORE_FILE_MAX_BYTES, follow_symlinks=False) as fh, pq.ParquetFile(fh) as pf:
                 table = pf.read(use_threads=False)
+        except ScenarioError as exc:
+            return "damaged", None, exc.message
         except Exception as exc:  # noqa: BLE001 - whatever a damaged file raises, it is damaged
             return "damaged", None, f"{type(exc).__name__}: {exc}"
         names = set(table.column_names)
@@ -310,7 +303,7 @@ class ResultStore:
         stats = {}
         for f in files:
             try:
-                st = f.stat()
+                st = f.lstat()
                 stats[f] = (st.st_ino, st.st_size, st.st_mtime_ns)
             except OSError:
                 stats[f] = None
@@ -336,7 +329,7 @@ class ResultStore:
                                     f"this one {self.base_hash}); use another --out directory")
             if verdict == "damaged":
                 try:
-                    st = f.stat()
+                    st = f.lstat()
                     same = stats[f] == (st.st_ino, st.st_size, st.st_mtime_ns)
                 except OSError:
                     same = False
@@ -416,16 +409,12 @@ class ResultStore:
         """Write ``table`` (temporary file + os.replace) with the base-scenario hash; default name: its chunk name."""
         if final is None:
             final = self.runs_dir / f"{chunk_name(table.column('run_id').to_pylist())}.parquet"
-        tmp = temp_path(final)
         # No pandas metadata and no column statistics (useless here): about 8 kB for one row
         # instead of 23 kB.
         table = table.replace_schema_metadata(
             None if self.base_hash is None else {BASE_HASH_KEY: self.base_hash.encode()})
-        try:
-            pq.write_table(table, tmp, write_statistics=False)
-            os.replace(tmp, final)
-        finally:
-            tmp.unlink(missing_ok=True)
+        with atomic_output(final) as fh:
+            pq.write_table(table, fh, write_statistics=False)
         return final
 
     def read_runs(self, run_ids=None) -> pd.DataFrame:
@@ -466,19 +455,6 @@ class ResultStore:
         """Write ``name`` (default ``results.parquet``) with the rows of ``run_ids`` (atomically); return it and the rows."""
         df = self.read_runs(run_ids)
         path = self.dir / name
-        tmp = temp_path(path)
-        try:
-            df.to_parquet(tmp, index=False)
-            os.replace(tmp, path)
-        finally:
-            tmp.unlink(missing_ok=True)
+        with atomic_output(path) as fh:
+            df.to_parquet(fh, index=False)
         return path, df
-
-    @staticmethod
-    def _atomic_write_text(path: Path, text: str) -> None:
-        tmp = temp_path(path)
-        try:
-            tmp.write_text(text)
-            os.replace(tmp, path)
-        finally:
-            tmp.unlink(missing_ok=True)

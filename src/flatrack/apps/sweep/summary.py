@@ -19,6 +19,7 @@ import numpy as np
 
 from flatrack.apps.sweep.spec import SweepSpec
 from flatrack.extras import require
+from flatrack.safe_files import write_text
 
 pd = require("pandas", feature="a sweep summary")
 
@@ -142,5 +143,5 @@ def write_summary(spec: SweepSpec, df: pd.DataFrame, out_dir: str | Path) -> Pat
             md.append(f"| ... | {n_failed - 10} more | | |")
         md.append("")
     path = out / "summary.md"
-    path.write_text("\n".join(md))
+    write_text(path, "\n".join(md))
     return path
