@@ -599,6 +599,19 @@ def test_planted_symlinks_in_out_are_replaced_not_followed(tmp_path):
     assert json.loads((tmp_path / "run" / "metrics.json").read_text())["scenario"] == "c"
 
 
+def test_a_symlink_in_place_of_a_folder_flatrack_makes_is_refused(tmp_path):
+    """``OUT/runs -> elsewhere``: the sweep's run files would land outside ``--out``; one line instead."""
+    (tmp_path / "base.toml").write_text(RUN_SCENARIO)
+    (tmp_path / "sweep.toml").write_text(SWEEP)
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    (tmp_path / "out").mkdir()
+    (tmp_path / "out" / "runs").symlink_to(elsewhere)
+    [result] = run_cli_cases([["sweep", "sweep.toml", "--out", "out", "--workers", "1"]], tmp_path)
+    assert_one_line(result, "cannot write out/runs: a symbolic link, not a directory", rc=1)
+    assert list(elsewhere.iterdir()) == []
+
+
 def test_a_directory_under_an_outputs_name_is_one_line_naming_it(tmp_path):
     (tmp_path / "base.toml").write_text(RUN_SCENARIO)
     (tmp_path / "out" / "metrics.json").mkdir(parents=True)

@@ -43,7 +43,7 @@ from typing import IO, Iterator
 from flatrack.errors import ScenarioError
 
 __all__ = ["open_checked", "read_bytes", "read_text", "describe_mode", "atomic_output", "write_bytes",
-           "write_text", "temp_path", "TEMP_NAME", "HOST_TAG", "OutputError"]
+           "write_text", "output_folder", "temp_path", "TEMP_NAME", "HOST_TAG", "OutputError"]
 
 #: A short tag of this host in temporary names, so that a writer tells its own host's files apart.
 HOST_TAG = hashlib.sha256(socket.gethostname().encode()).hexdigest()[:8]
@@ -239,6 +239,29 @@ def atomic_output(path: str | Path, mode: str = "wb", *, encoding: str | None = 
         with contextlib.suppress(OSError):
             os.unlink(tmp)
         raise
+
+
+def output_folder(path: str | Path) -> Path:
+    """Create the folder ``path`` inside an output directory (``runs/``, ``figures/``, ...), checked to be
+    a directory itself: a symbolic link planted under its name would send the outputs elsewhere.
+
+    Raises
+    ------
+    OutputError
+        ``cannot write OUT/runs: a symbolic link, not a directory``, or the OS failure that stopped ``mkdir``.
+    """
+    path = Path(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        pass                                  # a file or a dangling link: refused below
+    except OSError as exc:
+        raise _output_error(exc, path) from None
+    info = os.lstat(path)
+    if not stat.S_ISDIR(info.st_mode):
+        kind = "a file" if stat.S_ISREG(info.st_mode) else describe_mode(info.st_mode)
+        raise OutputError(errno.ENOTDIR, f"{kind}, not a directory", str(path))
+    return path
 
 
 def write_bytes(path: str | Path, data: bytes) -> Path:

@@ -728,9 +728,9 @@ def _store_series(directory: Path, run_id: str, series: dict) -> None:
     """The run's time series as ``series/<run_id>.npz``, written atomically."""
     import numpy as np  # noqa: PLC0415
 
-    from flatrack.safe_files import atomic_output  # noqa: PLC0415
+    from flatrack.safe_files import atomic_output, output_folder  # noqa: PLC0415
 
-    directory.mkdir(parents=True, exist_ok=True)
+    output_folder(directory)
     with atomic_output(directory / f"{run_id}.npz") as fh:
         np.savez(fh, **{k: np.asarray(v, float) for k, v in series.items()})
 

@@ -28,7 +28,7 @@ from flatrack.apps.tasks import Task, pool_size, run_tasks
 from flatrack.api import load_scenario
 from flatrack.api import simulate
 from flatrack.core.limits import TOML_MAX_BYTES
-from flatrack.safe_files import read_text, write_text
+from flatrack.safe_files import output_folder, read_text, write_text
 from flatrack.simulation.result import SimulationResult
 
 __all__ = ["PAPER_CASES", "PaperCase", "paper_scenario_path", "reproduce_paper"]
@@ -289,7 +289,7 @@ def reproduce_paper(out: Path, progress: Callable[[str], None] | None = None, ca
     """
     out = Path(out)
     figures = out / "figures"
-    figures.mkdir(parents=True, exist_ok=True)
+    output_folder(figures)
     say = progress or (lambda message: None)
     selected = [c for c in PAPER_CASES if not cases or c.number in cases]
     started = time.perf_counter()

@@ -56,7 +56,8 @@ from flatrack._lazy import LazyModule
 from flatrack.core.limits import MANIFEST_MAX_BYTES, STORE_FILE_MAX_BYTES
 from flatrack.errors import FlatrackError, ScenarioError
 from flatrack.extras import require
-from flatrack.safe_files import HOST_TAG, TEMP_NAME, atomic_output, open_checked, read_text, temp_path, write_text
+from flatrack.safe_files import (HOST_TAG, TEMP_NAME, atomic_output, open_checked, output_folder, read_text,
+                                 temp_path, write_text)
 from flatrack.strict_json import dumps as json_dumps
 
 pa, pc, pq = require("pyarrow", "pyarrow.compute", "pyarrow.parquet", feature="a sweep's results store")
@@ -197,10 +198,7 @@ class ResultStore:
 
     def open(self, manifest: dict) -> None:
         """Create the directory; verify every stored run; refuse results of a different base scenario."""
-        try:
-            self.runs_dir.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise FlatrackError(f"cannot create {self.runs_dir}: {exc.strerror or exc}") from None
+        output_folder(self.runs_dir)
         self.base_hash = manifest.get("base_hash")
         path = self.dir / "sweep.json"
         old, problem = self._read_manifest(path)
@@ -279,7 +277,7 @@ class ResultStore:
 
     def _set_aside(self, path: Path, why: str) -> None:
         """Move a damaged run file to ``DIR/damaged/`` (delete it if that fails)."""
-        self.damaged_dir.mkdir(exist_ok=True)
+        output_folder(self.damaged_dir)
         target = self.damaged_dir / f"{path.stem}-{secrets.token_hex(4)}{path.suffix}"
         try:
             os.replace(path, target)
