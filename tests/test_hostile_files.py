@@ -43,6 +43,8 @@ import flatrack
 from flatrack import safe_files
 from flatrack.core import limits
 from flatrack.errors import ScenarioError
+from test_mujoco_scenarios import OWN as OWN_PLANT
+from test_mujoco_scenarios import ROBOT_XML as PLAIN_ROBOT_XML
 
 mujoco = pytest.importorskip("mujoco")
 
@@ -224,33 +226,22 @@ def test_a_file_that_grows_past_the_cap_after_the_check_is_refused(tmp_path, mon
 
 # ----------------------------------------------------------------------------- MJCF models and their files
 
-ROBOT_XML = """<mujoco>
-  <compiler {compiler}/>
-  <option timestep="0.001" integrator="implicitfast"/>
+#: The plain robot of the MuJoCo scenario tests, with an include (which includes again), meshes,
+#: textures and a heightfield added.
+ROBOT_XML = PLAIN_ROBOT_XML.format(
+    base_joint="freejoint", joint_type="hinge", left_kind="velocity", left_gain='kv="0.5"',
+    option='timestep="0.001" integrator="implicitfast"').replace(
+    "<mujoco>", """<mujoco>
+  <compiler COMPILER/>
   <asset>
     <include file="parts/assets.xml"/>
     <material name="skin" texture="skin"/>
     <hfield name="ground" file="ground.bin" size="1 1 0.1 0.01"/>
-  </asset>
-  <worldbody>
-    <geom type="hfield" hfield="ground" pos="5 5 -0.01"/>
-    <body name="base" pos="0 0 0.04">
-      <freejoint/>
-      <geom type="box" size="0.1 0.08 0.03" pos="-0.05 0 0.03" mass="2" material="skin"/>
-      <geom type="mesh" mesh="tet" contype="0" conaffinity="0" mass="0"/>
-      <geom type="sphere" pos="-0.12 0 -0.03" size="0.01" mass="0" priority="1" friction="0.01 0 0"/>
-      <body name="lw" pos="0 0.1 0"><joint name="lj" type="hinge" axis="0 1 0"/>
-        <geom type="sphere" size="0.04" mass="0.1"/></body>
-      <body name="rw" pos="0 -0.1 0"><joint name="rj" type="hinge" axis="0 1 0"/>
-        <geom type="sphere" size="0.04" mass="0.1"/></body>
-    </body>
-  </worldbody>
-  <actuator>
-    <velocity name="la" joint="lj" kv="0.5"/>
-    <velocity name="ra" joint="rj" kv="0.5"/>
-  </actuator>
-</mujoco>
-"""
+  </asset>""", 1).replace(
+    '<geom type="box" size="0.1 0.08 0.03" pos="-0.05 0 0.03" mass="2"/>',
+    '<geom type="box" size="0.1 0.08 0.03" pos="-0.05 0 0.03" mass="2" material="skin"/>\n'
+    '      <geom type="mesh" mesh="tet" contype="0" conaffinity="0" mass="0"/>').replace(
+    "<worldbody>", '<worldbody>\n    <geom type="hfield" hfield="ground" pos="5 5 -0.01"/>', 1)
 
 ASSETS_XML = """<mujoco>
   <mesh file="tet.obj"/>
@@ -286,14 +277,7 @@ a = 1.0
 duration = 0.2
 rate_hz = 50.0
 [plant]
-kind = "mujoco"
-model = "robot.xml"
-base = "base"
-left_joint = "lj"
-right_joint = "rj"
-left_actuator = "la"
-right_actuator = "ra"
-"""
+""" + OWN_PLANT
 
 
 def png(width: int, height: int, seed: int) -> bytes:
@@ -328,7 +312,7 @@ def write_model(folder: Path, layout: str = "folders") -> Path:
     compiler, where = LAYOUTS[layout]
     for sub in {"parts", *where.values()}:
         (folder / sub).mkdir(parents=True, exist_ok=True)
-    (folder / "robot.xml").write_text(ROBOT_XML.format(compiler=compiler))
+    (folder / "robot.xml").write_text(ROBOT_XML.replace("COMPILER", compiler))
     (folder / "parts" / "assets.xml").write_text(ASSETS_XML)
     (folder / "parts" / "more.xml").write_text(MORE_XML)
     (folder / where["mesh"] / "tet.obj").write_text(TET_OBJ)

@@ -53,21 +53,14 @@ TEMP_NAME = re.compile(r"^\.tmp-(?P<pid>\d+)-(?P<token>[0-9a-f]{12})-(?P<host>[0
 _TEMP_NAME_KEEP = 200
 
 
+#: Kinds of file that are not regular files, in words, by their ``stat`` test.
+_KINDS = ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO (named pipe)"), (stat.S_ISCHR, "a character device"),
+          (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket"), (stat.S_ISLNK, "a symbolic link"))
+
+
 def describe_mode(mode: int) -> str:
     """What kind of file a ``st_mode`` is, in words ("a directory", "a FIFO (named pipe)", ...)."""
-    if stat.S_ISDIR(mode):
-        return "a directory"
-    if stat.S_ISFIFO(mode):
-        return "a FIFO (named pipe)"
-    if stat.S_ISCHR(mode):
-        return "a character device"
-    if stat.S_ISBLK(mode):
-        return "a block device"
-    if stat.S_ISSOCK(mode):
-        return "a socket"
-    if stat.S_ISLNK(mode):
-        return "a symbolic link"
-    return "a special file"
+    return next((words for test, words in _KINDS if test(mode)), "a special file")
 
 
 def _size_text(size: int) -> str:
