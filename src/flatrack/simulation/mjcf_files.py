@@ -152,31 +152,40 @@ def _check_depth(root: ET.Element, shown: str) -> None:
         stack.extend((child, depth + 1) for child in element)
 
 
+def _includes(tree: ET.Element, top: ET.Element) -> list:
+    """``(parent, element)`` of every ``<include>`` in ``tree``; those directly under ``tree`` have ``top`` as parent."""
+    return [(top if parent is tree else parent, child) for parent in tree.iter() for child in parent
+            if child.tag == "include"]
+
+
 def _expand_includes(root: ET.Element, reader: _Reader, origin: dict) -> None:
-    """Replace every ``<include>`` by its file's children; ``origin`` maps each element to its file's folder."""
+    """Replace every ``<include>`` by its file's children; ``origin`` maps each element to its file's folder.
+
+    Each element is scanned once (an included file's elements when it is spliced in), so a chain of
+    includes costs time linear in the model's size.
+    """
     included: set[str] = set()
-    while True:
-        found = [(parent, i, child) for parent in root.iter() for i, child in enumerate(parent)
-                 if child.tag == "include"]
-        if not found:
-            return
-        for parent, i, element in reversed(found):
-            written = element.get("file")
-            if not written:
-                raise MjcfFileError(f"{reader.model.name}: an <include> without a file")
-            here = origin.get(element, reader.folder)
-            candidates = [reader.folder / written] if not os.path.isabs(written) else [Path(written)]
-            if not os.path.isabs(written) and here != reader.folder:
-                candidates.append(here / written)
-            real = reader.find(candidates, "include", written)
-            if str(real) in included:
-                raise MjcfFileError(f"{reader.model.name}: file {written!r} is included twice")
-            included.add(str(real))
-            sub = _parse(reader.read(real, MJCF_MAX_BYTES, "include", str(real)), written)
-            _check_depth(sub, written)
-            for node in sub.iter():
-                origin[node] = real.parent
-            parent[i:i + 1] = list(sub)
+    pending = _includes(root, root)
+    while pending:
+        parent, element = pending.pop()
+        written = element.get("file")
+        if not written:
+            raise MjcfFileError(f"{reader.model.name}: an <include> without a file")
+        here = origin.get(element, reader.folder)
+        candidates = [reader.folder / written] if not os.path.isabs(written) else [Path(written)]
+        if not os.path.isabs(written) and here != reader.folder:
+            candidates.append(here / written)
+        real = reader.find(candidates, "include", written)
+        if str(real) in included:
+            raise MjcfFileError(f"{reader.model.name}: file {written!r} is included twice")
+        included.add(str(real))
+        sub = _parse(reader.read(real, MJCF_MAX_BYTES, "include", str(real)), written)
+        _check_depth(sub, written)
+        for node in sub.iter():
+            origin[node] = real.parent
+        pending.extend(_includes(sub, parent))
+        index = list(parent).index(element)
+        parent[index:index + 1] = list(sub)
 
 
 def _folders(root: ET.Element, reader: _Reader) -> dict:
