@@ -355,6 +355,18 @@ def test_a_model_read_by_flatrack_compiles_as_mujoco_loads_it_from_files(tmp_pat
         np.testing.assert_array_equal(getattr(got, field), getattr(expected, field), err_msg=field)
 
 
+@pytest.mark.parametrize("moved", ["meshes/tet.obj", "meshes/ground.bin", "textures/skin.png", "parts/small.obj"])
+def test_a_file_where_mujoco_would_not_look_is_not_found_either(tmp_path, moved):
+    """Oracle: MuJoCo's own loading refuses the same folder (a file moved to the model's folder, outside
+    ``meshdir``/``texturedir`` and outside the including file's folder)."""
+    path = write_model(tmp_path)
+    (tmp_path / moved).rename(tmp_path / Path(moved).name)
+    with pytest.raises(ValueError):
+        mujoco.MjModel.from_xml_path(str(path))
+    with pytest.raises(MjcfFileError, match="file not found"):
+        read_mjcf(path)
+
+
 def test_mujoco_opens_no_file_of_the_model(tmp_path):
     """Once read, the model compiles with its folder gone: MuJoCo has nothing to open."""
     path = write_model(tmp_path / "robot")

@@ -16,11 +16,14 @@ dictionary for :meth:`mujoco.MjSpec.from_string`, so that MuJoCo opens nothing:
 - a path resolves as MuJoCo 4 resolves it: an include relative to the model's
   folder; a mesh, heightfield, skin or flexcomp file under ``<compiler meshdir>``,
   a texture under ``texturedir`` (both default to ``assetdir``), relative to the
-  model's folder; if that file does not exist, relative to the folder of the file
-  that names it; ``<compiler>`` folder attributes are then removed;
+  model's folder; for an element of an included file whose file is not there,
+  relative to the included file's folder (MuJoCo 4.2 finds a heightfield of an
+  included file only there; flatrack also accepts it under ``meshdir``);
+  ``<compiler>`` folder attributes are then removed;
 - a path that resolves (symbolic links followed) outside the model's folder is
-  refused, and so are files not read through a resolved path (a symbolic link
-  swapped in after the check), entity declarations, nesting deeper than
+  refused, and so are a symbolic link swapped in after the check (the resolved
+  path is opened with ``O_NOFOLLOW``), an ``<asset><model file>``, entity
+  declarations, text that is not UTF-8, nesting deeper than
   :data:`~flatrack.core.limits.MJCF_MAX_DEPTH`, more than
   :data:`~flatrack.core.limits.MJCF_MAX_FILES` files or more than
   :data:`~flatrack.core.limits.MJCF_MAX_TOTAL_BYTES` in all.
@@ -217,7 +220,7 @@ def _read_assets(root: ET.Element, reader: _Reader, origin: dict) -> tuple[dict,
                 candidates = [Path(written)]
             else:
                 folder = folders.get(_FOLDER_OF.get(element.tag, ""), reader.folder)
-                candidates = [folder / written, origin.get(element, reader.folder) / written]
+                candidates = [folder / written] + ([origin[element] / written] if element in origin else [])
             real = reader.find(candidates, what, written)
             if str(real) not in keys:
                 keys[str(real)] = key = _asset_key(len(keys), written)

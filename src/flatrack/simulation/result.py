@@ -23,8 +23,8 @@ import numpy as np
 
 from flatrack.core.closed_form import closed_form_error, initial_error
 from flatrack.core.metrics import tracking_metrics
-from flatrack.simulation.scenario import Scenario
 from flatrack.safe_files import atomic_output
+from flatrack.simulation.scenario import Scenario
 from flatrack.strict_json import write_json
 
 __all__ = ["SimulationResult", "build_result", "CSV_COLUMNS"]
