@@ -17,8 +17,9 @@ symbolic links in temporary folders:
   file-size limit) — the outside file stays unchanged, the output is a regular file, and an
   operating-system error names its file.
 
-Everything that could block runs in a child process under a time limit (``subprocess`` timeout),
-so a regression fails instead of hanging the suite. The results store's own cases (a FIFO as
+Everything that could block runs under a time limit, so a regression fails instead of hanging the
+suite: command lines in a child process (``subprocess`` timeout, and an address-space limit), calls
+in this process under SIGALRM (which interrupts a blocking ``open`` or ``read``). The results store's own cases (a FIFO as
 ``OUT/sweep.json`` or as a run file) are in ``tests/test_hostile_store.py``.
 """
 
@@ -54,6 +55,7 @@ from flatrack.simulation.mujoco_plant import MujocoModelError, compile_model  # 
 
 SRC = Path(flatrack.__file__).resolve().parents[1]
 TIME_LIMIT_S = 20
+MEMORY_LIMIT = 4 << 30  # bytes of address space per child (MuJoCo and a sweep's imports fit in it)
 
 #: Member -> the words its refusal must contain when links are followed (the path as given).
 MEMBERS = {
@@ -132,10 +134,15 @@ print(json.dumps(results))
 """
 
 
+def _limit_memory() -> None:  # preexec_fn of every child: an address-space limit
+    resource.setrlimit(resource.RLIMIT_AS, (MEMORY_LIMIT, MEMORY_LIMIT))
+
+
 def run_cli_cases(argvs: list, cwd: Path, per_case_s: float = TIME_LIMIT_S) -> list[dict]:
-    """Every argv through the command line in one child process, under one time limit for all."""
+    """Every argv through the command line in one child process, under one time limit for all and a
+    memory limit (a file read without its cap, ``/dev/zero``, would exhaust it)."""
     proc = subprocess.run([sys.executable, "-c", DRIVER], input=json.dumps(argvs), capture_output=True, text=True,
-                          env=_env(), cwd=cwd, timeout=per_case_s * len(argvs) + 30)
+                          env=_env(), cwd=cwd, timeout=per_case_s * len(argvs) + 30, preexec_fn=_limit_memory)
     assert proc.returncode == 0, proc.stderr[-3000:]
     return json.loads(proc.stdout)
 
