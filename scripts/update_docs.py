@@ -18,6 +18,9 @@ Usage::
     python scripts/update_docs.py --check         # exit 1 if a block differs (names it)
     python scripts/update_docs.py --run compare   # rerun `flatrack compare paper`, `stress`, `turtlebot3`
                                                   # (a few minutes), store, rewrite
+    python scripts/update_docs.py --run pareto    # rerun the Pareto mode of `paper` (closed-form laws, in C;
+                                                  # --pareto-all: every controller of the suite), store,
+                                                  # redraw docs/img/pareto_*.png, rewrite
 """
 
 from __future__ import annotations
@@ -265,8 +268,66 @@ def run_observers(workers: int | None) -> dict:
     return stored
 
 
+#: The stored Pareto run: the Pareto mode of this shipped suite (``flatrack compare paper --pareto --backend c``).
+PARETO_SUITE = "paper"
+#: Built-in controllers of the suite left out of the stored Pareto run unless ``--pareto-all``: their steps
+#: cost 0.6-4 ms in Python, so 16 gain points each on six cases take minutes where the six closed-form
+#: laws take seconds in C. With coarser fronts for them, ``--run pareto --pareto-all`` adds them.
+PARETO_LEFT_OUT = ("nmpc", "mppi")
+#: The figures kept per gain point (medians over the seeds; flatrack.apps.compare_report.pareto_points).
+PARETO_FIELDS = ("rms_error_m", "correction_effort_m2_s3", "peak_accel_m_s2", "failed")
+#: Where the Pareto figures go, and the colours their PNGs are reduced to (a palette keeps them small).
+PARETO_IMG = ROOT / "docs" / "img"
+PARETO_IMG_COLORS = 64
+
+
+def pareto_plan(include_all: bool = False):
+    """The plan of the stored Pareto run: :data:`PARETO_SUITE` with its published-default entries.
+
+    The controllers are the suite's own list, each entry whose label is its built-in name (the suite's
+    variants, such as ``flatness a=1.6``, are points near the family of their law), less
+    :data:`PARETO_LEFT_OUT` unless ``include_all``; the family is the suite's ``[pareto]`` table or the
+    Pareto mode's default (:class:`flatrack.apps.compare.ParetoSpec`); backend C where a run has a C twin.
+    """
+    from dataclasses import replace  # noqa: PLC0415
+
+    from flatrack.apps.compare import ParetoSpec, load_compare  # noqa: PLC0415
+
+    plan = load_compare(PARETO_SUITE)
+    plan.controllers = [c for c in plan.controllers if c.name is not None and c.label == c.name
+                        and (include_all or c.name not in PARETO_LEFT_OUT)]
+    plan.pareto = replace(plan.pareto or ParetoSpec(), controllers=tuple(c.label for c in plan.controllers))
+    plan.backend = "c"
+    return plan
+
+
+def run_pareto(workers: int | None, include_all: bool = False) -> dict:
+    """Rerun the Pareto mode of :data:`PARETO_SUITE` into out/docs/ and return the stored form."""
+    from flatrack.apps.compare import run_plan  # noqa: PLC0415
+    from flatrack.apps.compare_report import pareto_points  # noqa: PLC0415
+
+    plan = pareto_plan(include_all)
+    started = time.perf_counter()
+    outcome = run_plan(plan, OUT / f"pareto_{PARETO_SUITE}", workers=workers, progress=True)
+    wall = time.perf_counter() - started
+    points = {}
+    for scen in plan.scenarios:
+        fams = pareto_points(outcome.table, scen.label)
+        points[scen.label] = {fam: [{"scale": float(sc), **{f: _plain(row[f]) for f in PARETO_FIELDS}}
+                                    for sc, row in pts.iterrows()] for fam, pts in fams.items()}
+    p = plan.pareto
+    command = "python scripts/update_docs.py --run pareto" + (" --pareto-all" if include_all else "")
+    return {**_stamp(command), "suite": PARETO_SUITE, "backend": plan.backend, "seeds": list(plan.seeds),
+            "rate_hz": plan.rate_hz, "family": {"points": p.points, "min_scale": p.min_scale, "max_scale": p.max_scale},
+            "controllers": [c.label for c in plan.controllers],
+            "left_out": [] if include_all else list(PARETO_LEFT_OUT), "scenarios": [s.label for s in plan.scenarios],
+            "runs": len(outcome.table), "failed_runs": int(outcome.failed), "wall_s": wall, "workers": workers,
+            "points": points}
+
+
 SOURCES: dict[str, Callable[[int | None], dict]] = {"observers": run_observers, "compare": run_compare, "physics": run_physics,
-                                                     "physics_choices": run_physics_choices, "paper": run_paper}
+                                                     "physics_choices": run_physics_choices, "paper": run_paper,
+                                                     "pareto": run_pareto}
 
 
 # ----------------------------------------------------------------------------- rendering
@@ -592,6 +653,111 @@ def readme_figures() -> str:
     return "\n".join(lines)
 
 
+def _pareto_points(scenario: str) -> dict:
+    """The stored gain points of one scenario as :func:`flatrack.apps.compare_report.pareto_points` gives them."""
+    import pandas as pd  # noqa: PLC0415
+
+    stored = load_source("pareto")["points"][scenario]
+    return {fam: pd.DataFrame(recs).set_index("scale").sort_index() for fam, recs in stored.items()}
+
+
+def _pareto_fronts(scenario: str, cost: str) -> dict:
+    """Family -> its front's (cost, RMS error) points on ``scenario`` (compare_report.fronts)."""
+    from flatrack.apps.compare_report import fronts  # noqa: PLC0415
+
+    return {f: list(zip(p[cost], p["rms_error_m"])) for f, p in fronts(_pareto_points(scenario), cost).items()}
+
+
+def pareto_stored_run() -> str:
+    s = load_source("pareto")
+    m, fam = s["machine"], s["family"]
+    left = f"; left out: {', '.join(s['left_out'])} (`--pareto-all` adds them)" if s["left_out"] else ""
+    return (f"Stored run: `docs/results/pareto.json`, {s['date_utc']}, {m['cpu']} ({m['cores']} cores), Python "
+            f"{m['python']}; `{s['generated_by']}`: suite `{s['suite']}`, backend {s['backend']}, controllers "
+            f"{', '.join(s['controllers'])}{left}; {fam['points']} gain scalings of each from {fmt(fam['min_scale'])} "
+            f"to {fmt(fam['max_scale'])}; {s['runs']} runs ({s['failed_runs']} failed), {s['wall_s']:.0f} s wall.")
+
+
+def pareto_where(axis: int) -> str:
+    """Who reaches the lowest RMS error at each cost level of :data:`PARETO_AXES` ``[axis]``, per scenario."""
+    from flatrack.apps.compare_report import PARETO_AXES, lowest_error_segments  # noqa: PLC0415
+
+    cost, name, unit = PARETO_AXES[axis]
+    lines = [f"| scenario | {name} [{unit}] | lowest RMS error | its RMS [m] |", "|---|---|---|---|"]
+    for scen in load_source("pareto")["scenarios"]:
+        for k, (lo, hi, fam, e0, e1) in enumerate(lowest_error_segments(_pareto_fronts(scen, cost))):
+            span = f"{fmt(lo)} to {fmt(hi)}" if math.isfinite(hi) else f"{fmt(lo)} and above"
+            err = fmt(e0) if e0 == e1 else f"{fmt(e0)} to {fmt(e1)}"
+            lines.append(f"| {scen if k == 0 else ''} | {span} | **{fam}** | {err} |")
+    return "\n".join(lines)
+
+
+def pareto_dominance() -> str:
+    """Per scenario, which controllers' fronts dominate which, against each cost."""
+    from flatrack.apps.compare_report import PARETO_AXES, dominates  # noqa: PLC0415
+
+    heads = [f"against {name}" for _, name, _ in PARETO_AXES]
+    lines = ["| scenario | " + " | ".join(heads) + " |", "|---|" + "---|" * len(heads)]
+    for scen in load_source("pareto")["scenarios"]:
+        cells = []
+        for cost, _, _ in PARETO_AXES:
+            fr = _pareto_fronts(scen, cost)
+            parts = []
+            for a in fr:
+                beaten = [b for b in fr if b != a and dominates(fr[a], fr[b])]
+                if beaten:
+                    parts.append(f"{a} > {', '.join(beaten)}")
+            cells.append("; ".join(parts) or "none")
+        lines.append(f"| {scen} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def pareto_leaders(cost: str) -> dict:
+    """Per family: the scenarios where it leads the least-cost band, the highest-cost band, and any band."""
+    from flatrack.apps.compare_report import lowest_error_segments  # noqa: PLC0415
+
+    s = load_source("pareto")
+    out = {f: {"cheapest": [], "most accurate": [], "somewhere": []} for f in s["controllers"]}
+    for scen in s["scenarios"]:
+        segs = lowest_error_segments(_pareto_fronts(scen, cost))
+        if not segs:
+            continue
+        out[segs[0][2]]["cheapest"].append(scen)
+        out[segs[-1][2]]["most accurate"].append(scen)
+        for fam in dict.fromkeys(seg[2] for seg in segs):
+            out[fam]["somewhere"].append(scen)
+    return out
+
+
+def pareto_summary() -> str:
+    """Per controller, in how many scenarios it has the lowest error at the least and at the most correction effort."""
+    from flatrack.apps.compare_report import PARETO_AXES  # noqa: PLC0415
+
+    cost = PARETO_AXES[0][0]
+    n = len(load_source("pareto")["scenarios"])
+    lines = [f"| controller | lowest error at the least correction effort (of {n}) | at the most (of {n}) | "
+             f"at some effort level (of {n}) |", "|---|---|---|---|"]
+    for fam, r in pareto_leaders(cost).items():
+        lines.append(f"| {fam} | {len(r['cheapest'])} | {len(r['most accurate'])} | {len(r['somewhere'])} |")
+    return "\n".join(lines)
+
+
+def pareto_figures() -> list[Path]:
+    """docs/img/pareto_<scenario>.png for each stored scenario, from the stored points, as a small palette PNG."""
+    from PIL import Image  # noqa: PLC0415  (matplotlib's own dependency)
+
+    from flatrack.apps.compare_report import _slug, plot_pareto  # noqa: PLC0415
+
+    s = load_source("pareto")
+    written = []
+    for scen in s["scenarios"]:
+        path = PARETO_IMG / f"pareto_{_slug(scen)}.png"
+        plot_pareto(scen, _pareto_points(scen), path, {f: 1.0 for f in s["controllers"]})
+        Image.open(path).convert("RGB").quantize(colors=PARETO_IMG_COLORS).save(path, optimize=True)
+        written.append(path)
+    return written
+
+
 @dataclass(frozen=True)
 class Block:
     """A generated block: the doc it lives in, the stored run it reads and how it is rendered."""
@@ -643,6 +809,11 @@ BLOCKS: dict[str, Block] = {
     "bench-sweep-speed": Block("docs/sweeps.md", "bench", bench_sweep_speed),
     "readme-figures": Block("README.md", "bench", readme_figures),
     "bench-compare-compute": Block("docs/compare.md", "bench", bench_compare_compute),
+    "pareto-stored-run": Block("docs/compare.md", "pareto", pareto_stored_run),
+    "pareto-summary": Block("docs/compare.md", "pareto", pareto_summary),
+    "pareto-effort-where": Block("docs/compare.md", "pareto", lambda: pareto_where(0)),
+    "pareto-peak-where": Block("docs/compare.md", "pareto", lambda: pareto_where(1)),
+    "pareto-dominance": Block("docs/compare.md", "pareto", pareto_dominance),
 }
 
 
@@ -719,12 +890,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--run", choices=sorted(SOURCES), action="append", default=[],
                         help="rerun a stored run first (docs/results/SOURCE.json)")
     parser.add_argument("--workers", type=int, default=None, help="local workers of the reruns (default: CPUs)")
+    parser.add_argument("--pareto-all", action="store_true",
+                        help=f"--run pareto: every built-in controller of the suite (also {', '.join(PARETO_LEFT_OUT)})")
     args = parser.parse_args(argv)
     for source in args.run:
-        stored = SOURCES[source](args.workers)
+        stored = (run_pareto(args.workers, args.pareto_all) if source == "pareto" else SOURCES[source](args.workers))
         RESULTS.mkdir(parents=True, exist_ok=True)
         (RESULTS / f"{source}.json").write_text(json.dumps(stored, indent=1, allow_nan=False) + "\n")
         print(f"wrote {(RESULTS / f'{source}.json').relative_to(ROOT)}")
+        if source == "pareto":
+            for path in pareto_figures():
+                print(f"wrote {path.relative_to(ROOT)} ({path.stat().st_size // 1024} KiB)")
     problems = check() if args.check else write()
     if problems:
         print("\n".join(problems), file=sys.stderr)

@@ -283,3 +283,105 @@ def test_kanayama_loses_the_circle_with_sensors_from_any_start():
         failed += bool(row.get("failure"))
     assert failed == 3, rms                                           # it loses the circle every time
     assert max(rms) / min(rms) > 1 + update_docs.CONDITION_RTOL      # chaotic indeed
+
+
+# ----------------------------------------------------------------------------- the stored Pareto run
+
+#: Reruns of the stored Pareto run: (scenario index, family, scale). Closed-form laws in C (the stored
+#: run's backend), well inside the limits' switching (no saturating point: there C and Python, and
+#: two CPUs, part by more than RTOL, see flatrack.apps.compare), a second or less each.
+PARETO_RERUNS = (
+    (3, "flatness", 2.0 ** 0.5),
+    (0, "kanayama", 0.5),
+    (1, "ramsete", 2.0),
+    (3, "ltv_lqr", 1.0),
+    (4, "pure_pursuit", 2.0 ** -0.5),
+    (2, "feedforward", 2.0),
+)
+
+
+def _pareto() -> dict:
+    return update_docs.load_source("pareto")
+
+
+def test_pareto_run_takes_its_controllers_from_the_suite():
+    from flatrack.apps.compare import load_compare
+
+    suite = load_compare(update_docs.PARETO_SUITE)
+    names = [c.label for c in suite.controllers if c.label == c.name]
+    plan = update_docs.pareto_plan()
+    assert [c.label for c in plan.controllers] == [n for n in names if n not in update_docs.PARETO_LEFT_OUT]
+    assert [c.label for c in update_docs.pareto_plan(include_all=True).controllers] == names
+    stored = _pareto()
+    assert stored["controllers"] == [c.label for c in plan.controllers]
+    assert stored["scenarios"] == [s.label for s in plan.scenarios]
+    assert stored["family"] == {"points": plan.pareto.points, "min_scale": plan.pareto.min_scale,
+                                "max_scale": plan.pareto.max_scale}
+    for scen, fams in stored["points"].items():
+        assert sorted(fams) == sorted(stored["controllers"]), scen
+        assert all(len(pts) == plan.pareto.points for pts in fams.values()), scen
+
+
+def _close_scale(a: float, b: float) -> bool:
+    return math.isclose(a, b, rel_tol=1e-9)
+
+
+@pytest.mark.parametrize(("index", "family", "scale"), PARETO_RERUNS)
+def test_stored_pareto_point_is_todays(index, family, scale):
+    from flatrack.apps.compare import run_one
+
+    plan = update_docs.pareto_plan()
+    scen = plan.scenarios[index]
+    entry = next(c for c in plan.all_controllers if (c.family or c.label) == family and _close_scale(c.scale, scale))
+    scenario, dt = plan.loop_settings(scen.load())
+    row = run_one(plan, scenario, dt, entry, plan.seeds[0])[0]
+    want = next(p for p in _pareto()["points"][scen.label][family] if _close_scale(p["scale"], scale))
+    assert not want["failed"] and not row.get("failure")
+    for field in ("rms_error_m", "correction_effort_m2_s3", "peak_accel_m_s2"):
+        assert math.isclose(float(row[field]), want[field], rel_tol=RTOL, abs_tol=ATOL), \
+            f"{scen.label} / {family} x{scale:.3g}: {field} {row[field]!r}, stored {want[field]!r}; " \
+            f"rerun python scripts/update_docs.py --run pareto"
+
+
+def test_pareto_figures_are_linked_and_small():
+    text = (ROOT / "docs" / "compare.md").read_text()
+    from flatrack.apps.compare_report import _slug
+
+    for scen in _pareto()["scenarios"]:
+        name = f"img/pareto_{_slug(scen)}.png"
+        assert f"]({name})" in text, name
+        # Palette PNGs (update_docs.PARETO_IMG_COLORS): a repository keeps every version of them.
+        assert (ROOT / "docs" / name).stat().st_size < 60_000, name
+
+
+def test_pareto_prose_claims_hold_in_the_stored_run():
+    """The statements under "Pareto fronts: who wins at which effort" in docs/compare.md."""
+    from flatrack.apps.compare_report import PARETO_AXES, dominates, lowest_error_segments
+
+    stored = _pareto()
+    scenarios = stored["scenarios"]
+    case5, case6 = scenarios[4], scenarios[5]
+    effort, peak = PARETO_AXES[0][0], PARETO_AXES[1][0]
+    leaders = update_docs.pareto_leaders(effort)
+    # "At low effort ... the lowest in every case but ... case 5, where Ramsete's gentlest points are cheaper"
+    assert leaders["flatness"]["cheapest"] == [s for s in scenarios if s != case5]
+    assert leaders["ramsete"]["cheapest"] == [case5]
+    assert leaders["flatness"]["somewhere"] == scenarios      # "it leads at some effort level in every case"
+    # "At the largest correction efforts ... Kanayama, Ramsete or the exact feedforward, in every case but case 5"
+    assert leaders["flatness"]["most accurate"] == [case5]
+    assert {s for f in ("kanayama", "ramsete", "feedforward") for s in leaders[f]["most accurate"]} == \
+        set(scenarios) - {case5}
+    # "case 6: the flatness tracker's and the exact feedforward's fronts dominate every pose tracker's, both costs"
+    for cost in (effort, peak):
+        fr = update_docs._pareto_fronts(case6, cost)
+        for law in ("flatness", "feedforward"):
+            for peer in ("kanayama", "ramsete", "ltv_lqr", "pure_pursuit"):
+                assert dominates(fr[law], fr[peer]), (cost, law, peer)
+    # "their fronts interleave against peak acceleration in most cases": flatness, feedforward, flatness
+    # (or the reverse) lead in turn somewhere on the axis.
+    interleaved = 0
+    for scen in scenarios:
+        seq = [seg[2] for seg in lowest_error_segments(update_docs._pareto_fronts(scen, peak))
+               if seg[2] in ("flatness", "feedforward")]
+        interleaved += len(seq) >= 3
+    assert interleaved > len(scenarios) / 2
