@@ -20,7 +20,8 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 __all__ = ["TuneResult", "tune", "loop_delay", "position_noise", "with_gains", "register", "handler",
-           "COMPARED", "PEER_GAINS", "PeerTuneResult", "tune_controller", "peer_run"]
+           "COMPARED", "PEER_GAINS", "PeerTuneResult", "tune_controller", "peer_run", "initial_error_spread",
+           "simulate_worst_case", "SIMULATED_DRAWS"]
 
 #: Figures printed side by side: (prediction field, label, unit, simulated figure's key or a function).
 COMPARED = (
@@ -68,6 +69,15 @@ class TuneResult:
         The scanned poles: ``a``, the objective figures and the failed constraints.
     simulated : dict or None
         The metrics of one run with the chosen gains (``simulate=True``), plus the peaks of its commands.
+    spread : InitialErrorSpread or None
+        The stated distribution of the initial error the constraints were checked over.
+    worst : dict or None
+        With ``spread``: ``figures`` (the predicted worst of each figure over it), ``states`` (the initial
+        state of each), ``extreme_count``, ``draw_count`` (:class:`flatrack.core.tuning.WorstCase`).
+    simulated_worst : dict or None
+        With ``spread`` and ``simulate``: per figure, the simulated value at the predicted worst state
+        (``at_worst``), and over the first simulated draws the largest predicted and simulated
+        (``draws_predicted``, ``draws_simulated``); ``limit_active``: a limit bound in one of these runs.
     """
 
     scenario: object
@@ -83,15 +93,22 @@ class TuneResult:
     noise: tuple | None
     scan: list = field(repr=False)
     simulated: dict | None = None
+    spread: object = None
+    worst: dict | None = None
+    simulated_worst: dict | None = None
 
     def as_dict(self) -> dict:
         """Plain JSON values (what ``tune.json`` holds)."""
+        from dataclasses import asdict  # noqa: PLC0415
+
         return {"scenario": self.scenario.name, "objective": self.objective, "family": self.family,
                 "ratio": self.ratio, "a_per_s": self.a,
                 "gains": {"kp": self.gains.kp, "kd": self.gains.kd, "ki": self.gains.ki},
                 "binding": self.binding, "bounds": self.bounds, "delay_s": self.delay_s,
                 "position_noise": None if self.noise is None else {"std_m": self.noise[0], "rate_hz": self.noise[1]},
-                "predicted": self.predicted, "simulated": self.simulated, "scan": self.scan}
+                "predicted": self.predicted, "simulated": self.simulated,
+                "initial_error": None if self.spread is None else asdict(self.spread),
+                "worst_case": self.worst, "simulated_worst_case": self.simulated_worst, "scan": self.scan}
 
 
 def position_noise(scenario) -> tuple[float, float] | None:
@@ -121,9 +138,39 @@ def with_gains(scenario, gains):
     return scenario.replace(controller=replace(scenario.controller, gains=gains))
 
 
+#: Draws of the initial error simulated besides the worst-case states (``simulate=True`` with a spread).
+SIMULATED_DRAWS = 4
+
+
+def initial_error_spread(scenario, initial_error, source: str = "initial_error"):
+    """The distribution of the initial error :func:`tune` checks: ``initial_error`` as given, or the scenario's.
+
+    ``None``: the scenario's ``[tune.initial_error]`` (or none); ``False``: none; an
+    :class:`~flatrack.core.initial_error.InitialErrorSpread`; or a dict of that table's keys, read by the
+    scenario parser's own rules (a problem is one :class:`~flatrack.errors.ScenarioError` naming ``source``
+    and the key).
+    """
+    from flatrack.core.initial_error import InitialErrorSpread  # noqa: PLC0415
+    from flatrack.errors import FlatrackError  # noqa: PLC0415
+
+    if initial_error is None:
+        settings = getattr(scenario, "tune", None)
+        return None if settings is None else settings.initial_error
+    if initial_error is False or isinstance(initial_error, InitialErrorSpread):
+        return initial_error or None
+    if isinstance(initial_error, dict):
+        from flatrack.io.tables import Section  # noqa: PLC0415
+        from flatrack.io.tune_section import parse_initial_error  # noqa: PLC0415
+
+        return parse_initial_error(Section(source, "tune.initial_error", initial_error))
+    raise FlatrackError("initial_error: give an InitialErrorSpread, a dict of [tune.initial_error] keys, "
+                        f"False or None, got {type(initial_error).__name__}")
+
+
 def tune(scenario, *, objective: str = "rms", family: str = "double", ratio: float = 2.0,
          a_range: tuple[float, float] = (0.05, 50.0), points: int = 97, noise_target: float | None = None,
-         settle_by: float | None = None, headroom: float = 0.01, simulate: bool = False) -> TuneResult:
+         settle_by: float | None = None, headroom: float = 0.01, simulate: bool = False,
+         initial_error=None) -> TuneResult:
     """Gains for the scenario's flatness tracker from the closed-form transient.
 
     Parameters
@@ -145,7 +192,14 @@ def tune(scenario, *, objective: str = "rms", family: str = "double", ratio: flo
     headroom : float
         Fraction of each limit kept in reserve.
     simulate : bool
-        Also run the scenario once with the chosen gains (``TuneResult.simulated``).
+        Also run the scenario once with the chosen gains (``TuneResult.simulated``); with a distribution
+        of the initial error, also from each predicted worst-case state and :data:`SIMULATED_DRAWS` draws
+        (``TuneResult.simulated_worst``).
+    initial_error : InitialErrorSpread, dict, False or None
+        A stated distribution of the initial error about the scenario's initial state
+        (:func:`initial_error_spread`; default: the scenario's ``[tune.initial_error]``): every
+        constraint must then hold for the worst case over it (:func:`flatrack.core.tuning.worst_case`),
+        the objective is the scenario's own initial state's.
 
     Returns
     -------
@@ -166,6 +220,7 @@ def tune(scenario, *, objective: str = "rms", family: str = "double", ratio: flo
     if scenario.outer_loop is not None:
         raise FlatrackError(f"{scenario.name}: tune: controller.{scenario.outer_loop.key} replaces the PD/PID "
                             "outer loop the closed form describes")
+    spread = initial_error_spread(scenario, initial_error)
     noise = position_noise(scenario)
     if noise_target is not None:
         if not (math.isfinite(noise_target) and noise_target > 0):
@@ -173,7 +228,7 @@ def tune(scenario, *, objective: str = "rms", family: str = "double", ratio: flo
         if noise is None:
             raise FlatrackError(f"{scenario.name}: a noise target needs a noisy position sensor ([sensors.lps])")
     sim = scenario.simulation
-    step = 1.0 / (sim.output_rate_hz if sim.mode == "continuous" else sim.rate_hz)
+    step = _grid_step(scenario)
     ini = scenario.initial
     delay = loop_delay(scenario)
     try:
@@ -181,7 +236,7 @@ def tune(scenario, *, objective: str = "rms", family: str = "double", ratio: flo
             scenario.trajectory, scenario.controller, (ini.x, ini.y, ini.theta, ini.u), sim.duration,
             objective=objective, family=family, ratio=ratio, a_range=a_range, points=points,
             settling_band=scenario.metrics.settling_band, noise=noise, noise_target=noise_target,
-            delay_s=delay, settle_by=settle_by, headroom=headroom, step=step)
+            delay_s=delay, settle_by=settle_by, headroom=headroom, step=step, spread=spread)
     except ValueError as exc:
         raise FlatrackError(f"{scenario.name}: tune: {exc}") from None
     scan = [{"a_per_s": c.a, "rms_error_m": c.prediction.rms_error_m, "iae_m_s": c.prediction.iae_m_s,
@@ -191,10 +246,63 @@ def tune(scenario, *, objective: str = "rms", family: str = "double", ratio: flo
     result = TuneResult(scenario=with_gains(scenario, choice.gains), gains=choice.gains, a=choice.a,
                         objective=objective, family=family, ratio=ratio, binding=choice.binding,
                         predicted=choice.prediction.as_dict(), bounds=choice.bounds, delay_s=delay, noise=noise,
-                        scan=scan)
+                        scan=scan, spread=spread)
+    if choice.worst is not None:
+        w = choice.worst
+        result.worst = {"figures": w.figures, "states": {k: list(v) for k, v in w.states.items()},
+                        "extreme_count": w.extreme_count, "draw_count": w.draw_count}
     if simulate:
         result.simulated = simulated_figures(result.scenario)
+        if choice.worst is not None:
+            result.simulated_worst = simulate_worst_case(result, choice.worst)
     return result
+
+
+def _from_state(scenario, state):
+    """``scenario`` started from ``state`` ``(x, y, theta, u)`` (m, m, rad, m/s)."""
+    return scenario.replace(initial=replace(scenario.initial, **dict(zip(("x", "y", "theta", "u"), map(float, state)))))
+
+
+def simulate_worst_case(result: TuneResult, worst, draws: int = SIMULATED_DRAWS) -> dict:
+    """Runs from the predicted worst states and from the first ``draws`` draws of the spread, beside the predictions.
+
+    Returns per figure of :data:`flatrack.core.tuning.WORST_FIGURES` that a run reports: ``at_worst``
+    (the simulated figure of the run from the state the prediction puts its worst at), and over the
+    draws the largest predicted and simulated figure (``draws_predicted``, ``draws_simulated``; the
+    least for ``min_speed_m_s``, the latest for ``settling_time_s``); ``limit_active``: whether a
+    limit bound in any of these runs (where one does, the closed form no longer describes the run).
+    """
+    import numpy as np  # noqa: PLC0415
+
+    from flatrack.core import tuning  # noqa: PLC0415
+
+    sc = result.scenario
+    runs = {state: simulated_figures(_from_state(sc, state)) for state in dict.fromkeys(worst.states.values())}
+    ini = sc.initial
+    _, all_draws = tuning.spread_states(result.spread, (ini.x, ini.y, ini.theta, ini.u), sc.controller)
+    chosen = all_draws[1:1 + draws]
+    sim = [simulated_figures(_from_state(sc, d)) for d in chosen]
+    pred = None if not len(chosen) else tuning.worst_case(
+        result.gains, sc.trajectory, sc.controller, np.zeros((0, 4)), chosen, sc.simulation.duration,
+        settling_band=sc.metrics.settling_band, step=_grid_step(sc))
+    out = {"limit_active": any(r["any_limit_active"] for r in list(runs.values()) + sim), "draws": len(chosen),
+           "figures": {}}
+    for name in tuning.WORST_FIGURES:
+        if name == "speed_bound_m_s":        # a bound, not a figure of a run
+            continue
+        pick = min if name == "min_speed_m_s" else max
+        values = [r.get(name) for r in sim]
+        out["figures"][name] = {
+            "at_worst": runs[worst.states[name]].get(name),
+            "draws_predicted": None if pred is None else pred.figures[name],
+            "draws_simulated": None if not values or any(v is None for v in values) else pick(values)}
+    return out
+
+
+def _grid_step(scenario) -> float:
+    """The largest grid step of the predictions, s: the run's output step (continuous) or control period."""
+    sim = scenario.simulation
+    return 1.0 / (sim.output_rate_hz if sim.mode == "continuous" else sim.rate_hz)
 
 
 def simulated_figures(scenario) -> dict:
@@ -207,10 +315,12 @@ def simulated_figures(scenario) -> dict:
     c, ref = res.commands, res.reference
     out = dict(res.metrics)
     out.update(peak_error_accel_m_s2=float(np.max(np.hypot(c["a_x"] - ref[:, 2, 0], c["a_y"] - ref[:, 2, 1]))),
+               peak_accel_m_s2=float(np.max(np.hypot(c["a_x"], c["a_y"]))),
                peak_tangential_accel_m_s2=float(np.max(np.abs(c["a_t"]))),
                peak_speed_m_s=float(np.max(np.abs(c["v"]))),
                peak_turn_rate_rad_s=float(np.max(np.abs(c["omega"]))),
                peak_wheel_speed_rad_s=float(max(np.max(np.abs(c["wheel_left"])), np.max(np.abs(c["wheel_right"])))),
+               min_speed_m_s=float(np.min(c["v"])),
                any_limit_active=bool(np.any(c["saturated"])))
     return out
 
@@ -452,6 +562,11 @@ def register(subparsers) -> argparse.ArgumentParser:
     parser.add_argument("--settle-by", type=float, default=None, metavar="S", help="latest settling time, s")
     parser.add_argument("--headroom", type=float, default=0.01,
                         help="fraction of each limit kept in reserve (default: %(default)s)")
+    parser.add_argument("--initial-error", metavar="TABLE", default=None,
+                        help="the initial-error distribution as the keys of a [tune.initial_error] table, e.g. "
+                             "'distribution = \"box\", x = 0.1, y = 0.1, theta = 0.3' (replaces the scenario's)")
+    parser.add_argument("--no-initial-error", action="store_true",
+                        help="ignore the scenario's [tune.initial_error]: the single initial state only")
     parser.add_argument("--out", metavar="DIR", default=None, help="write tune.json and tune.png there")
     parser.add_argument("--no-sim", action="store_true", help="skip the simulated run")
     parser.add_argument("--no-plots", action="store_true", help="skip tune.png")
@@ -498,7 +613,44 @@ def report(result: TuneResult) -> str:
                      f"{_fmt(s.get(key)) if s else '-':>12}")
     if s and s.get("any_limit_active"):
         lines.append("  note: a limit was active in the simulated run (the closed form holds only where none binds)")
+    if result.worst is not None:
+        lines += [""] + _worst_lines(result)
     return "\n".join(lines)
+
+
+#: Labels of the worst-case figures in the report: (name, label, unit).
+_WORST_LABELS = (
+    ("peak_error_accel_m_s2", "peak |a - p_d''|", "m/s^2"), ("peak_accel_m_s2", "peak |a|", "m/s^2"),
+    ("peak_speed_m_s", "peak speed", "m/s"), ("peak_tangential_accel_m_s2", "peak |a_t|", "m/s^2"),
+    ("peak_turn_rate_rad_s", "peak |omega|", "rad/s"), ("peak_wheel_speed_rad_s", "peak wheel speed", "rad/s"),
+    ("min_speed_m_s", "lowest speed", "m/s"), ("settling_time_s", "settling time", "s"),
+)
+
+
+def _worst_lines(result: TuneResult) -> list[str]:
+    """The worst case over the initial-error distribution: predicted, and simulated where it was run."""
+    from flatrack.core.tuning import CONVEX_FIGURES  # noqa: PLC0415
+
+    w, sw = result.worst, result.simulated_worst
+    lines = [f"  worst case over the {result.spread.describe()}:",
+             f"  {w['extreme_count']} extreme states of the covered box (a bound for the figures marked *: convex in "
+             f"the initial error) and {w['draw_count']} draws with the nominal state (a check for the others)",
+             f"  {'figure':<28} {'predicted':>12} {'simulated':>12}"
+             + (f" {'draws: pred':>12} {'draws: sim':>12}" if sw else "")]
+    for name, label, unit in _WORST_LABELS:
+        star = "*" if name in CONVEX_FIGURES else " "
+        row = f"  {star}{label + ' [' + unit + ']':<27} {_fmt(w['figures'][name]):>12}"
+        if sw:
+            f = sw["figures"][name]
+            row += f" {_fmt(f['at_worst']):>12} {_fmt(f['draws_predicted']):>12} {_fmt(f['draws_simulated']):>12}"
+        else:
+            row += f" {'-':>12}"
+        lines.append(row)
+    if sw:
+        lines.append(f"  simulated: from the state of each predicted worst, and from {sw['draws']} seeded draws")
+        if sw["limit_active"]:
+            lines.append("  note: a limit was active in one of these runs (the closed form holds only where none binds)")
+    return lines
 
 
 def plot(result: TuneResult, path: Path) -> Path:
@@ -545,7 +697,7 @@ def handler(args) -> int:
         return _peer_handler(args, scenario, out)
     result = tune(scenario, objective=args.objective, family=args.family, ratio=args.ratio,
                   a_range=tuple(args.a_range), noise_target=args.noise_target, settle_by=args.settle_by,
-                  headroom=args.headroom, simulate=not args.no_sim)
+                  headroom=args.headroom, simulate=not args.no_sim, initial_error=_cli_initial_error(args))
     written = []
     if out is not None:
         write_json(out / "tune.json", result.as_dict())
@@ -560,6 +712,29 @@ def handler(args) -> int:
         if written:
             print(f"wrote {', '.join(written)} to {out}")
     return EXIT_OK
+
+
+def _cli_initial_error(args):
+    """``--initial-error`` (TOML inline-table syntax, never evaluated) as an InitialErrorSpread, False, or None
+    (the scenario's)."""
+    import tomllib  # noqa: PLC0415
+
+    from flatrack.core.limits import MAX_TUNE_OPTION_CHARS  # noqa: PLC0415
+    from flatrack.errors import FlatrackError  # noqa: PLC0415
+
+    if args.no_initial_error and args.initial_error is not None:
+        raise FlatrackError("--initial-error and --no-initial-error exclude each other")
+    if args.no_initial_error:
+        return False
+    if args.initial_error is None:
+        return None
+    if len(args.initial_error) > MAX_TUNE_OPTION_CHARS:
+        raise FlatrackError(f"--initial-error: longer than {MAX_TUNE_OPTION_CHARS} characters")
+    try:
+        table = tomllib.loads(f"t = {{ {args.initial_error} }}")["t"]
+    except tomllib.TOMLDecodeError as exc:
+        raise FlatrackError(f"--initial-error: not the keys of a TOML table ({exc})") from None
+    return initial_error_spread(None, table, source="--initial-error")
 
 
 def peer_report(result: PeerTuneResult, scenario) -> str:

@@ -9,7 +9,8 @@ anything is allocated) and compare it with one of these constants; see
 from __future__ import annotations
 
 __all__ = ["MAX_SAMPLES_PER_RUN", "MAX_BATCH_STEPS", "MAX_SWEEP_RUNS", "MAX_VALUES_PER_PARAMETER",
-           "MAX_DRAWS", "MAX_SEEDS", "count_text"]
+           "MAX_DRAWS", "MAX_SEEDS", "MAX_TUNE_DRAWS", "MAX_TUNE_OPTION_CHARS",
+           "count_text"]
 
 #: Output samples of one run (``duration * output_rate_hz``) and controller steps of one
 #: sampled run (``duration * rate_hz``; the inner-loop steps of a sensor-based run). At the
@@ -32,6 +33,13 @@ MAX_DRAWS = 10_000_000
 
 #: Seeds per parameter point.
 MAX_SEEDS = 1_000_000
+
+#: Seeded draws of the initial error per pole of ``flatrack tune`` (``[tune.initial_error] samples``):
+#: each is one closed-form transient per scanned pole (about 0.1 ms on the run's grid).
+MAX_TUNE_DRAWS = 1000
+
+#: Characters of ``flatrack tune --initial-error`` (a one-line TOML table; a file's table has the file cap).
+MAX_TUNE_OPTION_CHARS = 4096
 
 
 def count_text(n: float) -> str:

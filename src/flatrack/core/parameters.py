@@ -32,6 +32,8 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+from flatrack.core.limits import MAX_TUNE_DRAWS
+
 __all__ = ["Param", "PARAMETERS", "REQUIRED", "MAX_SUBSTEPS", "param", "default", "table", "read_table",
            "markdown_table", "TABLES"]
 
@@ -354,6 +356,22 @@ _DECLARATIONS = (
     _limit("disturbances", "wheel_accel_max", "rad/s^2", "actuator wheel-acceleration limit"),
     Param("disturbances", "actuator_delay_s", 0.0, "s", "command-to-wheel delay (rounded to the inner step)", lo=0,
           hi=10.0),
+    # ---- [tune.initial_error] (flatrack tune; flatrack.core.initial_error)
+    Param("tune.initial_error", "distribution", "box", "-", "`\"box\"`: each of x, y, theta, u within +- its "
+          "half-width of the scenario's initial state; `\"normal\"`: each independent N(0, std^2)",
+          kind="choice", choices=("box", "normal")),
+    Param("tune.initial_error", "x", 0.0, "m", "half-width (box) or std (normal) of the initial x", lo=0, hi=1e3),
+    Param("tune.initial_error", "y", 0.0, "m", "half-width (box) or std (normal) of the initial y", lo=0, hi=1e3),
+    Param("tune.initial_error", "theta", 0.0, "rad", "half-width (box) or std (normal) of the initial heading",
+          lo=0, hi=math.pi),
+    Param("tune.initial_error", "u", 0.0, "m/s", "half-width (box) or std (normal) of the initial speed state",
+          lo=0, hi=1e3),
+    Param("tune.initial_error", "confidence", None, "-", "normal: cover the box of +-k std holding every component "
+          "with this probability", lo=0, lo_open=True, hi=1.0, hi_open=True, default_text="none: the draws only"),
+    Param("tune.initial_error", "samples", 16, "-", "seeded draws checked besides the box's extreme states (the "
+          "turn rate, a_t and wheel speeds are not convex in the initial state)", kind="integer", lo=0,
+          hi=MAX_TUNE_DRAWS),
+    Param("tune.initial_error", "seed", 0, "-", "seed of the draws", kind="integer", lo=0, hi=2 ** 63 - 1),
 )
 
 #: Every declaration by dotted name (``"estimator.position_gain"``), in declaration order.
@@ -452,6 +470,7 @@ TABLES: dict[str, tuple[tuple[str, ...], str]] = {
     "simulation": (("simulation",), "simulation"),
     "metrics": (("metrics",), "metrics"),
     "plant": (("plant",), "plant"),
+    "tune": (("tune.initial_error",), "tune"),
 }
 
 

@@ -40,7 +40,8 @@ from flatrack.core.gains import Gains
 
 __all__ = ["FAMILIES", "OBJECTIVES", "family_gains", "error_derivatives", "peak_error_acceleration",
            "noise_std", "noise_h2", "delay_margin", "crossovers", "Prediction", "predict", "Candidate",
-           "PoleChoice", "tune_poles", "constraints", "run_grid", "POLE_MERGE_RTOL", "A_MAX"]
+           "PoleChoice", "tune_poles", "constraints", "run_grid", "POLE_MERGE_RTOL", "A_MAX", "WorstCase", "worst_case",
+           "spread_states", "CONVEX_FIGURES", "WORST_FIGURES"]
 
 #: Gain families of :func:`family_gains`: ``double`` PD ``(s + a)^2``; ``pair`` PD ``(s + a)(s + ratio a)``;
 #: ``triple`` PID ``(s + a)^3``; ``pid`` PID ``(s + a)(s + ratio a)(s + ratio^2 a)``.
@@ -325,10 +326,6 @@ class Prediction:
         return out
 
 
-def _trapz(y, t) -> float:
-    return float(np.sum(0.5 * (y[1:] + y[:-1]) * np.diff(t)))
-
-
 def run_grid(duration: float, gains: Gains, step: float | None = None) -> np.ndarray:
     """The grid (s) the run figures are evaluated on: step the smaller of ``step`` and 1/20 of the fastest
     mode's time scale, at most 200001 points."""
@@ -336,6 +333,66 @@ def run_grid(duration: float, gains: Gains, step: float | None = None) -> np.nda
     h = fine if step is None else min(step, fine)
     n = int(min(math.ceil(duration / h), 200000)) + 1
     return np.linspace(0.0, duration, n)
+
+
+def _initial_errors(ref, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``e(0)`` (m) and ``e'(0)`` (m/s) of initial states ``(x, y, theta, u)`` (S, 4) on the reference ``ref``."""
+    e0 = states[:, :2] - ref[0][:, 0][None, :]
+    de0 = states[:, 3:4] * np.stack([np.cos(states[:, 2]), np.sin(states[:, 2])], axis=1) - ref[1][:, 0][None, :]
+    return e0, de0
+
+
+def _superpose(unit: np.ndarray, e0: np.ndarray, de0: np.ndarray) -> np.ndarray:
+    """``e^(k)`` of S initial errors, shape (order + 1, S, N, 2), from the unit responses ``unit`` (order + 1, N, 2).
+
+    ``unit[..., 0]`` is the response to ``e(0) = 1, e'(0) = 0`` and ``unit[..., 1]`` to ``e(0) = 0, e'(0) = 1``
+    (:func:`error_derivatives` of ``(1, 0), (0, 1)``): the error is linear in ``(e(0), e'(0))``, per axis.
+    """
+    phi, psi = (np.ascontiguousarray(unit[..., j])[:, None, :, None] for j in (0, 1))
+    return phi * e0[None, :, None, :] + psi * de0[None, :, None, :]
+
+
+def _motion(t, ref, err, theta0, config) -> dict[str, np.ndarray]:
+    """The run figures of S initial states at once (each of shape (S,), units of :class:`Prediction`).
+
+    ``ref``: the reference's derivatives, (3, 2, N); ``err``: the errors', (3, S, N, 2); ``theta0``: the
+    initial headings, (S,) rad. Also ``enorm``, ``|e|`` on the grid, (S, N).
+    """
+    vel = ref[1].T[None] + err[1]
+    acc = ref[2].T[None] + err[2]
+    speed = np.hypot(vel[..., 0], vel[..., 1])
+    # Signed speed: u keeps its sign while the velocity turns smoothly, and changes it where the
+    # velocity reverses between two samples (through u = 0).
+    dots = np.einsum("snj,snj->sn", vel[:, 1:], vel[:, :-1])
+    heading0 = np.stack([np.cos(theta0), np.sin(theta0)], axis=-1)
+    first = np.where((speed[:, 0] > 0)[:, None], vel[:, 0], vel[:, min(1, vel.shape[1] - 1)])
+    sign0 = np.where(np.einsum("sj,sj->s", first, heading0) < 0, -1.0, 1.0)
+    flips = np.cumprod(np.where(dots < 0, -1.0, 1.0), axis=1)
+    sign = sign0[:, None] * np.concatenate([np.ones((len(sign0), 1)), flips], axis=1)
+    u = sign * speed
+    eps = config.eps
+    safe = np.where(np.abs(u) > eps, u, np.where(u < 0, -eps, eps))
+    a_t = np.einsum("snj,snj->sn", acc, vel) / np.where(speed > 0, speed, 1.0) * sign
+    omega = (vel[..., 0] * acc[..., 1] - vel[..., 1] * acc[..., 0]) / (safe * safe)
+    wl, wr = config.robot.wheel_speeds(u, omega)
+    enorm = np.hypot(err[0][..., 0], err[0][..., 1])
+    duration = float(t[-1] - t[0]) if len(t) > 1 else 1.0
+    return {"peak_accel_m_s2": np.max(np.hypot(acc[..., 0], acc[..., 1]), axis=1),
+            "peak_tangential_accel_m_s2": np.max(np.abs(a_t), axis=1),
+            "peak_speed_m_s": np.max(speed, axis=1),
+            "speed_bound_m_s": np.max(np.hypot(*ref[1])) + np.max(np.hypot(err[1][..., 0], err[1][..., 1]), axis=1),
+            "min_speed_m_s": np.min(u, axis=1),
+            "peak_turn_rate_rad_s": np.max(np.abs(omega), axis=1),
+            "peak_wheel_speed_rad_s": np.maximum(np.max(np.abs(wl), axis=1), np.max(np.abs(wr), axis=1)),
+            "rms_error_m": np.sqrt(_trapz_rows(enorm ** 2, t) / duration),
+            "iae_m_s": _trapz_rows(enorm, t),
+            "control_effort_m2_s3": _trapz_rows(acc[..., 0] ** 2 + acc[..., 1] ** 2, t),
+            "enorm": enorm}
+
+
+def _trapz_rows(y, t) -> np.ndarray:
+    """The trapezoid rule along the last axis of ``y`` (S, N) on the grid ``t`` (N,)."""
+    return np.sum(0.5 * (y[:, 1:] + y[:, :-1]) * np.diff(t)[None, :], axis=1)
 
 
 def predict(gains: Gains, trajectory, config, initial, duration: float, *, settling_band: float = 0.01,
@@ -363,44 +420,25 @@ def predict(gains: Gains, trajectory, config, initial, duration: float, *, settl
     """
     x0, y0, th0, u0 = (float(v) for v in initial)
     lo, hi = config.u_bounds
-    u0 = min(max(u0, lo), hi)
+    state = np.array([[x0, y0, th0, min(max(u0, lo), hi)]])
     t = run_grid(duration, gains, step)
     ref = trajectory.derivatives(t, 2)                       # (3, 2, N)
-    e0 = np.array([x0, y0]) - ref[0][:, 0]
-    de0 = u0 * np.array([math.cos(th0), math.sin(th0)]) - ref[1][:, 0]
-    err = error_derivatives(gains, e0, de0, t, 2)            # (3, N, 2)
-    vel = ref[1].T + err[1]
-    acc = ref[2].T + err[2]
-    speed = np.hypot(vel[:, 0], vel[:, 1])
-    # Signed speed: u keeps its sign while the velocity turns smoothly, and changes it where the
-    # velocity reverses between two samples (through u = 0).
-    dots = np.einsum("ij,ij->i", vel[1:], vel[:-1])
-    heading0 = np.array([math.cos(th0), math.sin(th0)])
-    first = vel[0] if speed[0] > 0 else vel[min(1, len(vel) - 1)]
-    sign0 = -1.0 if float(first @ heading0) < 0 else 1.0
-    sign = sign0 * np.concatenate([[1.0], np.cumprod(np.where(dots < 0, -1.0, 1.0))])
-    u = sign * speed
-    safe = np.where(np.abs(u) > config.eps, u, np.where(u < 0, -config.eps, config.eps))
-    a_t = np.einsum("ij,ij->i", acc, vel) / np.where(speed > 0, speed, 1.0) * sign
-    omega = (vel[:, 0] * acc[:, 1] - vel[:, 1] * acc[:, 0]) / (safe * safe)
-    wl, wr = config.robot.wheel_speeds(u, omega)
-    enorm = np.hypot(err[0][:, 0], err[0][:, 1])
-    peak_e2, _ = peak_error_acceleration(gains, e0, de0)
+    e0, de0 = _initial_errors(ref, state)
+    err = error_derivatives(gains, e0[0], de0[0], t, 2)      # (3, N, 2)
+    run = {k: v[0] for k, v in _motion(t, ref, err[:, None], state[:, 2], config).items()}
+    peak_e2, _ = peak_error_acceleration(gains, e0[0], de0[0])
     return Prediction(
         gains=gains, peak_error_accel_m_s2=peak_e2,
-        peak_accel_m_s2=float(np.max(np.hypot(acc[:, 0], acc[:, 1]))),
-        peak_tangential_accel_m_s2=float(np.max(np.abs(a_t))),
-        peak_speed_m_s=float(np.max(speed)),
-        speed_bound_m_s=float(np.max(np.hypot(*ref[1])) + np.max(np.hypot(err[1][:, 0], err[1][:, 1]))),
-        min_speed_m_s=float(np.min(u)),
-        peak_turn_rate_rad_s=float(np.max(np.abs(omega))),
-        peak_wheel_speed_rad_s=float(max(np.max(np.abs(wl)), np.max(np.abs(wr)))),
-        rms_error_m=math.sqrt(_trapz(enorm ** 2, t) / duration),
-        iae_m_s=_trapz(enorm, t),
-        settling_time_s=_settling(gains, e0, de0, t, enorm, settling_band),
-        control_effort_m2_s3=_trapz(acc[:, 0] ** 2 + acc[:, 1] ** 2, t),
+        **{k: float(run[k]) for k in _RUN_FIGURES},
+        settling_time_s=_settling(gains, e0[0], de0[0], t, run["enorm"], settling_band),
         noise_std_m=None if noise is None else noise_std(gains, *noise),
         delay_margin_s=delay_margin(gains), grid_step_s=float(t[1] - t[0]) if len(t) > 1 else 0.0)
+
+
+#: The figures of :func:`_motion` that are fields of :class:`Prediction`.
+_RUN_FIGURES = ("peak_accel_m_s2", "peak_tangential_accel_m_s2", "peak_speed_m_s", "speed_bound_m_s",
+                "min_speed_m_s", "peak_turn_rate_rad_s", "peak_wheel_speed_rad_s", "rms_error_m", "iae_m_s",
+                "control_effort_m2_s3")
 
 
 def _settling(gains, e0, de0, t, enorm, band) -> float | None:
@@ -422,6 +460,126 @@ def _settling(gains, e0, de0, t, enorm, band) -> float | None:
     return hi
 
 
+# ----------------------------------------------------------------------- the worst case over a distribution
+
+#: Figures whose worst case over a covered box of initial states its extreme states bound
+#: (:meth:`flatrack.core.initial_error.InitialErrorSpread.extreme_states`): norms of affine maps of
+#: ``(e(0), e'(0))`` at each time, so convex; their peak over time is a maximum of convex functions.
+CONVEX_FIGURES = ("peak_error_accel_m_s2", "peak_accel_m_s2", "peak_speed_m_s", "speed_bound_m_s")
+#: Every figure :func:`worst_case` takes the worst of: the largest, the least for ``min_speed_m_s``, the
+#: latest for ``settling_time_s``. Those beyond :data:`CONVEX_FIGURES` are not convex in the initial state.
+WORST_FIGURES = CONVEX_FIGURES + ("peak_tangential_accel_m_s2", "min_speed_m_s", "peak_turn_rate_rad_s",
+                                  "peak_wheel_speed_rad_s", "settling_time_s")
+#: Grid values (states x samples) evaluated at once by :func:`worst_case` (bounds its memory to ~100 MB).
+_CHUNK_VALUES = 500_000
+
+
+@dataclass(frozen=True)
+class WorstCase:
+    """The worst of each figure over a set of initial states, and where it is.
+
+    Attributes
+    ----------
+    figures : dict
+        :data:`WORST_FIGURES` -> value (units of :class:`Prediction`); ``settling_time_s`` None if a state
+        does not settle within the run.
+    states : dict
+        The same names -> the initial state ``(x, y, theta, u)`` (m, m, rad, m/s) of the worst value.
+    extreme_count, draw_count : int
+        States from the covered box's extreme points and from the draws (the nominal state among them).
+    """
+
+    figures: dict
+    states: dict
+    extreme_count: int
+    draw_count: int
+
+
+def _grid_settling(enorm: np.ndarray, t: np.ndarray, band: float) -> np.ndarray:
+    """Per row of ``enorm`` (S, N): the grid time after the last sample outside ``band`` (s; inf: outside at the end)."""
+    outside = enorm > band
+    last = np.where(outside.any(axis=1), outside.shape[1] - 1 - np.argmax(outside[:, ::-1], axis=1), -1)
+    return np.where(last < 0, 0.0, np.where(last >= len(t) - 1, np.inf, t[np.minimum(last + 1, len(t) - 1)]))
+
+
+def _peak_error_accel_rows(gains: Gains, e0: np.ndarray, de0: np.ndarray) -> np.ndarray:
+    """``max |e''|`` per initial error on :func:`peak_error_acceleration`'s grid (no refinement), m/s^2, (S,)."""
+    t_end, step = _horizon(gains)
+    th = np.linspace(0.0, t_end, int(math.ceil(t_end / step)) + 1)
+    unit = error_derivatives(gains, (1.0, 0.0), (0.0, 1.0), th, 2)[2:3]
+    chunk = max(1, _CHUNK_VALUES // len(th))
+    out = [np.max(np.hypot(*np.moveaxis(_superpose(unit, e0[i:i + chunk], de0[i:i + chunk])[0], -1, 0)), axis=1)
+           for i in range(0, len(e0), chunk)]
+    return np.concatenate(out)
+
+
+def worst_case(gains: Gains, trajectory, config, extreme: np.ndarray, draws: np.ndarray, duration: float, *,
+               settling_band: float = 0.01, step: float | None = None) -> WorstCase:
+    """The worst of each :data:`WORST_FIGURES` over the initial states ``extreme`` and ``draws`` (closed form).
+
+    The error is linear in ``(e(0), e'(0))`` (``e = phi e(0) + psi e'(0)`` per axis, from the two unit
+    responses), so every state costs a few vector operations on the run's grid rather than a
+    prediction of its own. For the :data:`CONVEX_FIGURES` the worst over ``extreme`` (a covered box's
+    extreme states) bounds the worst over the whole box: the peak of the norm of a linear map over a
+    convex polytope is attained at a vertex, and the heading's arc is enclosed in a polygon (see
+    :mod:`flatrack.core.initial_error`). The turn rate, the tangential acceleration, the wheel speeds,
+    the lowest speed and the settling time are not convex in the initial state; their worst is over
+    the same states plus ``draws``, a check and not a bound. The peak of ``|e''|`` and the settling time
+    are refined (as :func:`predict` does) at the state where the grid puts the worst.
+
+    Parameters
+    ----------
+    gains, trajectory, config, duration, settling_band, step
+        As :func:`predict`.
+    extreme, draws : ndarray, shape (S, 4)
+        Initial states ``(x, y, theta, u)``, m, m, rad, m/s, taken as they are (the caller clips the
+        draws' speed to the controller's bounds; the arc's polygon corners lie beyond the speed ends).
+    """
+    states = np.concatenate([np.reshape(extreme, (-1, 4)), np.reshape(draws, (-1, 4))]).astype(float)
+    if not len(states):
+        raise ValueError("worst_case needs at least one initial state")
+    t = run_grid(duration, gains, step)
+    ref = trajectory.derivatives(t, 2)
+    e0, de0 = _initial_errors(ref, states)
+    unit = error_derivatives(gains, (1.0, 0.0), (0.0, 1.0), t, 2)
+    chunk = max(1, _CHUNK_VALUES // len(t))
+    rows: dict[str, list] = {k: [] for k in _RUN_FIGURES + ("settling_time_s",)}
+    for i in range(0, len(states), chunk):
+        run = _motion(t, ref, _superpose(unit, e0[i:i + chunk], de0[i:i + chunk]), states[i:i + chunk, 2], config)
+        for k in _RUN_FIGURES:
+            rows[k].append(run[k])
+        rows["settling_time_s"].append(_grid_settling(run["enorm"], t, settling_band))
+    per = {k: np.concatenate(v) for k, v in rows.items()}
+    per["peak_error_accel_m_s2"] = _peak_error_accel_rows(gains, e0, de0)
+    figures, where = {}, {}
+    for name in WORST_FIGURES:
+        j = int(np.argmin(per[name]) if name == "min_speed_m_s" else np.argmax(per[name]))
+        figures[name], where[name] = float(per[name][j]), tuple(float(v) for v in states[j])
+        if name == "peak_error_accel_m_s2":
+            figures[name] = max(figures[name], peak_error_acceleration(gains, e0[j], de0[j])[0])
+        elif name == "settling_time_s" and math.isfinite(figures[name]):
+            enorm = np.hypot(*error_derivatives(gains, e0[j], de0[j], t, 0)[0].T)
+            figures[name] = _settling(gains, e0[j], de0[j], t, enorm, settling_band)
+        elif name == "settling_time_s":
+            figures[name] = None
+    return WorstCase(figures=figures, states=where, extreme_count=len(np.reshape(extreme, (-1, 4))),
+                     draw_count=len(np.reshape(draws, (-1, 4))))
+
+
+def spread_states(spread, initial, config) -> tuple[np.ndarray, np.ndarray]:
+    """The states a distribution of the initial error is checked on: its extreme states and its draws.
+
+    ``spread``: a :class:`flatrack.core.initial_error.InitialErrorSpread` about ``initial`` ``(x, y,
+    theta, u)``. The draws start with the nominal state; their speed is clipped to the controller's
+    bounds as the controller clips it.
+    """
+    lo, hi = config.u_bounds
+    nominal = np.array(initial, float)
+    draws = np.concatenate([nominal[None, :], spread.draws(nominal)])
+    draws[:, 3] = np.clip(draws[:, 3], lo, hi)
+    return spread.extreme_states(nominal, (lo, hi)), draws
+
+
 # ------------------------------------------------------------------------------------------ the tuner
 
 
@@ -437,11 +595,15 @@ class Candidate:
         Its closed-form figures.
     failed : tuple of str
         The constraints it fails (names of :func:`constraints`; empty if none).
+    worst : WorstCase or None
+        With a distribution of the initial error: the worst of each figure over it, on which the
+        constraints are checked (the objective stays the nominal state's).
     """
 
     a: float
     prediction: Prediction
     failed: tuple[str, ...]
+    worst: WorstCase | None = None
 
     @property
     def feasible(self) -> bool:
@@ -470,6 +632,8 @@ class PoleChoice:
         The scanned poles in increasing order (for plots and reports).
     bounds : dict
         Each constraint's limit, by name.
+    worst : WorstCase or None
+        The chosen pole's worst case over the distribution of the initial error (None without one).
     """
 
     a: float
@@ -481,6 +645,7 @@ class PoleChoice:
     ratio: float
     scan: list = field(repr=False, default_factory=list)
     bounds: dict = field(default_factory=dict)
+    worst: WorstCase | None = None
 
 
 def constraints(pred: Prediction, limits, *, direction: str, delay_s: float, noise_target: float | None,
@@ -526,15 +691,30 @@ def _checked_range(objective: str, a_range, points, headroom: float) -> tuple[fl
 
 
 def _pole_evaluator(family: str, ratio: float, predict_args: tuple, predict_kw: dict, constraint_kw: dict,
-                    bounds: dict):
-    """The map from a pole ``a`` (1/s) to its :class:`Candidate`, recording each constraint's bound in ``bounds``."""
-    limits = predict_args[1].limits
+                    bounds: dict, states=None):
+    """The map from a pole ``a`` (1/s) to its :class:`Candidate`, recording each constraint's bound in ``bounds``.
+
+    With ``states`` (extreme states, draws: :func:`spread_states`) the constraints are checked on the
+    worst case over them. The nominal state is among the draws, so the worst case fails whatever the
+    nominal prediction fails: a pole failing there is not checked further (its worst case is None).
+    """
+    from dataclasses import replace  # noqa: PLC0415
+
+    trajectory, config, _, duration = predict_args
+    limits = config.limits
+    worst_kw = {k: predict_kw[k] for k in ("settling_band", "step")}
 
     def evaluate(a: float) -> Candidate:
-        pred = predict(family_gains(family, a, ratio), *predict_args, **predict_kw)
+        gains = family_gains(family, a, ratio)
+        pred = predict(gains, *predict_args, **predict_kw)
         cons = constraints(pred, limits, **constraint_kw)
         bounds.update({k: b for k, (_, b) in cons.items()})
-        return Candidate(a, pred, tuple(k for k, (v, b) in cons.items() if not v <= b))
+        failed = tuple(k for k, (v, b) in cons.items() if not v <= b)
+        if states is None or failed:
+            return Candidate(a, pred, failed)
+        worst = worst_case(gains, trajectory, config, *states, duration, **worst_kw)
+        cons = constraints(replace(pred, **worst.figures), limits, **constraint_kw)
+        return Candidate(a, pred, tuple(k for k, (v, b) in cons.items() if not v <= b), worst)
 
     return evaluate
 
@@ -596,7 +776,7 @@ def tune_poles(trajectory, config, initial, duration: float, *, objective: str =
                ratio: float = 2.0, a_range: tuple[float, float] = (0.05, 50.0), points: int = 97,
                settling_band: float = 0.01, noise: tuple[float, float] | None = None,
                noise_target: float | None = None, delay_s: float = 0.0, settle_by: float | None = None,
-               headroom: float = 0.01, step: float | None = None) -> PoleChoice:
+               headroom: float = 0.01, step: float | None = None, spread=None) -> PoleChoice:
     """The best pole ``a`` of a gain family for ``objective`` among those whose predictions keep every constraint.
 
     The poles are scanned on ``points`` log-spaced values of ``a_range`` (1/s); the best feasible
@@ -623,6 +803,10 @@ def tune_poles(trajectory, config, initial, duration: float, *, objective: str =
         Latest settling time, s (a constraint for every objective when given).
     headroom : float
         Fraction of each limit kept in reserve, in [0, 0.5).
+    spread : InitialErrorSpread, optional
+        A stated distribution of the initial error about ``initial``
+        (:class:`flatrack.core.initial_error.InitialErrorSpread`): every constraint is then checked on the
+        worst case over it (:func:`worst_case` on :func:`spread_states`), the objective on ``initial``.
 
     Raises
     ------
@@ -638,9 +822,10 @@ def tune_poles(trajectory, config, initial, duration: float, *, objective: str =
     evaluate = _pole_evaluator(family, ratio, (trajectory, config, initial, duration),
                                {"settling_band": settling_band, "noise": noise, "step": step},
                                {"direction": config.direction, "delay_s": delay_s, "noise_target": noise_target,
-                                "settle_by": settle_by, "headroom": headroom}, bounds)
+                                "settle_by": settle_by, "headroom": headroom}, bounds,
+                               None if spread is None else spread_states(spread, initial, config))
     scan = [evaluate(float(a)) for a in np.geomspace(lo_a, hi_a, points)]
     k = _best_scanned(scan, objective, f"a in [{lo_a:g}, {hi_a:g}] 1/s of family {family}")
     best, binding = _refine(evaluate, scan, k, objective)
     return PoleChoice(a=best.a, gains=best.prediction.gains, prediction=best.prediction, binding=binding,
-                      objective=objective, family=family, ratio=ratio, scan=scan, bounds=bounds)
+                      objective=objective, family=family, ratio=ratio, scan=scan, bounds=bounds, worst=best.worst)

@@ -31,6 +31,7 @@ from flatrack.extras import MissingExtraError
 from flatrack.io.robust_sections import parse_calibration, parse_outer_loop
 from flatrack.io.plant_section import parse_plant
 from flatrack.io.sensing_sections import parse_sensing
+from flatrack.io.tune_section import parse_tune
 from flatrack.io.tables import POLE_MAX, Section, is_finite_number, read_toml, show_value
 from flatrack.simulation.scenario import InitialState, MetricSettings, Scenario, SimulationSettings
 
@@ -269,10 +270,11 @@ def scenario_from_dict(data: Mapping, source: str = "<dict>", base_dir: Path | N
                                                        "encoders)")
         sensing = replace(sensing, calibration=calibration)
     plant, controller, simulation = parse_plant(top, controller, simulation, sensing)
+    tune = parse_tune(top)
     top.finish()
     return _build(source, name=name, trajectory=trajectory, initial=initial, controller=controller,
                   simulation=simulation, metrics=metrics, sensing=sensing, model=model, plant=plant,
-                  outer_loop=outer_loop, raw=dict(data))
+                  outer_loop=outer_loop, tune=tune, raw=dict(data))
 
 
 def load_scenario(path: str | Path, *, parse_model: ModelParser | None = None) -> Scenario:

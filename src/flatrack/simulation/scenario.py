@@ -153,6 +153,9 @@ class Scenario:
         law. It needs a sampled or sensor-based run.
     source : str
         File path, or ``"<python>"``.
+    tune : TuneSettings or None
+        The ``[tune]`` table (:class:`flatrack.core.initial_error.TuneSettings`): what ``flatrack tune``
+        assumes beyond the scenario, such as a stated initial-error distribution; runs ignore it.
     raw : dict
         The TOML table it was loaded from (empty when built in Python).
 
@@ -175,6 +178,7 @@ class Scenario:
     outer_loop: Any = None
     source: str = "<python>"
     raw: dict = field(default_factory=dict)
+    tune: Any = None
 
     def __post_init__(self):
         if not isinstance(self.controller, ControllerConfig):
