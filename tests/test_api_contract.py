@@ -140,7 +140,7 @@ def _attribute_entries(doc: str) -> dict:
 def _documented_class(kind: str) -> bool:
     """The type names a class (its fields and units are documented in its own docstring)."""
     known = {obj.__name__ for obj in CALLABLES.values() if inspect.isclass(obj)}
-    known |= {"Trajectory", "SensingConfig", "PlantSpec", "ModelSpec", "RobotNames", "Robot", "ndarray"}
+    known |= {"Trajectory", "SensingConfig", "PlantSpec", "ModelSpec", "RobotNames", "Robot", "ndarray", "TuneSettings"}
     return any(word in known for word in re.findall(r"[A-Za-z_]\w*", kind))
 
 

@@ -557,6 +557,7 @@ def register(subparsers) -> argparse.ArgumentParser:
     parser.add_argument("--ratio", type=float, default=2.0, help="r of the pair and pid families (default: 2)")
     parser.add_argument("--a-range", type=float, nargs=2, default=(0.05, 50.0), metavar=("LO", "HI"),
                         help="range of the pole a scanned, 1/s (default: 0.05 50)")
+    parser.add_argument("--points", type=int, default=97, help="log-spaced poles scanned (default: %(default)s)")
     parser.add_argument("--noise-target", type=float, default=None, metavar="M",
                         help="largest steady-state error std per axis from the position noise, m")
     parser.add_argument("--settle-by", type=float, default=None, metavar="S", help="latest settling time, s")
@@ -696,7 +697,8 @@ def handler(args) -> int:
     if args.controller != "flatness":
         return _peer_handler(args, scenario, out)
     result = tune(scenario, objective=args.objective, family=args.family, ratio=args.ratio,
-                  a_range=tuple(args.a_range), noise_target=args.noise_target, settle_by=args.settle_by,
+                  a_range=tuple(args.a_range), points=args.points, noise_target=args.noise_target,
+                  settle_by=args.settle_by,
                   headroom=args.headroom, simulate=not args.no_sim, initial_error=_cli_initial_error(args))
     written = []
     if out is not None:
