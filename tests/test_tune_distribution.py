@@ -267,3 +267,14 @@ def test_cli_prints_the_worst_case_beside_simulated_runs(tmp_path, capsys):
     data = json.loads((out / "tune.json").read_text())
     assert data["initial_error"]["theta"] == 0.3 and data["worst_case"]["extreme_count"] == 40
     assert data["simulated_worst_case"]["draws"] == 4
+
+
+def test_the_example_scenario_tunes_for_its_box():
+    """examples/scenarios/tune_initial_error.toml (docs/tuning.md): the box costs speed against the nominal start."""
+    path = Path(__file__).resolve().parents[1] / "examples" / "scenarios" / "tune_initial_error.toml"
+    sc = flatrack.load_scenario(path)
+    spread_choice = flatrack.tune(sc, points=25)
+    nominal_choice = flatrack.tune(sc, points=25, initial_error=False)
+    assert spread_choice.binding == nominal_choice.binding == "wheel_speed_max"
+    assert spread_choice.a < nominal_choice.a
+    assert spread_choice.worst["figures"]["peak_wheel_speed_rad_s"] <= spread_choice.bounds["wheel_speed_max"]
