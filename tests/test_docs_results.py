@@ -379,6 +379,10 @@ def test_pareto_prose_claims_hold_in_the_stored_run():
                 assert dominates(fr[law], fr[peer]), (cost, law, peer)
     # "their fronts interleave against peak acceleration in most cases": flatness, feedforward, flatness
     # (or the reverse) lead in turn somewhere on the axis.
+    # README.md: "in most of the paper's cases ... lowest error at low correction effort and stiffer laws
+    # (Kanayama, Ramsete) at high effort".
+    assert len(leaders["flatness"]["cheapest"]) > len(scenarios) / 2
+    assert len(leaders["kanayama"]["most accurate"] + leaders["ramsete"]["most accurate"]) > len(scenarios) / 2
     interleaved = 0
     for scen in scenarios:
         seq = [seg[2] for seg in lowest_error_segments(update_docs._pareto_fronts(scen, peak))
