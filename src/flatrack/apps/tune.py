@@ -605,7 +605,8 @@ def report(result: TuneResult) -> str:
     p, s = result.predicted, result.simulated
     lines = [f"{result.scenario.name}: {result.family} poles, objective {result.objective}",
              f"  chosen a = {result.a:.4g} 1/s: {result.gains.describe()}",
-             f"  binding constraint: {_binding_text(result)}",
+             f"  binding constraint: {_binding_text(result)}"
+             + (" at the worst case over the initial error" if result.worst is not None else ""),
              f"  loop delay {result.delay_s:.4g} s, delay margin {p['delay_margin_s']:.4g} s"
              + ("" if p["noise_std_m"] is None else f"; noise std per axis {p['noise_std_m']:.3g} m"),
              "", f"  {'figure':<28} {'predicted':>12} {'simulated':>12}"]
