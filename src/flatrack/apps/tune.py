@@ -227,16 +227,14 @@ def tune(scenario, *, objective: str = "rms", family: str = "double", ratio: flo
             raise FlatrackError(f"noise target must be a finite length > 0 (m), got {noise_target!r}")
         if noise is None:
             raise FlatrackError(f"{scenario.name}: a noise target needs a noisy position sensor ([sensors.lps])")
-    sim = scenario.simulation
-    step = _grid_step(scenario)
     ini = scenario.initial
     delay = loop_delay(scenario)
     try:
         choice = tuning.tune_poles(
-            scenario.trajectory, scenario.controller, (ini.x, ini.y, ini.theta, ini.u), sim.duration,
+            scenario.trajectory, scenario.controller, (ini.x, ini.y, ini.theta, ini.u), scenario.simulation.duration,
             objective=objective, family=family, ratio=ratio, a_range=a_range, points=points,
             settling_band=scenario.metrics.settling_band, noise=noise, noise_target=noise_target,
-            delay_s=delay, settle_by=settle_by, headroom=headroom, step=step, spread=spread)
+            delay_s=delay, settle_by=settle_by, headroom=headroom, step=_grid_step(scenario), spread=spread)
     except ValueError as exc:
         raise FlatrackError(f"{scenario.name}: tune: {exc}") from None
     scan = [{"a_per_s": c.a, "rms_error_m": c.prediction.rms_error_m, "iae_m_s": c.prediction.iae_m_s,
@@ -247,15 +245,19 @@ def tune(scenario, *, objective: str = "rms", family: str = "double", ratio: flo
                         objective=objective, family=family, ratio=ratio, binding=choice.binding,
                         predicted=choice.prediction.as_dict(), bounds=choice.bounds, delay_s=delay, noise=noise,
                         scan=scan, spread=spread)
-    if choice.worst is not None:
-        w = choice.worst
-        result.worst = {"figures": w.figures, "states": {k: list(v) for k, v in w.states.items()},
-                        "extreme_count": w.extreme_count, "draw_count": w.draw_count}
     if simulate:
         result.simulated = simulated_figures(result.scenario)
-        if choice.worst is not None:
-            result.simulated_worst = simulate_worst_case(result, choice.worst)
+    if choice.worst is not None:
+        _attach_worst_case(result, choice.worst, simulate)
     return result
+
+
+def _attach_worst_case(result: TuneResult, worst, simulate: bool) -> None:
+    """``result.worst`` from the chosen pole's :class:`~flatrack.core.tuning.WorstCase`, and its simulated runs."""
+    result.worst = {"figures": worst.figures, "states": {k: list(v) for k, v in worst.states.items()},
+                    "extreme_count": worst.extreme_count, "draw_count": worst.draw_count}
+    if simulate:
+        result.simulated_worst = simulate_worst_case(result, worst)
 
 
 def _from_state(scenario, state):
@@ -651,7 +653,8 @@ def _worst_lines(result: TuneResult) -> list[str]:
     if sw:
         lines.append(f"  simulated: from the state of each predicted worst, and from {sw['draws']} seeded draws")
         if sw["limit_active"]:
-            lines.append("  note: a limit was active in one of these runs (the closed form holds only where none binds)")
+            lines.append("  note: a limit was active in one of these runs (the closed form holds only where none "
+                         "binds)")
     return lines
 
 

@@ -496,7 +496,7 @@ class WorstCase:
 
 
 def _grid_settling(enorm: np.ndarray, t: np.ndarray, band: float) -> np.ndarray:
-    """Per row of ``enorm`` (S, N): the grid time after the last sample outside ``band`` (s; inf: outside at the end)."""
+    """Per row of ``enorm`` (S, N): the grid time after its last sample outside ``band``, s (inf: still outside)."""
     outside = enorm > band
     last = np.where(outside.any(axis=1), outside.shape[1] - 1 - np.argmax(outside[:, ::-1], axis=1), -1)
     return np.where(last < 0, 0.0, np.where(last >= len(t) - 1, np.inf, t[np.minimum(last + 1, len(t) - 1)]))
