@@ -49,12 +49,25 @@ from flatrack.control.common import reference_end, reference_ended
 from flatrack.control.interface import Command, Measurement, check_time
 from flatrack.core.law import (DIRECTIONS, ControllerConfig, LawOutput, Limits, OuterOutput, advance_state, compose,
                                inner_loop, outer_loop, record_step, start_state, stop_loop)
+from flatrack.core.numbers import number_problem
+from flatrack.core.parameters import check_value
 from flatrack.core.trajectories import Trajectory
+from flatrack.errors import ScenarioError
 
 if TYPE_CHECKING:
     from flatrack.control.monitor import MonitorConfig, MonitorOutput
 
 __all__ = ["FlatnessController", "ControllerConfig", "Limits", "DIRECTIONS"]
+
+
+def _check_start(u0, ix, iy) -> None:
+    """The speed state and integral a reset starts from, under the rule of a scenario file's numbers."""
+    check_value("robot.initial.u", u0, source="FlatnessController.reset", key="u0")
+    for value in (ix, iy):
+        for item in np.ravel(value):
+            problem, _ = number_problem(float(item))
+            if problem is not None:
+                raise ScenarioError("FlatnessController.reset", "integral", problem)
 
 
 class FlatnessController:
@@ -107,14 +120,19 @@ class FlatnessController:
 
         ``robots=R`` makes this a batch controller: ``u0`` and the integral may
         then be arrays (R,), and :meth:`step` takes and returns arrays (R,).
+
+        Raises
+        ------
+        ValueError
+            (a :class:`~flatrack.errors.ScenarioError`) ``u0`` outside the range of
+            ``robot.initial.u`` in :mod:`flatrack.core.parameters` (the policy cap, 1e9 m/s),
+            an integral that is not finite or beyond 1e9 m s, a non-finite ``t0``.
         """
         t0 = check_time(t0, None)
         lo, hi = self.config.u_bounds
         if robots is None:
             u0, ix, iy = float(u0), float(integral[0]), float(integral[1])
-            for name, value in (("u0", u0), ("integral", ix), ("integral", iy)):
-                if not math.isfinite(value):
-                    raise ValueError(f"reset: {name} must be finite, got {value}")
+            _check_start(u0, ix, iy)
             u = min(max(u0, lo), hi)
         else:
             if int(robots) != robots or robots < 1:
@@ -123,9 +141,7 @@ class FlatnessController:
             u0 = np.broadcast_to(np.asarray(u0, float), shape).copy()
             ix = np.broadcast_to(np.asarray(integral[0], float), shape).copy()
             iy = np.broadcast_to(np.asarray(integral[1], float), shape).copy()
-            for name, value in (("u0", u0), ("integral", ix), ("integral", iy)):
-                if not np.all(np.isfinite(value)):
-                    raise ValueError(f"reset: {name} must be finite")
+            _check_start(u0, ix, iy)
             u = np.clip(u0, lo, hi)
         self.robots = None if robots is None else int(robots)
         self._t0 = t0

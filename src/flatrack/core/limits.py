@@ -8,8 +8,15 @@ anything is allocated) and compare it with one of these constants; see
 
 from __future__ import annotations
 
+import math
+import numbers
+
+from flatrack.errors import FlatrackError
+
 __all__ = ["MAX_SAMPLES_PER_RUN", "MAX_BATCH_STEPS", "MAX_SWEEP_RUNS", "MAX_VALUES_PER_PARAMETER",
-           "MAX_DRAWS", "MAX_SEEDS", "count_text"]
+           "MAX_DRAWS", "MAX_SEEDS", "count_text", "MAX_THREADS",
+           "MAX_PHYSICS_STEPS_PER_PERIOD", "MAX_PHYSICS_STEPS_PER_RUN", "MAX_PURSUIT_SAMPLES", "MAX_HORIZON",
+           "MAX_GAIN_TABLE", "check_threads"]
 
 #: Output samples of one run (``duration * output_rate_hz``) and controller steps of one
 #: sampled run (``duration * rate_hz``; the inner-loop steps of a sensor-based run). At the
@@ -48,3 +55,35 @@ def count_text(n: float) -> str:
         if int(float(mantissa) * 10 ** 3) * 10 ** (int(exponent) - 3) == n:
             return f"{mantissa}e{int(exponent)}"
     return str(n)
+
+
+# ---- counts that size the work of one run (each checked before the work starts)
+
+#: Worker threads of one C batch (the C core's ``FTK_MAX_THREADS``; ``simulate_batch(threads=...)``).
+MAX_THREADS = 64
+
+#: MuJoCo physics steps per control period (``period / timestep``, from ``[plant] timestep`` or the
+#: MJCF's ``<option timestep>``): about 0.7 s of physics a period at 7 us a step.
+MAX_PHYSICS_STEPS_PER_PERIOD = 100_000
+
+#: MuJoCo physics steps of one robot's run: the settle phase plus ``steps x steps per period``
+#: (about 2.5 minutes at 7 us a step).
+MAX_PHYSICS_STEPS_PER_RUN = 20_000_000
+
+#: Goal candidates of pure pursuit per step (option ``samples``; the C core's ``FTK_PEER_MAX_SAMPLES``).
+MAX_PURSUIT_SAMPLES = 256
+
+#: Prediction steps of the NMPC (option ``horizon``): a problem of ``5 x horizon`` unknowns a step.
+MAX_HORIZON = 500
+
+#: Entries of the LTV LQR's gain table handed to C (``2 x speed / table_step``; the C core's
+#: ``FTK_PEER_MAX_TABLE``): one Riccati solve each, about 30 s for a full table.
+MAX_GAIN_TABLE = 100_000
+
+
+def check_threads(threads) -> int:
+    """``threads`` as an int in ``[1, MAX_THREADS]``; a :class:`~flatrack.errors.FlatrackError` otherwise."""
+    if isinstance(threads, bool) or not isinstance(threads, numbers.Real) or not math.isfinite(threads) or \
+            threads != int(threads) or not 1 <= threads <= MAX_THREADS:
+        raise FlatrackError(f"threads: must be a whole number from 1 to {MAX_THREADS}, got {threads!r}")
+    return int(threads)

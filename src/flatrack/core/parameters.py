@@ -32,8 +32,11 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+from flatrack.core.numbers import number_problem
+from flatrack.errors import ScenarioError
+
 __all__ = ["Param", "PARAMETERS", "REQUIRED", "MAX_SUBSTEPS", "param", "default", "table", "read_table",
-           "markdown_table", "TABLES"]
+           "markdown_table", "TABLES", "check_value"]
 
 
 class _Required:
@@ -464,3 +467,34 @@ def markdown_table(name: str) -> str:
             key = p.name[len(prefix) + 1:]
             lines.append(f"| `{key}` | {_value_text(p)} | {p.unit} | {_kind_text(p)} | {p.doc} |")
     return "\n".join(lines) + "\n"
+
+
+def check_value(name: str, value, *, source: str = "<python>", key: str | None = None):
+    """``value`` of parameter ``name`` checked as a scenario file's would be (:meth:`Param.read`).
+
+    For API entry points given numbers directly (``FlatnessController.reset``, the batch
+    functions, the sensing specs): the declaration's range with the policy caps of
+    :func:`flatrack.core.numbers.number_problem`. Returns the value (float, or int for an
+    integer parameter); raises :class:`~flatrack.errors.ScenarioError` naming ``source`` and
+    ``key`` (default ``name``). Arrays: every entry is checked, the array is returned.
+    """
+    p = param(name)
+    if getattr(value, "shape", ()) != ():
+        # The range is an interval: its extremes (or a NaN) are the entries that can fail.
+        flat = value.reshape(-1)
+        bad = flat[~(flat == flat)]
+        extremes = flat if p.kind == "integer" else flat[[flat.argmin(), flat.argmax()]] if flat.size else flat
+        for item in (bad[:1] if bad.size else extremes):
+            check_value(name, item, source=source, key=key)
+        return value
+    positive = p.lo == 0 and p.lo_open
+    problem, number = number_problem(value, lo=None if positive else p.lo,
+                                     hi=p.hi if p.hi is not None and math.isfinite(p.hi) else None,
+                                     positive=positive, allow_inf=p.allows_inf, integer=p.kind == "integer")
+    if problem is None and p.lo_open and not positive and not number > p.lo:
+        problem = f"must be > {p.lo:g}, got {number:g}"
+    if problem is None and p.hi_open and p.hi is not None and not number < p.hi:
+        problem = f"must be < {p.hi:g}, got {number:g}"
+    if problem is not None:
+        raise ScenarioError(source, key or name, problem)
+    return number

@@ -25,6 +25,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from flatrack.core.numbers import MAX_MAGNITUDE, MIN_POSITIVE, number_problem
 from flatrack.errors import ScenarioError
 from flatrack.io.files import TOML_MAX_BYTES, read_text
 
@@ -34,12 +35,6 @@ __all__ = ["Section", "read_toml", "show_value", "MISSING", "MAX_MAGNITUDE", "MI
 
 MISSING = object()
 
-#: Default cap on the magnitude of a number in a scenario, model or sweep file (SI units):
-#: |x| <= 1e9 (m, s, m/s, 1/s^k, Hz, ...). A caller with a wider or narrower range says so.
-MAX_MAGNITUDE = 1e9
-#: Default smallest value of a quantity that must be positive (lengths, times, rates, gains):
-#: x >= 1e-9, so that 1/x and x**-k stay far from overflow.
-MIN_POSITIVE = 1e-9
 #: Largest magnitude of a gain pole (``controller.a``, ``controller.poles``), 1/s: with a <= 1e3
 #: the gains kp = a^2, ki = a^3 stay within MAX_MAGNITUDE.
 POLE_MAX = 1e3
@@ -103,35 +98,10 @@ class Section:
             return value
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise self.error(name, f"must be a number, got {show_value(value)}")
-        exact = value if isinstance(value, int) else None
-        try:
-            value = float(value)
-        except OverflowError:
-            raise self.error(name, f"must be a finite number, got an integer of {len(str(abs(exact)))} "
-                                   "digits") from None
-        if math.isnan(value) or (math.isinf(value) and not allow_inf):
-            raise self.error(name, f"must be finite, got {value}")
-        if integer and value != int(value):
-            raise self.error(name, f"must be a whole number, got {value:g}")
-        if positive and not value > 0:
-            raise self.error(name, f"must be > 0, got {value:g}")
-        if math.isinf(value):
-            if lo is not None and value < lo:
-                raise self.error(name, f"must be >= {lo:g}, got {value:g}")
-            return value
-        cmp = exact if integer and exact is not None else value
-        if lo is not None and cmp < lo:
-            raise self.error(name, f"must be >= {lo:g}, got {value:g}")
-        if hi is not None and cmp > hi:
-            raise self.error(name, f"must be <= {hi:g}, got {value:g}")
-        no_limit = " (inf means no limit)" if allow_inf else ""
-        if max_abs is not None and ((hi is None and value > max_abs) or (lo is None and value < -max_abs)):
-            raise self.error(name, f"must be at most {max_abs:g} in magnitude{no_limit}, got {value:g}")
-        if positive and lo is None and min_positive is not None and value < min_positive:
-            raise self.error(name, f"must be at least {min_positive:g} (smallest positive value "
-                                   f"accepted), got {value:g}")
-        if integer:
-            return exact if exact is not None else int(value)
+        problem, value = number_problem(value, lo=lo, hi=hi, positive=positive, allow_inf=allow_inf,
+                                        integer=integer, max_abs=max_abs, min_positive=min_positive)
+        if problem is not None:
+            raise self.error(name, problem)
         return value
 
     def string(self, name: str, default: Any = MISSING, choices: tuple[str, ...] | None = None) -> Any:

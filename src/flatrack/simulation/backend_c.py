@@ -31,7 +31,10 @@ from typing import Any
 
 import numpy as np
 
+from flatrack.core import limits
 from flatrack.core.law import LIMIT_FLAGS, ControllerConfig
+from flatrack.core.numbers import MAX_MAGNITUDE
+from flatrack.core.parameters import param
 from flatrack.cpus import cpu_count
 from flatrack.errors import FlatrackError
 from flatrack.simulation.result import SimulationResult, build_result
@@ -103,12 +106,16 @@ def _require() -> None:
 
 
 def default_threads() -> int:
-    """Worker threads of a C batch: the CPUs this process may use (at most 64)."""
-    return max(1, min(cpu_count(), 64))
+    """Worker threads of a C batch: the CPUs this process may use (at most :data:`~flatrack.core.limits.MAX_THREADS`)."""
+    return max(1, min(cpu_count(), limits.MAX_THREADS))
 
 
 def check_status(status: int, what: str) -> None:
-    """Raise FlatrackError for an error status (< 0); FTK_OK and FTK_FALLBACK (>= 0) are success."""
+    """Raise FlatrackError for an error status (< 0), with the C core's message; FTK_OK and FTK_FALLBACK (>= 0) are success.
+
+    Every status a C call returns goes through here (``tests/test_hostile_caps.py`` checks the
+    calls of this package), so that no error of the C core is taken for success.
+    """
     if status < 0:
         raise FlatrackError(f"C core: {what}: {ffi.string(lib.ftk_status_string(status)).decode()} (status {status})")
 
@@ -382,6 +389,43 @@ def simulate_c(scenario: Scenario, *, reference: str = "auto", **options) -> Sim
     return result
 
 
+def _checked_duration(duration) -> float:
+    """A horizon given to a batch function: by the range of ``simulation.duration`` in the parameter registry."""
+    p = param("simulation.duration")
+    if isinstance(duration, bool) or not isinstance(duration, (int, float, np.floating, np.integer)) or \
+            not math.isfinite(duration) or not p.contains(float(duration)):
+        raise FlatrackError(f"duration: must be a finite number in {p.range_text()} s, got {duration!r}")
+    return float(duration)
+
+
+def _refused_rows(initial: np.ndarray, gains: np.ndarray | None) -> np.ndarray:
+    """Per robot 0, or the C status of a row that a scenario file's number rule refuses.
+
+    ``robot.initial.x``, ``y``, ``theta``, ``u`` within their registry range (no declared range:
+    the policy cap :data:`~flatrack.core.numbers.MAX_MAGNITUDE`), the gains ``kp``, ``kd``, ``ki``
+    within the policy cap: a NaN or infinity is ``FTK_ERR_NONFINITE``, a number beyond the range
+    ``FTK_ERR_RANGE``, as the C core marks a row it refuses itself.
+    """
+    bounds = [param(f"robot.initial.{k}") for k in ("x", "y", "theta", "u")]
+    lo = [-MAX_MAGNITUDE if p.lo is None else p.lo for p in bounds]
+    hi = [MAX_MAGNITUDE if p.hi is None else p.hi for p in bounds]
+    rows = initial
+    if gains is not None:
+        rows = np.hstack([initial, gains])
+        lo, hi = lo + [-MAX_MAGNITUDE] * 3, hi + [MAX_MAGNITUDE] * 3
+    finite = np.isfinite(rows).all(axis=1)
+    within = ((rows >= np.array(lo)) & (rows <= np.array(hi))).all(axis=1)
+    return np.where(~finite, int(lib.FTK_ERR_NONFINITE), np.where(within, 0, int(lib.FTK_ERR_RANGE))).astype(int)
+
+
+def _check_batch_size(scenario: Scenario, duration: float) -> None:
+    """Samples per robot of a C batch (``duration x rate_hz``) against the per-run cap, as a scenario file's."""
+    steps = duration * scenario.simulation.rate_hz
+    if steps > limits.MAX_SAMPLES_PER_RUN:
+        raise FlatrackError(f"duration: duration * rate_hz is {limits.count_text(round(steps))} samples, over the "
+                            f"cap of {limits.count_text(limits.MAX_SAMPLES_PER_RUN)} per run")
+
+
 @dataclass
 class BatchResult:
     """Summaries of a batch run (one entry per robot).
@@ -425,7 +469,7 @@ def simulate_batch(scenario: Scenario, initial_states, gains=None, *, threads: i
         ``kp`` (1/s^2), ``kd`` (1/s), ``ki`` (1/s^3) per robot; default the
         scenario's gains for all.
     threads : int, optional
-        Worker threads (default: the CPUs available, at most 64).
+        Worker threads, 1 to :data:`~flatrack.core.limits.MAX_THREADS` (default: the CPUs available).
     duration : float, optional
         Horizon in s instead of the scenario's.
     reference : {"auto", "native", "callback"}
@@ -438,8 +482,17 @@ def simulate_batch(scenario: Scenario, initial_states, gains=None, *, threads: i
     BatchResult
         Robots whose own inputs are invalid get a nonzero ``status`` and zero
         results; the others are unaffected.
+
+    Raises
+    ------
+    FlatrackError
+        Inputs shared by all robots out of range: ``threads`` outside 1 to
+        :data:`~flatrack.core.limits.MAX_THREADS`, a ``duration`` a scenario file would
+        refuse (its range, or more than :data:`~flatrack.core.limits.MAX_SAMPLES_PER_RUN`
+        samples), or any error status of the C core that is not one robot's own.
     """
     _require()
+    threads = default_threads() if threads is None else limits.check_threads(threads)
     ini = np.ascontiguousarray(initial_states, dtype=np.float64)
     if ini.ndim != 2 or ini.shape[1] != 4:
         raise FlatrackError(f"initial_states must have shape (N, 4), got {ini.shape}")
@@ -448,38 +501,41 @@ def simulate_batch(scenario: Scenario, initial_states, gains=None, *, threads: i
         g = np.asarray(gains, dtype=np.float64)
         if g.shape != (n, 3):
             raise FlatrackError(f"gains must have shape ({n}, 3) (kp, kd, ki), got {g.shape}")
-    if threads is None:
-        threads = default_threads()
     sim = _settings(scenario)
     if duration is not None:
-        if not (math.isfinite(duration) and duration > 0):
-            raise FlatrackError(f"duration must be finite and > 0, got {duration}")
-        sim.duration = duration
+        sim.duration = _checked_duration(duration)
+    _check_batch_size(scenario, float(sim.duration))
     ref = prepare_reference(scenario, reference, float(sim.duration))
-    configs = ffi.new("ftk_config[]", max(n, 1))
+    refused = _refused_rows(ini, None if gains is None else g)
+    run = np.flatnonzero(refused == 0)        # the robots the C core simulates
+    m = len(run)
+    configs = ffi.new("ftk_config[]", max(m, 1))
     base = scenario.controller
-    for i in range(n):
+    for j, i in enumerate(run):
         if gains is None:
-            _fill_config(configs[i], base)
+            _fill_config(configs[j], base)
         else:
-            _fill_config(configs[i], base, kp=g[i, 0], kd=g[i, 1], ki=g[i, 2])
-    initials = ffi.cast("ftk_initial *", ffi.from_buffer("double[]", ini))
-    summaries = ffi.new("ftk_run_summary[]", max(n, 1))
+            _fill_config(configs[j], base, kp=g[i, 0], kd=g[i, 1], ki=g[i, 2])
+    ini_run = np.ascontiguousarray(ini[run])
+    initials = ffi.cast("ftk_initial *", ffi.from_buffer("double[]", ini_run)) if m else ffi.NULL
+    summaries = ffi.new("ftk_run_summary[]", max(m, 1))
     if lib.ftk_sim_sample_count(sim) == 0:
         raise FlatrackError(f"{scenario.name}: invalid simulation settings for the C core")
     check_status(lib.ftk_trajectory_check(ref.traj), f"{scenario.name}: reference")
     # With the shared inputs valid, any remaining error is per robot (in summaries[i].status).
-    status = lib.ftk_simulate_batch(ref.traj, sim, n, configs, initials, summaries, int(threads))
+    status = lib.ftk_simulate_batch(ref.traj, sim, m, configs, initials, summaries, int(threads))
     if ref.error:
         raise FlatrackError(f"{scenario.name}: the reference failed during the C batch ({ref.error[0]})")
-    if status == lib.FTK_ERR_THREAD:
-        check_status(status, "batch")
-    final = np.empty((n, 4))
-    max_err = np.empty(n)
-    final_err = np.empty(n)
-    codes = np.empty(n, dtype=int)
-    for i in range(n):
-        s = summaries[i]
+    final = np.zeros((n, 4))
+    max_err = np.zeros(n)
+    final_err = np.zeros(n)
+    codes = refused.copy()
+    for j, i in enumerate(run):
+        s = summaries[j]
         final[i] = (s.final.x, s.final.y, s.final.theta, s.final.u)
         max_err[i], final_err[i], codes[i] = s.max_error, s.final_error, s.status
+    # The C call returns the first robot's own error, if any: that is the robot's row, not the batch's.
+    # Any other error status (threads, settings, a thread that did not start) fails the whole call.
+    if status == lib.FTK_ERR_THREAD or not np.any(codes[run] == status):
+        check_status(status, f"{scenario.name}: C batch")
     return BatchResult(final, max_err, final_err, codes, int(lib.ftk_sim_sample_count(sim)), ref.source)
