@@ -38,6 +38,10 @@ typedef enum ftk_peer_kind {
 /** Most goal candidates of pure pursuit (ftk_peer_config.samples). */
 #define FTK_PEER_MAX_SAMPLES 256
 
+/** Most entries of the LTV LQR's gain table (ftk_peer_config.lqr_count;
+ *  flatrack.core.limits.MAX_GAIN_TABLE). */
+#define FTK_PEER_MAX_TABLE 100000
+
 /** Speed (m/s) at or below which the reference heading is held (flatrack.control.common.SPEED_EPS). */
 #define FTK_PEER_SPEED_EPS 1e-6
 
@@ -69,7 +73,7 @@ typedef struct ftk_peer_config {
      *  m/(s rad) and rad/(s m), rad/(s m), 1/s) at the reference speeds (lqr_index0 + i) lqr_step,
      *  i = 0..lqr_count-1; not copied */
     const ftk_real *lqr_gains;
-    size_t lqr_count;         /**< entries of lqr_gains (each 6 reals), >= 1 */
+    size_t lqr_count;         /**< entries of lqr_gains (each 6 reals), 1..FTK_PEER_MAX_TABLE */
     long lqr_index0;          /**< table index of the first entry (its speed is lqr_index0 lqr_step) */
     ftk_real lqr_step;        /**< speed step of the table, m/s, > 0 */
 } ftk_peer_config;

@@ -34,6 +34,19 @@ extern "C" {
  *  in Python scenario files too (tests/test_c_api.py checks that they agree). */
 #define FTK_MAX_SUBSTEPS 1000
 
+/** Largest magnitude of a number the sensing configuration may hold where no range is stated
+ *  (flatrack.core.numbers.MAX_MAGNITUDE; the soft-iron entries). */
+#define FTK_MAX_MAGNITUDE 1e9
+
+/** Largest condition number of the soft-iron matrix (ftk_sensor_suite.mag_soft_iron):
+ *  flatrack.simulation.sensing.config.SOFT_IRON_MAX_CONDITION; ftk_sensing_check refuses a
+ *  larger one (or a singular one) with FTK_ERR_RANGE. */
+#define FTK_SOFT_IRON_MAX_CONDITION 1e6
+
+/** Longest sensor latency and actuator delay, s (the range of the `latency_s` and
+ *  `actuator_delay_s` keys in flatrack.core.parameters): they size look-backs and queues. */
+#define FTK_MAX_LATENCY_S 10.0
+
 /* ------------------------------------------------------------------ plant and simulator */
 
 /** Robot posture plus speed state. */

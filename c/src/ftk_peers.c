@@ -97,7 +97,7 @@ static ftk_status peer_check(const ftk_peer_config *pcfg, int table)
         if (pcfg->lqr_gains == NULL) {
             return FTK_ERR_NULL;
         }
-        if (pcfg->lqr_count < 1 || !positive(pcfg->lqr_step)) {
+        if (pcfg->lqr_count < 1 || pcfg->lqr_count > FTK_PEER_MAX_TABLE || !positive(pcfg->lqr_step)) {
             return FTK_ERR_RANGE;
         }
         for (i = 0; table && i < 6 * pcfg->lqr_count; ++i) {

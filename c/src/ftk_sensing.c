@@ -45,7 +45,8 @@ static ftk_status check_sensor(const ftk_sensor_spec *s)
         FTK_ISNAN(s->stuck_from_s)) {
         return FTK_ERR_NONFINITE;
     }
-    if (!(s->rate_hz > 0) || s->noise_std < 0 || s->latency_s < 0 || s->rate_hz > FTK_R(1e9)) {
+    if (!(s->rate_hz > 0) || s->noise_std < 0 || s->latency_s < 0 || s->latency_s > (ftk_real)FTK_MAX_LATENCY_S ||
+        s->rate_hz > FTK_R(1e9)) {
         return FTK_ERR_RANGE;
     }
     return FTK_OK;
@@ -63,6 +64,24 @@ static ftk_status check_calibration(const ftk_calibration_config *k)
         return FTK_ERR_RANGE;
     }
     return FTK_OK;
+}
+
+/* flatrack.simulation.sensing.config.soft_iron_problem: entries within FTK_MAX_MAGNITUDE (no overflow
+ * below), invertible with condition number k <= FTK_SOFT_IRON_MAX_CONDITION, tested through
+ * (a^2 + b^2 + c^2 + d^2) / |det| = k + 1/k, which grows with k. */
+static int soft_iron_ok(const ftk_real *m)
+{
+    const ftk_real k = (ftk_real)FTK_SOFT_IRON_MAX_CONDITION;
+    ftk_real det, sum;
+    int i;
+    for (i = 0; i < 4; ++i) {
+        if (!(FTK_FABS(m[i]) <= (ftk_real)FTK_MAX_MAGNITUDE)) {
+            return 0;
+        }
+    }
+    det = FTK_FABS(m[0] * m[3] - m[1] * m[2]);
+    sum = m[0] * m[0] + m[1] * m[1] + m[2] * m[2] + m[3] * m[3];
+    return det > 0 && sum <= (k + FTK_R(1.0) / k) * det;
 }
 
 static ftk_status check_config(const ftk_sensing_config *c)
@@ -109,6 +128,9 @@ static ftk_status check_config(const ftk_sensing_config *c)
         !FTK_FINITE(e->complementary_tau_s) || !FTK_FINITE(e->bias_tau_s)) {
         return FTK_ERR_NONFINITE;
     }
+    if (!soft_iron_ok(s->mag_soft_iron)) {
+        return FTK_ERR_RANGE;
+    }
     if (c->observer.order != 0) {
         const ftk_status status = ftk_observer_config_check(&c->observer); /* order 0: no observer */
         if (status != FTK_OK) {
@@ -122,7 +144,8 @@ static ftk_status check_config(const ftk_sensing_config *c)
         }
     }
     if (!(c->duration > 0) || !(c->inner_rate_hz > 0) || !(c->outer_rate_hz > 0) || c->inner_rate_hz > FTK_R(1e9) ||
-        c->substeps < 1 || c->substeps > FTK_MAX_SUBSTEPS || c->actuator_delay_s < 0 || c->settling_band_m < 0 ||
+        c->substeps < 1 || c->substeps > FTK_MAX_SUBSTEPS || c->actuator_delay_s < 0 ||
+        c->actuator_delay_s > (ftk_real)FTK_MAX_LATENCY_S || c->settling_band_m < 0 ||
         c->steady_state_window_s < 0 ||
         s->encoder_ticks_per_rev < 1 || s->gyro_bias_walk < 0 || (unsigned)e->heading > FTK_HEADING_TRUTH ||
         (unsigned)e->position > FTK_POSITION_TRUTH || !(e->position_gain > 0) || e->position_gain > 1 ||
@@ -168,6 +191,7 @@ static void derive(ftk_sensing_plan *p)
     const ftk_real mag_rate = s->mag.rate_hz < inner ? s->mag.rate_hz : inner;
     const ftk_real lps_rate = s->lps.rate_hz < inner ? s->lps.rate_hz : inner;
     const ftk_real mag_std = s->mag.noise_std > FTK_R(1e-4) ? s->mag.noise_std : FTK_R(1e-4);
+    ftk_real span_steps;
     size_t gap, back;
     p->ratio[FTK_SCHED_LPS] = schedule_ratio(s->lps.rate_hz, inner);
     p->ratio[FTK_SCHED_GYRO] = schedule_ratio(s->gyro.rate_hz, inner);
@@ -194,11 +218,15 @@ static void derive(ftk_sensing_plan *p)
     p->calibrate = c->calibration.enabled && p->fixes;
     /* Look-back of the latencies, and of the course: the heading midway between two fixes at most
      * course_span_max apart. */
-    gap = (size_t)(p->course_span_max / p->dt) + 1;
+    span_steps = p->course_span_max / p->dt;
+    gap = span_steps < (ftk_real)p->n ? (size_t)span_steps + 1 : p->n + 1;
     back = p->lat_lps + gap / 2 + 1;
     back = p->lat_gyro > back ? p->lat_gyro : back;
     back = p->lat_accel + 1 > back ? p->lat_accel + 1 : back;
     back = p->lat_mag > back ? p->lat_mag : back;
+    /* Steps 0..n are all a run has: a look-back past step 0 (a fix interval or a latency longer than
+     * the run, e.g. lps.rate_hz = 1e-6) reads step 0, so n + 1 entries always suffice. */
+    back = back + 2 > p->n + 1 ? p->n - 1 : back;
     /* a power of two, so that the ring index is a mask */
     p->history = 1;
     while (p->history < back + 2) {

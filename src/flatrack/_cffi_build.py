@@ -24,8 +24,11 @@ SOURCES = [str(_ROOT / "src" / n) for n in ("ftk_controller.c", "ftk_trajectory.
 
 CDEF = """
 typedef double ftk_real;
-#define FTK_MAX_THREADS 64
+#define FTK_MAX_THREADS ...
 #define FTK_MAX_SUBSTEPS ...
+static const double FTK_MAX_MAGNITUDE;
+static const double FTK_SOFT_IRON_MAX_CONDITION;
+static const double FTK_MAX_LATENCY_S;
 #define FTK_VERSION ...
 
 typedef enum ftk_status {
@@ -257,6 +260,7 @@ typedef enum ftk_peer_kind {
     FTK_PEER_LTV_LQR = 4
 } ftk_peer_kind;
 #define FTK_PEER_MAX_SAMPLES ...
+#define FTK_PEER_MAX_TABLE ...
 #define FTK_PEER_SIM_COLUMNS ...
 typedef struct ftk_peer_config {
     ftk_peer_kind kind; ftk_real dt; ftk_real k_x; ftk_real k_y; ftk_real k_th; ftk_real b; ftk_real zeta;

@@ -479,6 +479,8 @@ def check_value(name: str, value, *, source: str = "<python>", key: str | None =
     ``key`` (default ``name``). Arrays: every entry is checked, the array is returned.
     """
     p = param(name)
+    if getattr(value, "ndim", None) == 0:   # a NumPy scalar or 0-d array: its number
+        value = value.item()
     if getattr(value, "shape", ()) != ():
         # The range is an interval: its extremes (or a NaN) are the entries that can fail.
         flat = value.reshape(-1)

@@ -59,7 +59,7 @@ def parse_plant(top: Section, controller, simulation, sensing):
     if not explicit_mode and sensing is None:
         simulation = replace(simulation, mode="sampled")
     if sensing is None and simulation.mode == "sampled":
-        _check_period(sec, spec, 1.0 / simulation.rate_hz)
+        _check_period(sec, spec, 1.0 / simulation.rate_hz, round(simulation.duration * simulation.rate_hz))
     return spec, controller, simulation
 
 
@@ -89,10 +89,18 @@ def _mujoco_spec(sec: Section):
     return spec
 
 
-def _check_period(sec: Section, spec, period: float) -> None:
-    step = spec.load().model.opt.timestep
+def _check_period(sec: Section, spec, period: float, periods: int) -> None:
+    from flatrack.simulation.mujoco_plant import MujocoModelError, check_physics_steps  # noqa: PLC0415
+
+    robot = spec.load()
+    step = robot.model.opt.timestep
     n = round(period / step)
     if n < 1 or abs(n * step - period) > 1e-9 * period:
         raise ScenarioError(sec.source, sec.key("timestep"),
                             f"the control period 1 / rate_hz = {period:g} s must be a whole number of "
                             f"physics steps of {step:g} s")
+    origin = "timestep" if spec.timestep is not None else "the model's <option timestep>"
+    try:
+        check_physics_steps(step, robot.settle_steps, origin, n, periods)
+    except MujocoModelError as exc:
+        raise ScenarioError(sec.source, sec.key(exc.key), str(exc)) from None

@@ -14,9 +14,10 @@ import math
 from dataclasses import replace
 
 from flatrack.core.parameters import param, read_table
-from flatrack.io.tables import Section
+from flatrack.io.tables import Section, is_finite_number
 from flatrack.simulation.sensing.config import (AccelSpec, DisturbanceSpec, EncoderSpec, EstimatorSpec, Faults,
-                                                GyroSpec, LoopSpec, LpsSpec, MagSpec, SensingConfig, SensorSuite)
+                                                GyroSpec, LoopSpec, LpsSpec, MagSpec, SensingConfig, SensorSuite,
+                                                soft_iron_problem)
 
 __all__ = ["parse_sensors", "parse_estimator", "parse_loops", "parse_disturbances", "parse_sensing", "SECTIONS"]
 
@@ -49,13 +50,13 @@ def _soft_iron(sec: Section) -> tuple:
     if raw is identity:
         return identity
     if not (isinstance(raw, list) and len(raw) == 2 and all(
-            isinstance(row, list) and len(row) == 2 and all(
-                isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c) for c in row)
+            isinstance(row, list) and len(row) == 2 and all(is_finite_number(c, None) for c in row)
             for row in raw)):
         raise sec.error("soft_iron", "must be a 2x2 matrix [[a, b], [c, d]] of finite numbers")
     soft = tuple(tuple(float(c) for c in row) for row in raw)
-    if abs(soft[0][0] * soft[1][1] - soft[0][1] * soft[1][0]) < 1e-6:
-        raise sec.error("soft_iron", "must be invertible")
+    problem = soft_iron_problem(soft)
+    if problem is not None:
+        raise sec.error("soft_iron", problem)
     return soft
 
 

@@ -37,6 +37,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from flatrack.core import limits
 from flatrack.core.robot import body_speeds
 from flatrack.errors import FlatrackError
 from flatrack.simulation.plants import PlantDiagnostics, PlantState
@@ -188,6 +189,7 @@ class Robot:
     rolling_radius: float = 0.0
     track_width: float = 0.0
     settled: object = field(default=None, repr=False)
+    settle_steps: int = 0   #: physics steps of the settle phase
 
     @classmethod
     def load(cls, path, names: RobotNames, timestep: float | None = None, settle_s: float = 0.3) -> "Robot":
@@ -196,6 +198,8 @@ class Robot:
         m = compile_model(path)
         if timestep is not None:
             m.opt.timestep = timestep
+        check_physics_steps(float(m.opt.timestep), _settle_steps(settle_s, float(m.opt.timestep)),
+                            "[plant] timestep" if timestep is not None else f"<option timestep> of {path.name}")
         obj = mujoco.mjtObj
         base = _find(m, obj.mjOBJ_BODY, names.base, "base", "body", path)
         free = [j for j in range(m.njnt) if m.jnt_bodyid[j] == base and m.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE]
@@ -233,7 +237,9 @@ class Robot:
         m = self.model
         d = mujoco.MjData(m)
         mujoco.mj_forward(m, d)
-        mujoco.mj_step(m, d, max(1, int(round(settle_s / m.opt.timestep))))
+        steps = _settle_steps(settle_s, m.opt.timestep)
+        mujoco.mj_step(m, d, steps)
+        object.__setattr__(self, "settle_steps", steps)
         d.qvel[:] = 0.0
         mujoco.mj_forward(m, d)
         left, right = (d.xanchor[j].copy() for j in self.joints)
@@ -255,6 +261,33 @@ class Robot:
         object.__setattr__(self, "track_width", width)
         object.__setattr__(self, "settled", d)
         return self
+
+
+def _settle_steps(settle_s: float, timestep: float) -> int:
+    """Physics steps of the settle phase (at least one)."""
+    return max(1, int(round(settle_s / timestep)))
+
+
+def check_physics_steps(timestep: float, settle: int, origin: str, per_period: int = 0, periods: int = 0) -> None:
+    """Refuse a run whose physics step count exceeds the caps, before any of it is stepped.
+
+    ``settle`` steps, then ``periods`` control periods of ``per_period`` steps of ``timestep`` s
+    each; the caps are :data:`~flatrack.core.limits.MAX_PHYSICS_STEPS_PER_PERIOD` and
+    :data:`~flatrack.core.limits.MAX_PHYSICS_STEPS_PER_RUN` (the settle phase included).
+    ``origin`` says where the timestep comes from (``[plant] timestep`` or the MJCF's option).
+    Raises :class:`MujocoModelError` (key ``timestep``) naming the counts.
+    """
+    text = limits.count_text
+    if per_period > limits.MAX_PHYSICS_STEPS_PER_PERIOD:
+        raise MujocoModelError("timestep", f"{origin} = {timestep:g} s makes {text(per_period)} physics steps per "
+                               f"control period, over the cap of {text(limits.MAX_PHYSICS_STEPS_PER_PERIOD)}; "
+                               f"use a larger timestep or a higher control rate")
+    total = settle + per_period * periods
+    if total > limits.MAX_PHYSICS_STEPS_PER_RUN:
+        what = "to settle the robot" if not periods else "for the run (settling included)"
+        raise MujocoModelError("timestep", f"{origin} = {timestep:g} s makes {text(total)} physics steps {what}, "
+                               f"over the cap of {text(limits.MAX_PHYSICS_STEPS_PER_RUN)} per run; use a larger "
+                               f"timestep or a shorter run")
 
 
 def _servo(m, names: RobotNames, side: str, joint: int, path: Path) -> int:
@@ -347,6 +380,10 @@ class MujocoPlant:
         if n < 1 or abs(n * h - dt) > 1e-9 * dt:
             raise FlatrackError(f"plant.timestep: the control period {dt:g} s is not a whole number of physics "
                                 f"steps of {h:g} s")
+        try:
+            check_physics_steps(h, rob.settle_steps, "the physics timestep", n, int(steps))
+        except MujocoModelError as exc:
+            raise FlatrackError(f"plant.timestep: {exc}") from None
         self._substeps, self._dt, self._steps = n, dt, int(steps)
         # What every control period needs, unpacked once: actuators, control scale (gear x sign), control
         # range and the torque bounds of the servos.

@@ -29,6 +29,7 @@ from flatrack.control.common import SPAN_SLACK as _SPAN_SLACK
 from flatrack.control.composite import SideBySide
 from flatrack.control.flatness import FlatnessController
 from flatrack.control.observer import ObserverConfig, ObserverController
+from flatrack.core import limits
 from flatrack.core.law import LIMIT_FLAGS
 from flatrack.errors import FlatrackError
 from flatrack.simulation import backend_c as core
@@ -408,11 +409,11 @@ def run_batch(scenario, sc: SensingConfig, dist: DisturbanceSpec, seeds: np.ndar
     ini.x, ini.y, ini.theta, ini.u = i0.x, i0.y, i0.theta, i0.u
     workspace = np.empty(max(r * sizes.workspace, 1))
     summaries = ffi.new("ftk_sensing_summary[]", r)
-    threads = core.default_threads() if threads is None else int(threads)
+    threads = core.default_threads() if threads is None else limits.check_threads(threads)
     status = lib.ftk_simulate_sensing_batch(cfg, ref.traj, scfg, ini, r,
                                             ffi.cast("ftk_plant_params *", ffi.from_buffer(plants)), d, rec,
                                             ffi.cast("double *", ffi.from_buffer(workspace)), len(workspace),
-                                            summaries, max(1, min(threads, r, 64)))
+                                            summaries, min(threads, r))
     if ref.error:
         err = ref.error[0]
         raise err if isinstance(err, FlatrackError) else FlatrackError(
@@ -421,7 +422,7 @@ def run_batch(scenario, sc: SensingConfig, dist: DisturbanceSpec, seeds: np.ndar
     rejected = np.array([summaries[i].fixes_rejected for i in range(r)], dtype=int)
     band, window = values["settling_band_m"], values["steady_state_window_s"]
     metrics = [_metrics(summaries[i].metrics, rejected[i], band, window) for i in range(r)]
-    info = {"reference": ref.source, "threads": max(1, min(threads, r, 64))}
+    info = {"reference": ref.source, "threads": min(threads, r)}
     truth = {key: out[name] for (group, key), name in _SERIES.items() if group == "truth" and name in out}
     estimate = {key: out[name] for (group, key), name in _SERIES.items() if group == "estimate" and name in out}
     commands = {}

@@ -12,16 +12,60 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from flatrack.core.parameters import default, param
+import numpy as np
+
+from flatrack.core.numbers import MAX_MAGNITUDE
+from flatrack.core.parameters import check_value, default, param, table
+from flatrack.errors import ScenarioError
 from flatrack.simulation.sensing.calibration import CalibrationSpec
 
 __all__ = ["Faults", "LpsSpec", "GyroSpec", "AccelSpec", "MagSpec", "EncoderSpec", "SensorSuite",
            "EstimatorSpec", "LoopSpec", "DisturbanceSpec", "SensingConfig", "HEADING_FILTERS",
-           "POSITION_ESTIMATORS", "BETWEEN_MODES"]
+           "POSITION_ESTIMATORS", "BETWEEN_MODES", "SOFT_IRON_MAX_CONDITION", "soft_iron_problem"]
 
 HEADING_FILTERS = param("estimator.heading").choices
 POSITION_ESTIMATORS = param("estimator.position").choices
 BETWEEN_MODES = param("loops.between").choices
+
+#: Largest condition number (largest over smallest singular value) of a soft-iron matrix: one
+#: body axis reading a million times the other is no magnetometer (the C core's
+#: ``FTK_SOFT_IRON_MAX_CONDITION``).
+SOFT_IRON_MAX_CONDITION = 1e6
+
+
+def soft_iron_problem(matrix) -> str | None:
+    """What is wrong with a soft-iron matrix ``[[a, b], [c, d]]``, or None.
+
+    Entries finite and within :data:`~flatrack.core.numbers.MAX_MAGNITUDE` (so that the sums
+    below cannot overflow), and invertible with a condition number ``k`` of at most
+    :data:`SOFT_IRON_MAX_CONDITION`: for a 2x2 matrix ``(a^2 + b^2 + c^2 + d^2) / |det| = k + 1/k``,
+    so the test needs no square root and reads the same in C (``ftk_sensing.c``).
+    """
+    try:
+        (a, b), (c, d) = ((float(x) for x in row) for row in matrix)
+    except (TypeError, ValueError):
+        return "must be a 2x2 matrix [[a, b], [c, d]] of finite numbers"
+    if not all(abs(x) <= MAX_MAGNITUDE for x in (a, b, c, d)):
+        return f"must be a 2x2 matrix of finite numbers at most {MAX_MAGNITUDE:g} in magnitude"
+    det = abs(a * d - b * c)
+    k = SOFT_IRON_MAX_CONDITION
+    if not (det > 0 and a * a + b * b + c * c + d * d <= (k + 1.0 / k) * det):
+        return f"must be invertible, with a condition number of at most {k:g}"
+    return None
+
+
+def _check_fields(spec, name: str) -> None:
+    """Every number of ``spec`` declared in table ``name`` under the rule of a scenario file's numbers.
+
+    For specs built in Python (the parsers read the same declarations): the range of
+    :mod:`flatrack.core.parameters` and the policy caps, :func:`~flatrack.core.parameters.check_value`.
+    """
+    for key, p in table(name).items():
+        value = getattr(spec, key, None)
+        if p.kind not in ("number", "integer", "vector") or value is None or value is p.default:
+            continue
+        for item in (value if p.kind == "vector" else (value,)):
+            check_value(p.name, np.asarray(item) if isinstance(item, (list, tuple)) else item)
 
 
 @dataclass(frozen=True)
@@ -49,6 +93,9 @@ class Faults:
     outlier_std: float = default("sensors.*.outlier_std")
     stuck_from_s: float | None = default("sensors.*.stuck_from_s")
 
+    def __post_init__(self):
+        _check_fields(self, "sensors.*")
+
 
 @dataclass(frozen=True)
 class LpsSpec:
@@ -74,6 +121,9 @@ class LpsSpec:
     latency_s: float = default("sensors.lps.latency_s")
     bias: tuple[float, float] = default("sensors.lps.bias")
     faults: Faults = field(default_factory=Faults)
+
+    def __post_init__(self):
+        _check_fields(self, "sensors.lps")
 
 
 @dataclass(frozen=True)
@@ -110,6 +160,9 @@ class GyroSpec:
     latency_s: float = default("sensors.gyro.latency_s")
     faults: Faults = field(default_factory=Faults)
 
+    def __post_init__(self):
+        _check_fields(self, "sensors.gyro")
+
 
 @dataclass(frozen=True)
 class AccelSpec:
@@ -124,6 +177,9 @@ class AccelSpec:
     bias_std: float = default("sensors.accel.bias_std")
     latency_s: float = default("sensors.accel.latency_s")
     faults: Faults = field(default_factory=Faults)
+
+    def __post_init__(self):
+        _check_fields(self, "sensors.accel")
 
 
 @dataclass(frozen=True)
@@ -152,6 +208,12 @@ class MagSpec:
     latency_s: float = default("sensors.mag.latency_s")
     faults: Faults = field(default_factory=Faults)
 
+    def __post_init__(self):
+        _check_fields(self, "sensors.mag")
+        problem = soft_iron_problem(self.soft_iron)
+        if problem is not None:
+            raise ScenarioError("<python>", "sensors.mag.soft_iron", problem)
+
 
 @dataclass(frozen=True)
 class EncoderSpec:
@@ -165,6 +227,9 @@ class EncoderSpec:
     rate_hz: float = default("sensors.encoders.rate_hz")
     ticks_per_rev: int = default("sensors.encoders.ticks_per_rev")
     faults: Faults = field(default_factory=Faults)
+
+    def __post_init__(self):
+        _check_fields(self, "sensors.encoders")
 
 
 @dataclass(frozen=True)
@@ -233,6 +298,9 @@ class EstimatorSpec:
     initial_heading_std: float = default("estimator.initial_heading_std")
     velocity: str = default("controller.velocity")
 
+    def __post_init__(self):
+        _check_fields(self, "estimator")
+
 
 @dataclass(frozen=True)
 class LoopSpec:
@@ -257,6 +325,9 @@ class LoopSpec:
     outer_rate_hz: float | None = default("loops.outer_rate_hz")
     between: str = default("loops.between")
     substeps: int = default("loops.substeps")
+
+    def __post_init__(self):
+        _check_fields(self, "loops")
 
 
 @dataclass(frozen=True)
@@ -300,6 +371,9 @@ class DisturbanceSpec:
     wheel_speed_max: float = default("disturbances.wheel_speed_max")
     wheel_accel_max: float = default("disturbances.wheel_accel_max")
     actuator_delay_s: float = default("disturbances.actuator_delay_s")
+
+    def __post_init__(self):
+        _check_fields(self, "disturbances")
 
 
 @dataclass(frozen=True)

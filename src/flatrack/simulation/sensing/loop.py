@@ -203,7 +203,8 @@ def simulate_batch(scenario: Scenario, seeds: Sequence[int] | None = None, *,
         plant -- and the Python loop otherwise, with the reason in
         ``info["notes"]``.
     threads : int, optional
-        Worker threads of the C loop (default: the CPUs available).
+        Worker threads of the C loop, 1 to :data:`~flatrack.core.limits.MAX_THREADS` (default: the
+        CPUs available); another number is refused, whatever the backend.
     series : bool or collection of str
         The time series to keep: all (``True``), none (``False``: what a
         sweep needs, the C loop computes the metrics as it goes) or some of
@@ -217,6 +218,8 @@ def simulate_batch(scenario: Scenario, seeds: Sequence[int] | None = None, *,
     """
     if backend not in ("python", "c", "auto"):
         raise FlatrackError(f"unknown backend {backend!r} (python, c or auto)")
+    if threads is not None:
+        threads = limits.check_threads(threads)
     sc = config or scenario.sensing or SensingConfig()
     seeds = _seed_array(seeds, sc)
     dist = _disturbances(sc.disturbances, disturbance_overrides, len(seeds))
