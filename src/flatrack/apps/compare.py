@@ -71,6 +71,8 @@ SUITES = ("paper", "stress", "turtlebot3")
 #: Keys that would make a file name code to import: refused with a pointer to the Python interface.
 _IMPORT_KEYS = ("module", "class", "import", "factory", "callable", "object", "path", "package")
 DEFAULT_RATE_HZ = 50.0
+#: Highest comparison loop rate, Hz (``rate_hz``, in a file and in :func:`compare`).
+_MAX_RATE_HZ = 1e5
 DEFAULT_SUBSTEPS = 10
 DEFAULT_LOST_M = 0.5
 #: The limit flags of a command whose share of the run's time the report shows (flatrack.core.law.LIMIT_FLAGS
@@ -173,17 +175,33 @@ class ComparePlan:
                          parameters=["scenario", "controller"], points=points, seeds=list(self.seeds))
 
     def loop_settings(self, scenario):
-        """``scenario`` prepared for the comparison's discrete loop, and its loop period (s)."""
+        """``scenario`` prepared for the comparison's discrete loop, and its loop period (s).
+
+        Raises :class:`~flatrack.errors.ScenarioError` (key ``rate_hz``) when the loop would take
+        more samples than :data:`~flatrack.core.limits.MAX_SAMPLES_PER_RUN` on this scenario.
+        """
+        from flatrack.core.limits import MAX_SAMPLES_PER_RUN, count_text  # noqa: PLC0415
+
         sim = scenario.simulation
         if self.rate_hz is not None or sim.mode == "continuous":
             rate = self.rate_hz or DEFAULT_RATE_HZ
-            scenario = scenario.replace(simulation=replace(sim, mode="sampled", rate_hz=rate,
-                                                           substeps=self.substeps))
+            try:
+                scenario = scenario.replace(simulation=replace(sim, mode="sampled", rate_hz=rate,
+                                                               substeps=self.substeps))
+            except ValueError as exc:
+                raise ScenarioError(self.source, "rate_hz", f"on scenario {scenario.name!r}: {exc}") from None
         if scenario.sensing is not None:
             from flatrack.simulation.sensing.loop import loop_rates  # noqa: PLC0415
 
-            return scenario, 1.0 / loop_rates(scenario)[0]
-        return scenario, 1.0 / scenario.simulation.rate_hz
+            rate = loop_rates(scenario)[0]
+        else:
+            rate = scenario.simulation.rate_hz
+        samples = scenario.simulation.duration * rate
+        if samples > MAX_SAMPLES_PER_RUN:
+            raise ScenarioError(self.source, "rate_hz", f"on scenario {scenario.name!r}: {count_text(round(samples))} "
+                                f"loop steps ({scenario.simulation.duration:g} s at {rate:g} Hz), over the cap of "
+                                f"{count_text(MAX_SAMPLES_PER_RUN)} per run")
+        return scenario, 1.0 / rate
 
 
 # --------------------------------------------------------------------------- the Pareto mode
@@ -303,9 +321,16 @@ class ParetoSpec:
                                            family=c.label, scale=s))
         return out
 
+    def variants(self, controllers) -> int:
+        """How many entries :meth:`entries` makes for ``controllers``, counted without making them."""
+        scaled = sum(1 for s in self.scales() if not math.isclose(float(s), 1.0, rel_tol=1e-12))
+        families = sum(1 for c in controllers if c.name is not None and
+                       (not self.controllers or c.label in self.controllers))
+        return families * scaled
+
     def runs(self, plan) -> int:
         """Runs of the whole comparison with this Pareto mode."""
-        return len(plan.scenarios) * (len(plan.controllers) + len(self.entries(plan.controllers))) * len(plan.seeds)
+        return len(plan.scenarios) * (len(plan.controllers) + self.variants(plan.controllers)) * len(plan.seeds)
 
 
 def _pareto_spec(raw, source: str, base_dir: Path, labels) -> ParetoSpec | None:
@@ -337,14 +362,24 @@ def _pareto_spec(raw, source: str, base_dir: Path, labels) -> ParetoSpec | None:
 
 def _check_runs(plan: ComparePlan, source: str) -> None:
     """Refuse a comparison over the sweep cap before any work (:data:`flatrack.core.limits.MAX_SWEEP_RUNS`)."""
+    variants = plan.pareto.variants(plan.controllers) if plan.pareto is not None else None
+    _check_counts(source, len(plan.scenarios), len(plan.controllers), len(plan.seeds), variants)
+
+
+def _check_counts(source: str, scenarios: int, controllers: int, seeds: int, variants: int | None) -> None:
+    """Scenarios x (controllers + gain-point variants) x seeds against the sweep cap, from the counts alone.
+
+    Called before any scenario is loaded or controller built (and before any list of that size
+    exists); ``variants`` is None without the Pareto mode.
+    """
     from flatrack.core.limits import MAX_SWEEP_RUNS, count_text  # noqa: PLC0415
 
-    n = (plan.pareto.runs(plan) if plan.pareto is not None
-         else len(plan.scenarios) * len(plan.controllers) * len(plan.seeds))
+    n = scenarios * (controllers + (variants or 0)) * seeds
     if n > MAX_SWEEP_RUNS:
-        key = "pareto.points" if plan.pareto is not None else "seeds"
+        key = "pareto.points" if variants is not None else "seeds"
         raise ScenarioError(source, key, f"the comparison would make {count_text(n)} runs, over the cap of "
-                            f"{count_text(MAX_SWEEP_RUNS)} per sweep")
+                            f"{count_text(MAX_SWEEP_RUNS)} per sweep ({scenarios} scenarios x "
+                            f"{controllers + (variants or 0)} controllers and gain points x {seeds} seeds)")
 
 
 # --------------------------------------------------------------------------- reading a file
@@ -444,7 +479,7 @@ def compare_from_dict(data: dict, source: str = "<dict>", base_dir: Path | None 
     if not isinstance(raw_scenarios, list) or not raw_scenarios:
         raise top.error("scenarios", "must be a non-empty list of scenario files or suite names")
     seeds = _seeds(top)
-    rate_hz = top.number("rate_hz", None, positive=True, hi=1e5)
+    rate_hz = top.number("rate_hz", None, positive=True, hi=_MAX_RATE_HZ)
     substeps = top.number("substeps", DEFAULT_SUBSTEPS, lo=1, hi=MAX_SUBSTEPS, integer=True)
     lost_m = top.number("lost_m", DEFAULT_LOST_M, positive=True)
     plots = top.boolean("plots", True)
@@ -453,24 +488,35 @@ def compare_from_dict(data: dict, source: str = "<dict>", base_dir: Path | None 
     if not isinstance(raw_controllers, list) or not raw_controllers:
         raise top.error("controllers", "must be a non-empty list of controller names or tables")
     top.finish()
-    scenarios = _load_scenarios(_scenario_entries(raw_scenarios, source, base_dir), source)
-    plan = ComparePlan(name=name, source=source, scenarios=scenarios, controllers=[], seeds=seeds,
-                       rate_hz=rate_hz, substeps=substeps, lost_m=lost_m, plots=plots, description=description)
-    first, dt = plan.loop_settings(scenarios[0].load())
-    labels = set()
+    found = _scenario_entries(raw_scenarios, source, base_dir)
+    entries, labels = [], set()
     for i, item in enumerate(raw_controllers):
         cname, label, options = _controller_entry(item, f"controllers[{i}]", source)
         if label in labels:
             raise ScenarioError(source, f"controllers[{i}].label", f"{label!r} twice: give each variant a label")
         labels.add(label)
-        entry = ControllerEntry(label=label, name=cname, options=options)
+        entries.append(ControllerEntry(label=label, name=cname, options=options))
+    pareto = _pareto_spec(raw_pareto, source, base_dir, [c.label for c in entries])
+    variants = pareto.variants(entries) if pareto is not None else None
+    _check_counts(source, len(found), len(entries), len(seeds), variants)   # before anything is loaded or built
+    scenarios = _load_scenarios(found, source)
+    plan = ComparePlan(name=name, source=source, scenarios=scenarios, controllers=[], seeds=seeds,
+                       rate_hz=rate_hz, substeps=substeps, lost_m=lost_m, plots=plots, description=description)
+    _check_loops(plan)
+    first, dt = plan.loop_settings(scenarios[0].load())
+    for i, entry in enumerate(entries):
         _check_controller(entry, f"controllers[{i}]", source, first, dt)
         plan.controllers.append(entry)
-    plan.pareto = _pareto_spec(raw_pareto, source, base_dir, [c.label for c in plan.controllers])
-    _check_runs(plan, source)
+    plan.pareto = pareto
     for entry in plan.family_entries:          # every scaled option set is valid before any run
         _check_controller(entry, "pareto", source, first, dt)
     return plan
+
+
+def _check_loops(plan: ComparePlan) -> None:
+    """Every scenario's loop under the comparison's rate within the sample cap (one line, before any run)."""
+    for entry in plan.scenarios:
+        plan.loop_settings(entry.load())
 
 
 def _load_scenarios(found: list[tuple[str, Path]], source: str) -> list[ScenarioEntry]:
@@ -866,18 +912,38 @@ def compare(scenarios, controllers=None, *, out, seeds=1, rate_hz: float | None 
     -------
     CompareOutcome
     """
+    from flatrack.control.registry import CONTROLLERS  # noqa: PLC0415
+    from flatrack.core.limits import MAX_SEEDS  # noqa: PLC0415
+
     check_backend(backend)
+    if isinstance(seeds, int) and not isinstance(seeds, bool) and not 1 <= seeds <= MAX_SEEDS:
+        raise FlatrackError(f"seeds: give a count from 1 to {MAX_SEEDS} or distinct whole numbers >= 0, got {seeds}")
     seed_list = list(range(seeds)) if isinstance(seeds, int) else [int(s) for s in seeds]
     if not seed_list or min(seed_list) < 0 or len(set(seed_list)) != len(seed_list):
         raise FlatrackError("seeds: give a count >= 1 or distinct whole numbers >= 0")
     plan = ComparePlan(name=name, source="<python>", scenarios=_python_scenarios(scenarios), controllers=[],
-                       seeds=seed_list, rate_hz=rate_hz, substeps=int(substeps), lost_m=float(lost_m), plots=plots,
-                       backend=backend)
-    plan.controllers = _python_controllers(controllers, plan)
+                       seeds=seed_list, rate_hz=_python_rate(rate_hz), substeps=int(substeps), lost_m=float(lost_m),
+                       plots=plots, backend=backend)
+    items = list(CONTROLLERS) if controllers is None else list(controllers)
+    _check_counts("<python>", len(plan.scenarios), len(items), len(seed_list), None)
+    _check_loops(plan)
+    plan.controllers = _python_controllers(items, plan)
     if pareto is not None and pareto is not False:
         _set_pareto(plan, pareto if isinstance(pareto, ParetoSpec)
                     else _pareto_spec(pareto, "<python>", Path("."), [c.label for c in plan.controllers]), "<python>")
     return run_plan(plan, out, scheduler=scheduler, workers=workers, processes=processes, progress=progress)
+
+
+def _python_rate(rate_hz):
+    """``rate_hz`` of :func:`compare` under the rule of the file's key (``(0, 1e5]`` Hz), or None."""
+    if rate_hz is None:
+        return None
+    from flatrack.core.numbers import number_problem  # noqa: PLC0415
+
+    problem, rate = number_problem(rate_hz, positive=True, hi=_MAX_RATE_HZ)
+    if problem is not None:
+        raise ScenarioError("<python>", "rate_hz", problem)
+    return rate
 
 
 def _set_pareto(plan: ComparePlan, spec: ParetoSpec, source: str) -> None:
