@@ -40,7 +40,7 @@ typedef enum ftk_peer_kind {
 
 /** Most entries of the LTV LQR's gain table (ftk_peer_config.lqr_count;
  *  flatrack.core.limits.MAX_GAIN_TABLE). */
-#define FTK_PEER_MAX_TABLE 100000
+#define FTK_PEER_MAX_TABLE 20000
 
 /** Speed (m/s) at or below which the reference heading is held (flatrack.control.common.SPEED_EPS). */
 #define FTK_PEER_SPEED_EPS 1e-6

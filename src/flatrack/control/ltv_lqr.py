@@ -31,12 +31,16 @@ import math
 
 import numpy as np
 
-from flatrack.control.common import PoseTracker, frame_errors
+from flatrack.control.common import OptionError, PoseTracker, frame_errors
 
 __all__ = ["LTVUnicycleController", "discrete_model", "lqr_gain", "solve_dare"]
 
 #: Below this reference speed (m/s) the model uses it instead (the Riccati equation is ill-conditioned at 0).
 MIN_SPEED = 1e-4
+#: Range of the option ``table_step``, m/s: finer than 1 mm/s schedules nothing the interpolation misses,
+#: and the C twin's table would outgrow :data:`~flatrack.core.limits.MAX_GAIN_TABLE` at a few m/s; coarser
+#: than 10 m/s interpolates across the whole speed range (and ``1e300`` overflows the model).
+TABLE_STEP_RANGE = (1e-3, 10.0)
 
 
 def discrete_model(v: float, dt: float):
@@ -101,6 +105,9 @@ class LTVUnicycleController(PoseTracker):
 
     def _setup(self) -> None:
         self._positive("q_tolerances", "r_tolerances", "table_step")
+        lo, hi = TABLE_STEP_RANGE
+        if not lo <= self.options["table_step"] <= hi:
+            raise OptionError("table_step", f"must be in [{lo:g}, {hi:g}] m/s, got {self.options['table_step']:g}")
         self.q, self.r = self.options["q_tolerances"], self.options["r_tolerances"]
         self.table_step = self.options["table_step"]
 

@@ -46,6 +46,7 @@ import time
 import numpy as np
 
 from flatrack.control.common import OptionError, PoseTracker
+from flatrack.core.limits import MAX_HORIZON, MAX_SOLVER_ITERATIONS
 
 __all__ = ["NMPCController"]
 
@@ -115,8 +116,10 @@ class NMPCController(PoseTracker):
         self._positive("horizon", "step", "r", "max_iter", "terminal")
         if not all(w >= 0 for w in o["q"]):
             raise OptionError("q", f"weights must be >= 0, got {o['q']!r}")
-        if o["horizon"] > 500:
-            raise OptionError("horizon", f"must be <= 500, got {o['horizon']}")
+        if o["horizon"] > MAX_HORIZON:
+            raise OptionError("horizon", f"must be <= {MAX_HORIZON}, got {o['horizon']}")
+        if o["max_iter"] > MAX_SOLVER_ITERATIONS:
+            raise OptionError("max_iter", f"must be <= {MAX_SOLVER_ITERATIONS}, got {o['max_iter']}")
         lim, robot = self.config.limits, self.config.robot
         self.n, self.h = int(o["horizon"]), float(o["step"])
         wheels = math.isfinite(lim.wheel_speed_max)

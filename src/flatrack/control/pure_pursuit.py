@@ -32,7 +32,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from flatrack.control.common import PoseTracker, frame_errors, wrap_angle
+from flatrack.control.common import OptionError, PoseTracker, frame_errors, wrap_angle
+from flatrack.core.limits import MAX_PURSUIT_SAMPLES
 
 __all__ = ["PurePursuitController"]
 
@@ -54,6 +55,8 @@ class PurePursuitController(PoseTracker):
         o = self.options
         if o["max_lookahead"] < o["min_lookahead"]:
             raise ValueError("max_lookahead: must be >= min_lookahead")
+        if o["samples"] > MAX_PURSUIT_SAMPLES:   # (R, samples) distances a step; the C twin's bound too
+            raise OptionError("samples", f"must be <= {MAX_PURSUIT_SAMPLES}, got {o['samples']}")
         self.k_along = o["k_along"]
 
     def _goal(self, t: float, pose, x, y):

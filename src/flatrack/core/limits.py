@@ -16,7 +16,7 @@ from flatrack.errors import FlatrackError
 __all__ = ["MAX_SAMPLES_PER_RUN", "MAX_BATCH_STEPS", "MAX_SWEEP_RUNS", "MAX_VALUES_PER_PARAMETER",
            "MAX_DRAWS", "MAX_SEEDS", "count_text", "MAX_THREADS",
            "MAX_PHYSICS_STEPS_PER_PERIOD", "MAX_PHYSICS_STEPS_PER_RUN", "MAX_PURSUIT_SAMPLES", "MAX_HORIZON",
-           "MAX_GAIN_TABLE", "check_threads"]
+           "MAX_GAIN_TABLE", "MAX_SOLVER_ITERATIONS", "check_threads"]
 
 #: Output samples of one run (``duration * output_rate_hz``) and controller steps of one
 #: sampled run (``duration * rate_hz``; the inner-loop steps of a sensor-based run). At the
@@ -77,8 +77,11 @@ MAX_PURSUIT_SAMPLES = 256
 MAX_HORIZON = 500
 
 #: Entries of the LTV LQR's gain table handed to C (``2 x speed / table_step``; the C core's
-#: ``FTK_PEER_MAX_TABLE``): one Riccati solve each, about 30 s for a full table.
-MAX_GAIN_TABLE = 100_000
+#: ``FTK_PEER_MAX_TABLE``): one Riccati solve each, about 20 s for a full table at 1 ms a solve.
+MAX_GAIN_TABLE = 20_000
+
+#: Solver iterations per step of the NMPC (option ``max_iter``).
+MAX_SOLVER_ITERATIONS = 10_000
 
 
 def check_threads(threads) -> int:

@@ -25,6 +25,7 @@ from flatrack.control.ltv_lqr import LTVUnicycleController, lqr_gain
 from flatrack.control.pure_pursuit import PurePursuitController
 from flatrack.control.ramsete import RamseteController
 from flatrack.core.law import LIMIT_FLAGS
+from flatrack.core.limits import MAX_GAIN_TABLE, count_text
 from flatrack.errors import FlatrackError
 from flatrack.simulation import backend_c
 from flatrack.simulation.backend_c import check_status, ffi, lib, native_reference
@@ -53,6 +54,10 @@ def lqr_table(controller: LTVUnicycleController, speed_max: float):
     h = controller.table_step
     lo = math.floor(-speed_max / h) - 1
     hi = math.floor(speed_max / h) + 2
+    if hi - lo + 1 > MAX_GAIN_TABLE:      # one Riccati solve an entry: refused before the first
+        raise FlatrackError(f"table_step: a gain table for reference speeds up to {speed_max:g} m/s at steps of "
+                            f"{h:g} m/s has {count_text(hi - lo + 1)} entries, over the cap of "
+                            f"{count_text(MAX_GAIN_TABLE)}; use a larger table_step")
     gains = np.array([lqr_gain(round(i * h, 12), controller.q, controller.r, controller.dt)
                       for i in range(lo, hi + 1)], float)
     return gains, lo
@@ -111,8 +116,6 @@ class CPeer:
             p.lookahead_time, p.min_lookahead, p.max_lookahead = (o["lookahead_time"], o["min_lookahead"],
                                                                    o["max_lookahead"])
             p.k_along, p.samples = o["k_along"], o["samples"]
-            if not 1 <= o["samples"] <= int(lib.FTK_PEER_MAX_SAMPLES):
-                raise ValueError(f"samples: the C peer takes 1 to {int(lib.FTK_PEER_MAX_SAMPLES)}, got {o['samples']}")
             p.rotate_min_angle, p.rotate_omega = o["rotate_min_angle"], o["rotate_omega"]
 
     def _table(self, speed_max: float) -> None:
