@@ -59,13 +59,16 @@ def parse_plant(top: Section, controller, simulation, sensing):
     if not explicit_mode and sensing is None:
         simulation = replace(simulation, mode="sampled")
     if sensing is None and simulation.mode == "sampled":
-        _check_period(sec, spec, 1.0 / simulation.rate_hz, round(simulation.duration * simulation.rate_hz))
+        periods = round(simulation.duration * simulation.rate_hz)
+        _load(sec, spec, lambda: spec.check_steps(1.0 / simulation.rate_hz, periods))  # before settling
+        _check_period(sec, spec, 1.0 / simulation.rate_hz)
+    else:
+        _load(sec, spec, spec.load)
     return spec, controller, simulation
 
 
 def _mujoco_spec(sec: Section):
-    from flatrack.simulation.mujoco_plant import (SHIPPED_ROBOTS, MujocoModelError,  # noqa: PLC0415
-                                                  MujocoPlantSpec, RobotNames)
+    from flatrack.simulation.mujoco_plant import SHIPPED_ROBOTS, MujocoPlantSpec, RobotNames  # noqa: PLC0415
 
     timestep = param("plant.timestep").read(sec)
     if sec.has("robot") == sec.has("model"):
@@ -82,25 +85,24 @@ def _mujoco_spec(sec: Section):
         path = sec.path("model")
         names = RobotNames(*(sec.string(key) for key in _NAME_KEYS))
         spec = MujocoPlantSpec(str(path), names, None, timestep)
-    try:
-        spec.load()
-    except MujocoModelError as exc:
-        raise sec.error(exc.key, str(exc)) from None
     return spec
 
 
-def _check_period(sec: Section, spec, period: float, periods: int) -> None:
-    from flatrack.simulation.mujoco_plant import MujocoModelError, check_physics_steps  # noqa: PLC0415
+def _load(sec: Section, spec, action) -> None:
+    """``action()`` (loading or checking the model), its :class:`MujocoModelError` naming the ``[plant]`` key."""
+    from flatrack.simulation.mujoco_plant import MujocoModelError  # noqa: PLC0415
 
-    robot = spec.load()
-    step = robot.model.opt.timestep
+    try:
+        action()
+    except MujocoModelError as exc:
+        raise sec.error(exc.key, str(exc)) from None
+
+
+def _check_period(sec: Section, spec, period: float) -> None:
+    _load(sec, spec, spec.load)
+    step = spec.load().model.opt.timestep
     n = round(period / step)
     if n < 1 or abs(n * step - period) > 1e-9 * period:
         raise ScenarioError(sec.source, sec.key("timestep"),
                             f"the control period 1 / rate_hz = {period:g} s must be a whole number of "
                             f"physics steps of {step:g} s")
-    origin = "timestep" if spec.timestep is not None else "the model's <option timestep>"
-    try:
-        check_physics_steps(step, robot.settle_steps, origin, n, periods)
-    except MujocoModelError as exc:
-        raise ScenarioError(sec.source, sec.key(exc.key), str(exc)) from None

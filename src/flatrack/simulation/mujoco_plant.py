@@ -64,6 +64,10 @@ PHYSICS_METRIC_KEYS = ("physics_max_lateral_slip_m_s", "physics_rms_lateral_slip
                        "physics_rms_wheel_speed_error_rad_s", "physics_max_wheel_speed_error_rad_s")
 
 
+#: Time each robot is settled on the floor (wheels held) before a run, s.
+SETTLE_S = 0.3
+
+
 class MujocoModelError(FlatrackError):
     """A robot model that the plant cannot use; ``key`` is the ``[plant]`` key at fault."""
 
@@ -192,7 +196,7 @@ class Robot:
     settle_steps: int = 0   #: physics steps of the settle phase
 
     @classmethod
-    def load(cls, path, names: RobotNames, timestep: float | None = None, settle_s: float = 0.3) -> "Robot":
+    def load(cls, path, names: RobotNames, timestep: float | None = None, settle_s: float = SETTLE_S) -> "Robot":
         """Compile ``path``, check the names (one :class:`MujocoModelError` naming the key) and settle it."""
         path = Path(path)
         m = compile_model(path)
@@ -599,6 +603,17 @@ class MujocoPlantSpec:
         except OSError:
             modified = None
         return _load_cached(str(self.model), self.names, self.timestep, modified)
+
+    def check_steps(self, period: float, periods: int) -> None:
+        """Refuse ``periods`` control periods of ``period`` s over the physics-step caps, before settling.
+
+        The timestep is ``timestep`` or the MJCF's own (compiled, not settled); see
+        :func:`check_physics_steps` (the settle phase included). Raises :class:`MujocoModelError`.
+        """
+        h = self.timestep if self.timestep is not None else float(compile_model(Path(self.model)).opt.timestep)
+        origin = "[plant] timestep" if self.timestep is not None else f"<option timestep> of {Path(self.model).name}"
+        n = round(period / h)
+        check_physics_steps(h, _settle_steps(SETTLE_S, h), origin, n, periods)
 
     def make(self, scenario=None, *, robots: int | None = None, seeds=None) -> MujocoPlant:
         """A fresh plant (one robot, or a batch of ``robots``); the seeds are unused (no noise)."""
