@@ -31,8 +31,6 @@ import math
 import re
 import subprocess
 import sys
-import time
-import tracemalloc
 from pathlib import Path
 
 import numpy as np
@@ -48,6 +46,7 @@ from flatrack.simulation import backend_c
 from flatrack.simulation.sensing.config import SOFT_IRON_MAX_CONDITION, MagSpec, soft_iron_problem
 
 from test_hostile_inputs import DRIVER, MEMORY_LIMIT, TIME_LIMIT_S, _env, _limits
+from test_hostile_store import bounded
 
 pytestmark = pytest.mark.skipif(not backend_c.available(), reason="C extension not built")
 
@@ -75,24 +74,6 @@ def _scenario(**changes) -> flatrack.Scenario:
         else:
             data[key] = value
     return flatrack.scenario_from_dict(data)
-
-
-def bounded(fn, seconds: float = 5.0, megabytes: float = 100.0, error=FlatrackError) -> str:
-    """Run ``fn``, which must raise ``error`` with one line, within a time and a traced-memory budget."""
-    tracemalloc.start()
-    started = time.perf_counter()
-    try:
-        with pytest.raises(error) as info:
-            fn()
-    finally:
-        elapsed = time.perf_counter() - started
-        peak = tracemalloc.get_traced_memory()[1]
-        tracemalloc.stop()
-    assert elapsed < seconds, f"took {elapsed:.2f} s"
-    assert peak < megabytes * 2 ** 20, f"peak {peak / 2 ** 20:.1f} MB"
-    text = str(info.value)
-    assert "\n" not in text and "Traceback" not in text
-    return text
 
 
 def run_cli_members(members: list[list[str]], cwd: Path) -> list[dict]:
@@ -134,7 +115,7 @@ def test_docs_list_the_caps():
     caps = {name: getattr(limits, name) for name in (
         "MAX_THREADS", "MAX_PHYSICS_STEPS_PER_PERIOD", "MAX_PHYSICS_STEPS_PER_RUN", "MAX_PURSUIT_SAMPLES",
         "MAX_HORIZON", "MAX_GAIN_TABLE", "MAX_SOLVER_ITERATIONS")}
-    caps["SOFT_IRON_MAX_CONDITION"] = SOFT_IRON_MAX_CONDITION
+    assert SOFT_IRON_MAX_CONDITION == 1e6 and "`SOFT_IRON_MAX_CONDITION` = 1e6" in text
     for name, value in caps.items():
         row = next((line for line in text.splitlines() if line.startswith(f"| `{name}` |")), None)
         assert row is not None, name
@@ -267,7 +248,7 @@ RESET_REFUSED = [({"u0": 1e308}, "u0"), ({"u0": -1e308}, "u0"), ({"u0": 2e9}, "u
 def test_reset_applies_the_scenario_number_rule(kwargs, key):
     scenario = _scenario()
     ctl = FlatnessController(scenario.controller, scenario.trajectory)
-    text = bounded(lambda: ctl.reset(**kwargs), error=ValueError)
+    text = bounded(lambda: ctl.reset(**kwargs))
     assert key in text and "FlatnessController.reset" in text
     # the same number in a scenario file is refused by the same rule (robot.initial.u)
     if key == "u0" and np.ndim(kwargs["u0"]) == 0 and math.isfinite(kwargs["u0"]):
@@ -438,13 +419,13 @@ OPTIONS = [("pure_pursuit", {"samples": limits.MAX_PURSUIT_SAMPLES + 1}, "sample
 
 @pytest.mark.parametrize("name, options, key", OPTIONS)
 def test_controller_options_that_size_work_are_capped(name, options, key):
-    from flatrack.control.common import OptionError
-    from flatrack.control.registry import build
+    """Refused when the controller is built at planning, naming the file's key (a comparison file)."""
+    from flatrack.apps.compare import compare_from_dict
 
-    scenario = _scenario()
-    text = bounded(lambda: build(name, scenario.controller, scenario.trajectory, dt=0.01, options=options),
-                   error=OptionError)
-    assert text.startswith(key)
+    case = str(SCENARIOS / "paper" / "case1_sinusoid_A.toml")
+    data = {"scenarios": [case], "controllers": [{"name": name, **options}]}
+    text = bounded(lambda: compare_from_dict(data, "c.toml", ROOT), seconds=5.0)
+    assert text.startswith(f"c.toml: controllers[0].{key}: ")
 
 
 def test_pure_pursuit_at_the_cap_runs_alike_in_python_and_c():
@@ -489,42 +470,25 @@ def test_c_refuses_a_gain_table_over_the_cap():
 
 # ---------------------------------------------------------------------------- MuJoCo physics steps
 
-MUJOCO = """name = "mujoco caps"
-[trajectory]
-kind = "circle"
-center = [0.0, 0.5]
-radius = 0.5
-speed = 0.15
-phase = -1.5707963267948966
-[robot]
-initial = {{ x = 0.0, y = -0.1, theta = 0.0, u = 0.15 }}
-preset = "turtlebot3_burger"
-[controller]
-a = 1.0
-[simulation]
-duration = {duration}
-rate_hz = {rate}
-[plant]
-kind = "mujoco"
-{model}
-"""
-
-
 def _mujoco_members(directory: Path) -> list[tuple[str, list[str], tuple]]:
     """(id, argv, words of the error) of the physics-step members; the files are written to ``directory``."""
     pytest.importorskip("mujoco")
+    from test_mujoco_scenarios import BASE as template, SHIPPED
+
     xml = (ROOT / "examples" / "scenarios" / "my_robot.xml").read_text()
     own = (ROOT / "examples" / "scenarios" / "mujoco_own_robot.toml").read_text()
     members = []
-    for i, (timestep, duration, rate, loops, words) in enumerate([
-            (1e-9, 20.0, 100.0, "", ("per control period", "1e7")),     # one period of 1e7 steps
-            (1e-7, 20.0, 1.0, "", ("per control period", "1e7")),
-            (1e-6, 20.0, 100.0, "", ("for the run", "20300000")),       # 2e7 steps of control + settling
-            (1e-5, 300.0, 100.0, "", ("for the run", "30030000")),
-            (1e-8, 20.0, 100.0, "[loops]\ninner_rate_hz = 100.0\n", ("to settle", "3e7")),  # sensor loop: settling
-            (1e-9, 20.0, 100.0, "[loops]\ninner_rate_hz = 100.0\n", ("to settle", "3e8"))]):
-        model = f'robot = "turtlebot3_burger"\ntimestep = {timestep!r}\n{loops}'
-        (directory / f"p{i}.toml").write_text(MUJOCO.format(duration=duration, rate=rate, model=model))
+    loops = "[loops]\ninner_rate_hz = 100.0"        # a sensor loop: the period is known later, settling first
+    for i, (timestep, duration, extra, words) in enumerate([
+            (1e-9, 20.0, "", ("per control period", "1e7")),     # one period of 1e7 steps at 100 Hz
+            (1e-8, 20.0, "", ("per control period", "1e6")),
+            (1e-6, 20.0, "", ("for the run", "20300000")),       # 2e7 steps of control + settling
+            (1e-5, 300.0, "", ("for the run", "30030000")),
+            (1e-8, 20.0, loops, ("to settle", "3e7")),
+            (1e-9, 20.0, loops, ("to settle", "3e8"))]):
+        text = template.format(robot='preset = "turtlebot3_burger"', duration=duration, simulation="", extra=extra,
+                               plant=f"{SHIPPED}\ntimestep = {timestep!r}")
+        (directory / f"p{i}.toml").write_text(text)
         members.append((f"plant-timestep-{timestep:g}", ["run", f"p{i}.toml", "--out", f"out_p{i}"],
                         ("plant.timestep", *words)))
     for i, timestep in enumerate(["1e-9", "1e-8"]):             # the MJCF's own <option timestep>
@@ -535,12 +499,17 @@ def _mujoco_members(directory: Path) -> list[tuple[str, list[str], tuple]]:
     return members
 
 
-def test_mujoco_physics_steps_are_capped_through_the_command_line(tmp_path):
-    members = _mujoco_members(tmp_path)
-    results = run_cli_members([argv for _, argv, _ in members], tmp_path)
-    for (cid, _, words), result in zip(members, results):
+def check_members(members, directory: Path) -> None:
+    """Every member refused with one line holding its words, within 10 s, writing no output directory."""
+    results = run_cli_members([argv for _, argv, _ in members], directory)
+    for (cid, argv, words), result in zip(members, results):
         assert_one_line_refusal(result, *words)
         assert result["seconds"] < 10, (cid, result["seconds"])
+        assert not (directory / argv[-1]).exists(), cid      # refused before any work
+
+
+def test_mujoco_physics_steps_are_capped_through_the_command_line(tmp_path):
+    check_members(_mujoco_members(tmp_path), tmp_path)
 
 
 def test_mujoco_plant_reset_checks_the_steps_of_the_run():
@@ -585,12 +554,7 @@ def _compare_members(directory: Path) -> list[tuple[str, list[str], tuple]]:
 
 
 def test_compare_counts_are_capped_before_planning(tmp_path):
-    members = _compare_members(tmp_path)
-    results = run_cli_members([argv for _, argv, _ in members], tmp_path)
-    for (cid, _, words), result in zip(members, results):
-        assert_one_line_refusal(result, *words)
-        assert result["seconds"] < 10, (cid, result["seconds"])
-        assert not (tmp_path / f"out_{cid}").exists(), cid      # nothing written: refused before any work
+    check_members(_compare_members(tmp_path), tmp_path)
 
 
 @pytest.mark.parametrize("kwargs, key", [({"seeds": 10 ** 12}, "seeds"), ({"seeds": 10 ** 6 + 1}, "seeds"),
