@@ -40,7 +40,7 @@ import flatrack
 from flatrack.control.flatness import FlatnessController
 from flatrack.core import limits
 from flatrack.core.numbers import MAX_MAGNITUDE
-from flatrack.core.parameters import PARAMETERS, param
+from flatrack.core.parameters import PARAMETERS
 from flatrack.errors import FlatrackError
 from flatrack.simulation import backend_c
 from flatrack.simulation.sensing.config import SOFT_IRON_MAX_CONDITION, MagSpec, soft_iron_problem

@@ -132,6 +132,10 @@ static void test_refusals(void)
     CHECK_STATUS(ftk_peer_goal_times(&pcfg, 0.0, 0.5, times, &n), FTK_OK);
     /* look-ahead 1.5 s * 0.5 m/s = 0.75 m (within [0.3, 0.9] m): horizon 2 * 0.75 / 0.5 = 3 s */
     CHECK(n == 40 && fabs(times[39] - 3.0) < 1e-12 && fabs(times[0] - 0.075) < 1e-12);
+    /* the LQR's table: at most FTK_PEER_MAX_TABLE entries (flatrack.core.limits.MAX_GAIN_TABLE) */
+    pcfg = peer(FTK_PEER_LTV_LQR);
+    pcfg.lqr_count = (size_t)FTK_PEER_MAX_TABLE + 1;
+    CHECK_STATUS(ftk_peer_config_check(&pcfg), FTK_ERR_RANGE);
     /* the LQR refuses a reference speed outside its table */
     pcfg = peer(FTK_PEER_LTV_LQR);
     CHECK_STATUS(ftk_peer_reset(&cfg, &pcfg, &state, 0.0), FTK_OK);

@@ -436,6 +436,47 @@ static void test_check_and_sizes(void)
     }
 }
 
+/* The soft-iron rule (flatrack.simulation.sensing.config.soft_iron_problem), the latency cap and the
+ * history ring bounded by the run's steps whatever the fix interval. */
+static void test_hostile_sizes(void)
+{
+    ftk_sensing_config c = plain_config();
+    ftk_sensing_sizes t;
+    static const ftk_real refused[][4] = {{1e308, 0, 0, 1}, {1, 1, 1, 1}, {1, 0, 0, 1e-7}, {0, 0, 0, 0},
+                                          {1e-300, 0, 0, 1e-300}, {2e9, 0, 0, 2e9}, {1, 1e-9, 1e9, 1}};
+    static const ftk_real accepted[][4] = {{1, 0, 0, 1}, {1.05, 0.02, -0.01, 0.97}, {1e3, 0, 0, 1e-2},
+                                           {0, 2, -3, 0}};
+    size_t i, j;
+    for (i = 0; i < sizeof refused / sizeof refused[0]; ++i) {
+        c = plain_config();
+        for (j = 0; j < 4; ++j) {
+            c.sensors.mag_soft_iron[j] = refused[i][j];
+        }
+        CHECK_STATUS(ftk_sensing_check(&c, NULL), FTK_ERR_RANGE);
+    }
+    for (i = 0; i < sizeof accepted / sizeof accepted[0]; ++i) {
+        c = plain_config();
+        for (j = 0; j < 4; ++j) {
+            c.sensors.mag_soft_iron[j] = accepted[i][j];
+        }
+        CHECK_STATUS(ftk_sensing_check(&c, NULL), FTK_OK);
+    }
+    c = plain_config();
+    c.sensors.gyro.latency_s = FTK_MAX_LATENCY_S;
+    CHECK_STATUS(ftk_sensing_check(&c, NULL), FTK_OK);
+    c.sensors.gyro.latency_s = 1e300;
+    CHECK_STATUS(ftk_sensing_check(&c, NULL), FTK_ERR_RANGE);
+    c = plain_config();
+    c.actuator_delay_s = 11;
+    CHECK_STATUS(ftk_sensing_check(&c, NULL), FTK_ERR_RANGE);
+    /* a fix every 1e6 s on a 1 s run (200 steps): the ring holds the run, not 3e8 steps */
+    c = plain_config();
+    c.sensors.lps.rate_hz = 1e-6;
+    c.sensors.lps.latency_s = FTK_MAX_LATENCY_S;
+    CHECK_STATUS(ftk_sensing_check(&c, &t), FTK_OK);
+    CHECK(t.steps == 200 && t.lps == 1 && t.workspace <= 256 * 16); /* 256 steps of at most 16 values */
+}
+
 int main(int argc, char **argv)
 {
     if (argc < 2) {
@@ -443,6 +484,7 @@ int main(int argc, char **argv)
         return 2;
     }
     test_check_and_sizes();
+    test_hostile_sizes();
     test_vectors(argv[1]);
     return ftk_test_finish("test_ftk_sensing");
 }

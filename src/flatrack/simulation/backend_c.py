@@ -24,7 +24,6 @@ The extension module :mod:`flatrack._ftk` is built by cffi during
 
 from __future__ import annotations
 
-import math
 import weakref
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -34,7 +33,7 @@ import numpy as np
 from flatrack.core import limits
 from flatrack.core.law import LIMIT_FLAGS, ControllerConfig
 from flatrack.core.numbers import MAX_MAGNITUDE
-from flatrack.core.parameters import param
+from flatrack.core.parameters import check_value, param
 from flatrack.cpus import cpu_count
 from flatrack.errors import FlatrackError
 from flatrack.simulation.result import SimulationResult, build_result
@@ -389,15 +388,6 @@ def simulate_c(scenario: Scenario, *, reference: str = "auto", **options) -> Sim
     return result
 
 
-def _checked_duration(duration) -> float:
-    """A horizon given to a batch function: by the range of ``simulation.duration`` in the parameter registry."""
-    p = param("simulation.duration")
-    if isinstance(duration, bool) or not isinstance(duration, (int, float, np.floating, np.integer)) or \
-            not math.isfinite(duration) or not p.contains(float(duration)):
-        raise FlatrackError(f"duration: must be a finite number in {p.range_text()} s, got {duration!r}")
-    return float(duration)
-
-
 def _refused_rows(initial: np.ndarray, gains: np.ndarray | None) -> np.ndarray:
     """Per robot 0, or the C status of a row that a scenario file's number rule refuses.
 
@@ -503,7 +493,7 @@ def simulate_batch(scenario: Scenario, initial_states, gains=None, *, threads: i
             raise FlatrackError(f"gains must have shape ({n}, 3) (kp, kd, ki), got {g.shape}")
     sim = _settings(scenario)
     if duration is not None:
-        sim.duration = _checked_duration(duration)
+        sim.duration = check_value("simulation.duration", duration, source="simulate_batch", key="duration")
     _check_batch_size(scenario, float(sim.duration))
     ref = prepare_reference(scenario, reference, float(sim.duration))
     refused = _refused_rows(ini, None if gains is None else g)
