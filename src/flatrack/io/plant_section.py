@@ -59,13 +59,16 @@ def parse_plant(top: Section, controller, simulation, sensing):
     if not explicit_mode and sensing is None:
         simulation = replace(simulation, mode="sampled")
     if sensing is None and simulation.mode == "sampled":
+        periods = round(simulation.duration * simulation.rate_hz)
+        _load(sec, spec, lambda: spec.check_steps(1.0 / simulation.rate_hz, periods))  # before settling
         _check_period(sec, spec, 1.0 / simulation.rate_hz)
+    else:
+        _load(sec, spec, spec.load)
     return spec, controller, simulation
 
 
 def _mujoco_spec(sec: Section):
-    from flatrack.simulation.mujoco_plant import (SHIPPED_ROBOTS, MujocoModelError,  # noqa: PLC0415
-                                                  MujocoPlantSpec, RobotNames)
+    from flatrack.simulation.mujoco_plant import SHIPPED_ROBOTS, MujocoPlantSpec, RobotNames  # noqa: PLC0415
 
     timestep = param("plant.timestep").read(sec)
     if sec.has("robot") == sec.has("model"):
@@ -82,14 +85,21 @@ def _mujoco_spec(sec: Section):
         path = sec.path("model")
         names = RobotNames(*(sec.string(key) for key in _NAME_KEYS))
         spec = MujocoPlantSpec(str(path), names, None, timestep)
-    try:
-        spec.load()
-    except MujocoModelError as exc:
-        raise sec.error(exc.key, str(exc)) from None
     return spec
 
 
+def _load(sec: Section, spec, action) -> None:
+    """``action()`` (loading or checking the model), its :class:`MujocoModelError` naming the ``[plant]`` key."""
+    from flatrack.simulation.mujoco_plant import MujocoModelError  # noqa: PLC0415
+
+    try:
+        action()
+    except MujocoModelError as exc:
+        raise sec.error(exc.key, str(exc)) from None
+
+
 def _check_period(sec: Section, spec, period: float) -> None:
+    _load(sec, spec, spec.load)
     step = spec.load().model.opt.timestep
     n = round(period / step)
     if n < 1 or abs(n * step - period) > 1e-9 * period:
