@@ -31,6 +31,7 @@ ROOT = Path(__file__).resolve().parent.parent
 FILES = {
     "docs/sensors.md": ("sensors", "faults", "estimator", "loops", "disturbances"),
     "docs/scenarios.md": ("robot", "controller", "observer", "mpc", "calibration", "simulation", "metrics", "plant"),
+    "docs/ros2.md": ("node", "reference"),
 }
 
 _BLOCK = re.compile(r"(<!-- parameters:(?P<name>[\w.*-]+) begin -->\n)(?P<body>.*?)(<!-- parameters:(?P=name) end -->)",

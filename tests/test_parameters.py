@@ -23,6 +23,7 @@ from flatrack.core.law import AT_END, DIRECTIONS, ControllerConfig, Limits
 from flatrack.core.parameters import PARAMETERS, REQUIRED, Param, param, table
 from flatrack.errors import ScenarioError
 from flatrack.io.scenario import scenario_from_dict
+from flatrack.ros2.config import node_config_from_dict
 from flatrack.simulation import scenario as sim_scenario
 from flatrack.simulation.backend_c import available
 from flatrack.simulation.sensing import config as sensing_config
@@ -73,6 +74,23 @@ def _with(table_name: str, key: str, value) -> dict:
     if table_name == "plant":
         node.update({"kind": "mujoco", "robot": "turtlebot3_burger"})
     return data
+
+
+#: The tables of the ROS 2 node's file (NODE.toml), read by flatrack.ros2.config.
+NODE_TABLES = ("node", "node.topics", "node.frames", "node.joints", "reference")
+NODE_BASE = {"reference": {"source": "path"}, "robot": {"preset": "turtlebot3_burger"}, "controller": {"a": 1.0}}
+
+
+def _parse(table_name: str, key: str, value):
+    """The scenario (or, for a node table, the node file) with ``key = value`` in ``table_name``."""
+    if table_name not in NODE_TABLES:
+        return scenario_from_dict(_with(table_name, key, value))
+    data = copy.deepcopy(NODE_BASE)
+    node = data
+    for part in table_name.split("."):
+        node = node.setdefault(part, {})
+    node[key] = value
+    return node_config_from_dict(data)
 
 
 def _field_defaults(cls) -> dict:
@@ -220,7 +238,7 @@ def _out_of_range_cases():
 def test_an_out_of_range_value_names_the_key_and_the_declared_bound(name, value, bound):
     p = param(name)
     with pytest.raises(ScenarioError) as info:
-        scenario_from_dict(_with(p.table, p.key, value))
+        _parse(p.table, p.key, value)
     message = str(info.value)
     dotted = p.name.replace("*", "gyro")
     assert f"{dotted}: must be {bound}, got" in message, message
@@ -257,12 +275,11 @@ def test_inf_is_accepted_exactly_where_declared():
     for name, p in PARAMETERS.items():
         if p.kind != "number" or p.default is REQUIRED or p.table in ("plant", "robot.initial"):
             continue
-        data = _with(p.table, p.key, math.inf)
         if p.allows_inf:
-            scenario_from_dict(data)
+            _parse(p.table, p.key, math.inf)
         else:
             with pytest.raises(ScenarioError, match=p.name.replace("*", "gyro").replace(".", r"\.")):
-                scenario_from_dict(data)
+                _parse(p.table, p.key, math.inf)
 
 
 def test_an_undeclared_reader_cannot_come_back():
@@ -278,7 +295,8 @@ def test_an_undeclared_reader_cannot_come_back():
                                                        "estimator", "loops", "disturbances"},
                "src/flatrack/io/plant_section.py": {"plant"},
                "src/flatrack/io/scenario.py": {"robot", "controller", "simulation", "metrics"},
-               "src/flatrack/io/robust_sections.py": {"controller.observer", "controller.mpc", "calibration"}}
+               "src/flatrack/io/robust_sections.py": {"controller.observer", "controller.mpc", "calibration"},
+               "src/flatrack/ros2/config.py": set(NODE_TABLES)}
     for rel, tables in modules.items():
         keys = {p.key for p in PARAMETERS.values() if p.table in tables}
         tree = ast.parse((ROOT / rel).read_text(encoding="utf-8"))

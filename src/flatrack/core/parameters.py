@@ -47,8 +47,8 @@ class _Required:
 REQUIRED = _Required()
 
 #: Kinds of value: a real number, a whole number, true/false, one of ``choices``,
-#: a list of ``length`` numbers, a 2x2 matrix, a list of ``[start, end]`` intervals.
-KINDS = ("number", "integer", "boolean", "choice", "vector", "matrix", "intervals")
+#: a list of ``length`` numbers, a 2x2 matrix, a list of ``[start, end]`` intervals, a text.
+KINDS = ("number", "integer", "boolean", "choice", "vector", "matrix", "intervals", "text")
 
 
 @dataclass(frozen=True)
@@ -150,6 +150,8 @@ class Param:
             return section.boolean(self.key, *given)
         if self.kind == "choice":
             return section.string(self.key, *given, choices=self.choices)
+        if self.kind == "text":
+            return section.string(self.key, *given)
         if self.kind == "vector":
             value = section.numbers(self.key, *given, length=self.length)
             return value if value is self.default else tuple(value)
@@ -354,6 +356,48 @@ _DECLARATIONS = (
     _limit("disturbances", "wheel_accel_max", "rad/s^2", "actuator wheel-acceleration limit"),
     Param("disturbances", "actuator_delay_s", 0.0, "s", "command-to-wheel delay (rounded to the inner step)", lo=0,
           hi=10.0),
+    # ---- [node]: the ROS 2 node (flatrack.ros2.config)
+    Param("node", "name", "flatrack", "-", "ROS 2 node name (letters, digits, underscores)", kind="text"),
+    Param("node", "namespace", "/", "-", "ROS 2 namespace; relative topic names are resolved in it", kind="text"),
+    Param("node", "distro", "jazzy", "-", "ROS 2 distribution of the peers: jazzy sends type hashes in the "
+          "endpoint USER_DATA, humble none", kind="choice", choices=("humble", "jazzy")),
+    Param("node", "domain_id", None, "-", "DDS domain (ROS_DOMAIN_ID)", kind="integer", lo=0, hi=232,
+          default_text="ROS_DOMAIN_ID, else 0"),
+    Param("node", "rate_hz", 50.0, "Hz", "command rate, on the monotonic clock", lo=0, lo_open=True, hi=1000.0),
+    Param("node", "odom_timeout_s", 0.5, "s", "odometry older than this (by arrival) stops the robot", lo=0,
+          lo_open=True, hi=60.0),
+    Param("node", "cmd_type", "TwistStamped", "-", "type of the command topic (geometry_msgs)", kind="choice",
+          choices=("TwistStamped", "Twist")),
+    Param("node", "velocity", "state", "-", "velocity in the derivative term: the speed state u along the heading, "
+          "or the odometry's twist", kind="choice", choices=("state", "odometry")),
+    Param("node", "wheel_speed_feedback", 0.0, "-", "weight of the /joint_states wheel speeds in the speed the "
+          "outer loop uses (needs `topics.joint_states`)", lo=0, hi=1.0),
+    Param("node", "imu_heading", False, "-", "heading from the IMU's orientation (yaw, world frame) instead of "
+          "the odometry's (needs `topics.imu`)", kind="boolean"),
+    Param("node", "monitor", True, "-", "run the closed-form monitor; its flag is on the status topic",
+          kind="boolean"),
+    Param("node.topics", "odom", "odom", "-", "nav_msgs/Odometry in", kind="text"),
+    Param("node.topics", "cmd_vel", "cmd_vel", "-", "geometry_msgs/TwistStamped or Twist out", kind="text"),
+    Param("node.topics", "plan", "plan", "-", "nav_msgs/Path in (`reference.source = \"path\"`)", kind="text"),
+    Param("node.topics", "joint_states", "", "-", "sensor_msgs/JointState in (`\"\"`: none)", kind="text"),
+    Param("node.topics", "imu", "", "-", "sensor_msgs/Imu in (`\"\"`: none)", kind="text"),
+    Param("node.topics", "status", "flatrack/status", "-", "diagnostic_msgs/DiagnosticStatus out, one per command "
+          "(`\"\"`: none)", kind="text"),
+    Param("node.frames", "world", "odom", "-", "frame of the odometry pose and the plan; others are refused",
+          kind="text"),
+    Param("node.frames", "base", "base_link", "-", "frame of the command (TwistStamped header)", kind="text"),
+    Param("node.joints", "left", "wheel_left_joint", "-", "left wheel's name in /joint_states", kind="text"),
+    Param("node.joints", "right", "wheel_right_joint", "-", "right wheel's name in /joint_states", kind="text"),
+    Param("reference", "source", "scenario", "-", "`\"scenario\"`: the trajectory of `scenario`; `\"path\"`: each "
+          "nav_msgs/Path on `topics.plan`, timed under the robot's limits", kind="choice",
+          choices=("scenario", "path")),
+    Param("reference", "scenario", None, "-", "scenario file (relative to this file) whose [trajectory] is "
+          "tracked", kind="text", default_text="none"),
+    Param("reference", "start_stamp", None, "s", "ROS time of the reference's time zero", lo=0,
+          default_text="the first command"),
+    Param("reference", "duration_s", None, "s", "the reference ends this long after its time zero (one with a "
+          "span of its own at the earlier end)", lo=0, lo_open=True, hi=1e6,
+          default_text="its span (none: never)"),
 )
 
 #: Every declaration by dotted name (``"estimator.position_gain"``), in declaration order.
@@ -430,6 +474,8 @@ def _kind_text(p: Param) -> str:
         return "2x2 numbers"
     if p.kind == "intervals":
         return "list of [start, end]"
+    if p.kind == "text":
+        return "text"
     if p.lo is None and p.hi is None:
         return "any number"
     text = p.range_text(_number_text)
@@ -452,6 +498,8 @@ TABLES: dict[str, tuple[tuple[str, ...], str]] = {
     "simulation": (("simulation",), "simulation"),
     "metrics": (("metrics",), "metrics"),
     "plant": (("plant",), "plant"),
+    "node": (("node", "node.topics", "node.frames", "node.joints"), "node"),
+    "reference": (("reference",), "reference"),
 }
 
 

@@ -34,7 +34,7 @@ from flatrack.io.sensing_sections import parse_sensing
 from flatrack.io.tables import POLE_MAX, Section, is_finite_number, read_toml, show_value
 from flatrack.simulation.scenario import InitialState, MetricSettings, Scenario, SimulationSettings
 
-__all__ = ["load_scenario", "scenario_from_dict", "TRAJECTORY_KINDS", "ModelParser"]
+__all__ = ["load_scenario", "scenario_from_dict", "robot_controller", "TRAJECTORY_KINDS", "ModelParser"]
 
 TRAJECTORY_KINDS = ("sinusoid", "figure_eight", "superellipse", "polynomial", "circle",
                     "waypoints", "expression", "csv")
@@ -188,6 +188,30 @@ def _robot_geometry(rob: Section) -> DifferentialDrive:
                              track_width=param("robot.track_width").read(rob))
 
 
+def _robot_limits(rob: Section) -> dict:
+    """The ``[robot]`` limits (m/s, rad/s, m/s^2, rad/s) by name: given ones, else the preset's, else none."""
+    # A preset brings its documented limits (a robot's geometry without its limits commands
+    # wheel speeds it cannot reach); a limit given in [robot] overrides the preset's.
+    preset = robot_preset(rob.string("preset")) if rob.has("preset") else None
+    return {k: param(f"robot.{k}").read(rob) if preset is None or rob.has(k) else getattr(preset, k)
+            for k in ("v_max", "omega_max", "a_max", "wheel_speed_max")}
+
+
+def _controller_config(ctl: Section, robot: DifferentialDrive, lim: dict) -> ControllerConfig:
+    """The ``[controller]`` gains, direction, eps and integral bound with the robot and its limits."""
+    gains = _gains(ctl)
+    limits = Limits(**lim, integral_max=param("controller.integral_max").read(ctl))
+    return ControllerConfig(gains=gains, robot=robot, direction=param("controller.direction").read(ctl),
+                            eps=param("controller.eps").read(ctl), limits=limits)
+
+
+def robot_controller(rob: Section, ctl: Section) -> ControllerConfig:
+    """A :class:`ControllerConfig` from a ``[robot]`` table (geometry or preset, limits; no model, no
+    initial state) and a ``[controller]`` table (gains, direction, eps, integral bound), read as a
+    scenario's are; the caller finishes both sections (they may hold keys of its own)."""
+    return _controller_config(ctl, _robot_geometry(rob), _robot_limits(rob))
+
+
 def _simulation(sec: Section) -> SimulationSettings:
     settings = SimulationSettings(**read_table(sec, "simulation"))
     sec.finish()
@@ -230,19 +254,11 @@ def scenario_from_dict(data: Mapping, source: str = "<dict>", base_dir: Path | N
         init = rob.table("initial", {})
         initial = InitialState(**read_table(init, "robot.initial"))
         init.finish()
-        robot = _robot_geometry(rob)
-        # A preset brings its documented limits (a robot's geometry without its limits commands
-        # wheel speeds it cannot reach); a limit given in [robot] overrides the preset's.
-        preset = robot_preset(rob.string("preset")) if rob.has("preset") else None
-        lim = {k: param(f"robot.{k}").read(rob) if preset is None or rob.has(k) else getattr(preset, k)
-               for k in ("v_max", "omega_max", "a_max", "wheel_speed_max")}
+        robot, lim = _robot_geometry(rob), _robot_limits(rob)
     rob.finish()
 
     ctl = top.table("controller")
-    gains = _gains(ctl)
-    limits = Limits(**lim, integral_max=param("controller.integral_max").read(ctl))
-    controller = ControllerConfig(gains=gains, robot=robot, direction=param("controller.direction").read(ctl),
-                                  eps=param("controller.eps").read(ctl), limits=limits)
+    controller = _controller_config(ctl, robot, lim)
     velocity = param("controller.velocity").read(ctl)
     outer_loop = parse_outer_loop(ctl)
     ctl.finish()
