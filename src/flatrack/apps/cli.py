@@ -22,6 +22,7 @@ from flatrack import __version__
 from flatrack.apps import analyze, synth_cli
 from flatrack.apps import tune as tune_cli
 from flatrack.apps import compare as compare_cli
+from flatrack.apps import ros2_cli
 from flatrack.apps.cli_common import EXIT_FAILURE, EXIT_OK, EXIT_USAGE, check_workers, prepare_out
 from flatrack.apps.sweep import cli as sweep_cli
 from flatrack.errors import FlatrackError
@@ -194,6 +195,7 @@ def build_parser() -> argparse.ArgumentParser:
     analyze.register(sub)
     compare_cli.register(sub)
     tune_cli.register(sub)
+    ros2_cli.register(sub)
     return parser
 
 

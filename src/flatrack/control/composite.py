@@ -61,7 +61,8 @@ class SideBySide:
             values = {}
             for name in _MEASUREMENT:
                 value = getattr(measurement, name)
-                values[name] = None if value is None else value[part]
+                # The stamp is one time for the whole batch; the other fields have one value per robot.
+                values[name] = None if value is None else value[part] if np.ndim(value) else value
             parts.append(ctl.step(t, Measurement(**values), outer_update=outer_update))
         return Command(**{name: np.concatenate([np.asarray(getattr(c, name)) for c in parts]) for name in _COMMAND})
 

@@ -51,6 +51,10 @@ class Measurement:
         derivative term instead of ``u (cos theta, sin theta)``.
     wheel_left, wheel_right : float or None
         Measured wheel angular speeds (encoders), rad/s; both or neither.
+    stamp : float or None
+        When the pose was measured, s, on the clock of the measurement's source (a ROS 2
+        header stamp); a float even for a batch. The controllers take their step time from
+        the caller; a loop uses this to notice a stale measurement.
 
     Raises
     ------
@@ -66,6 +70,7 @@ class Measurement:
     vy: float | None = None
     wheel_left: float | None = None
     wheel_right: float | None = None
+    stamp: float | None = None
 
     def __post_init__(self):
         for first, second in (("vx", "vy"), ("wheel_left", "wheel_right")):

@@ -167,7 +167,6 @@ def _default(spec: FieldSpec, distro: str) -> dataclasses.Field:
     return dataclasses.field(default_factory=message_type(spec.base, distro))
 
 
-@functools.cache
 def message_type(type_name: str, distro: str = "jazzy") -> type:
     """The Cyclone DDS type (an ``IdlStruct`` dataclass) of message ``type_name`` on ``distro``.
 
@@ -186,6 +185,12 @@ def message_type(type_name: str, distro: str = "jazzy") -> type:
         raise KeyError(f"no ROS 2 distro {distro!r}: one of {', '.join(DISTROS)}")
     if type_name not in DEFINITIONS[distro]:
         raise KeyError(f"no message {type_name!r} is declared in flatrack.ros2.messages")
+    return _message_type(type_name, distro)
+
+
+@functools.cache
+def _message_type(type_name: str, distro: str) -> type:
+    """One class per (type, distro): a writer accepts only samples of its topic's own class."""
     idl = require("cyclonedds.idl", feature="the ROS 2 node", extra="ros2")
     class_name = type_name.split("/")[-1]
     bases = (idl.IdlStruct,)
