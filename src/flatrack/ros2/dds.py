@@ -13,13 +13,13 @@ What a ROS 2 peer expects of another participant (``rmw_node.cpp``, ``rmw_dds_co
   are the DDS GUIDs (16 bytes, zero-padded to the 24 of Humble's Gid).
 
 ROS 2's own participants advertise no XTypes type information, and a Cyclone DDS 0.10 peer (the
-one Humble and Jazzy ship) can crash when both sides advertise it (the node's issue records the
-pitfall). Cyclone DDS's Python binding 11.0.1 gives every topic type information and has no
-setting to withhold it (``Compatibility/IgnoreTypeInformation`` filters what is *received*), so
-:func:`withhold_type_information` removes it from the topic's type before any reader or writer
-exists: the library copies it into an endpoint's discovery data only when the type has some
-(``ddsi_entity.c``). ``tests/test_ros2_wire.py`` reads a peer's discovery trace to check that none
-is advertised.
+one Humble and Jazzy ship) can crash when both sides advertise it. Cyclone DDS's Python binding
+11.0.1 gives every topic type information (it needs it to create the topic) and has no setting to
+withhold it (``Compatibility/IgnoreTypeInformation`` filters what is *received*), so every reader
+and writer here is created inside :func:`withhold_type_information`: the library copies a type's
+information into an endpoint's discovery data only when the type has some (``ddsi_entity.c``).
+``tests/test_ros2_xtypes.py`` and ``tests/test_ros2_loop.py`` read Cyclone DDS's discovery traces
+to check that none is advertised.
 
 Cyclone DDS reads its configuration from ``CYCLONEDDS_URI`` as usual (docs/ros2.md shows a
 loopback-only one, the safe setting for tests).
@@ -27,8 +27,10 @@ loopback-only one, the safe setting for tests).
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import struct
+import threading
 from dataclasses import dataclass
 
 from flatrack.errors import FlatrackError
@@ -36,8 +38,8 @@ from flatrack.extras import require
 from flatrack.ros2.messages import message_type
 from flatrack.ros2.typehash import user_data_entry
 
-__all__ = ["LOOPBACK_CONFIG", "ROS_TOPIC_PREFIX", "DISCOVERY_TOPIC", "DEFAULT_DEPTH", "Participant", "withhold_type_information",
-           "gid_bytes", "take_valid"]
+__all__ = ["LOOPBACK_CONFIG", "ROS_TOPIC_PREFIX", "DISCOVERY_TOPIC", "DEFAULT_DEPTH", "Participant",
+           "withhold_type_information", "gid_bytes", "take_valid"]
 
 #: A Cyclone DDS configuration (for ``CYCLONEDDS_URI``) that keeps all traffic on this machine:
 #: the loopback interface only, no multicast, discovery by unicast to 127.0.0.1 (participant
@@ -72,20 +74,15 @@ def take_valid(reader, most: int = 16) -> list:
     return [sample for sample in reader.take(most) if not isinstance(sample, InvalidSample)]
 
 
-def withhold_type_information(topic) -> None:
-    """Remove the XTypes type information from ``topic``'s type, so that its endpoints advertise none.
+_TYPE_INFO_LOCK = threading.Lock()
+
+
+def _type_information_size(topic) -> ctypes.c_uint32:
+    """The ``uint32`` size of the serialised type information in ``topic``'s Cyclone DDS type.
 
     The Python binding's type (``ddspy_sertype_t``, cyclonedds-python 11.0.1 ``pysertype.c``) holds
-    the serialised type information and type map as ``(pointer, uint32 size)`` pairs; the
-    library asks for them when an endpoint is created, and a size of 0 means none. The pair is
-    found by its contents (the sizes, then the bytes behind the pointer), not by an offset, and
-    its size set to 0; the library needs the information only while creating the topic, which is
-    done. The bytes stay allocated (a few hundred per type, once).
-
-    Raises
-    ------
-    FlatrackError
-        The layout is not the one described (another version of the binding).
+    the serialised type information and type map as ``(pointer, uint32 size)`` pairs. The pair is
+    found by its contents (both sizes, then the bytes behind the pointer), not by an offset.
     """
     info, mapping = topic.data_type.__idl__._xt_bytedata
     lib = require("cyclonedds.internal", feature="the ROS 2 node", extra="ros2").load_cyclonedds()
@@ -95,18 +92,38 @@ def withhold_type_information(topic) -> None:
     base, span = sertype.value, 1024
     raw = ctypes.string_at(base, span)
     for offset in range(0, span - 32, 8):
-        size_info, = struct.unpack_from("<I", raw, offset + 8)
-        size_map, = struct.unpack_from("<I", raw, offset + 24)
-        if size_info not in (len(info), 0) or size_map not in (len(mapping), 0) or (size_info, size_map) == (0, 0):
+        if struct.unpack_from("<I", raw, offset + 8)[0] != len(info):
+            continue
+        if struct.unpack_from("<I", raw, offset + 24)[0] != len(mapping):
             continue
         pointer, = struct.unpack_from("<Q", raw, offset)
         if pointer and ctypes.string_at(pointer, len(info)) == info:
-            ctypes.c_uint32.from_address(base + offset + 8).value = 0
-            return
-    if any(struct.unpack_from("<II", raw, offset + 8) == (0, 0) for offset in range(0, span - 32, 8)):
-        return  # a type shared with a topic already stripped
+            return ctypes.c_uint32.from_address(base + offset + 8)
     raise FlatrackError("cannot find the type information in Cyclone DDS's type: the installed cyclonedds is "
                         "not the one flatrack[ros2] pins (11.0.1)")
+
+
+@contextlib.contextmanager
+def withhold_type_information(topic):
+    """Within the block, ``topic``'s type has no XTypes type information: endpoints created there advertise none.
+
+    The library copies a type's information into an endpoint's discovery data when the endpoint
+    is created (``ddsi_entity.c``), asking the type for it; a size of 0 means none. The size is set
+    to 0 for the block and restored after it: the type (shared by every topic of that type in the
+    process) needs the information again when another topic of it is created.
+
+    Raises
+    ------
+    FlatrackError
+        The type's layout is not the one described (another version of the binding).
+    """
+    with _TYPE_INFO_LOCK:
+        size = _type_information_size(topic)
+        saved, size.value = size.value, 0
+        try:
+            yield
+        finally:
+            size.value = saved
 
 
 @dataclass
@@ -144,9 +161,7 @@ class Participant:
         if dds_name not in self._topics:
             from cyclonedds.topic import Topic  # noqa: PLC0415
 
-            topic = Topic(self.participant, dds_name, message_type(type_name, self.distro))
-            withhold_type_information(topic)
-            self._topics[dds_name] = topic
+            self._topics[dds_name] = Topic(self.participant, dds_name, message_type(type_name, self.distro))
         return self._topics[dds_name]
 
     def _endpoint_qos(self, type_name: str, depth: int, transient_local: bool):
@@ -165,8 +180,9 @@ class Participant:
     def _writer(self, dds_name: str, type_name: str, *, depth: int = DEFAULT_DEPTH, transient_local: bool = False):
         from cyclonedds.pub import DataWriter  # noqa: PLC0415
 
-        return DataWriter(self.participant, self._topic(dds_name, type_name),
-                          qos=self._endpoint_qos(type_name, depth, transient_local))
+        topic = self._topic(dds_name, type_name)
+        with withhold_type_information(topic):
+            return DataWriter(self.participant, topic, qos=self._endpoint_qos(type_name, depth, transient_local))
 
     def publisher(self, topic: str, type_name: str, *, depth: int = DEFAULT_DEPTH):
         """A DDS writer of ROS 2 topic ``topic`` (``/cmd_vel``) with message type ``type_name``."""
@@ -178,8 +194,10 @@ class Participant:
         """A DDS reader of ROS 2 topic ``topic``; ``listener`` a ``cyclonedds.core.Listener``."""
         from cyclonedds.sub import DataReader  # noqa: PLC0415
 
-        reader = DataReader(self.participant, self._topic(ROS_TOPIC_PREFIX + topic, type_name),
-                            qos=self._endpoint_qos(type_name, depth, False), listener=listener)
+        dds_topic = self._topic(ROS_TOPIC_PREFIX + topic, type_name)
+        with withhold_type_information(dds_topic):
+            reader = DataReader(self.participant, dds_topic, qos=self._endpoint_qos(type_name, depth, False),
+                                listener=listener)
         self._endpoints.readers.append(reader)
         return reader
 
@@ -187,8 +205,10 @@ class Participant:
         """A reader of ``ros_discovery_info`` (the nodes of the other participants)."""
         from cyclonedds.sub import DataReader  # noqa: PLC0415
 
-        qos = self._endpoint_qos(_DISCOVERY_TYPE, 1, True)
-        return DataReader(self.participant, self._topic(DISCOVERY_TOPIC, _DISCOVERY_TYPE), qos=qos, listener=listener)
+        topic = self._topic(DISCOVERY_TOPIC, _DISCOVERY_TYPE)
+        with withhold_type_information(topic):
+            return DataReader(self.participant, topic, qos=self._endpoint_qos(_DISCOVERY_TYPE, 1, True),
+                              listener=listener)
 
     def announce(self) -> None:
         """Publish the node and its endpoints on ``ros_discovery_info`` (call after creating them all)."""
