@@ -147,6 +147,7 @@ class Node:
         self._t0 = None                      # monotonic time of the reference's time zero
         self._plan_seen = 0
         self._stale = False
+        self._pending_reset = False
         self._wall_minus_mono = time.time() - time.monotonic()
         self._open()
 
@@ -259,13 +260,14 @@ class Node:
 
     def _tick(self) -> str | None:
         """One control instant: the state it was in, or None when no command was due."""
+        with self._lock:
+            plan, plan_count = self._plan.message, self._plan.received
+        if plan_count != self._plan_seen:   # timing a plan takes a while: before the clock is read
+            self._plan_seen = plan_count
+            self._new_plan(plan)
         now = time.monotonic()
         with self._lock:
             odom, arrival = self._odom.message, self._odom.arrival
-            plan, plan_count = self._plan.message, self._plan.received
-        if plan_count != self._plan_seen:
-            self._plan_seen = plan_count
-            self._new_plan(plan)
         if odom is None or self._reference is None:
             return None
         if now - arrival > self.config.odom_timeout_s:
@@ -285,18 +287,21 @@ class Node:
         return self._track(now, measurement, arrival)
 
     def _track(self, now: float, measurement: Measurement, arrival: float) -> str:
+        if self._controller is None:
+            self._controller = self.config.build_controller(self._reference)
+            self._pending_reset = True
+            now = time.monotonic()          # building takes a while: time zero is the command's instant
         t_ref = self._reference_time(now)
         start = 0.0 if self._reference.t_span is None else self._reference.t_span[0]
-        if t_ref is None or t_ref < start:
+        if t_ref < start:
             self._send(now, "waiting", math.nan, 0.0, 0.0, arrival)
             return "waiting"
-        if self._controller is None or self._stale:
-            self._controller = self.config.build_controller(self._reference)
+        if self._pending_reset or self._stale:
             # From rest after a stop; else from the speed the odometry reports (clipped to the bounds).
             lo, hi = self.config.controller.u_bounds
             u0 = 0.0 if self._stale else min(max(self._odom_speed(), lo), hi)
             self._controller.reset(t0=t_ref, u0=u0)
-            self._stale = False
+            self._pending_reset = self._stale = False
         command = self._controller.step(t_ref, measurement)
         ended = bool(command.reference_ended) and command.v == 0.0
         state = "ended" if ended else "tracking"
@@ -304,7 +309,7 @@ class Node:
                    command)
         return state
 
-    def _reference_time(self, now: float) -> float | None:
+    def _reference_time(self, now: float) -> float:
         if self._t0 is None:
             stamp = self.config.reference.start_stamp if self.config.reference.source == "scenario" else None
             self._t0 = now if stamp is None else stamp - self._wall_minus_mono

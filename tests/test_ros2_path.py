@@ -1,0 +1,110 @@
+"""The node with a nav_msgs/Path plan and its status topic, in one process inside ``unshare -n``.
+
+A planner participant publishes a plan in the wrong frame (``map``: refused, the node has no
+transforms) and then one in ``odom``; the node (flatrack.ros2.Node, ``reference.source = "path"``)
+must send nothing before a plan it can use, track it, stop at its end and exit; its
+diagnostic_msgs/DiagnosticStatus messages carry the state and the limit flags. The plan is timed
+here by a cubic spline at 0.1 m/s (``plan_timing``): the limits-aware timing of a received plan
+is ``trajectories.from_path``'s, tested with it.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+
+import pytest
+
+pytest.importorskip("cyclonedds")
+
+from flatrack.ros2.dds import LOOPBACK_CONFIG  # noqa: E402
+
+SCRIPT = r"""
+import json, sys, threading, time
+import numpy as np
+from cyclonedds.core import Listener
+from flatrack.core import trajectories
+from flatrack.ros2 import Node, convert, node_config_from_dict
+from flatrack.ros2.dds import Participant, take_valid
+from flatrack.ros2.messages import message_type
+from flatrack.ros2.standin import RobotStandIn
+
+config = node_config_from_dict({"node": {"odom_timeout_s": 0.3}, "reference": {"source": "path"},
+                                "robot": {"preset": "turtlebot3_burger"}, "controller": {"a": 1.0}})
+
+def spline(points, cfg):
+    arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(points, axis=0).T))])
+    return trajectories.waypoints(points, times=arc / 0.1)
+
+robot = RobotStandIn(pose=(0.0, 0.0, 0.0))
+threading.Thread(target=robot.run, args=(7.0,), daemon=True).start()
+node = Node(config, plan_timing=spline, record=True)
+planner = Participant(0, "jazzy", "planner")
+plans = planner.publisher("/plan", "nav_msgs/msg/Path")
+statuses = []
+status_reader = planner.subscription("/flatrack/status", "diagnostic_msgs/msg/DiagnosticStatus",
+                                     listener=Listener(on_data_available=lambda r: statuses.extend(take_valid(r))))
+planner.announce()
+
+def path(frame):
+    t = {n: message_type(f"{p}/msg/{n}") for p, n in (("nav_msgs", "Path"), ("geometry_msgs", "PoseStamped"),
+         ("std_msgs", "Header"), ("geometry_msgs", "Pose"), ("geometry_msgs", "Point"))}
+    header = t["Header"](frame_id=frame)
+    poses = [t["PoseStamped"](header=header, pose=t["Pose"](position=t["Point"](x=x, y=0.0)))
+             for x in (0.0, 0.1, 0.2, 0.3)]
+    return t["Path"](header=header, poses=poses)
+
+sent = {}
+def publish_plans():
+    time.sleep(1.0)
+    plans.write(path("map"))
+    sent["map"] = time.monotonic()
+    time.sleep(0.5)
+    plans.write(path("odom"))
+    sent["odom"] = time.monotonic()
+
+threading.Thread(target=publish_plans, daemon=True).start()
+stats = node.run(duration=8.0, exit_at_end=True, handle_signals=False)
+time.sleep(0.3)
+planner.close()
+first_command = robot.record()["commands"][0][0] if robot.record()["commands"] else None
+print(json.dumps({
+    "sent": sent, "first_command": first_command, "plans": stats.plans, "refused": stats.plans_refused,
+    "states": [tick.state for tick in stats.ticks], "errors": [[tick.e_x, tick.e_y] for tick in stats.ticks],
+    "last": robot.record()["commands"][-1],
+    "statuses": [{"level": s.level, "message": s.message, "values": {kv.key: kv.value for kv in s.values}}
+                 for s in statuses]}))
+"""
+
+
+def _unshare_ok() -> bool:
+    return shutil.which("unshare") is not None and subprocess.run(
+        ["unshare", "-n", "ip", "link", "set", "lo", "up"], capture_output=True).returncode == 0
+
+
+@pytest.mark.skipif(not _unshare_ok(), reason="unshare -n is not permitted here (CI runs as root)")
+def test_a_plan_is_tracked_from_its_first_command_and_reported(tmp_path):
+    # About 6 s: the plan is tracked in real time.
+    script = tmp_path / "plan.py"
+    script.write_text(SCRIPT)
+    done = subprocess.run(["unshare", "-n", "sh", "-c", f"ip link set lo up && exec {sys.executable} {script}"],
+                          capture_output=True, text=True, timeout=60,
+                          env={**os.environ, "CYCLONEDDS_URI": LOOPBACK_CONFIG, "ROS_DOMAIN_ID": "0"})
+    assert done.returncode == 0, done.stderr
+    out = json.loads(done.stdout.strip().splitlines()[-1])
+    assert out["plans"] == 2 and out["refused"] == 1            # the map-frame plan is refused
+    assert out["first_command"] > out["sent"]["odom"]           # nothing before a usable plan
+    states = out["states"]
+    assert states[0] == "tracking" and states[-1] == "ended"
+    assert "stale" not in states
+    assert max(abs(e) for pair in out["errors"] for e in pair if e == e) < 0.05
+    assert out["last"][1:3] == [0.0, 0.0]
+    messages = {s["message"] for s in out["statuses"]}
+    assert {"tracking", "ended"} <= messages
+    tracking = [s for s in out["statuses"] if s["message"] == "tracking"]
+    for key in ("t_ref_s", "e_x_m", "e_y_m", "accel_limited", "wheel_limited", "monitor_flagged", "odom_age_s"):
+        assert key in tracking[0]["values"], key
+    assert {s["level"] for s in tracking} <= {0, 1}
