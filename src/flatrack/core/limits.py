@@ -9,7 +9,7 @@ anything is allocated) and compare it with one of these constants; see
 from __future__ import annotations
 
 __all__ = ["MAX_SAMPLES_PER_RUN", "MAX_BATCH_STEPS", "MAX_SWEEP_RUNS", "MAX_VALUES_PER_PARAMETER",
-           "MAX_DRAWS", "MAX_SEEDS", "count_text"]
+           "MAX_DRAWS", "MAX_SEEDS", "MAX_PLAN_POSES", "count_text"]
 
 #: Output samples of one run (``duration * output_rate_hz``) and controller steps of one
 #: sampled run (``duration * rate_hz``; the inner-loop steps of a sensor-based run). At the
@@ -32,6 +32,10 @@ MAX_DRAWS = 10_000_000
 
 #: Seeds per parameter point.
 MAX_SEEDS = 1_000_000
+
+#: Poses of one nav_msgs/Path plan the ROS 2 node times (a larger one is refused and counted):
+#: 1e5 poses are 5 km of path at a planner's usual 5 cm spacing.
+MAX_PLAN_POSES = 100_000
 
 
 def count_text(n: float) -> str:

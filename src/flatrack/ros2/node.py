@@ -35,6 +35,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from flatrack.control.interface import Command, Measurement
+from flatrack.core.limits import MAX_PLAN_POSES
 from flatrack.core.trajectories import Trajectory
 from flatrack.errors import FlatrackError
 from flatrack.ros2 import convert
@@ -78,6 +79,8 @@ class Tick:
     ----------
     time : float
         Monotonic time of the publication, s.
+    started : float
+        Monotonic time at which the tick began (after its wait), s.
     state : str
         ``"tracking"``, ``"stale"``, ``"waiting"`` (before the start stamp), ``"ended"``.
     t_ref : float
@@ -91,6 +94,7 @@ class Tick:
     """
 
     time: float
+    started: float
     state: str
     t_ref: float
     v: float
@@ -148,6 +152,7 @@ class Node:
         self._plan_seen = 0
         self._stale = False
         self._pending_reset = False
+        self._tick_started = math.nan
         self._wall_minus_mono = time.time() - time.monotonic()
         self._open()
 
@@ -260,6 +265,7 @@ class Node:
 
     def _tick(self) -> str | None:
         """One control instant: the state it was in, or None when no command was due."""
+        self._tick_started = time.monotonic()
         with self._lock:
             plan, plan_count = self._plan.message, self._plan.received
         if plan_count != self._plan_seen:   # timing a plan takes a while: before the clock is read
@@ -332,7 +338,7 @@ class Node:
         return convert.odometry_measurement(odom, velocity=c.velocity == "odometry", wheels=wheels, heading=heading)
 
     def _new_plan(self, plan) -> None:
-        if plan.header.frame_id != self.config.frames.world or len(plan.poses) < 2:
+        if plan.header.frame_id != self.config.frames.world or not 2 <= len(plan.poses) <= MAX_PLAN_POSES:
             self.stats.plans_refused += 1
             return
         points = convert.path_poses(plan)[:, :2]
@@ -353,7 +359,8 @@ class Node:
             self._status_writer.write(self._status(state, t_ref, v, omega, now - arrival, command))
         if self.record:
             e_x, e_y = (command.e_x, command.e_y) if command is not None else (math.nan, math.nan)
-            self.stats.ticks.append(Tick(time.monotonic(), state, t_ref, v, omega, arrival, e_x, e_y))
+            self.stats.ticks.append(Tick(time.monotonic(), self._tick_started, state, t_ref, v, omega, arrival, e_x,
+                                         e_y))
 
     def _publish(self, v: float, omega: float) -> None:
         distro = self.config.distro
