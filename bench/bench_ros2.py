@@ -90,16 +90,6 @@ def inner(duration: float, out: Path) -> None:
     (out / "result.json").write_text(json.dumps(result))
 
 
-def _cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=30.0, help="s of tracking (default: %(default)s)")
@@ -118,7 +108,9 @@ def main() -> int:
         load = os.getloadavg()[0]
         subprocess.run(["unshare", "-n", "sh", "-c", script], check=True, env=env)
         result = json.loads((Path(tmp) / "result.json").read_text())
-    result.update(machine=f"{_cpu_model()}, {os.cpu_count()} cores",
+    from flatrack.cpus import cpu_count, cpu_model
+
+    result.update(machine=f"{cpu_model()}, {cpu_count()} cores",
                   python=platform.python_version(), load_average_start=round(load, 2),
                   date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), duration_s=args.duration)
     for key in ("odom_to_cmd", "tick_work", "wire", "interval_published", "interval_received",

@@ -72,3 +72,27 @@ def stored_ids(out: Path) -> list[str]:
     """Every run id in the run files of the results store ``out`` (a sweep's ``--out``), sorted; a run
     stored twice appears twice. Private temporary files (``.tmp-...``) are not run files."""
     return sorted(rid for p in (out / "runs").glob("*.parquet") if not p.name.startswith(".") for rid in runs_of(p))
+
+
+def netns_unavailable() -> str | None:
+    """Why a private network namespace (``unshare -n``, loopback up) cannot be had here, or None.
+
+    The ROS 2 tests run their DDS participants inside one, so that no packet leaves it.
+    """
+    import shutil  # noqa: PLC0415
+    import subprocess  # noqa: PLC0415
+
+    if shutil.which("unshare") is None or shutil.which("ip") is None:
+        return "needs unshare and ip (util-linux, iproute2)"
+    probe = subprocess.run(["unshare", "-n", "ip", "link", "set", "lo", "up"], capture_output=True, text=True)
+    if probe.returncode != 0:
+        return f"unshare -n is not permitted here ({probe.stderr.strip()[:80]}); CI runs as root"
+    return None
+
+
+def run_in_netns(shell: str, env: dict, timeout: float = 60.0):
+    """Run the shell command line ``shell`` in a new private network namespace with its loopback up."""
+    import subprocess  # noqa: PLC0415
+
+    return subprocess.run(["unshare", "-n", "sh", "-c", f"ip link set lo up && {shell}"], capture_output=True,
+                          text=True, env=env, timeout=timeout)

@@ -26,7 +26,6 @@ from __future__ import annotations
 import json
 import os
 import re
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -37,6 +36,7 @@ import pytest
 pytest.importorskip("cyclonedds")
 
 import flatrack  # noqa: E402
+from conftest import netns_unavailable, run_in_netns  # noqa: E402
 from flatrack.ros2.dds import LOOPBACK_CONFIG  # noqa: E402
 from flatrack.ros2.typehash import type_hash  # noqa: E402
 from flatrack.simulation.scenario import SimulationSettings  # noqa: E402
@@ -49,16 +49,8 @@ TIMEOUT = 0.3          # s, node.odom_timeout_s
 PAUSE = (4.0, 1.0)     # s after the stand-in's start, s long
 
 
-def _netns_reason() -> str | None:
-    if shutil.which("unshare") is None or shutil.which("ip") is None:
-        return "needs unshare and ip (util-linux, iproute2)"
-    probe = subprocess.run(["unshare", "-n", "ip", "link", "set", "lo", "up"], capture_output=True, text=True)
-    if probe.returncode != 0:
-        return f"unshare -n is not permitted here ({probe.stderr.strip()[:80]}); CI runs as root"
-    return None
-
-
-pytestmark = pytest.mark.skipif(_netns_reason() is not None, reason=str(_netns_reason()))
+NETNS = netns_unavailable()
+pytestmark = pytest.mark.skipif(NETNS is not None, reason=str(NETNS))
 
 
 def _run_pair(tmp_path: Path, distro: str, node_seconds: float, standin_seconds: float, node_lines: str,
@@ -71,14 +63,12 @@ def _run_pair(tmp_path: Path, distro: str, node_seconds: float, standin_seconds:
     traced = LOOPBACK_CONFIG.replace("</Domain>", f"<Tracing><Verbosity>fine</Verbosity><Category>discovery"
                                                   f"</Category><OutputFile>{trace}</OutputFile></Tracing></Domain>")
     pause_args = f"--pause {pause[0]} {pause[1]}" if pause else ""
-    script = (f"ip link set lo up && "
-              f"CYCLONEDDS_URI='{traced}' {sys.executable} -m flatrack.ros2.standin --distro {distro} "
+    script = (f"CYCLONEDDS_URI='{traced}' {sys.executable} -m flatrack.ros2.standin --distro {distro} "
               f"--duration {standin_seconds} {pause_args} --out {record} & "
               f"sleep 0.5; {sys.executable} -m flatrack.apps.cli ros2 {node_file} --duration {node_seconds} "
               f"--exit-at-end; status=$?; wait; exit $status")
     env = {**os.environ, "CYCLONEDDS_URI": LOOPBACK_CONFIG, "ROS_DOMAIN_ID": "0"}
-    done = subprocess.run(["unshare", "-n", "sh", "-c", script], capture_output=True, text=True, env=env,
-                          timeout=60)
+    done = run_in_netns(script, env)
     assert record.exists(), done.stderr
     return done, json.loads(record.read_text()), trace.read_text()
 

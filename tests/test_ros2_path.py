@@ -12,15 +12,16 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
-import subprocess
 import sys
 
 import pytest
 
 pytest.importorskip("cyclonedds")
 
+from conftest import netns_unavailable, run_in_netns  # noqa: E402
 from flatrack.ros2.dds import LOOPBACK_CONFIG  # noqa: E402
+
+NETNS = netns_unavailable()
 
 SCRIPT = r"""
 import json, sys, threading, time
@@ -80,19 +81,13 @@ print(json.dumps({
 """
 
 
-def _unshare_ok() -> bool:
-    return shutil.which("unshare") is not None and subprocess.run(
-        ["unshare", "-n", "ip", "link", "set", "lo", "up"], capture_output=True).returncode == 0
-
-
-@pytest.mark.skipif(not _unshare_ok(), reason="unshare -n is not permitted here (CI runs as root)")
+@pytest.mark.skipif(NETNS is not None, reason=str(NETNS))
 def test_a_plan_is_tracked_from_its_first_command_and_reported(tmp_path):
     # About 6 s: the plan is tracked in real time.
     script = tmp_path / "plan.py"
     script.write_text(SCRIPT)
-    done = subprocess.run(["unshare", "-n", "sh", "-c", f"ip link set lo up && exec {sys.executable} {script}"],
-                          capture_output=True, text=True, timeout=60,
-                          env={**os.environ, "CYCLONEDDS_URI": LOOPBACK_CONFIG, "ROS_DOMAIN_ID": "0"})
+    done = run_in_netns(f"exec {sys.executable} {script}",
+                        {**os.environ, "CYCLONEDDS_URI": LOOPBACK_CONFIG, "ROS_DOMAIN_ID": "0"})
     assert done.returncode == 0, done.stderr
     out = json.loads(done.stdout.strip().splitlines()[-1])
     assert out["plans"] == 2 and out["refused"] == 1            # the map-frame plan is refused

@@ -10,15 +10,16 @@ Cyclone DDS puts in its discovery messages.
 from __future__ import annotations
 
 import os
-import shutil
-import subprocess
 import sys
 
 import pytest
 
 pytest.importorskip("cyclonedds")
 
+from conftest import netns_unavailable, run_in_netns  # noqa: E402
 from flatrack.ros2.dds import LOOPBACK_CONFIG  # noqa: E402
+
+NETNS = netns_unavailable()
 
 SCRIPT = """
 from cyclonedds.domain import DomainParticipant
@@ -41,20 +42,14 @@ print("done")
 """
 
 
-def _unshare_ok() -> bool:
-    return shutil.which("unshare") is not None and subprocess.run(
-        ["unshare", "-n", "ip", "link", "set", "lo", "up"], capture_output=True).returncode == 0
-
-
-@pytest.mark.skipif(not _unshare_ok(), reason="unshare -n is not permitted here (CI runs as root)")
+@pytest.mark.skipif(NETNS is not None, reason=str(NETNS))
 def test_only_the_plain_endpoints_carry_type_information(tmp_path):
     trace = tmp_path / "trace.log"
     config = LOOPBACK_CONFIG.replace("</Domain>", f"<Tracing><Verbosity>fine</Verbosity><Category>discovery"
                                                   f"</Category><OutputFile>{trace}</OutputFile></Tracing></Domain>")
     script = tmp_path / "endpoints.py"
     script.write_text(SCRIPT)
-    done = subprocess.run(["unshare", "-n", "sh", "-c", f"ip link set lo up && exec {sys.executable} {script}"],
-                          capture_output=True, text=True, env={**os.environ, "CYCLONEDDS_URI": config}, timeout=60)
+    done = run_in_netns(f"exec {sys.executable} {script}", {**os.environ, "CYCLONEDDS_URI": config})
     assert done.returncode == 0 and "done" in done.stdout, done.stderr
     endpoints = {}
     for line in trace.read_text().splitlines():

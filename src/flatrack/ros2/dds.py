@@ -167,6 +167,8 @@ class Participant:
     def _endpoint_qos(self, type_name: str, depth: int, transient_local: bool):
         p = self._policy
         durability = p.Durability.TransientLocal if transient_local else p.Durability.Volatile
+        # rmw_cyclonedds_cpp blocks a reliable write without limit; a keep-last writer does not block on
+        # its history, and 0.1 s bounds the rest (the node's exit command must not hang on a lost peer).
         policies = [p.Reliability.Reliable(max_blocking_time=100_000_000), p.History.KeepLast(depth), durability,
                     p.Liveliness.Automatic(lease_duration=2 ** 63 - 1), p.WriterDataLifecycle(autodispose=False)]
         if transient_local:

@@ -35,6 +35,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from flatrack.control.interface import Command, Measurement
+from flatrack.core.law import LIMIT_FLAGS
 from flatrack.core.limits import MAX_PLAN_POSES
 from flatrack.core.trajectories import Trajectory
 from flatrack.errors import FlatrackError
@@ -385,8 +386,7 @@ class Node:
         level = _ERROR if state == "stale" else _OK
         if command is not None:
             values.update(e_x_m=command.e_x, e_y_m=command.e_y)
-            for flag in ("accel_limited", "turn_rate_limited", "speed_limited", "wheel_limited", "held",
-                         "near_singular", "reference_ended"):
+            for flag in LIMIT_FLAGS + ("near_singular", "reference_ended"):
                 values[flag] = bool(getattr(command, flag))
             monitor = self._controller.monitor_output if self._controller is not None else None
             if monitor is not None:
