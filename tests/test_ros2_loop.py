@@ -54,17 +54,19 @@ pytestmark = pytest.mark.skipif(NETNS is not None, reason=str(NETNS))
 
 
 def _run_pair(tmp_path: Path, distro: str, node_seconds: float, standin_seconds: float, node_lines: str,
-              pause: tuple[float, float] | None) -> tuple[subprocess.CompletedProcess, dict, str]:
+              pause: tuple[float, float] | None, cmd_type: str = "TwistStamped"
+              ) -> tuple[subprocess.CompletedProcess, dict, str]:
     node_file = tmp_path / "node.toml"
     node_file.write_text(f'[node]\ndistro = "{distro}"\nrate_hz = {1 / PERIOD:g}\nodom_timeout_s = {TIMEOUT}\n'
-                         f'{node_lines}\n[robot]\npreset = "turtlebot3_burger"\n[controller]\na = 1.0\n')
+                         f'cmd_type = "{cmd_type}"\n{node_lines}\n[robot]\npreset = "turtlebot3_burger"\n'
+                         '[controller]\na = 1.0\n')
     trace = tmp_path / "standin_trace.log"
     record = tmp_path / "standin.json"
     traced = LOOPBACK_CONFIG.replace("</Domain>", f"<Tracing><Verbosity>fine</Verbosity><Category>discovery"
                                                   f"</Category><OutputFile>{trace}</OutputFile></Tracing></Domain>")
     pause_args = f"--pause {pause[0]} {pause[1]}" if pause else ""
     script = (f"CYCLONEDDS_URI='{traced}' {sys.executable} -m flatrack.ros2.standin --distro {distro} "
-              f"--duration {standin_seconds} {pause_args} --out {record} & "
+              f"--cmd-type {cmd_type} --duration {standin_seconds} {pause_args} --out {record} & "
               f"sleep 0.5; {sys.executable} -m flatrack.apps.cli ros2 {node_file} --duration {node_seconds} "
               f"--exit-at-end; status=$?; wait; exit $status")
     env = {**os.environ, "CYCLONEDDS_URI": LOOPBACK_CONFIG, "ROS_DOMAIN_ID": "0"}
@@ -155,10 +157,12 @@ def test_the_standin_sees_the_node_and_no_type_information(jazzy_run):
 
 
 def test_a_humble_node_is_discovered_with_humble_gids_and_no_type_hashes(tmp_path):
+    # Humble's TurtleBot3 reads geometry_msgs/Twist: the untimestamped command type over the wire too.
     lines = f'[reference]\nsource = "scenario"\nscenario = "{CIRCLE}"'
-    done, record, trace = _run_pair(tmp_path, "humble", 2.0, 3.0, lines, None)
+    done, record, trace = _run_pair(tmp_path, "humble", 2.0, 3.0, lines, None, cmd_type="Twist")
     assert done.returncode == 0, done.stderr
     assert ["/", "flatrack", 1, 2] in record["nodes"]   # a 24-byte Gid list read by the humble stand-in
-    assert len(record["commands"]) > 50
+    assert len(record["commands"]) > 50 and max(c[1] for c in record["commands"]) > 0.05
+    assert all(c[3] != c[3] for c in record["commands"])      # Twist: no header, no stamp (NaN)
     cmd = _sedp(trace, "rt/cmd_vel")
     assert cmd and "typehash=" not in cmd[0] and "type_information" not in cmd[0]

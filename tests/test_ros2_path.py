@@ -1,9 +1,10 @@
 """The node with a nav_msgs/Path plan and its status topic, in one process inside ``unshare -n``.
 
 A planner participant publishes a plan in the wrong frame (``map``: refused, the node has no
-transforms) and then one in ``odom``; the node (flatrack.ros2.Node, ``reference.source = "path"``)
-must send nothing before a plan it can use, track it, stop at its end and exit; its
-diagnostic_msgs/DiagnosticStatus messages carry the state and the limit flags. The plan is timed
+transforms) and then one in ``odom``; the node (flatrack.ros2.Node, ``reference.source = "path"``,
+with the stand-in's /joint_states and /imu for wheel-speed feedback and heading) must send nothing
+before a plan it can use, track it, stop at its end and exit; its diagnostic_msgs/DiagnosticStatus
+messages carry the state, the limit flags and which inputs each command used. The plan is timed
 here by a cubic spline at 0.1 m/s (``plan_timing``): the limits-aware timing of a received plan
 is ``trajectories.from_path``'s, tested with it.
 """
@@ -33,7 +34,9 @@ from flatrack.ros2.dds import Participant, take_valid
 from flatrack.ros2.messages import message_type
 from flatrack.ros2.standin import RobotStandIn
 
-config = node_config_from_dict({"node": {"odom_timeout_s": 0.3}, "reference": {"source": "path"},
+config = node_config_from_dict({"node": {"odom_timeout_s": 0.3, "wheel_speed_feedback": 0.5, "imu_heading": True,
+                                         "topics": {"joint_states": "joint_states", "imu": "imu"}},
+                                "reference": {"source": "path"},
                                 "robot": {"preset": "turtlebot3_burger"}, "controller": {"a": 1.0}})
 
 def spline(points, cfg):
@@ -103,3 +106,6 @@ def test_a_plan_is_tracked_from_its_first_command_and_reported(tmp_path):
     for key in ("t_ref_s", "e_x_m", "e_y_m", "accel_limited", "wheel_limited", "monitor_flagged", "odom_age_s"):
         assert key in tracking[0]["values"], key
     assert {s["level"] for s in tracking} <= {0, 1}
+    # The stand-in's /joint_states and /imu reach the controller (wheel-speed feedback, IMU heading).
+    for key in ("wheel_speeds_used", "imu_heading_used"):
+        assert sum(s["values"][key] == "true" for s in tracking) > 0.9 * len(tracking), key

@@ -154,6 +154,7 @@ class Node:
         self._stale = False
         self._pending_reset = False
         self._tick_started = math.nan
+        self._inputs_used: dict[str, bool] = {}
         self._wall_minus_mono = time.time() - time.monotonic()
         self._open()
 
@@ -336,6 +337,7 @@ class Node:
             wheels = convert.wheel_speeds_of(joints, c.joints.left, c.joints.right)
         if c.imu_heading and imu is not None and now - imu_arrival <= c.odom_timeout_s:
             heading = convert.yaw_of(imu.orientation)
+        self._inputs_used = {"wheel_speeds_used": wheels is not None, "imu_heading_used": heading is not None}
         return convert.odometry_measurement(odom, velocity=c.velocity == "odometry", wheels=wheels, heading=heading)
 
     def _new_plan(self, plan) -> None:
@@ -385,7 +387,7 @@ class Node:
         values = {"state": state, "t_ref_s": t_ref, "v_m_s": v, "omega_rad_s": omega, "odom_age_s": odom_age}
         level = _ERROR if state == "stale" else _OK
         if command is not None:
-            values.update(e_x_m=command.e_x, e_y_m=command.e_y)
+            values.update(e_x_m=command.e_x, e_y_m=command.e_y, **self._inputs_used)
             for flag in LIMIT_FLAGS + ("near_singular", "reference_ended"):
                 values[flag] = bool(getattr(command, flag))
             monitor = self._controller.monitor_output if self._controller is not None else None

@@ -1,10 +1,12 @@
 """A robot stand-in on ROS 2: a kinematic differential-drive base that speaks a robot's topics.
 
 It subscribes ``/cmd_vel`` (``geometry_msgs/TwistStamped`` or ``Twist``), holds the last command
-(as a TurtleBot3 does) and publishes ``/odom`` (``nav_msgs/Odometry``, frame ``odom``, child
-``base_footprint``) at a fixed rate, its pose advanced by the unicycle's RK4 step
-(:func:`flatrack.core.robot.rk4_unicycle`) between publications. It can pause its odometry to
-play a lost link. For trying the node without a robot and for the two-process tests::
+(as a TurtleBot3 does) and publishes at a fixed rate ``/odom`` (``nav_msgs/Odometry``, frame
+``odom``, child ``base_footprint``), ``/joint_states`` (``wheel_left_joint``, ``wheel_right_joint``:
+angle, rad, and speed, rad/s, for a TurtleBot3 Burger's wheels) and ``/imu`` (orientation = the
+heading, angular velocity = the turn rate), its pose advanced by the unicycle's RK4 step
+(:func:`flatrack.core.robot.rk4_unicycle`) between publications. It can pause them all to play
+a lost link. For trying the node without a robot and for the two-process tests::
 
     python -m flatrack.ros2.standin --duration 20 --out standin.json
 
@@ -23,7 +25,7 @@ import sys
 import threading
 import time
 
-from flatrack.core.robot import rk4_unicycle
+from flatrack.core.robot import DifferentialDrive, rk4_unicycle
 from flatrack.ros2 import convert
 from flatrack.ros2.dds import Participant, take_valid
 from flatrack.ros2.messages import message_type
@@ -51,6 +53,9 @@ class RobotStandIn:
                  pose=(0.0, 0.0, 0.0), pauses=(), domain_id: int = 0):
         from cyclonedds.core import Listener  # noqa: PLC0415 (Participant checks the extra)
 
+        self.robot = DifferentialDrive.preset("turtlebot3_burger")
+        self.wheel_angles = [0.0, 0.0]
+
         self.distro, self.rate_hz = distro, rate_hz
         self.x, self.y, self.theta = (float(c) for c in pose)
         self.pauses = [(float(a), float(b)) for a, b in pauses]
@@ -61,6 +66,8 @@ class RobotStandIn:
         self._stop = threading.Event()
         self.participant = Participant(domain_id, distro, "robot_standin")
         self._odom_writer = self.participant.publisher("/odom", "nav_msgs/msg/Odometry")
+        self._joints_writer = self.participant.publisher("/joint_states", "sensor_msgs/msg/JointState")
+        self._imu_writer = self.participant.publisher("/imu", "sensor_msgs/msg/Imu")
         self._cmd_reader = self.participant.subscription(
             "/cmd_vel", f"geometry_msgs/msg/{cmd_type}", listener=Listener(on_data_available=self._command))
         self.nodes: set[tuple[str, str, int, int]] = set()
@@ -72,7 +79,7 @@ class RobotStandIn:
             ("nav_msgs", "Odometry"), ("std_msgs", "Header"), ("builtin_interfaces", "Time"),
             ("geometry_msgs", "PoseWithCovariance"), ("geometry_msgs", "Pose"), ("geometry_msgs", "Point"),
             ("geometry_msgs", "Quaternion"), ("geometry_msgs", "TwistWithCovariance"), ("geometry_msgs", "Twist"),
-            ("geometry_msgs", "Vector3"))}
+            ("geometry_msgs", "Vector3"), ("sensor_msgs", "JointState"), ("sensor_msgs", "Imu"))}
 
     def _command(self, reader) -> None:
         arrival = time.monotonic()
@@ -112,6 +119,8 @@ class RobotStandIn:
                     v, omega = self.v, self.omega
                 self.x, self.y, self.theta = (float(c) for c in rk4_unicycle(self.x, self.y, self.theta, v, omega,
                                                                              period))
+                wheels = self.robot.wheel_speeds(v, omega)
+                self.wheel_angles = [angle + speed * period for angle, speed in zip(self.wheel_angles, wheels)]
                 k += 1
         finally:
             self.participant.close()
@@ -130,6 +139,12 @@ class RobotStandIn:
             twist=t["TwistWithCovariance"](twist=t["Twist"](linear=t["Vector3"](x=v), angular=t["Vector3"](z=omega))))
         self._odom_writer.write(odom)
         self.odometry.append((now, self.x, self.y, self.theta))
+        left, right = (float(w) for w in self.robot.wheel_speeds(v, omega))
+        self._joints_writer.write(t["JointState"](header=odom.header, name=["wheel_left_joint", "wheel_right_joint"],
+                                                  position=list(self.wheel_angles), velocity=[left, right]))
+        self._imu_writer.write(t["Imu"](header=t["Header"](stamp=odom.header.stamp, frame_id="imu_link"),
+                                        orientation=odom.pose.pose.orientation,
+                                        angular_velocity=t["Vector3"](z=omega)))
 
     def record(self) -> dict:
         """The commands received and the odometry published (see the module docstring)."""
