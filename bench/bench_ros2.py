@@ -11,9 +11,10 @@ example circle for ``--duration`` s. Figures (median, p99, max; ms):
 - ``tick_work``: from the start of a tick to its publication (the controller step, the messages);
 - ``wire``: from a command's publication (the node) to its arrival at the stand-in (same
   machine, same monotonic clock; matched in order, the QoS is reliable);
-- ``interval``: the intervals between publications and between arrivals at the stand-in, and their
-  deviation from 20 ms; the baseline is a bare ``time.sleep`` fixed-rate loop (no DDS, no
-  controller) in the same run, for the same time.
+- ``interval``: the intervals between publications and between arrivals at the stand-in, and the
+  deviation from 20 ms of those and of the intervals between tick starts (the wake-up alone); the
+  baseline is a bare ``time.sleep`` fixed-rate loop (no DDS, no controller) in the same run, for
+  up to 10 s after the node's run.
 
 Usage: ``python bench/bench_ros2.py [--duration S] [--record] [--no-write]`` (as root: it needs
 ``unshare -n``). Figures go to ``out/bench/results.json`` under ``"ros2"``.
@@ -82,6 +83,7 @@ def inner(duration: float, out: Path) -> None:
         "wire": _stats(received - published[:len(received)]),
         "interval_published": _stats(np.diff(published)),
         "interval_received": _stats(np.diff(received)),
+        "deviation_tick_start": _stats(np.abs(np.diff([t.started for t in stats.ticks]) - PERIOD)),
         "deviation_published": _stats(np.abs(np.diff(published) - PERIOD)),
         "deviation_received": _stats(np.abs(np.diff(received) - PERIOD)),
         "deviation_bare_loop": _stats(np.abs(np.asarray(baseline) - PERIOD)),
@@ -114,7 +116,7 @@ def main() -> int:
                   python=platform.python_version(), load_average_start=round(load, 2),
                   date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), duration_s=args.duration)
     for key in ("odom_to_cmd", "tick_work", "wire", "interval_published", "interval_received",
-                "deviation_published", "deviation_received", "deviation_bare_loop"):
+                "deviation_tick_start", "deviation_published", "deviation_received", "deviation_bare_loop"):
         s = result[key]
         print(f"{key:<22} median {s['median_ms']:8.3f} ms  p99 {s['p99_ms']:8.3f} ms  max {s['max_ms']:8.3f} ms  "
               f"(n = {s['n']})")

@@ -18,7 +18,7 @@ stand-in's side (what arrived on the wire):
   and without XTypes type information.
 
 Both processes use flatrack.ros2.dds.LOOPBACK_CONFIG inside ``unshare -n`` (nothing leaves the
-namespace). About 14 s: the loop must run in real time (the slowest test of the suite here).
+namespace). About 25 s for the two runs: the loop runs in real time.
 """
 
 from __future__ import annotations
@@ -54,7 +54,7 @@ pytestmark = pytest.mark.skipif(NETNS is not None, reason=str(NETNS))
 
 
 def _run_pair(tmp_path: Path, distro: str, node_seconds: float, standin_seconds: float, node_lines: str,
-              pause: tuple[float, float] | None, cmd_type: str = "TwistStamped"
+              pause: tuple[float, float] | None, cmd_type: str = "TwistStamped", sigterm_after: float | None = None
               ) -> tuple[subprocess.CompletedProcess, dict, str]:
     node_file = tmp_path / "node.toml"
     node_file.write_text(f'[node]\ndistro = "{distro}"\nrate_hz = {1 / PERIOD:g}\nodom_timeout_s = {TIMEOUT}\n'
@@ -66,9 +66,15 @@ def _run_pair(tmp_path: Path, distro: str, node_seconds: float, standin_seconds:
                                                   f"</Category><OutputFile>{trace}</OutputFile></Tracing></Domain>")
     pause_args = f"--pause {pause[0]} {pause[1]}" if pause else ""
     script = (f"CYCLONEDDS_URI='{traced}' {sys.executable} -m flatrack.ros2.standin --distro {distro} "
-              f"--cmd-type {cmd_type} --duration {standin_seconds} {pause_args} --out {record} & "
+              f"--cmd-type {cmd_type} --duration {standin_seconds} {pause_args} --out {record} & standin=$!; "
               f"sleep 0.5; {sys.executable} -m flatrack.apps.cli ros2 {node_file} --duration {node_seconds} "
-              f"--exit-at-end; status=$?; wait; exit $status")
+              f"--exit-at-end 2> {tmp_path / 'node.err'} & node=$!; "
+              # SIGTERM once the node is running (it says so on stderr), sigterm_after s later.
+              + (f"until grep -q 'SIGTERM stops' {tmp_path / 'node.err'}; do sleep 0.1; done; "
+                 f"sleep {sigterm_after}; kill -TERM $node; " if sigterm_after is not None else "")
+              # The stand-in records until the node has gone, then stops (SIGTERM) and writes its record.
+              + f"wait $node; status=$?; sleep 0.3; kill -TERM $standin; wait; cat {tmp_path / 'node.err'} >&2; "
+                "exit $status")
     env = {**os.environ, "CYCLONEDDS_URI": LOOPBACK_CONFIG, "ROS_DOMAIN_ID": "0"}
     done = run_in_netns(script, env)
     assert record.exists(), done.stderr
@@ -85,7 +91,7 @@ def _sedp(trace: str, topic: str) -> list[str]:
 def jazzy_run(tmp_path_factory):
     tmp_path = tmp_path_factory.mktemp("ros2_loop")
     lines = f'[reference]\nsource = "scenario"\nscenario = "{CIRCLE}"\nduration_s = {DURATION}'
-    return _run_pair(tmp_path, "jazzy", 11.0, 11.0, lines, PAUSE)
+    return _run_pair(tmp_path, "jazzy", 11.0, 20.0, lines, PAUSE)
 
 
 def test_the_node_tracks_the_circle_as_the_sampled_simulation_does(jazzy_run):
@@ -156,11 +162,16 @@ def test_the_standin_sees_the_node_and_no_type_information(jazzy_run):
             and 'user_data=10<"enclave=/;">' in line]
 
 
-def test_a_humble_node_is_discovered_with_humble_gids_and_no_type_hashes(tmp_path):
+def test_a_humble_node_is_discovered_and_stops_the_robot_on_sigterm(tmp_path):
     # Humble's TurtleBot3 reads geometry_msgs/Twist: the untimestamped command type over the wire too.
     lines = f'[reference]\nsource = "scenario"\nscenario = "{CIRCLE}"'
-    done, record, trace = _run_pair(tmp_path, "humble", 2.0, 3.0, lines, None, cmd_type="Twist")
+    # Stopped by SIGTERM while moving (--duration 10 s is not reached): exit 0, a zero command last.
+    done, record, trace = _run_pair(tmp_path, "humble", 10.0, 20.0, lines, None, cmd_type="Twist",
+                                    sigterm_after=2.0)
     assert done.returncode == 0, done.stderr
+    commands = record["commands"]
+    assert commands[-1][1:3] == [0.0, 0.0] and commands[-2][1] > 0.05
+    assert "sent zero on exit" in done.stderr
     assert ["/", "flatrack", 1, 2] in record["nodes"]   # a 24-byte Gid list read by the humble stand-in
     assert len(record["commands"]) > 50 and max(c[1] for c in record["commands"]) > 0.05
     assert all(c[3] != c[3] for c in record["commands"])      # Twist: no header, no stamp (NaN)

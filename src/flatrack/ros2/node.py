@@ -155,6 +155,7 @@ class Node:
         self._pending_reset = False
         self._tick_started = math.nan
         self._inputs_used: dict[str, bool] = {}
+        self._ran = False
         self._wall_minus_mono = time.time() - time.monotonic()
         self._open()
 
@@ -213,10 +214,20 @@ class Node:
         """Run the fixed-rate loop until :meth:`stop`, SIGINT/SIGTERM, ``duration`` (s) or, with
         ``exit_at_end``, the end of the plan; then send a zero command and leave the graph.
 
+        A node runs once: it leaves the graph at the end.
+
         Returns
         -------
         NodeStats
+
+        Raises
+        ------
+        FlatrackError
+            The node has run already.
         """
+        if self._ran:
+            raise FlatrackError("this node has run and left the ROS 2 graph: make a new Node")
+        self._ran = True
         restore = self._handle_signals() if handle_signals else {}
         period = self.config.period_s
         start = time.monotonic()
