@@ -13,8 +13,9 @@ example circle for ``--duration`` s. Figures (median, p99, max; ms):
   machine, same monotonic clock; matched in order, the QoS is reliable);
 - ``interval``: the intervals between publications and between arrivals at the stand-in, and the
   deviation from 20 ms of those and of the intervals between tick starts (the wake-up alone); the
-  baseline is a bare ``time.sleep`` fixed-rate loop (no DDS, no controller) in the same run, for
-  up to 10 s after the node's run.
+  baselines are a bare ``time.sleep`` fixed-rate loop (no DDS, no controller) after the node's run,
+  and the same loop while this process receives the stand-in's odometry (a reader and its
+  listener, no controller, no publication) before it, each for up to 10 s.
 
 Usage: ``python bench/bench_ros2.py [--duration S] [--record] [--no-write]`` (as root: it needs
 ``unshare -n``). Figures go to ``out/bench/results.json`` under ``"ros2"``.
@@ -57,14 +58,31 @@ def _bare_loop(seconds: float) -> list[float]:
     return intervals
 
 
+def _loop_with_odometry(seconds: float) -> list[float]:
+    """The bare loop while this process receives the stand-in's odometry (a reader with a listener)."""
+    from cyclonedds.core import Listener
+
+    from flatrack.ros2.dds import Participant, take_valid
+
+    participant = Participant(0, "jazzy", "bench_baseline")
+    participant.subscription("/odom", "nav_msgs/msg/Odometry", listener=Listener(on_data_available=take_valid))
+    participant.announce()
+    try:
+        return _bare_loop(seconds)
+    finally:
+        participant.close()
+
+
 def inner(duration: float, out: Path) -> None:
     """Inside the namespace: the stand-in as a process, the node here."""
     from flatrack.ros2 import Node, load_node_config
 
     record = out / "standin.json"
-    standin = subprocess.Popen([sys.executable, "-m", "flatrack.ros2.standin", "--duration", str(duration + 3),
+    standin = subprocess.Popen([sys.executable, "-m", "flatrack.ros2.standin", "--duration",
+                                str(duration + min(duration, 10.0) + 4),
                                 "--out", str(record)])
     time.sleep(1.0)
+    with_odometry = _loop_with_odometry(min(duration, 10.0))
     node_file = out / "node.toml"
     node_file.write_text('[node]\nrate_hz = 50.0\n[reference]\nsource = "scenario"\n'
                          f'scenario = "{ROOT / "examples" / "ros2" / "circle.toml"}"\n'
@@ -87,6 +105,7 @@ def inner(duration: float, out: Path) -> None:
         "deviation_published": _stats(np.abs(np.diff(published) - PERIOD)),
         "deviation_received": _stats(np.abs(np.diff(received) - PERIOD)),
         "deviation_bare_loop": _stats(np.abs(np.asarray(baseline) - PERIOD)),
+        "deviation_loop_with_odometry": _stats(np.abs(np.asarray(with_odometry) - PERIOD)),
         "commands": stats.commands, "skipped_ticks": stats.skipped_ticks, "odometry": stats.odometry,
     }
     (out / "result.json").write_text(json.dumps(result))
@@ -116,7 +135,8 @@ def main() -> int:
                   python=platform.python_version(), load_average_start=round(load, 2),
                   date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), duration_s=args.duration)
     for key in ("odom_to_cmd", "tick_work", "wire", "interval_published", "interval_received",
-                "deviation_tick_start", "deviation_published", "deviation_received", "deviation_bare_loop"):
+                "deviation_tick_start", "deviation_published", "deviation_received", "deviation_bare_loop",
+                "deviation_loop_with_odometry"):
         s = result[key]
         print(f"{key:<22} median {s['median_ms']:8.3f} ms  p99 {s['p99_ms']:8.3f} ms  max {s['max_ms']:8.3f} ms  "
               f"(n = {s['n']})")

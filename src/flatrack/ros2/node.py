@@ -70,6 +70,7 @@ class _Latest:
     stamp: float = -math.inf
     received: int = 0
     dropped: int = 0
+    pending: float | None = None     # arrival of data not yet taken (set by Cyclone DDS's thread)
 
 
 @dataclass(frozen=True)
@@ -144,7 +145,6 @@ class Node:
         self._plan_timing = plan_timing or plan_from_path
         self.record = record
         self.stats = NodeStats()
-        self._lock = threading.Lock()
         self._stop = threading.Event()
         self._odom, self._joints, self._imu, self._plan = _Latest(), _Latest(), _Latest(), _Latest()
         self._controller = None
@@ -181,22 +181,30 @@ class Node:
             subscriptions.append((c.topics.imu, "sensor_msgs/msg/Imu", self._imu))
         self._readers = []
         for topic, type_name, slot in subscriptions:
-            listener = Listener(on_data_available=lambda reader, slot=slot: self._arrived(reader, slot))
-            self._readers.append(self.participant.subscription(topic, type_name, listener=listener))
+            # Cyclone DDS's thread only notes the arrival time; the samples are decoded by the loop
+            # (_take): decoding there kept the loop's thread waiting for the interpreter lock.
+            listener = Listener(on_data_available=lambda reader, slot=slot: self._arrived(slot))
+            self._readers.append((self.participant.subscription(topic, type_name, listener=listener), slot))
         self.participant.announce()
 
-    def _arrived(self, reader, slot: _Latest) -> None:
-        """Keep the newest message whose stamp is later than the last one's (Cyclone DDS's thread)."""
-        arrival = time.monotonic()
-        try:
-            messages = take_valid(reader)
-        except Exception:  # noqa: BLE001 (bytes that do not decode: an exception here would end Cyclone's thread)
-            with self._lock:
+    def _arrived(self, slot: _Latest) -> None:
+        """Note when data arrived (monotonic, s; Cyclone DDS's thread)."""
+        slot.pending = time.monotonic()
+
+    def _take(self) -> None:
+        """Keep each subscription's newest message whose stamp is later than the last one's."""
+        for reader, slot in self._readers:
+            arrival = slot.pending
+            if arrival is None:
+                continue
+            slot.pending = None
+            try:
+                messages = take_valid(reader)
+            except Exception:  # noqa: BLE001 (bytes that do not decode: dropped and counted, never raised)
                 slot.dropped += 1
-            return
-        for message in messages:
-            stamp = convert.stamp_seconds(message.header.stamp)
-            with self._lock:
+                continue
+            for message in messages:
+                stamp = convert.stamp_seconds(message.header.stamp)
                 if stamp > slot.stamp or slot is self._plan:
                     slot.message, slot.arrival, slot.stamp = message, arrival, stamp
                     slot.received += 1
@@ -270,23 +278,21 @@ class Node:
         return previous
 
     def _finish_stats(self) -> None:
-        with self._lock:
-            self.stats.odometry, self.stats.odometry_dropped = self._odom.received, self._odom.dropped
-            self.stats.plans = self._plan.received
+        self.stats.odometry, self.stats.odometry_dropped = self._odom.received, self._odom.dropped
+        self.stats.plans = self._plan.received
 
     # ------------------------------------------------------------------ one tick
 
     def _tick(self) -> str | None:
         """One control instant: the state it was in, or None when no command was due."""
         self._tick_started = time.monotonic()
-        with self._lock:
-            plan, plan_count = self._plan.message, self._plan.received
-        if plan_count != self._plan_seen:   # timing a plan takes a while: before the clock is read
-            self._plan_seen = plan_count
-            self._new_plan(plan)
+        self._take()
+        if self._plan.received != self._plan_seen:   # timing a plan takes a while: before the clock is read
+            self._plan_seen = self._plan.received
+            self._new_plan(self._plan.message)
+            self._take()                               # and what arrived meanwhile
         now = time.monotonic()
-        with self._lock:
-            odom, arrival = self._odom.message, self._odom.arrival
+        odom, arrival = self._odom.message, self._odom.arrival
         if odom is None or self._reference is None:
             return None
         if now - arrival > self.config.odom_timeout_s:
@@ -294,8 +300,7 @@ class Node:
             self._send(now, "stale", math.nan, 0.0, 0.0, arrival)
             return "stale"
         if odom.header.frame_id != self.config.frames.world:
-            with self._lock:
-                self._odom.dropped += 1
+            self._odom.dropped += 1
             self._send(now, "stale", math.nan, 0.0, 0.0, arrival)
             return "stale"
         try:
@@ -335,15 +340,13 @@ class Node:
         return now - self._t0
 
     def _odom_speed(self) -> float:
-        with self._lock:
-            return float(self._odom.message.twist.twist.linear.x)
+        return float(self._odom.message.twist.twist.linear.x)
 
     def _measurement(self, odom, now: float) -> Measurement:
         c = self.config
         wheels = heading = None
-        with self._lock:
-            joints, joints_arrival = self._joints.message, self._joints.arrival
-            imu, imu_arrival = self._imu.message, self._imu.arrival
+        joints, joints_arrival = self._joints.message, self._joints.arrival
+        imu, imu_arrival = self._imu.message, self._imu.arrival
         if joints is not None and now - joints_arrival <= c.odom_timeout_s:
             wheels = convert.wheel_speeds_of(joints, c.joints.left, c.joints.right)
         if c.imu_heading and imu is not None and now - imu_arrival <= c.odom_timeout_s:
