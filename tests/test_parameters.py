@@ -78,7 +78,8 @@ def _with(table_name: str, key: str, value) -> dict:
 
 #: The tables of the ROS 2 node's file (NODE.toml), read by flatrack.ros2.config.
 NODE_TABLES = ("node", "node.topics", "node.frames", "node.joints", "reference")
-NODE_BASE = {"reference": {"source": "path"}, "robot": {"preset": "turtlebot3_burger"}, "controller": {"a": 1.0}}
+NODE_BASE = {"reference": {"source": "path"}, "robot": {"preset": "turtlebot3_burger", "a_max": 0.5},
+             "controller": {"a": 1.0}}
 
 
 def _parse(table_name: str, key: str, value):

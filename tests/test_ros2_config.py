@@ -19,7 +19,7 @@ EXAMPLE = ROOT / "examples" / "ros2" / "turtlebot3_node.toml"
 
 BASE = {
     "reference": {"source": "path"},
-    "robot": {"preset": "turtlebot3_burger"},
+    "robot": {"preset": "turtlebot3_burger", "a_max": 0.5},
     "controller": {"a": 1.0},
 }
 
@@ -101,6 +101,7 @@ def test_topics_are_resolved_in_the_namespace():
     ("controller.a", -1.0, "controller.a: must be > 0, got -1"),
     ("robot.preset", "roomba", "robot.preset: must be one of"),
     ("robot.initial", {"x": 1.0}, "robot.initial: unknown key"),
+    ("robot.a_max", float("inf"), 'robot.a_max: must be given (finite, m/s^2) with reference.source = "path"'),
 ])
 def test_a_bad_value_is_one_line_naming_its_key(dotted, value, message):
     with pytest.raises(ScenarioError) as info:

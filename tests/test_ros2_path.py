@@ -37,14 +37,15 @@ from flatrack.ros2.standin import RobotStandIn
 config = node_config_from_dict({"node": {"odom_timeout_s": 0.3, "wheel_speed_feedback": 0.5, "imu_heading": True,
                                          "topics": {"joint_states": "joint_states", "imu": "imu"}},
                                 "reference": {"source": "path"},
-                                "robot": {"preset": "turtlebot3_burger"}, "controller": {"a": 1.0}})
+                                "robot": {"preset": "turtlebot3_burger", "a_max": 0.5}, "controller": {"a": 1.0}})
 
 def spline(points, cfg):
     arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(points, axis=0).T))])
     return trajectories.waypoints(points, times=arc / 0.1)
 
 robot = RobotStandIn(pose=(0.0, 0.0, 0.0))
-threading.Thread(target=robot.run, args=(7.0,), daemon=True).start()
+robot_thread = threading.Thread(target=robot.run, args=(60.0,), daemon=True)
+robot_thread.start()
 node = Node(config, plan_timing=spline, record=True)
 planner = Participant(0, "jazzy", "planner")
 plans = planner.publisher("/plan", "nav_msgs/msg/Path")
@@ -71,8 +72,10 @@ def publish_plans():
     sent["odom"] = time.monotonic()
 
 threading.Thread(target=publish_plans, daemon=True).start()
-stats = node.run(duration=8.0, exit_at_end=True, handle_signals=False)
+stats = node.run(duration=30.0, exit_at_end=True, handle_signals=False)
 time.sleep(0.3)
+robot.stop()
+robot_thread.join()
 planner.close()
 first_command = robot.record()["commands"][0][0] if robot.record()["commands"] else None
 print(json.dumps({

@@ -299,6 +299,10 @@ def node_config_from_dict(data: Mapping, source: str = "<dict>", base_dir: Path 
         if isinstance(exc, ScenarioError):
             raise
         raise ScenarioError(source, "controller", str(exc)) from None
+    if reference.source == "path" and not math.isfinite(controller.limits.a_max):
+        # Checked here, before any plan arrives: timing a plan under the limits needs this one.
+        raise rob.error("a_max", 'must be given (finite, m/s^2) with reference.source = "path": each plan is '
+                                 "timed under it")
     rob.finish()
     ctl.finish()
     top.finish()

@@ -10,8 +10,9 @@ it publishes ``geometry_msgs/TwistStamped`` (or ``Twist``) commands and a
   one ran are skipped and counted);
 - **no command before the first odometry** (and, with a path source, before the first plan);
 - **time zero of a timed reference** is the instant of its first command (``reference.start_stamp``
-  gives a ROS time instead; until then the command is zero); a new plan starts again at its own
-  first command, from the speed the robot has;
+  gives a ROS time instead; until then the command is zero); a new plan is timed on a worker
+  thread while the loop goes on with the current one, and starts at its own first command, from
+  the speed the robot has;
 - **fresh odometry**: a message counts when its header stamp is later than the last one's (a
   repeated or older stamp is dropped); when none has arrived for ``odom_timeout_s`` (by arrival,
   on the monotonic clock, so the robot's and this machine's clocks need not agree) the command is
@@ -32,6 +33,7 @@ import signal
 import threading
 import time
 from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 from flatrack.control.interface import Command, Measurement
@@ -156,6 +158,11 @@ class Node:
         self._tick_started = math.nan
         self._inputs_used: dict[str, bool] = {}
         self._ran = False
+        # A plan is timed on a worker thread: timing (and its first imports) takes up to seconds,
+        # during which the loop must go on sending commands for the current plan.
+        self._planner = ThreadPoolExecutor(max_workers=1, thread_name_prefix="flatrack-plan")
+        self._timing: Future | None = None
+        self._queued = None
         self._wall_minus_mono = time.time() - time.monotonic()
         self._open()
 
@@ -263,6 +270,7 @@ class Node:
             try:
                 self._publish(0.0, 0.0)
             finally:
+                self._planner.shutdown(wait=False, cancel_futures=True)
                 self._finish_stats()
                 self.participant.close()
                 for signum, handler in restore.items():
@@ -287,10 +295,10 @@ class Node:
         """One control instant: the state it was in, or None when no command was due."""
         self._tick_started = time.monotonic()
         self._take()
-        if self._plan.received != self._plan_seen:   # timing a plan takes a while: before the clock is read
+        if self._plan.received != self._plan_seen:
             self._plan_seen = self._plan.received
             self._new_plan(self._plan.message)
-            self._take()                               # and what arrived meanwhile
+        self._collect_plan()
         now = time.monotonic()
         odom, arrival = self._odom.message, self._odom.arrival
         if odom is None or self._reference is None:
@@ -355,16 +363,29 @@ class Node:
         return convert.odometry_measurement(odom, velocity=c.velocity == "odometry", wheels=wheels, heading=heading)
 
     def _new_plan(self, plan) -> None:
+        """Refuse a plan in another frame or of a refused size; else have it timed (or queue it)."""
         if plan.header.frame_id != self.config.frames.world or not 2 <= len(plan.poses) <= MAX_PLAN_POSES:
             self.stats.plans_refused += 1
             return
         points = convert.path_poses(plan)[:, :2]
+        if self._timing is None:
+            self._timing = self._planner.submit(self._plan_timing, points, self.config)
+        else:                               # one is being timed: the newest waits, older ones are dropped
+            self._queued = points
+
+    def _collect_plan(self) -> None:
+        """Track a plan whose timing has finished (timing runs beside the loop, which keeps its rate)."""
+        if self._timing is None or not self._timing.done():
+            return
         try:
-            reference = ended_at(self._plan_timing(points, self.config), self.config.reference.duration_s)
+            reference = ended_at(self._timing.result(), self.config.reference.duration_s)
         except (FlatrackError, ValueError):
             self.stats.plans_refused += 1
-            return
-        self._reference, self._controller, self._t0 = reference, None, None
+        else:
+            self._reference, self._controller, self._t0 = reference, None, None
+        self._timing = None
+        if self._queued is not None:
+            self._timing, self._queued = self._planner.submit(self._plan_timing, self._queued, self.config), None
 
     # ------------------------------------------------------------------ output
 
