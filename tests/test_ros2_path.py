@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 import os
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -112,3 +113,36 @@ def test_a_plan_is_tracked_from_its_first_command_and_reported(tmp_path):
     # The stand-in's /joint_states and /imu reach the controller (wheel-speed feedback, IMU heading).
     for key in ("wheel_speeds_used", "imu_heading_used"):
         assert sum(s["values"][key] == "true" for s in tracking) > 0.9 * len(tracking), key
+
+
+FRAME_SCRIPT = r"""
+import json, sys, threading
+from flatrack.ros2 import Node, node_config_from_dict
+from flatrack.ros2.standin import RobotStandIn
+
+robot = RobotStandIn()
+thread = threading.Thread(target=robot.run, args=(60.0,), daemon=True)
+thread.start()
+config = node_config_from_dict({"node": {"frames": {"world": "map"}},
+                                "reference": {"source": "scenario", "scenario": sys.argv[1]},
+                                "robot": {"preset": "turtlebot3_burger"}, "controller": {"a": 1.0}})
+stats = Node(config).run(duration=2.0, handle_signals=False)
+robot.stop()
+thread.join()
+print(json.dumps({"commands": stats.commands, "dropped": stats.odometry_dropped, "received": stats.odometry,
+                  "robot_got": len(robot.record()["commands"])}))
+"""
+
+
+@pytest.mark.skipif(NETNS is not None, reason=str(NETNS))
+def test_odometry_in_another_frame_is_dropped_and_nothing_is_commanded(tmp_path):
+    script = tmp_path / "frame.py"
+    script.write_text(FRAME_SCRIPT)
+    circle = Path(__file__).resolve().parents[1] / "examples" / "ros2" / "circle.toml"
+    done = run_in_netns(f"exec {sys.executable} {script} {circle}",
+                        {**os.environ, "CYCLONEDDS_URI": LOOPBACK_CONFIG, "ROS_DOMAIN_ID": "0"})
+    assert done.returncode == 0, done.stderr
+    out = json.loads(done.stdout.strip().splitlines()[-1])
+    assert out["received"] == 0 and out["dropped"] > 50       # the stand-in's odometry is in "odom"
+    assert out["commands"] == 0
+    assert out["robot_got"] == 1                                # only the zero on exit

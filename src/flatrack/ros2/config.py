@@ -196,7 +196,15 @@ def _text(sec: Section, key: str, pattern: re.Pattern, what: str, value: str) ->
     return value
 
 
-def _topics(sec: Section, namespace: str, source: str) -> Topics:
+def _names(sec: Section, table_name: str, what: str) -> dict[str, str]:
+    """The frame or joint names of table ``table_name`` (letters, digits, ``_ / . -``)."""
+    names = {key: _text(sec, key, _FRAME, f"{what} (letters, digits, _ / . -)", value)
+             for key, value in read_table(sec, table_name).items()}
+    sec.finish()
+    return names
+
+
+def _topics(sec: Section, namespace: str) -> Topics:
     given = read_table(sec, "node.topics")
     sec.finish()
     names = {}
@@ -274,15 +282,9 @@ def node_config_from_dict(data: Mapping, source: str = "<dict>", base_dir: Path 
     values = read_table(node, "node")
     name = _text(node, "name", _NODE_NAME, "letters, digits and _ (not starting with a digit)", values["name"])
     namespace = _text(node, "namespace", _NAMESPACE, "/ or /a/b (letters, digits and _)", values["namespace"])
-    topics = _topics(node.table("topics", {}), namespace, source)
-    frames_sec = node.table("frames", {})
-    frames = Frames(**{k: _text(frames_sec, k, _FRAME, "a frame id (letters, digits, _ / . -)", v)
-                       for k, v in read_table(frames_sec, "node.frames").items()})
-    frames_sec.finish()
-    joints_sec = node.table("joints", {})
-    joints = Joints(**{k: _text(joints_sec, k, _FRAME, "a joint name (letters, digits, _ / . -)", v)
-                       for k, v in read_table(joints_sec, "node.joints").items()})
-    joints_sec.finish()
+    topics = _topics(node.table("topics", {}), namespace)
+    frames = Frames(**_names(node.table("frames", {}), "node.frames", "a frame id"))
+    joints = Joints(**_names(node.table("joints", {}), "node.joints", "a joint name"))
     node.finish()
     if values["wheel_speed_feedback"] > 0 and topics.joint_states is None:
         raise node.error("wheel_speed_feedback", "needs node.topics.joint_states (the wheel speeds)")

@@ -199,7 +199,8 @@ class Node:
         slot.pending = time.monotonic()
 
     def _take(self) -> None:
-        """Keep each subscription's newest message whose stamp is later than the last one's."""
+        """Keep each subscription's newest message whose stamp is later than the last one's (odometry in
+        another frame than ``frames.world`` is dropped, and counted)."""
         for reader, slot in self._readers:
             arrival = slot.pending
             if arrival is None:
@@ -212,7 +213,9 @@ class Node:
                 continue
             for message in messages:
                 stamp = convert.stamp_seconds(message.header.stamp)
-                if stamp > slot.stamp or slot is self._plan:
+                if slot is self._odom and message.header.frame_id != self.config.frames.world:
+                    slot.dropped += 1       # another frame: not a pose the reference is in
+                elif stamp > slot.stamp or slot is self._plan:
                     slot.message, slot.arrival, slot.stamp = message, arrival, stamp
                     slot.received += 1
                 else:
@@ -307,13 +310,10 @@ class Node:
             self._stale = True
             self._send(now, "stale", math.nan, 0.0, 0.0, arrival)
             return "stale"
-        if odom.header.frame_id != self.config.frames.world:
-            self._odom.dropped += 1
-            self._send(now, "stale", math.nan, 0.0, 0.0, arrival)
-            return "stale"
         try:
             measurement = self._measurement(odom, now)
         except ValueError:             # a non-finite field: not a pose to drive on
+            self._stale = True
             self._send(now, "stale", math.nan, 0.0, 0.0, arrival)
             return "stale"
         return self._track(now, measurement, arrival)
