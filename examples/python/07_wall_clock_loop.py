@@ -1,11 +1,11 @@
-"""Example 6: a robot loop on the wall clock: a fixed 50 Hz rate, stamped measurements, a stale-data stop.
+"""Example 7: a robot loop on the wall clock: a fixed 50 Hz rate, stamped measurements, a stale-data stop.
 
 A real loop runs on time, not on ``k * dt``: each tick is due at ``start + k * period`` on the
 monotonic clock, the reference time is the time since the first command, and a measurement older
 than a timeout (by its stamp, ``Measurement.stamp``) stops the robot. The "robot" is the unicycle
 advanced over the real time between ticks, its localisation (every tick, 20 ms old) lost from
 1.0 s to 1.5 s. ``flatrack ros2`` (docs/ros2.md) runs the same loop on ROS 2 topics.
-Run: python examples/python/06_wall_clock_loop.py   (about 4 s)
+Run: python examples/python/07_wall_clock_loop.py   (about 4 s)
 """
 
 import math
