@@ -14,7 +14,8 @@ import numbers
 from flatrack.errors import FlatrackError
 
 __all__ = ["MAX_SAMPLES_PER_RUN", "MAX_BATCH_STEPS", "MAX_SWEEP_RUNS", "MAX_VALUES_PER_PARAMETER",
-           "MAX_DRAWS", "MAX_SEEDS", "MAX_TUNE_DRAWS", "MAX_TUNE_OPTION_CHARS", "count_text", "MAX_THREADS",
+           "MAX_DRAWS", "MAX_SEEDS", "MAX_PLAN_POSES", "MAX_TUNE_DRAWS", "MAX_TUNE_OPTION_CHARS", "count_text",
+           "MAX_THREADS",
            "MAX_PHYSICS_STEPS_PER_PERIOD", "MAX_PHYSICS_STEPS_PER_RUN", "MAX_PURSUIT_SAMPLES", "MAX_HORIZON",
            "MAX_GAIN_TABLE", "MAX_SOLVER_ITERATIONS", "check_threads"]
 
@@ -46,6 +47,10 @@ MAX_TUNE_DRAWS = 1000
 
 #: Characters of ``flatrack tune --initial-error`` (a one-line TOML table; a file's table has the file cap).
 MAX_TUNE_OPTION_CHARS = 4096
+
+#: Poses of one nav_msgs/Path plan the ROS 2 node times (a larger one is refused and counted):
+#: 1e5 poses are 5 km of path at a planner's usual 5 cm spacing.
+MAX_PLAN_POSES = 100_000
 
 
 def count_text(n: float) -> str:
