@@ -174,6 +174,6 @@ def test_a_humble_node_is_discovered_and_stops_the_robot_on_sigterm(tmp_path):
     assert "sent zero on exit" in done.stderr
     assert ["/", "flatrack", 1, 2] in record["nodes"]   # a 24-byte Gid list read by the humble stand-in
     assert len(record["commands"]) > 50 and max(c[1] for c in record["commands"]) > 0.05
-    assert all(c[3] != c[3] for c in record["commands"])      # Twist: no header, no stamp (NaN)
+    assert all(c[3] is None for c in record["commands"])      # Twist: no header, no stamp (null in strict JSON)
     cmd = _sedp(trace, "rt/cmd_vel")
     assert cmd and "typehash=" not in cmd[0] and "type_information" not in cmd[0]

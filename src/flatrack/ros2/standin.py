@@ -18,7 +18,6 @@ theta) and the ROS 2 nodes seen on ``ros_discovery_info`` (namespace, name, read
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import signal
 import sys
@@ -29,6 +28,7 @@ from flatrack.core.robot import DifferentialDrive, rk4_unicycle
 from flatrack.ros2 import convert
 from flatrack.ros2.dds import Participant, take_valid
 from flatrack.ros2.messages import message_type
+from flatrack.strict_json import write_json
 
 __all__ = ["RobotStandIn", "main"]
 
@@ -172,8 +172,7 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, lambda *_: robot.stop())
     robot.run(args.duration)
     if args.out:
-        with open(args.out, "w", encoding="utf-8") as handle:
-            json.dump(robot.record(), handle)
+        write_json(args.out, robot.record(), indent=None)
     return 0
 
 
