@@ -27,6 +27,7 @@ LAYERS = (
     ("flatrack.io",),
     ("flatrack.synthesis",),
     ("flatrack.api",),
+    ("flatrack.ros2",),
     ("flatrack.apps",),
 )
 

@@ -9,7 +9,8 @@ anything is allocated) and compare it with one of these constants; see
 from __future__ import annotations
 
 __all__ = ["MAX_SAMPLES_PER_RUN", "MAX_BATCH_STEPS", "MAX_SWEEP_RUNS", "MAX_VALUES_PER_PARAMETER",
-           "MAX_DRAWS", "MAX_SEEDS", "count_text"]
+           "MAX_DRAWS", "MAX_SEEDS", "count_text", "MAX_BAG_BYTES", "MAX_BAG_CHUNK_BYTES", "MAX_BAG_MESSAGES",
+           "MAX_BAG_JOINTS"]
 
 #: Output samples of one run (``duration * output_rate_hz``) and controller steps of one
 #: sampled run (``duration * rate_hz``; the inner-loop steps of a sensor-based run). At the
@@ -32,6 +33,21 @@ MAX_DRAWS = 10_000_000
 
 #: Seeds per parameter point.
 MAX_SEEDS = 1_000_000
+
+#: Size of a ROS 2 bag file read (``flatrack replay``, ``flatrack.ros2.bags.read_bag``), bytes, and
+#: of all its chunks once decompressed: 2 GiB, about 2.8e6 odometry messages (0.73 kB each in CDR).
+MAX_BAG_BYTES = 2 * 1024 ** 3
+
+#: One chunk of a bag once decompressed, bytes (64 MiB; rosbag2 writes chunks of about 1 MiB): a
+#: chunk is held in memory whole while its messages are read.
+MAX_BAG_CHUNK_BYTES = 64 * 1024 ** 2
+
+#: Messages read from one bag (the topics read: odometry, IMU, joint states, commands). The replay
+#: steps the controller once per odometry message, as a sampled run at ``MAX_SAMPLES_PER_RUN``.
+MAX_BAG_MESSAGES = 2_000_000
+
+#: Distinct joint names of a bag's ``sensor_msgs/JointState`` messages.
+MAX_BAG_JOINTS = 256
 
 
 def count_text(n: float) -> str:

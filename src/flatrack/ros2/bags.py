@@ -1,0 +1,917 @@
+"""ROS 2 bags (MCAP) in and out: a run written as a bag, a bag read into time series, a controller replayed on one.
+
+- :func:`write_run_bag`: a :class:`~flatrack.simulation.result.SimulationResult` as one MCAP file
+  with the ``ros2`` profile and the rosbag2 metadata inside, as ``ros2 bag record`` (storage
+  ``mcap``) writes it, which ``ros2 bag play OUT.mcap`` and Foxglove open: odometry, the
+  reference as a path and per-step pose, commands, wheel joint states and TF.
+- :func:`read_bag`: odometry (and IMU, joint states, commands where present) of a bag as NumPy
+  arrays with their stamps, bounded against hostile files (see below).
+- :func:`replay`: a controller stepped offline on a bag's odometry, with the commands it would
+  have sent next to the recorded ones.
+
+Frames and units: poses in the world frame (``frames.world``, ``odom``), m and rad (heading CCW
+from the x axis), twists in the robot's frame (``base_link``: ``linear.x`` forward speed, m/s;
+``angular.z`` turn rate, rad/s), stamps in integer nanoseconds of ROS time.
+
+Hostile input: a bag is read only if it is a regular file (not a symbolic link, FIFO, device or
+directory) of at most :data:`~flatrack.core.limits.MAX_BAG_BYTES`, checked before it is opened and
+again on the open descriptor; it must be an indexed MCAP file (a summary section and a chunk
+index, as rosbag2 and rosbags write); every chunk's decompressed size is checked against
+:data:`~flatrack.core.limits.MAX_BAG_CHUNK_BYTES` (and their sum against ``MAX_BAG_BYTES``) and
+compressed chunks are decompressed once with that bound before rosbags reads them; the messages
+of the topics read are counted against :data:`~flatrack.core.limits.MAX_BAG_MESSAGES` from the
+index and again while reading. Every problem is one :class:`~flatrack.errors.ScenarioError` line
+naming the file (and the topic).
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import stat
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from flatrack.core.limits import (MAX_BAG_BYTES, MAX_BAG_CHUNK_BYTES, MAX_BAG_JOINTS, MAX_BAG_MESSAGES,
+                                  count_text)
+from flatrack.errors import FlatrackError, ScenarioError
+from flatrack.extras import require
+
+__all__ = ["BagNames", "Odometry", "Imu", "JointStates", "Commands", "BagSeries", "ReplayResult",
+           "DISTROS", "write_run_bag", "read_bag", "replay", "yaw_of", "quaternion_of"]
+
+#: ROS 2 distribution -> the rosbags typestore of its message definitions (and type hashes).
+DISTROS = {"humble": "ROS2_HUMBLE", "jazzy": "ROS2_JAZZY"}
+#: The rosbag2 metadata version written: Jazzy's.
+_BAG_VERSION = 8
+#: Poses of the written ``nav_msgs/Path`` at most (the reference is sampled evenly in time).
+PLAN_MAX_POSES = 10_000
+
+_ODOMETRY = "nav_msgs/msg/Odometry"
+_IMU = "sensor_msgs/msg/Imu"
+_JOINT_STATE = "sensor_msgs/msg/JointState"
+_TWIST_STAMPED = "geometry_msgs/msg/TwistStamped"
+_TWIST = "geometry_msgs/msg/Twist"
+_PATH = "nav_msgs/msg/Path"
+_POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
+_TF = "tf2_msgs/msg/TFMessage"
+
+
+@dataclass(frozen=True)
+class BagNames:
+    """Topic names, frame ids and wheel joint names of a bag (those of a node file's defaults).
+
+    Attributes
+    ----------
+    odom, cmd_vel, plan, reference, joint_states, imu, tf : str
+        Topics: ``nav_msgs/Odometry``, ``geometry_msgs/TwistStamped`` (or ``Twist`` when read),
+        ``nav_msgs/Path`` (the whole reference), ``geometry_msgs/PoseStamped`` (the reference at each
+        step), ``sensor_msgs/JointState``, ``sensor_msgs/Imu``, ``tf2_msgs/TFMessage``.
+    world, base : str
+        Frame ids of the odometry pose and the plan (``world``) and of the robot (``base``).
+    left, right : str
+        The wheels' joint names.
+    """
+
+    odom: str = "/odom"
+    cmd_vel: str = "/cmd_vel"
+    plan: str = "/plan"
+    reference: str = "/flatrack/reference"
+    joint_states: str = "/joint_states"
+    imu: str = "/imu"
+    tf: str = "/tf"
+    world: str = "odom"
+    base: str = "base_link"
+    left: str = "wheel_left_joint"
+    right: str = "wheel_right_joint"
+
+
+# --------------------------------------------------------------------------- small helpers
+
+
+def yaw_of(qx, qy, qz, qw):
+    """Heading (rad, CCW about z, in ``(-pi, pi]``) of quaternions (arrays or floats), ZYX convention."""
+    return np.arctan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+
+
+def quaternion_of(yaw):
+    """Quaternions ``(x, y, z, w)`` of a rotation by ``yaw`` (rad) about z: array (N, 4)."""
+    half = 0.5 * np.asarray(yaw, float)
+    zero = np.zeros_like(half)
+    return np.stack([zero, zero, np.sin(half), np.cos(half)], axis=-1)
+
+
+def _rosbags(feature: str):
+    """The rosbags modules a bag needs (one :class:`MissingExtraError` line without ``[ros2]``)."""
+    require("rosbags", feature=feature)
+    from rosbags import rosbag2, typesys  # noqa: PLC0415 (the extra, on first use)
+
+    return rosbag2, typesys
+
+
+def _typestore(distro: str, feature: str):
+    if distro not in DISTROS:
+        raise FlatrackError(f"{feature}: distro must be one of {', '.join(DISTROS)}, got {distro!r}")
+    _, typesys = _rosbags(feature)
+    return typesys.get_typestore(getattr(typesys.Stores, DISTROS[distro]))
+
+
+def _stamp(types, ns: int):
+    sec, nanosec = divmod(int(ns), 1_000_000_000)
+    return types["builtin_interfaces/msg/Time"](sec=sec, nanosec=nanosec)
+
+
+# --------------------------------------------------------------------------- writing
+
+
+def check_bag_output(path: str | Path, option: str = "--bag") -> Path:
+    """``path`` as a bag output, checked before any work starts: its folder exists and is writable and
+    the name is not a directory (an existing file or symbolic link there is replaced, never followed).
+
+    Raises
+    ------
+    FlatrackError
+        One line naming the option and the path.
+    """
+    target = Path(path)
+    if target.name in ("", ".", ".."):
+        raise FlatrackError(f"{option} {path}: give a file name (OUT.mcap)")
+    folder = target.parent
+    if not folder.is_dir():
+        raise FlatrackError(f"{option} {path}: the folder {folder} does not exist")
+    if target.is_dir() and not target.is_symlink():
+        raise FlatrackError(f"{option} {path}: is a directory, not a file")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise FlatrackError(f"{option} {path}: the folder {folder} is not writable")
+    return target
+
+
+@dataclass(frozen=True)
+class _RunSeries:
+    """What a bag of a run holds, per sample: stamps (ns), pose, body twist, wheels, reference."""
+
+    stamps: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    theta: np.ndarray
+    v: np.ndarray
+    omega: np.ndarray
+    wheel_speed: np.ndarray
+    wheel_angle: np.ndarray
+    cmd_v: np.ndarray
+    cmd_omega: np.ndarray
+    ref_xy: np.ndarray
+    ref_yaw: np.ndarray
+
+
+def _reference_heading(velocity: np.ndarray, start: float) -> np.ndarray:
+    """Heading of the reference velocity (N, 2), rad; where the reference is at rest, the last heading."""
+    speed = np.hypot(velocity[:, 0], velocity[:, 1])
+    yaw = np.arctan2(velocity[:, 1], velocity[:, 0])
+    moving = speed > 1e-9
+    last = np.maximum.accumulate(np.where(moving, np.arange(len(yaw)), -1))
+    return np.where(last >= 0, yaw[np.maximum(last, 0)], start)
+
+
+def _run_series(result, start_ns: int) -> _RunSeries:
+    """The run's samples for a bag. The odometry twist at a sample is the robot's body velocity there:
+    for a sampled run (zero-order hold) the previous step's command (at the first sample the initial
+    speed), which is the kinematic plant's own; for a continuous run the speed state and turn rate."""
+    t = np.asarray(result.t, float)
+    cmd_v = np.asarray(result.commands["v"], float)
+    cmd_omega = np.asarray(result.commands["omega"], float)
+    held = result.info.get("mode") != "continuous"
+    if held:
+        v = np.concatenate([[float(result.u[0])], cmd_v[:-1]])
+        omega = np.concatenate([[0.0], cmd_omega[:-1]])
+    else:
+        v, omega = np.asarray(result.u, float), cmd_omega
+    robot = result.scenario.controller.robot
+    left, right = robot.wheel_speeds(v, omega)
+    wheel_speed = np.stack([np.asarray(left, float), np.asarray(right, float)], axis=1)
+    dt = np.diff(t)[:, None]
+    steps = wheel_speed[1:] * dt if held else 0.5 * (wheel_speed[1:] + wheel_speed[:-1]) * dt
+    wheel_angle = np.concatenate([np.zeros((1, 2)), np.cumsum(steps, axis=0)])
+    stamps = start_ns + np.round(t * 1e9).astype(np.int64)
+    ref = np.asarray(result.reference, float)
+    return _RunSeries(stamps, np.asarray(result.x, float), np.asarray(result.y, float),
+                      np.asarray(result.theta, float), v, omega, wheel_speed, wheel_angle, cmd_v, cmd_omega,
+                      ref[:, 0, :], _reference_heading(ref[:, 1, :], float(result.theta[0])))
+
+
+class _Messages:
+    """The message classes of one typestore, and the messages of a run built from them."""
+
+    def __init__(self, store, names: BagNames):
+        self.types = store.types
+        self.names = names
+
+    def header(self, ns: int, frame: str):
+        return self.types["std_msgs/msg/Header"](stamp=_stamp(self.types, ns), frame_id=frame)
+
+    def pose(self, x: float, y: float, yaw: float):
+        T = self.types
+        q = quaternion_of(yaw)
+        return T["geometry_msgs/msg/Pose"](position=T["geometry_msgs/msg/Point"](x=float(x), y=float(y), z=0.0),
+                                           orientation=T["geometry_msgs/msg/Quaternion"](
+                                               x=0.0, y=0.0, z=float(q[2]), w=float(q[3])))
+
+    def twist(self, v: float, omega: float):
+        T = self.types
+        vec = T["geometry_msgs/msg/Vector3"]
+        return T["geometry_msgs/msg/Twist"](linear=vec(x=float(v), y=0.0, z=0.0), angular=vec(x=0.0, y=0.0,
+                                                                                             z=float(omega)))
+
+    def odometry(self, s: _RunSeries, k: int):
+        T, n = self.types, self.names
+        # Covariances zero: the simulated truth carries no estimate of its uncertainty.
+        return T[_ODOMETRY](
+            header=self.header(s.stamps[k], n.world), child_frame_id=n.base,
+            pose=T["geometry_msgs/msg/PoseWithCovariance"](pose=self.pose(s.x[k], s.y[k], s.theta[k]),
+                                                           covariance=np.zeros(36)),
+            twist=T["geometry_msgs/msg/TwistWithCovariance"](twist=self.twist(s.v[k], s.omega[k]),
+                                                             covariance=np.zeros(36)))
+
+    def transform(self, s: _RunSeries, k: int):
+        T, n = self.types, self.names
+        q = quaternion_of(s.theta[k])
+        moved = T["geometry_msgs/msg/Transform"](
+            translation=T["geometry_msgs/msg/Vector3"](x=float(s.x[k]), y=float(s.y[k]), z=0.0),
+            rotation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=float(q[2]), w=float(q[3])))
+        stamped = T["geometry_msgs/msg/TransformStamped"](header=self.header(s.stamps[k], n.world),
+                                                          child_frame_id=n.base, transform=moved)
+        return T[_TF](transforms=[stamped])
+
+    def joint_state(self, s: _RunSeries, k: int):
+        return self.types[_JOINT_STATE](header=self.header(s.stamps[k], ""), name=[self.names.left, self.names.right],
+                                        position=s.wheel_angle[k].copy(), velocity=s.wheel_speed[k].copy(),
+                                        effort=np.zeros(0))
+
+    def command(self, s: _RunSeries, k: int):
+        return self.types[_TWIST_STAMPED](header=self.header(s.stamps[k], self.names.base),
+                                          twist=self.twist(s.cmd_v[k], s.cmd_omega[k]))
+
+    def reference_pose(self, s: _RunSeries, k: int):
+        return self.types[_POSE_STAMPED](header=self.header(s.stamps[k], self.names.world),
+                                         pose=self.pose(s.ref_xy[k, 0], s.ref_xy[k, 1], s.ref_yaw[k]))
+
+    def plan(self, s: _RunSeries):
+        """The reference as one path, each pose stamped with its time on the reference."""
+        index = np.unique(np.linspace(0, len(s.stamps) - 1, min(len(s.stamps), PLAN_MAX_POSES)).round().astype(int))
+        poses = [self.reference_pose(s, int(k)) for k in index]
+        return self.types[_PATH](header=self.header(s.stamps[0], self.names.world), poses=poses)
+
+
+def _qos(rosbags_interfaces, *, latched: bool):
+    """The QoS a ROS 2 publisher of the topic offers: reliable, keep-last 10; volatile, or transient local
+    for the topics published once (the plan), so that ``ros2 bag play`` latches them."""
+    i = rosbags_interfaces
+    zero = i.QosTime(0, 0)
+    durability = i.QosDurability.TRANSIENT_LOCAL if latched else i.QosDurability.VOLATILE
+    return [i.Qos(i.QosHistory.KEEP_LAST, 1 if latched else 10, i.QosReliability.RELIABLE, durability, zero, zero,
+                  i.QosLiveliness.AUTOMATIC, zero, False)]
+
+
+def write_run_bag(result, path: str | Path, *, distro: str = "jazzy", names: BagNames | None = None,
+                  start_ns: int = 0) -> Path:
+    """Write a run as a ROS 2 bag: one MCAP file (profile ``ros2``, rosbag2 metadata inside).
+
+    Topics (``names``): odometry (``nav_msgs/Odometry``: pose in ``world``, twist in ``base``,
+    covariances zero), the commands (``geometry_msgs/TwistStamped`` in ``base``), the wheels
+    (``sensor_msgs/JointState``: angle rad, speed rad/s), TF (``world`` -> ``base``), one per sample;
+    the reference as one ``nav_msgs/Path`` (at most :data:`PLAN_MAX_POSES` poses, each stamped with
+    its time; transient-local QoS) and per sample as a ``geometry_msgs/PoseStamped`` (heading along
+    the reference velocity). The odometry twist is the robot's velocity at the stamp: in a sampled run
+    the command held since the previous step.
+
+    Parameters
+    ----------
+    result : SimulationResult
+        The run (any mode).
+    path : str or Path
+        The file to write (``OUT.mcap``). It is written to a private temporary folder next to it and
+        renamed into place: an existing file or symbolic link of that name is replaced, never followed;
+        a failure leaves no partial file.
+    distro : {"humble", "jazzy"}
+        Whose message definitions and type hashes the bag records.
+    names : BagNames, optional
+        Topics, frames and joint names (default: :class:`BagNames`).
+    start_ns : int
+        ROS time of the run's ``t = 0``, ns (default 0: stamps are the simulation time, as with
+        ``use_sim_time``).
+
+    Returns
+    -------
+    Path
+        ``path``.
+
+    Raises
+    ------
+    FlatrackError
+        A bad distro or output path; MissingExtraError without ``[ros2]``.
+    OSError
+        The file system failed while writing.
+    """
+    feature = "a ROS 2 bag (--bag)"
+    store = _typestore(distro, feature)
+    rosbag2, _ = _rosbags(feature)
+    from rosbags import interfaces  # noqa: PLC0415
+
+    target = check_bag_output(path, option="bag")
+    names = names or BagNames()
+    series = _run_series(result, int(start_ns))
+    msgs = _Messages(store, names)
+    folder = Path(tempfile.mkdtemp(prefix=f".tmp-{os.getpid()}-bag-", dir=target.parent))
+    try:
+        bagdir = folder / "bag"
+        with rosbag2.Writer(bagdir, version=_BAG_VERSION, storage_plugin=rosbag2.StoragePlugin.MCAP) as writer:
+            _write_messages(writer, store, msgs, series, interfaces)
+        os.replace(bagdir / "bag.mcap", target)
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+    return target
+
+
+def _write_messages(writer, store, msgs: _Messages, series: _RunSeries, interfaces) -> None:
+    names = msgs.names
+    per_step = ((names.odom, _ODOMETRY, msgs.odometry), (names.tf, _TF, msgs.transform),
+                (names.joint_states, _JOINT_STATE, msgs.joint_state), (names.cmd_vel, _TWIST_STAMPED, msgs.command),
+                (names.reference, _POSE_STAMPED, msgs.reference_pose))
+    plan = writer.add_connection(names.plan, _PATH, typestore=store,
+                                 offered_qos_profiles=_qos(interfaces, latched=True))
+    conns = [writer.add_connection(topic, msgtype, typestore=store, offered_qos_profiles=_qos(interfaces, latched=False))
+             for topic, msgtype, _ in per_step]
+    writer.write(plan, int(series.stamps[0]), store.serialize_cdr(msgs.plan(series), _PATH))
+    for k in range(len(series.stamps)):
+        for conn, (_, msgtype, build) in zip(conns, per_step):
+            writer.write(conn, int(series.stamps[k]), store.serialize_cdr(build(series, k), msgtype))
+
+
+# --------------------------------------------------------------------------- reading
+
+
+@dataclass(frozen=True)
+class Odometry:
+    """``nav_msgs/Odometry`` messages of one topic, in the order of their bag times.
+
+    Attributes
+    ----------
+    stamp, log_time : ndarray (N,) of int64
+        Header stamp and the bag's receive time, ns.
+    position : ndarray (N, 3)
+        m, in ``frame_id``.
+    orientation : ndarray (N, 4)
+        Quaternions ``(x, y, z, w)``.
+    yaw : ndarray (N,)
+        Heading from ``orientation``, rad, CCW, in ``(-pi, pi]``.
+    linear, angular : ndarray (N, 3)
+        Twist in ``child_frame_id``: m/s, rad/s.
+    pose_covariance, twist_covariance : ndarray (N, 6, 6)
+    frame_id, child_frame_id : str
+        Of the first message.
+    """
+
+    stamp: np.ndarray
+    log_time: np.ndarray
+    position: np.ndarray
+    orientation: np.ndarray
+    yaw: np.ndarray
+    linear: np.ndarray
+    angular: np.ndarray
+    pose_covariance: np.ndarray
+    twist_covariance: np.ndarray
+    frame_id: str
+    child_frame_id: str
+
+
+@dataclass(frozen=True)
+class Imu:
+    """``sensor_msgs/Imu`` messages: ``stamp``, ``log_time`` (N,) ns; ``orientation`` (N, 4) ``(x, y, z, w)``;
+    ``yaw`` (N,) rad; ``angular_velocity`` (N, 3) rad/s; ``linear_acceleration`` (N, 3) m/s^2; ``frame_id``."""
+
+    stamp: np.ndarray
+    log_time: np.ndarray
+    orientation: np.ndarray
+    yaw: np.ndarray
+    angular_velocity: np.ndarray
+    linear_acceleration: np.ndarray
+    frame_id: str
+
+
+@dataclass(frozen=True)
+class JointStates:
+    """``sensor_msgs/JointState`` messages over the union of their joint names.
+
+    ``stamp``, ``log_time`` (N,) ns; ``names`` (J,) in order of appearance; ``position`` (N, J) rad
+    (or m); ``velocity`` (N, J) rad/s (or m/s); NaN where a message lacks a joint or a value.
+    """
+
+    stamp: np.ndarray
+    log_time: np.ndarray
+    names: tuple
+    position: np.ndarray
+    velocity: np.ndarray
+
+    def velocity_of(self, name: str) -> np.ndarray:
+        """The speeds of joint ``name`` (N,); KeyError naming the joints present if it has none."""
+        if name not in self.names:
+            raise KeyError(f"no joint {name!r} (joints: {', '.join(self.names) or 'none'})")
+        return self.velocity[:, self.names.index(name)]
+
+
+@dataclass(frozen=True)
+class Commands:
+    """Velocity commands (``geometry_msgs/TwistStamped``, or ``Twist`` stamped with its bag time):
+    ``stamp``, ``log_time`` (N,) ns; ``v`` (N,) m/s (``linear.x``); ``omega`` (N,) rad/s (``angular.z``)."""
+
+    stamp: np.ndarray
+    log_time: np.ndarray
+    v: np.ndarray
+    omega: np.ndarray
+
+
+@dataclass(frozen=True)
+class BagSeries:
+    """What :func:`read_bag` read: the series of each topic found, and every topic of the bag.
+
+    Attributes
+    ----------
+    source : str
+        The file.
+    odometry : Odometry
+    imu : Imu or None
+    joint_states : JointStates or None
+    commands : Commands or None
+    topics : dict
+        Every topic of the bag -> ``(message type, message count)``.
+    """
+
+    source: str
+    odometry: Odometry
+    imu: Imu | None
+    joint_states: JointStates | None
+    commands: Commands | None
+    topics: dict = field(default_factory=dict)
+
+
+def _size_text(size: int) -> str:
+    return f"{size / 1024 ** 2:g} MiB" if size >= 1024 ** 2 else f"{size} bytes"
+
+
+def _describe(mode: int) -> str:
+    for test, text in ((stat.S_ISLNK, "a symbolic link"), (stat.S_ISDIR, "a directory"),
+                       (stat.S_ISFIFO, "a FIFO (named pipe)"), (stat.S_ISCHR, "a character device"),
+                       (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket")):
+        if test(mode):
+            return text
+    return "a special file"
+
+
+def _checked(name: str, info: os.stat_result) -> None:
+    if not stat.S_ISREG(info.st_mode):
+        raise ScenarioError(name, "", f"cannot read ({_describe(info.st_mode)}, not a regular file)")
+    if info.st_size > MAX_BAG_BYTES:
+        raise ScenarioError(name, "", f"is larger than {_size_text(MAX_BAG_BYTES)} ({info.st_size} bytes)")
+
+
+def _open_bag(path: Path):
+    """The bag file opened for reading: a regular file within the size cap, not a symbolic link."""
+    name = str(path)
+    try:
+        info = os.lstat(path)
+    except FileNotFoundError:
+        raise ScenarioError(name, "", "file not found") from None
+    except (OSError, ValueError) as exc:
+        raise ScenarioError(name, "", f"cannot read ({getattr(exc, 'strerror', None) or exc})") from None
+    _checked(name, info)
+    flags = (os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NOCTTY", 0)
+             | getattr(os, "O_CLOEXEC", 0))
+    try:
+        fd = os.open(path, flags)
+    except OSError as exc:
+        raise ScenarioError(name, "", f"cannot read ({exc.strerror or exc})") from None
+    try:
+        _checked(name, os.fstat(fd))        # swapped between the check and the open
+        return os.fdopen(fd, "rb")
+    except BaseException:
+        os.close(fd)
+        raise
+
+
+def _reader_class(rosbag2):
+    """An MCAP reader of rosbags on an already opened, checked file that refuses unindexed files
+    (which rosbags would scan, decompressing chunks before any bound is checked)."""
+    from rosbags.rosbag2.storage_mcap import McapReader  # noqa: PLC0415
+
+    class CheckedMcapReader(McapReader):
+        def __init__(self, fh, name: str):
+            super().__init__(Path(name))
+            self._fh = fh
+
+        def open(self) -> None:
+            self.bio = self._fh
+            try:
+                self._open()
+            except BaseException:
+                self.close()
+                raise
+
+        def meta_scan(self) -> None:
+            raise rosbag2.ReaderError("not an indexed MCAP bag (no summary section or statistics); "
+                                      "`mcap recover` rebuilds the index")
+
+    return CheckedMcapReader
+
+
+def _decompressed_size(data: bytes, compression: str, limit: int) -> int:
+    """Bytes ``data`` decompresses to, counting at most ``limit + 1`` (never more in memory)."""
+    if compression == "":
+        return len(data)
+    if compression == "zstd":
+        from backports import zstd  # noqa: PLC0415 (rosbags' own zstd on Python < 3.14)
+
+        total = 0
+        while data and total <= limit:
+            frame = zstd.ZstdDecompressor()
+            total += len(frame.decompress(data, max_length=limit + 1 - total))
+            if not frame.eof:
+                if frame.needs_input:
+                    raise ValueError("a zstd frame is truncated")
+                return limit + 1
+            data = frame.unused_data
+        return total
+    if compression == "lz4":
+        import lz4.frame  # noqa: PLC0415
+
+        declared = lz4.frame.get_frame_info(data).get("content_size") or 0
+        if declared > limit:
+            return declared
+        frame = lz4.frame.LZ4FrameDecompressor()
+        return len(frame.decompress(data, max_length=limit + 1))
+    raise ValueError(f"chunk compression {compression!r} is not supported")
+
+
+def _check_chunks(reader, fh, name: str) -> None:
+    """Every chunk's decompressed size within the caps, before rosbags decompresses one."""
+    if not reader.chunks and reader.metadata.message_count:
+        raise ScenarioError(name, "", "not an indexed MCAP bag (no chunk index); `mcap recover` rebuilds it")
+    total = 0
+    for chunk in reader.chunks:
+        total += chunk.uncompressed_size
+        if chunk.uncompressed_size > MAX_BAG_CHUNK_BYTES or total > MAX_BAG_BYTES:
+            raise ScenarioError(name, "", f"a chunk decompresses to {chunk.uncompressed_size} bytes, more than "
+                                          f"{_size_text(MAX_BAG_CHUNK_BYTES)} per chunk or {_size_text(MAX_BAG_BYTES)} "
+                                          f"in all")
+        if not chunk.compression:
+            continue
+        fh.seek(chunk.chunk_start_offset + 9 + 40 + len(chunk.compression))
+        data = fh.read(min(chunk.compressed_size, MAX_BAG_BYTES))
+        try:
+            size = _decompressed_size(data, chunk.compression, chunk.uncompressed_size)
+        except (ValueError, RuntimeError, OSError, MemoryError) as exc:
+            raise ScenarioError(name, "", f"a chunk cannot be decompressed ({exc})") from None
+        if size != chunk.uncompressed_size:
+            raise ScenarioError(name, "", f"a chunk decompresses to more or fewer bytes than its index says "
+                                          f"({chunk.uncompressed_size})")
+
+
+#: Topic role -> the message types accepted there.
+_ACCEPTED = {"odom": (_ODOMETRY,), "imu": (_IMU,), "joint_states": (_JOINT_STATE,), "cmd_vel": (_TWIST_STAMPED, _TWIST)}
+
+
+def _connections(reader, names: BagNames, name: str) -> dict:
+    """Role -> the bag's connections on its topic (all of one accepted type); refuses a bag without odometry."""
+    found = {}
+    for role, types in _ACCEPTED.items():
+        topic = getattr(names, role)
+        conns = [c for c in reader.connections if c.topic == topic]
+        if not conns:
+            continue
+        kinds = {c.msgtype for c in conns}
+        if len(kinds) > 1 or not kinds <= set(types):
+            raise ScenarioError(name, topic, f"has type {', '.join(sorted(kinds))}, expected {' or '.join(types)}")
+        found[role] = conns
+    if "odom" not in found:
+        present = ", ".join(sorted({c.topic for c in reader.connections})) or "none"
+        raise ScenarioError(name, "", f"has no {names.odom} topic ({_ODOMETRY}); topics: {present}")
+    return found
+
+
+def read_bag(path: str | Path, *, names: BagNames | None = None, distro: str = "jazzy") -> BagSeries:
+    """Odometry, IMU, joint states and commands of a ROS 2 bag (one MCAP file) as time series.
+
+    Parameters
+    ----------
+    path : str or Path
+        The ``.mcap`` file (a rosbag2 bag folder's storage file, or one written by :func:`write_run_bag`).
+    names : BagNames, optional
+        Which topics to read (default: ``/odom``, ``/imu``, ``/joint_states``, ``/cmd_vel``); only the
+        odometry topic is required.
+    distro : {"humble", "jazzy"}
+        Whose message definitions decode the messages (the types read are the same in both).
+
+    Returns
+    -------
+    BagSeries
+
+    Raises
+    ------
+    ScenarioError
+        One line naming the file (and topic): not a regular file, a symbolic link, too large, not an
+        indexed MCAP bag, corrupt (truncated, a bad chunk or record), too many messages, a wrong
+        message type, a message that does not decode. MissingExtraError without ``[ros2]``.
+    """
+    feature = "reading a ROS 2 bag"
+    store = _typestore(distro, feature)
+    rosbag2, _ = _rosbags(feature)
+    names = names or BagNames()
+    path = Path(path)
+    name = str(path)
+    fh = _open_bag(path)
+    reader = _reader_class(rosbag2)(fh, name)
+    try:
+        reader.open()
+    except rosbag2.ReaderError as exc:
+        fh.close()
+        raise ScenarioError(name, "", f"not a readable MCAP bag ({_one_line(exc)})") from None
+    except (ValueError, KeyError, IndexError, TypeError, UnicodeDecodeError, OverflowError, MemoryError) as exc:
+        fh.close()
+        raise ScenarioError(name, "", f"not a readable MCAP bag ({type(exc).__name__}: {_one_line(exc)})") from None
+    try:
+        return _read_series(reader, fh, store, rosbag2, names, name)
+    finally:
+        reader.close()
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split())[:300]
+
+
+def _read_series(reader, fh, store, rosbag2, names: BagNames, name: str) -> BagSeries:
+    _check_chunks(reader, fh, name)
+    found = _connections(reader, names, name)
+    counted = sum(c.msgcount for conns in found.values() for c in conns)
+    if counted > MAX_BAG_MESSAGES:
+        raise ScenarioError(name, "", f"holds {count_text(counted)} messages on the topics read, more than "
+                                      f"{count_text(MAX_BAG_MESSAGES)}")
+    raw = {role: [] for role in found}
+    role_of = {c.id: role for role, conns in found.items() for c in conns}
+    wanted = [c for conns in found.values() for c in conns]
+    read = 0
+    try:
+        for conn, log_time, data in reader.messages(wanted):
+            read += 1
+            if read > MAX_BAG_MESSAGES:
+                raise ScenarioError(name, "", f"holds more than {count_text(MAX_BAG_MESSAGES)} messages on the "
+                                              f"topics read (its index says {count_text(counted)})")
+            raw[role_of[conn.id]].append((log_time, conn.msgtype, data))
+    except rosbag2.ReaderError as exc:
+        raise ScenarioError(name, "", f"corrupt ({_one_line(exc)})") from None
+    except (ValueError, KeyError, IndexError, TypeError, OverflowError, MemoryError) as exc:
+        raise ScenarioError(name, "", f"corrupt ({type(exc).__name__}: {_one_line(exc)})") from None
+    decoded = {role: _decode(store, items, getattr(names, role), name) for role, items in raw.items()}
+    if not decoded["odom"]:
+        raise ScenarioError(name, names.odom, "has no messages")
+    topics = {c.topic: (c.msgtype, c.msgcount) for c in reader.connections}
+    return BagSeries(source=name, odometry=_odometry(decoded["odom"]),
+                     imu=_imu(decoded["imu"]) if decoded.get("imu") else None,
+                     joint_states=_joints(decoded["joint_states"], names.joint_states, name)
+                     if decoded.get("joint_states") else None,
+                     commands=_commands(decoded["cmd_vel"]) if decoded.get("cmd_vel") else None,
+                     topics=topics)
+
+
+def _decode(store, items, topic: str, name: str) -> list:
+    """``(log_time, message)`` pairs; one line naming the topic and the message for one that does not decode."""
+    out = []
+    for index, (log_time, msgtype, data) in enumerate(items):
+        try:
+            out.append((log_time, store.deserialize_cdr(data, msgtype)))
+        except Exception as exc:  # noqa: BLE001 - any failure of the decoder on foreign bytes is bad input
+            raise ScenarioError(name, topic, f"message {index} does not decode as {msgtype} "
+                                             f"({type(exc).__name__}: {_one_line(exc)})") from None
+    return out
+
+
+def _stamp_ns(header) -> int:
+    return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
+
+
+def _times(items) -> tuple[np.ndarray, np.ndarray]:
+    log = np.array([t for t, _ in items], np.int64)
+    stamp = np.array([_stamp_ns(m.header) if hasattr(m, "header") else t for t, m in items], np.int64)
+    return stamp, log
+
+
+def _vectors(values) -> np.ndarray:
+    return np.array([(v.x, v.y, v.z) for v in values], float).reshape(-1, 3)
+
+
+def _quaternions(values) -> np.ndarray:
+    return np.array([(q.x, q.y, q.z, q.w) for q in values], float).reshape(-1, 4)
+
+
+def _odometry(items) -> Odometry:
+    stamp, log = _times(items)
+    msgs = [m for _, m in items]
+    q = _quaternions([m.pose.pose.orientation for m in msgs])
+    return Odometry(stamp=stamp, log_time=log, position=_vectors([m.pose.pose.position for m in msgs]),
+                    orientation=q, yaw=yaw_of(*q.T), linear=_vectors([m.twist.twist.linear for m in msgs]),
+                    angular=_vectors([m.twist.twist.angular for m in msgs]),
+                    pose_covariance=np.array([m.pose.covariance for m in msgs], float).reshape(-1, 6, 6),
+                    twist_covariance=np.array([m.twist.covariance for m in msgs], float).reshape(-1, 6, 6),
+                    frame_id=msgs[0].header.frame_id, child_frame_id=msgs[0].child_frame_id)
+
+
+def _imu(items) -> Imu:
+    stamp, log = _times(items)
+    msgs = [m for _, m in items]
+    q = _quaternions([m.orientation for m in msgs])
+    return Imu(stamp=stamp, log_time=log, orientation=q, yaw=yaw_of(*q.T),
+               angular_velocity=_vectors([m.angular_velocity for m in msgs]),
+               linear_acceleration=_vectors([m.linear_acceleration for m in msgs]), frame_id=msgs[0].header.frame_id)
+
+
+def _joints(items, topic: str, name: str) -> JointStates:
+    stamp, log = _times(items)
+    order: dict[str, int] = {}
+    for _, m in items:
+        for joint in m.name:
+            if joint not in order:
+                if len(order) == MAX_BAG_JOINTS:
+                    raise ScenarioError(name, topic, f"names more than {MAX_BAG_JOINTS} joints")
+                order[joint] = len(order)
+    position = np.full((len(items), len(order)), np.nan)
+    velocity = np.full((len(items), len(order)), np.nan)
+    for row, (_, m) in enumerate(items):
+        columns = [order[j] for j in m.name]
+        # A JointState may leave position or velocity empty; a value per name otherwise.
+        for values, table in ((m.position, position), (m.velocity, velocity)):
+            if len(values) == len(columns):
+                table[row, columns] = values
+    return JointStates(stamp=stamp, log_time=log, names=tuple(order), position=position, velocity=velocity)
+
+
+def _commands(items) -> Commands:
+    stamp, log = _times(items)
+    twists = [m.twist if hasattr(m, "header") else m for _, m in items]
+    return Commands(stamp=stamp, log_time=log, v=np.array([t.linear.x for t in twists], float),
+                    omega=np.array([t.angular.z for t in twists], float))
+
+
+# --------------------------------------------------------------------------- replay
+
+
+@dataclass(frozen=True)
+class ReplayResult:
+    """A controller's commands on a bag's odometry, with the recorded commands next to them.
+
+    Attributes
+    ----------
+    t : ndarray (N,)
+        Controller time, s: the odometry stamp less the first's (the reference's time zero is the
+        first command, as for the node), or less ``start_stamp``.
+    stamp : ndarray (N,) of int64
+        The odometry stamps, ns.
+    x, y, theta : ndarray (N,)
+        The measurement each step used: m, m, rad (world frame).
+    commands : dict of ndarray (N,)
+        ``v`` (m/s), ``omega`` (rad/s), ``wheel_left``, ``wheel_right`` (rad/s), ``e_x``, ``e_y`` (m),
+        ``x_ref``, ``y_ref`` (m), and the flags ``saturated``, ``near_singular``, ``reference_ended``.
+    recorded_v, recorded_omega : ndarray (N,)
+        The recorded command answering each odometry message (the first one stamped at or after it and
+        before the next), m/s and rad/s; NaN where the bag has none.
+    """
+
+    t: np.ndarray
+    stamp: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    theta: np.ndarray
+    commands: dict
+    recorded_v: np.ndarray
+    recorded_omega: np.ndarray
+
+
+def _heading(series: BagSeries, imu_heading: bool) -> np.ndarray:
+    """The heading of each odometry message, rad, unwrapped: the odometry's, or the IMU's latest at its stamp."""
+    odom = series.odometry
+    if not imu_heading:
+        return np.unwrap(odom.yaw)
+    if series.imu is None:
+        raise FlatrackError(f"{series.source}: imu_heading needs IMU messages; the bag has none")
+    index = np.searchsorted(series.imu.stamp, odom.stamp, side="right") - 1
+    if index[0] < 0:
+        raise FlatrackError(f"{series.source}: imu_heading: no IMU message at or before the first odometry")
+    return np.unwrap(series.imu.yaw[index])
+
+
+def _wheels(series: BagSeries, joints: tuple[str, str] | None) -> np.ndarray | None:
+    """The wheel speeds (rad/s, (N, 2)) of the latest joint state at each odometry stamp (NaN before the
+    first), or None without ``joints`` or joint states."""
+    if joints is None or series.joint_states is None:
+        return None
+    js = series.joint_states
+    try:
+        speeds = np.stack([js.velocity_of(joints[0]), js.velocity_of(joints[1])], axis=1)
+    except KeyError as exc:
+        raise FlatrackError(f"{series.source}: joint states: {exc.args[0]}") from None
+    index = np.searchsorted(js.stamp, series.odometry.stamp, side="right") - 1
+    return np.where((index >= 0)[:, None], speeds[np.maximum(index, 0)], np.nan)
+
+
+def _recorded(series: BagSeries) -> tuple[np.ndarray, np.ndarray]:
+    stamps = series.odometry.stamp
+    nan = np.full(len(stamps), np.nan)
+    if series.commands is None:
+        return nan, nan.copy()
+    cmd = series.commands
+    order = np.argsort(cmd.stamp, kind="stable")
+    cstamp, cv, cw = cmd.stamp[order], cmd.v[order], cmd.omega[order]
+    index = np.searchsorted(cstamp, stamps, side="left")
+    following = np.append(stamps[1:], np.iinfo(np.int64).max)
+    valid = index < len(cstamp)
+    valid[valid] &= cstamp[index[valid]] < following[valid]
+    v, w = nan.copy(), nan.copy()
+    v[valid], w[valid] = cv[index[valid]], cw[index[valid]]
+    return v, w
+
+
+def replay(series: BagSeries, controller, *, velocity: str = "state", imu_heading: bool = False,
+           joints: tuple[str, str] | None = None, start_stamp_ns: int | None = None) -> ReplayResult:
+    """Step ``controller`` on each odometry message of a bag, offline, as the node would have.
+
+    The controller is reset at the first message with the speed state the odometry reports there
+    (``linear.x``, m/s) and stepped at each message's stamp with its pose (heading: the odometry's or,
+    with ``imu_heading``, the IMU's latest at that stamp), the world-frame velocity of its twist with
+    ``velocity = "odometry"``, and the wheel speeds of the latest joint state with ``joints``.
+
+    Parameters
+    ----------
+    series : BagSeries
+        From :func:`read_bag`.
+    controller : Controller
+        Any :class:`flatrack.Controller` (the node's: ``NodeConfig.build_controller()``).
+    velocity : {"state", "odometry"}
+        What the derivative term uses: the controller's speed state, or the odometry twist.
+    imu_heading : bool
+        Heading from the IMU orientation.
+    joints : (str, str), optional
+        Left and right wheel joint names whose speeds go into the measurement.
+    start_stamp_ns : int, optional
+        ROS time of the reference's time zero, ns (default: the first odometry stamp).
+
+    Returns
+    -------
+    ReplayResult
+
+    Raises
+    ------
+    FlatrackError
+        Stamps that go backwards, a stamp before ``start_stamp_ns``, missing IMU or joints, a
+        measurement the controller refuses (one line naming the message).
+    """
+    from flatrack.control.interface import Measurement  # noqa: PLC0415
+
+    if velocity not in ("state", "odometry"):
+        raise FlatrackError(f"replay: velocity must be 'state' or 'odometry', got {velocity!r}")
+    odom = series.odometry
+    stamps = odom.stamp
+    if np.any(np.diff(stamps) < 0):
+        k = int(np.argmax(np.diff(stamps) < 0)) + 1
+        raise FlatrackError(f"{series.source}: odometry message {k}: its stamp is before the previous one's")
+    zero = int(stamps[0]) if start_stamp_ns is None else int(start_stamp_ns)
+    t = (stamps - zero) * 1e-9
+    theta = _heading(series, imu_heading)
+    wheels = _wheels(series, joints)
+    x, y = odom.position[:, 0], odom.position[:, 1]
+    world_v = np.stack([odom.linear[:, 0] * np.cos(theta) - odom.linear[:, 1] * np.sin(theta),
+                        odom.linear[:, 0] * np.sin(theta) + odom.linear[:, 1] * np.cos(theta)], axis=1)
+    names = ("v", "omega", "wheel_left", "wheel_right", "e_x", "e_y", "saturated", "near_singular",
+             "reference_ended")
+    out = {n: np.empty(len(stamps)) for n in names}
+    try:
+        controller.reset(float(t[0]), float(odom.linear[0, 0]))
+    except (ValueError, TypeError) as exc:
+        raise FlatrackError(f"{series.source}: odometry message 0: {exc}") from None
+    for k in range(len(stamps)):
+        fields = {"x": float(x[k]), "y": float(y[k]), "theta": float(theta[k])}
+        if velocity == "odometry":
+            fields["vx"], fields["vy"] = float(world_v[k, 0]), float(world_v[k, 1])
+        if wheels is not None and np.all(np.isfinite(wheels[k])):
+            fields["wheel_left"], fields["wheel_right"] = float(wheels[k, 0]), float(wheels[k, 1])
+        try:
+            cmd = controller.step(float(t[k]), Measurement(**fields))
+        except (ValueError, TypeError, ArithmeticError) as exc:
+            raise FlatrackError(f"{series.source}: odometry message {k} (t = {t[k]:.9g} s): {exc}") from None
+        for n in names:
+            out[n][k] = getattr(cmd, n)
+    for n in ("saturated", "near_singular", "reference_ended"):
+        out[n] = out[n].astype(bool)
+    out["x_ref"], out["y_ref"] = x - out["e_x"], y - out["e_y"]
+    recorded_v, recorded_omega = _recorded(series)
+    return ReplayResult(t=t, stamp=stamps, x=x, y=y, theta=theta, commands=out, recorded_v=recorded_v,
+                        recorded_omega=recorded_omega)
