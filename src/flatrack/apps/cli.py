@@ -21,6 +21,7 @@ from pathlib import Path
 from flatrack import __version__
 from flatrack.apps import analyze, synth_cli
 from flatrack.apps import tune as tune_cli
+from flatrack.apps import replay as replay_cli
 from flatrack.apps import compare as compare_cli
 from flatrack.apps.cli_common import EXIT_FAILURE, EXIT_OK, EXIT_USAGE, check_workers, prepare_out
 from flatrack.apps.sweep import cli as sweep_cli
@@ -82,6 +83,8 @@ def _cmd_run(args) -> int:
 
     scenario = load_scenario(args.scenario)
     out = prepare_out(args.out)
+    if args.bag is not None:
+        _check_bag(args)
     started = time.perf_counter()
     try:
         result = simulate(scenario, backend=args.backend)
@@ -100,6 +103,10 @@ def _cmd_run(args) -> int:
             print(f"flatrack: warning: {text}", file=sys.stderr)
     result.write_metrics(out / "metrics.json")
     result.write_csv(out / "trajectory.csv")
+    if args.bag is not None:
+        from flatrack.ros2.bags import write_run_bag  # noqa: PLC0415
+
+        write_run_bag(result, args.bag, distro=args.bag_distro)
     figures = []
     if not args.no_plots:
         try:
@@ -112,8 +119,19 @@ def _cmd_run(args) -> int:
               f"backend {result.info.get('backend')}, {elapsed:.2f} s wall")
         print(format_metrics(result.metrics))
         written = ["metrics.json", "trajectory.csv"] + [p.name for p in figures]
-        print(f"wrote {', '.join(written)} to {out}")
+        print(f"wrote {', '.join(written)} to {out}" + (f" and the bag {args.bag}" if args.bag else ""))
     return EXIT_OK
+
+
+def _check_bag(args) -> None:
+    """``--bag``: the extra and the output path, checked before the simulation starts."""
+    from flatrack.extras import require  # noqa: PLC0415
+
+    require("rosbags", feature="flatrack run --bag")
+    from flatrack.ros2.bags import check_bag_output, typestore  # noqa: PLC0415
+
+    typestore(args.bag_distro, "--bag-distro")
+    check_bag_output(args.bag)
 
 
 def _plots(result, out: Path, quiet: bool) -> list[Path]:
@@ -173,6 +191,11 @@ def build_parser() -> argparse.ArgumentParser:
                           "others; python; or c: the compiled core (sampled mode) (default: %(default)s)")
     run.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     run.add_argument("--quiet", "-q", action="store_true", help="print nothing on success")
+    run.add_argument("--bag", metavar="OUT.mcap", help="also write the run as a ROS 2 bag (MCAP): odometry, "
+                                                      "reference path, commands, joint states, TF (docs/ros2_bags.md)")
+    run.add_argument("--bag-distro", default="jazzy", metavar="DISTRO",
+                     help="humble or jazzy: the ROS 2 message definitions and type hashes of the bag "
+                          "(default: %(default)s)")
     run.set_defaults(func=_cmd_run)
 
     paper = sub.add_parser("paper", help="reproduce every simulation case of the paper",
@@ -194,6 +217,7 @@ def build_parser() -> argparse.ArgumentParser:
     analyze.register(sub)
     compare_cli.register(sub)
     tune_cli.register(sub)
+    replay_cli.register(sub)
     return parser
 
 

@@ -1,9 +1,10 @@
 """ROS 2 bags (MCAP) in and out: a run written as a bag, a bag read into time series, a controller replayed on one.
 
-- :func:`write_run_bag`: a :class:`~flatrack.simulation.result.SimulationResult` as one MCAP file
-  with the ``ros2`` profile and the rosbag2 metadata inside, as ``ros2 bag record`` (storage
-  ``mcap``) writes it, which ``ros2 bag play OUT.mcap`` and Foxglove open: odometry, the
-  reference as a path and per-step pose, commands, wheel joint states and TF.
+- :func:`write_run_bag`: a :class:`~flatrack.simulation.result.SimulationResult` as a ROS 2 bag:
+  one MCAP file with the ``ros2`` profile and the rosbag2 metadata inside, or a bag folder
+  (``metadata.yaml`` and the MCAP file) as ``ros2 bag record -s mcap`` writes it, for ``ros2 bag
+  play`` and Foxglove: odometry, the reference as a path and per-step pose, commands, wheel joint
+  states and TF.
 - :func:`read_bag`: odometry (and IMU, joint states, commands where present) of a bag as NumPy
   arrays with their stamps, bounded against hostile files (see below).
 - :func:`replay`: a controller stepped offline on a bag's odometry, with the commands it would
@@ -37,14 +38,16 @@ import numpy as np
 
 from flatrack.core.limits import (MAX_BAG_BYTES, MAX_BAG_CHUNK_BYTES, MAX_BAG_JOINTS, MAX_BAG_MESSAGES,
                                   count_text)
+from flatrack.core.parameters import default
 from flatrack.errors import FlatrackError, ScenarioError
 from flatrack.extras import require
+from flatrack.ros2.config import NodeConfig, resolve_topic
+from flatrack.ros2.messages import DISTROS
 
 __all__ = ["BagNames", "Odometry", "Imu", "JointStates", "Commands", "BagSeries", "ReplayResult",
-           "DISTROS", "write_run_bag", "read_bag", "replay", "yaw_of", "quaternion_of"]
+           "write_run_bag", "check_bag_output", "typestore", "read_bag", "replay", "replay_node", "yaw_of", "quaternion_of",
+           "PLAN_MAX_POSES"]
 
-#: ROS 2 distribution -> the rosbags typestore of its message definitions (and type hashes).
-DISTROS = {"humble": "ROS2_HUMBLE", "jazzy": "ROS2_JAZZY"}
 #: The rosbag2 metadata version written: Jazzy's.
 _BAG_VERSION = 8
 #: Poses of the written ``nav_msgs/Path`` at most (the reference is sampled evenly in time).
@@ -60,9 +63,16 @@ _POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
 _TF = "tf2_msgs/msg/TFMessage"
 
 
+def _node_topic(key: str) -> str:
+    """A node file's default topic, fully qualified in the default namespace."""
+    return resolve_topic(default(f"node.topics.{key}"), default("node.namespace"))
+
+
 @dataclass(frozen=True)
 class BagNames:
-    """Topic names, frame ids and wheel joint names of a bag (those of a node file's defaults).
+    """Topic names, frame ids and wheel joint names of a bag: a node file's defaults (``/odom``,
+    ``/cmd_vel``, ``/plan``, frames ``odom`` and ``base_link``, TurtleBot3's wheel joints), and ROS 2's
+    usual ``/joint_states``, ``/imu`` and ``/tf``.
 
     Attributes
     ----------
@@ -76,17 +86,25 @@ class BagNames:
         The wheels' joint names.
     """
 
-    odom: str = "/odom"
-    cmd_vel: str = "/cmd_vel"
-    plan: str = "/plan"
+    odom: str = _node_topic("odom")
+    cmd_vel: str = _node_topic("cmd_vel")
+    plan: str = _node_topic("plan")
     reference: str = "/flatrack/reference"
     joint_states: str = "/joint_states"
     imu: str = "/imu"
     tf: str = "/tf"
-    world: str = "odom"
-    base: str = "base_link"
-    left: str = "wheel_left_joint"
-    right: str = "wheel_right_joint"
+    world: str = default("node.frames.world")
+    base: str = default("node.frames.base")
+    left: str = default("node.joints.left")
+    right: str = default("node.joints.right")
+
+    @classmethod
+    def of(cls, config: NodeConfig) -> "BagNames":
+        """The names a node with ``config`` uses (its topics where it has them, else these defaults)."""
+        t, d = config.topics, cls()
+        return cls(odom=t.odom, cmd_vel=t.cmd_vel, plan=t.plan or d.plan, joint_states=t.joint_states or d.joint_states,
+                   imu=t.imu or d.imu, world=config.frames.world, base=config.frames.base, left=config.joints.left,
+                   right=config.joints.right)
 
 
 # --------------------------------------------------------------------------- small helpers
@@ -112,11 +130,12 @@ def _rosbags(feature: str):
     return rosbag2, typesys
 
 
-def _typestore(distro: str, feature: str):
+def typestore(distro: str, feature: str = "a ROS 2 bag"):
+    """The rosbags typestore of ``distro``'s message definitions; one FlatrackError line for another distro."""
     if distro not in DISTROS:
         raise FlatrackError(f"{feature}: distro must be one of {', '.join(DISTROS)}, got {distro!r}")
     _, typesys = _rosbags(feature)
-    return typesys.get_typestore(getattr(typesys.Stores, DISTROS[distro]))
+    return typesys.get_typestore(getattr(typesys.Stores, f"ROS2_{distro.upper()}"))
 
 
 def _stamp(types, ns: int):
@@ -128,8 +147,9 @@ def _stamp(types, ns: int):
 
 
 def check_bag_output(path: str | Path, option: str = "--bag") -> Path:
-    """``path`` as a bag output, checked before any work starts: its folder exists and is writable and
-    the name is not a directory (an existing file or symbolic link there is replaced, never followed).
+    """``path`` as a bag output, checked before any work starts: its folder exists and is writable; a name
+    ending in ``.mcap`` is a file (an existing file or symbolic link there is replaced, never followed),
+    another name a bag folder as ``ros2 bag record -o`` makes, which must not exist yet.
 
     Raises
     ------
@@ -138,14 +158,18 @@ def check_bag_output(path: str | Path, option: str = "--bag") -> Path:
     """
     target = Path(path)
     if target.name in ("", ".", ".."):
-        raise FlatrackError(f"{option} {path}: give a file name (OUT.mcap)")
+        raise FlatrackError(f"{option} {path}: give a file name (OUT.mcap) or a new folder name")
     folder = target.parent
     if not folder.is_dir():
         raise FlatrackError(f"{option} {path}: the folder {folder} does not exist")
-    if target.is_dir() and not target.is_symlink():
-        raise FlatrackError(f"{option} {path}: is a directory, not a file")
     if not os.access(folder, os.W_OK | os.X_OK):
         raise FlatrackError(f"{option} {path}: the folder {folder} is not writable")
+    if target.suffix == ".mcap":
+        if target.is_dir() and not target.is_symlink():
+            raise FlatrackError(f"{option} {path}: is a directory, not a file")
+    elif os.path.lexists(target):
+        raise FlatrackError(f"{option} {path}: exists already (a bag folder is never overwritten; "
+                            f"give a new name, or OUT.mcap for one file)")
     return target
 
 
@@ -292,9 +316,10 @@ def write_run_bag(result, path: str | Path, *, distro: str = "jazzy", names: Bag
     result : SimulationResult
         The run (any mode).
     path : str or Path
-        The file to write (``OUT.mcap``). It is written to a private temporary folder next to it and
-        renamed into place: an existing file or symbolic link of that name is replaced, never followed;
-        a failure leaves no partial file.
+        ``OUT.mcap``: one MCAP file; another name: a new bag folder (``metadata.yaml`` and
+        ``NAME.mcap``, as ``ros2 bag record -o NAME`` writes). Either is written in a private temporary
+        folder next to it and renamed into place: an existing file or symbolic link named ``OUT.mcap``
+        is replaced, never followed; an existing folder is never overwritten; a failure leaves nothing.
     distro : {"humble", "jazzy"}
         Whose message definitions and type hashes the bag records.
     names : BagNames, optional
@@ -316,7 +341,7 @@ def write_run_bag(result, path: str | Path, *, distro: str = "jazzy", names: Bag
         The file system failed while writing.
     """
     feature = "a ROS 2 bag (--bag)"
-    store = _typestore(distro, feature)
+    store = typestore(distro, feature)
     rosbag2, _ = _rosbags(feature)
     from rosbags import interfaces  # noqa: PLC0415
 
@@ -326,10 +351,13 @@ def write_run_bag(result, path: str | Path, *, distro: str = "jazzy", names: Bag
     msgs = _Messages(store, names)
     folder = Path(tempfile.mkdtemp(prefix=f".tmp-{os.getpid()}-bag-", dir=target.parent))
     try:
-        bagdir = folder / "bag"
+        bagdir = folder / (target.stem if target.suffix == ".mcap" else target.name)
         with rosbag2.Writer(bagdir, version=_BAG_VERSION, storage_plugin=rosbag2.StoragePlugin.MCAP) as writer:
             _write_messages(writer, store, msgs, series, interfaces)
-        os.replace(bagdir / "bag.mcap", target)
+        if target.suffix == ".mcap":
+            os.replace(bagdir / f"{bagdir.name}.mcap", target)
+        else:
+            os.rename(bagdir, target)       # a folder created meanwhile under that name makes this fail
     finally:
         shutil.rmtree(folder, ignore_errors=True)
     return target
@@ -501,6 +529,27 @@ def _open_bag(path: Path):
         raise
 
 
+def _storage_file(path: Path) -> Path:
+    """``path``, or the one MCAP file of a bag folder (not a symbolic link) at ``path``."""
+    try:
+        info = os.lstat(path)
+    except OSError:
+        return path                          # _open_bag says what is wrong
+    if not stat.S_ISDIR(info.st_mode):
+        return path
+    found = []
+    with os.scandir(path) as entries:
+        for entry in entries:
+            if entry.name.endswith(".mcap"):
+                found.append(Path(entry.path))
+                if len(found) > 1:
+                    raise ScenarioError(str(path), "", "a bag folder of several MCAP files (a split bag): give one "
+                                                       "of its files")
+    if not found:
+        raise ScenarioError(str(path), "", "cannot read (a directory without an MCAP file, not a bag)")
+    return found[0]
+
+
 def _reader_class(rosbag2):
     """An MCAP reader of rosbags on an already opened, checked file that refuses unindexed files
     (which rosbags would scan, decompressing chunks before any bound is checked)."""
@@ -606,7 +655,7 @@ def read_bag(path: str | Path, *, names: BagNames | None = None, distro: str = "
     Parameters
     ----------
     path : str or Path
-        The ``.mcap`` file (a rosbag2 bag folder's storage file, or one written by :func:`write_run_bag`).
+        An ``.mcap`` file, or a bag folder holding one (``ros2 bag record -s mcap``, :func:`write_run_bag`).
     names : BagNames, optional
         Which topics to read (default: ``/odom``, ``/imu``, ``/joint_states``, ``/cmd_vel``); only the
         odometry topic is required.
@@ -625,10 +674,10 @@ def read_bag(path: str | Path, *, names: BagNames | None = None, distro: str = "
         message type, a message that does not decode. MissingExtraError without ``[ros2]``.
     """
     feature = "reading a ROS 2 bag"
-    store = _typestore(distro, feature)
+    store = typestore(distro, feature)
     rosbag2, _ = _rosbags(feature)
     names = names or BagNames()
-    path = Path(path)
+    path = _storage_file(Path(path))
     name = str(path)
     fh = _open_bag(path)
     reader = _reader_class(rosbag2)(fh, name)
@@ -915,3 +964,21 @@ def replay(series: BagSeries, controller, *, velocity: str = "state", imu_headin
     recorded_v, recorded_omega = _recorded(series)
     return ReplayResult(t=t, stamp=stamps, x=x, y=y, theta=theta, commands=out, recorded_v=recorded_v,
                         recorded_omega=recorded_omega)
+
+
+def replay_node(series: BagSeries, config: NodeConfig) -> ReplayResult:
+    """:func:`replay` with the node's controller and measurement settings (``velocity``, ``imu_heading``,
+    the wheel joints when it subscribes joint states, ``reference.start_stamp``).
+
+    Raises
+    ------
+    FlatrackError
+        ``reference.source = "path"`` (the replay tracks a scenario's trajectory), or as :func:`replay`.
+    """
+    if config.reference.trajectory is None:
+        raise FlatrackError(f"{config.source}: reference.source = \"path\": the replay tracks a scenario's "
+                            f"trajectory (reference.source = \"scenario\")")
+    joints = (config.joints.left, config.joints.right) if config.topics.joint_states else None
+    start = config.reference.start_stamp
+    return replay(series, config.build_controller(), velocity=config.velocity, imu_heading=config.imu_heading,
+                  joints=joints, start_stamp_ns=None if start is None else int(round(start * 1e9)))
