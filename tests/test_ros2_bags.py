@@ -361,7 +361,7 @@ def test_the_replay_feeds_the_odometry_twist_the_imu_heading_and_the_wheels_when
 def test_flatrack_run_bag_and_flatrack_replay_on_the_command_line(tmp_path, capsys):
     _scenario(tmp_path)
     (tmp_path / "node.toml").write_text(NODE.format(a=1.2))
-    bag = tmp_path / "cli.mcap"
+    bag = tmp_path / "cli $\\frac{a$.mcap"                # shown as typed in the figure titles (no mathtext)
     assert main(["run", str(tmp_path / "scenario.toml"), "--out", str(tmp_path / "out"), "--no-plots", "-q",
                  "--bag", str(bag)]) == 0
     assert main(["replay", str(bag), str(tmp_path / "node.toml"), "--out", str(tmp_path / "rep")]) == 0
@@ -510,3 +510,35 @@ def test_wrong_types_missing_odometry_and_undecodable_messages_are_one_line(tmp_
         with pytest.raises(ScenarioError) as info:
             bags.read_bag(_bag_with(folder, topic, msgtype, data))
         assert words in str(info.value) and "\n" not in str(info.value)
+
+
+def _with_odometry(series, **changes):
+    from dataclasses import replace
+
+    return bags.BagSeries(series.source, replace(series.odometry, **changes), series.imu, series.joint_states,
+                          series.commands, series.topics)
+
+
+def test_the_node_rules_a_gap_restarts_from_rest_older_stamps_are_dropped_other_frames_refused(run):
+    tmp, scenario, _, bag = run
+    config = load_node_config(tmp / "node.toml")
+    series = bags.read_bag(bag)
+    # A 1 s gap (longer than the 0.5 s timeout) in the receive times before message 100: the node goes
+    # stale and restarts the controller from rest at that time; the oracle does the same by hand.
+    log = series.odometry.log_time.copy()
+    log[100:] += 10 ** 9
+    gapped = bags.replay_node(_with_odometry(series, log_time=log), config)
+    assert np.flatnonzero(gapped.commands["restarted"]).tolist() == [100]
+    fresh = config.build_controller()
+    fresh.reset(gapped.t[100], 0.0)
+    m = flatrack.Measurement(gapped.x[100], gapped.y[100], gapped.theta[100])
+    assert gapped.commands["omega"][100] == fresh.step(gapped.t[100], m).omega    # same calls: exact
+    plain = bags.replay_node(series, config)
+    assert not plain.commands["restarted"].any() and plain.commands["v"][100] != gapped.commands["v"][100]
+    # A repeated stamp is dropped, as the node drops it.
+    stamp = series.odometry.stamp.copy()
+    stamp[50] = stamp[49]
+    dropped = bags.replay_node(_with_odometry(series, stamp=stamp), config)
+    assert dropped.dropped == 1 and len(dropped.t) == len(stamp) - 1 and 49 * 0.02 in list(np.round(dropped.t, 12))
+    with pytest.raises(FlatrackError, match="in frame 'map', not node.frames.world = 'odom'"):
+        bags.replay_node(_with_odometry(series, frame_id="map"), config)

@@ -32,13 +32,15 @@ __all__ = ["register", "handler", "replay_metrics", "write_replay_csv", "plot_re
 
 #: Columns of ``replay.csv``, in order.
 CSV_COLUMNS = ("t", "stamp_ns", "x", "y", "theta", "x_ref", "y_ref", "e_x", "e_y", "v", "omega", "wheel_left",
-               "wheel_right", "v_recorded", "omega_recorded", "saturated", "near_singular", "reference_ended")
+               "wheel_right", "v_recorded", "omega_recorded", "saturated", "near_singular", "reference_ended",
+               "restarted")
 
 #: Unit of each column of ``replay.csv`` and each metric of ``replay.json``.
 UNITS = {"t": "s", "stamp_ns": "ns", "x": "m", "y": "m", "theta": "rad", "x_ref": "m", "y_ref": "m", "e_x": "m",
          "e_y": "m", "v": "m/s", "omega": "rad/s", "wheel_left": "rad/s", "wheel_right": "rad/s",
          "v_recorded": "m/s", "omega_recorded": "rad/s", "saturated": "-", "near_singular": "-",
-         "reference_ended": "-", "steps": "-", "duration_s": "s", "odometry_rate_hz": "Hz",
+         "reference_ended": "-", "restarted": "-", "steps": "-", "odometry_dropped": "-", "restarts": "-",
+         "duration_s": "s", "odometry_rate_hz": "Hz",
          "recorded_commands": "-", "v_max_abs_diff_m_s": "m/s", "v_rms_diff_m_s": "m/s",
          "omega_max_abs_diff_rad_s": "rad/s", "omega_rms_diff_rad_s": "rad/s", "max_error_m": "m",
          "rms_error_m": "m", "final_error_m": "m", "time_saturated_s": "s", "time_near_singular_s": "s",
@@ -109,6 +111,7 @@ def replay_metrics(result) -> dict:
         "steps": int(len(t)), "duration_s": float(t[-1] - t[0]),
         "odometry_rate_hz": float(1.0 / np.median(np.diff(t))) if len(t) > 1 and np.median(np.diff(t)) > 0 else None,
         "recorded_commands": int(np.count_nonzero(np.isfinite(result.recorded_v))),
+        "odometry_dropped": result.dropped, "restarts": int(np.count_nonzero(c["restarted"])),
         "v_max_abs_diff_m_s": v_max, "v_rms_diff_m_s": v_rms,
         "omega_max_abs_diff_rad_s": w_max, "omega_rms_diff_rad_s": w_rms,
         "max_error_m": float(np.max(error)), "rms_error_m": float(np.sqrt(np.mean(error ** 2))),
@@ -141,7 +144,7 @@ def write_replay_csv(result, path: Path) -> Path:
     columns = {"t": result.t, "stamp_ns": result.stamp, "x": result.x, "y": result.y, "theta": result.theta,
                **{k: c[k] for k in ("x_ref", "y_ref", "e_x", "e_y", "v", "omega", "wheel_left", "wheel_right")},
                "v_recorded": result.recorded_v, "omega_recorded": result.recorded_omega,
-               **{k: c[k].astype(int) for k in ("saturated", "near_singular", "reference_ended")}}
+               **{k: c[k].astype(int) for k in ("saturated", "near_singular", "reference_ended", "restarted")}}
     path = Path(path)
     with _replacing(path) as fh:
         writer = csv.writer(fh)
@@ -163,7 +166,7 @@ def _write_metrics(metrics: dict, path: Path) -> Path:
 def plot_replay(result, out: Path, title: str) -> list[Path]:
     """``replay_commands.png`` (v, omega: replayed solid, recorded dashed) and ``replay_path.png`` (the
     odometry path on the reference, equal axes, m) in ``out``; ``title`` is shown as typed."""
-    from flatrack.apps.plotting import new_figure, plain_text, save_figure  # noqa: PLC0415
+    from flatrack.apps.plotting import FigureData, new_figure, plain_text, plot_path, save_figure  # noqa: PLC0415
 
     c = result.commands
     fig, axes = new_figure((7.0, 5.0), 2, 1, sharex=True)
@@ -178,14 +181,8 @@ def plot_replay(result, out: Path, title: str) -> list[Path]:
     axes[1].set_xlabel("t [s]")
     axes[0].set_title(plain_text(f"{title}: commands"))
     commands = save_figure(fig, Path(out) / "replay_commands.png")
-    fig, ax = new_figure((6.0, 5.0))
-    ax.plot(c["x_ref"], c["y_ref"], "k--", lw=1.2, label="reference")
-    ax.plot(result.x, result.y, color="tab:blue", lw=1.5, label="odometry")
-    ax.plot(result.x[0], result.y[0], "o", color="tab:blue", ms=5)
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="best", fontsize=8)
-    ax.set_title(plain_text(f"{title}: path (o = start)"))
-    return [commands, save_figure(fig, Path(out) / "replay_path.png")]
+    reference = np.full((len(result.t), 3, 2), np.nan)      # the path figure reads positions only
+    reference[:, 0, 0], reference[:, 0, 1] = c["x_ref"], c["y_ref"]
+    data = FigureData(result.t, result.x, result.y, c["v"], result.theta, np.stack([c["e_x"], c["e_y"]], 1), None,
+                      reference)
+    return [commands, plot_path({"odometry": data}, Path(out) / "replay_path.png", f"{title}: path (o = start)")]

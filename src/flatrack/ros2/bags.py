@@ -33,6 +33,7 @@ import stat
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -41,11 +42,13 @@ from flatrack.core.limits import (MAX_BAG_BYTES, MAX_BAG_CHUNK_BYTES, MAX_BAG_JO
 from flatrack.core.parameters import default
 from flatrack.errors import FlatrackError, ScenarioError
 from flatrack.extras import require
+from flatrack.io.files import describe_mode
+from flatrack.ros2 import convert
 from flatrack.ros2.config import NodeConfig, resolve_topic
 from flatrack.ros2.messages import DISTROS
 
 __all__ = ["BagNames", "Odometry", "Imu", "JointStates", "Commands", "BagSeries", "ReplayResult",
-           "write_run_bag", "check_bag_output", "typestore", "read_bag", "replay", "replay_node", "yaw_of", "quaternion_of",
+           "write_run_bag", "check_bag_output", "typestore", "read_bag", "replay", "replay_node",
            "PLAN_MAX_POSES"]
 
 #: The rosbag2 metadata version written: Jazzy's.
@@ -108,18 +111,6 @@ class BagNames:
 
 
 # --------------------------------------------------------------------------- small helpers
-
-
-def yaw_of(qx, qy, qz, qw):
-    """Heading (rad, CCW about z, in ``(-pi, pi]``) of quaternions (arrays or floats), ZYX convention."""
-    return np.arctan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
-
-
-def quaternion_of(yaw):
-    """Quaternions ``(x, y, z, w)`` of a rotation by ``yaw`` (rad) about z: array (N, 4)."""
-    half = 0.5 * np.asarray(yaw, float)
-    zero = np.zeros_like(half)
-    return np.stack([zero, zero, np.sin(half), np.cos(half)], axis=-1)
 
 
 def _rosbags(feature: str):
@@ -238,10 +229,9 @@ class _Messages:
 
     def pose(self, x: float, y: float, yaw: float):
         T = self.types
-        q = quaternion_of(yaw)
+        qx, qy, qz, qw = convert.quaternion_of(float(yaw))
         return T["geometry_msgs/msg/Pose"](position=T["geometry_msgs/msg/Point"](x=float(x), y=float(y), z=0.0),
-                                           orientation=T["geometry_msgs/msg/Quaternion"](
-                                               x=0.0, y=0.0, z=float(q[2]), w=float(q[3])))
+                                           orientation=T["geometry_msgs/msg/Quaternion"](x=qx, y=qy, z=qz, w=qw))
 
     def twist(self, v: float, omega: float):
         T = self.types
@@ -261,10 +251,10 @@ class _Messages:
 
     def transform(self, s: _RunSeries, k: int):
         T, n = self.types, self.names
-        q = quaternion_of(s.theta[k])
+        qx, qy, qz, qw = convert.quaternion_of(float(s.theta[k]))
         moved = T["geometry_msgs/msg/Transform"](
             translation=T["geometry_msgs/msg/Vector3"](x=float(s.x[k]), y=float(s.y[k]), z=0.0),
-            rotation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=float(q[2]), w=float(q[3])))
+            rotation=T["geometry_msgs/msg/Quaternion"](x=qx, y=qy, z=qz, w=qw))
         stamped = T["geometry_msgs/msg/TransformStamped"](header=self.header(s.stamps[k], n.world),
                                                           child_frame_id=n.base, transform=moved)
         return T[_TF](transforms=[stamped])
@@ -490,12 +480,7 @@ def _size_text(size: int) -> str:
 
 
 def _describe(mode: int) -> str:
-    for test, text in ((stat.S_ISLNK, "a symbolic link"), (stat.S_ISDIR, "a directory"),
-                       (stat.S_ISFIFO, "a FIFO (named pipe)"), (stat.S_ISCHR, "a character device"),
-                       (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket")):
-        if test(mode):
-            return text
-    return "a special file"
+    return "a symbolic link" if stat.S_ISLNK(mode) else describe_mode(mode)
 
 
 def _checked(name: str, info: os.stat_result) -> None:
@@ -768,7 +753,8 @@ def _odometry(items) -> Odometry:
     msgs = [m for _, m in items]
     q = _quaternions([m.pose.pose.orientation for m in msgs])
     return Odometry(stamp=stamp, log_time=log, position=_vectors([m.pose.pose.position for m in msgs]),
-                    orientation=q, yaw=yaw_of(*q.T), linear=_vectors([m.twist.twist.linear for m in msgs]),
+                    orientation=q, yaw=np.array([convert.yaw_of(m.pose.pose.orientation) for m in msgs]),
+                    linear=_vectors([m.twist.twist.linear for m in msgs]),
                     angular=_vectors([m.twist.twist.angular for m in msgs]),
                     pose_covariance=np.array([m.pose.covariance for m in msgs], float).reshape(-1, 6, 6),
                     twist_covariance=np.array([m.twist.covariance for m in msgs], float).reshape(-1, 6, 6),
@@ -779,7 +765,7 @@ def _imu(items) -> Imu:
     stamp, log = _times(items)
     msgs = [m for _, m in items]
     q = _quaternions([m.orientation for m in msgs])
-    return Imu(stamp=stamp, log_time=log, orientation=q, yaw=yaw_of(*q.T),
+    return Imu(stamp=stamp, log_time=log, orientation=q, yaw=np.array([convert.yaw_of(m.orientation) for m in msgs]),
                angular_velocity=_vectors([m.angular_velocity for m in msgs]),
                linear_acceleration=_vectors([m.linear_acceleration for m in msgs]), frame_id=msgs[0].header.frame_id)
 
@@ -824,15 +810,19 @@ class ReplayResult:
         Controller time, s: the odometry stamp less the first's (the reference's time zero is the
         first command, as for the node), or less ``start_stamp``.
     stamp : ndarray (N,) of int64
-        The odometry stamps, ns.
+        The stamps of the odometry messages stepped on, ns.
     x, y, theta : ndarray (N,)
-        The measurement each step used: m, m, rad (world frame).
+        The measurement each step used: m, m, rad (world frame; heading in ``[-pi, pi]``).
     commands : dict of ndarray (N,)
         ``v`` (m/s), ``omega`` (rad/s), ``wheel_left``, ``wheel_right`` (rad/s), ``e_x``, ``e_y`` (m),
-        ``x_ref``, ``y_ref`` (m), and the flags ``saturated``, ``near_singular``, ``reference_ended``.
+        ``x_ref``, ``y_ref`` (m), and the flags ``saturated``, ``near_singular``, ``reference_ended``,
+        ``restarted`` (the controller restarted from rest after an odometry gap).
     recorded_v, recorded_omega : ndarray (N,)
         The recorded command answering each odometry message (the first one stamped at or after it and
         before the next), m/s and rad/s; NaN where the bag has none.
+    dropped : int
+        Odometry messages skipped because their stamp was not later than an earlier one's (as the node
+        drops them).
     """
 
     t: np.ndarray
@@ -843,24 +833,40 @@ class ReplayResult:
     commands: dict
     recorded_v: np.ndarray
     recorded_omega: np.ndarray
+    dropped: int = 0
 
 
-def _heading(series: BagSeries, imu_heading: bool) -> np.ndarray:
-    """The heading of each odometry message, rad, unwrapped: the odometry's, or the IMU's latest at its stamp."""
-    odom = series.odometry
+def _odometry_message(odom: Odometry, k: int) -> SimpleNamespace:
+    """Odometry message ``k`` with the fields :func:`flatrack.ros2.convert.odometry_measurement` reads."""
+    ns = SimpleNamespace
+    sec, nanosec = divmod(int(odom.stamp[k]), 1_000_000_000)
+    (px, py, pz), (qx, qy, qz, qw) = odom.position[k].tolist(), odom.orientation[k].tolist()
+    lx, ly, lz = odom.linear[k].tolist()
+    return ns(header=ns(stamp=ns(sec=sec, nanosec=nanosec)),
+              pose=ns(pose=ns(position=ns(x=px, y=py, z=pz), orientation=ns(x=qx, y=qy, z=qz, w=qw))),
+              twist=ns(twist=ns(linear=ns(x=lx, y=ly, z=lz))))
+
+
+def _latest(stamps: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """Index of the latest of ``stamps`` (sorted) at or before each of ``at``; -1 before the first."""
+    return np.searchsorted(stamps, at, side="right") - 1
+
+
+def _headings(series: BagSeries, stamps: np.ndarray, imu_heading: bool):
+    """The IMU's heading (rad) at each odometry stamp with ``imu_heading``, else None."""
     if not imu_heading:
-        return np.unwrap(odom.yaw)
+        return None
     if series.imu is None:
         raise FlatrackError(f"{series.source}: imu_heading needs IMU messages; the bag has none")
-    index = np.searchsorted(series.imu.stamp, odom.stamp, side="right") - 1
+    index = _latest(series.imu.stamp, stamps)
     if index[0] < 0:
         raise FlatrackError(f"{series.source}: imu_heading: no IMU message at or before the first odometry")
-    return np.unwrap(series.imu.yaw[index])
+    return series.imu.yaw[index]
 
 
-def _wheels(series: BagSeries, joints: tuple[str, str] | None) -> np.ndarray | None:
+def _wheels(series: BagSeries, stamps: np.ndarray, joints: tuple[str, str] | None) -> np.ndarray | None:
     """The wheel speeds (rad/s, (N, 2)) of the latest joint state at each odometry stamp (NaN before the
-    first), or None without ``joints`` or joint states."""
+    first or where it lacks one), or None without ``joints`` or joint states."""
     if joints is None or series.joint_states is None:
         return None
     js = series.joint_states
@@ -868,12 +874,12 @@ def _wheels(series: BagSeries, joints: tuple[str, str] | None) -> np.ndarray | N
         speeds = np.stack([js.velocity_of(joints[0]), js.velocity_of(joints[1])], axis=1)
     except KeyError as exc:
         raise FlatrackError(f"{series.source}: joint states: {exc.args[0]}") from None
-    index = np.searchsorted(js.stamp, series.odometry.stamp, side="right") - 1
+    index = _latest(js.stamp, stamps)
     return np.where((index >= 0)[:, None], speeds[np.maximum(index, 0)], np.nan)
 
 
-def _recorded(series: BagSeries) -> tuple[np.ndarray, np.ndarray]:
-    stamps = series.odometry.stamp
+def _recorded(series: BagSeries, stamps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The recorded command answering each odometry stamp: the first stamped at or after it and before the next."""
     nan = np.full(len(stamps), np.nan)
     if series.commands is None:
         return nan, nan.copy()
@@ -889,29 +895,42 @@ def _recorded(series: BagSeries) -> tuple[np.ndarray, np.ndarray]:
     return v, w
 
 
+_REPLAYED = ("v", "omega", "wheel_left", "wheel_right", "e_x", "e_y", "saturated", "near_singular",
+             "reference_ended")
+
+
 def replay(series: BagSeries, controller, *, velocity: str = "state", imu_heading: bool = False,
-           joints: tuple[str, str] | None = None, start_stamp_ns: int | None = None) -> ReplayResult:
+           joints: tuple[str, str] | None = None, start_stamp_ns: int | None = None, u0: float | None = None,
+           odom_timeout_s: float | None = None, restart=None) -> ReplayResult:
     """Step ``controller`` on each odometry message of a bag, offline, as the node would have.
 
-    The controller is reset at the first message with the speed state the odometry reports there
-    (``linear.x``, m/s) and stepped at each message's stamp with its pose (heading: the odometry's or,
-    with ``imu_heading``, the IMU's latest at that stamp), the world-frame velocity of its twist with
-    ``velocity = "odometry"``, and the wheel speeds of the latest joint state with ``joints``.
+    The measurement of each message is :func:`flatrack.ros2.convert.odometry_measurement`'s (the node's):
+    the pose, with ``velocity = "odometry"`` the twist turned into the world frame, with ``imu_heading``
+    the IMU's heading at that stamp, with ``joints`` the wheel speeds of the latest joint state. A
+    message whose stamp is not later than an earlier one's is dropped, as the node drops it.
 
     Parameters
     ----------
     series : BagSeries
         From :func:`read_bag`.
     controller : Controller
-        Any :class:`flatrack.Controller` (the node's: ``NodeConfig.build_controller()``).
+        Any :class:`flatrack.Controller`, reset here at the first message.
     velocity : {"state", "odometry"}
         What the derivative term uses: the controller's speed state, or the odometry twist.
     imu_heading : bool
         Heading from the IMU orientation.
     joints : (str, str), optional
-        Left and right wheel joint names whose speeds go into the measurement.
+        Left and right wheel joint names whose speeds (rad/s) go into the measurement.
     start_stamp_ns : int, optional
         ROS time of the reference's time zero, ns (default: the first odometry stamp).
+    u0 : float, optional
+        Initial speed state, m/s (default: the first odometry's ``twist.linear.x``).
+    odom_timeout_s : float, optional
+        With ``restart``: after a gap longer than this between two odometry messages (by bag receive
+        time, as the node's timeout is by arrival), the controller is ``restart()``-ed from rest at the
+        next message's time, as the node restarts it when odometry returns.
+    restart : callable, optional
+        Returns a fresh controller.
 
     Returns
     -------
@@ -920,65 +939,71 @@ def replay(series: BagSeries, controller, *, velocity: str = "state", imu_headin
     Raises
     ------
     FlatrackError
-        Stamps that go backwards, a stamp before ``start_stamp_ns``, missing IMU or joints, a
-        measurement the controller refuses (one line naming the message).
+        A stamp before ``start_stamp_ns``, missing IMU or joints, a measurement the controller refuses
+        (one line naming the message).
     """
-    from flatrack.control.interface import Measurement  # noqa: PLC0415
-
     if velocity not in ("state", "odometry"):
         raise FlatrackError(f"replay: velocity must be 'state' or 'odometry', got {velocity!r}")
     odom = series.odometry
-    stamps = odom.stamp
-    if np.any(np.diff(stamps) < 0):
-        k = int(np.argmax(np.diff(stamps) < 0)) + 1
-        raise FlatrackError(f"{series.source}: odometry message {k}: its stamp is before the previous one's")
+    kept = np.concatenate([[True], odom.stamp[1:] > np.maximum.accumulate(odom.stamp)[:-1]])
+    index = np.flatnonzero(kept)
+    stamps = odom.stamp[index]
     zero = int(stamps[0]) if start_stamp_ns is None else int(start_stamp_ns)
     t = (stamps - zero) * 1e-9
-    theta = _heading(series, imu_heading)
-    wheels = _wheels(series, joints)
-    x, y = odom.position[:, 0], odom.position[:, 1]
-    world_v = np.stack([odom.linear[:, 0] * np.cos(theta) - odom.linear[:, 1] * np.sin(theta),
-                        odom.linear[:, 0] * np.sin(theta) + odom.linear[:, 1] * np.cos(theta)], axis=1)
-    names = ("v", "omega", "wheel_left", "wheel_right", "e_x", "e_y", "saturated", "near_singular",
-             "reference_ended")
-    out = {n: np.empty(len(stamps)) for n in names}
-    try:
-        controller.reset(float(t[0]), float(odom.linear[0, 0]))
-    except (ValueError, TypeError) as exc:
-        raise FlatrackError(f"{series.source}: odometry message 0: {exc}") from None
-    for k in range(len(stamps)):
-        fields = {"x": float(x[k]), "y": float(y[k]), "theta": float(theta[k])}
-        if velocity == "odometry":
-            fields["vx"], fields["vy"] = float(world_v[k, 0]), float(world_v[k, 1])
-        if wheels is not None and np.all(np.isfinite(wheels[k])):
-            fields["wheel_left"], fields["wheel_right"] = float(wheels[k, 0]), float(wheels[k, 1])
+    heading, wheels = _headings(series, stamps, imu_heading), _wheels(series, stamps, joints)
+    gaps = np.zeros(len(index), bool)
+    if odom_timeout_s is not None and restart is not None:
+        gaps[1:] = np.diff(odom.log_time[index]) * 1e-9 > odom_timeout_s
+    out = {n: np.empty(len(index)) for n in _REPLAYED}
+    poses = np.empty((len(index), 3))
+    for row, k in enumerate(index):
+        m = None
         try:
-            cmd = controller.step(float(t[k]), Measurement(**fields))
+            wheel = None if wheels is None or not np.all(np.isfinite(wheels[row])) else tuple(wheels[row].tolist())
+            m = convert.odometry_measurement(_odometry_message(odom, int(k)), velocity=velocity == "odometry",
+                                             wheels=wheel, heading=None if heading is None else float(heading[row]))
+            if row == 0:
+                controller.reset(float(t[0]), float(odom.linear[k, 0]) if u0 is None else float(u0))
+            elif gaps[row]:
+                controller = restart()
+                controller.reset(float(t[row]), 0.0)
+            cmd = controller.step(float(t[row]), m)
         except (ValueError, TypeError, ArithmeticError) as exc:
-            raise FlatrackError(f"{series.source}: odometry message {k} (t = {t[k]:.9g} s): {exc}") from None
-        for n in names:
-            out[n][k] = getattr(cmd, n)
+            raise FlatrackError(f"{series.source}: odometry message {k} (t = {t[row]:.9g} s): {exc}") from None
+        poses[row] = m.x, m.y, m.theta
+        for n in _REPLAYED:
+            out[n][row] = getattr(cmd, n)
     for n in ("saturated", "near_singular", "reference_ended"):
         out[n] = out[n].astype(bool)
-    out["x_ref"], out["y_ref"] = x - out["e_x"], y - out["e_y"]
-    recorded_v, recorded_omega = _recorded(series)
-    return ReplayResult(t=t, stamp=stamps, x=x, y=y, theta=theta, commands=out, recorded_v=recorded_v,
-                        recorded_omega=recorded_omega)
+    out["restarted"] = gaps
+    out["x_ref"], out["y_ref"] = poses[:, 0] - out["e_x"], poses[:, 1] - out["e_y"]
+    recorded_v, recorded_omega = _recorded(series, stamps)
+    return ReplayResult(t=t, stamp=stamps, x=poses[:, 0], y=poses[:, 1], theta=poses[:, 2], commands=out,
+                        recorded_v=recorded_v, recorded_omega=recorded_omega, dropped=int(len(kept) - len(index)))
 
 
 def replay_node(series: BagSeries, config: NodeConfig) -> ReplayResult:
-    """:func:`replay` with the node's controller and measurement settings (``velocity``, ``imu_heading``,
-    the wheel joints when it subscribes joint states, ``reference.start_stamp``).
+    """:func:`replay` with the node's controller and its rules: measurement settings (``velocity``,
+    ``imu_heading``, the wheel joints when it subscribes joint states), ``reference.start_stamp``, the
+    initial speed from the odometry clipped to the controller's speed bounds, and the restart from rest
+    after odometry older than ``odom_timeout_s``.
 
     Raises
     ------
     FlatrackError
-        ``reference.source = "path"`` (the replay tracks a scenario's trajectory), or as :func:`replay`.
+        ``reference.source = "path"`` (the replay tracks a scenario's trajectory), odometry in another
+        frame than ``frames.world`` (the node drives on none of it), or as :func:`replay`.
     """
     if config.reference.trajectory is None:
         raise FlatrackError(f"{config.source}: reference.source = \"path\": the replay tracks a scenario's "
                             f"trajectory (reference.source = \"scenario\")")
+    if series.odometry.frame_id != config.frames.world:
+        raise FlatrackError(f"{series.source}: the odometry is in frame {series.odometry.frame_id!r}, not "
+                            f"node.frames.world = {config.frames.world!r}: the node would drive on none of it")
     joints = (config.joints.left, config.joints.right) if config.topics.joint_states else None
     start = config.reference.start_stamp
+    lo, hi = config.controller.u_bounds
     return replay(series, config.build_controller(), velocity=config.velocity, imu_heading=config.imu_heading,
-                  joints=joints, start_stamp_ns=None if start is None else int(round(start * 1e9)))
+                  joints=joints, start_stamp_ns=None if start is None else int(round(start * 1e9)),
+                  u0=min(max(float(series.odometry.linear[0, 0]), lo), hi), odom_timeout_s=config.odom_timeout_s,
+                  restart=config.build_controller)
