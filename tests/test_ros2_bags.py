@@ -99,7 +99,7 @@ def test_a_written_bag_reads_back_with_the_runs_values(run):
     np.testing.assert_array_equal(odom.linear[1:, 0], result.commands["v"][:-1])
     np.testing.assert_array_equal(odom.angular[1:, 2], result.commands["omega"][:-1])
     assert odom.linear[0, 0] == result.u[0] and odom.angular[0, 2] == 0.0
-    assert not odom.pose_covariance.any() and not odom.twist_covariance.any()
+    assert not odom.pose_variance.any() and not odom.twist_variance.any()
     cmd = series.commands
     np.testing.assert_array_equal(cmd.v, result.commands["v"])
     np.testing.assert_array_equal(cmd.omega, result.commands["omega"])
@@ -293,7 +293,7 @@ def test_bags_written_by_rosbags_itself_read_with_imu_twist_commands_and_zstd_ch
     np.testing.assert_array_equal(series.odometry.stamp, [5, 10 ** 9 + 5, 2 * 10 ** 9 + 5])
     np.testing.assert_array_equal(series.odometry.log_time, [7, 10 ** 9 + 7, 2 * 10 ** 9 + 7])
     np.testing.assert_allclose(series.odometry.yaw, [0.0, 0.5, 1.0], atol=1e-15)
-    np.testing.assert_array_equal(series.odometry.pose_covariance[0], np.arange(36.0).reshape(6, 6))
+    np.testing.assert_array_equal(series.odometry.pose_variance[0], np.arange(36.0)[::7])   # the diagonal
     np.testing.assert_allclose(series.imu.yaw, [0.0, -0.25, -0.5], atol=1e-15)
     np.testing.assert_array_equal(series.imu.angular_velocity[:, 2], 3.0)
     # Plain Twist: stamped with its bag time.
@@ -401,7 +401,7 @@ def _hostile(kind: str, run, tmp: Path) -> tuple[Path, str]:
         path = tmp / "huge.mcap"
         with path.open("wb") as fh:
             fh.truncate(MAX_BAG_BYTES + 1)             # sparse: no disk is used
-        return path, "is larger than 2048 MiB"
+        return path, "is larger than 4096 MiB"
     if kind == "garbage":
         (tmp / "garbage.mcap").write_bytes(os.urandom(4096))
         return tmp / "garbage.mcap", "not a readable MCAP bag"
@@ -542,3 +542,34 @@ def test_the_node_rules_a_gap_restarts_from_rest_older_stamps_are_dropped_other_
     assert dropped.dropped == 1 and len(dropped.t) == len(stamp) - 1 and 49 * 0.02 in list(np.round(dropped.t, 12))
     with pytest.raises(FlatrackError, match="in frame 'map', not node.frames.world = 'odom'"):
         bags.replay_node(_with_odometry(series, frame_id="map"), config)
+
+
+def test_damaged_bags_read_or_fail_with_one_line_never_otherwise(run, tmp_path):
+    """Truncations at every 1/120 of the file and 150 random byte changes (seeded) of a valid bag: each
+    reads (a changed value) or is one ScenarioError line; nothing else escapes."""
+    text = _scenario(tmp_path).read_text().replace("duration = 4.0", "duration = 0.2")   # 11 samples: fast reads
+    (tmp_path / "scenario.toml").write_text(text)
+    short = flatrack.simulate(flatrack.load_scenario(tmp_path / "scenario.toml"))
+    data = bags.write_run_bag(short, tmp_path / "short.mcap").read_bytes()
+    rng = np.random.default_rng(7)
+    damaged = [data[:n] for n in np.linspace(0, len(data) - 1, 120).astype(int)]
+    for _ in range(150):
+        at = int(rng.integers(0, len(data) - 8))
+        size = int(rng.choice([1, 4, 8]))
+        damaged.append(data[:at] + rng.integers(0, 256, size, dtype=np.uint8).tobytes() + data[at + size:])
+    path = tmp_path / "damaged.mcap"
+    refused = 0
+    for blob in damaged:
+        path.write_bytes(blob)
+        try:
+            bags.read_bag(path)
+        except ScenarioError as exc:
+            assert "\n" not in str(exc)
+            refused += 1
+    assert refused >= 120                                   # every truncation at least
+
+
+def test_channel_records_are_bounded_before_rosbags_parses_their_qos(run, monkeypatch):
+    monkeypatch.setattr(bags, "MAX_BAG_CHANNEL_BYTES", 500)     # the bag's 6 channels take about 1.7 kB
+    with pytest.raises(ScenarioError, match=r"its channel records \(topics and their QoS\) exceed 500 bytes"):
+        bags.read_bag(run[3])

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 __all__ = ["MAX_SAMPLES_PER_RUN", "MAX_BATCH_STEPS", "MAX_SWEEP_RUNS", "MAX_VALUES_PER_PARAMETER",
            "MAX_DRAWS", "MAX_SEEDS", "count_text", "MAX_BAG_BYTES", "MAX_BAG_CHUNK_BYTES", "MAX_BAG_MESSAGES",
-           "MAX_BAG_JOINTS"]
+           "MAX_BAG_JOINTS", "MAX_BAG_CHANNEL_BYTES"]
 
 #: Output samples of one run (``duration * output_rate_hz``) and controller steps of one
 #: sampled run (``duration * rate_hz``; the inner-loop steps of a sensor-based run). At the
@@ -35,8 +35,9 @@ MAX_DRAWS = 10_000_000
 MAX_SEEDS = 1_000_000
 
 #: Size of a ROS 2 bag file read (``flatrack replay``, ``flatrack.ros2.bags.read_bag``), bytes, and
-#: of all its chunks once decompressed: 2 GiB, about 2.8e6 odometry messages (0.73 kB each in CDR).
-MAX_BAG_BYTES = 2 * 1024 ** 3
+#: of all its chunks once decompressed: 4 GiB, the bag ``flatrack run --bag`` writes of a run at
+#: ``MAX_SAMPLES_PER_RUN`` (1.4 kB per sample: odometry, TF, joint states, command, reference pose).
+MAX_BAG_BYTES = 4 * 1024 ** 3
 
 #: One chunk of a bag once decompressed, bytes (64 MiB; rosbag2 writes chunks of about 1 MiB): a
 #: chunk is held in memory whole while its messages are read.
@@ -48,6 +49,10 @@ MAX_BAG_MESSAGES = 2_000_000
 
 #: Distinct joint names of a bag's ``sensor_msgs/JointState`` messages.
 MAX_BAG_JOINTS = 256
+
+#: Channel records (topic, encoding, QoS text) of a bag's summary, bytes (1 MiB, about 1500 topics):
+#: rosbags parses each channel's QoS as YAML when it opens a bag, at about 10 us per byte.
+MAX_BAG_CHANNEL_BYTES = 1024 ** 2
 
 
 def count_text(n: float) -> str:

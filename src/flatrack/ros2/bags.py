@@ -27,9 +27,11 @@ naming the file (and the topic).
 
 from __future__ import annotations
 
+import functools
 import os
 import shutil
 import stat
+import struct
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -37,8 +39,8 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from flatrack.core.limits import (MAX_BAG_BYTES, MAX_BAG_CHUNK_BYTES, MAX_BAG_JOINTS, MAX_BAG_MESSAGES,
-                                  count_text)
+from flatrack.core.limits import (MAX_BAG_BYTES, MAX_BAG_CHANNEL_BYTES, MAX_BAG_CHUNK_BYTES, MAX_BAG_JOINTS,
+                                  MAX_BAG_MESSAGES, count_text)
 from flatrack.core.parameters import default
 from flatrack.errors import FlatrackError, ScenarioError
 from flatrack.extras import require
@@ -125,7 +127,15 @@ def typestore(distro: str, feature: str = "a ROS 2 bag"):
     """The rosbags typestore of ``distro``'s message definitions; one FlatrackError line for another distro."""
     if distro not in DISTROS:
         raise FlatrackError(f"{feature}: distro must be one of {', '.join(DISTROS)}, got {distro!r}")
-    _, typesys = _rosbags(feature)
+    _rosbags(feature)
+    return _store_of(distro)
+
+
+@functools.lru_cache(maxsize=None)
+def _store_of(distro: str):
+    """Built once per process (about 20 ms): flatrack only reads from it, never registers types."""
+    from rosbags import typesys  # noqa: PLC0415
+
     return typesys.get_typestore(getattr(typesys.Stores, f"ROS2_{distro.upper()}"))
 
 
@@ -387,7 +397,8 @@ class Odometry:
         Heading from ``orientation``, rad, CCW, in ``(-pi, pi]``.
     linear, angular : ndarray (N, 3)
         Twist in ``child_frame_id``: m/s, rad/s.
-    pose_covariance, twist_covariance : ndarray (N, 6, 6)
+    pose_variance, twist_variance : ndarray (N, 6)
+        The diagonals of the covariances (x, y, z, rotations about x, y, z): m^2, rad^2; m^2/s^2, rad^2/s^2.
     frame_id, child_frame_id : str
         Of the first message.
     """
@@ -399,8 +410,8 @@ class Odometry:
     yaw: np.ndarray
     linear: np.ndarray
     angular: np.ndarray
-    pose_covariance: np.ndarray
-    twist_covariance: np.ndarray
+    pose_variance: np.ndarray
+    twist_variance: np.ndarray
     frame_id: str
     child_frame_id: str
 
@@ -560,6 +571,34 @@ def _reader_class(rosbag2):
     return CheckedMcapReader
 
 
+_MAGIC = b"\x89MCAP0\r\n"
+
+
+def _check_summary(fh, name: str) -> None:
+    """The channel records of the summary within :data:`MAX_BAG_CHANNEL_BYTES`, walked record by record
+    before rosbags parses their QoS text (a file without a valid footer or summary is left to rosbags,
+    which refuses it)."""
+    size = os.fstat(fh.fileno()).st_size
+    if size < len(_MAGIC) * 2 + 37:
+        return
+    fh.seek(size - 37)
+    footer = fh.read(37)
+    summary_start = struct.unpack_from("<Q", footer, 9)[0]
+    if footer[-8:] != _MAGIC or footer[0] != 0x02 or not len(_MAGIC) <= summary_start <= size - 37:
+        return
+    pos, channel_bytes = summary_start, 0
+    while pos + 9 <= size - 37:
+        fh.seek(pos)
+        head = fh.read(9)
+        length = struct.unpack_from("<Q", head, 1)[0]
+        if head[0] == 0x04:
+            channel_bytes += length
+            if channel_bytes > MAX_BAG_CHANNEL_BYTES:
+                raise ScenarioError(name, "", f"its channel records (topics and their QoS) exceed "
+                                              f"{_size_text(MAX_BAG_CHANNEL_BYTES)}")
+        pos += 9 + length
+
+
 def _decompressed_size(data: bytes, compression: str, limit: int) -> int:
     """Bytes ``data`` decompresses to, counting at most ``limit + 1`` (never more in memory)."""
     if compression == "":
@@ -667,17 +706,28 @@ def read_bag(path: str | Path, *, names: BagNames | None = None, distro: str = "
     fh = _open_bag(path)
     reader = _reader_class(rosbag2)(fh, name)
     try:
+        _check_summary(fh, name)
+        fh.seek(0)                           # rosbags reads from where the file stands
         reader.open()
+    except ScenarioError:
+        fh.close()
+        raise
     except rosbag2.ReaderError as exc:
         fh.close()
         raise ScenarioError(name, "", f"not a readable MCAP bag ({_one_line(exc)})") from None
-    except (ValueError, KeyError, IndexError, TypeError, UnicodeDecodeError, OverflowError, MemoryError) as exc:
+    except _CORRUPT as exc:
         fh.close()
         raise ScenarioError(name, "", f"not a readable MCAP bag ({type(exc).__name__}: {_one_line(exc)})") from None
     try:
         return _read_series(reader, fh, store, rosbag2, names, name)
     finally:
         reader.close()
+
+
+#: What rosbags' MCAP parser raises besides ReaderError on bytes that are not what their records say
+#: (short reads, bad offsets, bad text, absurd sizes).
+_CORRUPT = (ValueError, KeyError, IndexError, TypeError, OverflowError, MemoryError, AssertionError, OSError,
+            struct.error)
 
 
 def _one_line(exc: BaseException) -> str:
@@ -687,114 +737,165 @@ def _one_line(exc: BaseException) -> str:
 def _read_series(reader, fh, store, rosbag2, names: BagNames, name: str) -> BagSeries:
     _check_chunks(reader, fh, name)
     found = _connections(reader, names, name)
-    counted = sum(c.msgcount for conns in found.values() for c in conns)
+    counts = {role: sum(c.msgcount for c in conns) for role, conns in found.items()}
+    counted = sum(counts.values())
     if counted > MAX_BAG_MESSAGES:
         raise ScenarioError(name, "", f"holds {count_text(counted)} messages on the topics read, more than "
                                       f"{count_text(MAX_BAG_MESSAGES)}")
-    raw = {role: [] for role in found}
+    # Arrays sized from the index (bounded above), filled as the messages are decoded: no message
+    # object is kept, so memory is the arrays' (about 0.25 kB per odometry message).
+    columns = {role: _COLUMNS[role](counts[role], name, getattr(names, role)) for role in found}
     role_of = {c.id: role for role, conns in found.items() for c in conns}
-    wanted = [c for conns in found.values() for c in conns]
-    read = 0
     try:
-        for conn, log_time, data in reader.messages(wanted):
-            read += 1
-            if read > MAX_BAG_MESSAGES:
-                raise ScenarioError(name, "", f"holds more than {count_text(MAX_BAG_MESSAGES)} messages on the "
-                                              f"topics read (its index says {count_text(counted)})")
-            raw[role_of[conn.id]].append((log_time, conn.msgtype, data))
+        for conn, log_time, data in reader.messages([c for conns in found.values() for c in conns]):
+            role = role_of[conn.id]
+            table = columns[role]
+            if table.rows == counts[role]:
+                raise ScenarioError(name, table.topic, f"holds more messages than its index says ({counts[role]})")
+            table.add(log_time, _decoded(store, data, conn.msgtype, table.rows, table.topic, name))
+    except ScenarioError:
+        raise
     except rosbag2.ReaderError as exc:
         raise ScenarioError(name, "", f"corrupt ({_one_line(exc)})") from None
-    except (ValueError, KeyError, IndexError, TypeError, OverflowError, MemoryError) as exc:
+    except _CORRUPT as exc:
         raise ScenarioError(name, "", f"corrupt ({type(exc).__name__}: {_one_line(exc)})") from None
-    decoded = {role: _decode(store, items, getattr(names, role), name) for role, items in raw.items()}
-    if not decoded["odom"]:
+    if not columns["odom"].rows:
         raise ScenarioError(name, names.odom, "has no messages")
-    topics = {c.topic: (c.msgtype, c.msgcount) for c in reader.connections}
-    return BagSeries(source=name, odometry=_odometry(decoded["odom"]),
-                     imu=_imu(decoded["imu"]) if decoded.get("imu") else None,
-                     joint_states=_joints(decoded["joint_states"], names.joint_states, name)
-                     if decoded.get("joint_states") else None,
-                     commands=_commands(decoded["cmd_vel"]) if decoded.get("cmd_vel") else None,
-                     topics=topics)
+    done = {role: table.series() for role, table in columns.items() if table.rows}
+    return BagSeries(source=name, odometry=done["odom"], imu=done.get("imu"), joint_states=done.get("joint_states"),
+                     commands=done.get("cmd_vel"), topics={c.topic: (c.msgtype, c.msgcount) for c in reader.connections})
 
 
-def _decode(store, items, topic: str, name: str) -> list:
-    """``(log_time, message)`` pairs; one line naming the topic and the message for one that does not decode."""
-    out = []
-    for index, (log_time, msgtype, data) in enumerate(items):
-        try:
-            out.append((log_time, store.deserialize_cdr(data, msgtype)))
-        except Exception as exc:  # noqa: BLE001 - any failure of the decoder on foreign bytes is bad input
-            raise ScenarioError(name, topic, f"message {index} does not decode as {msgtype} "
-                                             f"({type(exc).__name__}: {_one_line(exc)})") from None
-    return out
+def _decoded(store, data, msgtype: str, index: int, topic: str, name: str):
+    """The message; one line naming the topic and the message for bytes that do not decode."""
+    try:
+        return store.deserialize_cdr(data, msgtype)
+    except Exception as exc:  # noqa: BLE001 - any failure of the decoder on foreign bytes is bad input
+        raise ScenarioError(name, topic, f"message {index} does not decode as {msgtype} "
+                                         f"({type(exc).__name__}: {_one_line(exc)})") from None
 
 
 def _stamp_ns(header) -> int:
     return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
 
 
-def _times(items) -> tuple[np.ndarray, np.ndarray]:
-    log = np.array([t for t, _ in items], np.int64)
-    stamp = np.array([_stamp_ns(m.header) if hasattr(m, "header") else t for t, m in items], np.int64)
-    return stamp, log
+class _Table:
+    """Rows of one topic's numbers, preallocated for ``n`` messages: stamps (ns) and ``width`` floats each."""
+
+    width = 0
+
+    def __init__(self, n: int, source: str, topic: str):
+        self.source, self.topic = source, topic
+        self.stamp = np.empty(n, np.int64)
+        self.log_time = np.empty(n, np.int64)
+        self.values = np.empty((n, self.width))
+        self.rows = 0
+        self.frame_id = ""
+
+    def add(self, log_time: int, msg) -> None:
+        k = self.rows
+        header = getattr(msg, "header", None)
+        self.stamp[k] = log_time if header is None else _stamp_ns(header)
+        self.log_time[k] = log_time
+        if k == 0 and header is not None:
+            self.frame_id = header.frame_id
+        self.values[k] = self.row(msg)
+        self.rows += 1
+
+    def done(self):
+        return self.stamp[:self.rows], self.log_time[:self.rows], self.values[:self.rows]
 
 
-def _vectors(values) -> np.ndarray:
-    return np.array([(v.x, v.y, v.z) for v in values], float).reshape(-1, 3)
+def _xyz(v) -> tuple:
+    return v.x, v.y, v.z
 
 
-def _quaternions(values) -> np.ndarray:
-    return np.array([(q.x, q.y, q.z, q.w) for q in values], float).reshape(-1, 4)
+def _xyzw(q) -> tuple:
+    return q.x, q.y, q.z, q.w
 
 
-def _odometry(items) -> Odometry:
-    stamp, log = _times(items)
-    msgs = [m for _, m in items]
-    q = _quaternions([m.pose.pose.orientation for m in msgs])
-    return Odometry(stamp=stamp, log_time=log, position=_vectors([m.pose.pose.position for m in msgs]),
-                    orientation=q, yaw=np.array([convert.yaw_of(m.pose.pose.orientation) for m in msgs]),
-                    linear=_vectors([m.twist.twist.linear for m in msgs]),
-                    angular=_vectors([m.twist.twist.angular for m in msgs]),
-                    pose_covariance=np.array([m.pose.covariance for m in msgs], float).reshape(-1, 6, 6),
-                    twist_covariance=np.array([m.twist.covariance for m in msgs], float).reshape(-1, 6, 6),
-                    frame_id=msgs[0].header.frame_id, child_frame_id=msgs[0].child_frame_id)
+class _OdometryTable(_Table):
+    width = 26                       # position 3, quaternion 4, yaw, linear 3, angular 3, variances 6 + 6
+
+    def add(self, log_time: int, msg) -> None:
+        if self.rows == 0:
+            self.child_frame_id = msg.child_frame_id
+        super().add(log_time, msg)
+
+    @staticmethod
+    def row(m) -> tuple:
+        pose, twist = m.pose.pose, m.twist.twist
+        return (*_xyz(pose.position), *_xyzw(pose.orientation), convert.yaw_of(pose.orientation), *_xyz(twist.linear),
+                *_xyz(twist.angular), *m.pose.covariance[::7], *m.twist.covariance[::7])
+
+    def series(self) -> Odometry:
+        stamp, log, v = self.done()
+        return Odometry(stamp=stamp, log_time=log, position=v[:, 0:3], orientation=v[:, 3:7], yaw=v[:, 7],
+                        linear=v[:, 8:11], angular=v[:, 11:14], pose_variance=v[:, 14:20], twist_variance=v[:, 20:26],
+                        frame_id=self.frame_id, child_frame_id=self.child_frame_id)
 
 
-def _imu(items) -> Imu:
-    stamp, log = _times(items)
-    msgs = [m for _, m in items]
-    q = _quaternions([m.orientation for m in msgs])
-    return Imu(stamp=stamp, log_time=log, orientation=q, yaw=np.array([convert.yaw_of(m.orientation) for m in msgs]),
-               angular_velocity=_vectors([m.angular_velocity for m in msgs]),
-               linear_acceleration=_vectors([m.linear_acceleration for m in msgs]), frame_id=msgs[0].header.frame_id)
+class _ImuTable(_Table):
+    width = 11                       # quaternion 4, yaw, angular velocity 3, linear acceleration 3
+
+    @staticmethod
+    def row(m) -> tuple:
+        return (*_xyzw(m.orientation), convert.yaw_of(m.orientation), *_xyz(m.angular_velocity),
+                *_xyz(m.linear_acceleration))
+
+    def series(self) -> Imu:
+        stamp, log, v = self.done()
+        return Imu(stamp=stamp, log_time=log, orientation=v[:, 0:4], yaw=v[:, 4], angular_velocity=v[:, 5:8],
+                   linear_acceleration=v[:, 8:11], frame_id=self.frame_id)
 
 
-def _joints(items, topic: str, name: str) -> JointStates:
-    stamp, log = _times(items)
-    order: dict[str, int] = {}
-    for _, m in items:
-        for joint in m.name:
-            if joint not in order:
-                if len(order) == MAX_BAG_JOINTS:
-                    raise ScenarioError(name, topic, f"names more than {MAX_BAG_JOINTS} joints")
-                order[joint] = len(order)
-    position = np.full((len(items), len(order)), np.nan)
-    velocity = np.full((len(items), len(order)), np.nan)
-    for row, (_, m) in enumerate(items):
-        columns = [order[j] for j in m.name]
+class _CommandTable(_Table):
+    width = 2                        # linear.x, angular.z
+
+    @staticmethod
+    def row(m) -> tuple:
+        return convert.twist_of(m)
+
+    def series(self) -> Commands:
+        stamp, log, v = self.done()
+        return Commands(stamp=stamp, log_time=log, v=v[:, 0], omega=v[:, 1])
+
+
+class _JointTable(_Table):
+    """Joint states over the union of their names: a column per name, added when it first appears."""
+
+    def __init__(self, n: int, source: str, topic: str):
+        super().__init__(n, source, topic)
+        self.names: dict[str, int] = {}
+        self.position = np.full((n, 0), np.nan)
+        self.velocity = np.full((n, 0), np.nan)
+
+    def add(self, log_time: int, msg) -> None:
+        for joint in msg.name:
+            if joint not in self.names:
+                if len(self.names) == MAX_BAG_JOINTS:
+                    raise ScenarioError(self.source, self.topic, f"names more than {MAX_BAG_JOINTS} joints")
+                self.names[joint] = len(self.names)
+                column = np.full((len(self.stamp), 1), np.nan)
+                self.position, self.velocity = np.hstack([self.position, column]), np.hstack([self.velocity, column])
+        columns = [self.names[j] for j in msg.name]
         # A JointState may leave position or velocity empty; a value per name otherwise.
-        for values, table in ((m.position, position), (m.velocity, velocity)):
+        for values, table in ((msg.position, self.position), (msg.velocity, self.velocity)):
             if len(values) == len(columns):
-                table[row, columns] = values
-    return JointStates(stamp=stamp, log_time=log, names=tuple(order), position=position, velocity=velocity)
+                table[self.rows, columns] = values
+        super().add(log_time, msg)
+
+    @staticmethod
+    def row(m) -> tuple:
+        return ()
+
+    def series(self) -> JointStates:
+        stamp, log, _ = self.done()
+        return JointStates(stamp=stamp, log_time=log, names=tuple(self.names), position=self.position[:self.rows],
+                           velocity=self.velocity[:self.rows])
 
 
-def _commands(items) -> Commands:
-    stamp, log = _times(items)
-    twists = [m.twist if hasattr(m, "header") else m for _, m in items]
-    return Commands(stamp=stamp, log_time=log, v=np.array([t.linear.x for t in twists], float),
-                    omega=np.array([t.angular.z for t in twists], float))
+_COLUMNS = {"odom": _OdometryTable, "imu": _ImuTable, "joint_states": _JointTable, "cmd_vel": _CommandTable}
 
 
 # --------------------------------------------------------------------------- replay
