@@ -194,9 +194,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--quiet", "-q", action="store_true", help="print nothing on success")
     run.add_argument("--bag", metavar="OUT.mcap", help="also write the run as a ROS 2 bag (MCAP): odometry, "
                                                       "reference path, commands, joint states, TF (docs/ros2_bags.md)")
-    run.add_argument("--bag-distro", default="jazzy", metavar="DISTRO",
+    run.add_argument("--bag-distro", metavar="DISTRO",
                      help="humble or jazzy: the ROS 2 message definitions and type hashes of the bag "
-                          "(default: %(default)s)")
+                          "(default: a node file's, jazzy)")
     run.set_defaults(func=_cmd_run)
 
     paper = sub.add_parser("paper", help="reproduce every simulation case of the paper",

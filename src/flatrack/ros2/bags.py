@@ -123,12 +123,17 @@ def _rosbags(feature: str):
     return rosbag2, typesys
 
 
-def typestore(distro: str, feature: str = "a ROS 2 bag"):
-    """The rosbags typestore of ``distro``'s message definitions; one FlatrackError line for another distro."""
+def typestore(distro: str | None = None, feature: str = "a ROS 2 bag"):
+    """The rosbags typestore of ``distro``'s message definitions (default: a node file's ``node.distro``);
+    one FlatrackError line for another distro."""
+    distro = default("node.distro") if distro is None else distro
     if distro not in DISTROS:
         raise FlatrackError(f"{feature}: distro must be one of {', '.join(DISTROS)}, got {distro!r}")
     _rosbags(feature)
     return _store_of(distro)
+
+
+_MAX_STAMP_NS = (2 ** 31 - 1) * 1_000_000_000      # builtin_interfaces/Time.sec is an int32
 
 
 @functools.lru_cache(maxsize=None)
@@ -299,7 +304,7 @@ def _qos(rosbags_interfaces, *, latched: bool):
                   i.QosLiveliness.AUTOMATIC, zero, False)]
 
 
-def write_run_bag(result, path: str | Path, *, distro: str = "jazzy", names: BagNames | None = None,
+def write_run_bag(result, path: str | Path, *, distro: str | None = None, names: BagNames | None = None,
                   start_ns: int = 0) -> Path:
     """Write a run as a ROS 2 bag: one MCAP file (profile ``ros2``, rosbag2 metadata inside).
 
@@ -320,8 +325,8 @@ def write_run_bag(result, path: str | Path, *, distro: str = "jazzy", names: Bag
         ``NAME.mcap``, as ``ros2 bag record -o NAME`` writes). Either is written in a private temporary
         folder next to it and renamed into place: an existing file or symbolic link named ``OUT.mcap``
         is replaced, never followed; an existing folder is never overwritten; a failure leaves nothing.
-    distro : {"humble", "jazzy"}
-        Whose message definitions and type hashes the bag records.
+    distro : {"humble", "jazzy"}, optional
+        Whose message definitions and type hashes the bag records (default: a node file's, jazzy).
     names : BagNames, optional
         Topics, frames and joint names (default: :class:`BagNames`).
     start_ns : int
@@ -347,6 +352,8 @@ def write_run_bag(result, path: str | Path, *, distro: str = "jazzy", names: Bag
 
     target = check_bag_output(path, option="bag")
     names = names or BagNames()
+    if not 0 <= int(start_ns) <= _MAX_STAMP_NS - int(np.ceil(float(result.t[-1]) * 1e9)):
+        raise FlatrackError(f"bag: start_ns must be 0 to {_MAX_STAMP_NS} ns less the run's duration, got {start_ns}")
     series = _run_series(result, int(start_ns))
     msgs = _Messages(store, names)
     folder = Path(tempfile.mkdtemp(prefix=f".tmp-{os.getpid()}-bag-", dir=target.parent))
@@ -357,7 +364,7 @@ def write_run_bag(result, path: str | Path, *, distro: str = "jazzy", names: Bag
         if target.suffix == ".mcap":
             os.replace(bagdir / f"{bagdir.name}.mcap", target)
         else:
-            os.rename(bagdir, target)       # a folder created meanwhile under that name makes this fail
+            os.rename(bagdir, target)       # fails on a file or non-empty folder created meanwhile
     finally:
         shutil.rmtree(folder, ignore_errors=True)
     return target
@@ -673,7 +680,7 @@ def _connections(reader, names: BagNames, name: str) -> dict:
     return found
 
 
-def read_bag(path: str | Path, *, names: BagNames | None = None, distro: str = "jazzy") -> BagSeries:
+def read_bag(path: str | Path, *, names: BagNames | None = None, distro: str | None = None) -> BagSeries:
     """Odometry, IMU, joint states and commands of a ROS 2 bag (one MCAP file) as time series.
 
     Parameters
@@ -683,8 +690,9 @@ def read_bag(path: str | Path, *, names: BagNames | None = None, distro: str = "
     names : BagNames, optional
         Which topics to read (default: ``/odom``, ``/imu``, ``/joint_states``, ``/cmd_vel``); only the
         odometry topic is required.
-    distro : {"humble", "jazzy"}
-        Whose message definitions decode the messages (the types read are the same in both).
+    distro : {"humble", "jazzy"}, optional
+        Whose message definitions decode the messages (default: a node file's, jazzy; the types read
+        are the same in both).
 
     Returns
     -------
