@@ -27,7 +27,7 @@ import tempfile
 import time
 from pathlib import Path
 
-import rosbags
+import importlib.metadata
 from rosbags.rosbag2 import Reader
 
 import flatrack
@@ -109,7 +109,7 @@ def main(argv=None) -> int:
            "simulation": samples}
     unit = {"write": "sample", "read": "message", "rosbags read": "message", "replay": "step", "simulation": "step"}
     entry = {"samples": samples, "simulated_s": DURATION_S, "rate_hz": RATE_HZ, "repeats": args.repeats,
-             "rosbags": rosbags.__version__ if hasattr(rosbags, "__version__") else "",
+             "rosbags": importlib.metadata.version("rosbags"),
              "python": platform.python_version(), "machine": platform.processor() or platform.machine(),
              "cpus": os.cpu_count(), "load_average_at_start": round(load, 2)}
     print(f"bags of a {DURATION_S:g} s run at {RATE_HZ:g} Hz ({samples} samples); {args.repeats} repeats; "
