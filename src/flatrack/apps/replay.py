@@ -17,16 +17,14 @@ Reads the bag's odometry (and IMU and joint states where the node uses them) wit
 from __future__ import annotations
 
 import argparse
-import contextlib
 import csv
-import os
-import secrets
 import time
 from pathlib import Path
 
 import numpy as np
 
 from flatrack.apps.cli_common import EXIT_OK, prepare_out
+from flatrack.safe_files import atomic_output
 
 __all__ = ["register", "handler", "replay_metrics", "write_replay_csv", "plot_replay", "CSV_COLUMNS", "UNITS"]
 
@@ -122,22 +120,6 @@ def replay_metrics(result) -> dict:
     }
 
 
-@contextlib.contextmanager
-def _replacing(path: Path):
-    """A text file that replaces ``path`` when the block ends (a private temporary file in its folder,
-    renamed into place: a symbolic link named ``path`` is replaced, not followed)."""
-    tmp = path.with_name(f".tmp-{os.getpid()}-{secrets.token_hex(6)}-{path.name}")
-    # O_EXCL | O_NOFOLLOW: nothing planted under the temporary name is followed; 0666 less the umask.
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0), 0o666)
-    try:
-        with os.fdopen(fd, "w", newline="") as fh:
-            yield fh
-        os.replace(tmp, path)
-    finally:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-
-
 def write_replay_csv(result, path: Path) -> Path:
     """Write ``replay.csv`` (header row, :data:`CSV_COLUMNS`, SI units; empty cells for NaN)."""
     c = result.commands
@@ -146,7 +128,7 @@ def write_replay_csv(result, path: Path) -> Path:
                "v_recorded": result.recorded_v, "omega_recorded": result.recorded_omega,
                **{k: c[k].astype(int) for k in ("saturated", "near_singular", "reference_ended", "restarted")}}
     path = Path(path)
-    with _replacing(path) as fh:
+    with atomic_output(path, "w", newline="") as fh:
         writer = csv.writer(fh)
         writer.writerow(CSV_COLUMNS)
         for row in zip(*(columns[k] for k in CSV_COLUMNS)):
@@ -156,11 +138,9 @@ def write_replay_csv(result, path: Path) -> Path:
 
 
 def _write_metrics(metrics: dict, path: Path) -> Path:
-    from flatrack.strict_json import dumps  # noqa: PLC0415
+    from flatrack.strict_json import write_json  # noqa: PLC0415
 
-    with _replacing(path) as fh:
-        fh.write(dumps(metrics, indent=2) + "\n")
-    return path
+    return write_json(path, metrics)
 
 
 def plot_replay(result, out: Path, title: str) -> list[Path]:

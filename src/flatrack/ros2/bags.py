@@ -16,7 +16,9 @@ from the x axis), twists in the robot's frame (``base_link``: ``linear.x`` forwa
 
 Hostile input: a bag is read only if it is a regular file (not a symbolic link, FIFO, device or
 directory) of at most :data:`~flatrack.core.limits.MAX_BAG_BYTES`, checked before it is opened and
-again on the open descriptor; it must be an indexed MCAP file (a summary section and a chunk
+again on the open descriptor (:func:`flatrack.safe_files.open_checked`); its channel records are
+bounded (:data:`~flatrack.core.limits.MAX_BAG_CHANNEL_BYTES`) before rosbags parses their QoS
+text; it must be an indexed MCAP file (a summary section and a chunk
 index, as rosbag2 and rosbags write); every chunk's decompressed size is checked against
 :data:`~flatrack.core.limits.MAX_BAG_CHUNK_BYTES` (and their sum against ``MAX_BAG_BYTES``) and
 compressed chunks are decompressed once with that bound before rosbags reads them; the messages
@@ -32,7 +34,6 @@ import os
 import shutil
 import stat
 import struct
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import SimpleNamespace
@@ -44,10 +45,10 @@ from flatrack.core.limits import (MAX_BAG_BYTES, MAX_BAG_CHANNEL_BYTES, MAX_BAG_
 from flatrack.core.parameters import default
 from flatrack.errors import FlatrackError, ScenarioError
 from flatrack.extras import require
-from flatrack.io.files import describe_mode
 from flatrack.ros2 import convert
 from flatrack.ros2.config import NodeConfig, resolve_topic
 from flatrack.ros2.messages import DISTROS
+from flatrack.safe_files import open_checked, temp_path
 
 __all__ = ["BagNames", "Odometry", "Imu", "JointStates", "Commands", "BagSeries", "ReplayResult",
            "write_run_bag", "check_bag_output", "typestore", "read_bag", "replay", "replay_node",
@@ -356,7 +357,8 @@ def write_run_bag(result, path: str | Path, *, distro: str | None = None, names:
         raise FlatrackError(f"bag: start_ns must be 0 to {_MAX_STAMP_NS} ns less the run's duration, got {start_ns}")
     series = _run_series(result, int(start_ns))
     msgs = _Messages(store, names)
-    folder = Path(tempfile.mkdtemp(prefix=f".tmp-{os.getpid()}-bag-", dir=target.parent))
+    folder = temp_path(target)
+    os.mkdir(folder, 0o700)                  # private; an existing name (planted) makes this fail
     try:
         bagdir = folder / (target.stem if target.suffix == ".mcap" else target.name)
         with rosbag2.Writer(bagdir, version=_BAG_VERSION, storage_plugin=rosbag2.StoragePlugin.MCAP) as writer:
@@ -497,47 +499,12 @@ def _size_text(size: int) -> str:
     return f"{size / 1024 ** 2:g} MiB" if size >= 1024 ** 2 else f"{size} bytes"
 
 
-def _describe(mode: int) -> str:
-    return "a symbolic link" if stat.S_ISLNK(mode) else describe_mode(mode)
-
-
-def _checked(name: str, info: os.stat_result) -> None:
-    if not stat.S_ISREG(info.st_mode):
-        raise ScenarioError(name, "", f"cannot read ({_describe(info.st_mode)}, not a regular file)")
-    if info.st_size > MAX_BAG_BYTES:
-        raise ScenarioError(name, "", f"is larger than {_size_text(MAX_BAG_BYTES)} ({info.st_size} bytes)")
-
-
-def _open_bag(path: Path):
-    """The bag file opened for reading: a regular file within the size cap, not a symbolic link."""
-    name = str(path)
-    try:
-        info = os.lstat(path)
-    except FileNotFoundError:
-        raise ScenarioError(name, "", "file not found") from None
-    except (OSError, ValueError) as exc:
-        raise ScenarioError(name, "", f"cannot read ({getattr(exc, 'strerror', None) or exc})") from None
-    _checked(name, info)
-    flags = (os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NOCTTY", 0)
-             | getattr(os, "O_CLOEXEC", 0))
-    try:
-        fd = os.open(path, flags)
-    except OSError as exc:
-        raise ScenarioError(name, "", f"cannot read ({exc.strerror or exc})") from None
-    try:
-        _checked(name, os.fstat(fd))        # swapped between the check and the open
-        return os.fdopen(fd, "rb")
-    except BaseException:
-        os.close(fd)
-        raise
-
-
 def _storage_file(path: Path) -> Path:
     """``path``, or the one MCAP file of a bag folder (not a symbolic link) at ``path``."""
     try:
         info = os.lstat(path)
     except OSError:
-        return path                          # _open_bag says what is wrong
+        return path                          # open_checked says what is wrong
     if not stat.S_ISDIR(info.st_mode):
         return path
     found = []
@@ -711,7 +678,7 @@ def read_bag(path: str | Path, *, names: BagNames | None = None, distro: str | N
     names = names or BagNames()
     path = _storage_file(Path(path))
     name = str(path)
-    fh = _open_bag(path)
+    fh = open_checked(path, MAX_BAG_BYTES, follow_symlinks=False)
     reader = _reader_class(rosbag2)(fh, name)
     try:
         _check_summary(fh, name)
