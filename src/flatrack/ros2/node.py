@@ -35,6 +35,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from flatrack.control.interface import Command, Measurement
+from flatrack.core.law import LIMIT_FLAGS
+from flatrack.core.limits import MAX_PLAN_POSES
 from flatrack.core.trajectories import Trajectory
 from flatrack.errors import FlatrackError
 from flatrack.ros2 import convert
@@ -78,6 +80,8 @@ class Tick:
     ----------
     time : float
         Monotonic time of the publication, s.
+    started : float
+        Monotonic time at which the tick began (after its wait), s.
     state : str
         ``"tracking"``, ``"stale"``, ``"waiting"`` (before the start stamp), ``"ended"``.
     t_ref : float
@@ -91,6 +95,7 @@ class Tick:
     """
 
     time: float
+    started: float
     state: str
     t_ref: float
     v: float
@@ -147,6 +152,9 @@ class Node:
         self._t0 = None                      # monotonic time of the reference's time zero
         self._plan_seen = 0
         self._stale = False
+        self._pending_reset = False
+        self._tick_started = math.nan
+        self._inputs_used: dict[str, bool] = {}
         self._wall_minus_mono = time.time() - time.monotonic()
         self._open()
 
@@ -259,13 +267,15 @@ class Node:
 
     def _tick(self) -> str | None:
         """One control instant: the state it was in, or None when no command was due."""
+        self._tick_started = time.monotonic()
+        with self._lock:
+            plan, plan_count = self._plan.message, self._plan.received
+        if plan_count != self._plan_seen:   # timing a plan takes a while: before the clock is read
+            self._plan_seen = plan_count
+            self._new_plan(plan)
         now = time.monotonic()
         with self._lock:
             odom, arrival = self._odom.message, self._odom.arrival
-            plan, plan_count = self._plan.message, self._plan.received
-        if plan_count != self._plan_seen:
-            self._plan_seen = plan_count
-            self._new_plan(plan)
         if odom is None or self._reference is None:
             return None
         if now - arrival > self.config.odom_timeout_s:
@@ -285,18 +295,21 @@ class Node:
         return self._track(now, measurement, arrival)
 
     def _track(self, now: float, measurement: Measurement, arrival: float) -> str:
+        if self._controller is None:
+            self._controller = self.config.build_controller(self._reference)
+            self._pending_reset = True
+            now = time.monotonic()          # building takes a while: time zero is the command's instant
         t_ref = self._reference_time(now)
         start = 0.0 if self._reference.t_span is None else self._reference.t_span[0]
-        if t_ref is None or t_ref < start:
+        if t_ref < start:
             self._send(now, "waiting", math.nan, 0.0, 0.0, arrival)
             return "waiting"
-        if self._controller is None or self._stale:
-            self._controller = self.config.build_controller(self._reference)
+        if self._pending_reset or self._stale:
             # From rest after a stop; else from the speed the odometry reports (clipped to the bounds).
             lo, hi = self.config.controller.u_bounds
             u0 = 0.0 if self._stale else min(max(self._odom_speed(), lo), hi)
             self._controller.reset(t0=t_ref, u0=u0)
-            self._stale = False
+            self._pending_reset = self._stale = False
         command = self._controller.step(t_ref, measurement)
         ended = bool(command.reference_ended) and command.v == 0.0
         state = "ended" if ended else "tracking"
@@ -304,7 +317,7 @@ class Node:
                    command)
         return state
 
-    def _reference_time(self, now: float) -> float | None:
+    def _reference_time(self, now: float) -> float:
         if self._t0 is None:
             stamp = self.config.reference.start_stamp if self.config.reference.source == "scenario" else None
             self._t0 = now if stamp is None else stamp - self._wall_minus_mono
@@ -324,10 +337,11 @@ class Node:
             wheels = convert.wheel_speeds_of(joints, c.joints.left, c.joints.right)
         if c.imu_heading and imu is not None and now - imu_arrival <= c.odom_timeout_s:
             heading = convert.yaw_of(imu.orientation)
+        self._inputs_used = {"wheel_speeds_used": wheels is not None, "imu_heading_used": heading is not None}
         return convert.odometry_measurement(odom, velocity=c.velocity == "odometry", wheels=wheels, heading=heading)
 
     def _new_plan(self, plan) -> None:
-        if plan.header.frame_id != self.config.frames.world or len(plan.poses) < 2:
+        if plan.header.frame_id != self.config.frames.world or not 2 <= len(plan.poses) <= MAX_PLAN_POSES:
             self.stats.plans_refused += 1
             return
         points = convert.path_poses(plan)[:, :2]
@@ -348,7 +362,8 @@ class Node:
             self._status_writer.write(self._status(state, t_ref, v, omega, now - arrival, command))
         if self.record:
             e_x, e_y = (command.e_x, command.e_y) if command is not None else (math.nan, math.nan)
-            self.stats.ticks.append(Tick(time.monotonic(), state, t_ref, v, omega, arrival, e_x, e_y))
+            self.stats.ticks.append(Tick(time.monotonic(), self._tick_started, state, t_ref, v, omega, arrival, e_x,
+                                         e_y))
 
     def _publish(self, v: float, omega: float) -> None:
         distro = self.config.distro
@@ -372,9 +387,8 @@ class Node:
         values = {"state": state, "t_ref_s": t_ref, "v_m_s": v, "omega_rad_s": omega, "odom_age_s": odom_age}
         level = _ERROR if state == "stale" else _OK
         if command is not None:
-            values.update(e_x_m=command.e_x, e_y_m=command.e_y)
-            for flag in ("accel_limited", "turn_rate_limited", "speed_limited", "wheel_limited", "held",
-                         "near_singular", "reference_ended"):
+            values.update(e_x_m=command.e_x, e_y_m=command.e_y, **self._inputs_used)
+            for flag in LIMIT_FLAGS + ("near_singular", "reference_ended"):
                 values[flag] = bool(getattr(command, flag))
             monitor = self._controller.monitor_output if self._controller is not None else None
             if monitor is not None:
