@@ -121,6 +121,9 @@ def test_the_plan_and_reference_pose_are_the_reference(run):
         poses = [store.deserialize_cdr(raw, c.msgtype) for c, _, raw in reader.messages()
                  if c.topic == "/flatrack/reference"]
     assert len(plan) == 1 and len(plan[0].poses) == len(result.t)
+    from flatrack.core.limits import MAX_PLAN_POSES
+
+    assert bags.BAG_PLAN_POSES <= MAX_PLAN_POSES                   # a written plan is one the node takes
     xy = np.array([(p.pose.position.x, p.pose.position.y) for p in plan[0].poses])
     np.testing.assert_array_equal(xy, result.reference[:, 0, :])
     stamps = np.array([p.header.stamp.sec * 10 ** 9 + p.header.stamp.nanosec for p in plan[0].poses])

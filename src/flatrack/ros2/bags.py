@@ -52,12 +52,13 @@ from flatrack.safe_files import open_checked, temp_path
 
 __all__ = ["BagNames", "Odometry", "Imu", "JointStates", "Commands", "BagSeries", "ReplayResult",
            "write_run_bag", "check_bag_output", "typestore", "read_bag", "replay", "replay_node",
-           "PLAN_MAX_POSES"]
+           "BAG_PLAN_POSES"]
 
 #: The rosbag2 metadata version written: Jazzy's.
 _BAG_VERSION = 8
-#: Poses of the written ``nav_msgs/Path`` at most (the reference is sampled evenly in time).
-PLAN_MAX_POSES = 10_000
+#: Poses of the written ``nav_msgs/Path`` at most (the reference is sampled evenly in time): a display's
+#: worth, and a plan the node accepts (:data:`~flatrack.core.limits.MAX_PLAN_POSES`).
+BAG_PLAN_POSES = 10_000
 
 _ODOMETRY = "nav_msgs/msg/Odometry"
 _IMU = "sensor_msgs/msg/Imu"
@@ -290,7 +291,7 @@ class _Messages:
 
     def plan(self, s: _RunSeries):
         """The reference as one path, each pose stamped with its time on the reference."""
-        index = np.unique(np.linspace(0, len(s.stamps) - 1, min(len(s.stamps), PLAN_MAX_POSES)).round().astype(int))
+        index = np.unique(np.linspace(0, len(s.stamps) - 1, min(len(s.stamps), BAG_PLAN_POSES)).round().astype(int))
         poses = [self.reference_pose(s, int(k)) for k in index]
         return self.types[_PATH](header=self.header(s.stamps[0], self.names.world), poses=poses)
 
@@ -312,7 +313,7 @@ def write_run_bag(result, path: str | Path, *, distro: str | None = None, names:
     Topics (``names``): odometry (``nav_msgs/Odometry``: pose in ``world``, twist in ``base``,
     covariances zero), the commands (``geometry_msgs/TwistStamped`` in ``base``), the wheels
     (``sensor_msgs/JointState``: angle rad, speed rad/s), TF (``world`` -> ``base``), one per sample;
-    the reference as one ``nav_msgs/Path`` (at most :data:`PLAN_MAX_POSES` poses, each stamped with
+    the reference as one ``nav_msgs/Path`` (at most :data:`BAG_PLAN_POSES` poses, each stamped with
     its time; transient-local QoS) and per sample as a ``geometry_msgs/PoseStamped`` (heading along
     the reference velocity). The odometry twist is the robot's velocity at the stamp: in a sampled run
     the command held since the previous step.
