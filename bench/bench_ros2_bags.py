@@ -1,6 +1,7 @@
 """Benchmark: ROS 2 bags written, read and replayed, against rosbags alone and the simulation.
 
-One sampled run of a TurtleBot3 circle, 400 s at 50 Hz (20 001 samples), then, round-robin:
+One sampled run of ``examples/ros2/sampled_circle.toml`` lengthened to 400 s at 50 Hz (20 001
+samples), the node of ``examples/ros2/sampled_circle_node.toml``, then, round-robin:
 
 1. ``write``: :func:`flatrack.ros2.bags.write_run_bag` (five messages per sample) to a temporary folder;
 2. ``read``: :func:`flatrack.ros2.bags.read_bag` of that bag (odometry, joint states, commands: three
@@ -25,6 +26,7 @@ import platform
 import statistics
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import importlib.metadata
@@ -32,32 +34,14 @@ from rosbags.rosbag2 import Reader
 
 import flatrack
 from flatrack.ros2.bags import read_bag, replay_node, typestore, write_run_bag
-from flatrack.ros2.config import node_config_from_dict
+from flatrack.ros2.config import load_node_config
 from flatrack.simulation.sampled import simulate_sampled
 from results_store import add_output_arguments, store_results
 
+ROOT = Path(__file__).resolve().parents[1]
+SCENARIO = ROOT / "examples" / "ros2" / "sampled_circle.toml"
+NODE = ROOT / "examples" / "ros2" / "sampled_circle_node.toml"
 DURATION_S = 400.0
-RATE_HZ = 50.0
-SCENARIO = f"""name = "bench circle"
-[trajectory]
-kind = "circle"
-center = [0.0, 0.0]
-radius = 1.0
-speed = 0.15
-[robot]
-preset = "turtlebot3_burger"
-initial = {{ x = 1.1, y = -0.1, theta = 1.4, u = 0.0 }}
-[controller]
-a = 1.2
-[simulation]
-duration = {DURATION_S}
-mode = "sampled"
-rate_hz = {RATE_HZ}
-"""
-#: The node of the scenario's controller; without the closed-form monitor (a node's default), which the
-#: simulation does not run either and which takes two thirds of a monitored replay's time.
-NODE = {"node": {"monitor": False}, "reference": {"source": "scenario", "scenario": "scenario.toml"},
-        "robot": {"preset": "turtlebot3_burger"}, "controller": {"a": 1.2}}
 READ_TOPICS = ("/odom", "/joint_states", "/cmd_vel")
 
 
@@ -79,9 +63,11 @@ def _rosbags_read(path: Path) -> int:
 
 
 def _measure(folder: Path, repeats: int) -> tuple[dict, int]:
-    (folder / "scenario.toml").write_text(SCENARIO)
-    scenario = flatrack.load_scenario(folder / "scenario.toml")
-    config = node_config_from_dict(NODE, source="<bench>", base_dir=folder)
+    scenario = flatrack.load_scenario(SCENARIO)
+    scenario = scenario.replace(simulation=replace(scenario.simulation, duration=DURATION_S))
+    # Without the closed-form monitor (a node's default), which the simulation does not run either and
+    # which takes two thirds of a monitored replay's time.
+    config = replace(load_node_config(NODE), monitor=False)
     result = simulate_sampled(scenario)
     bag = write_run_bag(result, folder / "run.mcap")
     series = read_bag(bag)
@@ -108,11 +94,12 @@ def main(argv=None) -> int:
     per = {"write": samples, "read": 3 * samples, "rosbags read": 3 * samples, "replay": samples,
            "simulation": samples}
     unit = {"write": "sample", "read": "message", "rosbags read": "message", "replay": "step", "simulation": "step"}
-    entry = {"samples": samples, "simulated_s": DURATION_S, "rate_hz": RATE_HZ, "repeats": args.repeats,
+    entry = {"scenario": "examples/ros2/sampled_circle.toml", "samples": samples, "simulated_s": DURATION_S,
+             "repeats": args.repeats,
              "rosbags": importlib.metadata.version("rosbags"),
              "python": platform.python_version(), "machine": platform.processor() or platform.machine(),
              "cpus": os.cpu_count(), "load_average_at_start": round(load, 2)}
-    print(f"bags of a {DURATION_S:g} s run at {RATE_HZ:g} Hz ({samples} samples); {args.repeats} repeats; "
+    print(f"bags of a {DURATION_S:g} s run ({samples} samples); {args.repeats} repeats; "
           f"load average {load:.2f}")
     for name, value in med.items():
         key = name.replace(" ", "_")

@@ -4,11 +4,11 @@ hostile bags refused with one line."""
 
 from __future__ import annotations
 
-import io
 import os
 import struct
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +22,7 @@ from rosbags.typesys import Stores, get_typestore  # noqa: E402
 from ruamel.yaml import YAML  # noqa: E402
 
 import flatrack  # noqa: E402
+from flatrack.core.gains import Gains  # noqa: E402
 from flatrack.apps.cli import main  # noqa: E402
 from flatrack.core.limits import MAX_BAG_BYTES  # noqa: E402
 from flatrack.errors import FlatrackError, ScenarioError  # noqa: E402
@@ -29,54 +30,32 @@ from flatrack.ros2 import bags  # noqa: E402
 from flatrack.ros2.config import load_node_config  # noqa: E402
 from flatrack.simulation.controllers import make_controller  # noqa: E402
 
-SCENARIO = """\
-name = "bag circle"
-[trajectory]
-kind = "circle"
-center = [0.0, 0.0]
-radius = 1.0
-speed = 0.15
-[robot]
-preset = "turtlebot3_burger"
-initial = {{ x = 1.1, y = -0.1, theta = 1.4, u = {u} }}
-[controller]
-a = {a}
-[simulation]
-duration = 4.0
-mode = "{mode}"
-{rate}
-"""
-
-NODE = """\
-[reference]
-source = "scenario"
-scenario = "scenario.toml"
-[robot]
-preset = "turtlebot3_burger"
-[controller]
-a = {a}
-"""
+ROOT = Path(__file__).resolve().parents[1]
+#: The shipped pair: a sampled TurtleBot3 circle at 50 Hz and the node with its robot, gains and reference.
+SCENARIO = ROOT / "examples" / "ros2" / "sampled_circle.toml"
+NODE = ROOT / "examples" / "ros2" / "sampled_circle_node.toml"
 
 PER_STEP = {"/odom": "nav_msgs/msg/Odometry", "/tf": "tf2_msgs/msg/TFMessage",
             "/joint_states": "sensor_msgs/msg/JointState", "/cmd_vel": "geometry_msgs/msg/TwistStamped",
             "/flatrack/reference": "geometry_msgs/msg/PoseStamped"}
 
 
-def _scenario(tmp: Path, *, u: float = 0.1, a: float = 1.2, mode: str = "sampled") -> Path:
-    rate = 'rate_hz = 50.0' if mode == "sampled" else 'output_rate_hz = 50.0'
-    path = tmp / "scenario.toml"
-    path.write_text(SCENARIO.format(u=u, a=a, mode=mode, rate=rate))
-    return path
+def _scenario(duration: float = 4.0, a: float | None = None):
+    """The shipped scenario, ``duration`` s long (4 s: 201 samples), with double-root gains ``a`` if given."""
+    scenario = flatrack.load_scenario(SCENARIO)
+    scenario = scenario.replace(simulation=replace(scenario.simulation, duration=duration))
+    if a is not None:
+        scenario = scenario.replace(controller=replace(scenario.controller, gains=Gains.double_root(a)))
+    return scenario
 
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
-    """A sampled 4 s run at 50 Hz (201 samples), its bag and a node file with the same controller."""
+    """A sampled 4 s run at 50 Hz (201 samples) of the shipped scenario, and its bag."""
     tmp = tmp_path_factory.mktemp("bag")
-    scenario = flatrack.load_scenario(_scenario(tmp))
+    scenario = _scenario()
     result = flatrack.simulate(scenario)
     bag = bags.write_run_bag(result, tmp / "run.mcap")
-    (tmp / "node.toml").write_text(NODE.format(a=1.2))
     return tmp, scenario, result, bag
 
 
@@ -138,9 +117,9 @@ def test_the_plan_and_reference_pose_are_the_reference(run):
 
 def test_a_continuous_run_records_its_speed_state_as_the_twist(tmp_path):
     # No limits: a bound would make the continuous closed loop discontinuous (and slow to integrate).
-    text = _scenario(tmp_path, mode="continuous").read_text().replace(
-        'preset = "turtlebot3_burger"', "wheel_radius = 0.033\ntrack_width = 0.16")
-    (tmp_path / "scenario.toml").write_text(text)
+    text = SCENARIO.read_text().replace('preset = "turtlebot3_burger"', "wheel_radius = 0.033\ntrack_width = 0.16")
+    text = text.replace('mode = "sampled"\nrate_hz = 50.0', 'mode = "continuous"\noutput_rate_hz = 50.0')
+    (tmp_path / "scenario.toml").write_text(text.replace("duration = 20.0", "duration = 4.0"))
     result = flatrack.simulate(flatrack.load_scenario(tmp_path / "scenario.toml"))
     assert result.info["mode"] == "continuous"
     series = bags.read_bag(bags.write_run_bag(result, tmp_path / "c.mcap"))
@@ -320,7 +299,7 @@ def test_the_replay_of_a_simulated_run_gives_its_commands(run):
     the claim sharp (measured: 1e-14)."""
     tmp, scenario, result, bag = run
     series = bags.read_bag(bag)
-    replayed = bags.replay_node(series, load_node_config(tmp / "node.toml"))
+    replayed = bags.replay_node(series, load_node_config(NODE))
     np.testing.assert_allclose(replayed.commands["v"], result.commands["v"], rtol=0, atol=1e-9)
     np.testing.assert_allclose(replayed.commands["omega"], result.commands["omega"], rtol=0, atol=1e-9)
     np.testing.assert_allclose(replayed.commands["e_x"], result.error[:, 0], rtol=0, atol=1e-9)
@@ -329,7 +308,7 @@ def test_the_replay_of_a_simulated_run_gives_its_commands(run):
     # The controller of the scenario itself (not through the node file) agrees too; other gains do not.
     again = bags.replay(series, make_controller(scenario))
     np.testing.assert_allclose(again.commands["omega"], result.commands["omega"], rtol=0, atol=1e-9)
-    other = flatrack.load_scenario(_scenario(tmp / "..", a=2.0))
+    other = _scenario(a=2.0)
     assert np.max(np.abs(bags.replay(series, make_controller(other)).commands["omega"]
                          - result.commands["omega"])) > 1e-2
 
@@ -362,18 +341,15 @@ def test_the_replay_feeds_the_odometry_twist_the_imu_heading_and_the_wheels_when
 
 
 def test_flatrack_run_bag_and_flatrack_replay_on_the_command_line(tmp_path, capsys):
-    _scenario(tmp_path)
-    (tmp_path / "node.toml").write_text(NODE.format(a=1.2))
     bag = tmp_path / "cli $\\frac{a$.mcap"                # shown as typed in the figure titles (no mathtext)
-    assert main(["run", str(tmp_path / "scenario.toml"), "--out", str(tmp_path / "out"), "--no-plots", "-q",
-                 "--bag", str(bag)]) == 0
-    assert main(["replay", str(bag), str(tmp_path / "node.toml"), "--out", str(tmp_path / "rep")]) == 0
+    assert main(["run", str(SCENARIO), "--out", str(tmp_path / "out"), "--no-plots", "-q", "--bag", str(bag)]) == 0
+    assert main(["replay", str(bag), str(NODE), "--out", str(tmp_path / "rep")]) == 0
     out = capsys.readouterr().out
-    assert "201 odometry messages over 4 s, 201 recorded commands" in out
+    assert "1001 odometry messages over 20 s, 1001 recorded commands" in out
     import json
 
     metrics = json.loads((tmp_path / "rep" / "replay.json").read_text())
-    assert metrics["steps"] == 201 and metrics["recorded_commands"] == 201
+    assert metrics["steps"] == 1001 and metrics["recorded_commands"] == 1001
     assert metrics["omega_max_abs_diff_rad_s"] < 1e-9 and metrics["units"]["omega_max_abs_diff_rad_s"] == "rad/s"
     header = (tmp_path / "rep" / "replay.csv").read_text().splitlines()[0].split(",")
     assert tuple(header) == flatrack.apps.replay.CSV_COLUMNS
@@ -431,7 +407,7 @@ def test_hostile_bags_are_refused_with_one_line(run, tmp_path, kind):
 
 
 def test_hostile_bags_on_the_command_line_exit_2_with_one_line_and_no_traceback(run, tmp_path):
-    node = run[0] / "node.toml"
+    node = NODE
     cases = [_hostile(kind, run, tmp_path) for kind in ("fifo", "symlink", "truncated", "huge")]
     procs = [subprocess.run([sys.executable, "-m", "flatrack.apps.cli", "replay", str(path), str(node), "--out",
                              str(tmp_path / "out")], capture_output=True, text=True, timeout=60)
@@ -443,9 +419,10 @@ def test_hostile_bags_on_the_command_line_exit_2_with_one_line_and_no_traceback(
 
 
 def test_run_bag_is_checked_before_the_simulation(tmp_path, capsys):
-    scenario = _scenario(tmp_path)
+    scenario = SCENARIO
+    (tmp_path / "taken").write_text("")
     for bag, words in ((tmp_path / "no" / "such" / "x.mcap", "does not exist"), (tmp_path, "exists already"),
-                       (tmp_path / "scenario.toml", "exists already")):
+                       (tmp_path / "taken", "exists already")):
         assert main(["run", str(scenario), "--out", str(tmp_path / "o"), "-q", "--bag", str(bag)]) == 2
         err = capsys.readouterr().err
         assert words in err and err.count("\n") == 1
@@ -524,7 +501,7 @@ def _with_odometry(series, **changes):
 
 def test_the_node_rules_a_gap_restarts_from_rest_older_stamps_are_dropped_other_frames_refused(run):
     tmp, scenario, _, bag = run
-    config = load_node_config(tmp / "node.toml")
+    config = load_node_config(NODE)
     series = bags.read_bag(bag)
     # A 1 s gap (longer than the 0.5 s timeout) in the receive times before message 100: the node goes
     # stale and restarts the controller from rest at that time; the oracle does the same by hand.
@@ -550,9 +527,7 @@ def test_the_node_rules_a_gap_restarts_from_rest_older_stamps_are_dropped_other_
 def test_damaged_bags_read_or_fail_with_one_line_never_otherwise(run, tmp_path):
     """Truncations at every 1/120 of the file and 150 random byte changes (seeded) of a valid bag: each
     reads (a changed value) or is one ScenarioError line; nothing else escapes."""
-    text = _scenario(tmp_path).read_text().replace("duration = 4.0", "duration = 0.2")   # 11 samples: fast reads
-    (tmp_path / "scenario.toml").write_text(text)
-    short = flatrack.simulate(flatrack.load_scenario(tmp_path / "scenario.toml"))
+    short = flatrack.simulate(_scenario(duration=0.2))                 # 11 samples: fast reads
     data = bags.write_run_bag(short, tmp_path / "short.mcap").read_bytes()
     rng = np.random.default_rng(7)
     damaged = [data[:n] for n in np.linspace(0, len(data) - 1, 120).astype(int)]
