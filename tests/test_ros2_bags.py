@@ -218,6 +218,38 @@ def test_the_mcap_file_is_a_rosbag2_bag_to_rosbags_and_to_the_mcap_spec(tmp_path
     assert hashes["/odom"] == store.hash_rihs01("nav_msgs/msg/Odometry")
 
 
+@pytest.mark.parametrize("distro", ["jazzy", "humble"])
+def test_foxgloves_own_mcap_reader_decodes_every_message_from_the_files_schemas(tmp_path, run, distro):
+    """Foxglove's MCAP libraries (``mcap``, ``mcap-ros2-support``: no rosbags, no flatrack) decode every
+    message from the ros2msg schema text in the file alone, as Foxglove does, to the run's values."""
+    reader_module = pytest.importorskip("mcap.reader")
+    decoder = pytest.importorskip("mcap_ros2.decoder")
+    _, _, result, _ = run
+    bag = bags.write_run_bag(result, tmp_path / f"{distro}.mcap", distro=distro)
+    n = len(result.t)
+    with bag.open("rb") as fh:
+        reader = reader_module.make_reader(fh, decoder_factories=[decoder.DecoderFactory()])
+        assert reader.get_header().profile == "ros2"
+        summary = reader.get_summary()
+        assert {s.name: s.encoding for s in summary.schemas.values()} == {
+            **{k: "ros2msg" for k in PER_STEP.values()}, "nav_msgs/msg/Path": "ros2msg"}
+        assert summary.statistics.message_count == 5 * n + 1
+        assert [m.name for m in reader.iter_metadata()] == ["rosbag2"]
+        decoded = {}
+        for _, channel, message, msg in reader.iter_decoded_messages():
+            decoded.setdefault(channel.topic, []).append((message.log_time, msg))
+    assert {t: len(v) for t, v in decoded.items()} == {**{t: n for t in PER_STEP}, "/plan": 1}
+    odom = [m for _, m in decoded["/odom"]]
+    xy = np.array([(m.pose.pose.position.x, m.pose.pose.position.y) for m in odom])
+    np.testing.assert_array_equal(xy, result.state[:, :2])                # float64 bits, as written
+    q = np.array([(m.pose.pose.orientation.z, m.pose.pose.orientation.w) for m in odom])
+    np.testing.assert_allclose(np.unwrap(2 * np.arctan2(q[:, 0], q[:, 1])), result.theta, rtol=0, atol=1e-14)
+    np.testing.assert_array_equal([m.twist.linear.x for _, m in decoded["/cmd_vel"]], result.commands["v"])
+    np.testing.assert_array_equal([t for t, _ in decoded["/odom"]], np.round(result.t * 1e9))
+    assert [m.transforms[0].child_frame_id for _, m in decoded["/tf"]][:1] == ["base_link"]
+    assert len(decoded["/plan"][0][1].poses) == n
+
+
 def test_a_bag_folder_is_what_ros2_bag_record_writes(tmp_path, run):
     _, _, result, _ = run
     folder = bags.write_run_bag(result, tmp_path / "rec")
