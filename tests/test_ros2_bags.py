@@ -480,7 +480,11 @@ def test_message_count_and_chunk_caps_refuse_before_decoding(run, monkeypatch):
         bags.read_bag(bag)
     monkeypatch.undo()
     monkeypatch.setattr(bags, "MAX_BAG_CHUNK_BYTES", 1000)
-    with pytest.raises(ScenarioError, match="a chunk decompresses to .* more than 1000 bytes per chunk"):
+    with pytest.raises(ScenarioError, match="a chunk holds .* more than 1000 bytes per chunk"):
+        bags.read_bag(bag)
+    monkeypatch.undo()
+    monkeypatch.setattr(bags, "MAX_BAG_SUMMARY_BYTES", 1000)   # the bag's index takes 7.7 kB
+    with pytest.raises(ScenarioError, match=r"its summary \(index\) is larger than 1000 bytes"):
         bags.read_bag(bag)
 
 

@@ -10,7 +10,8 @@ from __future__ import annotations
 
 __all__ = ["MAX_SAMPLES_PER_RUN", "MAX_BATCH_STEPS", "MAX_SWEEP_RUNS", "MAX_VALUES_PER_PARAMETER",
            "MAX_DRAWS", "MAX_SEEDS", "MAX_PLAN_POSES", "count_text", "MAX_BAG_BYTES", "MAX_BAG_CHUNK_BYTES",
-           "MAX_BAG_MESSAGES", "MAX_BAG_JOINTS", "MAX_BAG_CHANNEL_BYTES"]
+           "MAX_BAG_MESSAGES", "MAX_BAG_JOINTS", "MAX_BAG_CHANNEL_BYTES",
+           "MAX_BAG_SUMMARY_BYTES"]
 
 #: Output samples of one run (``duration * output_rate_hz``) and controller steps of one
 #: sampled run (``duration * rate_hz``; the inner-loop steps of a sensor-based run). At the
@@ -53,6 +54,10 @@ MAX_BAG_JOINTS = 256
 #: Channel records (topic, encoding, QoS text) of a bag's summary, bytes (1 MiB, about 1500 topics):
 #: rosbags parses each channel's QoS as YAML when it opens a bag, at about 10 us per byte.
 MAX_BAG_CHANNEL_BYTES = 1024 ** 2
+
+#: The summary section of a bag (its index: schemas, channels, one record per chunk, statistics),
+#: bytes (16 MiB; a 4 GiB bag of 1 MiB chunks has about 0.5 MB, mostly chunk indexes): walked record by record.
+MAX_BAG_SUMMARY_BYTES = 16 * 1024 ** 2
 
 #: Poses of one nav_msgs/Path plan the ROS 2 node times (a larger one is refused and counted):
 #: 1e5 poses are 5 km of path at a planner's usual 5 cm spacing.

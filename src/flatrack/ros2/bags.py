@@ -41,7 +41,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from flatrack.core.limits import (MAX_BAG_BYTES, MAX_BAG_CHANNEL_BYTES, MAX_BAG_CHUNK_BYTES, MAX_BAG_JOINTS,
-                                  MAX_BAG_MESSAGES, count_text)
+                                  MAX_BAG_MESSAGES, MAX_BAG_SUMMARY_BYTES, count_text)
 from flatrack.core.parameters import default
 from flatrack.errors import FlatrackError, ScenarioError
 from flatrack.extras import require
@@ -550,9 +550,9 @@ _MAGIC = b"\x89MCAP0\r\n"
 
 
 def _check_summary(fh, name: str) -> None:
-    """The channel records of the summary within :data:`MAX_BAG_CHANNEL_BYTES`, walked record by record
-    before rosbags parses their QoS text (a file without a valid footer or summary is left to rosbags,
-    which refuses it)."""
+    """The summary within :data:`MAX_BAG_SUMMARY_BYTES` and its channel records within
+    :data:`MAX_BAG_CHANNEL_BYTES`, walked record by record before rosbags reads the one and parses the
+    QoS text of the other (a file without a valid footer or summary is left to rosbags, which refuses it)."""
     size = os.fstat(fh.fileno()).st_size
     if size < len(_MAGIC) * 2 + 37:
         return
@@ -561,6 +561,9 @@ def _check_summary(fh, name: str) -> None:
     summary_start = struct.unpack_from("<Q", footer, 9)[0]
     if footer[-8:] != _MAGIC or footer[0] != 0x02 or not len(_MAGIC) <= summary_start <= size - 37:
         return
+    if size - 37 - summary_start > MAX_BAG_SUMMARY_BYTES:
+        raise ScenarioError(name, "", f"its summary (index) is larger than {_size_text(MAX_BAG_SUMMARY_BYTES)} "
+                                      f"({size - 37 - summary_start} bytes)")
     pos, channel_bytes = summary_start, 0
     while pos + 9 <= size - 37:
         fh.seek(pos)
@@ -609,14 +612,15 @@ def _check_chunks(reader, fh, name: str) -> None:
     total = 0
     for chunk in reader.chunks:
         total += chunk.uncompressed_size
-        if chunk.uncompressed_size > MAX_BAG_CHUNK_BYTES or total > MAX_BAG_BYTES:
-            raise ScenarioError(name, "", f"a chunk decompresses to {chunk.uncompressed_size} bytes, more than "
+        if max(chunk.uncompressed_size, chunk.compressed_size) > MAX_BAG_CHUNK_BYTES or total > MAX_BAG_BYTES:
+            raise ScenarioError(name, "", f"a chunk holds {max(chunk.uncompressed_size, chunk.compressed_size)} "
+                                          f"bytes, more than "
                                           f"{_size_text(MAX_BAG_CHUNK_BYTES)} per chunk or {_size_text(MAX_BAG_BYTES)} "
                                           f"in all")
         if not chunk.compression:
             continue
         fh.seek(chunk.chunk_start_offset + 9 + 40 + len(chunk.compression))
-        data = fh.read(min(chunk.compressed_size, MAX_BAG_BYTES))
+        data = fh.read(chunk.compressed_size)
         try:
             size = _decompressed_size(data, chunk.compression, chunk.uncompressed_size)
         except (ValueError, RuntimeError, OSError, MemoryError) as exc:
