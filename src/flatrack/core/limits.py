@@ -52,7 +52,7 @@ MAX_BAG_MESSAGES = 2_000_000
 MAX_BAG_JOINTS = 256
 
 #: Channel records (topic, encoding, QoS text) of a bag's summary, bytes (1 MiB, about 1500 topics):
-#: rosbags parses each channel's QoS as YAML when it opens a bag, at about 10 us per byte.
+#: rosbags parses each channel's QoS as YAML when it opens a bag, at 10 to 20 us per byte.
 MAX_BAG_CHANNEL_BYTES = 1024 ** 2
 
 #: The summary section of a bag (its index: schemas, channels, one record per chunk, statistics),
