@@ -48,7 +48,7 @@ from flatrack.extras import require
 from flatrack.ros2 import convert
 from flatrack.ros2.config import NodeConfig, resolve_topic
 from flatrack.ros2.messages import DISTROS
-from flatrack.safe_files import open_checked, temp_path
+from flatrack.safe_files import atomic_output, open_checked, temp_path
 
 __all__ = ["BagNames", "Odometry", "Imu", "JointStates", "Commands", "BagSeries", "ReplayResult",
            "write_run_bag", "check_bag_output", "typestore", "read_bag", "replay", "replay_node",
@@ -324,9 +324,10 @@ def write_run_bag(result, path: str | Path, *, distro: str | None = None, names:
         The run (any mode).
     path : str or Path
         ``OUT.mcap``: one MCAP file; another name: a new bag folder (``metadata.yaml`` and
-        ``NAME.mcap``, as ``ros2 bag record -o NAME`` writes). Either is written in a private temporary
-        folder next to it and renamed into place: an existing file or symbolic link named ``OUT.mcap``
-        is replaced, never followed; an existing folder is never overwritten; a failure leaves nothing.
+        ``NAME.mcap``, as ``ros2 bag record -o NAME`` writes). The bag is written in a private temporary
+        folder next to it, then the file goes through :func:`flatrack.safe_files.atomic_output` (an
+        existing file or symbolic link named ``OUT.mcap`` is replaced, never followed) or the folder is
+        renamed into place (an existing one is never overwritten); a failure leaves nothing.
     distro : {"humble", "jazzy"}, optional
         Whose message definitions and type hashes the bag records (default: a node file's, jazzy).
     names : BagNames, optional
@@ -365,7 +366,9 @@ def write_run_bag(result, path: str | Path, *, distro: str | None = None, names:
         with rosbag2.Writer(bagdir, version=_BAG_VERSION, storage_plugin=rosbag2.StoragePlugin.MCAP) as writer:
             _write_messages(writer, store, msgs, series, interfaces)
         if target.suffix == ".mcap":
-            os.replace(bagdir / f"{bagdir.name}.mcap", target)
+            # Through the one writer (a temporary file renamed over the name, no link followed).
+            with (bagdir / f"{bagdir.name}.mcap").open("rb") as written, atomic_output(target, "wb") as out:
+                shutil.copyfileobj(written, out, 1 << 20)
         else:
             os.rename(bagdir, target)       # fails on a file or non-empty folder created meanwhile
     finally:
