@@ -17,7 +17,8 @@ __all__ = ["MAX_SAMPLES_PER_RUN", "MAX_BATCH_STEPS", "MAX_SWEEP_RUNS", "MAX_VALU
            "MAX_DRAWS", "MAX_SEEDS", "MAX_PLAN_POSES", "MAX_TUNE_DRAWS", "MAX_TUNE_OPTION_CHARS", "count_text",
            "MAX_THREADS",
            "MAX_PHYSICS_STEPS_PER_PERIOD", "MAX_PHYSICS_STEPS_PER_RUN", "MAX_PURSUIT_SAMPLES", "MAX_HORIZON",
-           "MAX_GAIN_TABLE", "MAX_SOLVER_ITERATIONS", "check_threads"]
+           "MAX_GAIN_TABLE", "MAX_SOLVER_ITERATIONS", "check_threads", "MAX_BAG_BYTES",
+           "MAX_BAG_CHUNK_BYTES", "MAX_BAG_MESSAGES", "MAX_BAG_JOINTS", "MAX_BAG_CHANNEL_BYTES", "MAX_BAG_SUMMARY_BYTES"]
 
 #: Output samples of one run (``duration * output_rate_hz``) and controller steps of one
 #: sampled run (``duration * rate_hz``; the inner-loop steps of a sensor-based run). At the
@@ -47,6 +48,30 @@ MAX_TUNE_DRAWS = 1000
 
 #: Characters of ``flatrack tune --initial-error`` (a one-line TOML table; a file's table has the file cap).
 MAX_TUNE_OPTION_CHARS = 4096
+
+#: Size of a ROS 2 bag file read (``flatrack replay``, ``flatrack.ros2.bags.read_bag``), bytes, and
+#: of all its chunks once decompressed: 4 GiB, the bag ``flatrack run --bag`` writes of a run at
+#: ``MAX_SAMPLES_PER_RUN`` (1.4 kB per sample: odometry, TF, joint states, command, reference pose).
+MAX_BAG_BYTES = 4 * 1024 ** 3
+
+#: One chunk of a bag once decompressed, bytes (64 MiB; rosbag2 writes chunks of about 1 MiB): a
+#: chunk is held in memory whole while its messages are read.
+MAX_BAG_CHUNK_BYTES = 64 * 1024 ** 2
+
+#: Messages read from one bag (the topics read: odometry, IMU, joint states, commands). The replay
+#: steps the controller once per odometry message, as a sampled run at ``MAX_SAMPLES_PER_RUN``.
+MAX_BAG_MESSAGES = 2_000_000
+
+#: Distinct joint names of a bag's ``sensor_msgs/JointState`` messages.
+MAX_BAG_JOINTS = 256
+
+#: Channel records (topic, encoding, QoS text) of a bag's summary, bytes (1 MiB, about 1500 topics):
+#: rosbags parses each channel's QoS as YAML when it opens a bag, at 10 to 20 us per byte.
+MAX_BAG_CHANNEL_BYTES = 1024 ** 2
+
+#: The summary section of a bag (its index: schemas, channels, one record per chunk, statistics),
+#: bytes (16 MiB; a 4 GiB bag of 1 MiB chunks has about 0.5 MB, mostly chunk indexes): walked record by record.
+MAX_BAG_SUMMARY_BYTES = 16 * 1024 ** 2
 
 #: Poses of one nav_msgs/Path plan the ROS 2 node times (a larger one is refused and counted):
 #: 1e5 poses are 5 km of path at a planner's usual 5 cm spacing.
