@@ -67,11 +67,13 @@ def aggregate(table: pd.DataFrame, plan) -> dict:
             for col in _NUMERIC:
                 values = pd.to_numeric(ok[col], errors="coerce") if col in ok else pd.Series(dtype=float)
                 rec[col] = float(np.nanmedian(values)) if values.notna().any() else math.nan
-            failed = ok[ok["failure"].fillna("") != ""] if "failure" in ok else ok.iloc[0:0]
+            # Columns exist only once a run finished: with every run raised there is no failure column.
+            reasons = ok["failure"].fillna("") if "failure" in ok else pd.Series("", index=ok.index, dtype=object)
+            failed = reasons[reasons != ""]
             rec["failed"] = len(failed)
-            rec["failure"] = ",".join(sorted({r for f in failed["failure"] for r in str(f).split(",") if r}))
-            rec["never_settles"] = bool(len(ok)) and bool(pd.to_numeric(ok["settling_time_s"], errors="coerce")
-                                                          .isna().any())
+            rec["failure"] = ",".join(sorted({r for f in failed for r in str(f).split(",") if r}))
+            settling = pd.to_numeric(ok["settling_time_s"], errors="coerce") if "settling_time_s" in ok else None
+            rec["never_settles"] = settling is not None and bool(len(ok)) and bool(settling.isna().any())
             rec["error"] = str(group.loc[group["status"] != "ok", "error"].iloc[0]) if rec["errors"] else ""
             records[label] = rec
         out[scen.label] = pd.DataFrame.from_dict(records, orient="index")
@@ -314,7 +316,7 @@ def plot_scenario(label: str, series: dict, path: Path, failed=()) -> Path | Non
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt  # noqa: PLC0415
 
-    from flatrack.apps.plotting import save_figure  # noqa: PLC0415
+    from flatrack.apps.plotting import plain_text, save_figure  # noqa: PLC0415
 
     fig, axes = plt.subplots(2, 2, figsize=(11.0, 8.0))
     (ax_p, ax_e), (ax_v, ax_w) = axes
@@ -323,8 +325,8 @@ def plot_scenario(label: str, series: dict, path: Path, failed=()) -> Path | Non
     ax_p.plot(first["x_ref"], first["y_ref"], "k--", lw=1.2, label="reference")
     for (name, s), color in zip(series.items(), colors):
         err = np.hypot(s["x"] - s["x_ref"], s["y"] - s["y_ref"])
-        ax_p.plot(s["x"], s["y"], color=color, lw=1.2, label=name)
-        ax_e.semilogy(s["t"], np.maximum(err, 1e-9), color=color, lw=1.0, label=name)
+        ax_p.plot(s["x"], s["y"], color=color, lw=1.2, label=plain_text(name))
+        ax_e.semilogy(s["t"], np.maximum(err, 1e-9), color=color, lw=1.0, label=plain_text(name))
         ax_v.plot(s["t"], s["v"], color=color, lw=1.0)
         ax_w.plot(s["t"], s["omega"], color=color, lw=1.0)
     keep = [name for name in series if name not in failed]
@@ -345,7 +347,7 @@ def plot_scenario(label: str, series: dict, path: Path, failed=()) -> Path | Non
         ax.set_title(title, fontsize=9)
         ax.grid(True, alpha=0.3)
     ax_p.legend(fontsize=7, loc="best")
-    fig.suptitle(label, fontsize=10)
+    fig.suptitle(plain_text(label), fontsize=10)
     return save_figure(fig, path)
 
 
@@ -355,7 +357,7 @@ def plot_summary(plan, aggs: dict, path: Path) -> Path | None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt  # noqa: PLC0415
 
-    from flatrack.apps.plotting import save_figure  # noqa: PLC0415
+    from flatrack.apps.plotting import plain_text, save_figure  # noqa: PLC0415
 
     labels = [c.label for c in plan.controllers]
     n_s, n_c = len(plan.scenarios), len(labels)
@@ -366,18 +368,20 @@ def plot_summary(plan, aggs: dict, path: Path) -> Path | None:
         values = [aggs[s.label].loc[lab, "rms_error_m"] for s in plan.scenarios]
         failed = [aggs[s.label].loc[lab, "failed"] > 0 for s in plan.scenarios]
         xs = np.arange(n_s) + (j - (n_c - 1) / 2) * width
-        bars = ax.bar(xs, np.nan_to_num(values, nan=0.0), width, color=colors[j % 10], label=lab)
+        bars = ax.bar(xs, np.nan_to_num(values, nan=0.0), width, color=colors[j % 10], label=plain_text(lab))
         for bar, bad in zip(bars, failed):
             if bad:
                 bar.set_hatch("xx")
                 bar.set_alpha(0.5)
-    ax.set_yscale("log")
+    rms = np.array([[aggs[s.label].loc[lab, "rms_error_m"] for s in plan.scenarios] for lab in labels], float)
+    if np.any(np.isfinite(rms) & (rms > 0)):          # every run raised: no bar to put on a log scale
+        ax.set_yscale("log")
     ax.set_xticks(np.arange(n_s))
-    ax.set_xticklabels([s.label for s in plan.scenarios], fontsize=7, rotation=15, ha="right")
+    ax.set_xticklabels([plain_text(s.label) for s in plan.scenarios], fontsize=7, rotation=15, ha="right")
     ax.set_ylabel("RMS error [m]")
     ax.grid(True, axis="y", alpha=0.3)
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
-    ax.set_title(f"{plan.name}: RMS tracking error (hatched: failed)", fontsize=9)
+    ax.set_title(plain_text(f"{plan.name}: RMS tracking error (hatched: failed)"), fontsize=9)
     return save_figure(fig, path)
 
 
@@ -513,14 +517,15 @@ def dominates(a, b) -> bool:
 
 
 def plot_pareto(label: str, points: dict, path: Path, defaults: dict) -> Path | None:
-    """Every controller's gain points and Pareto front: RMS error against each cost of :data:`PARETO_AXES`."""
-    if not points:
+    """Every controller's gain points and Pareto front: RMS error against each cost of :data:`PARETO_AXES`
+    (None when no point of any controller finished with a positive error and cost: nothing to plot on log axes)."""
+    if not any(_plottable(pts, cost).any() for pts in points.values() for cost, _, _ in PARETO_AXES):
         return None
     matplotlib = require("matplotlib", feature="a figure")
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt  # noqa: PLC0415
 
-    from flatrack.apps.plotting import save_figure  # noqa: PLC0415
+    from flatrack.apps.plotting import plain_text, save_figure  # noqa: PLC0415
 
     fig, axes = plt.subplots(1, len(PARETO_AXES), figsize=(12.0, 4.8))
     colors = plt.get_cmap("tab10").colors
@@ -528,23 +533,31 @@ def plot_pareto(label: str, points: dict, path: Path, defaults: dict) -> Path | 
         fr = fronts(points, cost)
         for (fam, pts), color in zip(points.items(), colors * 3):
             ok = pts[~pts["failed"].astype(bool)]
-            pos = (ok[cost] > 0) & (ok["rms_error_m"] > 0)
+            pos = _plottable(ok, cost)
             ax.scatter(ok.loc[pos, cost], ok.loc[pos, "rms_error_m"], s=10, color=color, alpha=0.35)
             if fam in fr:
                 f = fr[fam][(fr[fam][cost] > 0) & (fr[fam]["rms_error_m"] > 0)]
-                ax.step(f[cost], f["rms_error_m"], where="post", color=color, lw=1.4, label=fam)
+                ax.step(f[cost], f["rms_error_m"], where="post", color=color, lw=1.4, label=plain_text(fam))
             d = defaults.get(fam)
             if d is not None and d in pts.index and not pts.loc[d, "failed"] and pts.loc[d, cost] > 0:
                 ax.scatter([pts.loc[d, cost]], [pts.loc[d, "rms_error_m"]], s=40, marker="D", color=color,
                            edgecolor="k", zorder=3)
-        ax.set_xscale("log")
-        ax.set_yscale("log")
+        if any(_plottable(pts, cost).any() for pts in points.values()):
+            ax.set_xscale("log")
+            ax.set_yscale("log")
         ax.set_xlabel(f"{name} [{unit}]")
         ax.set_ylabel("RMS error [m]")
         ax.grid(True, which="both", alpha=0.3)
-    axes[0].legend(fontsize=7, loc="best")
-    fig.suptitle(f"{label}: Pareto fronts over each controller's gain family (diamond: default gains)", fontsize=10)
+    if axes[0].get_legend_handles_labels()[0]:
+        axes[0].legend(fontsize=7, loc="best")
+    fig.suptitle(plain_text(f"{label}: Pareto fronts over each controller's gain family (diamond: default gains)"),
+                 fontsize=10)
     return save_figure(fig, path)
+
+
+def _plottable(pts: pd.DataFrame, cost: str) -> pd.Series:
+    """Which gain points of ``pts`` finished with a positive error and ``cost`` (what log axes can show)."""
+    return ~pts["failed"].astype(bool) & (pts[cost] > 0) & (pts["rms_error_m"] > 0)
 
 
 def _pareto_scenario(label: str, points: dict) -> list[str]:

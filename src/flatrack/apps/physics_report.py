@@ -166,7 +166,7 @@ def gap_table(rows: list[dict]) -> list[str]:
 
 
 def _figure(rows: list[dict], path: Path):
-    from flatrack.apps.plotting import panel_row, save_figure  # noqa: PLC0415
+    from flatrack.apps.plotting import panel_row, plain_text, save_figure  # noqa: PLC0415
 
     robots = dict.fromkeys(r["robot"] for r in rows)
     fig, axes = panel_row((10, 3.6), len(robots), log_y=True)
@@ -177,7 +177,7 @@ def _figure(rows: list[dict], path: Path):
                 res = r[f"{plant}_result"]
                 ax.semilogy(res.t, np.maximum(res.error_norm, 1e-7), style,
                             label=f"{plant}, r error {r['radius_error']:.0%}")
-        ax.set_title(f"case {case} on {robot}")
+        ax.set_title(plain_text(f"case {case} on {robot}"))
         ax.set_xlabel("t [s]")
         ax.set_ylabel("|e| [m]")
         ax.grid(True, alpha=0.3)

@@ -89,12 +89,12 @@ def render_strip(result, path, frames: int = 5, size=(320, 240)):
         reason = " ".join(str(exc).split())[:160] or type(exc).__name__
         return None, (f"render: skipped, offscreen OpenGL unavailable (MUJOCO_GL="
                       f"{os.environ.get('MUJOCO_GL', 'unset')}): {reason}")
-    from flatrack.apps.plotting import new_figure, save_figure  # noqa: PLC0415 (no pyplot: no backend chosen)
+    from flatrack.apps.plotting import new_figure, plain_text, save_figure  # noqa: PLC0415 (no pyplot: no backend chosen)
 
     fig, axes = new_figure((2.2 * frames, 2.2 * size[1] / size[0] + 0.4), 1, frames, squeeze=False)
     for ax, image, t in zip(axes[0], images, times):
         ax.imshow(image)
         ax.set_title(f"t = {t:.1f} s", fontsize=8)
         ax.axis("off")
-    fig.suptitle(f"{result.scenario.name} (reference green, path red)", fontsize=9)
+    fig.suptitle(plain_text(f"{result.scenario.name} (reference green, path red)"), fontsize=9)
     return save_figure(fig, Path(path)), None

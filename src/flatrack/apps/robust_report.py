@@ -80,7 +80,7 @@ def _mismatch_tables(results: dict, analysis: dict) -> list[str]:
 
 def _mismatch_figure(results: dict, path: Path) -> Path:
     """Steady-state error against the wheel-radius mismatch, one panel per case, one line per loop."""
-    from flatrack.apps.plotting import panel_row, save_figure  # noqa: PLC0415
+    from flatrack.apps.plotting import panel_row, plain_text, save_figure  # noqa: PLC0415
 
     fig, axes = panel_row((11, 3.6), len(results), log_y=True)
     for ax, (label, by_loop) in zip(axes, results.items()):
@@ -90,7 +90,7 @@ def _mismatch_figure(results: dict, path: Path) -> Path:
         ax.set_xlabel("true / nominal wheel radius - 1 [%]")
         ax.set_ylabel("steady-state mean |e| [m]")
         ax.set_yscale("log")
-        ax.set_title(label, fontsize=9)
+        ax.set_title(plain_text(label), fontsize=9)
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=7)
     return save_figure(fig, path)
@@ -173,7 +173,7 @@ def calibration_runs(say, out: Path) -> list[dict]:
 
 
 def _calibration_figure(runs: list[dict], path: Path) -> Path:
-    from flatrack.apps.plotting import panel_row, save_figure  # noqa: PLC0415
+    from flatrack.apps.plotting import panel_row, plain_text, save_figure  # noqa: PLC0415
 
     fig, axes = panel_row((11, 3.4), len(runs))
     for ax, run in zip(axes, runs):
@@ -186,7 +186,7 @@ def _calibration_figure(runs: list[dict], path: Path) -> Path:
             ax.axhline(value, color="k", ls=":", lw=0.8)
         ax.set_xlabel("t [s]")
         ax.set_ylabel("estimated true / nominal")
-        ax.set_title(f"{run['label']} ({run['radius'].shape[1]} seeds; dotted: the truth)", fontsize=9)
+        ax.set_title(plain_text(f"{run['label']} ({run['radius'].shape[1]} seeds; dotted: the truth)"), fontsize=9)
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=7)
     return save_figure(fig, path)

@@ -74,7 +74,7 @@ def _mismatch_values(study: dict, kind: str, scale: float):
 
 def _draw_error_bands(panels: list[dict], path: Path) -> Path:
     """One panel per case: the 5-95 % band and median of |e| over the seeds, and the ideal-sensor run."""
-    from flatrack.apps.plotting import panel_row, save_figure  # noqa: PLC0415 (when drawing)
+    from flatrack.apps.plotting import panel_row, plain_text, save_figure  # noqa: PLC0415 (when drawing)
 
     fig, axes = panel_row((11, 3.8), len(panels), log_y=True)
     for ax, p in zip(axes, panels):
@@ -85,7 +85,7 @@ def _draw_error_bands(panels: list[dict], path: Path) -> Path:
         ax.set_ylim(1e-4, None)
         ax.set_xlabel("t [s]")
         ax.set_ylabel("|e| [m]")
-        ax.set_title(p["label"], fontsize=9)
+        ax.set_title(plain_text(p["label"]), fontsize=9)
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=7)
     return save_figure(fig, path)
@@ -93,7 +93,7 @@ def _draw_error_bands(panels: list[dict], path: Path) -> Path:
 
 def _draw_mismatch(mismatch: dict, labels: list[str], path: Path) -> Path:
     """Steady-state error against the wheel-radius and track-width mismatch, median and 5-95 %."""
-    from flatrack.apps.plotting import panel_row, save_figure  # noqa: PLC0415 (when drawing)
+    from flatrack.apps.plotting import panel_row, plain_text, save_figure  # noqa: PLC0415 (when drawing)
 
     fig, axes = panel_row((11, 3.6), len(labels), log_y=True)
     for ax, lab in zip(axes, labels):
@@ -108,7 +108,7 @@ def _draw_mismatch(mismatch: dict, labels: list[str], path: Path) -> Path:
         ax.set_xlabel("true / nominal - 1 [%]")
         ax.set_ylabel("steady-state mean |e| [m]")
         ax.set_yscale("log")
-        ax.set_title(lab, fontsize=9)
+        ax.set_title(plain_text(lab), fontsize=9)
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=7)
     return save_figure(fig, path)

@@ -507,7 +507,7 @@ def plot(result: TuneResult, path: Path) -> Path:
 
     matplotlib = require("matplotlib", feature="a figure", extra="plots")
     matplotlib.use("Agg")
-    from flatrack.apps.plotting import plt, save_figure  # noqa: PLC0415
+    from flatrack.apps.plotting import plain_text, plt, save_figure  # noqa: PLC0415
 
     a = [row["a_per_s"] for row in result.scan]
     fig, ax1 = plt.subplots(figsize=(7.0, 4.2))
@@ -521,7 +521,7 @@ def plot(result: TuneResult, path: Path) -> Path:
         if row["failed"]:
             ax1.axvspan(lo, hi, color="0.85", lw=0)
     ax1.axvline(result.a, color="k", ls=":", lw=1.0)
-    ax1.set_title(f"{result.scenario.name}: chosen a = {result.a:.3g} 1/s ({result.binding}); grey: a constraint fails")
+    ax1.set_title(plain_text(f"{result.scenario.name}: chosen a = {result.a:.3g} 1/s ({result.binding}); grey: a constraint fails"))
     ax1.grid(True, which="both", alpha=0.3)
     return save_figure(fig, path)
 

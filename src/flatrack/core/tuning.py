@@ -65,6 +65,12 @@ def family_gains(family: str, a: float, ratio: float = 2.0) -> Gains:
         raise ValueError(f"the pole a must be finite and > 0 (1/s), got {a!r}")
     if family in ("pair", "pid") and not (math.isfinite(ratio) and ratio > 1.0):
         raise ValueError(f"ratio must be finite and > 1, got {ratio!r}")
+    powers = {"pair": 1, "pid": 2}.get(family, 0)
+    # In logarithms (ratio^2 itself may overflow); beyond A_MAX the gains' powers overflow.
+    fastest = math.exp(min(math.log(a) + powers * math.log(ratio), 700.0)) if powers else a
+    if not fastest <= A_MAX:
+        raise ValueError(f"the fastest pole of family {family}, a x ratio^{powers} = {fastest:.3g} 1/s, must be "
+                         f"at most {A_MAX:g} 1/s (a = {a:g} 1/s, ratio {ratio:g})")
     if family == "double":
         return Gains.double_root(a)
     if family == "triple":
@@ -633,7 +639,7 @@ def tune_poles(trajectory, config, initial, duration: float, *, objective: str =
     lo_a, hi_a = _checked_range(objective, a_range, points, headroom)
     if objective == "energy" and settle_by is None:
         settle_by = duration / 2.0
-    family_gains(family, lo_a, ratio)            # checks family and ratio first
+    family_gains(family, hi_a, ratio)            # checks family, ratio and the fastest pole first
     bounds: dict = {}
     evaluate = _pole_evaluator(family, ratio, (trajectory, config, initial, duration),
                                {"settling_band": settling_band, "noise": noise, "step": step},
