@@ -30,7 +30,8 @@ ROOT = Path(__file__).resolve().parent.parent
 #: Which tables each documentation file holds.
 FILES = {
     "docs/sensors.md": ("sensors", "faults", "estimator", "loops", "disturbances"),
-    "docs/scenarios.md": ("robot", "controller", "observer", "mpc", "calibration", "simulation", "metrics", "plant"),
+    "docs/scenarios.md": ("robot", "controller", "observer", "mpc", "calibration", "simulation", "metrics", "plant",
+                          "model"),
 }
 
 _BLOCK = re.compile(r"(<!-- parameters:(?P<name>[\w.*-]+) begin -->\n)(?P<body>.*?)(<!-- parameters:(?P=name) end -->)",

@@ -157,7 +157,7 @@ def test_geometry_mismatch_with_the_mjcf_shows_in_the_results(tmp_path):
 
 def test_unstable_physics_is_an_error(tmp_path):
     path = _write(tmp_path, OWN, duration=1.0, option='timestep="0.002" integrator="Euler"')
-    with pytest.raises(FlatrackError, match="went unstable"):
+    with pytest.raises(FlatrackError, match=r"went non-finite \(unstable\).*likely cause: the integrator"):
         simulate(load_scenario(path))
 
 

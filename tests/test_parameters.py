@@ -206,7 +206,9 @@ def test_a_scenario_without_the_keys_gets_the_declared_defaults():
 def _out_of_range_cases():
     """One value beyond each finite bound of each declared number: (name, value, bound text)."""
     for name, p in PARAMETERS.items():
-        if p.kind not in ("number", "integer") or name in OWN_MESSAGES or name == "plant.timestep":
+        # plant.model: figures read from the MJCF, not keys (tests/test_hostile_reports.py tests the gear's range).
+        if (p.kind not in ("number", "integer") or name in OWN_MESSAGES or name == "plant.timestep"
+                or p.table == "plant.model"):
             continue
         if p.hi is not None and math.isfinite(p.hi):
             value = p.hi + 1 if p.kind == "integer" else p.hi + max(1.0, abs(p.hi))
@@ -255,7 +257,7 @@ def test_the_declared_bounds_are_accepted():
 
 def test_inf_is_accepted_exactly_where_declared():
     for name, p in PARAMETERS.items():
-        if p.kind != "number" or p.default is REQUIRED or p.table in ("plant", "robot.initial"):
+        if p.kind != "number" or p.default is REQUIRED or p.table in ("plant", "plant.model", "robot.initial"):
             continue
         data = _with(p.table, p.key, math.inf)
         if p.allows_inf:

@@ -6,13 +6,16 @@ command line has no import circle; ``tests/test_import_graph.py`` keeps it so.
 
 from __future__ import annotations
 
+import re
 import tempfile
 from pathlib import Path
+from urllib.parse import urlsplit
 
 from flatrack.cpus import cpu_count
 from flatrack.errors import FlatrackError
 
-__all__ = ["EXIT_OK", "EXIT_FAILURE", "EXIT_USAGE", "WORKERS_PER_CPU", "prepare_out", "check_workers"]
+__all__ = ["EXIT_OK", "EXIT_FAILURE", "EXIT_USAGE", "WORKERS_PER_CPU", "SCHEDULER_SCHEMES", "prepare_out",
+           "check_workers", "check_scheduler", "check_option"]
 
 EXIT_OK = 0
 #: A run that failed for another reason than its input (a report section, a missing optional library).
@@ -55,3 +58,29 @@ def check_workers(workers: int | None, option: str = "--workers") -> int | None:
         raise FlatrackError(f"{option} must be 1 to {most} on this machine ({WORKERS_PER_CPU} per CPU), "
                             f"got {workers}")
     return workers
+
+
+#: Address schemes of a Dask scheduler that ``--scheduler`` accepts (``HOST:PORT`` alone means tcp).
+SCHEDULER_SCHEMES = ("tcp", "tls")
+#: A host name or IPv4 address (letters, digits, dots, hyphens), or an IPv6 address in brackets.
+_HOST = re.compile(r"[A-Za-z0-9]([A-Za-z0-9.-]{0,252})|\[[0-9A-Fa-f:.]{2,45}\]")
+
+
+def check_scheduler(address: str | None, option: str = "--scheduler") -> str | None:
+    """``address`` when it is None or ``SCHEME://HOST:PORT`` (a scheme of :data:`SCHEDULER_SCHEMES`, a port
+    1 to 65535), else one :class:`FlatrackError` line naming the option (checked before any work starts)."""
+    if address is None:
+        return None
+    shown = repr(address) if len(address) <= 200 else repr(address[:200]) + "..."
+    text = address if "://" in address else f"tcp://{address}"
+    expected = f"must be {'|'.join(SCHEDULER_SCHEMES)}://HOST:PORT (a port 1 to 65535), got {shown}"
+    try:
+        parts = urlsplit(text)
+        port = parts.port
+    except ValueError:                                # a port that is no number or beyond 65535, a bad bracket
+        raise FlatrackError(f"{option} {expected}") from None
+    host = parts.netloc.rpartition(":")[0]
+    if (parts.scheme not in SCHEDULER_SCHEMES or port is None or not 1 <= port <= 65535
+            or not _HOST.fullmatch(host) or parts.path or parts.query or parts.fragment or "@" in parts.netloc):
+        raise FlatrackError(f"{option} {expected}")
+    return address

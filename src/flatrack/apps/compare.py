@@ -890,9 +890,10 @@ def _set_pareto(plan: ComparePlan, spec: ParetoSpec, source: str) -> None:
 
 
 def _handler(args) -> int:
-    from flatrack.apps.cli_common import check_workers  # noqa: PLC0415
+    from flatrack.apps.cli_common import check_scheduler, check_workers  # noqa: PLC0415
 
     check_workers(args.workers)
+    check_scheduler(args.scheduler)
     plan = load_compare(args.compare)
     if args.no_plots:
         plan.plots = False

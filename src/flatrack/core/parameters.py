@@ -245,6 +245,9 @@ _DECLARATIONS = (
           "them", lo=0, lo_open=True, hi=0.1, default_text="the model's"),
     Param("plant", "wheel_speed_feedback", 0.0, "-", "weight of the measured wheel speeds in the speed the "
           "controller's outer loop uses (any kind)", lo=0, hi=1.0),
+    # Figures of the MJCF model (not keys of the file): checked when the model is loaded.
+    Param("plant.model", "actuator_gear", 1.0, "-", "magnitude of each wheel actuator's `gear` in the MJCF (MuJoCo's "
+          "default 1); the servo check divides by gear^2", lo=1e-4, hi=1e4),
     # ---- [sensors]
     Param("sensors", "seed", 0, "-", "seed of every random stream of the run", kind="integer", lo=0,
           hi=2 ** 63 - 1),
@@ -452,6 +455,7 @@ TABLES: dict[str, tuple[tuple[str, ...], str]] = {
     "simulation": (("simulation",), "simulation"),
     "metrics": (("metrics",), "metrics"),
     "plant": (("plant",), "plant"),
+    "model": (("plant.model",), "plant.model"),
 }
 
 

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import math
 import os
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import lru_cache
 from importlib import resources
@@ -37,6 +38,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from flatrack.core.parameters import param
 from flatrack.core.robot import body_speeds
 from flatrack.errors import FlatrackError
 from flatrack.simulation.plants import PlantDiagnostics, PlantState
@@ -114,6 +116,68 @@ def robot_path(name: str) -> Path:
 
 def _one_line(text: str) -> str:
     return " ".join(str(text).split())
+
+
+#: MuJoCo warnings kept per collection (the rest are counted): enough to name the first failure.
+_KEPT_WARNINGS = 3
+#: Gravity beyond this magnitude (m/s^2, 100 g) is named as a likely cause of an unstable model.
+_GRAVITY_SUSPECT = 1e3
+
+
+@contextmanager
+def collected_warnings():
+    """MuJoCo's warnings collected into a list (the first :data:`_KEPT_WARNINGS` texts, then a count)
+    instead of printed on stdout and appended to ``MUJOCO_LOG.TXT`` in the working directory.
+
+    A diverging model warns at every step (600 lines while settling a model at gravity 1e30); the
+    plant checks the warning counters itself and raises one error naming the likely cause
+    (:func:`unstable_message`). The previous handler is restored on exit.
+    """
+    kept: list = []
+
+    def collect(message: str) -> None:
+        if len(kept) < _KEPT_WARNINGS:
+            kept.append(_one_line(message))
+
+    previous = mujoco.get_mju_user_warning()
+    mujoco.set_mju_user_warning(collect)
+    try:
+        yield kept
+    finally:
+        mujoco.set_mju_user_warning(previous)
+
+
+def unstable(d) -> bool:
+    """Whether the physics of ``d`` diverged: MuJoCo flagged a NaN, Inf or huge value, or the state is not finite."""
+    bad = (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL)
+    return any(d.warning[w].number for w in bad) or not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel)))
+
+
+def _suspects(m) -> tuple[str, list[str]]:
+    """``(key, causes)``: the settings of model ``m`` that make a simulation diverge, and the ``[plant]`` key
+    to name (``timestep`` when the step is the cause, else ``model``); no causes when none is suspect."""
+    step, limit = float(m.opt.timestep), param("plant.timestep").hi
+    gravity = float(np.linalg.norm(m.opt.gravity))
+    causes, key = [], "model"
+    if step > limit:
+        causes.append(f"the timestep {step:g} s (a [plant] timestep may be at most {limit:g} s)")
+        key = "timestep"
+    if not gravity <= _GRAVITY_SUSPECT:
+        causes.append(f"the gravity of {gravity:g} m/s^2 (<option gravity>)")
+    if m.opt.integrator not in (mujoco.mjtIntegrator.mjINT_IMPLICIT, mujoco.mjtIntegrator.mjINT_IMPLICITFAST):
+        causes.append('the integrator: wheel-speed servos need <option integrator="implicitfast"/>')
+    return key, causes
+
+
+def unstable_message(m, path: Path, when: str, warnings: list) -> tuple[str, str]:
+    """``(key, message)`` of a model whose simulation went non-finite: what happened ``when`` and the
+    ``[plant]`` setting that is the likely cause (:func:`_suspects`; without a suspect, the timestep)."""
+    key, causes = _suspects(m)
+    if not causes:
+        key, causes = "timestep", [f"the timestep {float(m.opt.timestep):g} s: try a smaller [plant] timestep"]
+    first = f" ({warnings[0]})" if warnings else ""
+    return key, (f"the simulation of {path.name} went non-finite (unstable) {when}{first}; "
+                 f"likely cause: {'; '.join(causes)}")
 
 
 def compile_model(path: Path) -> mujoco.MjModel:
@@ -232,8 +296,12 @@ class Robot:
         """Settle on the floor with the wheels held; wheel signs and measured geometry from the result."""
         m = self.model
         d = mujoco.MjData(m)
-        mujoco.mj_forward(m, d)
-        mujoco.mj_step(m, d, max(1, int(round(settle_s / m.opt.timestep))))
+        with collected_warnings() as warnings:
+            mujoco.mj_forward(m, d)
+            mujoco.mj_step(m, d, max(1, int(round(settle_s / m.opt.timestep))))
+        if unstable(d):
+            raise MujocoModelError(*unstable_message(m, self.path, f"while settling on the floor for {settle_s:g} s",
+                                                     warnings))
         d.qvel[:] = 0.0
         mujoco.mj_forward(m, d)
         left, right = (d.xanchor[j].copy() for j in self.joints)
@@ -249,7 +317,10 @@ class Robot:
                                                  "(the line between the two wheel joints)")
         radius = float(0.5 * (left[2] + right[2]))
         if not radius > 0:
-            raise MujocoModelError("model", "the wheel joints are not above the floor (z = 0)")
+            key, causes = _suspects(m)
+            # A model that passed through the floor while settling is as broken as one that diverged.
+            raise MujocoModelError(key, "the wheel joints are not above the floor (z = 0) after settling"
+                                   + (f"; likely cause: {'; '.join(causes)}" if causes else ""))
         object.__setattr__(self, "sign", sign)
         object.__setattr__(self, "rolling_radius", radius)
         object.__setattr__(self, "track_width", width)
@@ -267,6 +338,10 @@ def _servo(m, names: RobotNames, side: str, joint: int, path: Path) -> int:
     gain, bias = m.actuator_gainprm[a], m.actuator_biasprm[a]
     damping = float(m.dof_damping[m.jnt_dofadr[joint]])
     gear = float(m.actuator_gear[a, 0])
+    bound = param("plant.model.actuator_gear")
+    if not bound.contains(abs(gear)):
+        raise MujocoModelError(key, f"actuator {name!r} in {path.name}: gear {gear:g} must be in "
+                                    f"{bound.range_text()} in magnitude")
     # Unloaded, the joint settles where gain * ctrl + bias * speed = damping * speed: at the
     # commanded speed only if the velocity bias is -(gain - damping / gear^2).
     speed_servo = (m.actuator_gaintype[a] == mujoco.mjtGain.mjGAIN_FIXED
@@ -379,8 +454,9 @@ class MujocoPlant:
         """Apply the command's wheel speeds (rad/s) for ``dt`` seconds on the physics; the true state after."""
         if abs(dt - self._dt) > 1e-12 * self._dt:
             raise FlatrackError(f"MujocoPlant: reset for steps of {self._dt:g} s, advanced by {dt:g} s")
-        out = [self._advance_one(tr, _item(command.wheel_left, i), _item(command.wheel_right, i))
-               for i, tr in enumerate(self._tracks)]
+        with collected_warnings() as warnings:
+            out = [self._advance_one(tr, _item(command.wheel_left, i), _item(command.wheel_right, i), warnings)
+                   for i, tr in enumerate(self._tracks)]
         if self._batch:
             cols = [np.array(c) for c in zip(*out)]
             cols[-1] = cols[-1].astype(bool)
@@ -389,7 +465,7 @@ class MujocoPlant:
             self.state = PlantState(*out[0])
         return self.state
 
-    def _advance_one(self, tr: _Track, cmd_left: float, cmd_right: float):
+    def _advance_one(self, tr: _Track, cmd_left: float, cmd_right: float, warnings: list):
         """Hold the wheel commands for one control period; the new state and the step's diagnostics.
 
         The servos' forces are read after every physics step (their sum gives the mean shaft torque,
@@ -414,12 +490,10 @@ class MujocoPlant:
             sum_r += f_r
             if abs(f_l) >= fmax_l or abs(f_r) >= fmax_r:
                 limited += 1
-        if d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number:
+        if unstable(d):
             # MuJoCo resets a diverged state and carries on: the run would be meaningless.
-            rob = self.robot
-            raise FlatrackError(f"plant: the physics of {rob.path.name} went unstable before t = {d.time:.4g} s "
-                                f"(MuJoCo: NaN or huge accelerations); wheel-speed servos need "
-                                f'<option integrator="implicitfast"/> (or a smaller timestep)')
+            key, message = unstable_message(m, self.robot.path, f"before t = {d.time:.4g} s", warnings)
+            raise FlatrackError(f"plant.{key}: {message}")
         return self._measure(tr, cmd_left, cmd_right, sum_l, sum_r, limited, clipped)
 
     def _measure(self, tr: _Track, cmd_left, cmd_right, sum_l, sum_r, limited, clipped):

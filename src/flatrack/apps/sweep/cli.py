@@ -13,12 +13,13 @@ def _handler(args) -> int:
     # Before anything else: the store, its table, the progress bar, the cluster, the summary's plots.
     require("pandas", "pyarrow", "tqdm", "dask", "distributed", *(() if args.no_summary else ("matplotlib",)),
             feature="a sweep", extra="sweep")
-    from flatrack.apps.cli_common import check_workers, prepare_out  # noqa: PLC0415
+    from flatrack.apps.cli_common import check_scheduler, check_workers, prepare_out  # noqa: PLC0415
     from flatrack.apps.sweep.runner import run_sweep
     from flatrack.apps.sweep.spec import load_sweep
     from flatrack.errors import FlatrackError
 
     check_workers(args.workers)
+    check_scheduler(args.scheduler)
     if args.scheduler and args.workers is not None:
         raise FlatrackError("--workers applies to the local cluster; an existing --scheduler brings its own workers")
     if args.scheduler and args.processes:

@@ -255,8 +255,10 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, *, scheduler: str | None = N
         Simulator of the runs (see :func:`flatrack.simulate`): ``auto`` runs sensor scenarios on
         the C loop where it applies.
     """
+    from flatrack.apps.cli_common import check_scheduler  # noqa: PLC0415
     from flatrack.apps.sweep.store import ResultStore  # noqa: PLC0415 (pandas and pyarrow: not in the workers)
 
+    check_scheduler(scheduler, "scheduler")
     say = say or (lambda message: None)
     started = time.perf_counter()
     store = ResultStore(out_dir)
@@ -404,8 +406,9 @@ def _connect(scheduler, workers, processes, say):
     if scheduler:
         try:
             client = Client(scheduler, timeout="20s")
-        except (OSError, TimeoutError) as exc:
-            raise FlatrackError(f"cannot connect to the Dask scheduler {scheduler}: {exc}") from None
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise FlatrackError(f"cannot connect to the Dask scheduler {scheduler}: {' '.join(str(exc).split())}") \
+                from None
         n_workers = max(1, len(client.scheduler_info().get("workers", {})))
         say(f"connected to {scheduler} ({n_workers} workers)")
     else:
