@@ -57,13 +57,16 @@ def reference_motion(scenario) -> tuple[float, float]:
 
 def _observer(scenario, args):
     """The observer to analyse: the options, else the scenario's, else order 1 at 5 a (a = kd / 2)."""
+    from flatrack.apps.cli_common import check_option  # noqa: PLC0415
     from flatrack.control.observer import ObserverConfig  # noqa: PLC0415
     from flatrack.errors import FlatrackError  # noqa: PLC0415
 
     own = scenario.outer_loop if isinstance(scenario.outer_loop, ObserverConfig) else None
-    bandwidth = args.bandwidth if args.bandwidth is not None else (
-        own.bandwidth if own else 5.0 * scenario.controller.gains.kd / 2.0)
-    order = args.order if args.order is not None else (own.order if own else 1)
+    # The options go through the checks of the scenario file's [controller.observer] keys.
+    given = check_option("--bandwidth", "controller.observer.bandwidth", args.bandwidth)
+    bandwidth = given if given is not None else (own.bandwidth if own else 5.0 * scenario.controller.gains.kd / 2.0)
+    order = check_option("--order", "controller.observer.order", args.order)
+    order = order if order is not None else (own.order if own else 1)
     try:
         return ObserverConfig(bandwidth, order)
     except ValueError as exc:
@@ -156,11 +159,14 @@ def handler(args) -> int:
     from flatrack.api import load_scenario  # noqa: PLC0415
     from flatrack.apps.cli_common import prepare_out  # noqa: PLC0415
     from flatrack.control.analysis import analyse_loop, standard_loops, todays_formula  # noqa: PLC0415
+    from flatrack.core.parameters import param  # noqa: PLC0415
     from flatrack.errors import FlatrackError  # noqa: PLC0415
     from flatrack.strict_json import write_json  # noqa: PLC0415
 
-    if not (math.isfinite(args.delta) and -0.5 < args.delta < 1.0):
-        raise FlatrackError(f"--delta: must be a relative error in (-0.5, 1), got {args.delta:g}")
+    scale = param("disturbances.wheel_radius_scale")      # --delta is that scale - 1: the file's range
+    if not (math.isfinite(args.delta) and scale.contains(1.0 + args.delta)):
+        raise FlatrackError(f"--delta: the relative wheel-radius error (disturbances.wheel_radius_scale - 1) must be "
+                            f"in [{scale.lo - 1:g}, {scale.hi - 1:g}], got {args.delta:g}")
     scenario = load_scenario(args.scenario)
     speed, rate = reference_motion(scenario)
     loops = standard_loops(scenario.controller.gains, _observer(scenario, args))

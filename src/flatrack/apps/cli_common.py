@@ -84,3 +84,17 @@ def check_scheduler(address: str | None, option: str = "--scheduler") -> str | N
             or not _HOST.fullmatch(host) or parts.path or parts.query or parts.fragment or "@" in parts.netloc):
         raise FlatrackError(f"{option} {expected}")
     return address
+
+
+def check_option(option: str, name: str, value):
+    """``value`` of command-line option ``option`` read as the declared parameter ``name`` (dotted, e.g.
+    ``"controller.observer.bandwidth"``) is read from a file: the same default, range and policy caps
+    (:meth:`flatrack.core.parameters.Param.read`); None stays None. A value out of range is one
+    :class:`~flatrack.errors.ScenarioError` line ``OPTION: NAME: what is wrong``."""
+    if value is None:
+        return None
+    from flatrack.core.parameters import param  # noqa: PLC0415 (the registry only where an option is read)
+    from flatrack.io.tables import Section  # noqa: PLC0415
+
+    declared = param(name)
+    return declared.read(Section(option, declared.table, {declared.key: value}))
