@@ -92,13 +92,18 @@ def test_wheel_radius_error_prediction():
                                   OuterLoop("obs2", Gains.triple_root(2.0), ObserverConfig(3.0, 2)),
                                   OuterLoop("unstable", Gains.unchecked(kp=1.0, kd=-0.5))], ids=lambda lp: lp.name)
 def test_numpy_figures_equal_python_control(loop):
-    """The analysis evaluates the loop with NumPy; python-control's StateSpace (an independent
-    implementation) gives the same response, poles and DC gain to rounding (1e-10 relative)."""
+    """The analysis evaluates the loop's exact transfer functions; python-control's StateSpace (an
+    independent implementation, in floating point) gives the same response and DC gain to rounding
+    (1e-10 relative) and the same characteristic polynomial to 1e-9 relative. The poles themselves
+    are compared through the polynomial: a root repeated m times is conditioned as eps^(1/m), and
+    python-control's eigenvalues split the observer's quadruple root by 3e-3 |p| where the analysis's
+    (from the exact square-free factors) are exact."""
     sys = outer_loop_system(loop)
     s = 1j * FREQUENCIES[::50]
     np.testing.assert_allclose(frequency_response(loop, s), np.asarray(sys(s))[0].T, rtol=1e-10, atol=1e-14)
     a = analyse_loop(loop, transfer_functions=False)
-    np.testing.assert_allclose(np.sort_complex(a.poles), np.sort_complex(np.asarray(sys.poles())), rtol=1e-9)
+    np.testing.assert_allclose(np.real(np.poly(a.poles)), np.real(np.poly(np.asarray(sys.poles()))), rtol=1e-9,
+                               atol=1e-12)
     if a.hurwitz:
         assert a.dc_disturbance == pytest.approx(float(np.real(np.asarray(sys.dcgain())[0, 0])), rel=1e-10, abs=1e-14)
     assert "transfer_functions" not in a.extra and "transfer_functions" in analyse_loop(loop).extra

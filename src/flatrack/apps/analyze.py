@@ -105,16 +105,16 @@ def _report(scenario, analyses, speed, rate, delta, noise) -> str:
 
 
 def _frequency(a) -> str:
-    from flatrack.control.analysis import FREQUENCIES  # noqa: PLC0415
-
-    return "w -> 0" if a.disturbance_peak_frequency <= FREQUENCIES[0] else f"{a.disturbance_peak_frequency:.3g} rad/s"
+    return ("w -> 0" if a.disturbance_peak_frequency <= a.extra["frequencies"][0]
+            else f"{a.disturbance_peak_frequency:.3g} rad/s")
 
 
 def _tf_text(tf) -> str:
     import numpy as np  # noqa: PLC0415
 
     def poly(c):
-        c = np.trim_zeros(np.where(np.abs(c) < 1e-9 * max(1.0, np.max(np.abs(c))), 0.0, c), "f")
+        # The coefficients are exact (rounded once): only exact zeros are left out, never a small term.
+        c = np.trim_zeros(np.asarray(c, float), "f")
         n = len(c) - 1
         terms = [f"{v:.4g}" + (f" s^{n - i}" if n - i > 1 else (" s" if n - i == 1 else ""))
                  for i, v in enumerate(c) if v != 0]
@@ -131,16 +131,16 @@ def _plots(analyses, out: Path) -> list[Path]:
     matplotlib.use("Agg")
     import numpy as np  # noqa: PLC0415
 
-    from flatrack.apps.plotting import plt, save_figure  # noqa: PLC0415
-    from flatrack.control.analysis import FREQUENCIES, outer_loop_system  # noqa: PLC0415
+    from flatrack.apps.plotting import plain_text, plt, save_figure  # noqa: PLC0415
 
     paths = []
     for column, name, label in ((0, "bode_disturbance.png", "|E/D| [s^2]"), (1, "bode_noise.png", "|E/N|")):
         fig, (mag, phase) = plt.subplots(2, 1, figsize=(7.0, 5.5), sharex=True)
         for a in analyses:
-            resp = np.asarray(outer_loop_system(a.loop)(1j * FREQUENCIES))[0, column]
-            mag.loglog(FREQUENCIES, np.abs(resp), lw=1.3, label=a.loop.name)
-            phase.semilogx(FREQUENCIES, np.degrees(np.unwrap(np.angle(resp))), lw=1.1)
+            # The analysis's own response (to RESPONSE_RTOL on the loop's grid), not a second evaluation.
+            grid, resp = a.extra["frequencies"], a.extra["frequency_response"][column]
+            mag.loglog(grid, np.abs(resp), lw=1.3, label=plain_text(a.loop.name))
+            phase.semilogx(grid, np.degrees(np.unwrap(np.angle(resp))), lw=1.1)
         if column == 0:
             mag.axhline(1.0, color="k", ls=":", lw=0.8, label="Criterion 2 bound")
         mag.set_ylabel(label)

@@ -38,17 +38,31 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from fractions import Fraction
+from functools import lru_cache
 
 import numpy as np
 
 from flatrack.control.observer import ObserverConfig
 from flatrack.core.gains import Gains
+from flatrack.errors import FlatrackError
 
 __all__ = ["frequency_response", "OuterLoop", "LoopAnalysis", "outer_loop_system", "analyse_loop", "observer_poles_gains",
-           "wheel_radius_error", "todays_formula", "standard_loops", "FREQUENCIES"]
+           "wheel_radius_error", "todays_formula", "standard_loops", "loop_transfer_functions", "loop_frequencies",
+           "AnalysisAccuracyError",
+           "FREQUENCIES", "RESPONSE_RTOL"]
 
 #: Frequency grid of the peak gains and the Bode plots, rad/s.
 FREQUENCIES = np.geomspace(1e-3, 1e3, 2001)
+#: Relative accuracy guaranteed for every point of a frequency response: where the rounding bound of
+#: the floating-point evaluation exceeds it, the point is evaluated again with mpmath at the precision
+#: the bound asks for.
+RESPONSE_RTOL = 1e-10
+
+
+class AnalysisAccuracyError(FlatrackError):
+    """A figure of the loop analysis that floating point cannot represent (a coefficient beyond the
+    float range): the analysis says so instead of printing a wrong number."""
 
 
 @dataclass(frozen=True)
@@ -130,7 +144,7 @@ class LoopAnalysis:
                 "disturbance_margin": self.disturbance_margin, "dc_disturbance_s2": self.dc_disturbance,
                 "noise_peak": self.noise_peak, "noise_h2_per_sqrt_s": self.noise_h2,
                 "wheel_radius_error_m": self.mismatch_error_m,
-                **{k: v for k, v in self.extra.items() if k != "transfer_functions"}}
+                **{k: v for k, v in self.extra.items() if k not in ("transfer_functions", "frequency_response")}}
 
 
 def observer_poles_gains(observer: ObserverConfig) -> np.ndarray:
@@ -188,15 +202,6 @@ def outer_loop_system(loop: OuterLoop):
     return ct.ss(a_mat, b_mat, c_mat, np.zeros((1, 2)), inputs=["d", "n"], outputs=["e"])
 
 
-def _h2(a_mat, b_col, c_mat) -> float:
-    """The H2 norm of a stable (Hurwitz) single-input system."""
-    from scipy.linalg import solve_continuous_lyapunov  # noqa: PLC0415
-
-    gram = solve_continuous_lyapunov(a_mat, -np.outer(b_col, b_col))
-    c_mat = np.asarray(c_mat, float).reshape(1, -1)
-    return float(math.sqrt(max(float((c_mat @ gram @ c_mat.T)[0, 0]), 0.0)))
-
-
 def wheel_radius_error(loop: OuterLoop, frequency_response, delta: float, speed: float, path_rate: float) -> float:
     """Predicted steady-state error (m) of a relative wheel-radius error ``delta`` at ``speed`` (m/s)
     on a path turning at ``path_rate`` (rad/s); ``frequency_response(s)`` is ``E/D`` at ``s``."""
@@ -215,61 +220,184 @@ def todays_formula(gains, speed: float, delta: float) -> float:
 
 def frequency_response(loop: OuterLoop, s) -> np.ndarray:
     """``C (s I - A)^-1 B`` of the loop at the complex frequencies ``s`` (shape (F,)): shape (F, 2), the
-    columns E/D (s^2) and E/N. The same figures as python-control's ``StateSpace`` evaluation
-    (:func:`outer_loop_system`; ``tests/test_analysis.py`` compares them), without its import."""
-    return _response(loop, *_matrices(loop), s)
-
-
-def _response(loop: OuterLoop, a_mat, b_mat, c_mat, s) -> np.ndarray:
-    """:func:`frequency_response` from the loop's matrices."""
+    columns E/D (s^2) and E/N, each point to :data:`RESPONSE_RTOL` relative (from the exact transfer
+    functions, :func:`loop_transfer_functions`). ``tests/test_analysis.py`` compares them with python-control's
+    ``StateSpace`` evaluation (:func:`outer_loop_system`) and with mpmath."""
+    tfs = _exact_loop(loop)[1]
     s = np.atleast_1d(np.asarray(s, dtype=complex))
-    pencil = s[:, None, None] * np.eye(a_mat.shape[0]) - a_mat
-    try:
-        return (c_mat @ np.linalg.solve(pencil, np.broadcast_to(b_mat, (len(s),) + b_mat.shape)))[:, 0, :]
-    except np.linalg.LinAlgError:        # s on a pole: python-control's evaluation (inf there)
-        return np.asarray(outer_loop_system(loop)(s))[0].T
+    return np.stack([_evaluate(*tfs[name], s) for name in ("disturbance", "noise")], axis=1)
+
+
+@lru_cache(maxsize=64)
+def _exact_loop(loop: OuterLoop) -> tuple[list, dict]:
+    """The exact characteristic polynomial of the loop and its transfer functions E/D and E/N as
+    ``(numerator, monic denominator)`` with their common factors cancelled (Fractions)."""
+    a_mat, b_mat, c_mat = _exact_matrices(loop)
+    char, numerators = _char_and_numerators(a_mat, b_mat, c_mat[0])
+    tfs = {}
+    for name, num in zip(("disturbance", "noise"), numerators):
+        common = _gcd(num, char) if num else list(char)
+        num, den = _divmod(num, common)[0], _divmod(char, common)[0]
+        tfs[name] = ([c / den[0] for c in num], [c / den[0] for c in den])
+    return char, tfs
+
+
+def loop_transfer_functions(loop: OuterLoop) -> dict:
+    """E/D and E/N of the loop, exactly cancelled (a minimal realisation), as float coefficient arrays
+    (highest power first): ``{"disturbance": (num, den), "noise": (num, den)}``, ``den`` monic.
+
+    Every coefficient is the nearest float to the exact one; each denominator's degree is the number of
+    closed-loop poles less the cancelled ones, checked. :class:`AnalysisAccuracyError` if a coefficient
+    is beyond the float range.
+    """
+    char, tfs = _exact_loop(loop)
+    out = {}
+    for name, (num, den) in tfs.items():
+        num_f, den_f = _float_poly(num, f"{loop.name}: E/{name[0].upper()}"), _float_poly(den, f"{loop.name}: E/"
+                                                                                            f"{name[0].upper()}")
+        if len(den_f) - 1 > len(char) - 1 or den_f[0] != 1.0:
+            raise AnalysisAccuracyError(f"{loop.name}: E/{name[0].upper()}: the denominator lost its leading term")
+        out[name] = (num_f, den_f)
+    return out
+
+
+def _float_poly(p, what: str) -> np.ndarray:
+    """Exact coefficients rounded to floats, each checked finite (a zero polynomial is ``[0.0]``)."""
+    values = np.array([float(c) if abs(c) < 1e308 else math.inf for c in p] or [0.0])
+    if not np.all(np.isfinite(values)):
+        raise AnalysisAccuracyError(f"{what}: a coefficient is beyond the floating-point range; the analysis "
+                                    "cannot print it")
+    return values
+
+
+def _evaluate(num, den, s: np.ndarray) -> np.ndarray:
+    """``N(s) / D(s)`` at ``s`` to :data:`RESPONSE_RTOL`: Horner in floats where its rounding bound
+    (``2 deg eps sum |c_k| |s|^k`` against ``|p(s)|``) allows, else mpmath at the digits the bound needs."""
+    num_f, den_f = np.array([float(c) for c in num] or [0.0]), np.array([float(c) for c in den])
+    values, bounds = [], []
+    for p in (num_f, den_f):
+        values.append(np.polyval(p, s))
+        bounds.append(4.0 * len(p) * np.finfo(float).eps * np.polyval(np.abs(p), np.abs(s)))
+    bad = ~((bounds[0] <= RESPONSE_RTOL * np.abs(values[0])) & (bounds[1] <= RESPONSE_RTOL * np.abs(values[1])))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = values[0] / values[1]
+    for k in np.flatnonzero(bad):
+        out[k] = _evaluate_mp(num, den, complex(s[k]), max(bounds[0][k], bounds[1][k]))
+    return out
+
+
+def _evaluate_mp(num, den, s: complex, bound: float) -> complex:
+    """``N(s) / D(s)`` with mpmath: 30 digits more than the float rounding bound ``bound`` would lose."""
+    import mpmath  # noqa: PLC0415 (a SymPy dependency; only where floats cannot guarantee the figure)
+
+    lost = max(0.0, math.log10(max(bound, 1e-300)) + 16.0) if bound > 0 else 0.0
+    with mpmath.workdps(int(30 + lost)):
+        z = mpmath.mpc(s.real, s.imag)
+        value = lambda p: mpmath.polyval([mpmath.mpf(c.numerator) / c.denominator for c in p], z)  # noqa: E731
+        top, bottom = (value(num) if num else mpmath.mpc(0)), value(den)
+        return complex(top / bottom) if bottom != 0 else complex(math.inf)
+
+
+def _poles(char) -> np.ndarray:
+    """The roots of the exact characteristic polynomial: each square-free factor's roots (simple, hence
+    well conditioned) by mpmath at 30 digits, repeated by their multiplicity; shape (n,)."""
+    import mpmath  # noqa: PLC0415
+
+    roots = []
+    with mpmath.workdps(30):
+        for factor, multiplicity in _square_free(char):
+            coeffs = [mpmath.mpf(c.numerator) / c.denominator for c in factor]
+            found = [complex(r) for r in mpmath.polyroots(coeffs, maxsteps=200, extraprec=60)] if len(factor) > 2 \
+                else [complex(-coeffs[1] / coeffs[0])]
+            roots += found * multiplicity
+    if len(roots) != len(char) - 1:
+        raise AnalysisAccuracyError(f"{len(roots)} poles found for a characteristic polynomial of degree "
+                                    f"{len(char) - 1}")
+    return np.array(roots, dtype=complex)
 
 
 def analyse_loop(loop: OuterLoop, *, delta: float | None = None, speed: float = 0.0,
                  path_rate: float = 0.0, transfer_functions: bool = True) -> LoopAnalysis:
     """Criterion 1 and 2, the noise figures and (with ``delta``) the wheel-radius error of one loop.
 
-    The figures come from the loop's state-space matrices with NumPy (poles, the frequency response on
-    :data:`FREQUENCIES`, the DC gain) and SciPy (the H2 norm); ``transfer_functions`` adds E/D and E/N
-    as python-control transfer functions (minimal realisations) in ``extra["transfer_functions"]``.
+    Every figure comes from the loop's exact transfer functions (:func:`_exact_loop`): Criterion 1 by
+    the Routh test on the exact characteristic polynomial, the poles from its square-free factors, the
+    frequency response on :data:`FREQUENCIES` to :data:`RESPONSE_RTOL`, the DC gain and the H2 norm
+    exactly (a result that is not finite or, for the squared norm, not positive raises
+    :class:`AnalysisAccuracyError`: never a clamped number). ``transfer_functions`` adds E/D and E/N as
+    python-control transfer functions in ``extra["transfer_functions"]``.
     """
-    a_mat, b_mat, c_mat = _matrices(loop)
-    poles = np.linalg.eigvals(a_mat)
-    resp = _response(loop, a_mat, b_mat, c_mat, 1j * FREQUENCIES).T          # (inputs, frequencies)
-    dist, noise = np.abs(resp[0]), np.abs(resp[1])
-    k = int(np.argmax(dist))
-    hurwitz = bool(np.all(poles.real < 0))
-    result = LoopAnalysis(loop=loop, poles=poles, hurwitz=hurwitz, disturbance_peak=float(dist[k]),
-                          disturbance_peak_frequency=float(FREQUENCIES[k]), noise_peak=float(np.max(noise)),
-                          noise_h2=_h2(a_mat, b_mat[:, 1], c_mat) if hurwitz else math.inf,
-                          dc_disturbance=_dc_disturbance(loop, a_mat, b_mat, c_mat))
+    char, tfs = _exact_loop(loop)
+    coefficients = loop_transfer_functions(loop)                  # the checked float forms
+    poles = _poles(char)
+    hurwitz = _routh_hurwitz(char)
+    if hurwitz != bool(np.all(poles.real < 0)):
+        raise AnalysisAccuracyError(f"{loop.name}: the poles found ({poles}) disagree with the exact Routh test")
+    grid = loop_frequencies(poles)
+    resp = frequency_response(loop, 1j * grid).T                              # (inputs, frequencies)
+    if not np.all(np.isfinite(resp)) and hurwitz:
+        raise AnalysisAccuracyError(f"{loop.name}: the frequency response is not finite on a stable loop")
+    dist_peak, dist_at = _peak(tfs["disturbance"], grid, np.abs(resp[0]))
+    result = LoopAnalysis(loop=loop, poles=poles, hurwitz=hurwitz, disturbance_peak=dist_peak,
+                          disturbance_peak_frequency=dist_at, noise_peak=_peak(tfs["noise"], grid, np.abs(resp[1]))[0],
+                          noise_h2=_noise_h2(loop, *tfs["noise"]) if hurwitz else math.inf,
+                          dc_disturbance=_dc_gain(*tfs["disturbance"]))
+    result.extra["frequency_response"] = resp
+    result.extra["frequencies"] = grid
     if transfer_functions:
         from flatrack.extras import require  # noqa: PLC0415
 
         ct = require("control", feature="the loop analysis")  # only where transfer functions are shown
-
-        sys = outer_loop_system(loop)
-        result.extra["transfer_functions"] = {
-            "disturbance": ct.minreal(ct.ss2tf(sys[0, 0]), verbose=False),
-            "noise": ct.minreal(ct.ss2tf(sys[0, 1]), verbose=False)}
+        result.extra["transfer_functions"] = {name: ct.tf(*coefficients[name]) for name in ("disturbance", "noise")}
     if delta is not None:
         result.mismatch_error_m = wheel_radius_error(
-            loop, lambda s: complex(_response(loop, a_mat, b_mat, c_mat, s)[0, 0]), delta, speed, path_rate)
+            loop, lambda s: complex(frequency_response(loop, s)[0, 0]), delta, speed, path_rate)
         result.extra.update({"wheel_radius_delta": delta, "speed_m_s": speed, "path_rate_rad_s": path_rate})
     return result
 
 
-def _dc_disturbance(loop: OuterLoop, a_mat, b_mat, c_mat) -> float:
-    """E/D at s = 0 (s^2): ``-C A^-1 B``; with a pole at 0, python-control's ``dcgain`` (inf or nan)."""
-    try:
-        return float(np.real((c_mat @ np.linalg.solve(-a_mat, b_mat))[0, 0]))
-    except np.linalg.LinAlgError:
-        return float(np.real(np.asarray(outer_loop_system(loop).dcgain())[0, 0]))
+def loop_frequencies(poles) -> np.ndarray:
+    """The frequency grid of a loop, rad/s: :data:`FREQUENCIES` widened to three decades beyond its
+    slowest and its fastest pole (a 1e4 rad/s observer peaks beyond 1e3 rad/s), at the same density."""
+    size = np.abs(np.asarray(poles))
+    size = size[size > 0]
+    lo = min(FREQUENCIES[0], 1e-3 * float(np.min(size))) if len(size) else FREQUENCIES[0]
+    hi = max(FREQUENCIES[-1], 1e3 * float(np.max(size))) if len(size) else FREQUENCIES[-1]
+    per_decade = (len(FREQUENCIES) - 1) / math.log10(FREQUENCIES[-1] / FREQUENCIES[0])
+    return np.geomspace(lo, hi, int(round(per_decade * math.log10(hi / lo))) + 1)
+
+
+def _peak(tf, grid: np.ndarray, gains: np.ndarray) -> tuple[float, float]:
+    """``(max |G(i w)|, w)``: the grid's largest gain refined between its neighbours (bounded search in
+    log w), so that a sharp resonance between grid points is not underestimated."""
+    from scipy.optimize import minimize_scalar  # noqa: PLC0415
+
+    k = int(np.argmax(gains))
+    if not np.isfinite(gains[k]) or k in (0, len(grid) - 1):
+        return float(gains[k]), float(grid[k])
+    gain = lambda x: -abs(complex(_evaluate(*tf, np.array([1j * 10.0 ** x]))[0]))  # noqa: E731
+    found = minimize_scalar(gain, bounds=(math.log10(grid[k - 1]), math.log10(grid[k + 1])), method="bounded",
+                            options={"xatol": 1e-10})
+    if -found.fun > gains[k]:
+        return float(-found.fun), float(10.0 ** found.x)
+    return float(gains[k]), float(grid[k])
+
+
+def _noise_h2(loop: OuterLoop, num, den) -> float:
+    """The H2 norm of E/N (1/sqrt(s)) from its exact square; checked positive, never clamped."""
+    if not num:
+        return 0.0
+    squared = _h2_squared(num, den)
+    if not squared > 0:
+        raise AnalysisAccuracyError(f"{loop.name}: the squared H2 norm of E/N came out {float(squared):.3g} "
+                                    "(not positive) on a stable loop")
+    return math.sqrt(float(squared))
+
+
+def _dc_gain(num, den) -> float:
+    """``N(0) / D(0)`` exactly (inf for a pole at 0: the cancelled form has no zero there then)."""
+    top = num[-1] if num else Fraction(0)
+    return float(top / den[-1]) if den[-1] != 0 else (math.inf if top else math.nan)
 
 
 def standard_loops(gains: Gains, observer: ObserverConfig | None = None) -> list[OuterLoop]:
@@ -285,3 +413,143 @@ def standard_loops(gains: Gains, observer: ObserverConfig | None = None) -> list
     label = f"observer w_o={obs.bandwidth:g}, order {obs.order}"
     return [OuterLoop("PD", pd), OuterLoop("PID", pid), OuterLoop(f"PD + {label}", pd, obs),
             OuterLoop(f"PID + {label}", pid, obs)]
+
+
+# --------------------------------------------------------------------------- exact transfer functions
+#
+# The loop's matrices hold floats whose entries span many decades (observer gains binom(n, k) omega_o^k
+# up to 1e16 next to a pole at 1e-3): a floating-point ss2tf, Lyapunov solve or minimal realisation then
+# loses leading coefficients, gives an H2 norm of 0 or cancels poles that are there. The transfer
+# functions are computed exactly instead: every float of the matrices is a rational number, and the
+# characteristic polynomial, the numerators, their common factors, Criterion 1 (Routh) and the H2 norm
+# are rational arithmetic; each figure is rounded once, to the nearest float, at the end. Polynomials
+# are lists of Fractions, highest degree first (NumPy's order); ``[]`` is the zero polynomial.
+
+def _trim(p) -> list:
+    """``p`` without leading zero coefficients."""
+    k = 0
+    while k < len(p) and p[k] == 0:
+        k += 1
+    return list(p[k:])
+
+
+def _sub(a, b) -> list:
+    """``a - b``."""
+    size = max(len(a), len(b))
+    a, b = [Fraction(0)] * (size - len(a)) + list(a), [Fraction(0)] * (size - len(b)) + list(b)
+    return _trim([x - y for x, y in zip(a, b)])
+
+
+def _derivative(p) -> list:
+    n = len(p) - 1
+    return _trim([c * (n - i) for i, c in enumerate(p[:-1])])
+
+
+def _divmod(num, den) -> tuple[list, list]:
+    """Quotient and remainder of ``num / den`` (``den`` not zero)."""
+    num, den = _trim(num), _trim(den)
+    if len(num) < len(den):
+        return [], num
+    rem, quotient = list(num), []
+    for i in range(len(num) - len(den) + 1):
+        factor = rem[i] / den[0]
+        quotient.append(factor)
+        for j, d in enumerate(den):
+            rem[i + j] -= factor * d
+    return _trim(quotient), _trim(rem[len(num) - len(den) + 1:])
+
+
+def _gcd(a, b) -> list:
+    """Monic greatest common divisor (Euclid: exact arithmetic needs no tolerance); gcd(a, 0) = a."""
+    a, b = _trim(a), _trim(b)
+    while b:
+        a, b = b, _divmod(a, b)[1]
+    return [c / a[0] for c in a] if a else [Fraction(1)]
+
+
+def _exact_matrices(loop: OuterLoop):
+    """The loop's (A, B, C) with every float as the rational number it is."""
+    return tuple([[Fraction(float(v)) for v in row] for row in np.atleast_2d(m)] for m in _matrices(loop))
+
+
+def _char_and_numerators(a_mat, b_mat, c_row) -> tuple[list, list]:
+    """``det(sI - A)`` and ``C adj(sI - A) B_j`` for each column j of B (Faddeev-LeVerrier).
+
+    ``(sI - A)^-1 = sum_k s^(n-1-k) M_k / det(sI - A)`` with ``M_0 = I``, ``M_k = A M_(k-1) + c_k I``,
+    ``c_k = -tr(A M_(k-1)) / k`` the coefficients of the characteristic polynomial.
+    """
+    n = len(a_mat)
+    m_k = [[Fraction(int(i == j)) for j in range(n)] for i in range(n)]
+    coeffs, numerators = [Fraction(1)], [[] for _ in range(len(b_mat[0]))]
+    for k in range(1, n + 1):
+        for j, num in enumerate(numerators):
+            num.append(sum(c_row[r] * sum(m_k[r][q] * b_mat[q][j] for q in range(n) if b_mat[q][j])
+                           for r in range(n) if c_row[r]))
+        am = [[sum(a_mat[i][q] * m_k[q][j] for q in range(n) if a_mat[i][q]) for j in range(n)] for i in range(n)]
+        c = -sum(am[i][i] for i in range(n)) / k
+        coeffs.append(c)
+        m_k = [[am[i][j] + (c if i == j else 0) for j in range(n)] for i in range(n)]
+    return coeffs, [_trim(num) for num in numerators]
+
+
+def _routh_hurwitz(p) -> bool:
+    """Criterion 1 exactly: every root of ``p`` (positive leading coefficient) in the open left half plane,
+    i.e. the first column of the Routh array positive (a zero there: a root on or beyond the axis)."""
+    p = _trim(p)
+    rows = [p[0::2], p[1::2]]
+    while len(rows) < len(p):
+        top, low = rows[-2], rows[-1]
+        if not low or low[0] <= 0:
+            return False
+        low = low + [Fraction(0)] * (len(top) - len(low))
+        rows.append([(low[0] * top[i + 1] - top[0] * low[i + 1]) / low[0] for i in range(len(top) - 1)])
+    return all(row and row[0] > 0 for row in rows)
+
+
+def _h2_squared(num, den) -> Fraction:
+    """``||N / D||_2^2`` for ``D`` Hurwitz and ``deg N < deg D = n``.
+
+    With ``N(s) N(-s) = X(s) D(-s) + X(-s) D(s)`` (``deg X < n``: n linear equations, the even
+    powers), ``G(s) G(-s) = X(s) / D(s) + X(-s) / D(-s)``, and its integral along the imaginary axis
+    over ``2 pi`` is ``x_(n-1) / d_n``.
+    """
+    n = len(den) - 1
+    d, nn = den[::-1], num[::-1]                          # lowest degree first
+    target = [Fraction(0)] * (2 * n)
+    for i, x in enumerate(nn):
+        for j, y in enumerate(nn):
+            target[i + j] += x * y * (-1) ** j
+    # Coefficient of s^(2m) in X(s) D(-s) + X(-s) D(s): sum_i 2 (-1)^i d_(2m-i) x_i.
+    rows = [[2 * (-1) ** i * d[2 * m - i] if 0 <= 2 * m - i <= n else Fraction(0) for i in range(n)]
+            + [target[2 * m]] for m in range(n)]
+    return _solve(rows)[n - 1] / d[n]
+
+
+def _solve(rows) -> list:
+    """The solution of a square augmented system (Gauss-Jordan in rationals)."""
+    n = len(rows)
+    rows = [list(r) for r in rows]
+    for col in range(n):
+        pivot = next(r for r in range(col, n) if rows[r][col] != 0)
+        rows[col], rows[pivot] = rows[pivot], rows[col]
+        for r in range(n):
+            if r != col and rows[r][col] != 0:
+                f = rows[r][col] / rows[col][col]
+                rows[r] = [a - f * b for a, b in zip(rows[r], rows[col])]
+    return [rows[i][n] / rows[i][i] for i in range(n)]
+
+
+def _square_free(p) -> list[tuple[list, int]]:
+    """Monic ``p`` as a product of square-free factors ``f^k``: ``[(f, k), ...]`` (Yun's algorithm)."""
+    g = _gcd(p, _derivative(p))
+    b, c = _divmod(p, g)[0], _divmod(_derivative(p), g)[0]
+    d = _sub(c, _derivative(b))
+    out, k = [], 1
+    while len(b) > 1:
+        a = _gcd(b, d)
+        if len(a) > 1:
+            out.append((a, k))
+        b = _divmod(b, a)[0]
+        d = _sub(_divmod(d, a)[0], _derivative(b))
+        k += 1
+    return out
