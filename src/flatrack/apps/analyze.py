@@ -143,7 +143,7 @@ def _plots(analyses, out: Path) -> list[Path]:
             phase.semilogx(grid, np.degrees(np.unwrap(np.angle(resp))), lw=1.1)
         if column == 0:
             mag.axhline(1.0, color="k", ls=":", lw=0.8, label="Criterion 2 bound")
-        mag.set_ylabel(label)
+        mag.set_ylabel(plain_text(label))
         mag.grid(True, which="both", alpha=0.3)
         mag.legend(fontsize=7)
         mag.set_title("disturbance d -> tracking error e" if column == 0 else "position noise n -> tracking error e")

@@ -503,8 +503,35 @@ def load_compare(path_or_suite: str | Path) -> ComparePlan:
 # --------------------------------------------------------------------------- one run
 
 
+#: The fields of a command that move the plant.
+_COMMAND_FIELDS = ("v", "omega", "wheel_left", "wheel_right")
+
+
+def _finite_command(command) -> bool:
+    """Whether every field of ``command`` that moves the plant is finite (floats, or arrays of a batch)."""
+    try:
+        return all(math.isfinite(getattr(command, k)) for k in _COMMAND_FIELDS)
+    except TypeError:                       # a batch: arrays (R,)
+        import numpy as np  # noqa: PLC0415
+
+        return all(bool(np.all(np.isfinite(getattr(command, k)))) for k in _COMMAND_FIELDS)
+
+
+class NonFiniteCommand(ArithmeticError):
+    """A controller's command is not finite: its run stops there, as that controller's ``non-finite`` failure."""
+
+    def __init__(self, message: str, t: float):
+        super().__init__(message)
+        self.t = t
+
+
 class TimedController:
-    """A controller whose every :meth:`step` is timed (``time.perf_counter_ns``); the interface passes through."""
+    """A controller whose every :meth:`step` is timed (``time.perf_counter_ns``); the interface passes through.
+
+    A command whose speed, turn rate or wheel speeds are not finite raises :class:`NonFiniteCommand`
+    before the plant moves: the controller failed, not the plant or the sensors (whose next
+    measurement would otherwise be the first thing to refuse the NaN).
+    """
 
     def __init__(self, inner):
         self.inner = inner
@@ -519,6 +546,12 @@ class TimedController:
         started = time.perf_counter_ns()
         command = self.inner.step(t, measurement, outer_update=outer_update)
         self.step_ns.append(time.perf_counter_ns() - started)
+        if not _finite_command(command):
+            import numpy as np  # noqa: PLC0415
+
+            values = {k: np.ravel(getattr(command, k)) for k in _COMMAND_FIELDS}
+            shown = ", ".join(f"{k} = {v[~np.isfinite(v)][0]}" for k, v in values.items() if not np.all(np.isfinite(v)))
+            raise NonFiniteCommand(f"{self.name}: non-finite command at t = {float(t):g} s ({shown})", float(t))
         return command
 
     @property
@@ -673,7 +706,18 @@ def run_one(plan: ComparePlan, scenario, dt: float, entry: ControllerEntry, seed
         row["backend"] = "c"
         return row, series
     timed = TimedController(controller)
-    series, base = _series(scenario, timed)
+    try:
+        series, base = _series(scenario, timed)
+    except NonFiniteCommand as exc:
+        import numpy as np  # noqa: PLC0415
+
+        # The run ends at the controller's first non-finite command: its figures are those of a
+        # non-finite series (NaN), its failure "non-finite", and no series is stored.
+        stop = {k: np.array([0.0, exc.t]) if k == "t" else np.full(2, math.nan)
+                for k in ("t", "x", "y", "theta", "x_ref", "y_ref", "ax_ref", "ay_ref", "v", "omega")}
+        row = run_metrics(stop, {}, timed.step_ns, plan.lost_m)
+        row.update(backend="python", failure_detail=str(exc)[:500])
+        return row, None
     row = run_metrics(series, base, timed.step_ns, plan.lost_m)
     row["backend"] = "python"
     diagnostics = getattr(timed.inner, "diagnostics", None)
@@ -707,7 +751,7 @@ def run_points(plan: ComparePlan, out_dir: str, params: dict, runs: list[tuple])
         except Exception as exc:  # noqa: BLE001
             rows.append(_error_row(run, head, exc, time.perf_counter() - started))
             continue
-        if seed == plan.seeds[0]:
+        if seed == plan.seeds[0] and series is not None:
             _store_series(Path(out_dir) / "series", rid, series)
         rows.append({"run_index": index, "run_id": rid, "point": point, "seed": seed, "status": "ok", "error": "",
                      "elapsed_s": time.perf_counter() - started, "loop_period_s": dt, **head, **metrics})

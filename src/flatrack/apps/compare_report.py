@@ -72,6 +72,8 @@ def aggregate(table: pd.DataFrame, plan) -> dict:
             failed = reasons[reasons != ""]
             rec["failed"] = len(failed)
             rec["failure"] = ",".join(sorted({r for f in failed for r in str(f).split(",") if r}))
+            details = ok.loc[failed.index, "failure_detail"].dropna() if "failure_detail" in ok else ()
+            rec["failure_detail"] = str(details.iloc[0]) if len(details) else ""
             settling = pd.to_numeric(ok["settling_time_s"], errors="coerce") if "settling_time_s" in ok else None
             rec["never_settles"] = settling is not None and bool(len(ok)) and bool(settling.isna().any())
             rec["error"] = str(group.loc[group["status"] != "ok", "error"].iloc[0]) if rec["errors"] else ""
@@ -215,6 +217,9 @@ def scenario_paragraph(agg: pd.DataFrame, band: float, paper_labels=()) -> str:
         sentences.append(f"Least correction effort (beyond the reference's own acceleration): {corr[0]} "
                          f"({_fmt(corr[1])} m^2/s^3, RMS {_fmt(rec['rms_error_m'])} m).")
     for lab, rec in failed.iterrows():
+        if rec.get("failure_detail"):         # a controller's non-finite command: where and what
+            sentences.append(f"{lab} failed ({rec['failure']}: {rec['failure_detail'][:160]}).")
+            continue
         sentences.append(f"{lab} failed ({rec['failure']}: max error {_fmt(rec['max_deviation_m'])} m from "
                          f"{_fmt(rec['initial_error_m'])} m at the start).")
     for lab, rec in agg[agg["errors"] > 0].iterrows():
@@ -342,9 +347,9 @@ def plot_scenario(label: str, series: dict, path: Path, failed=()) -> Path | Non
     for ax, xl, yl, title in ((ax_p, "x [m]", "y [m]", "path"), (ax_e, "t [s]", "|p - p_r| [m]", "error norm"),
                               (ax_v, "t [s]", "v [m/s]", "speed command"),
                               (ax_w, "t [s]", "omega [rad/s]", "turn-rate command")):
-        ax.set_xlabel(xl)
-        ax.set_ylabel(yl)
-        ax.set_title(title, fontsize=9)
+        ax.set_xlabel(plain_text(xl))
+        ax.set_ylabel(plain_text(yl))
+        ax.set_title(plain_text(title), fontsize=9)
         ax.grid(True, alpha=0.3)
     ax_p.legend(fontsize=7, loc="best")
     fig.suptitle(plain_text(label), fontsize=10)
@@ -545,7 +550,7 @@ def plot_pareto(label: str, points: dict, path: Path, defaults: dict) -> Path | 
         if any(_plottable(pts, cost).any() for pts in points.values()):
             ax.set_xscale("log")
             ax.set_yscale("log")
-        ax.set_xlabel(f"{name} [{unit}]")
+        ax.set_xlabel(plain_text(f"{name} [{unit}]"))
         ax.set_ylabel("RMS error [m]")
         ax.grid(True, which="both", alpha=0.3)
     if axes[0].get_legend_handles_labels()[0]:

@@ -176,7 +176,7 @@ def _figure(rows: list[dict], path: Path):
             for plant, style in (("kinematic", "--"), ("mujoco", "-")):
                 res = r[f"{plant}_result"]
                 ax.semilogy(res.t, np.maximum(res.error_norm, 1e-7), style,
-                            label=f"{plant}, r error {r['radius_error']:.0%}")
+                            label=plain_text(f"{plant}, r error {r['radius_error']:.0%}"))
         ax.set_title(plain_text(f"case {case} on {robot}"))
         ax.set_xlabel("t [s]")
         ax.set_ylabel("|e| [m]")

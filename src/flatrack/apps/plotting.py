@@ -176,7 +176,7 @@ def save_figure(fig, path: Path) -> Path:
 def _style_time_panels(axes, ylabels, title: str, legend_size: int) -> None:
     """Labels, grid, legend and title of a stack of panels sharing the time axis."""
     for ax, label in zip(axes, ylabels):
-        ax.set_ylabel(label)
+        ax.set_ylabel(plain_text(label))
         ax.grid(True, alpha=0.3)
     axes[-1].set_xlabel("t [s]")
     axes[0].legend(loc="best", fontsize=legend_size)
@@ -190,7 +190,7 @@ def plot_path(results, path: Path, title: str | None = None, *, reuse: bool = Fa
     first = next(iter(results.values()))
     ax.plot(first.reference[:, 0, 0], first.reference[:, 0, 1], "k--", lw=1.2, label="reference")
     for (label, res), color in zip(results.items(), _COLORS):
-        ax.plot(res.x, res.y, color=color, lw=1.5, label=label)
+        ax.plot(res.x, res.y, color=color, lw=1.5, label=plain_text(label))
         ax.plot(res.x[0], res.y[0], "o", color=color, ms=5)
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
@@ -207,10 +207,10 @@ def plot_errors(results, path: Path, title: str | None = None, *, reuse: bool = 
     fig, axes = _figure("errors", reuse, (7.0, 5.0), 2, 1, margins=_PANELS_MARGINS, sharex=True)
     for (label, res), color in zip(results.items(), _COLORS):
         for axis, ax in enumerate(axes):
-            ax.plot(res.t, res.error[:, axis], color=color, lw=1.5, label=f"{label}: simulation")
+            ax.plot(res.t, res.error[:, axis], color=color, lw=1.5, label=plain_text(f"{label}: simulation"))
             if res.closed_form is not None:
                 ax.plot(res.t, res.closed_form[:, axis], color="k", ls="--", lw=0.9,
-                        label=f"{label}: closed form" if axis == 0 else None)
+                        label=plain_text(f"{label}: closed form") if axis == 0 else None)
     for ax in axes:
         ax.axhline(0.0, color="0.5", lw=0.6)
     _style_time_panels(axes, ("e_x = x - x_d [m]", "e_y = y - y_d [m]"), title or "tracking error", 7)
@@ -222,8 +222,8 @@ def plot_speed_heading(results, path: Path, title: str | None = None, *, reuse: 
     results = _as_mapping(results)
     fig, axes = _figure("speed_heading", reuse, (7.0, 5.0), 2, 1, margins=_PANELS_MARGINS, sharex=True)
     for (label, res), color in zip(results.items(), _COLORS):
-        axes[0].plot(res.t, res.u, color=color, lw=1.5, label=label)
-        axes[1].plot(res.t, res.theta, color=color, lw=1.5, label=label)
+        axes[0].plot(res.t, res.u, color=color, lw=1.5, label=plain_text(label))
+        axes[1].plot(res.t, res.theta, color=color, lw=1.5, label=plain_text(label))
     _style_time_panels(axes, ("u [m/s]", "theta [rad]"), title or "speed and heading", 8)
     return save_figure(fig, path)
 

@@ -86,7 +86,7 @@ def _mismatch_figure(results: dict, path: Path) -> Path:
     for ax, (label, by_loop) in zip(axes, results.items()):
         for loop, marker in zip(LOOPS, ("o", "s", "^")):
             vals = [_point(by_loop[loop], "wheel_radius_scale", s) for s in MISMATCH_SCALES]
-            ax.plot([100 * (s - 1) for s in MISMATCH_SCALES], [np.median(v) for v in vals], marker=marker, label=loop)
+            ax.plot([100 * (s - 1) for s in MISMATCH_SCALES], [np.median(v) for v in vals], marker=marker, label=plain_text(loop))
         ax.set_xlabel("true / nominal wheel radius - 1 [%]")
         ax.set_ylabel("steady-state mean |e| [m]")
         ax.set_yscale("log")

@@ -78,7 +78,7 @@ def _draw_error_bands(panels: list[dict], path: Path) -> Path:
 
     fig, axes = panel_row((11, 3.8), len(panels), log_y=True)
     for ax, p in zip(axes, panels):
-        ax.fill_between(p["t"], p["q05"], p["q95"], alpha=0.3, label=f"5-95 % of {p['seeds']} seeds")
+        ax.fill_between(p["t"], p["q05"], p["q95"], alpha=0.3, label=plain_text(f"5-95 % of {p['seeds']} seeds"))
         ax.plot(p["t"], p["median"], lw=1.2, label="median, with sensors")
         ax.plot(p["t"], p["ideal"], "k--", lw=1.0, label="ideal sensors")
         ax.set_yscale("log")
@@ -104,7 +104,7 @@ def _draw_mismatch(mismatch: dict, labels: list[str], path: Path) -> Path:
             ax.errorbar([100 * (s - 1) for s in xs], med,
                         yerr=[[m - np.quantile(v, 0.05) for m, v in zip(med, vals)],
                               [np.quantile(v, 0.95) - m for m, v in zip(med, vals)]],
-                        marker=marker, capsize=3, label=kind.replace("_scale", "").replace("_", " "))
+                        marker=marker, capsize=3, label=plain_text(kind.replace("_scale", "").replace("_", " ")))
         ax.set_xlabel("true / nominal - 1 [%]")
         ax.set_ylabel("steady-state mean |e| [m]")
         ax.set_yscale("log")

@@ -412,8 +412,10 @@ def _connect(scheduler, workers, processes, say):
         n_workers = max(1, len(client.scheduler_info().get("workers", {})))
         say(f"connected to {scheduler} ({n_workers} workers)")
     else:
+        # ":0": the scheduler's HTTP server on a free port. With None it still binds 8787, and when that is
+        # taken (another cluster on the machine) Dask warns on stderr, several lines around the error line.
         cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
-                               dashboard_address=None, silence_logs=logging.ERROR)
+                               dashboard_address=":0", silence_logs=logging.ERROR)
         client = Client(cluster)
         say(f"local Dask cluster: {n_workers} worker processes")
     return client, cluster, as_completed, n_workers
