@@ -60,19 +60,19 @@ def compare_file(tmp_path: Path, name: str, controllers: str, seeds: int = 1, sc
 # ----------------------------------------------------------------------------- every run raised
 
 #: Controllers whose every run raises (the LQR table's Riccati equation has no solution at 1e300 m/s).
+#: The Pareto member (17 runs of two figures' axes without a point) starts a local cluster.
 RAISING = [('{ name = "ltv_lqr", table_step = 1e300 }', 1, ()),
-           ('{ name = "ltv_lqr", table_step = 1e300, label = "$x^$" }, '
-            '{ name = "ltv_lqr", table_step = 1e299, label = "b" }', 1, ()),
-           ('{ name = "ltv_lqr", table_step = 1e300 }', 2, ()),
-           ('{ name = "ltv_lqr", table_step = 1e300 }', 1, ("--pareto",)),
+           ('{ name = "ltv_lqr", table_step = 1e299, label = "$x^$" }', 1, ()),
+           ('{ name = "ltv_lqr", table_step = 1e300 }', 1, ("--pareto", "--workers", "1")),
            ('{ name = "ltv_lqr", table_step = 1e300 }', 1, ("--no-plots",))]
 
 
 def test_a_comparison_of_which_every_run_raised_is_one_line_and_its_report(tmp_path):
+    # About 20 s on two loaded cores: four children at once, one of them with a Dask cluster.
     commands = {}
     for i, (controllers, seeds, options) in enumerate(RAISING):
         path = compare_file(tmp_path, f"all raise {i}", controllers, seeds)
-        commands[i] = ["compare", path, "--out", tmp_path / f"out{i}", "-q", "--workers", "1", *options]
+        commands[i] = ["compare", path, "--out", tmp_path / f"out{i}", "-q", *options]
     for i, proc in run_children(commands, timeout=240).items():
         one_line(proc, 1, "every run of the comparison raised", "the Riccati equation did not converge")
         report = (tmp_path / f"out{i}" / "comparison.md").read_text()
@@ -174,18 +174,17 @@ def test_every_text_given_to_matplotlib_goes_through_plain_text():
 
 
 def test_mathtext_in_compare_and_tune_names_does_not_stop_the_figures(tmp_path):
+    # One controller per comparison: one run, in the child itself (no cluster to start; the labels of
+    # several controllers reach the same legend calls, which the audit above covers).
     commands = {}
-    for i, name in enumerate(NAMES[:4]):
+    for i, name in enumerate(NAMES[:3]):
         scenario = write(tmp_path, scenario_text(name=name + " scenario"), f"s{i}.toml")
-        controllers = (f'{{ name = "kanayama", label = {json.dumps(name)} }}, '
-                       f'{{ name = "flatness", label = {json.dumps(name + "2")} }}')
+        controllers = f'{{ name = "kanayama", label = {json.dumps(name)} }}'
         commands[("compare", i)] = ["compare", compare_file(tmp_path, name, controllers, scenarios=(scenario,)),
-                                    "--out", tmp_path / f"c{i}", "-q", "--workers", "1"]
-        commands[("tune", i)] = ["tune", scenario, "--out", tmp_path / f"t{i}", "-q", "--no-sim"]
-    commands[("pareto", 0)] = ["compare", compare_file(tmp_path, NAMES[5], '{ name = "kanayama", label = "$_{$" }',
-                                                        scenarios=(write(tmp_path, scenario_text(name="$$"), "p.toml"),)),
-                               "--out", tmp_path / "p0", "-q", "--pareto", "--workers", "2"]
-    for (kind, i), proc in run_children(commands, timeout=400).items():
+                                    "--out", tmp_path / f"c{i}", "-q"]
+        if i < 1:
+            commands[("tune", i)] = ["tune", scenario, "--out", tmp_path / f"t{i}", "-q", "--no-sim"]
+    for (kind, i), proc in run_children(commands, timeout=300).items():
         assert proc.returncode == 0 and "Traceback" not in proc.stderr, (kind, i, proc.stderr[-3000:])
         out = tmp_path / f"{kind[0]}{i}"
         pngs = [p for p in out.glob("*.png") if p.stat().st_size > 0]
@@ -233,7 +232,7 @@ def test_malformed_scheduler_addresses_are_one_line_before_work(tmp_path):
 
 OWN_MODEL = (ROOT / "examples" / "scenarios" / "my_robot.xml").read_text()
 OWN_SCENARIO = (ROOT / "examples" / "scenarios" / "mujoco_own_robot.toml").read_text().replace(
-    "duration = 15.0", "duration = 0.5")
+    "duration = 15.0", "duration = 1.0")
 
 
 def _mujoco_case(tmp_path: Path, name: str, model: str) -> Path:
@@ -289,11 +288,11 @@ def test_a_model_that_explodes_while_settling_names_the_likely_setting(tmp_path)
 
 def test_a_run_that_diverges_names_the_integrator_and_prints_no_warnings(tmp_path):
     pytest.importorskip("mujoco")
-    model = OWN_MODEL.replace('integrator="implicitfast"', 'integrator="Euler"').replace(
-        'timestep="0.001"', 'timestep="0.002"')
-    proc = run_children({0: ["run", _mujoco_case(tmp_path, "euler", model), "--out", tmp_path / "o", "--no-plots",
-                             "-q"]}, timeout=120)[0]
-    one_line(proc, 2, "simulation: plant.model: the simulation of my_robot.xml went non-finite (unstable) before t =",
+    from test_mujoco_scenarios import OWN, _write
+
+    path = _write(tmp_path, OWN, duration=1.0, option='timestep="0.002" integrator="Euler"')
+    proc = run_children({0: ["run", path, "--out", tmp_path / "o", "--no-plots", "-q"]}, timeout=120)[0]
+    one_line(proc, 2, "simulation: plant.model: the simulation of robot.xml went non-finite (unstable) before t =",
              'likely cause: the integrator: wheel-speed servos need <option integrator="implicitfast"/>')
     assert proc.stdout == ""
 

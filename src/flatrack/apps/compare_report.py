@@ -189,9 +189,8 @@ def scenario_paragraph(agg: pd.DataFrame, band: float, paper_labels=()) -> str:
     """
     ranked_rms = _best(agg, "rms_error_m")
     sentences = []
-    failed = agg[agg["failed"] > 0]
     if ranked_rms is None:
-        return "Every controller failed or raised here."
+        return " ".join(["Every controller failed or raised here."] + _failure_sentences(agg))
     label, value, ranked = ranked_rms
     text = f"Most accurate: **{label}** (RMS {_fmt(value)} m"
     if len(ranked) > 1:
@@ -216,14 +215,7 @@ def scenario_paragraph(agg: pd.DataFrame, band: float, paper_labels=()) -> str:
         rec = agg.loc[corr[0]]
         sentences.append(f"Least correction effort (beyond the reference's own acceleration): {corr[0]} "
                          f"({_fmt(corr[1])} m^2/s^3, RMS {_fmt(rec['rms_error_m'])} m).")
-    for lab, rec in failed.iterrows():
-        if rec.get("failure_detail"):         # a controller's non-finite command: where and what
-            sentences.append(f"{lab} failed ({rec['failure']}: {rec['failure_detail'][:160]}).")
-            continue
-        sentences.append(f"{lab} failed ({rec['failure']}: max error {_fmt(rec['max_deviation_m'])} m from "
-                         f"{_fmt(rec['initial_error_m'])} m at the start).")
-    for lab, rec in agg[agg["errors"] > 0].iterrows():
-        sentences.append(f"{lab} raised in {rec['errors']} of {rec['runs']} runs: {rec['error'][:120]}.")
+    sentences += _failure_sentences(agg)
     sentences.append(_paper_method(agg, ranked, list(paper_labels)))
     cost = agg["compute_p50_us"].dropna()
     if len(cost) > 1:
@@ -231,6 +223,20 @@ def scenario_paragraph(agg: pd.DataFrame, band: float, paper_labels=()) -> str:
         sentences.append(f"Compute per step: {cost.idxmin()} is cheapest ({_fmt(cost.min())} us median), "
                          f"{hi} the most expensive ({_fmt(cost.max())} us, p99 {_fmt(agg.loc[hi, 'compute_p99_us'])} us).")
     return " ".join(s for s in sentences if s)
+
+
+def _failure_sentences(agg: pd.DataFrame) -> list[str]:
+    """One sentence per controller that failed (why, with its figures or its non-finite command) or raised."""
+    sentences = []
+    for lab, rec in agg[agg["failed"] > 0].iterrows():
+        if rec.get("failure_detail"):         # a controller's non-finite command: where and what
+            sentences.append(f"{lab} failed ({rec['failure']}: {rec['failure_detail'][:160]}).")
+            continue
+        sentences.append(f"{lab} failed ({rec['failure']}: max error {_fmt(rec['max_deviation_m'])} m from "
+                         f"{_fmt(rec['initial_error_m'])} m at the start).")
+    for lab, rec in agg[agg["errors"] > 0].iterrows():
+        sentences.append(f"{lab} raised in {rec['errors']} of {rec['runs']} runs: {rec['error'][:120]}.")
+    return sentences
 
 
 def _slug(text: str) -> str:

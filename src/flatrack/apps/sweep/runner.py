@@ -414,8 +414,11 @@ def _connect(scheduler, workers, processes, say):
     else:
         # ":0": the scheduler's HTTP server on a free port. With None it still binds 8787, and when that is
         # taken (another cluster on the machine) Dask warns on stderr, several lines around the error line.
+        # CRITICAL: a worker whose heartbeat meets the scheduler already closing logs an ERROR with a
+        # traceback on stderr (a race of Dask's shutdown on a loaded machine); a run's own failure comes
+        # back as its task's exception, a lost worker as KilledWorker, neither through these logs.
         cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
-                               dashboard_address=":0", silence_logs=logging.ERROR)
+                               dashboard_address=":0", silence_logs=logging.CRITICAL)
         client = Client(cluster)
         say(f"local Dask cluster: {n_workers} worker processes")
     return client, cluster, as_completed, n_workers
