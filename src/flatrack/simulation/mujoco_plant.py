@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import math
 import os
-from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import lru_cache
 from importlib import resources
@@ -124,33 +123,47 @@ _KEPT_WARNINGS = 3
 _GRAVITY_SUSPECT = 1e3
 
 
-@contextmanager
-def collected_warnings():
-    """MuJoCo's warnings collected into a list (the first :data:`_KEPT_WARNINGS` texts, then a count)
-    instead of printed on stdout and appended to ``MUJOCO_LOG.TXT`` in the working directory.
+class collected_warnings:  # noqa: N801 (used as a function: ``with collected_warnings() as warnings``)
+    """MuJoCo's warnings collected into a list (the first :data:`_KEPT_WARNINGS` texts) instead of printed
+    on stdout and appended to ``MUJOCO_LOG.TXT`` in the working directory.
 
     A diverging model warns at every step (600 lines while settling a model at gravity 1e30); the
     plant checks the warning counters itself and raises one error naming the likely cause
-    (:func:`unstable_message`). The previous handler is restored on exit.
+    (:func:`unstable_message`). The previous handler is restored on exit. A class, not a generator:
+    the plant enters one per control period (about 1 us against 5 us).
     """
-    kept: list = []
 
-    def collect(message: str) -> None:
-        if len(kept) < _KEPT_WARNINGS:
-            kept.append(_one_line(message))
+    __slots__ = ("kept", "previous")
 
-    previous = mujoco.get_mju_user_warning()
-    mujoco.set_mju_user_warning(collect)
-    try:
-        yield kept
-    finally:
-        mujoco.set_mju_user_warning(previous)
+    def __init__(self):
+        self.kept: list = []
+
+    def __call__(self, message: str) -> None:
+        if len(self.kept) < _KEPT_WARNINGS:
+            self.kept.append(_one_line(message))
+
+    def __enter__(self) -> list:
+        self.previous = mujoco.get_mju_user_warning()
+        mujoco.set_mju_user_warning(self)
+        return self.kept
+
+    def __exit__(self, *exc) -> None:
+        mujoco.set_mju_user_warning(self.previous)
+
+
+@lru_cache(maxsize=1)
+def _divergence_warnings() -> tuple:
+    """Indices of MuJoCo's warnings of a NaN, Inf or huge position, velocity or acceleration."""
+    w = mujoco.mjtWarning
+    return int(w.mjWARN_BADQPOS), int(w.mjWARN_BADQVEL), int(w.mjWARN_BADQACC)
 
 
 def unstable(d) -> bool:
-    """Whether the physics of ``d`` diverged: MuJoCo flagged a NaN, Inf or huge value, or the state is not finite."""
-    bad = (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL)
-    return any(d.warning[w].number for w in bad) or not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel)))
+    """Whether the physics of ``d`` diverged: MuJoCo flagged a NaN, Inf or huge position, velocity or
+    acceleration (its checks run in every ``mj_step``; it then resets the state and carries on)."""
+    number = d.warning.number
+    qpos, qvel, qacc = _divergence_warnings()
+    return bool(number[qpos] or number[qvel] or number[qacc])
 
 
 def _suspects(m) -> tuple[str, list[str]]:
@@ -299,7 +312,7 @@ class Robot:
         with collected_warnings() as warnings:
             mujoco.mj_forward(m, d)
             mujoco.mj_step(m, d, max(1, int(round(settle_s / m.opt.timestep))))
-        if unstable(d):
+        if unstable(d) or not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
             raise MujocoModelError(*unstable_message(m, self.path, f"while settling on the floor for {settle_s:g} s",
                                                      warnings))
         d.qvel[:] = 0.0
