@@ -60,6 +60,10 @@ FREQUENCIES = np.geomspace(1e-3, 1e3, 2001)
 RESPONSE_RTOL = 1e-10
 
 
+#: Entries of ``LoopAnalysis.extra`` that :meth:`LoopAnalysis.as_dict` leaves out (objects and arrays).
+_NOT_WRITTEN = ("transfer_functions", "frequency_response", "frequencies")
+
+
 class AnalysisAccuracyError(FlatrackError):
     """A figure of the loop analysis that floating point cannot represent (a coefficient beyond the
     float range): the analysis says so instead of printing a wrong number."""
@@ -109,7 +113,8 @@ class LoopAnalysis:
     mismatch_error_m : float or None
         Predicted steady error of a wheel-radius mismatch, m (None: not asked for).
     extra : dict
-        Further figures by name (the mismatch case; the transfer functions).
+        Further figures by name (the mismatch case); ``transfer_functions`` (python-control),
+        ``frequencies`` (the loop's grid, rad/s, (F,)) and ``frequency_response`` ((2, F): E/D, E/N on it).
     """
 
     loop: OuterLoop
@@ -144,7 +149,7 @@ class LoopAnalysis:
                 "disturbance_margin": self.disturbance_margin, "dc_disturbance_s2": self.dc_disturbance,
                 "noise_peak": self.noise_peak, "noise_h2_per_sqrt_s": self.noise_h2,
                 "wheel_radius_error_m": self.mismatch_error_m,
-                **{k: v for k, v in self.extra.items() if k not in ("transfer_functions", "frequency_response")}}
+                **{k: v for k, v in self.extra.items() if k not in _NOT_WRITTEN}}
 
 
 def observer_poles_gains(observer: ObserverConfig) -> np.ndarray:
