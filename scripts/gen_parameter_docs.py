@@ -32,6 +32,7 @@ FILES = {
     "docs/sensors.md": ("sensors", "faults", "estimator", "loops", "disturbances"),
     "docs/scenarios.md": ("robot", "controller", "observer", "mpc", "calibration", "simulation", "metrics", "plant",
                           "model"),
+    "docs/tuning.md": ("tune",),
 }
 
 _BLOCK = re.compile(r"(<!-- parameters:(?P<name>[\w.*-]+) begin -->\n)(?P<body>.*?)(<!-- parameters:(?P=name) end -->)",
