@@ -94,7 +94,7 @@ def _report(scenario, analyses, speed, rate, delta, noise) -> str:
                   f"  Criterion 1 (Hurwitz): {'holds' if a.hurwitz else 'FAILS'}; poles {_poles_text(a.poles)} 1/s",
                   f"  Criterion 2 (|W_f| < 1): {'holds' if a.criterion2 else 'FAILS'}; peak |E/D| = "
                   f"{a.disturbance_peak:.3g} s^2 at {_frequency(a)} (margin {a.disturbance_margin:.3g}); "
-                  f"E/D(0) = {0.0 if abs(a.dc_disturbance) < 1e-12 else a.dc_disturbance:.3g} s^2",
+                  f"E/D(0) = {a.dc_disturbance:.3g} s^2",      # exact: a zero there is an exact zero
                   f"  E/D = {_tf_text(tf['disturbance'])}",
                   f"  E/N = {_tf_text(tf['noise'])}",
                   f"  noise: peak |E/N| = {a.noise_peak:.3g}, H2 norm {a.noise_h2:.3g} 1/sqrt(s)"
