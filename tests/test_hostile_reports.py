@@ -5,7 +5,8 @@ A generated corpus per class, each command-line member in a child process (``fla
 timeout and a memory limit (``test_hostile_cli.run_children``, started together so that their imports
 overlap):
 
-- a comparison of which every run raised: one line, exit 1, the report written (also ``--pareto``);
+- a comparison (or a sweep) of which every run raised: one line, exit 1, the report written (also
+  ``--pareto``);
 - a user's controller whose command is NaN or infinite: that controller's ``non-finite`` failure;
 - ``$`` in a controller label, a scenario or comparison name: every figure is written, and an audit
   of the source that every non-literal text given to matplotlib goes through ``plain_text``;
@@ -291,10 +292,17 @@ def test_a_run_that_diverges_names_the_integrator_and_prints_no_warnings(tmp_pat
     from test_mujoco_scenarios import OWN, _write
 
     path = _write(tmp_path, OWN, duration=1.0, option='timestep="0.002" integrator="Euler"')
-    proc = run_children({0: ["run", path, "--out", tmp_path / "o", "--no-plots", "-q"]}, timeout=120)[0]
-    one_line(proc, 2, "simulation: plant.model: the simulation of robot.xml went non-finite (unstable) before t =",
+    # The same model in a sweep: every run raises, the summary lists them, one line and exit 1.
+    sweep = write(tmp_path, f'[sweep]\nname = "$x^$"\nscenario = {json.dumps(str(path))}\nmode = "grid"\n'
+                            'seeds = 1\n[parameters]\n"controller.a" = [1.0, 1.5]\n', "sweep.toml")
+    procs = run_children({"run": ["run", path, "--out", tmp_path / "o", "--no-plots", "-q"],
+                          "sweep": ["sweep", sweep, "--out", tmp_path / "s", "-q", "--workers", "1"]}, timeout=180)
+    one_line(procs["run"], 2, "simulation: plant.model: the simulation of robot.xml went non-finite (unstable) "
+                              "during the run",
              'likely cause: the integrator: wheel-speed servos need <option integrator="implicitfast"/>')
-    assert proc.stdout == ""
+    one_line(procs["sweep"], 1, "every run of the sweep raised (the first: FlatrackError: plant.model: the simulation")
+    assert procs["run"].stdout == "" and procs["sweep"].stdout == ""
+    assert (tmp_path / "s" / "summary.md").read_text().count("went non-finite (unstable)") == 2
 
 
 # ----------------------------------------------------------------------------- options as file keys

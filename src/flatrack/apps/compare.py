@@ -941,7 +941,7 @@ def _set_pareto(plan: ComparePlan, spec: ParetoSpec, source: str) -> None:
 
 
 def _handler(args) -> int:
-    from flatrack.apps.cli_common import check_scheduler, check_workers  # noqa: PLC0415
+    from flatrack.apps.cli_common import check_scheduler, check_some_run_finished, check_workers  # noqa: PLC0415
 
     check_workers(args.workers)
     check_scheduler(args.scheduler)
@@ -970,20 +970,8 @@ def _handler(args) -> int:
     if plan.backend == "c":
         say(f"backend c: {c_runs(outcome.table)} of {len(outcome.table)} runs ran in C, the rest in Python")
     say(f"report: {outcome.report}; table: {outcome.results}")
-    _check_some_run_finished(plan, outcome)
+    check_some_run_finished(plan.source, outcome.table, "comparison", outcome.report)
     return 0
-
-
-def _check_some_run_finished(plan: ComparePlan, outcome: CompareOutcome) -> None:
-    """A comparison of which no run finished compares nothing: one line naming the first error (exit 1)."""
-    from flatrack.apps.tasks import TaskError  # noqa: PLC0415
-
-    table = outcome.table
-    if not len(table) or (table["status"] == "ok").any():
-        return
-    first = " ".join(str(table.loc[table["status"] != "ok", "error"].iloc[0]).split())
-    raise TaskError(f"{plan.source}: every run of the comparison raised (the first: {first[:200]}); "
-                    f"{outcome.report} lists them")
 
 
 def register(subparsers) -> None:

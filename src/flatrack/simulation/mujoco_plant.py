@@ -514,7 +514,7 @@ class MujocoPlant:
                 limited += 1
         if unstable(d):
             # MuJoCo resets a diverged state and carries on: the run would be meaningless.
-            key, message = unstable_message(m, self.robot.path, f"before t = {d.time:.4g} s", warnings)
+            key, message = unstable_message(m, self.robot.path, "during the run", warnings)
             raise FlatrackError(f"plant.{key}: {message}")
         return self._measure(tr, cmd_left, cmd_right, sum_l, sum_r, limited, clipped)
 

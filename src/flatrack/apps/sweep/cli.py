@@ -13,7 +13,8 @@ def _handler(args) -> int:
     # Before anything else: the store, its table, the progress bar, the cluster, the summary's plots.
     require("pandas", "pyarrow", "tqdm", "dask", "distributed", *(() if args.no_summary else ("matplotlib",)),
             feature="a sweep", extra="sweep")
-    from flatrack.apps.cli_common import check_scheduler, check_workers, prepare_out  # noqa: PLC0415
+    from flatrack.apps.cli_common import (check_scheduler, check_some_run_finished, check_workers,  # noqa: PLC0415
+                                          prepare_out)
     from flatrack.apps.sweep.runner import run_sweep
     from flatrack.apps.sweep.spec import load_sweep
     from flatrack.errors import FlatrackError
@@ -40,6 +41,10 @@ def _handler(args) -> int:
     say(f"{outcome.done} runs ok, {outcome.failed} failed this time; {outcome.total} in the sweep; "
         f"{outcome.wall_time_s:.1f} s wall")
     say(f"results: {outcome.results}" + (f"; summary: {outcome.summary}" if outcome.summary else ""))
+    import pandas as pd  # noqa: PLC0415 (the sweep extra: loaded by the store already)
+
+    check_some_run_finished(spec.source, pd.read_parquet(outcome.results, columns=["status", "error"]), "sweep",
+                            outcome.summary or outcome.results)
     return 0
 
 
