@@ -43,8 +43,12 @@ def _handler(args) -> int:
     say(f"results: {outcome.results}" + (f"; summary: {outcome.summary}" if outcome.summary else ""))
     import pandas as pd  # noqa: PLC0415 (the sweep extra: loaded by the store already)
 
-    check_some_run_finished(spec.source, pd.read_parquet(outcome.results, columns=["status", "error"]), "sweep",
-                            outcome.summary or outcome.results)
+    from flatrack.core.limits import STORE_FILE_MAX_BYTES  # noqa: PLC0415
+    from flatrack.safe_files import open_checked  # noqa: PLC0415
+
+    with open_checked(outcome.results, STORE_FILE_MAX_BYTES, follow_symlinks=False) as fh:
+        statuses = pd.read_parquet(fh, columns=["status", "error"])
+    check_some_run_finished(spec.source, statuses, "sweep", outcome.summary or outcome.results)
     return 0
 
 
