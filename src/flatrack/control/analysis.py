@@ -19,7 +19,11 @@ and the observer's, by separation), Criterion 2 (the disturbance filter
 ``W_f = E/D`` has gain below 1 at every frequency; for PD/PID
 ``W_f = 1 / (s^2 + G(s))`` and the criterion is
 :meth:`flatrack.core.gains.Gains.disturbance_margin` > 1), the peak and H2
-norm of ``E/N``, and the steady-state error of a wheel-radius error.
+norm of ``E/N``, and the steady-state error of a wheel-radius error. Its figures
+come from the loop's exact transfer functions (rational arithmetic on the
+matrices, see "exact transfer functions" below and docs/robust.md section 4):
+floating point loses the leading terms of these loops, whose coefficients span
+many decades.
 
 **Wheel-radius error.** If the true radius is ``(1 + delta)`` times the
 nominal one, a robot at the true speed ``V`` on a path turning at ``Omega``
@@ -258,10 +262,10 @@ def loop_transfer_functions(loop: OuterLoop) -> dict:
     char, tfs = _exact_loop(loop)
     out = {}
     for name, (num, den) in tfs.items():
-        num_f, den_f = _float_poly(num, f"{loop.name}: E/{name[0].upper()}"), _float_poly(den, f"{loop.name}: E/"
-                                                                                            f"{name[0].upper()}")
-        if len(den_f) - 1 > len(char) - 1 or den_f[0] != 1.0:
-            raise AnalysisAccuracyError(f"{loop.name}: E/{name[0].upper()}: the denominator lost its leading term")
+        what = f"{loop.name}: E/{'D' if name == 'disturbance' else 'N'}"
+        num_f, den_f = _float_poly(num, what), _float_poly(den, what)
+        if len(den_f) > len(char) or den_f[0] != 1.0:
+            raise AnalysisAccuracyError(f"{what}: the denominator lost its leading term")
         out[name] = (num_f, den_f)
     return out
 
@@ -312,8 +316,14 @@ def _poles(char) -> np.ndarray:
     with mpmath.workdps(30):
         for factor, multiplicity in _square_free(char):
             coeffs = [mpmath.mpf(c.numerator) / c.denominator for c in factor]
-            found = [complex(r) for r in mpmath.polyroots(coeffs, maxsteps=200, extraprec=60)] if len(factor) > 2 \
-                else [complex(-coeffs[1] / coeffs[0])]
+            if len(factor) == 2:
+                found = [complex(-coeffs[1] / coeffs[0])]
+            else:
+                try:
+                    found = [complex(r) for r in mpmath.polyroots(coeffs, maxsteps=200, extraprec=60)]
+                except mpmath.libmp.NoConvergence:
+                    raise AnalysisAccuracyError(f"the roots of a factor of degree {len(factor) - 1} of the "
+                                                "characteristic polynomial did not converge") from None
             roots += found * multiplicity
     if len(roots) != len(char) - 1:
         raise AnalysisAccuracyError(f"{len(roots)} poles found for a characteristic polynomial of degree "
