@@ -16,7 +16,7 @@ from flatrack.errors import FlatrackError
 from flatrack.safe_files import OutputError
 
 __all__ = ["EXIT_OK", "EXIT_FAILURE", "EXIT_USAGE", "WORKERS_PER_CPU", "SCHEDULER_SCHEMES", "prepare_out",
-           "check_workers", "os_error_text", "check_scheduler", "check_option", "check_some_run_finished"]
+           "check_workers", "os_error_text", "check_scheduler", "check_option", "no_run_finished"]
 
 EXIT_OK = 0
 #: A run that failed for another reason than its input (a report section, a missing optional library).
@@ -117,13 +117,11 @@ def check_option(option: str, name: str, value):
     return declared.read(Section(option, declared.table, {declared.key: value}))
 
 
-def check_some_run_finished(source: str, table, what: str, report) -> None:
-    """Nothing when some run of ``table`` (rows with ``status`` and ``error``) finished; when every run
-    raised, one :class:`~flatrack.apps.tasks.TaskError` line naming the first error and the ``report``
-    that lists them (exit status 1): a study of which no run finished has no result to show."""
-    from flatrack.apps.tasks import TaskError  # noqa: PLC0415 (tasks imports this module)
-
+def no_run_finished(source: str, table, what: str, report) -> str | None:
+    """None when some run of ``table`` (rows with ``status`` and ``error``) finished; when every run raised,
+    the one line naming the first error and the ``report`` that lists them, which the command raises as a
+    :class:`~flatrack.apps.tasks.TaskError` (exit status 1): a study of which no run finished has no result."""
     if not len(table) or (table["status"] == "ok").any():
-        return
+        return None
     first = " ".join(str(table.loc[table["status"] != "ok", "error"].iloc[0]).split())
-    raise TaskError(f"{source}: every run of the {what} raised (the first: {first[:300]}); {report} lists them")
+    return f"{source}: every run of the {what} raised (the first: {first[:300]}); {report} lists them"

@@ -941,7 +941,8 @@ def _set_pareto(plan: ComparePlan, spec: ParetoSpec, source: str) -> None:
 
 
 def _handler(args) -> int:
-    from flatrack.apps.cli_common import check_scheduler, check_some_run_finished, check_workers  # noqa: PLC0415
+    from flatrack.apps.cli_common import check_scheduler, check_workers, no_run_finished  # noqa: PLC0415
+    from flatrack.apps.tasks import TaskError  # noqa: PLC0415
 
     check_workers(args.workers)
     check_scheduler(args.scheduler)
@@ -970,7 +971,9 @@ def _handler(args) -> int:
     if plan.backend == "c":
         say(f"backend c: {c_runs(outcome.table)} of {len(outcome.table)} runs ran in C, the rest in Python")
     say(f"report: {outcome.report}; table: {outcome.results}")
-    check_some_run_finished(plan.source, outcome.table, "comparison", outcome.report)
+    nothing = no_run_finished(plan.source, outcome.table, "comparison", outcome.report)
+    if nothing:
+        raise TaskError(nothing)
     return 0
 
 

@@ -13,8 +13,8 @@ def _handler(args) -> int:
     # Before anything else: the store, its table, the progress bar, the cluster, the summary's plots.
     require("pandas", "pyarrow", "tqdm", "dask", "distributed", *(() if args.no_summary else ("matplotlib",)),
             feature="a sweep", extra="sweep")
-    from flatrack.apps.cli_common import (check_scheduler, check_some_run_finished, check_workers,  # noqa: PLC0415
-                                          prepare_out)
+    from flatrack.apps.cli_common import check_scheduler, check_workers, no_run_finished, prepare_out
+    from flatrack.apps.tasks import TaskError
     from flatrack.apps.sweep.runner import run_sweep
     from flatrack.apps.sweep.spec import load_sweep
     from flatrack.errors import FlatrackError
@@ -48,7 +48,9 @@ def _handler(args) -> int:
 
     with open_checked(outcome.results, STORE_FILE_MAX_BYTES, follow_symlinks=False) as fh:
         statuses = pd.read_parquet(fh, columns=["status", "error"])
-    check_some_run_finished(spec.source, statuses, "sweep", outcome.summary or outcome.results)
+    nothing = no_run_finished(spec.source, statuses, "sweep", outcome.summary or outcome.results)
+    if nothing:
+        raise TaskError(nothing)
     return 0
 
 
