@@ -57,13 +57,16 @@ def reference_motion(scenario) -> tuple[float, float]:
 
 def _observer(scenario, args):
     """The observer to analyse: the options, else the scenario's, else order 1 at 5 a (a = kd / 2)."""
+    from flatrack.apps.cli_common import check_option  # noqa: PLC0415
     from flatrack.control.observer import ObserverConfig  # noqa: PLC0415
     from flatrack.errors import FlatrackError  # noqa: PLC0415
 
     own = scenario.outer_loop if isinstance(scenario.outer_loop, ObserverConfig) else None
-    bandwidth = args.bandwidth if args.bandwidth is not None else (
-        own.bandwidth if own else 5.0 * scenario.controller.gains.kd / 2.0)
-    order = args.order if args.order is not None else (own.order if own else 1)
+    # The options go through the checks of the scenario file's [controller.observer] keys.
+    given = check_option("--bandwidth", "controller.observer.bandwidth", args.bandwidth)
+    bandwidth = given if given is not None else (own.bandwidth if own else 5.0 * scenario.controller.gains.kd / 2.0)
+    order = check_option("--order", "controller.observer.order", args.order)
+    order = order if order is not None else (own.order if own else 1)
     try:
         return ObserverConfig(bandwidth, order)
     except ValueError as exc:
@@ -91,7 +94,7 @@ def _report(scenario, analyses, speed, rate, delta, noise) -> str:
                   f"  Criterion 1 (Hurwitz): {'holds' if a.hurwitz else 'FAILS'}; poles {_poles_text(a.poles)} 1/s",
                   f"  Criterion 2 (|W_f| < 1): {'holds' if a.criterion2 else 'FAILS'}; peak |E/D| = "
                   f"{a.disturbance_peak:.3g} s^2 at {_frequency(a)} (margin {a.disturbance_margin:.3g}); "
-                  f"E/D(0) = {0.0 if abs(a.dc_disturbance) < 1e-12 else a.dc_disturbance:.3g} s^2",
+                  f"E/D(0) = {a.dc_disturbance:.3g} s^2",      # exact: a zero there is an exact zero
                   f"  E/D = {_tf_text(tf['disturbance'])}",
                   f"  E/N = {_tf_text(tf['noise'])}",
                   f"  noise: peak |E/N| = {a.noise_peak:.3g}, H2 norm {a.noise_h2:.3g} 1/sqrt(s)"
@@ -102,16 +105,16 @@ def _report(scenario, analyses, speed, rate, delta, noise) -> str:
 
 
 def _frequency(a) -> str:
-    from flatrack.control.analysis import FREQUENCIES  # noqa: PLC0415
-
-    return "w -> 0" if a.disturbance_peak_frequency <= FREQUENCIES[0] else f"{a.disturbance_peak_frequency:.3g} rad/s"
+    return ("w -> 0" if a.disturbance_peak_frequency <= a.extra["frequencies"][0]
+            else f"{a.disturbance_peak_frequency:.3g} rad/s")
 
 
 def _tf_text(tf) -> str:
     import numpy as np  # noqa: PLC0415
 
     def poly(c):
-        c = np.trim_zeros(np.where(np.abs(c) < 1e-9 * max(1.0, np.max(np.abs(c))), 0.0, c), "f")
+        # The coefficients are exact (rounded once): only exact zeros are left out, never a small term.
+        c = np.trim_zeros(np.asarray(c, float), "f")
         n = len(c) - 1
         terms = [f"{v:.4g}" + (f" s^{n - i}" if n - i > 1 else (" s" if n - i == 1 else ""))
                  for i, v in enumerate(c) if v != 0]
@@ -128,19 +131,19 @@ def _plots(analyses, out: Path) -> list[Path]:
     matplotlib.use("Agg")
     import numpy as np  # noqa: PLC0415
 
-    from flatrack.apps.plotting import plt, save_figure  # noqa: PLC0415
-    from flatrack.control.analysis import FREQUENCIES, outer_loop_system  # noqa: PLC0415
+    from flatrack.apps.plotting import plain_text, plt, save_figure  # noqa: PLC0415
 
     paths = []
     for column, name, label in ((0, "bode_disturbance.png", "|E/D| [s^2]"), (1, "bode_noise.png", "|E/N|")):
         fig, (mag, phase) = plt.subplots(2, 1, figsize=(7.0, 5.5), sharex=True)
         for a in analyses:
-            resp = np.asarray(outer_loop_system(a.loop)(1j * FREQUENCIES))[0, column]
-            mag.loglog(FREQUENCIES, np.abs(resp), lw=1.3, label=a.loop.name)
-            phase.semilogx(FREQUENCIES, np.degrees(np.unwrap(np.angle(resp))), lw=1.1)
+            # The analysis's own response (to RESPONSE_RTOL on the loop's grid), not a second evaluation.
+            grid, resp = a.extra["frequencies"], a.extra["frequency_response"][column]
+            mag.loglog(grid, np.abs(resp), lw=1.3, label=plain_text(a.loop.name))
+            phase.semilogx(grid, np.degrees(np.unwrap(np.angle(resp))), lw=1.1)
         if column == 0:
             mag.axhline(1.0, color="k", ls=":", lw=0.8, label="Criterion 2 bound")
-        mag.set_ylabel(label)
+        mag.set_ylabel(plain_text(label))
         mag.grid(True, which="both", alpha=0.3)
         mag.legend(fontsize=7)
         mag.set_title("disturbance d -> tracking error e" if column == 0 else "position noise n -> tracking error e")
@@ -156,11 +159,14 @@ def handler(args) -> int:
     from flatrack.api import load_scenario  # noqa: PLC0415
     from flatrack.apps.cli_common import prepare_out  # noqa: PLC0415
     from flatrack.control.analysis import analyse_loop, standard_loops, todays_formula  # noqa: PLC0415
+    from flatrack.core.parameters import param  # noqa: PLC0415
     from flatrack.errors import FlatrackError  # noqa: PLC0415
     from flatrack.strict_json import write_json  # noqa: PLC0415
 
-    if not (math.isfinite(args.delta) and -0.5 < args.delta < 1.0):
-        raise FlatrackError(f"--delta: must be a relative error in (-0.5, 1), got {args.delta:g}")
+    scale = param("disturbances.wheel_radius_scale")      # --delta is that scale - 1: the file's range
+    if not (math.isfinite(args.delta) and scale.contains(1.0 + args.delta)):
+        raise FlatrackError(f"--delta: the relative wheel-radius error (disturbances.wheel_radius_scale - 1) must be "
+                            f"in [{scale.lo - 1:g}, {scale.hi - 1:g}], got {args.delta:g}")
     scenario = load_scenario(args.scenario)
     speed, rate = reference_motion(scenario)
     loops = standard_loops(scenario.controller.gains, _observer(scenario, args))

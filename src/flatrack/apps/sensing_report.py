@@ -74,18 +74,18 @@ def _mismatch_values(study: dict, kind: str, scale: float):
 
 def _draw_error_bands(panels: list[dict], path: Path) -> Path:
     """One panel per case: the 5-95 % band and median of |e| over the seeds, and the ideal-sensor run."""
-    from flatrack.apps.plotting import panel_row, save_figure  # noqa: PLC0415 (when drawing)
+    from flatrack.apps.plotting import panel_row, plain_text, save_figure  # noqa: PLC0415 (when drawing)
 
     fig, axes = panel_row((11, 3.8), len(panels), log_y=True)
     for ax, p in zip(axes, panels):
-        ax.fill_between(p["t"], p["q05"], p["q95"], alpha=0.3, label=f"5-95 % of {p['seeds']} seeds")
+        ax.fill_between(p["t"], p["q05"], p["q95"], alpha=0.3, label=plain_text(f"5-95 % of {p['seeds']} seeds"))
         ax.plot(p["t"], p["median"], lw=1.2, label="median, with sensors")
         ax.plot(p["t"], p["ideal"], "k--", lw=1.0, label="ideal sensors")
         ax.set_yscale("log")
         ax.set_ylim(1e-4, None)
         ax.set_xlabel("t [s]")
         ax.set_ylabel("|e| [m]")
-        ax.set_title(p["label"], fontsize=9)
+        ax.set_title(plain_text(p["label"]), fontsize=9)
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=7)
     return save_figure(fig, path)
@@ -93,7 +93,7 @@ def _draw_error_bands(panels: list[dict], path: Path) -> Path:
 
 def _draw_mismatch(mismatch: dict, labels: list[str], path: Path) -> Path:
     """Steady-state error against the wheel-radius and track-width mismatch, median and 5-95 %."""
-    from flatrack.apps.plotting import panel_row, save_figure  # noqa: PLC0415 (when drawing)
+    from flatrack.apps.plotting import panel_row, plain_text, save_figure  # noqa: PLC0415 (when drawing)
 
     fig, axes = panel_row((11, 3.6), len(labels), log_y=True)
     for ax, lab in zip(axes, labels):
@@ -104,11 +104,11 @@ def _draw_mismatch(mismatch: dict, labels: list[str], path: Path) -> Path:
             ax.errorbar([100 * (s - 1) for s in xs], med,
                         yerr=[[m - np.quantile(v, 0.05) for m, v in zip(med, vals)],
                               [np.quantile(v, 0.95) - m for m, v in zip(med, vals)]],
-                        marker=marker, capsize=3, label=kind.replace("_scale", "").replace("_", " "))
+                        marker=marker, capsize=3, label=plain_text(kind.replace("_scale", "").replace("_", " ")))
         ax.set_xlabel("true / nominal - 1 [%]")
         ax.set_ylabel("steady-state mean |e| [m]")
         ax.set_yscale("log")
-        ax.set_title(lab, fontsize=9)
+        ax.set_title(plain_text(lab), fontsize=9)
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=7)
     return save_figure(fig, path)

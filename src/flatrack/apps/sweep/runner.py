@@ -255,8 +255,10 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, *, scheduler: str | None = N
         Simulator of the runs (see :func:`flatrack.simulate`): ``auto`` runs sensor scenarios on
         the C loop where it applies.
     """
+    from flatrack.apps.cli_common import check_scheduler  # noqa: PLC0415
     from flatrack.apps.sweep.store import ResultStore  # noqa: PLC0415 (pandas and pyarrow: not in the workers)
 
+    check_scheduler(scheduler, "scheduler")
     say = say or (lambda message: None)
     started = time.perf_counter()
     store = ResultStore(out_dir)
@@ -404,13 +406,19 @@ def _connect(scheduler, workers, processes, say):
     if scheduler:
         try:
             client = Client(scheduler, timeout="20s")
-        except (OSError, TimeoutError) as exc:
-            raise FlatrackError(f"cannot connect to the Dask scheduler {scheduler}: {exc}") from None
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise FlatrackError(f"cannot connect to the Dask scheduler {scheduler}: {' '.join(str(exc).split())}") \
+                from None
         n_workers = max(1, len(client.scheduler_info().get("workers", {})))
         say(f"connected to {scheduler} ({n_workers} workers)")
     else:
+        # ":0": the scheduler's HTTP server on a free port. With None it still binds 8787, and when that is
+        # taken (another cluster on the machine) Dask warns on stderr, several lines around the error line.
+        # CRITICAL: a worker whose heartbeat meets the scheduler already closing logs an ERROR with a
+        # traceback on stderr (a race of Dask's shutdown on a loaded machine); a run's own failure comes
+        # back as its task's exception, a lost worker as KilledWorker, neither through these logs.
         cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
-                               dashboard_address=None, silence_logs=logging.ERROR)
+                               dashboard_address=":0", silence_logs=logging.CRITICAL)
         client = Client(cluster)
         say(f"local Dask cluster: {n_workers} worker processes")
     return client, cluster, as_completed, n_workers
