@@ -60,12 +60,13 @@ def compare_file(tmp_path: Path, name: str, controllers: str, seeds: int = 1, sc
 
 # ----------------------------------------------------------------------------- every run raised
 
-#: Controllers whose every run raises (the LQR table's Riccati equation has no solution at 1e300 m/s).
+#: Controllers whose every run raises (the LQR's Riccati iteration does not converge with input tolerances of 1e-150: the
+#: gains' scale overflows; a table step of 1e300 m/s is now refused when the file is read).
 #: The Pareto member (17 runs of two figures' axes without a point) starts a local cluster.
-RAISING = [('{ name = "ltv_lqr", table_step = 1e300 }', 1, ()),
-           ('{ name = "ltv_lqr", table_step = 1e299, label = "$x^$" }', 1, ()),
-           ('{ name = "ltv_lqr", table_step = 1e300 }', 1, ("--pareto", "--workers", "1")),
-           ('{ name = "ltv_lqr", table_step = 1e300 }', 1, ("--no-plots",))]
+RAISING = [('{ name = "ltv_lqr", r_tolerances = [1e-150, 1e-150] }', 1, ()),
+           ('{ name = "ltv_lqr", r_tolerances = [1e-150, 1e-149], label = "$x^$" }', 1, ()),
+           ('{ name = "ltv_lqr", r_tolerances = [1e-150, 1e-150] }', 1, ("--pareto", "--workers", "1")),
+           ('{ name = "ltv_lqr", r_tolerances = [1e-150, 1e-150] }', 1, ("--no-plots",))]
 
 
 def test_a_comparison_of_which_every_run_raised_is_one_line_and_its_report(tmp_path):
@@ -83,7 +84,7 @@ def test_a_comparison_of_which_every_run_raised_is_one_line_and_its_report(tmp_p
 def test_the_report_of_runs_that_all_raised_names_them_in_python(tmp_path):
     import flatrack
 
-    out = flatrack.compare(str(CASE6), [{"name": "ltv_lqr", "table_step": 1e300}], out=tmp_path / "o",
+    out = flatrack.compare(str(CASE6), [{"name": "ltv_lqr", "r_tolerances": [1e-150, 1e-150]}], out=tmp_path / "o",
                            processes=False)
     assert (out.table["status"] == "error").all()
     assert "| ltv_lqr |" in out.report.read_text()

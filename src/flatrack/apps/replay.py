@@ -155,7 +155,7 @@ def plot_replay(result, out: Path, title: str) -> list[Path]:
         ax.plot(result.t, c[key], color="tab:blue", lw=1.4, label="replayed")
         if np.any(np.isfinite(recorded)):
             ax.plot(result.t, recorded, color="k", ls="--", lw=0.9, label="recorded")
-        ax.set_ylabel(label)
+        ax.set_ylabel(plain_text(label))
         ax.grid(True, alpha=0.3)
     axes[0].legend(loc="best", fontsize=8)
     axes[1].set_xlabel("t [s]")
