@@ -28,6 +28,7 @@ set(FTK_SOURCES
   ${FTK_ROOT}/src/ftk_sensing.c
   ${FTK_ROOT}/src/ftk_continuous.c
   ${FTK_ROOT}/src/ftk_peers.c
+  ${FTK_ROOT}/src/ftk_mppi.c
   ${FTK_ROOT}/gen/ftk_superellipse.c)
 # The batch simulator (flatrack_batch): ftk_simulate_batch on POSIX threads, linked to the core.
 set(FTK_BATCH_SOURCES ${FTK_ROOT}/src/ftk_batch.c)
@@ -104,7 +105,7 @@ function(ftk_unit_test name source lib)
   string(REGEX REPLACE "^test_" "" test_name ${name})
   add_test(NAME ${test_name} COMMAND ${name} ${FTK_VECTORS})
 endfunction()
-foreach(unit controller trajectory sim status superellipse observer estimators sensing continuous peers)
+foreach(unit controller trajectory sim status superellipse observer estimators sensing continuous peers mppi)
   ftk_unit_test(test_ftk_${unit} test_ftk_${unit}.c flatrack)
 endforeach()
 ftk_unit_test(test_ftk_batch test_ftk_batch.c flatrack_batch)

@@ -8,6 +8,7 @@
  *   - pure pursuit                  (flatrack.control.pure_pursuit.PurePursuitController)
  *   - the LTV unicycle LQR, its gain table computed by the caller
  *                                   (flatrack.control.ltv_lqr.LTVUnicycleController)
+ *   - the rollouts and weighted update of MPPI (flatrack.control.mppi.MPPIController; src/ftk_mppi.c)
  *
  * Each step is the Python controller's step operation for operation: the reference pose of
  * flatrack.control.common.ReferenceSampler (heading unwrapped from step to step, reversed at cusps
@@ -164,6 +165,73 @@ ftk_status ftk_peer_simulate(const ftk_config *cfg, const ftk_peer_config *pcfg,
 
 /** Columns of a row of ftk_peer_simulate. */
 #define FTK_PEER_SIM_COLUMNS 13
+
+/* ------------------------------------------------------------------ MPPI rollouts (src/ftk_mppi.c) */
+
+/**
+ * The sampling controller's parameters (flatrack.control.mppi.MPPIController's options): `samples`
+ * control sequences of `horizon` steps of `step` seconds are rolled out on the unicycle (midpoint
+ * rule) from the measured pose; each sequence costs
+ *   S = sum_k q0 (x_k - x_r,k)^2 + q1 (y_k - y_r,k)^2 + q2 wrap(th_k - th_r,k)^2       (k = 1..N)
+ *     + sum_k r0 (v_k - v_r,k)^2 + r1 (w_k - w_r,k)^2 + gamma (U_k - u_r,k)' Sigma^-1 eps_k   (k = 0..N-1)
+ * with Sigma = diag(v_std^2, omega_std^2).
+ */
+typedef struct ftk_mppi_config {
+    size_t samples;           /**< sampled sequences K, >= 1 */
+    size_t horizon;           /**< steps per sequence N, >= 1 */
+    ftk_real step;            /**< model step h, s, > 0 */
+    ftk_real temperature;     /**< softmin temperature, > 0 (units of the cost) */
+    ftk_real gamma;           /**< control-cost weight, >= 0 */
+    ftk_real v_std;           /**< speed noise, m/s, > 0 */
+    ftk_real omega_std;       /**< turn-rate noise, rad/s, > 0 */
+    ftk_real q[3];            /**< state weights (x, y: 1/m^2; heading: 1/rad^2), >= 0 */
+    ftk_real r[2];            /**< control weights (s^2/m^2, s^2/rad^2), >= 0 */
+} ftk_mppi_config;
+
+/** Most rollout steps (samples x horizon) of one iteration (flatrack.core.limits.MAX_MPPI_ROLLOUT_STEPS,
+ *  which bounds samples x horizon x iterations of a control step). */
+#define FTK_MAX_MPPI_ROLLOUT_STEPS 5000000
+
+/** Reals of ftk_mppi_iterate's workspace per step of the horizon, and for a horizon of n steps. */
+#define FTK_MPPI_WORK_PER_STEP 4
+#define FTK_MPPI_WORK(n) (FTK_MPPI_WORK_PER_STEP * (size_t)(n))
+
+/** FTK_OK for a valid ftk_mppi_config (the ranges above, finite numbers, samples x horizon at most
+ *  FTK_MAX_MPPI_ROLLOUT_STEPS), else FTK_ERR_NULL or FTK_ERR_RANGE. */
+ftk_status ftk_mppi_config_check(const ftk_mppi_config *mcfg);
+
+/**
+ * A control sequence within the robot's limits, in place (MPPIController._clip): the speed bounds of
+ * cfg (ftk_u_bounds) and +-omega_max, then, when a_max is finite, the change of speed bounded along
+ * the sequence (a_max dt from v_prev for the first step, a_max h between steps), then the wheel
+ * scaling of each step (ftk_limit_speed_state's). u: horizon rows (v m/s, omega rad/s).
+ */
+ftk_status ftk_mppi_clip(const ftk_config *cfg, const ftk_mppi_config *mcfg, ftk_real v_prev, ftk_real dt,
+                         ftk_real *u);
+
+/**
+ * One MPPI iteration (MPPIController._optimise's loop body) on caller-provided memory: each sample i
+ * is the clipped sequence U + noise_i (v_std, omega_std), rolled out from pose (x, y, theta) (m, m,
+ * rad); its cost goes to costs[i]; the nominal sequence plan (horizon rows (v, omega), clipped, in and
+ * out) moves to the clipped U + sum_i w_i eps_i, w_i = exp(-(S_i - min S) / temperature) / sum,
+ * eps_i = sample i's controls - U.
+ *
+ * @param pose    3 reals: the measured pose (world frame)
+ * @param v_prev  previous speed command, m/s (the first step's a_max bound)
+ * @param dt      time since the previous command, s, > 0
+ * @param ref     5 x (horizon + 1) reals, row by row: the reference's x, y (m), theta (rad, continuous
+ *                with the measured heading), v (m/s), omega (rad/s) at t + k h, k = 0..horizon
+ * @param samples samples x horizon x 2 reals: in, standard normal noise (speed, turn rate of each
+ *                step); out, each sample's clipped controls (m/s, rad/s)
+ * @param plan    horizon x 2 reals, in and out
+ * @param costs   samples reals, out
+ * @param work    FTK_MPPI_WORK(horizon) reals of workspace
+ * @return FTK_ERR_NULL, FTK_ERR_RANGE (a bad configuration, dt), FTK_ERR_NONFINITE (a non-finite
+ *         pose or cost; plan unchanged), else FTK_OK.
+ */
+ftk_status ftk_mppi_iterate(const ftk_config *cfg, const ftk_mppi_config *mcfg, const ftk_real *pose,
+                            ftk_real v_prev, ftk_real dt, const ftk_real *ref, ftk_real *samples, ftk_real *plan,
+                            ftk_real *costs, ftk_real *work);
 
 #ifdef __cplusplus
 }

@@ -19,7 +19,7 @@ _ROOT = Path("c")
 # The core library's sources (c/CMakeLists.txt FTK_SOURCES) and the batch simulator (ftk_batch.c, POSIX threads).
 SOURCES = [str(_ROOT / "src" / n) for n in ("ftk_controller.c", "ftk_trajectory.c", "ftk_sim.c", "ftk_status.c",
                                             "ftk_estimators.c", "ftk_observer.c", "ftk_sensing.c", "ftk_batch.c",
-                                            "ftk_continuous.c", "ftk_peers.c")] + \
+                                            "ftk_continuous.c", "ftk_peers.c", "ftk_mppi.c")] + \
     [str(_ROOT / "gen" / "ftk_superellipse.c")]
 
 CDEF = """
@@ -285,6 +285,20 @@ ftk_status ftk_peer_step_trajectory(const ftk_config *cfg, const ftk_peer_config
 ftk_status ftk_peer_simulate(const ftk_config *cfg, const ftk_peer_config *pcfg, const ftk_trajectory *traj,
                              ftk_real t0, ftk_real x0, ftk_real y0, ftk_real theta0, ftk_real u0, size_t n_steps,
                              int substeps, ftk_real *rows);
+
+/* the sampling controller's rollouts (c/include/ftk_peers_api.h, c/src/ftk_mppi.c) */
+typedef struct ftk_mppi_config {
+    size_t samples; size_t horizon; ftk_real step; ftk_real temperature; ftk_real gamma; ftk_real v_std;
+    ftk_real omega_std; ftk_real q[3]; ftk_real r[2];
+} ftk_mppi_config;
+#define FTK_MPPI_WORK_PER_STEP ...
+#define FTK_MAX_MPPI_ROLLOUT_STEPS ...
+ftk_status ftk_mppi_config_check(const ftk_mppi_config *mcfg);
+ftk_status ftk_mppi_clip(const ftk_config *cfg, const ftk_mppi_config *mcfg, ftk_real v_prev, ftk_real dt,
+                         ftk_real *u);
+ftk_status ftk_mppi_iterate(const ftk_config *cfg, const ftk_mppi_config *mcfg, const ftk_real *pose,
+                            ftk_real v_prev, ftk_real dt, const ftk_real *ref, ftk_real *samples, ftk_real *plan,
+                            ftk_real *costs, ftk_real *work);
 
 extern "Python" int ftk_python_reference(void *user, ftk_real t, ftk_real *ref);
 """

@@ -30,8 +30,15 @@ the weights ``Q = diag(1, 1, 0.5)``, ``R = diag(0.5, 0.05)`` are the NMPC's.
 Nav2's path critics and its Savitzky-Golay smoothing of the sequence are not
 used (the reference here is a trajectory, not a path). The noise comes from
 ``numpy.random.default_rng(seed + i)`` for robot ``i`` (``seed`` defaults to the
-run's seed given to the constructor). Samples and rollouts are computed in
-single precision, the nominal sequence in double.
+run's seed given to the constructor), drawn in single precision; everything
+else is computed in double precision.
+
+Rollouts (option ``rollouts``): ``"auto"`` (the default) rolls the samples out
+and makes the weighted update in the C core (``ftk_mppi_iterate``,
+``c/src/ftk_mppi.c``) when the extension is built, else in numpy; ``"c"``
+requires the C core, ``"numpy"`` forces the numpy implementation (the oracle of
+the C kernel: the two agree to rounding on the same draws, see
+``tests/test_mppi_c.py``). The noise is drawn here in both cases.
 """
 
 from __future__ import annotations
@@ -40,8 +47,10 @@ import math
 
 import numpy as np
 
+from flatrack.control import c_core
 from flatrack.control.common import OptionError, PoseTracker
 from flatrack.core.law import wheel_limit
+from flatrack.core.limits import MAX_MPPI_ROLLOUT_STEPS, count_text
 
 __all__ = ["MPPIController"]
 
@@ -51,13 +60,15 @@ class MPPIController(PoseTracker):
 
     Options: ``samples``, ``horizon`` (steps), ``step`` (s), ``temperature``, ``gamma``,
     ``v_std`` (m/s), ``omega_std`` (rad/s), ``q`` (3 weights), ``r`` (2 weights),
-    ``iterations``, ``seed``.
+    ``iterations``, ``seed``, ``rollouts`` (``"auto"``, ``"c"`` or ``"numpy"``).
     """
 
     name = "mppi"
     KEEPS_LIMITS = True
     DEFAULTS = {"samples": 1000, "horizon": 30, "step": 0.05, "temperature": 0.3, "gamma": 0.015, "v_std": 0.2,
-                "omega_std": 0.4, "q": (1.0, 1.0, 0.5), "r": (0.5, 0.05), "iterations": 1, "seed": 0}
+                "omega_std": 0.4, "q": (1.0, 1.0, 0.5), "r": (0.5, 0.05), "iterations": 1, "seed": 0,
+                "rollouts": "auto"}
+    CHOICES = {"rollouts": ("auto", "c", "numpy")}
 
     def __init__(self, config, trajectory, *, dt: float, seed: int = 0, **options):
         options.setdefault("seed", seed)
@@ -68,12 +79,28 @@ class MPPIController(PoseTracker):
         o = self.options
         if not all(w >= 0 for w in o["q"]) or o["gamma"] < 0:
             raise OptionError("q", "weights and gamma must be >= 0")
-        if o["samples"] * o["horizon"] > 5e6:
-            raise OptionError("samples", "samples x horizon must be <= 5e6")
+        self._check_work()
         if o["seed"] < 0:
             raise OptionError("seed", f"must be >= 0, got {o['seed']}")
         self.n, self.h = int(o["horizon"]), float(o["step"])
         self._std = np.array([o["v_std"], o["omega_std"]])
+        use_c = o["rollouts"] == "c" or (o["rollouts"] == "auto" and c_core.available("ftk_mppi_iterate"))
+        if use_c and not c_core.available("ftk_mppi_iterate"):
+            raise OptionError("rollouts", "the C core (flatrack._ftk) is not built; reinstall with `pip install -e .` "
+                              "or use rollouts = \"numpy\"")
+        self._kernel = _CRollouts(self.config, o) if use_c else None
+
+    def _check_work(self) -> None:
+        """Refuse ``samples x horizon x iterations`` over :data:`flatrack.core.limits.MAX_MPPI_ROLLOUT_STEPS`,
+        naming the option furthest above its default (the one that most likely made it large)."""
+        o = self.options
+        keys = ("samples", "horizon", "iterations")
+        work = int(o["samples"]) * int(o["horizon"]) * int(o["iterations"])
+        if work > MAX_MPPI_ROLLOUT_STEPS:
+            key = max(keys, key=lambda k: o[k] / self.DEFAULTS[k])
+            raise OptionError(key, f"samples x horizon x iterations = {count_text(o['samples'])} x "
+                              f"{count_text(o['horizon'])} x {count_text(o['iterations'])} = {count_text(work)} "
+                              f"rollout steps per control step, over the cap of {count_text(MAX_MPPI_ROLLOUT_STEPS)}")
 
     def _reset_state(self) -> None:
         self._rngs = [np.random.default_rng(int(self.options["seed"]) + i) for i in range(self._n)]
@@ -99,20 +126,18 @@ class MPPIController(PoseTracker):
         return np.stack([v, omega], axis=-1)
 
     def _rollout_cost(self, x0, controls, ref):
-        """Tracking cost (S,) of control sequences (S, N, 2) from pose ``x0`` (in the controls' precision)."""
+        """Tracking cost (S,) of control sequences (S, N, 2) from pose ``x0``."""
         q, r = self.options["q"], self.options["r"]
         h = self.h
-        f = controls.dtype
-        rx, ry, rth, rv, rw = (np.asarray(ref[k], f) for k in ("x", "y", "theta", "v", "omega"))
         v, w = controls[..., 0], controls[..., 1]
-        th = f.type(x0[2]) + f.type(h) * np.cumsum(w, axis=1)      # heading after each step
-        mid = th - f.type(0.5 * h) * w                              # midpoint rule
-        x = f.type(x0[0]) + f.type(h) * np.cumsum(v * np.cos(mid), axis=1)
-        y = f.type(x0[1]) + f.type(h) * np.cumsum(v * np.sin(mid), axis=1)
-        e_th = (th - rth[1:] + f.type(math.pi)) % f.type(2.0 * math.pi) - f.type(math.pi)
-        cost = (q[0] * (x - rx[1:]) ** 2 + q[1] * (y - ry[1:]) ** 2 + q[2] * e_th ** 2
-                + r[0] * (v - rv[:-1]) ** 2 + r[1] * (w - rw[:-1]) ** 2)
-        return cost.sum(axis=1, dtype=float)
+        th = x0[2] + h * np.cumsum(w, axis=1)      # heading after each step
+        mid = th - 0.5 * h * w                      # midpoint rule
+        x = x0[0] + h * np.cumsum(v * np.cos(mid), axis=1)
+        y = x0[1] + h * np.cumsum(v * np.sin(mid), axis=1)
+        e_th = (th - ref["theta"][1:] + math.pi) % (2.0 * math.pi) - math.pi
+        cost = (q[0] * (x - ref["x"][1:]) ** 2 + q[1] * (y - ref["y"][1:]) ** 2 + q[2] * e_th ** 2
+                + r[0] * (v - ref["v"][:-1]) ** 2 + r[1] * (w - ref["omega"][:-1]) ** 2)
+        return cost.sum(axis=1)
 
     def _plan(self, i: int, t: float, ref) -> np.ndarray:
         """Robot ``i``'s nominal sequence (N, 2) at ``t``: the previous one shifted, else the reference's."""
@@ -122,22 +147,38 @@ class MPPIController(PoseTracker):
         old, new = t_prev + self.h * np.arange(self.n), t + self.h * np.arange(self.n)
         return np.column_stack([np.interp(new, old, plan[:, j]) for j in range(2)])
 
-    def _optimise(self, i: int, t: float, x0, ref, dt: float):
+    def _iterate_numpy(self, x0, plan, noise, ref, v_prev: float, dt: float):
+        """One iteration in numpy: the new nominal sequence (N, 2) and the samples' costs (S,) from
+        the clipped ``plan`` (N, 2) and standard normal ``noise`` (S, N, 2)."""
         o = self.options
-        plan = self._clip(self._plan(i, t, ref)[None], float(self._v[i]), dt)[0]
         inv_var = 1.0 / self._std ** 2
         ref_u = np.column_stack([ref["v"][:-1], ref["omega"][:-1]])
+        controls = self._clip(plan[None] + noise * self._std, v_prev, dt)
+        eps = controls - plan[None]
+        cost = self._rollout_cost(x0, controls, ref)
+        cost += o["gamma"] * np.einsum("kj,skj->s", (plan - ref_u) * inv_var, eps)
+        weights = np.exp(-(cost - cost.min()) / o["temperature"])
+        weights /= weights.sum()
+        return self._clip((plan + np.einsum("s,skj->kj", weights, eps))[None], v_prev, dt)[0], cost
+
+    def _iterate(self, x0, plan, noise, ref, v_prev: float, dt: float):
+        """One iteration (see :meth:`_iterate_numpy`) in C when the kernel is in use; a non-finite
+        pose or cost, which C refuses, goes through numpy (whose commands are then held)."""
+        if self._kernel is not None:
+            out = self._kernel.iterate(x0, plan, noise, ref, v_prev, dt)
+            if out is not None:
+                return out
+        return self._iterate_numpy(x0, plan, noise, ref, v_prev, dt)
+
+    def _optimise(self, i: int, t: float, x0, ref, dt: float):
+        o = self.options
+        v_prev = float(self._v[i])
+        plan = self._plan(i, t, ref)
+        plan = self._clip(plan[None], v_prev, dt)[0] if self._kernel is None else self._kernel.clip(plan, v_prev, dt)
         for _ in range(int(o["iterations"])):
-            # Samples and rollouts in single precision (half the memory traffic); the plan stays double.
+            # Single-precision draws (the same stream on both paths), used in double.
             noise = self._rngs[i].standard_normal((int(o["samples"]), self.n, 2), dtype=np.float32)
-            controls = self._clip(plan[None].astype(np.float32) + noise * self._std.astype(np.float32),
-                                  float(self._v[i]), dt)
-            eps = controls - plan[None]
-            cost = self._rollout_cost(x0, controls, ref)
-            cost += o["gamma"] * np.einsum("kj,skj->s", (plan - ref_u) * inv_var, eps)
-            weights = np.exp(-(cost - cost.min()) / o["temperature"]).astype(float)
-            weights /= weights.sum()
-            plan = self._clip((plan + np.einsum("s,skj->kj", weights, eps))[None], float(self._v[i]), dt)[0]
+            plan, _ = self._iterate(x0, plan, noise, ref, v_prev, dt)
         self._plans[i] = (t, plan)
         return plan[0]
 
@@ -148,3 +189,58 @@ class MPPIController(PoseTracker):
             ref = {"x": pose.x, "y": pose.y, "theta": pose.theta + shift, "v": pose.v, "omega": pose.omega}
             v[i], omega[i] = self._optimise(i, t, (x[i], y[i], theta[i]), ref, self._elapsed)
         return v, omega
+
+
+class _CRollouts:
+    """The C kernel of :class:`MPPIController` (``ftk_mppi_clip``, ``ftk_mppi_iterate``) with its buffers."""
+
+    def __init__(self, config, options: dict):
+        ffi, lib = c_core.ffi, c_core.lib
+        self.ffi, self.lib = ffi, lib
+        self.cfg = ffi.new("ftk_config *")
+        c_core.fill_config(self.cfg, config)
+        m = self.mcfg = ffi.new("ftk_mppi_config *")
+        m.samples, m.horizon, m.step = int(options["samples"]), int(options["horizon"]), float(options["step"])
+        m.temperature, m.gamma = float(options["temperature"]), float(options["gamma"])
+        m.v_std, m.omega_std = float(options["v_std"]), float(options["omega_std"])
+        m.q = [float(x) for x in options["q"]]
+        m.r = [float(x) for x in options["r"]]
+        for status, what in ((lib.ftk_config_check(self.cfg), "the robot's configuration"),
+                             (lib.ftk_mppi_config_check(m), "the options")):
+            if status < 0:
+                raise OptionError("rollouts", f"the C kernel refuses {what}: "
+                                  f"{ffi.string(lib.ftk_status_string(status)).decode()}")
+        n = int(options["horizon"])
+        self.pose = np.empty(3)
+        self.ref = np.empty((5, n + 1))
+        self.costs = np.empty(int(options["samples"]))
+        self.work = np.empty(int(lib.FTK_MPPI_WORK_PER_STEP) * n)
+
+    def _ptr(self, a):
+        return self.ffi.cast("ftk_real *", self.ffi.from_buffer(a))
+
+    def clip(self, plan, v_prev: float, dt: float):
+        """``plan`` (N, 2) within the limits (a new array)."""
+        out = np.array(plan, float, order="C")
+        status = self.lib.ftk_mppi_clip(self.cfg, self.mcfg, v_prev, dt, self._ptr(out))
+        if status < 0:
+            raise ValueError(f"ftk_mppi_clip: {self.ffi.string(self.lib.ftk_status_string(status)).decode()}")
+        return out
+
+    def iterate(self, x0, plan, noise, ref, v_prev: float, dt: float):
+        """(new plan (N, 2), costs (S,)) as :meth:`MPPIController._iterate_numpy`; None when C refuses a
+        non-finite pose or cost."""
+        self.pose[:] = x0
+        for row, key in enumerate(("x", "y", "theta", "v", "omega")):
+            self.ref[row] = ref[key]
+        out = np.array(plan, float, order="C")
+        # the noise in double; C replaces it by the samples' clipped controls (kept for inspection)
+        self.samples = np.array(noise, float, order="C")
+        status = self.lib.ftk_mppi_iterate(self.cfg, self.mcfg, self._ptr(self.pose), v_prev, dt, self._ptr(self.ref),
+                                           self._ptr(self.samples), self._ptr(out), self._ptr(self.costs),
+                                           self._ptr(self.work))
+        if status == self.lib.FTK_ERR_NONFINITE:
+            return None
+        if status < 0:
+            raise ValueError(f"ftk_mppi_iterate: {self.ffi.string(self.lib.ftk_status_string(status)).decode()}")
+        return out, self.costs.copy()

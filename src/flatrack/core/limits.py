@@ -9,7 +9,7 @@ anything is allocated) and compare it with one of these constants; see
 from __future__ import annotations
 
 __all__ = ["MAX_SAMPLES_PER_RUN", "MAX_BATCH_STEPS", "MAX_SWEEP_RUNS", "MAX_VALUES_PER_PARAMETER",
-           "MAX_DRAWS", "MAX_SEEDS", "count_text"]
+           "MAX_DRAWS", "MAX_SEEDS", "MAX_MPPI_ROLLOUT_STEPS", "count_text"]
 
 #: Output samples of one run (``duration * output_rate_hz``) and controller steps of one
 #: sampled run (``duration * rate_hz``; the inner-loop steps of a sensor-based run). At the
@@ -32,6 +32,11 @@ MAX_DRAWS = 10_000_000
 
 #: Seeds per parameter point.
 MAX_SEEDS = 1_000_000
+
+#: Rollout steps of one MPPI control step (``samples x horizon x iterations``; the C core's
+#: FTK_MAX_MPPI_ROLLOUT_STEPS bounds one iteration's ``samples x horizon`` by the same number). At the
+#: cap a control step takes about 0.1 s in C and draws 40 MB of noise: a 1000-step run about 2 minutes.
+MAX_MPPI_ROLLOUT_STEPS = 5_000_000
 
 
 def count_text(n: float) -> str:

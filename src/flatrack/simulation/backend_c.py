@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from flatrack.control.c_core import fill_config as _fill_config
 from flatrack.core.law import LIMIT_FLAGS, ControllerConfig
 from flatrack.cpus import cpu_count
 from flatrack.errors import FlatrackError
@@ -120,24 +121,6 @@ def c_config(cfg: ControllerConfig):
     _fill_config(c, cfg)
     check_status(lib.ftk_config_check(c), "controller configuration")
     return c
-
-
-def _fill_config(c, cfg: ControllerConfig, kp: float | None = None, kd: float | None = None,
-                 ki: float | None = None) -> None:
-    g, lim = cfg.gains, cfg.limits
-    c.kp = g.kp if kp is None else kp
-    c.kd = g.kd if kd is None else kd
-    c.ki = g.ki if ki is None else ki
-    c.direction = lib.FTK_FORWARD if cfg.direction == "forward" else lib.FTK_BIDIRECTIONAL
-    c.eps = cfg.eps
-    c.limits.v_max = lim.v_max
-    c.limits.omega_max = lim.omega_max
-    c.limits.a_max = lim.a_max
-    c.limits.wheel_speed_max = lim.wheel_speed_max
-    c.limits.integral_max = lim.integral_max
-    c.wheel_radius = cfg.robot.wheel_radius
-    c.track_width = cfg.robot.track_width
-    c.at_end = lib.FTK_AT_END_STOP if cfg.at_end == "stop" else lib.FTK_AT_END_HOLD
 
 
 @dataclass
