@@ -4,7 +4,8 @@ The numpy path of :class:`flatrack.control.mppi.MPPIController` (``rollouts = "n
 oracle: on the same seeded draws both paths clip the same samples, roll them out with the same
 midpoint rule and weight them the same way. They differ by rounding only: numpy sums a row of the
 cost in a different order (pairwise, unrolled) than C (left to right), and numpy's cos/sin may
-differ from libm's by an ulp. Each cost is a sum of 30 positive terms and a small signed control
+differ from libm's by an ulp; C rotates the midpoint heading's (cos, sin) from step to step by a
+series exact to rounding where the heading changes by 0.5 rad or less (a rounding per step). Each cost is a sum of 30 positive terms and a small signed control
 term, so the difference is a few ulp of the cost: 1e-12 relative is four orders above it and far
 below any figure that matters. The weights are ``exp(-(S - min S) / 0.3)`` of those costs, so the
 update differs by the same relative amount times the costs' spread over the temperature; the plan
@@ -74,6 +75,21 @@ def test_one_iteration_equals_numpy_on_seeded_draws(limits, direction):
         assert np.ptp(cost_py) > 1.0          # the draws spread the costs: the weights are not uniform
         if limits is TIGHT:                   # the limits bind on the samples
             assert np.isclose(np.abs(controls[..., 1]).max(), TIGHT.omega_max)
+
+
+def test_fast_turns_equal_numpy():
+    """Turn-rate noise of 20 rad/s: the midpoint heading changes by more than the 0.5 rad up to which
+    C rotates it by a series, so C calls cos and sin there (both branches meet in one sequence)."""
+    cfg = ControllerConfig(Gains.double_root(1.2), ROBOT)
+    c, py = pair(cfg, omega_std=20.0, samples=200)
+    ref, plan = inputs(c, 1.0, 0.0)
+    noise = np.random.default_rng(5).standard_normal((200, 30, 2), dtype=np.float32)
+    turns = 0.5 * c.h * np.abs(plan[None, 1:, 1] + noise[:, 1:, 1] * 20.0 + plan[None, :-1, 1] + noise[:, :-1, 1] * 20.0)
+    assert (turns > 0.5).mean() > 0.3 and (turns <= 0.5).mean() > 0.3
+    new_c, cost_c = c._iterate((0.3, -2.2, 0.2), plan, noise, ref, 1.0, DT)
+    new_py, cost_py = py._iterate_numpy((0.3, -2.2, 0.2), plan, noise, ref, 1.0, DT)
+    np.testing.assert_allclose(cost_c, cost_py, rtol=RTOL, atol=0)
+    np.testing.assert_allclose(new_c, new_py, rtol=0, atol=RTOL * max(1.0, np.abs(new_py).max()))
 
 
 def test_a_run_equals_numpy():

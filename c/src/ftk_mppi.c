@@ -8,7 +8,33 @@
 #include "ftk_peers_api.h"
 
 #include "ftk_internal.h"
+#include "ftk_kinematics.h"
 #include "ftk_law.h"
+
+/*
+ * Largest change of the midpoint heading between two steps (rad) that the rollout rotates by a
+ * series instead of calling cos and sin (h omega_max: 0.05 s x 10 rad/s). On |x| <= 1/2 the first
+ * omitted terms (x^18 / 18!, x^19 / 19!) are below 1e-21, so the series are exact to rounding; the
+ * rotations add one rounding each, a few ulp over a horizon.
+ */
+#define MPPI_SERIES_MAX FTK_R(0.5)
+
+/* cos(x) - 1 and sin(x) for |x| <= MPPI_SERIES_MAX (Estrin's scheme in x^2: a shorter chain of dependent
+ * operations than Horner's, which the rollout waits on). */
+static FTK_ALWAYS_INLINE void series_angle(ftk_real x, ftk_real *cm1, ftk_real *sn)
+{
+    const ftk_real z = x * x, z2 = z * z, z4 = z2 * z2;
+    const ftk_real c01 = FTK_R(-1.0) / FTK_R(2.0) + z * (FTK_R(1.0) / FTK_R(24.0));
+    const ftk_real c23 = FTK_R(-1.0) / FTK_R(720.0) + z * (FTK_R(1.0) / FTK_R(40320.0));
+    const ftk_real c45 = FTK_R(-1.0) / FTK_R(3628800.0) + z * (FTK_R(1.0) / FTK_R(479001600.0));
+    const ftk_real c67 = FTK_R(-1.0) / FTK_R(87178291200.0) + z * (FTK_R(1.0) / FTK_R(20922789888000.0));
+    const ftk_real s01 = FTK_R(-1.0) / FTK_R(6.0) + z * (FTK_R(1.0) / FTK_R(120.0));
+    const ftk_real s23 = FTK_R(-1.0) / FTK_R(5040.0) + z * (FTK_R(1.0) / FTK_R(362880.0));
+    const ftk_real s45 = FTK_R(-1.0) / FTK_R(39916800.0) + z * (FTK_R(1.0) / FTK_R(6227020800.0));
+    const ftk_real s67 = FTK_R(-1.0) / FTK_R(1307674368000.0) + z * (FTK_R(1.0) / FTK_R(355687428096000.0));
+    *cm1 = z * ((c01 + z2 * c23) + z4 * (c45 + z2 * c67));
+    *sn = x + x * z * ((s01 + z2 * s23) + z4 * (s45 + z2 * s67));
+}
 
 static int finite_nonneg(ftk_real x)
 {
@@ -167,19 +193,31 @@ static ftk_real sample_cost(const ftk_mppi_config *m, const clip_limits *c, ftk_
     const ftk_real *rx = ref, *ry = ref + stride, *rth = ref + 2 * stride, *rv = ref + 3 * stride;
     const ftk_real *rw = ref + 4 * stride;
     const ftk_real h = m->step, half_h = FTK_R(0.5) * m->step;
-    ftk_real prev = v_prev, sum_w = 0, sum_x = 0, sum_y = 0, cost = 0, control = 0;
+    ftk_real prev = v_prev, sum_w = 0, sum_x = 0, sum_y = 0, cost = 0, control = 0, mid_prev = 0, cm = 1, sm = 0;
     size_t k;
     for (k = 0; k < n; ++k) {
         ftk_real v = plan[2 * k] + u[2 * k] * m->v_std, w = plan[2 * k + 1] + u[2 * k + 1] * m->omega_std;
-        ftk_real th, mid, x, y, dx, dy, e_th, dv, dw;
+        ftk_real th, mid, turn, x, y, dx, dy, e_th, dv, dw;
         clip_step(c, c->a_max * (k == 0 ? dt : h), &prev, &v, &w);
         u[2 * k] = v;
         u[2 * k + 1] = w;
         sum_w += w;
         th = pose[2] + h * sum_w;
         mid = th - half_h * w;
-        sum_x += v * FTK_COS(mid);
-        sum_y += v * FTK_SIN(mid);
+        /* (cos, sin) of mid: the previous step's rotated by the change of mid (cos and sin are most
+         * of a rollout's time), or computed afresh for the first step and a large change */
+        turn = mid - mid_prev;
+        if (k > 0 && FTK_FABS(turn) <= MPPI_SERIES_MAX) {
+            ftk_real cm1, sn;
+            series_angle(turn, &cm1, &sn);
+            ftk_rotate_small(cm, sm, cm1, sn, &cm, &sm);
+        } else {
+            cm = FTK_COS(mid);
+            sm = FTK_SIN(mid);
+        }
+        mid_prev = mid;
+        sum_x += v * cm;
+        sum_y += v * sm;
         x = pose[0] + h * sum_x;
         y = pose[1] + h * sum_y;
         dx = x - rx[k + 1];
