@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import flatrack
-from flatrack.apps.compare import ParetoSpec, compare_from_dict, scaled_options
+from flatrack.apps.compare import ParetoSpec, compare_from_dict, load_compare, scaled_options
 from flatrack.core import trajectories as tr
 from flatrack.core.gains import Gains
 from flatrack.core.law import ControllerConfig
@@ -101,6 +101,25 @@ def test_pareto_spec_scales_include_the_defaults():
     s = spec.scales()
     assert len(s) == 17 and math.isclose(s[0], 0.25) and math.isclose(s[-1], 4.0)
     assert sum(math.isclose(x, 1.0, rel_tol=1e-12) for x in s) == 1
+
+
+def test_costly_controllers_get_coarser_fronts():
+    spec = ParetoSpec()
+    np.testing.assert_allclose(spec.scales_of("mppi"), [0.25, 0.5, 1.0, 2.0, 4.0], rtol=1e-12)
+    np.testing.assert_array_equal(spec.scales_of("nmpc"), spec.scales_of("mppi"))
+    np.testing.assert_array_equal(spec.scales_of("kanayama"), spec.scales())
+    # fewer points than the coarse count: every point; an even count keeps both ends
+    np.testing.assert_array_equal(ParetoSpec(points=3).scales_of("mppi"), ParetoSpec(points=3).scales())
+    even = ParetoSpec(points=8).scales_of("nmpc")
+    assert len(even) == 5 and even[0] == 0.25 and math.isclose(even[-1], 4.0)
+    # the paper suite with every controller: 7 closed-form families of 17 points, NMPC and MPPI of 5
+    plan = load_compare("paper")
+    plan.pareto = spec
+    by_family = {}
+    for e in plan.family_entries:
+        by_family[e.family] = by_family.get(e.family, 0) + 1
+    assert by_family["mppi"] == by_family["nmpc"] == 4 and by_family["ltv_lqr"] == 16
+    assert spec.runs(plan) == 6 * (7 * 17 + 2 * 5)
 
 
 def _scenario(name="pareto circle", duration=2.0):

@@ -155,12 +155,11 @@ class ComparePlan:
         return list(self.controllers) + self.family_entries
 
     def spec(self):
-        """The sweep the comparison runs: one point per (scenario, controller), heavy controllers first."""
+        """The sweep the comparison runs: one point per (scenario, controller), costly controllers first."""
         from flatrack.apps.sweep.spec import SweepSpec  # noqa: PLC0415
 
-        heavy = {"nmpc": 0, "mppi": 0}
         pairs = [(s, c) for s in self.scenarios for c in self.all_controllers]
-        pairs.sort(key=lambda sc: heavy.get(sc[1].name, 1))
+        pairs.sort(key=lambda sc: 0 if sc[1].name in COSTLY_CONTROLLERS else 1)
         points = [{"scenario": s.label, "controller": c.label,
                    "options": json.dumps(c.options, sort_keys=True, default=str)} for s, c in pairs]
         base = {"compare": {"rate_hz": self.rate_hz, "substeps": self.substeps, "lost_m": self.lost_m,
@@ -192,6 +191,12 @@ class ComparePlan:
 #: (geometric, so 1 is one of them: the default gains, 16 others around them).
 PARETO_POINTS = 17
 PARETO_SCALES = (0.25, 4.0)
+#: The built-in controllers whose runs cost far more than a closed-form law's (an optimisation or
+#: 1000 sampled rollouts per step, 10-50x a closed-form run): they run first, and in the Pareto mode
+#: their fronts are coarser, :data:`COARSE_POINTS` of the scalings (see :meth:`ParetoSpec.scales_of`).
+COSTLY_CONTROLLERS = ("nmpc", "mppi")
+#: Gain points of a costly controller's front: 5 of the default 17 scalings (every 4th: 1/4, 1/2, 1, 2, 4).
+COARSE_POINTS = 5
 
 
 def _scale_tuple(value, factor: float):
@@ -272,7 +277,8 @@ class ParetoSpec:
     """The Pareto mode of a comparison: each named controller over a family of gain scalings.
 
     ``points`` bandwidth scalings, geometric from ``min_scale`` to ``max_scale`` (with an odd
-    count and a symmetric span, 1, the defaults, is one of them); ``controllers``: the labels of
+    count and a symmetric span, 1, the defaults, is one of them; the costly controllers, NMPC and
+    MPPI, get :data:`COARSE_POINTS` of them, :meth:`scales_of`); ``controllers``: the labels of
     the default-gain entries that get a family (empty: every built-in one).
     """
 
@@ -289,13 +295,24 @@ class ParetoSpec:
             return np.array([self.min_scale])
         return np.geomspace(self.min_scale, self.max_scale, self.points)
 
+    def scales_of(self, name: str):
+        """The scalings of built-in controller ``name``'s family: all of :meth:`scales`, or for one of
+        :data:`COSTLY_CONTROLLERS` :data:`COARSE_POINTS` of them evenly spread over their indices
+        (the ends kept; with the default 17, every 4th, so 1, the defaults, is one of them)."""
+        import numpy as np  # noqa: PLC0415
+
+        scales = self.scales()
+        if name not in COSTLY_CONTROLLERS or len(scales) <= COARSE_POINTS:
+            return scales
+        return scales[np.unique(np.round(np.linspace(0, len(scales) - 1, COARSE_POINTS)).astype(int))]
+
     def entries(self, controllers) -> list:
         """The gain-scaled variants of ``controllers`` (the scale-1 point is the default entry itself)."""
         out = []
         for c in controllers:
             if c.name is None or (self.controllers and c.label not in self.controllers):
                 continue
-            for s in self.scales():
+            for s in self.scales_of(c.name):
                 s = float(s)
                 if math.isclose(s, 1.0, rel_tol=1e-12):
                     continue
@@ -938,7 +955,8 @@ def register(subparsers) -> None:
     p.add_argument("--retry-failed", action="store_true", help="rerun the runs stored as failed")
     p.add_argument("--pareto", action="store_true",
                    help="Pareto mode: each controller over 17 scalings of its gains (1/4 to 4; a [pareto] table in "
-                        "the file sets them), error against effort and peak acceleration, the fronts and who wins where")
+                        "the file sets them; nmpc and mppi over 5 of them), error against effort and peak acceleration, "
+                        "the fronts and who wins where")
     p.add_argument("--backend", default="python", choices=BACKENDS,
                    help="c: runs whose controller has a C twin (kanayama, ramsete, feedforward, pure_pursuit, "
                         "ltv_lqr) on scenarios without sensors or plant run in C; the rest in Python (default python)")

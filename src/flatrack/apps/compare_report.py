@@ -600,6 +600,19 @@ def _pareto_scenario(label: str, points: dict) -> list[str]:
     return lines
 
 
+def _coarse_text(plan) -> str:
+    """The sentence on the coarser fronts of the costly controllers (flatrack.apps.compare.ParetoSpec.scales_of)."""
+    p = plan.pareto
+    full = len(p.scales())
+    coarse = [c for c in plan.controllers if c.name is not None and (not p.controllers or c.label in p.controllers)
+              and len(p.scales_of(c.name)) < full]
+    if not coarse:
+        return ""
+    scales = ", ".join(_fmt(float(s)) for s in p.scales_of(coarse[0].name))
+    return (f" {', '.join(c.label for c in coarse)} (an optimisation or sampled rollouts at every step) over "
+            f"{len(p.scales_of(coarse[0].name))} of those scalings only ({scales}): coarser fronts.")
+
+
 def pareto_lines(plan, table: pd.DataFrame, out: Path) -> list[str]:
     """The Pareto mode's part of ``comparison.md`` (and its figures), or nothing without it."""
     if getattr(plan, "pareto", None) is None or "family" not in table:
@@ -610,7 +623,8 @@ def pareto_lines(plan, table: pd.DataFrame, out: Path) -> list[str]:
              f"{_fmt(p.min_scale)} to {_fmt(p.max_scale)} (flatrack.apps.compare.scaled_options gives each law's "
              "rule), RMS error against correction effort and against peak acceleration; a point is on a front "
              "when no other point of the same controller has both a lower error and a lower cost, and points "
-             "whose run failed are left out. The default-gain tables above are the scale-1 points.", ""]
+             "whose run failed are left out. The default-gain tables above are the scale-1 points." + _coarse_text(plan),
+             ""]
     defaults = {c.label: 1.0 for c in plan.controllers}
     for scen in plan.scenarios:
         points = pareto_points(table, scen.label)
