@@ -638,11 +638,23 @@ def pareto_lines(plan, table: pd.DataFrame, out: Path) -> list[str]:
     return lines
 
 
+def _scenario_figure(say, label: str, series: dict, path: Path, failed: set) -> str:
+    """A figure task of :func:`write_report` (in a worker process): :func:`plot_scenario`'s file name."""
+    return plot_scenario(label, series, path, failed=failed).name
+
+
 def write_report(plan, table: pd.DataFrame, out_dir) -> Path:
-    """Write ``comparison.md`` and the figures into ``out_dir``; return the Markdown path."""
+    """Write ``comparison.md`` and the figures into ``out_dir``; return the Markdown path.
+
+    The scenarios' overlay figures are drawn side by side in forked worker processes
+    (:func:`flatrack.apps.tasks.run_tasks`, one per CPU): they are most of the report's time.
+    """
+    from flatrack.apps.tasks import Task, run_tasks  # noqa: PLC0415
+
     out = Path(out_dir)
     aggs = aggregate(table, plan)
     md = _setup_lines(plan, table)
+    figures = []
     for scen in plan.scenarios:
         agg = aggs[scen.label]
         band = agg["settling_band_m"].dropna()
@@ -650,11 +662,13 @@ def write_report(plan, table: pd.DataFrame, out_dir) -> Path:
         md += [f"## {scen.label}", ""] + _table(agg) + [""]
         md += ["Share of the run at each limit (the commands' limit flags; a command may be at several):", ""]
         md += _limit_table(agg) + ["", paragraph, ""]
-        if plan.plots:
-            png = plot_scenario(scen.label, _series_for(table, plan, scen.label, out),
-                                out / f"compare_{_slug(scen.label)}.png", failed=set(agg.index[agg["failed"] > 0]))
-            if png is not None:
-                md += [f"![{scen.label}]({png.name})", ""]
+        series = _series_for(table, plan, scen.label, out) if plan.plots else {}
+        if series:              # plot_scenario draws a figure exactly when there are series
+            path = out / f"compare_{_slug(scen.label)}.png"
+            figures.append(Task(f"figure {len(figures)}", f"the figure of {scen.label}", _scenario_figure,
+                                (scen.label, series, path, set(agg.index[agg["failed"] > 0]))))
+            md += [f"![{scen.label}]({path.name})", ""]
+    run_tasks(figures, say=lambda message: None)
     md += overall_lines(plan, aggs)
     if plan.plots and len(table):
         png = plot_summary(plan, aggs, out / "summary.png")
