@@ -35,7 +35,8 @@ MAX_SEEDS = 1_000_000
 
 #: Rollout steps of one MPPI control step (``samples x horizon x iterations``; the C core's
 #: FTK_MAX_MPPI_ROLLOUT_STEPS bounds one iteration's ``samples x horizon`` by the same number). At the
-#: cap a control step takes about 0.1 s in C and draws 40 MB of noise: a 1000-step run about 2 minutes.
+#: cap a control step takes 0.3-0.5 s (C rollouts, loaded 2-core machine) and 230 MB of memory (the
+#: noise in single and double precision): a 1000-step run 5 to 8 minutes, where it used to be unbounded.
 MAX_MPPI_ROLLOUT_STEPS = 5_000_000
 
 
