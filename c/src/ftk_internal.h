@@ -75,6 +75,31 @@ static inline ftk_real ftk_clamp(ftk_real x, ftk_real lo, ftk_real hi)
     return x;
 }
 
+/* numpy's float remainder (np.remainder, Python's %): the sign of the divisor. */
+static inline ftk_real ftk_py_mod(ftk_real a, ftk_real b)
+{
+    ftk_real m = FTK_FMOD(a, b);
+    if (m != 0) {
+        if ((b < 0) != (m < 0)) {
+            m += b;
+        }
+    } else {
+        m = FTK_COPYSIGN(FTK_R(0.0), b);
+    }
+    return m;
+}
+
+/* flatrack.control.common.wrap_angle: (a + pi) % (2 pi) - pi, rad in [-pi, pi); the remainder only when
+ * a leaves [-pi, pi), where (a + pi) % (2 pi) is a + pi itself (the same value, without fmod's cost). */
+static inline ftk_real ftk_wrap_pi(ftk_real a)
+{
+    const ftk_real shifted = a + FTK_PI;
+    if (shifted >= 0 && shifted < FTK_R(2.0) * FTK_PI) {
+        return shifted - FTK_PI;
+    }
+    return ftk_py_mod(shifted, FTK_R(2.0) * FTK_PI) - FTK_PI;
+}
+
 /* The command of a refused step: at rest, flagged as held so that a caller that ignores the status
  * still sees that the law did not run. */
 static inline void ftk_command_zero(ftk_command *cmd)

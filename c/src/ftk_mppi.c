@@ -65,31 +65,6 @@ ftk_status ftk_mppi_config_check(const ftk_mppi_config *mcfg)
     return FTK_OK;
 }
 
-/* numpy's float remainder (Python's %): the sign of the divisor. */
-static ftk_real py_mod(ftk_real a, ftk_real b)
-{
-    ftk_real m = FTK_FMOD(a, b);
-    if (m != 0) {
-        if ((b < 0) != (m < 0)) {
-            m += b;
-        }
-    } else {
-        m = FTK_COPYSIGN(FTK_R(0.0), b);
-    }
-    return m;
-}
-
-/* (a + pi) % (2 pi) - pi (flatrack.control.common.wrap_angle), rad; the remainder only when a leaves
- * [-pi, pi), where (a + pi) % (2 pi) is a + pi itself. */
-static ftk_real wrap_angle(ftk_real a)
-{
-    const ftk_real shifted = a + FTK_PI;
-    if (shifted >= 0 && shifted < FTK_R(2.0) * FTK_PI) {
-        return shifted - FTK_PI;
-    }
-    return py_mod(shifted, FTK_R(2.0) * FTK_PI) - FTK_PI;
-}
-
 /* The limits of one step k of a sequence (MPPIController._clip, which applies each rule to the whole
  * sequence in turn: the same result step by step, since only the a_max rule looks back, at the speed
  * before the wheel scaling). *prev: that speed of step k - 1 (v_prev before the first), updated. */
@@ -222,7 +197,7 @@ static ftk_real sample_cost(const ftk_mppi_config *m, const clip_limits *c, ftk_
         y = pose[1] + h * sum_y;
         dx = x - rx[k + 1];
         dy = y - ry[k + 1];
-        e_th = wrap_angle(th - rth[k + 1]);
+        e_th = ftk_wrap_pi(th - rth[k + 1]);
         dv = v - rv[k];
         dw = w - rw[k];
         cost += m->q[0] * (dx * dx) + m->q[1] * (dy * dy) + m->q[2] * (e_th * e_th) + m->r[0] * (dv * dv) +

@@ -10,26 +10,6 @@
 #include "ftk_kinematics.h"
 #include "ftk_law.h"
 
-/* numpy's float remainder (np.remainder, Python's %): the sign of the divisor. */
-static ftk_real py_mod(ftk_real a, ftk_real b)
-{
-    ftk_real m = FTK_FMOD(a, b);
-    if (m != 0) {
-        if ((b < 0) != (m < 0)) {
-            m += b;
-        }
-    } else {
-        m = FTK_COPYSIGN(FTK_R(0.0), b);
-    }
-    return m;
-}
-
-/* flatrack.control.common.wrap_angle: (a + pi) % (2 pi) - pi, rad in [-pi, pi). */
-static ftk_real wrap_angle(ftk_real a)
-{
-    return py_mod(a + FTK_PI, FTK_R(2.0) * FTK_PI) - FTK_PI;
-}
-
 static int positive(ftk_real x)
 {
     return FTK_FINITE(x) && x > 0;
@@ -166,7 +146,7 @@ static void reference_pose(const ftk_config *cfg, const ftk_peer_state *state, c
     const ftk_real raw = FTK_ATAN2(vy, vx);
     const ftk_real start = state->has_ref ? state->ref_direction : (moving ? raw : FTK_R(0.0));
     const ftk_real direction = moving ? raw : start;
-    const ftk_real turn = wrap_angle(direction - start);
+    const ftk_real turn = ftk_wrap_pi(direction - start);
     const int reverse = cfg->direction == FTK_BIDIRECTIONAL ? (state->ref_reverse != 0) ^ (FTK_FABS(turn) > FTK_R(0.5) * FTK_PI)
                                                             : 0;
     const ftk_real heading = direction + (reverse ? FTK_PI : FTK_R(0.0));
@@ -174,7 +154,7 @@ static void reference_pose(const ftk_config *cfg, const ftk_peer_state *state, c
     const ftk_real sign = reverse ? FTK_R(-1.0) : FTK_R(1.0);
     p->x = d[0];
     p->y = d[1];
-    p->theta = first + wrap_angle(heading - first);
+    p->theta = first + ftk_wrap_pi(heading - first);
     p->v = moving ? sign * speed : FTK_R(0.0);
     p->omega = moving ? (vx * ay - vy * ax) / (speed * speed) : FTK_R(0.0);
     p->a = moving ? sign * (vx * ax + vy * ay) / speed : FTK_R(0.0);
@@ -190,7 +170,7 @@ static void frame_errors(ftk_real x, ftk_real y, ftk_real theta, const ftk_peer_
     const ftk_real c = FTK_COS(theta), s = FTK_SIN(theta);
     *e_x = c * dx + s * dy;
     *e_y = -s * dx + c * dy;
-    *e_th = wrap_angle(p->theta - theta);
+    *e_th = ftk_wrap_pi(p->theta - theta);
 }
 
 /* flatrack.control.ramsete.sinc */
@@ -366,7 +346,7 @@ static ftk_status pose_law(const ftk_peer_config *pcfg, const ftk_peer_pose *p, 
         kappa = d2 > FTK_R(1e-12) ? FTK_R(2.0) * gy / d2 : FTK_R(0.0);
         speed_cmd = v_r + pcfg->k_along * e_x;
         /* off the driving direction by more than the threshold: turn on the spot towards the goal */
-        off = wrap_angle(FTK_ATAN2(gy, gx) + (v_r < 0 ? FTK_PI : FTK_R(0.0)));
+        off = ftk_wrap_pi(FTK_ATAN2(gy, gx) + (v_r < 0 ? FTK_PI : FTK_R(0.0)));
         turn = FTK_FABS(off) > pcfg->rotate_min_angle && d2 > FTK_R(1e-12);
         *omega = turn ? FTK_COPYSIGN(pcfg->rotate_omega, off) : speed_cmd * kappa;
         *v = turn ? FTK_R(0.0) : speed_cmd;

@@ -54,6 +54,18 @@ static inline ftk_config ftk_test_config(void)
     return cfg;
 }
 
+/* ftk_test_config with limits that bind on a 1 m circle at 0.5 m/s from an initial error: v_max 1 m/s,
+ * omega_max 3 rad/s, a_max 1.5 m/s^2, wheel_speed_max 25 rad/s. */
+static inline ftk_config ftk_test_limited_config(void)
+{
+    ftk_config cfg = ftk_test_config();
+    cfg.limits.v_max = 1.0;
+    cfg.limits.omega_max = 3.0;
+    cfg.limits.a_max = 1.5;
+    cfg.limits.wheel_speed_max = 25.0;
+    return cfg;
+}
+
 /* ------------------------------------------------------------------ vector files */
 
 typedef struct ftk_vec_file {

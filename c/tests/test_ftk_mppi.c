@@ -9,16 +9,6 @@
 #define HORIZON 20
 #define SAMPLES 200
 
-static ftk_config limited_config(void)
-{
-    ftk_config cfg = ftk_test_config();
-    cfg.limits.v_max = 1.0;
-    cfg.limits.omega_max = 3.0;
-    cfg.limits.a_max = 1.5;
-    cfg.limits.wheel_speed_max = 25.0;
-    return cfg;
-}
-
 static ftk_mppi_config mppi_config(size_t samples, size_t horizon)
 {
     ftk_mppi_config m;
@@ -73,7 +63,7 @@ static void test_cost_by_hand(void)
 
 static void test_clip(void)
 {
-    const ftk_config cfg = limited_config();
+    const ftk_config cfg = ftk_test_limited_config();
     const ftk_mppi_config m = mppi_config(1, 3);
     /* speed 2 m/s over v_max; a_max 1.5 m/s^2 from v_prev = 0.5 over dt = 0.02 s, then h = 0.05 s */
     ftk_real u[6] = {2.0, 0.0, 2.0, 10.0, -1.0, 0.0};
@@ -110,7 +100,7 @@ static void circle_pose(ftk_real t, ftk_real *p)
 static void test_reaches_reference(void)
 {
     static ftk_real noise[SAMPLES * HORIZON * 2];
-    const ftk_config cfg = limited_config();
+    const ftk_config cfg = ftk_test_limited_config();
     const ftk_mppi_config m = mppi_config(SAMPLES, HORIZON);
     ftk_real pose[3] = {1.3, 0.0, 1.5707963267948966 + 0.4};
     ftk_real plan[2 * HORIZON], ref[5 * (HORIZON + 1)], costs[SAMPLES], work[FTK_MPPI_WORK(HORIZON)];
@@ -152,7 +142,7 @@ static void test_reaches_reference(void)
 
 static void test_refusals(void)
 {
-    const ftk_config cfg = limited_config();
+    const ftk_config cfg = ftk_test_limited_config();
     ftk_mppi_config m = mppi_config(1, 1);
     ftk_real pose[3] = {0.0, 0.0, 0.0}, ref[10] = {0}, noise[2] = {0}, plan[2] = {0}, cost, work[FTK_MPPI_WORK(1)];
     CHECK_STATUS(ftk_mppi_iterate(&cfg, &m, pose, 0.0, 0.02, ref, noise, plan, &cost, work), FTK_OK);

@@ -15,17 +15,6 @@ static const ftk_real LQR_TABLE[18] = {
 
 #define N_STEPS 1500 /* 30 s at 0.02 s */
 
-/* ftk_test_config's geometry and gains (a double pole at 1.2 1/s, the exact feedforward's) with limits */
-static ftk_config limited_config(void)
-{
-    ftk_config cfg = ftk_test_config();
-    cfg.limits.v_max = 1.0;
-    cfg.limits.omega_max = 3.0;
-    cfg.limits.a_max = 1.5;
-    cfg.limits.wheel_speed_max = 25.0;
-    return cfg;
-}
-
 static ftk_trajectory circle(void)
 {
     ftk_trajectory traj;
@@ -56,7 +45,7 @@ static ftk_peer_config peer(ftk_peer_kind kind)
 static double reach(ftk_peer_kind kind, unsigned *limits)
 {
     static ftk_real rows[N_STEPS * FTK_PEER_SIM_COLUMNS];
-    const ftk_config cfg = limited_config();
+    const ftk_config cfg = ftk_test_limited_config();
     const ftk_trajectory traj = circle();
     const ftk_peer_config pcfg = peer(kind);
     double worst = 0;
@@ -106,7 +95,7 @@ static void test_reaches_reference(void)
 
 static void test_refusals(void)
 {
-    const ftk_config cfg = limited_config();
+    const ftk_config cfg = ftk_test_limited_config();
     const ftk_trajectory traj = circle();
     ftk_peer_config pcfg = peer(FTK_PEER_KANAYAMA);
     ftk_peer_state state;
