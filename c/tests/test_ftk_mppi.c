@@ -77,9 +77,10 @@ static void test_clip(void)
     {
         /* the wheel limit scales (v, omega) together: 1 m/s at 3 rad/s is (1 + 0.39) / 0.05 = 27.8 rad/s */
         ftk_config fast = cfg;
+        const ftk_mppi_config one = mppi_config(1, 1);
         ftk_real w[2] = {1.0, 3.0};
         fast.limits.a_max = (ftk_real)INFINITY;
-        CHECK_STATUS(ftk_mppi_clip(&fast, &m, 1.0, 0.02, w), FTK_OK);
+        CHECK_STATUS(ftk_mppi_clip(&fast, &one, 1.0, 0.02, w), FTK_OK);
         CHECK(fabs((w[0] + 0.13 * w[1]) / 0.05 - 25.0) < 1e-12 && fabs(w[1] / w[0] - 3.0) < 1e-12);
     }
 }
