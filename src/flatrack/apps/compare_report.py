@@ -668,6 +668,10 @@ def write_report(plan, table: pd.DataFrame, out_dir) -> Path:
             figures.append(Task(f"figure {len(figures)}", f"the figure of {scen.label}", _scenario_figure,
                                 (scen.label, series, path, set(agg.index[agg["failed"] > 0]))))
             md += [f"![{scen.label}]({path.name})", ""]
+    if figures:
+        # imported once here, before the workers fork (the summary figure below needs it too)
+        require("matplotlib", feature="a figure").use("Agg")
+        import matplotlib.pyplot  # noqa: F401, PLC0415
     run_tasks(figures, say=lambda message: None)
     md += overall_lines(plan, aggs)
     if plan.plots and len(table):
