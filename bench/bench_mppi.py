@@ -12,7 +12,10 @@
    MPPI entry given ``rollouts = "numpy"`` (the baseline, the same comparison otherwise): wall
    time and CPU time (this process's children, the workers included) of each, ``--repeats`` times.
 3. Where the C run's time goes: the summed run time per controller in the workers (from its
-   table), and the report (Markdown and the 7 figures) written again in this process.
+   table), the report (Markdown and the 7 figures) written again in this process, and each
+   controller's six runs once more in this process, one after another, as CPU time (less
+   sensitive to other jobs than wall time). Section 1 also times the C kernel alone
+   (``ftk_mppi_iterate`` through cffi, 200 calls on the same inputs).
 
 Prints the figures and, unless ``--no-write``, stores them under the key ``"compare_mppi"`` of
 ``out/bench/results.json`` (or of the tracked ``bench/results.json`` with ``--record``).
@@ -83,6 +86,7 @@ def step_times(steps: int | None, directory: Path) -> dict:
             cmd = ctl.step(k * dt, Measurement(x=x, y=y, theta=th))
             times[mode].append(time.perf_counter() - started)
             state[mode] = rk4_unicycle(x, y, th, cmd.v, cmd.omega, dt, plan.substeps)
+    kernel = kernel_time(ctls["c"], scenario, dt)
     rng = np.random.default_rng(0)
     draws = []
     for _ in range(200):
@@ -91,7 +95,8 @@ def step_times(steps: int | None, directory: Path) -> dict:
         draws.append(time.perf_counter() - started)
     gap = max(abs(state["c"][i] - state["numpy"][i]) for i in range(3))
     out = {f"{mode}_step_ms": round(float(np.median(t)) * 1e3, 3) for mode, t in times.items()}
-    out.update({"noise_draw_ms": round(float(np.median(draws)) * 1e3, 3), "steps": n,
+    out.update({"noise_draw_ms": round(float(np.median(draws)) * 1e3, 3), "kernel_ms": round(kernel * 1e3, 3),
+                "steps": n,
                 "numpy_over_c": round(out["numpy_step_ms"] / out["c_step_ms"], 2),
                 "final_pose_difference_c_numpy": float(gap), "previous_commit": PREVIOUS if previous else None})
     before = ""
@@ -99,8 +104,42 @@ def step_times(steps: int | None, directory: Path) -> dict:
         out["previous_over_c"] = round(out["previous_step_ms"] / out["c_step_ms"], 2)
         before = f", before (numpy, single precision) {out['previous_step_ms']:.2f} ms ({out['previous_over_c']:.2f}x)"
     print(f"MPPI step on case 1 ({n} steps): C {out['c_step_ms']:.2f} ms, numpy {out['numpy_step_ms']:.2f} ms "
-          f"({out['numpy_over_c']:.2f}x){before}; the noise draw alone {out['noise_draw_ms']:.2f} ms; "
+          f"({out['numpy_over_c']:.2f}x){before}; the noise draw alone {out['noise_draw_ms']:.2f} ms, the C "
+          f"kernel alone {out['kernel_ms']:.2f} ms; "
           f"final poses of C and numpy differ by {gap:.1e}")
+    return out
+
+
+def kernel_time(ctl, scenario, dt: float, calls: int = 200) -> float:
+    """Median wall time (s) of one ``ftk_mppi_iterate`` call (through cffi) on the case's first step."""
+    init = scenario.initial
+    pose = ctl.reference.poses(ctl._sample_times(0.0))
+    ref = {"x": pose.x, "y": pose.y, "theta": pose.theta, "v": pose.v, "omega": pose.omega}
+    plan = np.column_stack([pose.v[:-1], pose.omega[:-1]])
+    noise = np.random.default_rng(1).standard_normal((ctl.options["samples"], ctl.n, 2), dtype=np.float32)
+    times = []
+    for _ in range(calls):
+        started = time.perf_counter()
+        ctl._kernel.iterate((init.x, init.y, init.theta), plan, noise, ref, init.u, dt)
+        times.append(time.perf_counter() - started)
+    return float(np.median(times))
+
+
+def cpu_budget() -> dict:
+    """CPU time (s) of each controller's six runs of the suite, one after another in this process."""
+    from flatrack.apps.compare import run_one
+
+    plan = load_compare("paper")
+    total: dict = {}
+    for scen in plan.scenarios:
+        scenario, dt = plan.loop_settings(scen.load())
+        for c in plan.controllers:
+            started = time.process_time()
+            run_one(plan, scenario, dt, c, plan.seeds[0])
+            total[c.label] = total.get(c.label, 0.0) + time.process_time() - started
+    out = {k: round(v, 2) for k, v in total.items()}
+    print("CPU time of each controller's six runs in this process, s: "
+          + ", ".join(f"{k} {v}" for k, v in out.items()) + f"; all {sum(total.values()):.1f}")
     return out
 
 
@@ -196,6 +235,7 @@ def main(argv=None) -> int:
         step = step_times(args.steps, Path(tmp))
         suite, table = suite_times(args.repeats, args.workers, Path(tmp))
         split = phases(table, Path(tmp))
+    split["cpu_s_by_controller_in_process"] = cpu_budget()
     entry = {"step": step, "suite": suite, "phases": split, "workers": args.workers or os.cpu_count(),
              "cpu_count": os.cpu_count(), "load_average_1min_at_start": load,
              "load_average_1min_at_end": round(os.getloadavg()[0], 2), "python_version": platform.python_version(),
