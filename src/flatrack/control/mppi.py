@@ -88,7 +88,13 @@ class MPPIController(PoseTracker):
         if use_c and not c_core.available("ftk_mppi_iterate"):
             raise OptionError("rollouts", "the C core (flatrack._ftk) is not built; reinstall with `pip install -e .` "
                               "or use rollouts = \"numpy\"")
-        self._kernel = _CRollouts(self.config, o) if use_c else None
+        self._kernel = None
+        if use_c:
+            try:
+                self._kernel = _CRollouts(self.config, o)
+            except OptionError:
+                if o["rollouts"] == "c":    # "auto" keeps to numpy where C refuses the configuration
+                    raise
 
     def _check_work(self) -> None:
         """Refuse ``samples x horizon x iterations`` over :data:`flatrack.core.limits.MAX_MPPI_ROLLOUT_STEPS`,
