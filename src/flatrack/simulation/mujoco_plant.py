@@ -37,8 +37,10 @@ from typing import ClassVar
 
 import numpy as np
 
+from flatrack.core import limits
 from flatrack.core.robot import body_speeds
 from flatrack.errors import FlatrackError
+from flatrack.simulation.mjcf_files import MjcfFileError, read_mjcf
 from flatrack.simulation.plants import PlantDiagnostics, PlantState
 
 # Offscreen rendering needs an OpenGL platform chosen before MuJoCo loads; without a display
@@ -61,6 +63,10 @@ DIAGNOSTIC_COLUMNS = ("lateral_slip", "wheel_torque_left", "wheel_torque_right",
 PHYSICS_METRIC_KEYS = ("physics_max_lateral_slip_m_s", "physics_rms_lateral_slip_m_s",
                        "physics_max_wheel_torque_n_m", "physics_time_at_torque_limit_s",
                        "physics_rms_wheel_speed_error_rad_s", "physics_max_wheel_speed_error_rad_s")
+
+
+#: Time each robot is settled on the floor (wheels held) before a run, s.
+SETTLE_S = 0.3
 
 
 class MujocoModelError(FlatrackError):
@@ -117,17 +123,25 @@ def _one_line(text: str) -> str:
 
 
 def compile_model(path: Path) -> mujoco.MjModel:
-    """Compile an MJCF file, adding a floor plane at z = 0 if the model has no plane geom."""
+    """Compile an MJCF file, adding a floor plane at z = 0 if the model has no plane geom.
+
+    The model and every file it references are read by :func:`~flatrack.simulation.mjcf_files.read_mjcf`
+    (regular files within their caps, inside the model's folder) and MuJoCo compiles them from memory:
+    it opens no file itself.
+    """
     path = Path(path)
-    if not path.is_file():
-        raise MujocoModelError("model", f"file not found: {path}")
     try:
-        spec = mujoco.MjSpec.from_file(str(path))
+        source = read_mjcf(path)
+    except MjcfFileError as exc:
+        raise MujocoModelError("model", str(exc)) from None
+    try:
+        spec = mujoco.MjSpec.from_string(source.xml, assets=source.assets)
         if not any(g.type == mujoco.mjtGeom.mjGEOM_PLANE for g in spec.geoms):
             spec.worldbody.add_geom(name="flatrack_floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05])
         return spec.compile()
     except (ValueError, RuntimeError, mujoco.FatalError) as exc:
-        raise MujocoModelError("model", f"{path.name}: not a valid MJCF model ({_one_line(exc)})") from None
+        raise MujocoModelError("model", f"{path.name}: not a valid MJCF model "
+                                        f"({source.explain(_one_line(exc))})") from None
 
 
 def _find(m, objtype, name: str, key: str, what: str, path: Path) -> int:
@@ -188,14 +202,17 @@ class Robot:
     rolling_radius: float = 0.0
     track_width: float = 0.0
     settled: object = field(default=None, repr=False)
+    settle_steps: int = 0   #: physics steps of the settle phase
 
     @classmethod
-    def load(cls, path, names: RobotNames, timestep: float | None = None, settle_s: float = 0.3) -> "Robot":
+    def load(cls, path, names: RobotNames, timestep: float | None = None, settle_s: float = SETTLE_S) -> "Robot":
         """Compile ``path``, check the names (one :class:`MujocoModelError` naming the key) and settle it."""
         path = Path(path)
         m = compile_model(path)
         if timestep is not None:
             m.opt.timestep = timestep
+        check_physics_steps(float(m.opt.timestep), _settle_steps(settle_s, float(m.opt.timestep)),
+                            "[plant] timestep" if timestep is not None else f"<option timestep> of {path.name}")
         obj = mujoco.mjtObj
         base = _find(m, obj.mjOBJ_BODY, names.base, "base", "body", path)
         free = [j for j in range(m.njnt) if m.jnt_bodyid[j] == base and m.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE]
@@ -233,7 +250,9 @@ class Robot:
         m = self.model
         d = mujoco.MjData(m)
         mujoco.mj_forward(m, d)
-        mujoco.mj_step(m, d, max(1, int(round(settle_s / m.opt.timestep))))
+        steps = _settle_steps(settle_s, m.opt.timestep)
+        mujoco.mj_step(m, d, steps)
+        object.__setattr__(self, "settle_steps", steps)
         d.qvel[:] = 0.0
         mujoco.mj_forward(m, d)
         left, right = (d.xanchor[j].copy() for j in self.joints)
@@ -255,6 +274,33 @@ class Robot:
         object.__setattr__(self, "track_width", width)
         object.__setattr__(self, "settled", d)
         return self
+
+
+def _settle_steps(settle_s: float, timestep: float) -> int:
+    """Physics steps of the settle phase (at least one)."""
+    return max(1, int(round(settle_s / timestep)))
+
+
+def check_physics_steps(timestep: float, settle: int, origin: str, per_period: int = 0, periods: int = 0) -> None:
+    """Refuse a run whose physics step count exceeds the caps, before any of it is stepped.
+
+    ``settle`` steps, then ``periods`` control periods of ``per_period`` steps of ``timestep`` s
+    each; the caps are :data:`~flatrack.core.limits.MAX_PHYSICS_STEPS_PER_PERIOD` and
+    :data:`~flatrack.core.limits.MAX_PHYSICS_STEPS_PER_RUN` (the settle phase included).
+    ``origin`` says where the timestep comes from (``[plant] timestep`` or the MJCF's option).
+    Raises :class:`MujocoModelError` (key ``timestep``) naming the counts.
+    """
+    text = limits.count_text
+    if per_period > limits.MAX_PHYSICS_STEPS_PER_PERIOD:
+        raise MujocoModelError("timestep", f"{origin} = {timestep:g} s makes {text(per_period)} physics steps per "
+                               f"control period, over the cap of {text(limits.MAX_PHYSICS_STEPS_PER_PERIOD)}; "
+                               f"use a larger timestep or a higher control rate")
+    total = settle + per_period * periods
+    if total > limits.MAX_PHYSICS_STEPS_PER_RUN:
+        what = "to settle the robot" if not periods else "for the run (settling included)"
+        raise MujocoModelError("timestep", f"{origin} = {timestep:g} s makes {text(total)} physics steps {what}, "
+                               f"over the cap of {text(limits.MAX_PHYSICS_STEPS_PER_RUN)} per run; use a larger "
+                               f"timestep or a shorter run")
 
 
 def _servo(m, names: RobotNames, side: str, joint: int, path: Path) -> int:
@@ -347,6 +393,10 @@ class MujocoPlant:
         if n < 1 or abs(n * h - dt) > 1e-9 * dt:
             raise FlatrackError(f"plant.timestep: the control period {dt:g} s is not a whole number of physics "
                                 f"steps of {h:g} s")
+        try:
+            check_physics_steps(h, rob.settle_steps, "the physics timestep", n, int(steps))
+        except MujocoModelError as exc:
+            raise FlatrackError(f"plant.timestep: {exc}") from None
         self._substeps, self._dt, self._steps = n, dt, int(steps)
         # What every control period needs, unpacked once: actuators, control scale (gear x sign), control
         # range and the torque bounds of the servos.
@@ -562,6 +612,17 @@ class MujocoPlantSpec:
         except OSError:
             modified = None
         return _load_cached(str(self.model), self.names, self.timestep, modified)
+
+    def check_steps(self, period: float, periods: int) -> None:
+        """Refuse ``periods`` control periods of ``period`` s over the physics-step caps, before settling.
+
+        The timestep is ``timestep`` or the MJCF's own (compiled, not settled); see
+        :func:`check_physics_steps` (the settle phase included). Raises :class:`MujocoModelError`.
+        """
+        h = self.timestep if self.timestep is not None else float(compile_model(Path(self.model)).opt.timestep)
+        origin = "[plant] timestep" if self.timestep is not None else f"<option timestep> of {Path(self.model).name}"
+        n = round(period / h)
+        check_physics_steps(h, _settle_steps(SETTLE_S, h), origin, n, periods)
 
     def make(self, scenario=None, *, robots: int | None = None, seeds=None) -> MujocoPlant:
         """A fresh plant (one robot, or a batch of ``robots``); the seeds are unused (no noise)."""
