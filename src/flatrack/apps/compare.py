@@ -340,10 +340,11 @@ class ParetoSpec:
 
     def variants(self, controllers) -> int:
         """How many entries :meth:`entries` makes for ``controllers``, counted without making them."""
-        scaled = sum(1 for s in self.scales() if not math.isclose(float(s), 1.0, rel_tol=1e-12))
-        families = sum(1 for c in controllers if c.name is not None and
-                       (not self.controllers or c.label in self.controllers))
-        return families * scaled
+        def scaled(name: str) -> int:
+            return sum(1 for s in self.scales_of(name) if not math.isclose(float(s), 1.0, rel_tol=1e-12))
+
+        return sum(scaled(c.name) for c in controllers if c.name is not None and
+                   (not self.controllers or c.label in self.controllers))
 
     def runs(self, plan) -> int:
         """Runs of the whole comparison with this Pareto mode."""
