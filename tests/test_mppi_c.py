@@ -157,3 +157,16 @@ def test_rollouts_option():
     assert MPPIController(cfg, REFERENCE, dt=DT, rollouts="numpy")._kernel is None
     with pytest.raises(OptionError, match="^rollouts: must be one of auto, c, numpy"):
         MPPIController(cfg, REFERENCE, dt=DT, rollouts="gpu")
+
+
+def test_cli_refuses_a_work_count_over_the_cap_in_one_line(tmp_path, capsys):
+    """``iterations = 1e9`` (which used to hang the comparison) is one line, exit 2, before any run."""
+    from flatrack.apps.cli import main
+    from flatrack.apps.compare import load_compare
+
+    scenario = load_compare("paper").scenarios[0].path
+    (tmp_path / "c.toml").write_text(f'scenarios = ["{scenario}"]\ncontrollers = [{{ name = "mppi", iterations = 1e9 }}]\n')
+    assert main(["compare", str(tmp_path / "c.toml"), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "controllers[0].iterations" in err and "over the cap of 5e6" in err
+    assert not (tmp_path / "out" / "runs").exists()
