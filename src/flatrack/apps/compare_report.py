@@ -640,6 +640,19 @@ def _pareto_scenario(label: str, points: dict) -> list[str]:
     return lines
 
 
+def _coarse_text(plan) -> str:
+    """The sentence on the coarser fronts of the costly controllers (flatrack.apps.compare.ParetoSpec.scales_of)."""
+    p = plan.pareto
+    full = len(p.scales())
+    coarse = [c for c in plan.controllers if c.name is not None and (not p.controllers or c.label in p.controllers)
+              and len(p.scales_of(c.name)) < full]
+    if not coarse:
+        return ""
+    scales = ", ".join(_fmt(float(s)) for s in p.scales_of(coarse[0].name))
+    return (f" {', '.join(c.label for c in coarse)} (an optimisation or sampled rollouts at every step) over "
+            f"{len(p.scales_of(coarse[0].name))} of those scalings only ({scales}): coarser fronts.")
+
+
 def pareto_lines(plan, table: pd.DataFrame, out: Path) -> list[str]:
     """The Pareto mode's part of ``comparison.md`` (and its figures), or nothing without it."""
     if getattr(plan, "pareto", None) is None or "family" not in table:
@@ -650,7 +663,8 @@ def pareto_lines(plan, table: pd.DataFrame, out: Path) -> list[str]:
              f"{_fmt(p.min_scale)} to {_fmt(p.max_scale)} (flatrack.apps.compare.scaled_options gives each law's "
              "rule), RMS error against correction effort and against peak acceleration; a point is on a front "
              "when no other point of the same controller has both a lower error and a lower cost, and points "
-             "whose run failed are left out. The default-gain tables above are the scale-1 points.", ""]
+             "whose run failed are left out. The default-gain tables above are the scale-1 points." + _coarse_text(plan),
+             ""]
     defaults = {c.label: 1.0 for c in plan.controllers}
     for scen in plan.scenarios:
         points = pareto_points(table, scen.label)
@@ -664,11 +678,23 @@ def pareto_lines(plan, table: pd.DataFrame, out: Path) -> list[str]:
     return lines
 
 
+def _scenario_figure(say, label: str, series: dict, path: Path, failed: set) -> str:
+    """A figure task of :func:`write_report` (in a worker process): :func:`plot_scenario`'s file name."""
+    return plot_scenario(label, series, path, failed=failed).name
+
+
 def write_report(plan, table: pd.DataFrame, out_dir) -> Path:
-    """Write ``comparison.md`` and the figures into ``out_dir``; return the Markdown path."""
+    """Write ``comparison.md`` and the figures into ``out_dir``; return the Markdown path.
+
+    The scenarios' overlay figures are drawn side by side in forked worker processes
+    (:func:`flatrack.apps.tasks.run_tasks`, one per CPU): they are most of the report's time.
+    """
+    from flatrack.apps.tasks import Task, run_tasks  # noqa: PLC0415
+
     out = Path(out_dir)
     aggs = aggregate(table, plan)
     md = _setup_lines(plan, table)
+    figures = []
     for scen in plan.scenarios:
         agg = aggs[scen.label]
         band = agg["settling_band_m"].dropna()
@@ -676,11 +702,17 @@ def write_report(plan, table: pd.DataFrame, out_dir) -> Path:
         md += [f"## {scen.label}", ""] + _table(agg) + [""]
         md += ["Share of the run at each limit (the commands' limit flags; a command may be at several):", ""]
         md += _limit_table(agg) + ["", paragraph, ""]
-        if plan.plots:
-            png = plot_scenario(scen.label, _series_for(table, plan, scen.label, out),
-                                out / f"compare_{_slug(scen.label)}.png", failed=set(agg.index[agg["failed"] > 0]))
-            if png is not None:
-                md += [f"![{scen.label}]({png.name})", ""]
+        series = _series_for(table, plan, scen.label, out) if plan.plots else {}
+        if series:              # plot_scenario draws a figure exactly when there are series
+            path = out / f"compare_{_slug(scen.label)}.png"
+            figures.append(Task(f"figure {len(figures)}", f"the figure of {scen.label}", _scenario_figure,
+                                (scen.label, series, path, set(agg.index[agg["failed"] > 0]))))
+            md += [f"![{scen.label}]({path.name})", ""]
+    if figures:
+        # imported once here, before the workers fork (the summary figure below needs it too)
+        require("matplotlib", feature="a figure").use("Agg")
+        import matplotlib.pyplot  # noqa: F401, PLC0415
+    run_tasks(figures, say=lambda message: None)
     md += overall_lines(plan, aggs)
     if plan.plots and len(table):
         png = plot_summary(plan, aggs, out / "summary.png")

@@ -14,7 +14,7 @@ import numbers
 from flatrack.errors import FlatrackError
 
 __all__ = ["MAX_SAMPLES_PER_RUN", "MAX_BATCH_STEPS", "MAX_SWEEP_RUNS", "MAX_VALUES_PER_PARAMETER",
-           "MAX_DRAWS", "MAX_SEEDS", "MAX_PLAN_POSES", "MAX_TUNE_DRAWS", "MAX_TUNE_OPTION_CHARS", "count_text",
+           "MAX_DRAWS", "MAX_SEEDS", "MAX_MPPI_ROLLOUT_STEPS", "MAX_PLAN_POSES", "MAX_TUNE_DRAWS", "MAX_TUNE_OPTION_CHARS", "count_text",
            "MAX_THREADS",
            "MAX_PHYSICS_STEPS_PER_PERIOD", "MAX_PHYSICS_STEPS_PER_RUN", "MAX_PURSUIT_SAMPLES", "MAX_HORIZON",
            "MAX_GAIN_TABLE", "MAX_SOLVER_ITERATIONS", "check_threads", "MAX_BAG_BYTES",
@@ -76,6 +76,12 @@ MAX_BAG_SUMMARY_BYTES = 16 * 1024 ** 2
 #: Poses of one nav_msgs/Path plan the ROS 2 node times (a larger one is refused and counted):
 #: 1e5 poses are 5 km of path at a planner's usual 5 cm spacing.
 MAX_PLAN_POSES = 100_000
+
+#: Rollout steps of one MPPI control step (``samples x horizon x iterations``; the C core's
+#: FTK_MAX_MPPI_ROLLOUT_STEPS bounds one iteration's ``samples x horizon`` by the same number). At the
+#: cap a control step takes 0.3-0.5 s (C rollouts, loaded 2-core machine) and 230 MB of memory (the
+#: noise in single and double precision): a 1000-step run 5 to 8 minutes, where it used to be unbounded.
+MAX_MPPI_ROLLOUT_STEPS = 5_000_000
 
 
 def count_text(n: float) -> str:
