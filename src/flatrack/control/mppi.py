@@ -211,16 +211,21 @@ class _CRollouts:
         m.v_std, m.omega_std = float(options["v_std"]), float(options["omega_std"])
         m.q = [float(x) for x in options["q"]]
         m.r = [float(x) for x in options["r"]]
-        for status, what in ((lib.ftk_config_check(self.cfg), "the robot's configuration"),
-                             (lib.ftk_mppi_config_check(m), "the options")):
-            if status < 0:
-                raise OptionError("rollouts", f"the C kernel refuses {what}: "
-                                  f"{ffi.string(lib.ftk_status_string(status)).decode()}")
+        status = lib.ftk_config_check(self.cfg)
+        if status < 0:
+            self._refuse(status, "the robot's configuration")
+        status = lib.ftk_mppi_config_check(m)
+        if status < 0:
+            self._refuse(status, "the options")
         n = int(options["horizon"])
         self.pose = np.empty(3)
         self.ref = np.empty((5, n + 1))
         self.costs = np.empty(int(options["samples"]))
         self.work = np.empty(int(lib.FTK_MPPI_WORK_PER_STEP) * n)
+
+    def _refuse(self, status: int, what: str):
+        raise OptionError("rollouts", f"the C kernel refuses {what}: "
+                          f"{self.ffi.string(self.lib.ftk_status_string(status)).decode()}")
 
     def _ptr(self, a):
         return self.ffi.cast("ftk_real *", self.ffi.from_buffer(a))
