@@ -8,6 +8,7 @@ A comparison file (TOML) names scenarios, built-in controllers and seeds::
     rate_hz = 50.0                           # loop rate (see below)
     substeps = 10                            # RK4 plant steps per loop period (scenarios without sensors)
     lost_m = 0.5                             # failure threshold, m (see below)
+    backend = "python"                       # or "c" (see below; --backend overrides it)
     controllers = ["flatness", "kanayama", { name = "nmpc", solver = "sqp" },
                    { name = "flatness", label = "flatness a=2", a = 2.0 }]
 
@@ -25,8 +26,8 @@ limits and reference. Scenarios without sensor sections run through
 50 Hz; a ``sampled`` scenario keeps its own rate unless the file gives
 ``rate_hz``), scenarios with them through
 :func:`flatrack.simulation.sensing.loop.simulate_batch` at their own loop rates
-(ideal-sensor scenarios without an inner rate at ``rate_hz``). With ``--backend c``
-(``compare(..., backend="c")``) a run the C core covers (:func:`c_capable`: no sensing, no plant, a
+(ideal-sensor scenarios without an inner rate at ``rate_hz``). With ``backend = "c"`` (the
+shipped suites set it), ``--backend c`` or ``compare(..., backend="c")`` a run the C core covers (:func:`c_capable`: no sensing, no plant, a
 native reference, a plain flatness tracker or closed-form peer) runs in C instead; every other run
 in Python, and each row's ``backend`` says which. A C step equals the Python one to ~1e-14, and the
 figures agree to 1e-9 relative where the closed loop does not amplify that; a loop that saturates
@@ -504,6 +505,7 @@ def compare_from_dict(data: dict, source: str = "<dict>", base_dir: Path | None 
     substeps = top.number("substeps", DEFAULT_SUBSTEPS, lo=1, hi=MAX_SUBSTEPS, integer=True)
     lost_m = top.number("lost_m", DEFAULT_LOST_M, positive=True)
     plots = top.boolean("plots", True)
+    backend = top.string("backend", "python", choices=BACKENDS)
     raw_pareto = top.raw("pareto", None)
     raw_controllers = top.raw("controllers")
     if not isinstance(raw_controllers, list) or not raw_controllers:
@@ -522,7 +524,8 @@ def compare_from_dict(data: dict, source: str = "<dict>", base_dir: Path | None 
     _check_counts(source, len(found), len(entries), len(seeds), variants)   # before anything is loaded or built
     scenarios = _load_scenarios(found, source)
     plan = ComparePlan(name=name, source=source, scenarios=scenarios, controllers=[], seeds=seeds,
-                       rate_hz=rate_hz, substeps=substeps, lost_m=lost_m, plots=plots, description=description)
+                       rate_hz=rate_hz, substeps=substeps, lost_m=lost_m, plots=plots, description=description,
+                       backend=backend)
     _check_loops(plan)
     first, dt = plan.loop_settings(scenarios[0].load())
     for i, entry in enumerate(entries):
@@ -1035,7 +1038,8 @@ def _handler(args) -> int:
         plan.plots = False
     if args.pareto and plan.pareto is None:
         _set_pareto(plan, ParetoSpec(), plan.source)
-    plan.backend = check_backend(args.backend)
+    if args.backend is not None:
+        plan.backend = check_backend(args.backend)
 
     def say(message: str) -> None:
         if not args.quiet:
@@ -1080,9 +1084,10 @@ def register(subparsers) -> None:
                    help="Pareto mode: each controller over 17 scalings of its gains (1/4 to 4; a [pareto] table in "
                         "the file sets them; nmpc and mppi over 5 of them), error against effort and peak acceleration, "
                         "the fronts and who wins where")
-    p.add_argument("--backend", default="python", choices=BACKENDS,
-                   help="c: runs whose controller has a C twin (kanayama, ramsete, feedforward, pure_pursuit, "
-                        "ltv_lqr) on scenarios without sensors or plant run in C; the rest in Python (default python)")
+    p.add_argument("--backend", default=None, choices=BACKENDS,
+                   help="c: runs whose controller has a C twin (flatness, kanayama, ramsete, feedforward, "
+                        "pure_pursuit, ltv_lqr) on scenarios without sensors or plant run in C; the rest in Python "
+                        "(default: the file's backend key, else python)")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--quiet", "-q", action="store_true", help="print nothing on success")
