@@ -104,3 +104,16 @@ def test_backend_default_is_python_and_bad_values_are_one_line(tmp_path, capsys)
     assert exc.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--backend" in err[0] and "fortran" in err[0]
+
+
+def test_a_files_backend_key_is_read_and_checked_and_the_shipped_suites_set_c():
+    from flatrack.apps.compare import SUITES, compare_from_dict  # noqa: PLC0415
+    from flatrack.errors import ScenarioError  # noqa: PLC0415
+
+    base = {"scenarios": ["paper"], "controllers": ["kanayama"]}
+    assert compare_from_dict(dict(base)).backend == "python"
+    assert compare_from_dict({**base, "backend": "c"}).backend == "c"
+    with pytest.raises(ScenarioError, match="backend"):
+        compare_from_dict({**base, "backend": "fortran"})
+    for suite in SUITES:
+        assert load_compare(suite).backend == "c", suite
