@@ -9,7 +9,7 @@ anything is allocated) and compare it with one of these constants; see
 from __future__ import annotations
 
 __all__ = ["MAX_SAMPLES_PER_RUN", "MAX_BATCH_STEPS", "MAX_SWEEP_RUNS", "MAX_VALUES_PER_PARAMETER",
-           "MAX_DRAWS", "MAX_SEEDS", "count_text"]
+           "MAX_DRAWS", "MAX_SEEDS", "MAX_PATH_POINTS", "MAX_PATH_SEGMENTS", "count_text"]
 
 #: Output samples of one run (``duration * output_rate_hz``) and controller steps of one
 #: sampled run (``duration * rate_hz``; the inner-loop steps of a sensor-based run). At the
@@ -32,6 +32,14 @@ MAX_DRAWS = 10_000_000
 
 #: Seeds per parameter point.
 MAX_SEEDS = 1_000_000
+
+#: Poses of an untimed path (``trajectories.from_path``, ``[trajectory] kind = "path"``): 5 km of a
+#: Nav2 plan at 5 cm spacing; timing it at the cap takes about a minute.
+MAX_PATH_POINTS = 100_000
+
+#: Cubic segments of the timed reference ``from_path`` builds (four per smoothing window): about
+#: 13 MB of coefficients and 0.3 GB while its limits are checked at 8 times per segment.
+MAX_PATH_SEGMENTS = 200_000
 
 
 def count_text(n: float) -> str:

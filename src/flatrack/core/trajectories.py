@@ -11,7 +11,8 @@ The common interface is :meth:`Trajectory.derivatives`, vectorised over time::
     p, dp, ddp = D                       # each (2,) + shape(t)
 
 Factories: :func:`sinusoid`, :func:`figure_eight`, :func:`superellipse`,
-:func:`polynomial`, :func:`circle`, :func:`waypoints`, :func:`from_samples`;
+:func:`polynomial`, :func:`circle`, :func:`waypoints`, :func:`from_samples`,
+:func:`from_path` (an untimed path timed under a robot's limits);
 references from math text or CSV files are read by :mod:`flatrack.io.references`.
 Each factory records its parameters, defaults filled in, in ``Trajectory.spec``:
 the defaults live in the factory signatures only.
@@ -34,7 +35,7 @@ __all__ = [
     "Trajectory", "SymbolicTrajectory", "HarmonicTrajectory", "Harmonic", "SuperellipseTrajectory",
     "PolynomialTrajectory", "PiecewisePolynomialTrajectory",
     "sinusoid", "figure_eight", "superellipse", "polynomial", "circle", "waypoints", "from_samples",
-    "time_symbol", "with_spec", "first_nonfinite", "REFERENCE_MAX",
+    "from_path", "time_symbol", "with_spec", "first_nonfinite", "REFERENCE_MAX",
 ]
 
 
@@ -573,6 +574,68 @@ def from_samples(t: Sequence[float], x: Sequence[float], y: Sequence[float]) -> 
     if np.any(np.diff(tt) <= 0):
         raise FlatrackError("samples: t must be strictly increasing")
     return _spline_trajectory(tt, pts, "natural", name=f"sampled ({len(tt)} samples)")
+
+
+def from_path(points, robot, limits, *, headings: str = "ignore", lateral_accel_max: float | None = None,
+              limit_fraction: float = 0.9, smoothing: float = 0.1) -> PiecewisePolynomialTrajectory:
+    """A rest-to-rest reference along an untimed path, time-optimal under the robot's limits.
+
+    A C2 cubic spline through the points (chord-length parameter) is timed by TOPP-RA (the
+    ``[path]`` extra, ``toppra``) so that speed, turn rate, tangential and lateral acceleration
+    and both wheel speeds stay within ``limit_fraction`` of the limits; the timing is made C2 by a
+    moving average of the arc length over ``tau = smoothing v_peak / a_max`` seconds and the
+    result interpolated as a C2 cubic spline in time (4 segments per ``tau``), checked on 8 times
+    per segment and re-timed with tighter caps where it exceeds one
+    (:mod:`flatrack.core.path_timing` gives each step).
+
+    Parameters
+    ----------
+    points : sequence of (x, y) or (x, y, heading), shape (N, 2) or (N, 3)
+        Poses in the world frame (m, m, rad CCW from +x), 2 <= N <= ``MAX_PATH_POINTS``,
+        consecutive points at least 1e-6 m apart, every value finite; e.g. the poses of a Nav2
+        ``nav_msgs/Path`` (about 5 cm apart).
+    robot : flatrack.core.robot.DifferentialDrive
+        Wheel radius and track width (m): the wheel speeds follow from them.
+    limits : flatrack.core.law.Limits
+        ``v_max`` (m/s), ``omega_max`` (rad/s), ``a_max`` (m/s^2, tangential; must be finite) and
+        ``wheel_speed_max`` (rad/s); ``v_max`` or ``wheel_speed_max`` must be finite.
+    headings : {"ignore", "ends"}
+        ``"ignore"``: the headings, if given, are not used (a planner's headings at 5 cm spacing
+        are noisy and the points already fix the direction); ``"ends"``: the first and last
+        headings are the curve's end tangents (the curve then starts along the robot's heading).
+    lateral_accel_max : float, optional
+        Largest lateral acceleration ``v^2 |kappa|``, m/s^2 (``inf``: none); default ``limits.a_max``.
+    limit_fraction : float
+        Fraction in (0, 1] of each limit the reference may use; the rest is left to the
+        feedback of the tracker.
+    smoothing : float
+        Moving-average window in units of ``v_peak / a_max`` (the time to reach the peak speed),
+        in (0, 1]: larger is smoother (jerk at most ``2 a_max / tau``) and slower (the duration
+        grows by ``tau``).
+
+    Returns
+    -------
+    PiecewisePolynomialTrajectory
+        Defined on ``[0, duration]`` s, at rest at both ends; ``info`` holds the duration, TOPP-RA's
+        optimum under the same caps (``optimal_duration_s``), the window and the largest ratio of
+        each limited quantity to its cap (see :func:`flatrack.core.path_timing.time_path`).
+
+    Raises
+    ------
+    FlatrackError
+        One line for unusable input: fewer than two points, coinciding consecutive points,
+        non-finite values, more than ``MAX_PATH_POINTS`` points, missing limits (``None``, an
+        infinite ``a_max``, no finite speed limit), a path that reverses (cusp), or a timing that
+        would need more than ``MAX_PATH_SEGMENTS`` segments; ``MissingExtraError`` without toppra.
+    """
+    from flatrack.core.path_timing import time_path  # noqa: PLC0415 (SciPy, and toppra of the [path] extra)
+
+    splines, info = time_path(points, robot, limits, headings, lateral_accel_max, limit_fraction, smoothing)
+    traj = PiecewisePolynomialTrajectory(splines, name=f"timed path ({info['length_m']:.3g} m, "
+                                                       f"{info['duration_s']:.3g} s)")
+    traj.info = info
+    return with_spec(traj, "path", points=len(points), headings=headings, lateral_accel_max=lateral_accel_max,
+                     limit_fraction=limit_fraction, smoothing=smoothing)
 
 
 #: Largest magnitude of the reference and its derivatives on the simulated span (m/s^k): the same

@@ -1,4 +1,4 @@
-"""References read from user text: math expressions in ``t`` and CSV files of samples.
+"""References read from user text: math expressions in ``t``, CSV files of samples and of path poses.
 
 The expression parser is the safe one of :mod:`flatrack.io.expressions` (an
 AST whitelist, never ``eval``); a CSV file is made C2 by a natural cubic spline
@@ -16,11 +16,12 @@ import numpy as np
 
 from flatrack.core.trajectories import (PiecewisePolynomialTrajectory, SymbolicTrajectory, from_samples,
                                         time_symbol, with_spec)
+from flatrack.core.limits import MAX_PATH_POINTS
 from flatrack.core.symbolic import derivatives
 from flatrack.errors import ExpressionError, FlatrackError
 from flatrack.io.files import CSV_MAX_BYTES, read_text
 
-__all__ = ["parse_component", "expression", "from_csv", "CSV_MAX_ROWS"]
+__all__ = ["parse_component", "expression", "from_csv", "read_csv_columns", "path_points_from_csv", "CSV_MAX_ROWS"]
 
 #: Most data rows of a CSV reference.
 CSV_MAX_ROWS = 1_000_000
@@ -52,18 +53,27 @@ def expression(x: str, y: str) -> SymbolicTrajectory:
     return with_spec(traj, "expression", x=x, y=y)
 
 
-def from_csv(path: str | Path) -> PiecewisePolynomialTrajectory:
-    """Read a sampled reference from a CSV file with a header ``t,x,y`` (s, m, m).
+def read_csv_columns(path: str | Path, columns: tuple[str, ...], optional: tuple[str, ...] = (),
+                     max_rows: int | None = None) -> tuple[np.ndarray, tuple[str, ...]]:
+    """The numeric ``columns`` (and those of ``optional`` present) of a CSV file with a header.
 
     The file is read by :func:`flatrack.io.files.read_text` (a regular file of at most
-    :data:`~flatrack.io.files.CSV_MAX_BYTES`); at most :data:`CSV_MAX_ROWS` data rows; each
-    column name once (a repeated ``x`` is refused, not silently overridden); other columns
-    are ignored.
+    :data:`~flatrack.io.files.CSV_MAX_BYTES`); at most ``max_rows`` data rows (default
+    :data:`CSV_MAX_ROWS`); each column name
+    once (a repeated ``x`` is refused, not silently overridden); other columns are ignored.
+
+    Returns
+    -------
+    values : ndarray, shape (rows, len(names))
+    names : tuple of str
+        ``columns`` followed by the optional columns the header has, the order of ``values``.
     """
     path = Path(path)
+    max_rows = CSV_MAX_ROWS if max_rows is None else max_rows
     # utf-8-sig: spreadsheet exports often start with a byte-order mark.
     text = read_text(path, CSV_MAX_BYTES, encoding="utf-8-sig",
                      not_found="cannot read (No such file or directory)")
+    listed = ", ".join(columns)
     try:
         reader = csv.reader(io.StringIO(text, newline=""), skipinitialspace=True)
         header = [name.strip() for name in next(reader, [])]
@@ -72,9 +82,10 @@ def from_csv(path: str | Path) -> PiecewisePolynomialTrajectory:
             if name in seen and name:
                 raise FlatrackError(f"{path}: column {name!r} appears more than once in the header")
             seen.add(name)
-        if not {"t", "x", "y"} <= seen:
-            raise FlatrackError(f"{path}: needs a header with columns t, x, y")
-        cols = [header.index(c) for c in ("t", "x", "y")]
+        if not set(columns) <= seen:
+            raise FlatrackError(f"{path}: needs a header with columns {listed}")
+        names = tuple(columns) + tuple(c for c in optional if c in seen)
+        cols = [header.index(c) for c in names]
         width = max(cols) + 1
         values = array("d")
         rows = 0
@@ -82,19 +93,41 @@ def from_csv(path: str | Path) -> PiecewisePolynomialTrajectory:
             if not row:
                 continue
             rows += 1
-            if rows > CSV_MAX_ROWS:
-                raise FlatrackError(f"{path}: more than {CSV_MAX_ROWS} rows")
+            if rows > max_rows:
+                raise FlatrackError(f"{path}: more than {max_rows} rows")
             if len(row) < width:
                 raise FlatrackError(f"{path}: row {rows + 1} has fewer columns than the header")
             try:
                 values.extend(float(row[c]) for c in cols)
             except ValueError:
-                raise FlatrackError(f"{path}: every t, x, y value must be a number "
+                raise FlatrackError(f"{path}: every {', '.join(names)} value must be a number "
                                     f"(row {rows + 1})") from None
     except csv.Error as exc:
         raise FlatrackError(f"{path}: cannot read ({exc})") from None
     if not rows:
-        raise FlatrackError(f"{path}: needs a header with columns t, x, y and at least two rows")
-    data = np.frombuffer(values, dtype=float).reshape(-1, 3)
+        raise FlatrackError(f"{path}: needs a header with columns {listed} and at least two rows")
+    return np.frombuffer(values, dtype=float).reshape(-1, len(names)), names
+
+
+def from_csv(path: str | Path) -> PiecewisePolynomialTrajectory:
+    """Read a sampled reference from a CSV file with a header ``t,x,y`` (s, m, m).
+
+    Read by :func:`read_csv_columns` (its caps: file size, :data:`CSV_MAX_ROWS` rows, each column once).
+    """
+    data, _ = read_csv_columns(path, ("t", "x", "y"))
     traj = from_samples(data[:, 0], data[:, 1], data[:, 2])
     return with_spec(traj, "csv", file=str(path))
+
+
+def path_points_from_csv(path: str | Path) -> np.ndarray:
+    """The poses of an untimed path from a CSV file with a header ``x,y`` and optionally ``heading``
+    (m, m, rad CCW from +x, world frame), for :func:`flatrack.core.trajectories.from_path`.
+
+    Read by :func:`read_csv_columns` with at most :data:`flatrack.core.limits.MAX_PATH_POINTS` rows.
+
+    Returns
+    -------
+    ndarray, shape (N, 2) or (N, 3)
+    """
+    data, _ = read_csv_columns(path, ("x", "y"), optional=("heading",), max_rows=MAX_PATH_POINTS)
+    return data

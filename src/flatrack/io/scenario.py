@@ -24,7 +24,9 @@ from typing import Any
 from flatrack.core import trajectories as tr
 from flatrack.core.gains import Gains
 from flatrack.core.law import ControllerConfig, Limits
+from flatrack.core.limits import MAX_PATH_POINTS, count_text
 from flatrack.core.parameters import param, read_table
+from flatrack.core.path_timing import HEADINGS
 from flatrack.core.robot import ROBOT_PRESETS, DifferentialDrive, robot_preset
 from flatrack.errors import FlatrackError, ScenarioError
 from flatrack.extras import MissingExtraError
@@ -37,7 +39,7 @@ from flatrack.simulation.scenario import InitialState, MetricSettings, Scenario,
 __all__ = ["load_scenario", "scenario_from_dict", "TRAJECTORY_KINDS", "ModelParser"]
 
 TRAJECTORY_KINDS = ("sinusoid", "figure_eight", "superellipse", "polynomial", "circle",
-                    "waypoints", "expression", "csv")
+                    "waypoints", "expression", "csv", "path")
 
 #: Reads the model keys of a ``[robot]`` table (``model``, ``model_params``, ``model_initial``).
 ModelParser = Callable[[Section], Any]
@@ -99,8 +101,50 @@ def _csv(sec: Section) -> tr.Trajectory:
         raise sec.error("file", str(exc)) from None
 
 
-def _trajectory(sec: Section) -> tr.Trajectory:
-    """The ``[trajectory]`` table: only the keys given reach the factory, which holds the defaults."""
+def _path_points(sec: Section) -> list:
+    """``points`` (inline [x, y] or [x, y, heading]) or ``file`` (a CSV of x, y[, heading]) of a path."""
+    from flatrack.io import references  # noqa: PLC0415
+
+    if sec.has("points") == sec.has("file"):
+        raise sec.error("points", "give exactly one of points (a list of [x, y] or [x, y, heading]) or file (CSV)")
+    if sec.has("file"):
+        try:
+            return references.path_points_from_csv(sec.path("file"))
+        except FlatrackError as exc:
+            raise sec.error("file", str(exc)) from None
+    raw = sec.raw("points")
+    if not isinstance(raw, list) or len(raw) < 2:
+        raise sec.error("points", "must be a list of at least two [x, y] or [x, y, heading] entries")
+    if len(raw) > MAX_PATH_POINTS:
+        raise sec.error("points", f"has {count_text(len(raw))} points, more than the cap of "
+                                  f"{count_text(MAX_PATH_POINTS)}")
+    width = len(raw[0]) if isinstance(raw[0], list) else 0
+    for i, p in enumerate(raw):
+        if not isinstance(p, list) or len(p) not in (2, 3) or len(p) != width or \
+                not all(is_finite_number(c) for c in p):
+            raise sec.error(f"points[{i}]", f"must be [x, y] or [x, y, heading] like points[0], with finite "
+                                            f"numbers (|c| <= 1e9), got {show_value(p)}")
+    return raw
+
+
+def _path(sec: Section, robot: DifferentialDrive, limits: Limits) -> tr.Trajectory:
+    """A ``kind = "path"`` table, timed under the robot's geometry and limits (of ``[robot]``)."""
+    points = _path_points(sec)
+    options = _given(sec, ("lateral_accel_max", "limit_fraction", "smoothing"),
+                     lateral_accel_max={"positive": True, "allow_inf": True},
+                     limit_fraction={"positive": True, "hi": 1.0}, smoothing={"positive": True, "hi": 1.0})
+    headings = sec.string("headings", None, choices=HEADINGS)
+    traj = tr.from_path(points, robot, limits, **options, **({} if headings is None else {"headings": headings}))
+    if sec.has("file"):
+        traj.spec["file"] = str(sec.path("file"))
+    return traj
+
+
+def _trajectory(sec: Section, robot: DifferentialDrive | None = None, limits: Limits | None = None) -> tr.Trajectory:
+    """The ``[trajectory]`` table: only the keys given reach the factory, which holds the defaults.
+
+    ``robot`` and ``limits`` are those of ``[robot]``, for ``kind = "path"`` (timed under them).
+    """
     kind = sec.string("kind", choices=TRAJECTORY_KINDS)
     try:
         if kind == "sinusoid":
@@ -123,6 +167,8 @@ def _trajectory(sec: Section) -> tr.Trajectory:
             traj = _waypoints(sec)
         elif kind == "expression":
             traj = _expression(sec)
+        elif kind == "path":
+            traj = _path(sec, robot, limits)
         else:
             traj = _csv(sec)
     except (ScenarioError, MissingExtraError):
@@ -213,7 +259,10 @@ def scenario_from_dict(data: Mapping, source: str = "<dict>", base_dir: Path | N
     top = Section(source, "", data, base_dir)
     name = top.string("name", Path(source).stem if source != "<dict>" else "scenario")
     top.string("description", "")
-    trajectory = _trajectory(top.table("trajectory"))
+    trajectory_table = top.table("trajectory")
+    # A path is timed under the robot's limits: read once [robot] is.
+    timed_path = trajectory_table.raw("kind", None) == "path"
+    trajectory = None if timed_path else _trajectory(trajectory_table)
 
     rob = top.table("robot", {})
     model = None
@@ -246,8 +295,12 @@ def scenario_from_dict(data: Mapping, source: str = "<dict>", base_dir: Path | N
     velocity = param("controller.velocity").read(ctl)
     outer_loop = parse_outer_loop(ctl)
     ctl.finish()
+    if timed_path:
+        trajectory = _trajectory(trajectory_table, robot, limits)
 
     simulation = _simulation(top.table("simulation", {}))
+    if timed_path and not top.table("simulation", {}).has("duration"):
+        simulation = replace(simulation, duration=trajectory.t_span[1])   # the whole path, rest to rest
     bad = tr.first_nonfinite(trajectory, simulation.duration)
     if bad is not None:
         axis = "xy"[bad[1]]

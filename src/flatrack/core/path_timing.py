@@ -1,0 +1,411 @@
+"""Time-optimal timing of an untimed planar path under a differential-drive robot's limits.
+
+:func:`flatrack.core.trajectories.from_path` is the public entry; this module does the work in
+four steps, each with its own function:
+
+1. **Geometry** (:func:`path_curve`): a C2 cubic spline ``g(u)`` through the points in the
+   chord-length parameter ``u`` (m); its arc length ``s(u)`` by Gauss-Legendre quadrature and
+   its inverse by Newton's method, so that ``p(s) = g(u(s))`` is the curve by arc length
+   (world frame, m) with curvature ``kappa(s)`` (1/m, CCW positive).
+2. **Speed caps** (:func:`speed_caps`): every limit but the tangential acceleration bounds the
+   speed ``v`` along the curve at each ``s``: ``v <= v_max``, ``v |kappa| <= omega_max`` (turn
+   rate), ``v^2 |kappa| <= a_lat_max`` (lateral acceleration) and
+   ``v (1 + |kappa| d / 2) / r <= wheel_speed_max`` (the outer wheel). The caps are taken at the
+   largest ``|kappa|`` within a grid cell on either side of each grid point, so they hold
+   between grid points too.
+3. **Time-optimal profile** (:func:`optimal_profile`): TOPP-RA (``toppra``) on the
+   one-dimensional path ``q(s) = s``, whose velocity is the speed and whose acceleration is the
+   tangential acceleration ``a_t``, with the speed caps as a varying velocity constraint and
+   ``|a_t| <= a_max`` as an acceleration constraint, from rest to rest. Its ``s''`` is
+   piecewise constant, so ``s(t)`` is only C1 in speed.
+4. **C2 in time** (:func:`smoothed_profile`, :func:`timed_splines`): ``s(t)`` is replaced by its
+   moving average over a window ``tau`` (s), ``s_tau(t) = (1/tau) int_{t - tau}^t s``. Its
+   acceleration is the mean of ``s''`` over the window, so ``|a_t| <= a_max`` still holds
+   exactly; its speed is the mean of the speed over the window, C1, with jerk at most
+   ``2 a_max / tau``; the total distance is unchanged and the duration grows by ``tau``. The
+   positions ``p(s_tau(t))`` on a uniform time grid are then interpolated by a C2 cubic spline in
+   time with zero velocity at both ends (the layout of the C core's piecewise reference).
+
+The interpolated reference is checked on a dense grid (:func:`limit_ratios`); where a cap is
+exceeded (the moving average and the interpolation can move the speed a little above a cap that
+varies along the path), the caps given to TOPP-RA are tightened by the excess and the steps
+3-4 repeated, at most :data:`MAX_TIGHTENINGS` times.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+
+import numpy as np
+
+from flatrack.core.law import Limits
+from flatrack.core.limits import MAX_PATH_POINTS, MAX_PATH_SEGMENTS, count_text
+from flatrack.core.robot import DifferentialDrive, wheel_speeds
+from flatrack.errors import FlatrackError
+from flatrack.extras import require
+
+__all__ = ["PathCurve", "path_curve", "speed_caps", "optimal_profile", "SpeedProfile", "smoothed_profile",
+           "timed_splines", "limit_ratios", "time_path", "HEADINGS", "MAX_TIGHTENINGS"]
+
+#: How the headings of the poses are used: ``"ignore"`` (the curve's direction follows from the
+#: points alone) or ``"ends"`` (the first and last headings are the curve's end tangents).
+HEADINGS = ("ignore", "ends")
+
+#: Most re-timings with tightened caps when the interpolated reference exceeds a cap.
+MAX_TIGHTENINGS = 6
+
+#: Shortest distance between consecutive points, m (closer points are duplicates).
+MIN_SPACING = 1e-6
+
+_GAUSS_NODES, _GAUSS_WEIGHTS = np.polynomial.legendre.leggauss(8)
+
+
+def _points(points) -> tuple[np.ndarray, np.ndarray | None]:
+    """``(xy (N, 2), headings (N,) or None)`` of the poses, refused with one line when unusable."""
+    count = len(points) if hasattr(points, "__len__") else None
+    if count is None:
+        raise FlatrackError("from_path: points must be a sequence of [x, y] or [x, y, heading]")
+    if count > MAX_PATH_POINTS:
+        raise FlatrackError(f"from_path: {count_text(count)} points, more than the cap of "
+                            f"{count_text(MAX_PATH_POINTS)} (flatrack.core.limits.MAX_PATH_POINTS)")
+    try:
+        pts = np.asarray(points, dtype=float)
+    except (TypeError, ValueError):
+        raise FlatrackError("from_path: points must be [x, y] or [x, y, heading] numbers, all of one length") from None
+    if pts.ndim != 2 or pts.shape[1] not in (2, 3) or len(pts) < 2:
+        raise FlatrackError("from_path: need at least two points, each [x, y] (m) or [x, y, heading] (m, m, rad)")
+    bad = np.flatnonzero(~np.isfinite(pts).all(axis=1))
+    if bad.size:
+        raise FlatrackError(f"from_path: point {int(bad[0])} is not finite")
+    chord = np.hypot(*np.diff(pts[:, :2], axis=0).T)
+    close = np.flatnonzero(chord < MIN_SPACING)
+    if close.size:
+        i = int(close[0])
+        raise FlatrackError(f"from_path: points {i} and {i + 1} coincide (consecutive points must be at least "
+                            f"{MIN_SPACING:g} m apart)")
+    return pts[:, :2], (pts[:, 2] if pts.shape[1] == 3 else None)
+
+
+class PathCurve:
+    """The geometric curve through the points, by arc length.
+
+    Attributes
+    ----------
+    length : float
+        Arc length ``S``, m.
+    knots_u, knots_s : ndarray (N,)
+        Chord-length parameter and arc length of the points, m.
+    """
+
+    def __init__(self, xy: np.ndarray, tangents: tuple | None):
+        from scipy.interpolate import CubicSpline  # noqa: PLC0415 (keeps `import flatrack` light)
+
+        chord = np.hypot(*np.diff(xy, axis=0).T)
+        self.knots_u = np.concatenate([[0.0], np.cumsum(chord)])
+        if tangents is None:
+            bc = ("not-a-knot", "not-a-knot")
+            self._g = CubicSpline(self.knots_u, xy, bc_type="not-a-knot")
+        else:
+            (c0, s0), (c1, s1) = tangents
+            self._g = CubicSpline(self.knots_u, xy, bc_type=((1, np.array([c0, s0])), (1, np.array([c1, s1]))))
+            bc = "clamped"
+        self.boundary = bc
+        seg = np.diff(self.knots_u)
+        nodes = self.knots_u[:-1, None] + 0.5 * seg[:, None] * (_GAUSS_NODES[None, :] + 1.0)
+        pieces = 0.5 * seg * (self._speed(nodes) @ _GAUSS_WEIGHTS)
+        self.knots_s = np.concatenate([[0.0], np.cumsum(pieces)])
+        self.length = float(self.knots_s[-1])
+
+    def _speed(self, u):
+        """``|g'(u)|`` (dimensionless: m of curve per m of parameter)."""
+        d = self._g(u, 1)
+        return np.hypot(d[..., 0], d[..., 1])
+
+    def _s_of_u(self, u: np.ndarray, seg: np.ndarray) -> np.ndarray:
+        """Arc length at ``u`` within segment ``seg`` (8-point Gauss-Legendre from the segment start)."""
+        u0 = self.knots_u[seg]
+        half = 0.5 * (u - u0)
+        nodes = u0[:, None] + half[:, None] * (_GAUSS_NODES[None, :] + 1.0)
+        return self.knots_s[seg] + half * (self._speed(nodes) @ _GAUSS_WEIGHTS)
+
+    def u_of_s(self, s) -> np.ndarray:
+        """The parameter ``u`` (m) where the arc length is ``s`` (m), by Newton's method per segment."""
+        shape = np.shape(s)
+        s = np.clip(np.asarray(s, float).ravel(), 0.0, self.length)
+        seg = np.clip(np.searchsorted(self.knots_s, s, side="right") - 1, 0, len(self.knots_s) - 2)
+        lo, hi = self.knots_u[seg], self.knots_u[seg + 1]
+        u = lo + (hi - lo) * (s - self.knots_s[seg]) / (self.knots_s[seg + 1] - self.knots_s[seg])
+        for _ in range(8):
+            u = np.clip(u - (self._s_of_u(u, seg) - s) / self._speed(u), lo, hi)
+        return u.reshape(shape)
+
+    def position(self, s) -> np.ndarray:
+        """``p(s)``, shape ``shape(s) + (2,)``, m (world frame)."""
+        return self._g(self.u_of_s(s))
+
+    def curvature_at_u(self, u) -> np.ndarray:
+        """Signed curvature (1/m, CCW positive) at the parameter ``u``."""
+        d1, d2 = self._g(u, 1), self._g(u, 2)
+        speed = np.hypot(d1[..., 0], d1[..., 1])
+        return (d1[..., 0] * d2[..., 1] - d1[..., 1] * d2[..., 0]) / speed ** 3
+
+    def min_speed(self) -> tuple[float, int]:
+        """Smallest ``|g'|`` over 16 samples per segment and the segment where it occurs (a cusp: near 0)."""
+        seg = np.diff(self.knots_u)
+        u = self.knots_u[:-1, None] + seg[:, None] * np.linspace(0.0, 1.0, 16)[None, :]
+        speed = self._speed(u)
+        i = int(np.argmin(speed.min(axis=1)))
+        return float(speed[i].min()), i
+
+
+def path_curve(xy: np.ndarray, headings: np.ndarray | None, use: str) -> PathCurve:
+    """The C2 curve through ``xy`` (N, 2) (m); with ``use = "ends"`` its end tangents are the first
+    and last ``headings`` (rad, CCW from +x)."""
+    if use not in HEADINGS:
+        raise FlatrackError(f"from_path: headings must be one of {', '.join(HEADINGS)}, got {use!r}")
+    tangents = None
+    if use == "ends":
+        if headings is None:
+            raise FlatrackError('from_path: headings = "ends" needs points of [x, y, heading]')
+        tangents = tuple((math.cos(h), math.sin(h)) for h in (headings[0], headings[-1]))
+    curve = PathCurve(xy, tangents)
+    smallest, seg = curve.min_speed()
+    if smallest < 1e-3:
+        raise FlatrackError(f"from_path: the curve through the points has a cusp between points {seg} and "
+                            f"{seg + 1} (the path reverses there; split it into forward paths)")
+    return curve
+
+
+def speed_caps(kappa, v_max: float, omega_max: float, lateral_max: float, wheel_max: float,
+               robot: DifferentialDrive) -> np.ndarray:
+    """Largest speed (m/s) at curvature ``kappa`` (1/m) under each velocity-type limit (see the module)."""
+    k = np.abs(np.asarray(kappa, float))
+    with np.errstate(divide="ignore"):
+        caps = np.minimum(v_max, omega_max / k)
+        caps = np.minimum(caps, np.sqrt(lateral_max / k))
+    return np.minimum(caps, wheel_max * robot.wheel_radius / (1.0 + 0.5 * k * robot.track_width))
+
+
+def _grid_curvature(curve: PathCurve, count: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(grid s (count,), largest |kappa| within a cell of each grid point)`` on a uniform arc-length grid."""
+    grid = np.linspace(0.0, curve.length, count)
+    fine_s = np.linspace(0.0, curve.length, 4 * (count - 1) + 1)
+    # The curvature of a cubic spline peaks at its knots or between them: 16 samples per segment.
+    u_fine = np.concatenate([curve.u_of_s(fine_s),
+                             (curve.knots_u[:-1, None] + np.diff(curve.knots_u)[:, None]
+                              * np.linspace(0.0, 1.0, 16, endpoint=False)[None, :]).ravel(), curve.knots_u[-1:]])
+    s_fine = np.concatenate([fine_s, np.interp(u_fine[len(fine_s):], curve.knots_u, curve.knots_s)])
+    kappa = np.abs(curve.curvature_at_u(u_fine))
+    cell = np.clip(np.searchsorted(grid, s_fine, side="right") - 1, 0, count - 2)
+    cell_max = np.zeros(count - 1)
+    np.maximum.at(cell_max, cell, kappa)
+    around = np.maximum(np.concatenate([[0.0], cell_max]), np.concatenate([cell_max, [0.0]]))
+    return grid, around
+
+
+class SpeedProfile:
+    """TOPP-RA's profile: speed ``sd`` (m/s) at the grid ``s`` (m) with constant ``sdd`` (m/s^2) per cell.
+
+    Attributes
+    ----------
+    times : ndarray (K + 1,)
+        Time (s) at each grid point, from 0.
+    """
+
+    def __init__(self, s: np.ndarray, sd: np.ndarray):
+        self.s, self.sd = s, sd
+        ds = np.diff(s)
+        dt = 2.0 * ds / (sd[:-1] + sd[1:])
+        self.times = np.concatenate([[0.0], np.cumsum(dt)])
+        self.sdd = (sd[1:] - sd[:-1]) / dt
+        # Integral of s(t) from 0 to each grid time (s(t) is quadratic on each cell).
+        self._area = np.concatenate([[0.0], np.cumsum(s[:-1] * dt + 0.5 * sd[:-1] * dt ** 2
+                                                      + self.sdd * dt ** 3 / 6.0)])
+
+    @property
+    def duration(self) -> float:
+        """Time from rest to rest, s."""
+        return float(self.times[-1])
+
+    def values(self, t: np.ndarray) -> tuple[np.ndarray, ...]:
+        """``(int_0^t s, s, s', s'')`` at ``t`` (s), extended at rest before 0 and after the end."""
+        t = np.asarray(t, float)
+        end = self.duration
+        tc = np.clip(t, 0.0, end)
+        i = np.clip(np.searchsorted(self.times, tc, side="right") - 1, 0, len(self.sdd) - 1)
+        h = tc - self.times[i]
+        s0, v0, a = self.s[i], self.sd[i], self.sdd[i]
+        pos = s0 + v0 * h + 0.5 * a * h ** 2
+        area = self._area[i] + s0 * h + 0.5 * v0 * h ** 2 + a * h ** 3 / 6.0
+        area = np.where(t > end, area + self.s[-1] * (t - end), np.where(t < 0.0, 0.0, area))
+        inside = (t >= 0.0) & (t <= end)
+        return area, np.where(t < 0.0, 0.0, pos), np.where(inside, v0 + a * h, 0.0), np.where(inside, a, 0.0)
+
+
+def optimal_profile(curve: PathCurve, robot: DifferentialDrive, caps: dict, grid_count: int) -> SpeedProfile:
+    """The time-optimal rest-to-rest :class:`SpeedProfile` of TOPP-RA under ``caps``.
+
+    ``caps`` holds ``v_max`` (m/s), ``omega_max`` (rad/s), ``lateral_max``, ``a_max`` (m/s^2) and
+    ``wheel_max`` (rad/s).
+    """
+    ta = require("toppra", feature="trajectories.from_path")
+    logging.getLogger("toppra").setLevel(logging.ERROR)   # its per-step warnings: the result is checked
+    grid, kappa = _grid_curvature(curve, grid_count)
+    vcap = speed_caps(kappa, caps["v_max"], caps["omega_max"], caps["lateral_max"], caps["wheel_max"], robot)
+    by_point = dict(zip(grid.tolist(), vcap.tolist()))
+
+    def velocity_limits(s):
+        cap = by_point.get(float(s))
+        cap = float(np.interp(s, grid, vcap)) if cap is None else cap
+        return np.array([[-cap, cap]])
+
+    path = ta.SplineInterpolator(grid, grid[:, None])        # q(s) = s: q' = 1, q'' = 0
+    constraints = [ta.constraint.JointVelocityConstraintVarying(velocity_limits),
+                   ta.constraint.JointAccelerationConstraint(np.array([[-caps["a_max"], caps["a_max"]]]))]
+    algorithm = ta.algorithm.TOPPRA(constraints, path, gridpoints=grid, solver_wrapper="seidel")
+    _, sd, _ = algorithm.compute_parameterization(0.0, 0.0)
+    if sd is None or not np.all(np.isfinite(sd)):
+        raise FlatrackError("from_path: TOPP-RA found no rest-to-rest timing of the path under these limits")
+    sd = np.clip(np.asarray(sd, float), 0.0, vcap)
+    sd[0] = sd[-1] = 0.0
+    if np.any(sd[1:-1] <= 0.0):
+        raise FlatrackError("from_path: TOPP-RA's timing stops inside the path (a speed cap of 0)")
+    return SpeedProfile(grid, sd)
+
+
+def smoothed_profile(profile: SpeedProfile, tau: float):
+    """``s_tau(t)`` and its derivatives: the function ``t -> (s, s', s'', s''')`` (m, m/s^k) on
+    ``[0, duration + tau]`` (see the module, step 4)."""
+    def evaluate(t):
+        now, before = profile.values(t), profile.values(np.asarray(t, float) - tau)
+        return tuple((a - b) / tau for a, b in zip(now, before))
+    return evaluate
+
+
+def timed_splines(curve: PathCurve, evaluate, end: float, segments: int) -> tuple:
+    """C2 cubic splines ``x(t), y(t)`` (m) through ``p(s_tau(t))`` at ``segments + 1`` uniform times on
+    ``[0, end]`` (s), at rest (zero velocity) at both ends."""
+    from scipy.interpolate import CubicSpline  # noqa: PLC0415
+
+    t = np.linspace(0.0, end, segments + 1)
+    xy = curve.position(evaluate(t)[0])
+    xy[0], xy[-1] = curve.position(0.0), curve.position(curve.length)
+    return tuple(CubicSpline(t, xy[:, i], bc_type="clamped") for i in range(2))
+
+
+def limit_ratios(splines: tuple, robot: DifferentialDrive, caps: dict, per_segment: int = 8) -> dict:
+    """Largest value / cap of each limited quantity of the timed reference, on ``per_segment``
+    evenly spaced times per spline segment and the knots.
+
+    Returns
+    -------
+    dict
+        ``speed``, ``turn_rate``, ``tangential_accel``, ``lateral_accel``, ``wheel_speed``:
+        each the largest ratio (dimensionless; <= 1 within the cap).
+    """
+    breaks = splines[0].x
+    frac = np.linspace(0.0, 1.0, per_segment + 1)[:-1]
+    t = np.concatenate([(breaks[:-1, None] + np.diff(breaks)[:, None] * frac[None, :]).ravel(), breaks[-1:]])
+    return reference_ratios(np.stack([sp(t, 1) for sp in splines]), np.stack([sp(t, 2) for sp in splines]),
+                            robot, caps)
+
+
+def reference_ratios(vel: np.ndarray, acc: np.ndarray, robot: DifferentialDrive, caps: dict) -> dict:
+    """Largest value / cap of each limited quantity, from the reference velocity and acceleration
+    ``(2, T)`` (m/s, m/s^2); the turn rate as ``|p' x p''| / |p'|^2`` where the speed exceeds 1e-9 m/s."""
+    speed = np.hypot(vel[0], vel[1])
+    moving = speed > 1e-9
+    cross = vel[0] * acc[1] - vel[1] * acc[0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tangential = np.where(moving, (vel[0] * acc[0] + vel[1] * acc[1]) / speed, np.hypot(acc[0], acc[1]))
+        lateral = np.where(moving, np.abs(cross) / speed, 0.0)
+        omega = np.where(moving, cross / speed ** 2, 0.0)
+    left, right = wheel_speeds(speed, omega, robot.wheel_radius, robot.track_width)
+    wheel = np.maximum(np.abs(left), np.abs(right))
+    return {"speed": float(np.max(speed) / caps["v_max"]),
+            "turn_rate": float(np.max(np.abs(omega)) / caps["omega_max"]),
+            "tangential_accel": float(np.max(np.abs(tangential)) / caps["a_max"]),
+            "lateral_accel": float(np.max(lateral) / caps["lateral_max"]),
+            "wheel_speed": float(np.max(wheel) / caps["wheel_max"])}
+
+
+def path_caps(limits: Limits, lateral_accel_max: float | None, fraction: float) -> dict:
+    """The caps the reference must keep (``fraction`` of each limit), refused when a timing cannot exist."""
+    if not isinstance(limits, Limits):
+        raise FlatrackError("from_path: limits are required (a flatrack.core.law.Limits, e.g. "
+                            "Limits.preset(name) with a finite a_max)")
+    if not (isinstance(fraction, (int, float)) and 0.0 < fraction <= 1.0):
+        raise FlatrackError(f"from_path: limit_fraction must be in (0, 1], got {fraction!r}")
+    lateral = limits.a_max if lateral_accel_max is None else float(lateral_accel_max)
+    if not lateral > 0.0:
+        raise FlatrackError(f"from_path: lateral_accel_max must be > 0 (m/s^2; inf for none), got {lateral!r}")
+    if not math.isfinite(limits.a_max):
+        raise FlatrackError("from_path: limits.a_max is inf; a rest-to-rest timing needs a finite tangential "
+                            "acceleration limit (m/s^2; in a scenario, [robot] a_max)")
+    if not (math.isfinite(limits.v_max) or math.isfinite(limits.wheel_speed_max)):
+        raise FlatrackError("from_path: limits.v_max and limits.wheel_speed_max are both inf; the speed needs "
+                            "a finite limit")
+    return {"v_max": fraction * limits.v_max, "omega_max": fraction * limits.omega_max,
+            "lateral_max": fraction * lateral, "a_max": fraction * limits.a_max,
+            "wheel_max": fraction * limits.wheel_speed_max}
+
+
+def _scaled(caps: dict, factor: float) -> dict:
+    """The caps with every speed cap scaled by ``factor`` and accelerations by ``factor**2``
+    (the caps of the same path run ``1/factor`` times slower)."""
+    return {"v_max": factor * caps["v_max"], "omega_max": factor * caps["omega_max"],
+            "wheel_max": factor * caps["wheel_max"], "lateral_max": factor ** 2 * caps["lateral_max"],
+            "a_max": factor ** 2 * caps["a_max"]}
+
+
+def grid_count(curve: PathCurve) -> int:
+    """Grid points of TOPP-RA: spacing at most half the median point spacing and 1 % of the length."""
+    chord = np.diff(curve.knots_s)
+    spacing = min(0.5 * float(np.median(chord)), 0.01 * curve.length)
+    return int(min(max(math.ceil(curve.length / spacing) + 1, 101), 20_001))
+
+
+def time_path(points, robot: DifferentialDrive, limits: Limits, headings: str, lateral_accel_max: float | None,
+              limit_fraction: float, smoothing: float) -> tuple[tuple, dict]:
+    """The timed splines of :func:`flatrack.core.trajectories.from_path` and a report.
+
+    Returns
+    -------
+    splines : (CubicSpline, CubicSpline)
+        ``x(t)``, ``y(t)`` (m) on ``[0, duration]`` (s).
+    info : dict
+        ``duration_s``, ``optimal_duration_s`` (TOPP-RA's under the caps), ``tau_s`` (moving-average
+        window), ``tightening`` (factor on the speed caps, 1 if none was needed), ``length_m``,
+        ``segments``, ``ratios`` (:func:`limit_ratios` of the result).
+    """
+    if not isinstance(robot, DifferentialDrive):
+        raise FlatrackError("from_path: robot must be a flatrack.core.robot.DifferentialDrive")
+    if not (isinstance(smoothing, (int, float)) and 0.0 < smoothing <= 1.0):
+        raise FlatrackError(f"from_path: smoothing must be in (0, 1], got {smoothing!r}")
+    xy, heading_values = _points(points)
+    caps = path_caps(limits, lateral_accel_max, limit_fraction)
+    curve = path_curve(xy, heading_values, headings)
+    count = grid_count(curve)
+    optimum = optimal_profile(curve, robot, caps, count)
+    factor = 1.0
+    for _ in range(MAX_TIGHTENINGS + 1):
+        profile = optimum if factor == 1.0 else optimal_profile(curve, robot, _scaled(caps, factor), count)
+        tau = smoothing * float(np.max(profile.sd)) / (factor ** 2 * caps["a_max"])
+        end = profile.duration + tau
+        # Four samples per window: the interpolation then follows the smoothed acceleration closely.
+        segments = max(math.ceil(4.0 * end / tau), 2 * (len(xy) - 1), 16)
+        if segments > MAX_PATH_SEGMENTS:
+            raise FlatrackError(f"from_path: the timed path needs {count_text(segments)} spline segments, more "
+                                f"than the cap of {count_text(MAX_PATH_SEGMENTS)} (a long slow path: raise "
+                                "smoothing, or give a shorter path)")
+        splines = timed_splines(curve, smoothed_profile(profile, tau), end, segments)
+        ratios = limit_ratios(splines, robot, caps)
+        worst = max(ratios.values())
+        if worst <= 1.0:
+            return splines, {"duration_s": end, "optimal_duration_s": optimum.duration, "tau_s": tau,
+                             "tightening": factor, "length_m": curve.length, "segments": segments,
+                             "ratios": ratios, "boundary": curve.boundary}
+        factor *= 0.999 / math.sqrt(worst) if worst > 1.0 else 1.0
+    raise FlatrackError(f"from_path: the timed path exceeds a limit by {100 * (worst - 1):.2g} % after "
+                        f"{MAX_TIGHTENINGS} tightenings of its caps")
