@@ -285,13 +285,31 @@ def smoothed_profile(profile: SpeedProfile, tau: float):
 
 def timed_splines(curve: PathCurve, evaluate, end: float, segments: int) -> tuple:
     """C2 cubic splines ``x(t), y(t)`` (m) through ``p(s_tau(t))`` at ``segments + 1`` uniform times on
-    ``[0, end]`` (s), at rest (zero velocity) at both ends."""
-    from scipy.interpolate import CubicSpline  # noqa: PLC0415
+    ``[0, end]`` (s), with zero velocity and acceleration at both ends.
+
+    Two conditions per end need two more knots than samples: one in the middle of the first and
+    of the last interval. The end pieces are then ``p0 + c t^3`` (the true motion from rest of
+    ``s_tau``, whose acceleration starts at 0): the direction of motion is fixed on them, so the
+    turn rate stays 0 down to rest instead of swinging where the speed vanishes.
+
+    Returns
+    -------
+    (PPoly, PPoly)
+        SciPy ``PPoly`` of ``x(t)`` and ``y(t)``, strictly increasing breakpoints (the C core's layout).
+    """
+    from scipy.interpolate import PPoly, make_interp_spline  # noqa: PLC0415
 
     t = np.linspace(0.0, end, segments + 1)
     xy = curve.position(evaluate(t)[0])
     xy[0], xy[-1] = curve.position(0.0), curve.position(curve.length)
-    return tuple(CubicSpline(t, xy[:, i], bc_type="clamped") for i in range(2))
+    knots = np.concatenate([[0.0] * 4, [0.5 * t[1]], t[1:-1], [0.5 * (t[-2] + end)], [end] * 4])
+    at_rest = [(1, 0.0), (2, 0.0)]
+    splines = []
+    for axis in range(2):
+        pp = PPoly.from_spline(make_interp_spline(t, xy[:, axis], k=3, t=knots, bc_type=(at_rest, at_rest)))
+        keep = np.flatnonzero(np.diff(pp.x) > 0.0)
+        splines.append(PPoly(pp.c[:, keep], np.concatenate([pp.x[keep], pp.x[keep[-1] + 1:keep[-1] + 2]])))
+    return tuple(splines)
 
 
 def limit_ratios(splines: tuple, robot: DifferentialDrive, caps: dict, per_segment: int = 8) -> dict:
