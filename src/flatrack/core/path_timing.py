@@ -46,7 +46,7 @@ from flatrack.errors import FlatrackError
 from flatrack.extras import require
 
 __all__ = ["PathCurve", "path_curve", "speed_caps", "optimal_profile", "SpeedProfile", "smoothed_profile",
-           "timed_splines", "limit_ratios", "time_path", "HEADINGS", "MAX_TIGHTENINGS"]
+           "sample_times", "timed_splines", "limit_ratios", "time_path", "HEADINGS", "MAX_TIGHTENINGS"]
 
 #: How the headings of the poses are used: ``"ignore"`` (the curve's direction follows from the
 #: points alone) or ``"ends"`` (the first and last headings are the curve's end tangents).
@@ -243,15 +243,15 @@ class SpeedProfile:
         return area, np.where(t < 0.0, 0.0, pos), np.where(inside, v0 + a * h, 0.0), np.where(inside, a, 0.0)
 
 
-def optimal_profile(curve: PathCurve, robot: DifferentialDrive, caps: dict, grid_count: int) -> SpeedProfile:
-    """The time-optimal rest-to-rest :class:`SpeedProfile` of TOPP-RA under ``caps``.
+def optimal_profile(grid: np.ndarray, kappa: np.ndarray, robot: DifferentialDrive, caps: dict) -> SpeedProfile:
+    """The time-optimal rest-to-rest :class:`SpeedProfile` of TOPP-RA under ``caps`` on the arc-length
+    ``grid`` (m) with the largest ``|kappa|`` (1/m) around each grid point.
 
     ``caps`` holds ``v_max`` (m/s), ``omega_max`` (rad/s), ``lateral_max``, ``a_max`` (m/s^2) and
     ``wheel_max`` (rad/s).
     """
     ta = require("toppra", feature="trajectories.from_path")
     logging.getLogger("toppra").setLevel(logging.ERROR)   # its per-step warnings: the result is checked
-    grid, kappa = _grid_curvature(curve, grid_count)
     vcap = speed_caps(kappa, caps["v_max"], caps["omega_max"], caps["lateral_max"], caps["wheel_max"], robot)
     by_point = dict(zip(grid.tolist(), vcap.tolist()))
 
@@ -283,9 +283,30 @@ def smoothed_profile(profile: SpeedProfile, tau: float):
     return evaluate
 
 
-def timed_splines(curve: PathCurve, evaluate, end: float, segments: int) -> tuple:
-    """C2 cubic splines ``x(t), y(t)`` (m) through ``p(s_tau(t))`` at ``segments + 1`` uniform times on
-    ``[0, end]`` (s), with zero velocity and acceleration at both ends.
+def sample_times(profile: SpeedProfile, tau: float, step: float) -> np.ndarray:
+    """Times (s) at which :func:`timed_splines` samples ``s_tau``: every break of ``s_tau`` (where
+    ``s''`` of TOPP-RA changes, and ``tau`` later) and a uniform grid of ``step``, on
+    ``[0, duration + tau]``.
+
+    ``s_tau`` is a cubic between its breaks (the moving average of a piecewise quadratic), so on a
+    straight path a spline with knots there reproduces it exactly, and on a curve closely.
+    """
+    sdd = np.concatenate([[0.0], profile.sdd, [0.0]])
+    jumps = profile.times[np.abs(np.diff(sdd)) > 1e-9 * np.max(np.abs(sdd))]
+    breaks = np.unique(np.concatenate([jumps, jumps + tau]))
+    end = profile.duration + tau
+    uniform = np.linspace(0.0, end, math.ceil(end / step) + 1)
+    # Uniform samples closer than step / 4 to a break would only make short, ill-shaped pieces.
+    near = np.searchsorted(breaks, uniform)
+    gap = np.minimum(np.abs(uniform - breaks[np.clip(near - 1, 0, len(breaks) - 1)]),
+                     np.abs(breaks[np.clip(near, 0, len(breaks) - 1)] - uniform))
+    times = np.unique(np.concatenate([breaks, uniform[gap > 0.25 * step], [0.0, end]]))
+    return times[(times >= 0.0) & (times <= end)]
+
+
+def timed_splines(curve: PathCurve, evaluate, t: np.ndarray) -> tuple:
+    """C2 cubic splines ``x(t), y(t)`` (m) through ``p(s_tau(t))`` at the increasing times ``t`` (s),
+    with zero velocity and acceleration at both ends.
 
     Two conditions per end need two more knots than samples: one in the middle of the first and
     of the last interval. The end pieces are then ``p0 + c t^3`` (the true motion from rest of
@@ -299,7 +320,7 @@ def timed_splines(curve: PathCurve, evaluate, end: float, segments: int) -> tupl
     """
     from scipy.interpolate import PPoly, make_interp_spline  # noqa: PLC0415
 
-    t = np.linspace(0.0, end, segments + 1)
+    end = float(t[-1])
     xy = curve.position(evaluate(t)[0])
     xy[0], xy[-1] = curve.position(0.0), curve.position(curve.length)
     knots = np.concatenate([[0.0] * 4, [0.5 * t[1]], t[1:-1], [0.5 * (t[-2] + end)], [end] * 4])
@@ -308,7 +329,11 @@ def timed_splines(curve: PathCurve, evaluate, end: float, segments: int) -> tupl
     for axis in range(2):
         pp = PPoly.from_spline(make_interp_spline(t, xy[:, axis], k=3, t=knots, bc_type=(at_rest, at_rest)))
         keep = np.flatnonzero(np.diff(pp.x) > 0.0)
-        splines.append(PPoly(pp.c[:, keep], np.concatenate([pp.x[keep], pp.x[keep[-1] + 1:keep[-1] + 2]])))
+        coeffs = pp.c[:, keep]
+        # The first piece is p0 + c t^3: its t and t^2 terms are conversion rounding (about 1e-12),
+        # which would turn the direction of motion where the speed is below 1e-8 m/s.
+        coeffs[1:3, 0] = 0.0
+        splines.append(PPoly(coeffs, np.concatenate([pp.x[keep], pp.x[keep[-1] + 1:keep[-1] + 2]])))
     return tuple(splines)
 
 
@@ -369,19 +394,23 @@ def path_caps(limits: Limits, lateral_accel_max: float | None, fraction: float) 
             "wheel_max": fraction * limits.wheel_speed_max}
 
 
-def _scaled(caps: dict, factor: float) -> dict:
-    """The caps with every speed cap scaled by ``factor`` and accelerations by ``factor**2``
-    (the caps of the same path run ``1/factor`` times slower)."""
-    return {"v_max": factor * caps["v_max"], "omega_max": factor * caps["omega_max"],
-            "wheel_max": factor * caps["wheel_max"], "lateral_max": factor ** 2 * caps["lateral_max"],
-            "a_max": factor ** 2 * caps["a_max"]}
+#: The cap of :func:`path_caps` that bounds each quantity of :func:`limit_ratios`.
+_CAP_OF = {"speed": "v_max", "turn_rate": "omega_max", "tangential_accel": "a_max", "lateral_accel": "lateral_max",
+           "wheel_speed": "wheel_max"}
+
+
+def _tightened(caps: dict, ratios: dict) -> dict:
+    """``caps`` with each cap whose quantity exceeds it (ratio > 1) lowered by that ratio and 0.1 % more."""
+    return {**caps, **{_CAP_OF[name]: caps[_CAP_OF[name]] * 0.999 / ratio
+                       for name, ratio in ratios.items() if ratio > 1.0}}
 
 
 def grid_count(curve: PathCurve) -> int:
-    """Grid points of TOPP-RA: spacing at most half the median point spacing and 1 % of the length."""
+    """Grid points of TOPP-RA: spacing at most half the median point spacing and 0.2 % of the length
+    (TOPP-RA switches between its bounds at grid points: the time lost is about a cell per switch)."""
     chord = np.diff(curve.knots_s)
-    spacing = min(0.5 * float(np.median(chord)), 0.01 * curve.length)
-    return int(min(max(math.ceil(curve.length / spacing) + 1, 101), 20_001))
+    spacing = min(0.5 * float(np.median(chord)), 0.002 * curve.length)
+    return int(min(math.ceil(curve.length / spacing) + 1, 20_001))
 
 
 def time_path(points, robot: DifferentialDrive, limits: Limits, headings: str, lateral_accel_max: float | None,
@@ -394,8 +423,9 @@ def time_path(points, robot: DifferentialDrive, limits: Limits, headings: str, l
         ``x(t)``, ``y(t)`` (m) on ``[0, duration]`` (s).
     info : dict
         ``duration_s``, ``optimal_duration_s`` (TOPP-RA's under the caps), ``tau_s`` (moving-average
-        window), ``tightening`` (factor on the speed caps, 1 if none was needed), ``length_m``,
-        ``segments``, ``ratios`` (:func:`limit_ratios` of the result).
+        window), ``tightening`` (cap name -> the factor it was lowered by to absorb the smoothing and
+        the interpolation; empty if none was), ``length_m``, ``segments``, ``ratios``
+        (:func:`limit_ratios` of the result), ``boundary`` (the curve's end conditions).
     """
     if not isinstance(robot, DifferentialDrive):
         raise FlatrackError("from_path: robot must be a flatrack.core.robot.DifferentialDrive")
@@ -404,26 +434,32 @@ def time_path(points, robot: DifferentialDrive, limits: Limits, headings: str, l
     xy, heading_values = _points(points)
     caps = path_caps(limits, lateral_accel_max, limit_fraction)
     curve = path_curve(xy, heading_values, headings)
-    count = grid_count(curve)
-    optimum = optimal_profile(curve, robot, caps, count)
-    factor = 1.0
+    grid, kappa = _grid_curvature(curve, grid_count(curve))
+    optimum = optimal_profile(grid, kappa, robot, caps)
+    profile, used = optimum, caps
     for _ in range(MAX_TIGHTENINGS + 1):
-        profile = optimum if factor == 1.0 else optimal_profile(curve, robot, _scaled(caps, factor), count)
-        tau = smoothing * float(np.max(profile.sd)) / (factor ** 2 * caps["a_max"])
+        peak = float(np.max(profile.sd))
+        tau = smoothing * peak / used["a_max"]
         end = profile.duration + tau
-        # Four samples per window: the interpolation then follows the smoothed acceleration closely.
-        segments = max(math.ceil(4.0 * end / tau), 2 * (len(xy) - 1), 16)
+        # Count the segments before making them: four uniform samples per window, and at most half a
+        # point spacing apart at the peak speed, besides the breaks of s_tau (two per switch of s'').
+        step = min(0.25 * tau, 0.5 * float(np.median(np.diff(curve.knots_s))) / peak, end / 16)
+        segments = math.ceil(end / step) + 2 * len(profile.sdd)
         if segments > MAX_PATH_SEGMENTS:
             raise FlatrackError(f"from_path: the timed path needs {count_text(segments)} spline segments, more "
                                 f"than the cap of {count_text(MAX_PATH_SEGMENTS)} (a long slow path: raise "
                                 "smoothing, or give a shorter path)")
-        splines = timed_splines(curve, smoothed_profile(profile, tau), end, segments)
+        times = sample_times(profile, tau, step)
+        segments = len(times) - 1
+        splines = timed_splines(curve, smoothed_profile(profile, tau), times)
         ratios = limit_ratios(splines, robot, caps)
-        worst = max(ratios.values())
-        if worst <= 1.0:
+        if max(ratios.values()) <= 1.0 + 1e-12:        # rounding: the caps are met exactly on straight runs
             return splines, {"duration_s": end, "optimal_duration_s": optimum.duration, "tau_s": tau,
-                             "tightening": factor, "length_m": curve.length, "segments": segments,
-                             "ratios": ratios, "boundary": curve.boundary}
-        factor *= 0.999 / math.sqrt(worst) if worst > 1.0 else 1.0
-    raise FlatrackError(f"from_path: the timed path exceeds a limit by {100 * (worst - 1):.2g} % after "
+                             "tightening": {key: used[key] / caps[key] for key in caps if used[key] != caps[key]},
+                             "length_m": curve.length, "segments": segments, "ratios": ratios,
+                             "boundary": curve.boundary}
+        used = _tightened(used, ratios)
+        profile = optimal_profile(grid, kappa, robot, used)
+    worst = max(ratios, key=ratios.get)
+    raise FlatrackError(f"from_path: the timed path exceeds {worst} by {100 * (ratios[worst] - 1):.2g} % after "
                         f"{MAX_TIGHTENINGS} tightenings of its caps")
