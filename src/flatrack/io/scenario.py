@@ -301,7 +301,10 @@ def scenario_from_dict(data: Mapping, source: str = "<dict>", base_dir: Path | N
     simulation = _simulation(top.table("simulation", {}))
     if timed_path and not top.table("simulation", {}).has("duration"):
         simulation = replace(simulation, duration=trajectory.t_span[1])   # the whole path, rest to rest
-    bad = tr.first_nonfinite(trajectory, simulation.duration)
+    # Within the reference's span: a duration beyond it is refused by name (Scenario), not by the
+    # extrapolated polynomial growing past REFERENCE_MAX.
+    span = trajectory.t_span
+    bad = tr.first_nonfinite(trajectory, simulation.duration if span is None else min(simulation.duration, span[1]))
     if bad is not None:
         axis = "xy"[bad[1]]
         key = f"trajectory.{axis}" if axis in data["trajectory"] else "trajectory"
