@@ -42,8 +42,9 @@ def test_inline_points_give_a_timed_reference_under_the_preset_limits(tmp_path):
     preset = flatrack.Limits.preset("turtlebot3_burger")
     assert scenario.controller.limits.v_max == preset.v_max and scenario.controller.limits.a_max == 0.5
     assert max(traj.info["ratios"].values()) <= 1.0 + 1e-12
-    # Without [simulation] duration the run is the whole path, rest to rest.
-    assert scenario.simulation.duration == traj.t_span[1]
+    # Without [simulation] duration the run is the whole path, rest to rest, to its last sample time.
+    assert traj.t_span[1] - 0.02 < scenario.simulation.duration <= traj.t_span[1]
+    assert round(scenario.simulation.duration * 50.0) / 50.0 <= traj.t_span[1]
 
 
 def test_csv_file_gives_the_same_reference_as_inline_points(tmp_path):

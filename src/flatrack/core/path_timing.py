@@ -441,9 +441,9 @@ def time_path(points, robot: DifferentialDrive, limits: Limits, headings: str, l
         peak = float(np.max(profile.sd))
         tau = smoothing * peak / used["a_max"]
         end = profile.duration + tau
-        # Count the segments before making them: four uniform samples per window, and at most half a
-        # point spacing apart at the peak speed, besides the breaks of s_tau (two per switch of s'').
-        step = min(0.25 * tau, 0.5 * float(np.median(np.diff(curve.knots_s))) / peak, end / 16)
+        # Count the segments before making them: the breaks of s_tau (two per switch of s''), and
+        # uniform samples at most a window and half a point spacing (at the peak speed) apart.
+        step = min(tau, 0.5 * float(np.median(np.diff(curve.knots_s))) / peak, end / 16)
         segments = math.ceil(end / step) + 2 * len(profile.sdd)
         if segments > MAX_PATH_SEGMENTS:
             raise FlatrackError(f"from_path: the timed path needs {count_text(segments)} spline segments, more "

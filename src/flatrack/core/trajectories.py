@@ -584,8 +584,8 @@ def from_path(points, robot, limits, *, headings: str = "ignore", lateral_accel_
     ``[path]`` extra, ``toppra``) so that speed, turn rate, tangential and lateral acceleration
     and both wheel speeds stay within ``limit_fraction`` of the limits; the timing is made C2 by a
     moving average of the arc length over ``tau = smoothing v_peak / a_max`` seconds and the
-    result interpolated as a C2 cubic spline in time (4 segments per ``tau``), checked on 8 times
-    per segment and re-timed with tighter caps where it exceeds one
+    result interpolated as a C2 cubic spline in time (knots at the breaks of the averaged arc
+    length, and at least one per ``tau`` and two per point spacing), checked on 8 times per segment and re-timed with tighter caps where it exceeds one
     (:mod:`flatrack.core.path_timing` gives each step).
 
     Parameters

@@ -16,6 +16,7 @@ passes the synthesis front end's), so this module depends on no layer above it.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping
 from dataclasses import replace
 from pathlib import Path
@@ -300,7 +301,10 @@ def scenario_from_dict(data: Mapping, source: str = "<dict>", base_dir: Path | N
 
     simulation = _simulation(top.table("simulation", {}))
     if timed_path and not top.table("simulation", {}).has("duration"):
-        simulation = replace(simulation, duration=trajectory.t_span[1])   # the whole path, rest to rest
+        # The whole path, rest to rest, to its last sample time: a sample past the reference's end
+        # would be a step after it (the at_end rule), not a step on it.
+        rate = simulation.rate_hz if simulation.mode == "sampled" else simulation.output_rate_hz
+        simulation = replace(simulation, duration=math.floor(trajectory.t_span[1] * rate) / rate)
     # Within the reference's span: a duration beyond it is refused by name (Scenario), not by the
     # extrapolated polynomial growing past REFERENCE_MAX.
     span = trajectory.t_span
