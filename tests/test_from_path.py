@@ -214,9 +214,35 @@ def test_headings_ends_sets_the_start_direction():
             assert math.atan2(vel[1], vel[0]) == pytest.approx(heading, abs=1e-3)
 
 
+def staircase(step=0.05, count=60):
+    """A diagonal as a planner on a 5 cm grid gives it: alternating x and y steps."""
+    moves = np.array([[step, 0.0], [0.0, step]] * (count // 2))
+    return np.vstack([[0.0, 0.0], np.cumsum(moves, axis=0)])
+
+
+@pytest.mark.parametrize("points, tolerance", [(PATHS["noisy_s_curve"], 0.01), (staircase(), 0.03)],
+                         ids=["noisy_s_curve", "staircase"])
+def test_tolerance_smooths_noisy_plans_within_it(points, tolerance):
+    exact = tr.from_path(points, TB3, TB3_LIMITS)
+    smooth = tr.from_path(points, TB3, TB3_LIMITS, tolerance=tolerance)
+    # The noise's curvature spikes bind the wheel cap on the interpolating curve; within the
+    # tolerance the robot is not held back by them.
+    assert smooth.t_span[1] < 0.9 * exact.t_span[1]
+    xy = smooth.derivatives(np.linspace(*smooth.t_span, 200_001), 0)[0]
+    points = np.asarray(points)
+    distance = np.min(np.hypot(xy[0][None, :] - points[:, :1], xy[1][None, :] - points[:, 1:]), axis=1)
+    # Within the tolerance of every point (plus the 200 001-sample resolution, under 1e-4 m).
+    assert np.max(distance) <= tolerance + 1e-4
+    np.testing.assert_allclose(smooth.derivatives(smooth.t_span[0], 0)[0], points[0], atol=1e-5)
+    np.testing.assert_allclose(smooth.derivatives(smooth.t_span[1], 0)[0], points[-1], atol=1e-5)
+    values = limited_quantities(smooth, TB3, dense_times(smooth))
+    for key, value in values.items():
+        assert np.max(value) <= caps_of(TB3_LIMITS, 0.9)[key] * (1 + 1e-9), key
+
+
 def test_spec_and_export():
     traj = flatrack.trajectories.from_path(PATHS["line"], TB3, TB3_LIMITS)
-    assert traj.spec == {"kind": "path", "points": 2, "headings": "ignore", "lateral_accel_max": None,
+    assert traj.spec == {"kind": "path", "points": 2, "headings": "ignore", "tolerance": 0.0, "lateral_accel_max": None,
                          "limit_fraction": 0.9, "smoothing": 0.1}
     assert isinstance(traj, tr.PiecewisePolynomialTrajectory) and traj.max_order == 3
 
@@ -278,10 +304,17 @@ def test_huge_point_count_is_refused_before_any_work():
     ({"limit_fraction": 1.5}, "limit_fraction"),
     ({"smoothing": 0.0}, "smoothing"),
     ({"lateral_accel_max": -1.0}, "lateral_accel_max"),
+    ({"tolerance": -0.01}, "tolerance must be in"),
+    ({"tolerance": float("nan")}, "tolerance must be in"),
 ])
 def test_bad_options_are_one_line(options, match):
     with pytest.raises(FlatrackError, match=match):
         tr.from_path(PATHS["line"], TB3, TB3_LIMITS, **options)
+
+
+def test_end_headings_need_an_interpolating_curve():
+    with pytest.raises(FlatrackError, match="needs tolerance = 0"):
+        tr.from_path([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]], TB3, TB3_LIMITS, headings="ends", tolerance=0.01)
 
 
 def test_robot_must_be_a_differential_drive():

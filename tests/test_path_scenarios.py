@@ -154,3 +154,11 @@ def test_compare_runs_a_path_scenario_in_c(tmp_path):
                    "--backend", "c", "--no-plots")
     assert done.returncode == 0, done.stderr
     assert "2 of 2 runs ran in C" in done.stderr
+
+
+def test_tolerance_key_reaches_the_timing(tmp_path):
+    scenario = flatrack.load_scenario(write(tmp_path, scenario_text(f"points = {POINTS}\ntolerance = 0.02")))
+    assert scenario.trajectory.spec["tolerance"] == 0.02
+    assert scenario.trajectory.info["boundary"] == "smoothing within 0.02 m"
+    with pytest.raises(ScenarioError, match="trajectory.tolerance"):
+        flatrack.load_scenario(write(tmp_path, scenario_text(f"points = {POINTS}\ntolerance = -1.0"), "b.toml"))

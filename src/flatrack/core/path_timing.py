@@ -4,7 +4,8 @@
 four steps, each with its own function:
 
 1. **Geometry** (:func:`path_curve`): a C2 cubic spline ``g(u)`` through the points in the
-   chord-length parameter ``u`` (m); its arc length ``s(u)`` by Gauss-Legendre quadrature and
+   chord-length parameter ``u`` (m), or with a ``tolerance`` a smoothing cubic spline within it of
+   every point (for noisy or grid-aligned plans) and through the end points; its arc length ``s(u)`` by Gauss-Legendre quadrature and
    its inverse by Newton's method, so that ``p(s) = g(u(s))`` is the curve by arc length
    (world frame, m) with curvature ``kappa(s)`` (1/m, CCW positive).
 2. **Speed caps** (:func:`speed_caps`): every limit but the tangential acceleration bounds the
@@ -88,29 +89,30 @@ def _points(points) -> tuple[np.ndarray, np.ndarray | None]:
 
 
 class PathCurve:
-    """The geometric curve through the points, by arc length.
+    """A C2 curve ``g(u)`` (m, world frame) in the chord-length parameter ``u`` (m), by arc length.
+
+    Parameters
+    ----------
+    g : callable
+        ``g(u, nu)``: the ``nu``-th derivative, shape ``shape(u) + (2,)``; a cubic polynomial
+        between consecutive ``knots_u``.
+    knots_u : ndarray (K,)
+        Increasing breakpoints of ``g`` from 0 to the chord length, m.
+    spacing : float
+        Median distance between consecutive points of the path, m.
+    boundary : str
+        The end conditions, for reports.
 
     Attributes
     ----------
     length : float
         Arc length ``S``, m.
-    knots_u, knots_s : ndarray (N,)
-        Chord-length parameter and arc length of the points, m.
+    knots_s : ndarray (K,)
+        Arc length at ``knots_u``, m.
     """
 
-    def __init__(self, xy: np.ndarray, tangents: tuple | None):
-        from scipy.interpolate import CubicSpline  # noqa: PLC0415 (keeps `import flatrack` light)
-
-        chord = np.hypot(*np.diff(xy, axis=0).T)
-        self.knots_u = np.concatenate([[0.0], np.cumsum(chord)])
-        if tangents is None:
-            bc = ("not-a-knot", "not-a-knot")
-            self._g = CubicSpline(self.knots_u, xy, bc_type="not-a-knot")
-        else:
-            (c0, s0), (c1, s1) = tangents
-            self._g = CubicSpline(self.knots_u, xy, bc_type=((1, np.array([c0, s0])), (1, np.array([c1, s1]))))
-            bc = "clamped"
-        self.boundary = bc
+    def __init__(self, g, knots_u: np.ndarray, spacing: float, boundary: str):
+        self._g, self.knots_u, self.spacing, self.boundary = g, knots_u, spacing, boundary
         seg = np.diff(self.knots_u)
         nodes = self.knots_u[:-1, None] + 0.5 * seg[:, None] * (_GAUSS_NODES[None, :] + 1.0)
         pieces = 0.5 * seg * (self._speed(nodes) @ _GAUSS_WEIGHTS)
@@ -128,6 +130,11 @@ class PathCurve:
         half = 0.5 * (u - u0)
         nodes = u0[:, None] + half[:, None] * (_GAUSS_NODES[None, :] + 1.0)
         return self.knots_s[seg] + half * (self._speed(nodes) @ _GAUSS_WEIGHTS)
+
+    def s_of_u(self, u: np.ndarray) -> np.ndarray:
+        """Arc length (m) at the parameters ``u`` (m), shape (M,)."""
+        seg = np.clip(np.searchsorted(self.knots_u, u, side="right") - 1, 0, len(self.knots_u) - 2)
+        return self._s_of_u(u, seg)
 
     def u_of_s(self, s) -> np.ndarray:
         """The parameter ``u`` (m) where the arc length is ``s`` (m), by Newton's method per segment."""
@@ -150,30 +157,78 @@ class PathCurve:
         speed = np.hypot(d1[..., 0], d1[..., 1])
         return (d1[..., 0] * d2[..., 1] - d1[..., 1] * d2[..., 0]) / speed ** 3
 
-    def min_speed(self) -> tuple[float, int]:
-        """Smallest ``|g'|`` over 16 samples per segment and the segment where it occurs (a cusp: near 0)."""
+    def min_speed(self) -> tuple[float, float]:
+        """Smallest ``|g'|`` over 16 samples per segment and the parameter ``u`` (m) where it occurs
+        (near 0: a cusp)."""
         seg = np.diff(self.knots_u)
-        u = self.knots_u[:-1, None] + seg[:, None] * np.linspace(0.0, 1.0, 16)[None, :]
+        u = (self.knots_u[:-1, None] + seg[:, None] * np.linspace(0.0, 1.0, 16)[None, :]).ravel()
         speed = self._speed(u)
-        i = int(np.argmin(speed.min(axis=1)))
-        return float(speed[i].min()), i
+        i = int(np.argmin(speed))
+        return float(speed[i]), float(u[i])
 
 
-def path_curve(xy: np.ndarray, headings: np.ndarray | None, use: str) -> PathCurve:
-    """The C2 curve through ``xy`` (N, 2) (m); with ``use = "ends"`` its end tangents are the first
-    and last ``headings`` (rad, CCW from +x)."""
+def _interpolating(u: np.ndarray, xy: np.ndarray, tangents: tuple | None):
+    """``(g, knots_u, boundary)`` of the cubic spline through every point (not-a-knot ends, or the
+    unit ``tangents`` at both ends)."""
+    from scipy.interpolate import CubicSpline  # noqa: PLC0415 (keeps `import flatrack` light)
+
+    if tangents is None:
+        return CubicSpline(u, xy, bc_type="not-a-knot"), u, "not-a-knot"
+    start, end = (np.array(t) for t in tangents)
+    return CubicSpline(u, xy, bc_type=((1, start), (1, end))), u, "end tangents"
+
+
+def _smoothing(u: np.ndarray, xy: np.ndarray, tolerance: float):
+    """``(g, knots_u, boundary)`` of a smoothing cubic spline (FITPACK's ``splprep``) within
+    ``tolerance`` (m) of every point at the point's own parameter, through the end points.
+
+    The smoothing factor starts at ``N tolerance^2`` (an RMS residual of ``tolerance``) and is
+    halved until the largest residual is within ``tolerance``.
+    """
+    from scipy.interpolate import BSpline, splprep  # noqa: PLC0415
+
+    weights = np.ones(len(u))
+    weights[0] = weights[-1] = 1e6                       # the path's start and goal, to 1e-6 tolerance
+    factor = len(u) * tolerance ** 2
+    for _ in range(40):
+        (knots, coeffs, k), _ = splprep([xy[:, 0], xy[:, 1]], u=u, w=weights, k=3, s=factor, quiet=1)
+        bx, by = BSpline(knots, coeffs[0], k), BSpline(knots, coeffs[1], k)
+        if np.max(np.hypot(bx(u) - xy[:, 0], by(u) - xy[:, 1])) <= tolerance:
+            break
+        factor *= 0.5
+    else:  # pragma: no cover - FITPACK interpolates once the factor is small enough
+        raise FlatrackError(f"from_path: no smoothing spline within tolerance = {tolerance:g} m of the points")
+
+    def g(t, nu=0):
+        return np.stack([bx(t, nu), by(t, nu)], axis=-1)
+
+    return g, np.unique(knots[(knots >= u[0]) & (knots <= u[-1])]), f"smoothing within {tolerance:g} m"
+
+
+def path_curve(xy: np.ndarray, headings: np.ndarray | None, use: str, tolerance: float) -> PathCurve:
+    """The C2 curve through ``xy`` (N, 2) (m), or within ``tolerance`` (m) of it if > 0; with
+    ``use = "ends"`` its end tangents are the first and last ``headings`` (rad, CCW from +x)."""
     if use not in HEADINGS:
         raise FlatrackError(f"from_path: headings must be one of {', '.join(HEADINGS)}, got {use!r}")
+    if not (isinstance(tolerance, (int, float)) and 0.0 <= tolerance <= 1e3):
+        raise FlatrackError(f"from_path: tolerance must be in [0, 1000] m, got {tolerance!r}")
     tangents = None
     if use == "ends":
         if headings is None:
             raise FlatrackError('from_path: headings = "ends" needs points of [x, y, heading]')
+        if tolerance > 0:
+            raise FlatrackError('from_path: headings = "ends" needs tolerance = 0 (a smoothing spline takes no '
+                                "end tangents)")
         tangents = tuple((math.cos(h), math.sin(h)) for h in (headings[0], headings[-1]))
-    curve = PathCurve(xy, tangents)
-    smallest, seg = curve.min_speed()
+    chord = np.hypot(*np.diff(xy, axis=0).T)
+    u = np.concatenate([[0.0], np.cumsum(chord)])
+    g, knots, boundary = _smoothing(u, xy, tolerance) if tolerance > 0 else _interpolating(u, xy, tangents)
+    curve = PathCurve(g, knots, float(np.median(chord)), boundary)
+    smallest, where = curve.min_speed()
     if smallest < 1e-3:
-        raise FlatrackError(f"from_path: the curve through the points has a cusp between points {seg} and "
-                            f"{seg + 1} (the path reverses there; split it into forward paths)")
+        i = int(np.clip(np.searchsorted(u, where) - 1, 0, len(u) - 2))
+        raise FlatrackError(f"from_path: the curve through the points has a cusp between points {i} and "
+                            f"{i + 1} (the path reverses there; split it into forward paths)")
     return curve
 
 
@@ -195,7 +250,7 @@ def _grid_curvature(curve: PathCurve, count: int) -> tuple[np.ndarray, np.ndarra
     u_fine = np.concatenate([curve.u_of_s(fine_s),
                              (curve.knots_u[:-1, None] + np.diff(curve.knots_u)[:, None]
                               * np.linspace(0.0, 1.0, 16, endpoint=False)[None, :]).ravel(), curve.knots_u[-1:]])
-    s_fine = np.concatenate([fine_s, np.interp(u_fine[len(fine_s):], curve.knots_u, curve.knots_s)])
+    s_fine = np.concatenate([fine_s, curve.s_of_u(u_fine[len(fine_s):])])
     kappa = np.abs(curve.curvature_at_u(u_fine))
     cell = np.clip(np.searchsorted(grid, s_fine, side="right") - 1, 0, count - 2)
     cell_max = np.zeros(count - 1)
@@ -408,13 +463,12 @@ def _tightened(caps: dict, ratios: dict) -> dict:
 def grid_count(curve: PathCurve) -> int:
     """Grid points of TOPP-RA: spacing at most half the median point spacing and 0.2 % of the length
     (TOPP-RA switches between its bounds at grid points: the time lost is about a cell per switch)."""
-    chord = np.diff(curve.knots_s)
-    spacing = min(0.5 * float(np.median(chord)), 0.002 * curve.length)
+    spacing = min(0.5 * curve.spacing, 0.002 * curve.length)
     return int(min(math.ceil(curve.length / spacing) + 1, 20_001))
 
 
-def time_path(points, robot: DifferentialDrive, limits: Limits, headings: str, lateral_accel_max: float | None,
-              limit_fraction: float, smoothing: float) -> tuple[tuple, dict]:
+def time_path(points, robot: DifferentialDrive, limits: Limits, headings: str, tolerance: float,
+              lateral_accel_max: float | None, limit_fraction: float, smoothing: float) -> tuple[tuple, dict]:
     """The timed splines of :func:`flatrack.core.trajectories.from_path` and a report.
 
     Returns
@@ -433,7 +487,7 @@ def time_path(points, robot: DifferentialDrive, limits: Limits, headings: str, l
         raise FlatrackError(f"from_path: smoothing must be in (0, 1], got {smoothing!r}")
     xy, heading_values = _points(points)
     caps = path_caps(limits, lateral_accel_max, limit_fraction)
-    curve = path_curve(xy, heading_values, headings)
+    curve = path_curve(xy, heading_values, headings, tolerance)
     grid, kappa = _grid_curvature(curve, grid_count(curve))
     optimum = optimal_profile(grid, kappa, robot, caps)
     profile, used = optimum, caps
@@ -443,7 +497,7 @@ def time_path(points, robot: DifferentialDrive, limits: Limits, headings: str, l
         end = profile.duration + tau
         # Count the segments before making them: the breaks of s_tau (two per switch of s''), and
         # uniform samples at most a window and half a point spacing (at the peak speed) apart.
-        step = min(tau, 0.5 * float(np.median(np.diff(curve.knots_s))) / peak, end / 16)
+        step = min(tau, 0.5 * curve.spacing / peak, end / 16)
         segments = math.ceil(end / step) + 2 * len(profile.sdd)
         if segments > MAX_PATH_SEGMENTS:
             raise FlatrackError(f"from_path: the timed path needs {count_text(segments)} spline segments, more "

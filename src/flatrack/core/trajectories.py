@@ -576,11 +576,13 @@ def from_samples(t: Sequence[float], x: Sequence[float], y: Sequence[float]) -> 
     return _spline_trajectory(tt, pts, "natural", name=f"sampled ({len(tt)} samples)")
 
 
-def from_path(points, robot, limits, *, headings: str = "ignore", lateral_accel_max: float | None = None,
-              limit_fraction: float = 0.9, smoothing: float = 0.1) -> PiecewisePolynomialTrajectory:
+def from_path(points, robot, limits, *, headings: str = "ignore", tolerance: float = 0.0,
+              lateral_accel_max: float | None = None, limit_fraction: float = 0.9,
+              smoothing: float = 0.1) -> PiecewisePolynomialTrajectory:
     """A rest-to-rest reference along an untimed path, time-optimal under the robot's limits.
 
-    A C2 cubic spline through the points (chord-length parameter) is timed by TOPP-RA (the
+    A C2 cubic spline through the points (chord-length parameter; or within ``tolerance`` of
+    them) is timed by TOPP-RA (the
     ``[path]`` extra, ``toppra``) so that speed, turn rate, tangential and lateral acceleration
     and both wheel speeds stay within ``limit_fraction`` of the limits; the timing is made C2 by a
     moving average of the arc length over ``tau = smoothing v_peak / a_max`` seconds and the
@@ -603,6 +605,11 @@ def from_path(points, robot, limits, *, headings: str = "ignore", lateral_accel_
         ``"ignore"``: the headings, if given, are not used (a planner's headings at 5 cm spacing
         are noisy and the points already fix the direction); ``"ends"``: the first and last
         headings are the curve's end tangents (the curve then starts along the robot's heading).
+    tolerance : float
+        0: the curve passes through every point. > 0 (m, at most 1000): a smoothing cubic spline
+        within ``tolerance`` of every point and through the first and last, for noisy or
+        grid-aligned plans, whose interpolating curve would carry curvature spikes (and so slow
+        turns) from the noise; needs ``headings = "ignore"``.
     lateral_accel_max : float, optional
         Largest lateral acceleration ``v^2 |kappa|``, m/s^2 (``inf``: none); default ``limits.a_max``.
     limit_fraction : float
@@ -630,12 +637,13 @@ def from_path(points, robot, limits, *, headings: str = "ignore", lateral_accel_
     """
     from flatrack.core.path_timing import time_path  # noqa: PLC0415 (SciPy, and toppra of the [path] extra)
 
-    splines, info = time_path(points, robot, limits, headings, lateral_accel_max, limit_fraction, smoothing)
+    splines, info = time_path(points, robot, limits, headings, tolerance, lateral_accel_max, limit_fraction,
+                              smoothing)
     traj = PiecewisePolynomialTrajectory(splines, name=f"timed path ({info['length_m']:.3g} m, "
                                                        f"{info['duration_s']:.3g} s)")
     traj.info = info
-    return with_spec(traj, "path", points=len(points), headings=headings, lateral_accel_max=lateral_accel_max,
-                     limit_fraction=limit_fraction, smoothing=smoothing)
+    return with_spec(traj, "path", points=len(points), headings=headings, tolerance=tolerance,
+                     lateral_accel_max=lateral_accel_max, limit_fraction=limit_fraction, smoothing=smoothing)
 
 
 #: Largest magnitude of the reference and its derivatives on the simulated span (m/s^k): the same
