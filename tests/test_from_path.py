@@ -274,6 +274,7 @@ def test_c_reference_equals_python():
     ([[0.0, 0.0], [float("nan"), 0.0]], TB3_LIMITS, "point 1 is not finite"),
     ([[0.0, 0.0], [1.0, float("inf"), 0.0]], TB3_LIMITS, "all of one length|point 1"),
     ([[0.0, 0.0, 0.0], [1.0, 0.0, math.inf]], TB3_LIMITS, "point 1 is not finite"),
+    ([[0.0, 0.0], [1e300, 0.0]], TB3_LIMITS, "point 1 exceeds 1e\\+09 in magnitude"),
     ([[0.0, 0.0], [1.0]], TB3_LIMITS, "all of one length"),
     ([[0.0, 0.0], [1.0, 0.0]], None, "limits are required"),
     ([[0.0, 0.0], [1.0, 0.0]], Limits.preset("turtlebot3_burger"), "a_max is inf"),
@@ -310,6 +311,15 @@ def test_huge_point_count_is_refused_before_any_work():
 def test_bad_options_are_one_line(options, match):
     with pytest.raises(FlatrackError, match=match):
         tr.from_path(PATHS["line"], TB3, TB3_LIMITS, **options)
+
+
+def test_segment_count_is_capped(monkeypatch):
+    from flatrack.core import path_timing
+
+    # 2 m at the TurtleBot3's speeds: about 300 segments (a 1.3 km path reaches the real cap).
+    monkeypatch.setattr(path_timing, "MAX_PATH_SEGMENTS", 100)
+    with pytest.raises(FlatrackError, match="spline segments, more than the cap of 100"):
+        tr.from_path(PATHS["line"], TB3, TB3_LIMITS)
 
 
 def test_end_headings_need_an_interpolating_curve():

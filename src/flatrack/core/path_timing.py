@@ -5,8 +5,8 @@ four steps, each with its own function:
 
 1. **Geometry** (:func:`path_curve`): a C2 cubic spline ``g(u)`` through the points in the
    chord-length parameter ``u`` (m), or with a ``tolerance`` a smoothing cubic spline within it of
-   every point (for noisy or grid-aligned plans) and through the end points; its arc length ``s(u)`` by Gauss-Legendre quadrature and
-   its inverse by Newton's method, so that ``p(s) = g(u(s))`` is the curve by arc length
+   every point (for noisy or grid-aligned plans) and through the end points; its arc length
+   ``s(u)`` by Gauss-Legendre quadrature and its inverse by Newton's method, so that ``p(s) = g(u(s))`` is the curve by arc length
    (world frame, m) with curvature ``kappa(s)`` (1/m, CCW positive).
 2. **Speed caps** (:func:`speed_caps`): every limit but the tangential acceleration bounds the
    speed ``v`` along the curve at each ``s``: ``v <= v_max``, ``v |kappa| <= omega_max`` (turn
@@ -24,8 +24,9 @@ four steps, each with its own function:
    acceleration is the mean of ``s''`` over the window, so ``|a_t| <= a_max`` still holds
    exactly; its speed is the mean of the speed over the window, C1, with jerk at most
    ``2 a_max / tau``; the total distance is unchanged and the duration grows by ``tau``. The
-   positions ``p(s_tau(t))`` on a uniform time grid are then interpolated by a C2 cubic spline in
-   time with zero velocity at both ends (the layout of the C core's piecewise reference).
+   positions ``p(s_tau(t))`` at the breaks of ``s_tau`` and on a uniform grid
+   (:func:`sample_times`) are then interpolated by a C2 cubic spline in time with zero velocity
+   and acceleration at both ends (the layout of the C core's piecewise reference).
 
 The interpolated reference is checked on a dense grid (:func:`limit_ratios`); where a cap is
 exceeded (the moving average and the interpolation can move the speed a little above a cap that
@@ -62,8 +63,9 @@ MIN_SPACING = 1e-6
 _GAUSS_NODES, _GAUSS_WEIGHTS = np.polynomial.legendre.leggauss(8)
 
 
-def _points(points) -> tuple[np.ndarray, np.ndarray | None]:
-    """``(xy (N, 2), headings (N,) or None)`` of the poses, refused with one line when unusable."""
+def _points(points, max_abs: float) -> tuple[np.ndarray, np.ndarray | None]:
+    """``(xy (N, 2), headings (N,) or None)`` of the poses, refused with one line when unusable
+    (coordinates and headings beyond ``max_abs`` too: m, rad)."""
     count = len(points) if hasattr(points, "__len__") else None
     if count is None:
         raise FlatrackError("from_path: points must be a sequence of [x, y] or [x, y, heading]")
@@ -79,6 +81,9 @@ def _points(points) -> tuple[np.ndarray, np.ndarray | None]:
     bad = np.flatnonzero(~np.isfinite(pts).all(axis=1))
     if bad.size:
         raise FlatrackError(f"from_path: point {int(bad[0])} is not finite")
+    bad = np.flatnonzero(~(np.abs(pts) <= max_abs).all(axis=1))
+    if bad.size:
+        raise FlatrackError(f"from_path: point {int(bad[0])} exceeds {max_abs:g} in magnitude")
     chord = np.hypot(*np.diff(pts[:, :2], axis=0).T)
     close = np.flatnonzero(chord < MIN_SPACING)
     if close.size:
@@ -468,8 +473,10 @@ def grid_count(curve: PathCurve) -> int:
 
 
 def time_path(points, robot: DifferentialDrive, limits: Limits, headings: str, tolerance: float,
-              lateral_accel_max: float | None, limit_fraction: float, smoothing: float) -> tuple[tuple, dict]:
-    """The timed splines of :func:`flatrack.core.trajectories.from_path` and a report.
+              lateral_accel_max: float | None, limit_fraction: float, smoothing: float,
+              max_abs: float) -> tuple[tuple, dict]:
+    """The timed splines of :func:`flatrack.core.trajectories.from_path` and a report; ``max_abs``
+    bounds the points' coordinates (m) and headings (rad).
 
     Returns
     -------
@@ -485,7 +492,7 @@ def time_path(points, robot: DifferentialDrive, limits: Limits, headings: str, t
         raise FlatrackError("from_path: robot must be a flatrack.core.robot.DifferentialDrive")
     if not (isinstance(smoothing, (int, float)) and 0.0 < smoothing <= 1.0):
         raise FlatrackError(f"from_path: smoothing must be in (0, 1], got {smoothing!r}")
-    xy, heading_values = _points(points)
+    xy, heading_values = _points(points, max_abs)
     caps = path_caps(limits, lateral_accel_max, limit_fraction)
     curve = path_curve(xy, heading_values, headings, tolerance)
     grid, kappa = _grid_curvature(curve, grid_count(curve))
@@ -501,8 +508,8 @@ def time_path(points, robot: DifferentialDrive, limits: Limits, headings: str, t
         segments = math.ceil(end / step) + 2 * len(profile.sdd)
         if segments > MAX_PATH_SEGMENTS:
             raise FlatrackError(f"from_path: the timed path needs {count_text(segments)} spline segments, more "
-                                f"than the cap of {count_text(MAX_PATH_SEGMENTS)} (a long slow path: raise "
-                                "smoothing, or give a shorter path)")
+                                f"than the cap of {count_text(MAX_PATH_SEGMENTS)} (a long or finely spaced path for the speed: "
+                                "give a shorter one or fewer points, or raise tolerance or smoothing)")
         times = sample_times(profile, tau, step)
         segments = len(times) - 1
         splines = timed_splines(curve, smoothed_profile(profile, tau), times)

@@ -631,14 +631,14 @@ def from_path(points, robot, limits, *, headings: str = "ignore", tolerance: flo
     ------
     FlatrackError
         One line for unusable input: fewer than two points, coinciding consecutive points,
-        non-finite values, more than ``MAX_PATH_POINTS`` points, missing limits (``None``, an
+        non-finite values or values beyond ``REFERENCE_MAX``, more than ``MAX_PATH_POINTS`` points, missing limits (``None``, an
         infinite ``a_max``, no finite speed limit), a path that reverses (cusp), or a timing that
         would need more than ``MAX_PATH_SEGMENTS`` segments; ``MissingExtraError`` without toppra.
     """
     from flatrack.core.path_timing import time_path  # noqa: PLC0415 (SciPy, and toppra of the [path] extra)
 
     splines, info = time_path(points, robot, limits, headings, tolerance, lateral_accel_max, limit_fraction,
-                              smoothing)
+                              smoothing, max_abs=REFERENCE_MAX)
     traj = PiecewisePolynomialTrajectory(splines, name=f"timed path ({info['length_m']:.3g} m, "
                                                        f"{info['duration_s']:.3g} s)")
     traj.info = info
