@@ -82,12 +82,15 @@ def test_python_and_c_runs_agree_on_a_path(tmp_path):
 
     if not available():
         pytest.skip("C extension not built")
-    from test_c_backend import assert_same_run
-
     scenario = flatrack.load_scenario(EXAMPLE)
-    c = simulate_c(scenario)
+    c, py = simulate_c(scenario), simulate_sampled(scenario)
     assert c.info["reference"] == "native"                  # the piecewise cubic of the C core
-    assert_same_run(simulate_sampled(scenario), c)
+    # The same law on the same reference, step for step: rounding only (test_c_backend's 1e-9).
+    assert c.state.shape == py.state.shape
+    for a, b in ((c.state, py.state), (c.reference, py.reference)):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-9 * (1 + np.max(np.abs(b))))
+    for name in ("v", "omega", "wheel_left", "wheel_right"):
+        np.testing.assert_allclose(c.commands[name], py.commands[name], rtol=0, atol=1e-9, err_msg=name)
 
 
 def test_example_scenario_runs_through_the_cli_with_the_c_backend(tmp_path, capsys):
@@ -145,6 +148,7 @@ def test_duration_beyond_the_path_is_refused(tmp_path):
 
 
 def test_compare_runs_a_path_scenario_in_c(tmp_path):
+    # About 20 s: `flatrack compare` in a child process starts a one-worker Dask cluster.
     from test_compare_cli import run_cli
 
     (tmp_path / "path.toml").write_text(scenario_text(f"points = {POINTS}"))
