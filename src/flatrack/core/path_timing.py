@@ -130,11 +130,16 @@ class PathCurve:
         return np.hypot(d[..., 0], d[..., 1])
 
     def _s_of_u(self, u: np.ndarray, seg: np.ndarray) -> np.ndarray:
-        """Arc length at ``u`` within segment ``seg`` (8-point Gauss-Legendre from the segment start)."""
-        u0 = self.knots_u[seg]
-        half = 0.5 * (u - u0)
-        nodes = u0[:, None] + half[:, None] * (_GAUSS_NODES[None, :] + 1.0)
-        return self.knots_s[seg] + half * (self._speed(nodes) @ _GAUSS_WEIGHTS)
+        """Arc length at ``u`` within segment ``seg`` (8-point Gauss-Legendre from the segment start),
+        in chunks of 65 536 values (the nodes take 8 times the memory of ``u``)."""
+        out = np.empty(len(u))
+        for i in range(0, len(u), 65_536):
+            part, where = u[i:i + 65_536], seg[i:i + 65_536]
+            u0 = self.knots_u[where]
+            half = 0.5 * (part - u0)
+            nodes = u0[:, None] + half[:, None] * (_GAUSS_NODES[None, :] + 1.0)
+            out[i:i + 65_536] = self.knots_s[where] + half * (self._speed(nodes) @ _GAUSS_WEIGHTS)
+        return out
 
     def s_of_u(self, u: np.ndarray) -> np.ndarray:
         """Arc length (m) at the parameters ``u`` (m), shape (M,)."""
