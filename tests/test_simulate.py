@@ -137,6 +137,7 @@ def write_kind(tmp_path, kind: str) -> str:
         "waypoints": 'kind = "waypoints"\npoints = [[0.0, 0.0], [1.0, 1.0], [2.0, 0.0], [3.0, 1.0]]\nspeed = 0.5',
         "expression": 'kind = "expression"\nx = "2*cos(2*pi*t/20)"\ny = "sin(4*pi*t/20)"',
         "csv": 'kind = "csv"\nfile = "ref.csv"',
+        "path": 'kind = "path"\npoints = [[0.0, 0.0], [1.0, 1.0], [2.0, 0.0], [3.0, 1.0]]',
     }
     if kind == "csv":
         ts = np.linspace(0.0, 5.0, 51)
@@ -151,8 +152,10 @@ def test_every_trajectory_kind_loads_from_toml_and_simulates(tmp_path, monkeypat
              "figure_eight": "{ x = 1.8, y = -0.1, theta = 1.5707963, u = 0.5 }",
              "superellipse": "{ x = 1.8, y = -0.3, theta = 0.95, u = 1.0 }"}.get(
         kind, "{ x = 0.1, y = 0.1, theta = 0.5, u = 0.5 }")
+    # A path is timed under the robot's limits: it needs a speed and an acceleration limit.
+    limits = "v_max = 1.0\na_max = 1.0\n" if kind == "path" else ""
     text = (f'name = "{kind}"\n[trajectory]\n{write_kind(tmp_path, kind)}\n[robot]\nwheel_radius = 0.05\ntrack_width = 0.26\ninitial = {start}\n'
-            f'[controller]\na = 1.2\n[simulation]\nduration = 4.0\n')
+            f'{limits}[controller]\na = 1.2\n[simulation]\nduration = 4.0\n')
     # Run from another directory: relative data paths resolve against the scenario file.
     sub = tmp_path / "elsewhere"
     sub.mkdir()
