@@ -243,7 +243,7 @@ def test_tolerance_smooths_noisy_plans_within_it(points, tolerance):
 def test_spec_and_export():
     traj = flatrack.trajectories.from_path(PATHS["line"], TB3, TB3_LIMITS)
     assert traj.spec == {"kind": "path", "points": 2, "headings": "ignore", "tolerance": 0.0, "lateral_accel_max": None,
-                         "limit_fraction": 0.9, "smoothing": 0.1}
+                         "limit_fraction": 0.9, "smoothing_window": 0.1}
     assert isinstance(traj, tr.PiecewisePolynomialTrajectory) and traj.max_order == 3
 
 
@@ -303,7 +303,7 @@ def test_huge_point_count_is_refused_before_any_work():
     ({"headings": "ends"}, "needs points of"),
     ({"limit_fraction": 0.0}, "limit_fraction"),
     ({"limit_fraction": 1.5}, "limit_fraction"),
-    ({"smoothing": 0.0}, "smoothing"),
+    ({"smoothing_window": 0.0}, "smoothing_window"),
     ({"lateral_accel_max": -1.0}, "lateral_accel_max"),
     ({"tolerance": -0.01}, "tolerance must be in"),
     ({"tolerance": float("nan")}, "tolerance must be in"),

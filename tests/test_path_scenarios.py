@@ -22,7 +22,8 @@ EXAMPLE = ROOT / "examples" / "scenarios" / "path_turtlebot3.toml"
 POINTS = "[[0.0, 0.0], [0.5, 0.0], [1.0, 0.3], [1.3, 0.8], [1.3, 1.4]]"
 
 
-def scenario_text(trajectory: str, robot: str | None = None, simulation: str = 'mode = "sampled"\nrate_hz = 50.0') -> str:
+def scenario_text(trajectory: str, robot: str | None = None,
+                  simulation: str = 'mode = "sampled"\nrate_hz = 50.0') -> str:
     robot = robot or 'preset = "turtlebot3_burger"\na_max = 0.5\ninitial = { x = 0.0, y = 0.0, theta = 0.0, u = 0.0 }'
     return (f'name = "path"\n[trajectory]\nkind = "path"\n{trajectory}\n[robot]\n{robot}\n[controller]\na = 1.5\n'
             f"[simulation]\n{simulation}\n")

@@ -6,8 +6,9 @@ four steps, each with its own function:
 1. **Geometry** (:func:`path_curve`): a C2 cubic spline ``g(u)`` through the points in the
    chord-length parameter ``u`` (m), or with a ``tolerance`` a smoothing cubic spline within it of
    every point (for noisy or grid-aligned plans) and through the end points; its arc length
-   ``s(u)`` by Gauss-Legendre quadrature and its inverse by Newton's method, so that ``p(s) = g(u(s))`` is the curve by arc length
-   (world frame, m) with curvature ``kappa(s)`` (1/m, CCW positive).
+   ``s(u)`` by Gauss-Legendre quadrature and its inverse by Newton's method, so that
+   ``p(s) = g(u(s))`` is the curve by arc length (world frame, m) with curvature ``kappa(s)``
+   (1/m, CCW positive).
 2. **Speed caps** (:func:`speed_caps`): every limit but the tangential acceleration bounds the
    speed ``v`` along the curve at each ``s``: ``v <= v_max``, ``v |kappa| <= omega_max`` (turn
    rate), ``v^2 |kappa| <= a_lat_max`` (lateral acceleration) and
@@ -478,7 +479,7 @@ def grid_count(curve: PathCurve) -> int:
 
 
 def time_path(points, robot: DifferentialDrive, limits: Limits, headings: str, tolerance: float,
-              lateral_accel_max: float | None, limit_fraction: float, smoothing: float,
+              lateral_accel_max: float | None, limit_fraction: float, smoothing_window: float,
               max_abs: float) -> tuple[tuple, dict]:
     """The timed splines of :func:`flatrack.core.trajectories.from_path` and a report; ``max_abs``
     bounds the points' coordinates (m) and headings (rad).
@@ -495,8 +496,8 @@ def time_path(points, robot: DifferentialDrive, limits: Limits, headings: str, t
     """
     if not isinstance(robot, DifferentialDrive):
         raise FlatrackError("from_path: robot must be a flatrack.core.robot.DifferentialDrive")
-    if not (isinstance(smoothing, (int, float)) and 0.0 < smoothing <= 1.0):
-        raise FlatrackError(f"from_path: smoothing must be in (0, 1], got {smoothing!r}")
+    if not (isinstance(smoothing_window, (int, float)) and 0.0 < smoothing_window <= 1.0):
+        raise FlatrackError(f"from_path: smoothing_window must be in (0, 1], got {smoothing_window!r}")
     xy, heading_values = _points(points, max_abs)
     caps = path_caps(limits, lateral_accel_max, limit_fraction)
     curve = path_curve(xy, heading_values, headings, tolerance)
@@ -505,7 +506,7 @@ def time_path(points, robot: DifferentialDrive, limits: Limits, headings: str, t
     profile, used = optimum, caps
     for _ in range(MAX_TIGHTENINGS + 1):
         peak = float(np.max(profile.sd))
-        tau = smoothing * peak / used["a_max"]
+        tau = smoothing_window * peak / used["a_max"]
         end = profile.duration + tau
         # Count the segments before making them: the breaks of s_tau (two per switch of s''), and
         # uniform samples at most a window and half a point spacing (at the peak speed) apart.
@@ -513,8 +514,9 @@ def time_path(points, robot: DifferentialDrive, limits: Limits, headings: str, t
         segments = math.ceil(end / step) + 2 * len(profile.sdd)
         if segments > MAX_PATH_SEGMENTS:
             raise FlatrackError(f"from_path: the timed path needs {count_text(segments)} spline segments, more "
-                                f"than the cap of {count_text(MAX_PATH_SEGMENTS)} (a long or finely spaced path for the speed: "
-                                "give a shorter one or fewer points, or raise tolerance or smoothing)")
+                                f"than the cap of {count_text(MAX_PATH_SEGMENTS)} (a long or finely spaced path "
+                                "for the speed: give a shorter one or fewer points, or raise tolerance or "
+                                "smoothing_window)")
         times = sample_times(profile, tau, step)
         segments = len(times) - 1
         splines = timed_splines(curve, smoothed_profile(profile, tau), times)

@@ -578,17 +578,17 @@ def from_samples(t: Sequence[float], x: Sequence[float], y: Sequence[float]) -> 
 
 def from_path(points, robot, limits, *, headings: str = "ignore", tolerance: float = 0.0,
               lateral_accel_max: float | None = None, limit_fraction: float = 0.9,
-              smoothing: float = 0.1) -> PiecewisePolynomialTrajectory:
+              smoothing_window: float = 0.1) -> PiecewisePolynomialTrajectory:
     """A rest-to-rest reference along an untimed path, time-optimal under the robot's limits.
 
     A C2 cubic spline through the points (chord-length parameter; or within ``tolerance`` of
-    them) is timed by TOPP-RA (the
-    ``[path]`` extra, ``toppra``) so that speed, turn rate, tangential and lateral acceleration
-    and both wheel speeds stay within ``limit_fraction`` of the limits; the timing is made C2 by a
-    moving average of the arc length over ``tau = smoothing v_peak / a_max`` seconds and the
-    result interpolated as a C2 cubic spline in time (knots at the breaks of the averaged arc
-    length, and at least one per ``tau`` and two per point spacing), checked on 8 times per segment and re-timed with tighter caps where it exceeds one
-    (:mod:`flatrack.core.path_timing` gives each step).
+    them) is timed by TOPP-RA (the ``[path]`` extra, ``toppra``) so that speed, turn rate,
+    tangential and lateral acceleration and both wheel speeds stay within ``limit_fraction`` of
+    the limits; the timing is made C2 by a moving average of the arc length over
+    ``tau = smoothing_window v_peak / a_max`` seconds and the result interpolated as a C2 cubic
+    spline in time (knots at the breaks of the averaged arc length, and at least one per ``tau``
+    and two per point spacing), checked on 8 times per segment and re-timed with tighter caps
+    where it exceeds one (:mod:`flatrack.core.path_timing` gives each step).
 
     Parameters
     ----------
@@ -615,7 +615,7 @@ def from_path(points, robot, limits, *, headings: str = "ignore", tolerance: flo
     limit_fraction : float
         Fraction in (0, 1] of each limit the reference may use; the rest is left to the
         feedback of the tracker.
-    smoothing : float
+    smoothing_window : float
         Moving-average window in units of ``v_peak / a_max`` (the time to reach the peak speed),
         in (0, 1]: larger is smoother (jerk at most ``2 a_max / tau``) and slower (the duration
         grows by ``tau``).
@@ -631,19 +631,21 @@ def from_path(points, robot, limits, *, headings: str = "ignore", tolerance: flo
     ------
     FlatrackError
         One line for unusable input: fewer than two points, coinciding consecutive points,
-        non-finite values or values beyond ``REFERENCE_MAX``, more than ``MAX_PATH_POINTS`` points, missing limits (``None``, an
-        infinite ``a_max``, no finite speed limit), a path that reverses (cusp), or a timing that
-        would need more than ``MAX_PATH_SEGMENTS`` segments; ``MissingExtraError`` without toppra.
+        non-finite values or values beyond ``REFERENCE_MAX``, more than ``MAX_PATH_POINTS``
+        points, missing limits (``None``, an infinite ``a_max``, no finite speed limit), a path
+        that reverses (cusp), or a timing that would need more than ``MAX_PATH_SEGMENTS``
+        segments; ``MissingExtraError`` without toppra.
     """
     from flatrack.core.path_timing import time_path  # noqa: PLC0415 (SciPy, and toppra of the [path] extra)
 
     splines, info = time_path(points, robot, limits, headings, tolerance, lateral_accel_max, limit_fraction,
-                              smoothing, max_abs=REFERENCE_MAX)
+                              smoothing_window, max_abs=REFERENCE_MAX)
     traj = PiecewisePolynomialTrajectory(splines, name=f"timed path ({info['length_m']:.3g} m, "
                                                        f"{info['duration_s']:.3g} s)")
     traj.info = info
     return with_spec(traj, "path", points=len(points), headings=headings, tolerance=tolerance,
-                     lateral_accel_max=lateral_accel_max, limit_fraction=limit_fraction, smoothing=smoothing)
+                     lateral_accel_max=lateral_accel_max, limit_fraction=limit_fraction,
+                     smoothing_window=smoothing_window)
 
 
 #: Largest magnitude of the reference and its derivatives on the simulated span (m/s^k): the same

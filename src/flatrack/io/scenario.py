@@ -131,9 +131,10 @@ def _path_points(sec: Section) -> list:
 def _path(sec: Section, robot: DifferentialDrive, limits: Limits) -> tr.Trajectory:
     """A ``kind = "path"`` table, timed under the robot's geometry and limits (of ``[robot]``)."""
     points = _path_points(sec)
-    options = _given(sec, ("tolerance", "lateral_accel_max", "limit_fraction", "smoothing"),
+    options = _given(sec, ("tolerance", "lateral_accel_max", "limit_fraction", "smoothing_window"),
                      tolerance={"lo": 0.0, "hi": 1e3}, lateral_accel_max={"positive": True, "allow_inf": True},
-                     limit_fraction={"positive": True, "hi": 1.0}, smoothing={"positive": True, "hi": 1.0})
+                     limit_fraction={"positive": True, "hi": 1.0},
+                     smoothing_window={"positive": True, "hi": 1.0})
     headings = sec.string("headings", None, choices=HEADINGS)
     traj = tr.from_path(points, robot, limits, **options, **({} if headings is None else {"headings": headings}))
     if sec.has("file"):
