@@ -167,3 +167,28 @@ def test_tolerance_key_reaches_the_timing(tmp_path):
     assert scenario.trajectory.info["boundary"] == "smoothing within 0.02 m"
     with pytest.raises(ScenarioError, match="trajectory.tolerance"):
         flatrack.load_scenario(write(tmp_path, scenario_text(f"points = {POINTS}\ntolerance = -1.0"), "b.toml"))
+
+
+def test_without_toppra_a_path_scenario_is_one_line_naming_the_extra(tmp_path):
+    from test_extras import one_error_line, run_cli
+
+    path = write(tmp_path, scenario_text(f"points = {POINTS}"))
+    out = tmp_path / "out"
+    proc = run_cli(["run", path, "--out", out, "--no-plots"], blocked=("toppra",))
+    assert one_error_line(proc, "run", "path") == ("flatrack run: error: [trajectory] kind = \"path\" needs "
+                                                  "TOPP-RA: pip install 'flatrack[path]'")
+    assert not out.exists() or not any(out.iterdir())
+
+
+def test_without_toppra_from_path_raises_missing_extra():
+    from test_extras import run_python
+
+    proc = run_python("""
+        from flatrack import DifferentialDrive, Limits, MissingExtraError, trajectories
+        try:
+            trajectories.from_path([[0, 0], [1, 0]], DifferentialDrive.preset("turtlebot3_burger"),
+                                   Limits(v_max=0.2, a_max=0.5))
+        except MissingExtraError as exc:
+            print(exc)
+    """, blocked=("toppra",))
+    assert proc.stdout.strip() == "trajectories.from_path needs TOPP-RA: pip install 'flatrack[path]'", proc.stderr

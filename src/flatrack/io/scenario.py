@@ -30,7 +30,7 @@ from flatrack.core.parameters import param, read_table
 from flatrack.core.path_timing import HEADINGS
 from flatrack.core.robot import ROBOT_PRESETS, DifferentialDrive, robot_preset
 from flatrack.errors import FlatrackError, ScenarioError
-from flatrack.extras import MissingExtraError
+from flatrack.extras import MissingExtraError, require
 from flatrack.io.robust_sections import parse_calibration, parse_outer_loop
 from flatrack.io.plant_section import parse_plant
 from flatrack.io.sensing_sections import parse_sensing
@@ -130,6 +130,8 @@ def _path_points(sec: Section) -> list:
 
 def _path(sec: Section, robot: DifferentialDrive, limits: Limits) -> tr.Trajectory:
     """A ``kind = "path"`` table, timed under the robot's geometry and limits (of ``[robot]``)."""
+    # TOPP-RA before the keys are read: a missing extra is its own one-line error.
+    require("toppra", feature='[trajectory] kind = "path"')
     points = _path_points(sec)
     options = _given(sec, ("tolerance", "lateral_accel_max", "limit_fraction", "smoothing_window"),
                      tolerance={"lo": 0.0, "hi": 1e3}, lateral_accel_max={"positive": True, "allow_inf": True},
