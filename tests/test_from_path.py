@@ -113,6 +113,10 @@ def bang_bang_time(length, v, a):
 #: at most 5 % of any rest-to-rest optimum (which takes at least 2 v_peak / a_max), plus the
 #: tightening of the caps that absorbs the interpolation (about 0.1 % on these paths).
 DURATION_MARGIN = 0.06
+#: On a path whose caps dip at every point (5 mm of noise every 5 cm), a re-timing takes each cap
+#: as its least within the reach of one window around it (which keeps the average within the
+#: caps): measured 7.8 % over the optimum for the TurtleBot3, 5 % for the agile robot.
+SPIKY_MARGIN = 0.10
 
 
 @pytest.mark.parametrize("length, fraction", [(2.0, 0.9), (0.05, 1.0), (10.0, 1.0)])
@@ -145,7 +149,8 @@ def test_circular_arc_duration_is_near_the_closed_form():
 def test_duration_within_the_margin_of_the_toppra_optimum(name):
     traj = tr.from_path(PATHS[name], TB3, TB3_LIMITS)
     optimum = traj.info["optimal_duration_s"]
-    assert optimum * (1 - 1e-9) <= traj.t_span[1] <= optimum * (1 + DURATION_MARGIN)
+    margin = SPIKY_MARGIN if name == "noisy_s_curve" else DURATION_MARGIN
+    assert optimum * (1 - 1e-9) <= traj.t_span[1] <= optimum * (1 + margin)
 
 
 # ----------------------------------------------------------------------------- smoothness, rest, shape
@@ -279,7 +284,8 @@ def test_c_reference_equals_python():
     ([[0.0, 0.0], [1.0, 0.0]], None, "limits are required"),
     ([[0.0, 0.0], [1.0, 0.0]], Limits.preset("turtlebot3_burger"), "a_max is inf"),
     ([[0.0, 0.0], [1.0, 0.0]], Limits(a_max=1.0), "both inf"),
-    ([[0.0, 0.0], [1.0, 0.0], [0.0, 0.0]], TB3_LIMITS, "cusp"),
+    ([[0.0, 0.0], [1.0, 0.0], [0.0, 0.0]], TB3_LIMITS, "turns back on itself between points"),
+    ([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0], [1.0, 1e-4], [0.0, 2e-4]], TB3_LIMITS, "turns back on itself"),
 ])
 def test_bad_input_is_one_line(points, limits, match):
     with pytest.raises(FlatrackError, match=match) as err:

@@ -49,17 +49,22 @@ from flatrack.errors import FlatrackError
 from flatrack.extras import require
 
 __all__ = ["PathCurve", "path_curve", "speed_caps", "optimal_profile", "SpeedProfile", "smoothed_profile",
-           "sample_times", "timed_splines", "limit_ratios", "time_path", "HEADINGS", "MAX_TIGHTENINGS"]
+           "sample_times", "timed_splines", "limit_ratios", "reference_ratios", "time_path", "HEADINGS", "MAX_TIGHTENINGS"]
 
 #: How the headings of the poses are used: ``"ignore"`` (the curve's direction follows from the
 #: points alone) or ``"ends"`` (the first and last headings are the curve's end tangents).
 HEADINGS = ("ignore", "ends")
 
 #: Most re-timings with tightened caps when the interpolated reference exceeds a cap.
-MAX_TIGHTENINGS = 6
+MAX_TIGHTENINGS = 8
 
 #: Shortest distance between consecutive points, m (closer points are duplicates).
 MIN_SPACING = 1e-6
+
+#: Largest curvature times the median point spacing of the curve: a turn on a radius under 1 % of
+#: the spacing is a reversal of the path, not a turn (a square corner through points gives about 10;
+#: the timing of a sharper one degenerates to turning in place at a vanishing speed).
+SHARPEST_TURN = 100.0
 
 _GAUSS_NODES, _GAUSS_WEIGHTS = np.polynomial.legendre.leggauss(8)
 
@@ -168,14 +173,18 @@ class PathCurve:
         speed = np.hypot(d1[..., 0], d1[..., 1])
         return (d1[..., 0] * d2[..., 1] - d1[..., 1] * d2[..., 0]) / speed ** 3
 
-    def min_speed(self) -> tuple[float, float]:
-        """Smallest ``|g'|`` over 16 samples per segment and the parameter ``u`` (m) where it occurs
-        (near 0: a cusp)."""
+    def sharpest(self) -> tuple[float, float, float]:
+        """``(smallest |g'|, largest |kappa| (1/m), u (m) where kappa peaks)`` over 16 samples per
+        segment: a cusp (``|g'|`` near 0) or a near reversal (a radius far below the point spacing)."""
         seg = np.diff(self.knots_u)
         u = (self.knots_u[:-1, None] + seg[:, None] * np.linspace(0.0, 1.0, 16)[None, :]).ravel()
-        speed = self._speed(u)
-        i = int(np.argmin(speed))
-        return float(speed[i]), float(u[i])
+        d1, d2 = self._g(u, 1), self._g(u, 2)
+        speed = np.hypot(d1[..., 0], d1[..., 1])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            kappa = np.abs(d1[..., 0] * d2[..., 1] - d1[..., 1] * d2[..., 0]) / speed ** 3
+        kappa = np.where(speed > 0, kappa, np.inf)
+        i = int(np.argmax(kappa))
+        return float(np.min(speed)), float(kappa[i]), float(u[i])
 
 
 def _interpolating(u: np.ndarray, xy: np.ndarray, tangents: tuple | None):
@@ -233,13 +242,16 @@ def path_curve(xy: np.ndarray, headings: np.ndarray | None, use: str, tolerance:
         tangents = tuple((math.cos(h), math.sin(h)) for h in (headings[0], headings[-1]))
     chord = np.hypot(*np.diff(xy, axis=0).T)
     u = np.concatenate([[0.0], np.cumsum(chord)])
-    g, knots, boundary = _smoothing(u, xy, tolerance) if tolerance > 0 else _interpolating(u, xy, tangents)
+    # Up to 3 points the cubic through them is already the smoothest curve (FITPACK needs 4).
+    smooth = tolerance > 0 and len(u) > 3
+    g, knots, boundary = _smoothing(u, xy, tolerance) if smooth else _interpolating(u, xy, tangents)
     curve = PathCurve(g, knots, float(np.median(chord)), boundary)
-    smallest, where = curve.min_speed()
-    if smallest < 1e-3:
+    smallest, kappa, where = curve.sharpest()
+    if smallest < 1e-3 or kappa * curve.spacing > SHARPEST_TURN:
         i = int(np.clip(np.searchsorted(u, where) - 1, 0, len(u) - 2))
-        raise FlatrackError(f"from_path: the curve through the points has a cusp between points {i} and "
-                            f"{i + 1} (the path reverses there; split it into forward paths)")
+        raise FlatrackError(f"from_path: the curve through the points turns back on itself between points {i} "
+                            f"and {i + 1} (radius {1 / kappa:.2g} m, under 1 % of the point spacing: the path "
+                            "reverses there; split it into forward paths, or give a tolerance)")
     return curve
 
 
@@ -309,16 +321,42 @@ class SpeedProfile:
         return area, np.where(t < 0.0, 0.0, pos), np.where(inside, v0 + a * h, 0.0), np.where(inside, a, 0.0)
 
 
-def optimal_profile(grid: np.ndarray, kappa: np.ndarray, robot: DifferentialDrive, caps: dict) -> SpeedProfile:
-    """The time-optimal rest-to-rest :class:`SpeedProfile` of TOPP-RA under ``caps`` on the arc-length
-    ``grid`` (m) with the largest ``|kappa|`` (1/m) around each grid point.
+def _windowed_min(values: np.ndarray, half_widths: np.ndarray) -> np.ndarray:
+    """``min(values[i - w_i : i + w_i + 1])`` for each ``i`` (a sparse table: O(n log n))."""
+    n = len(values)
+    table = [values]
+    while 2 ** len(table) <= n:
+        prev, shift = table[-1], 2 ** (len(table) - 1)
+        table.append(np.minimum(prev[:-shift], prev[shift:]))
+    index = np.arange(n)
+    lo, hi = np.maximum(index - half_widths, 0), np.minimum(index + half_widths, n - 1)
+    level = np.floor(np.log2(hi - lo + 1)).astype(int)
+    out = np.empty(n)
+    for j in np.unique(level):
+        at = level == j
+        out[at] = np.minimum(table[j][lo[at]], table[j][hi[at] - 2 ** j + 1])
+    return out
+
+
+def optimal_profile(grid: np.ndarray, kappa: np.ndarray, robot: DifferentialDrive, caps: dict,
+                    tau: float = 0.0) -> SpeedProfile:
+    """The time-optimal rest-to-rest :class:`SpeedProfile` of TOPP-RA under ``caps`` on the uniform
+    arc-length ``grid`` (m) with the largest ``|kappa|`` (1/m) around each grid point.
 
     ``caps`` holds ``v_max`` (m/s), ``omega_max`` (rad/s), ``lateral_max``, ``a_max`` (m/s^2) and
-    ``wheel_max`` (rad/s).
+    ``wheel_max`` (rad/s). With ``tau`` (s) > 0 the speed cap at each point ``x`` is the least
+    within ``tau (cap(x) + a_max tau)`` of it, the most a window of ``tau`` seconds through ``x``
+    can cover (the speed changes by at most ``a_max tau`` within it): a moving average of the
+    profile over such windows then stays within the caps, since each speed it averages is below
+    the cap everywhere the window covers.
     """
     ta = require("toppra", feature="trajectories.from_path")
     logging.getLogger("toppra").setLevel(logging.ERROR)   # its per-step warnings: the result is checked
     vcap = speed_caps(kappa, caps["v_max"], caps["omega_max"], caps["lateral_max"], caps["wheel_max"], robot)
+    if tau > 0.0:
+        reach = tau * (vcap + caps["a_max"] * tau)
+        cells = np.minimum(np.ceil(reach / (grid[1] - grid[0])), len(grid)).astype(int)
+        vcap = _windowed_min(vcap, cells)
     by_point = dict(zip(grid.tolist(), vcap.tolist()))
 
     def velocity_limits(s):
@@ -403,9 +441,13 @@ def timed_splines(curve: PathCurve, evaluate, t: np.ndarray) -> tuple:
     return tuple(splines)
 
 
-def limit_ratios(splines: tuple, robot: DifferentialDrive, caps: dict, per_segment: int = 8) -> dict:
-    """Largest value / cap of each limited quantity of the timed reference, on ``per_segment``
-    evenly spaced times per spline segment and the knots.
+def limit_ratios(splines: tuple, robot: DifferentialDrive, caps: dict, per_segment: int = 8,
+                 refined: int = 64) -> dict:
+    """Largest value / cap of each limited quantity of the timed reference.
+
+    On ``per_segment`` evenly spaced times per spline segment and the knots, then again on
+    ``refined`` times per segment in the segments where some quantity is above 98 % of its cap
+    (and their neighbours): a sharp turn taken slowly can peak between the first samples.
 
     Returns
     -------
@@ -414,15 +456,31 @@ def limit_ratios(splines: tuple, robot: DifferentialDrive, caps: dict, per_segme
         each the largest ratio (dimensionless; <= 1 within the cap).
     """
     breaks = splines[0].x
+    coarse = _ratio_arrays(_segment_times(breaks, np.arange(len(breaks) - 1), per_segment), splines, robot, caps)
+    near = np.max(np.stack(list(coarse.values())), axis=0)[:-1].reshape(-1, per_segment).max(axis=1) > 0.98
+    near = np.flatnonzero(near | np.roll(near, 1) | np.roll(near, -1))
+    fine = _ratio_arrays(_segment_times(breaks, near, refined), splines, robot, caps) if near.size else coarse
+    return {key: float(max(np.max(coarse[key]), np.max(fine[key]))) for key in coarse}
+
+
+def _segment_times(breaks: np.ndarray, segments: np.ndarray, per_segment: int) -> np.ndarray:
+    """``per_segment`` evenly spaced times (s) in each of ``segments`` (indices), and the last break."""
     frac = np.linspace(0.0, 1.0, per_segment + 1)[:-1]
-    t = np.concatenate([(breaks[:-1, None] + np.diff(breaks)[:, None] * frac[None, :]).ravel(), breaks[-1:]])
+    starts, widths = breaks[segments], breaks[segments + 1] - breaks[segments]
+    return np.concatenate([(starts[:, None] + widths[:, None] * frac[None, :]).ravel(), breaks[-1:]])
+
+
+def _ratio_arrays(t: np.ndarray, splines: tuple, robot: DifferentialDrive, caps: dict) -> dict:
+    """Value / cap of each limited quantity at the times ``t`` (s) (see :func:`reference_ratios`)."""
     return reference_ratios(np.stack([sp(t, 1) for sp in splines]), np.stack([sp(t, 2) for sp in splines]),
-                            robot, caps)
+                            robot, caps, reduce=False)
 
 
-def reference_ratios(vel: np.ndarray, acc: np.ndarray, robot: DifferentialDrive, caps: dict) -> dict:
-    """Largest value / cap of each limited quantity, from the reference velocity and acceleration
-    ``(2, T)`` (m/s, m/s^2); the turn rate as ``|p' x p''| / |p'|^2`` where the speed exceeds 1e-9 m/s."""
+def reference_ratios(vel: np.ndarray, acc: np.ndarray, robot: DifferentialDrive, caps: dict,
+                     reduce: bool = True) -> dict:
+    """Value / cap of each limited quantity, from the reference velocity and acceleration
+    ``(2, T)`` (m/s, m/s^2): the largest (``reduce``) or per time (arrays (T,)); the turn rate as
+    ``|p' x p''| / |p'|^2`` where the speed exceeds 1e-9 m/s."""
     speed = np.hypot(vel[0], vel[1])
     moving = speed > 1e-9
     cross = vel[0] * acc[1] - vel[1] * acc[0]
@@ -431,12 +489,10 @@ def reference_ratios(vel: np.ndarray, acc: np.ndarray, robot: DifferentialDrive,
         lateral = np.where(moving, np.abs(cross) / speed, 0.0)
         omega = np.where(moving, cross / speed ** 2, 0.0)
     left, right = wheel_speeds(speed, omega, robot.wheel_radius, robot.track_width)
-    wheel = np.maximum(np.abs(left), np.abs(right))
-    return {"speed": float(np.max(speed) / caps["v_max"]),
-            "turn_rate": float(np.max(np.abs(omega)) / caps["omega_max"]),
-            "tangential_accel": float(np.max(np.abs(tangential)) / caps["a_max"]),
-            "lateral_accel": float(np.max(lateral) / caps["lateral_max"]),
-            "wheel_speed": float(np.max(wheel) / caps["wheel_max"])}
+    ratios = {"speed": speed / caps["v_max"], "turn_rate": np.abs(omega) / caps["omega_max"],
+              "tangential_accel": np.abs(tangential) / caps["a_max"], "lateral_accel": lateral / caps["lateral_max"],
+              "wheel_speed": np.maximum(np.abs(left), np.abs(right)) / caps["wheel_max"]}
+    return {key: float(np.max(value)) for key, value in ratios.items()} if reduce else ratios
 
 
 def path_caps(limits: Limits, lateral_accel_max: float | None, fraction: float) -> dict:
@@ -502,15 +558,25 @@ def time_path(points, robot: DifferentialDrive, limits: Limits, headings: str, t
     caps = path_caps(limits, lateral_accel_max, limit_fraction)
     curve = path_curve(xy, heading_values, headings, tolerance)
     grid, kappa = _grid_curvature(curve, grid_count(curve))
-    optimum = optimal_profile(grid, kappa, robot, caps)
-    profile, used = optimum, caps
-    for _ in range(MAX_TIGHTENINGS + 1):
+    optimum = optimal_profile(grid, kappa, robot, caps)          # the optimum, for the report
+    used, peak = caps, float(np.max(optimum.sd))
+    profile = optimum
+    for attempt in range(MAX_TIGHTENINGS + 1):
+        if attempt:
+            # From the second re-timing on, the caps are their least within the distance a window of
+            # the moving average covers (its length is at most smoothing_window peak / a_max: a
+            # profile's peak never grows when its caps fall), which keeps the average within them;
+            # this costs time where the caps dip (sharp or noisy turns), hence not at first.
+            window = smoothing_window * peak / used["a_max"] if attempt >= 2 else 0.0
+            profile = optimal_profile(grid, kappa, robot, used, window)
         peak = float(np.max(profile.sd))
         tau = smoothing_window * peak / used["a_max"]
         end = profile.duration + tau
         # Count the segments before making them: the breaks of s_tau (two per switch of s''), and
-        # uniform samples at most a window and half a point spacing (at the peak speed) apart.
-        step = min(tau, 0.5 * curve.spacing / peak, end / 16)
+        # uniform samples at most a window and half a point spacing (at the peak speed) apart;
+        # from the third re-timing on, twice as many each time (the excess may be the
+        # interpolation's, which lower caps alone reduce only slowly).
+        step = min(tau, 0.5 * curve.spacing / peak, end / 16) / 2 ** max(0, attempt - 2)
         segments = math.ceil(end / step) + 2 * len(profile.sdd)
         if segments > MAX_PATH_SEGMENTS:
             raise FlatrackError(f"from_path: the timed path needs {count_text(segments)} spline segments, more "
@@ -527,7 +593,6 @@ def time_path(points, robot: DifferentialDrive, limits: Limits, headings: str, t
                              "length_m": curve.length, "segments": segments, "ratios": ratios,
                              "boundary": curve.boundary}
         used = _tightened(used, ratios)
-        profile = optimal_profile(grid, kappa, robot, used)
     worst = max(ratios, key=ratios.get)
     raise FlatrackError(f"from_path: the timed path exceeds {worst} by {100 * (ratios[worst] - 1):.2g} % after "
                         f"{MAX_TIGHTENINGS} tightenings of its caps")

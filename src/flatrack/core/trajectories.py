@@ -633,7 +633,7 @@ def from_path(points, robot, limits, *, headings: str = "ignore", tolerance: flo
         One line for unusable input: fewer than two points, coinciding consecutive points,
         non-finite values or values beyond ``REFERENCE_MAX``, more than ``MAX_PATH_POINTS``
         points, missing limits (``None``, an infinite ``a_max``, no finite speed limit), a path
-        that reverses (cusp), or a timing that would need more than ``MAX_PATH_SEGMENTS``
+        that reverses (a cusp or a near reversal), or a timing that would need more than ``MAX_PATH_SEGMENTS``
         segments; ``MissingExtraError`` without toppra.
     """
     from flatrack.core.path_timing import time_path  # noqa: PLC0415 (SciPy, and toppra of the [path] extra)
