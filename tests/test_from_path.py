@@ -94,6 +94,32 @@ def test_limits_hold_along_the_whole_reference(name, robot, limits, fraction):
     assert max(np.max(v) / caps[k] for k, v in values.items()) > 0.97
 
 
+@pytest.mark.parametrize("seed", range(12))
+def test_random_paths_and_robots_keep_every_limit_or_are_refused_in_one_line(seed):
+    # Random walks with random turning, noise, geometry and limits (the kind of case that found
+    # the dip and refinement steps of the re-timing): a reference within every cap on random
+    # times, or one FlatrackError line (a near reversal, the segment cap).
+    rng = np.random.default_rng(seed)
+    n, step = int(rng.integers(2, 40)), 10 ** rng.uniform(-1.5, 0.0)
+    heading = np.cumsum(rng.normal(0.0, rng.uniform(0.0, 0.8), n))
+    points = np.column_stack([np.cumsum(step * np.cos(heading)), np.cumsum(step * np.sin(heading))])
+    points += rng.normal(0.0, step * rng.uniform(0.0, 0.1), points.shape)
+    robot = DifferentialDrive(10 ** rng.uniform(-1.7, -0.7), 10 ** rng.uniform(-1.0, -0.2))
+    limits = Limits(v_max=10 ** rng.uniform(-1.0, 0.3), omega_max=10 ** rng.uniform(-0.3, 1.0),
+                    a_max=10 ** rng.uniform(-1.0, 0.5),
+                    wheel_speed_max=math.inf if rng.uniform() < 0.5 else 10 ** rng.uniform(0.5, 1.5))
+    fraction, lateral = rng.uniform(0.5, 1.0), 10 ** rng.uniform(-1.0, 0.5)
+    try:
+        traj = tr.from_path(points, robot, limits, limit_fraction=fraction, lateral_accel_max=lateral)
+    except FlatrackError as exc:
+        assert "\n" not in str(exc) and ("turns back" in str(exc) or "segments" in str(exc)), str(exc)
+        return
+    values = limited_quantities(traj, robot, dense_times(traj, 20_000, seed))
+    caps = caps_of(limits, fraction, lateral)
+    for key, value in values.items():
+        assert np.max(value) <= caps[key] * (1.0 + 1e-9), (key, float(np.max(value) / caps[key]))
+
+
 def test_lateral_acceleration_cap_binds_on_a_curve():
     lateral = 0.05
     traj = tr.from_path(PATHS["s_curve"], AGILE, AGILE_LIMITS, lateral_accel_max=lateral, limit_fraction=1.0)
