@@ -35,12 +35,12 @@ MAX_SEEDS = 1_000_000
 
 #: Poses of an untimed path (``trajectories.from_path``, ``[trajectory] kind = "path"``): 5 km of a
 #: Nav2 plan at 5 cm spacing. At the cap the work before the segment count is known (the curve,
-#: TOPP-RA on its largest grid of 20 001 points) takes about 6.5 s and 0.26 GB (bench/bench_from_path.py).
+#: TOPP-RA on its largest grid of 20 001 points) takes about 4 s and 0.26 GB (bench/bench_from_path.py).
 MAX_PATH_POINTS = 100_000
 
 #: Cubic segments of the timed reference ``from_path`` builds (counted from the timing before the
 #: spline is made). Near the cap (1.5e5 segments: a 1 km path at TurtleBot3 speeds) a timing takes
-#: about 9.4 s and 0.32 GB (bench/bench_from_path.py).
+#: about 10 s and 0.21 GB (bench/bench_from_path.py).
 MAX_PATH_SEGMENTS = 200_000
 
 

@@ -456,11 +456,31 @@ def limit_ratios(splines: tuple, robot: DifferentialDrive, caps: dict, per_segme
         each the largest ratio (dimensionless; <= 1 within the cap).
     """
     breaks = splines[0].x
-    coarse = _ratio_arrays(_segment_times(breaks, np.arange(len(breaks) - 1), per_segment), splines, robot, caps)
-    near = np.max(np.stack(list(coarse.values())), axis=0)[:-1].reshape(-1, per_segment).max(axis=1) > 0.98
+    count = len(breaks) - 1
+    largest = dict.fromkeys(_CAP_OF, 0.0)
+    near = np.zeros(count, bool)
+    # In chunks of segments: the samples and their quantities take about 0.2 kB each.
+    for first in range(0, count, _CHECK_CHUNK // per_segment):
+        segments = np.arange(first, min(first + _CHECK_CHUNK // per_segment, count))
+        ratios = _ratio_arrays(_segment_times(breaks, segments, per_segment), splines, robot, caps)
+        _fold(largest, ratios)
+        peak = np.max(np.stack(list(ratios.values())), axis=0)[:-1].reshape(-1, per_segment).max(axis=1)
+        near[segments] = peak > 0.98
     near = np.flatnonzero(near | np.roll(near, 1) | np.roll(near, -1))
-    fine = _ratio_arrays(_segment_times(breaks, near, refined), splines, robot, caps) if near.size else coarse
-    return {key: float(max(np.max(coarse[key]), np.max(fine[key]))) for key in coarse}
+    for first in range(0, len(near), _CHECK_CHUNK // refined):
+        _fold(largest, _ratio_arrays(_segment_times(breaks, near[first:first + _CHECK_CHUNK // refined], refined),
+                                     splines, robot, caps))
+    return largest
+
+
+#: Samples per chunk of :func:`limit_ratios` (about 50 MB of temporaries).
+_CHECK_CHUNK = 262_144
+
+
+def _fold(largest: dict, ratios: dict) -> None:
+    """Raise each entry of ``largest`` to the largest of the arrays in ``ratios``."""
+    for key, value in ratios.items():
+        largest[key] = max(largest[key], float(np.max(value)))
 
 
 def _segment_times(breaks: np.ndarray, segments: np.ndarray, per_segment: int) -> np.ndarray:
