@@ -4,7 +4,7 @@ Paths of 100, 1 000 and 20 000 poses 5 cm apart along a sine (5 m to 1 km) are t
 TurtleBot3 Burger's limits (``a_max`` 0.5 m/s^2, 0.9 of each limit), each case in its own child
 process (so that its peak resident memory is its own) after a warm-up call (imports, TOPP-RA's
 first use); the baseline, timed in the same child, is ``trajectories.waypoints`` through the
-same points at a constant speed (the untimed spline, no limits). A path at ``MAX_PATH_POINTS``
+same points at a constant speed (the untimed spline, no limits). A path at ``MAX_PLAN_POSES``
 (5 km) is refused by the segment cap: the time and memory spent before the refusal are measured
 too. Prints a table and stores it under ``"from_path"`` in ``out/bench/results.json``
 (``--record``: the tracked ``bench/results.json``).
@@ -77,9 +77,9 @@ def main(argv=None) -> int:
     parser.add_argument("--repeat", type=int, default=3)
     add_output_arguments(parser)
     args = parser.parse_args(argv)
-    from flatrack.core.limits import MAX_PATH_POINTS
+    from flatrack.core.limits import MAX_PLAN_POSES
 
-    cases = [_run_child(n, args.repeat) for n in SIZES] + [_run_child(MAX_PATH_POINTS, 1)]
+    cases = [_run_child(n, args.repeat) for n in SIZES] + [_run_child(MAX_PLAN_POSES, 1)]
     print("| poses | length [m] | from_path [s] | waypoints [s] | ratio | segments | peak RSS [MB] |")
     print("|---|---|---|---|---|---|---|")
     for c in cases:

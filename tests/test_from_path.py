@@ -17,7 +17,7 @@ import pytest
 import flatrack
 from flatrack import trajectories as tr
 from flatrack.core.law import Limits
-from flatrack.core.limits import MAX_PATH_POINTS
+from flatrack.core.limits import MAX_PLAN_POSES
 from flatrack.core.robot import DifferentialDrive
 from flatrack.errors import FlatrackError
 
@@ -327,7 +327,7 @@ def test_huge_point_count_is_refused_before_any_work():
     with pytest.raises(FlatrackError, match="more than the cap of 1e5"):
         tr.from_path(Huge(), TB3, TB3_LIMITS)
     with pytest.raises(FlatrackError, match="more than the cap"):
-        tr.from_path(np.zeros((MAX_PATH_POINTS + 1, 2)), TB3, TB3_LIMITS)
+        tr.from_path(np.zeros((MAX_PLAN_POSES + 1, 2)), TB3, TB3_LIMITS)
 
 
 @pytest.mark.parametrize("options, match", [

@@ -11,7 +11,7 @@ import pytest
 
 import flatrack
 from flatrack.apps import cli
-from flatrack.core.limits import MAX_PATH_POINTS
+from flatrack.core.limits import MAX_PLAN_POSES
 from flatrack.errors import ScenarioError
 
 pytest.importorskip("toppra")
@@ -127,10 +127,10 @@ def test_bad_path_scenarios_are_one_line_exit_2(tmp_path, capsys, trajectory, ro
 
 
 def test_huge_point_counts_are_refused_before_any_work(tmp_path):
-    many = "[" + ", ".join(f"[{k}.0, 0.0]" for k in range(MAX_PATH_POINTS + 1)) + "]"
+    many = "[" + ", ".join(f"[{k}.0, 0.0]" for k in range(MAX_PLAN_POSES + 1)) + "]"
     with pytest.raises(ScenarioError, match="trajectory.points: has 100001 points, more than the cap of 1e5"):
         flatrack.load_scenario(write(tmp_path, scenario_text(f"points = {many}")))
-    rows = "x,y\n" + "".join(f"{k},0\n" for k in range(MAX_PATH_POINTS + 1))
+    rows = "x,y\n" + "".join(f"{k},0\n" for k in range(MAX_PLAN_POSES + 1))
     (tmp_path / "big.csv").write_text(rows)
     with pytest.raises(ScenarioError, match="trajectory.file: .*more than 100000 rows"):
         flatrack.load_scenario(write(tmp_path, scenario_text('file = "big.csv"')))

@@ -43,7 +43,7 @@ import math
 import numpy as np
 
 from flatrack.core.law import Limits
-from flatrack.core.limits import MAX_PATH_POINTS, MAX_PATH_SEGMENTS, count_text
+from flatrack.core.limits import MAX_PATH_SEGMENTS, MAX_PLAN_POSES, count_text
 from flatrack.core.robot import DifferentialDrive, wheel_speeds
 from flatrack.errors import FlatrackError
 from flatrack.extras import require
@@ -75,9 +75,9 @@ def _points(points, max_abs: float) -> tuple[np.ndarray, np.ndarray | None]:
     count = len(points) if hasattr(points, "__len__") else None
     if count is None:
         raise FlatrackError("from_path: points must be a sequence of [x, y] or [x, y, heading]")
-    if count > MAX_PATH_POINTS:
+    if count > MAX_PLAN_POSES:
         raise FlatrackError(f"from_path: {count_text(count)} points, more than the cap of "
-                            f"{count_text(MAX_PATH_POINTS)} (flatrack.core.limits.MAX_PATH_POINTS)")
+                            f"{count_text(MAX_PLAN_POSES)} (flatrack.core.limits.MAX_PLAN_POSES)")
     try:
         pts = np.asarray(points, dtype=float)
     except (TypeError, ValueError):

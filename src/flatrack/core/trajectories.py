@@ -593,7 +593,7 @@ def from_path(points, robot, limits, *, headings: str = "ignore", tolerance: flo
     Parameters
     ----------
     points : sequence of (x, y) or (x, y, heading), shape (N, 2) or (N, 3)
-        Poses in the world frame (m, m, rad CCW from +x), 2 <= N <= ``MAX_PATH_POINTS``,
+        Poses in the world frame (m, m, rad CCW from +x), 2 <= N <= ``MAX_PLAN_POSES``,
         consecutive points at least 1e-6 m apart, every value finite; e.g. the poses of a Nav2
         ``nav_msgs/Path`` (about 5 cm apart).
     robot : flatrack.core.robot.DifferentialDrive
@@ -631,7 +631,7 @@ def from_path(points, robot, limits, *, headings: str = "ignore", tolerance: flo
     ------
     FlatrackError
         One line for unusable input: fewer than two points, coinciding consecutive points,
-        non-finite values or values beyond ``REFERENCE_MAX``, more than ``MAX_PATH_POINTS``
+        non-finite values or values beyond ``REFERENCE_MAX``, more than ``MAX_PLAN_POSES``
         points, missing limits (``None``, an infinite ``a_max``, no finite speed limit), a path
         that reverses (a cusp or a near reversal), or a timing that would need more than ``MAX_PATH_SEGMENTS``
         segments; ``MissingExtraError`` without toppra.

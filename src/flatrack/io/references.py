@@ -16,7 +16,7 @@ import numpy as np
 
 from flatrack.core.trajectories import (PiecewisePolynomialTrajectory, SymbolicTrajectory, from_samples,
                                         time_symbol, with_spec)
-from flatrack.core.limits import MAX_PATH_POINTS
+from flatrack.core.limits import MAX_PLAN_POSES
 from flatrack.core.symbolic import derivatives
 from flatrack.errors import ExpressionError, FlatrackError
 from flatrack.io.files import CSV_MAX_BYTES, read_text
@@ -123,11 +123,11 @@ def path_points_from_csv(path: str | Path) -> np.ndarray:
     """The poses of an untimed path from a CSV file with a header ``x,y`` and optionally ``heading``
     (m, m, rad CCW from +x, world frame), for :func:`flatrack.core.trajectories.from_path`.
 
-    Read by :func:`read_csv_columns` with at most :data:`flatrack.core.limits.MAX_PATH_POINTS` rows.
+    Read by :func:`read_csv_columns` with at most :data:`flatrack.core.limits.MAX_PLAN_POSES` rows.
 
     Returns
     -------
     ndarray, shape (N, 2) or (N, 3)
     """
-    data, _ = read_csv_columns(path, ("x", "y"), optional=("heading",), max_rows=MAX_PATH_POINTS)
+    data, _ = read_csv_columns(path, ("x", "y"), optional=("heading",), max_rows=MAX_PLAN_POSES)
     return data

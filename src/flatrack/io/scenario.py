@@ -25,7 +25,7 @@ from typing import Any
 from flatrack.core import trajectories as tr
 from flatrack.core.gains import Gains
 from flatrack.core.law import ControllerConfig, Limits
-from flatrack.core.limits import MAX_PATH_POINTS, count_text
+from flatrack.core.limits import MAX_PLAN_POSES, count_text
 from flatrack.core.parameters import param, read_table
 from flatrack.core.path_timing import HEADINGS
 from flatrack.core.robot import ROBOT_PRESETS, DifferentialDrive, robot_preset
@@ -34,10 +34,11 @@ from flatrack.extras import MissingExtraError, require
 from flatrack.io.robust_sections import parse_calibration, parse_outer_loop
 from flatrack.io.plant_section import parse_plant
 from flatrack.io.sensing_sections import parse_sensing
+from flatrack.io.tune_section import parse_tune
 from flatrack.io.tables import POLE_MAX, Section, is_finite_number, read_toml, show_value
 from flatrack.simulation.scenario import InitialState, MetricSettings, Scenario, SimulationSettings
 
-__all__ = ["load_scenario", "scenario_from_dict", "TRAJECTORY_KINDS", "ModelParser"]
+__all__ = ["load_scenario", "scenario_from_dict", "robot_controller", "TRAJECTORY_KINDS", "ModelParser"]
 
 TRAJECTORY_KINDS = ("sinusoid", "figure_eight", "superellipse", "polynomial", "circle",
                     "waypoints", "expression", "csv", "path")
@@ -116,9 +117,9 @@ def _path_points(sec: Section) -> list:
     raw = sec.raw("points")
     if not isinstance(raw, list) or len(raw) < 2:
         raise sec.error("points", "must be a list of at least two [x, y] or [x, y, heading] entries")
-    if len(raw) > MAX_PATH_POINTS:
+    if len(raw) > MAX_PLAN_POSES:
         raise sec.error("points", f"has {count_text(len(raw))} points, more than the cap of "
-                                  f"{count_text(MAX_PATH_POINTS)}")
+                                  f"{count_text(MAX_PLAN_POSES)}")
     width = len(raw[0]) if isinstance(raw[0], list) else 0
     for i, p in enumerate(raw):
         if not isinstance(p, list) or len(p) not in (2, 3) or len(p) != width or \
@@ -238,6 +239,30 @@ def _robot_geometry(rob: Section) -> DifferentialDrive:
                              track_width=param("robot.track_width").read(rob))
 
 
+def _robot_limits(rob: Section) -> dict:
+    """The ``[robot]`` limits (m/s, rad/s, m/s^2, rad/s) by name: given ones, else the preset's, else none."""
+    # A preset brings its documented limits (a robot's geometry without its limits commands
+    # wheel speeds it cannot reach); a limit given in [robot] overrides the preset's.
+    preset = robot_preset(rob.string("preset")) if rob.has("preset") else None
+    return {k: param(f"robot.{k}").read(rob) if preset is None or rob.has(k) else getattr(preset, k)
+            for k in ("v_max", "omega_max", "a_max", "wheel_speed_max")}
+
+
+def _controller_config(ctl: Section, robot: DifferentialDrive, lim: dict) -> ControllerConfig:
+    """The ``[controller]`` gains, direction, eps and integral bound with the robot and its limits."""
+    gains = _gains(ctl)
+    limits = Limits(**lim, integral_max=param("controller.integral_max").read(ctl))
+    return ControllerConfig(gains=gains, robot=robot, direction=param("controller.direction").read(ctl),
+                            eps=param("controller.eps").read(ctl), limits=limits)
+
+
+def robot_controller(rob: Section, ctl: Section) -> ControllerConfig:
+    """A :class:`ControllerConfig` from a ``[robot]`` table (geometry or preset, limits; no model, no
+    initial state) and a ``[controller]`` table (gains, direction, eps, integral bound), read as a
+    scenario's are; the caller finishes both sections (they may hold keys of its own)."""
+    return _controller_config(ctl, _robot_geometry(rob), _robot_limits(rob))
+
+
 def _simulation(sec: Section) -> SimulationSettings:
     settings = SimulationSettings(**read_table(sec, "simulation"))
     sec.finish()
@@ -283,19 +308,11 @@ def scenario_from_dict(data: Mapping, source: str = "<dict>", base_dir: Path | N
         init = rob.table("initial", {})
         initial = InitialState(**read_table(init, "robot.initial"))
         init.finish()
-        robot = _robot_geometry(rob)
-        # A preset brings its documented limits (a robot's geometry without its limits commands
-        # wheel speeds it cannot reach); a limit given in [robot] overrides the preset's.
-        preset = robot_preset(rob.string("preset")) if rob.has("preset") else None
-        lim = {k: param(f"robot.{k}").read(rob) if preset is None or rob.has(k) else getattr(preset, k)
-               for k in ("v_max", "omega_max", "a_max", "wheel_speed_max")}
+        robot, lim = _robot_geometry(rob), _robot_limits(rob)
     rob.finish()
 
     ctl = top.table("controller")
-    gains = _gains(ctl)
-    limits = Limits(**lim, integral_max=param("controller.integral_max").read(ctl))
-    controller = ControllerConfig(gains=gains, robot=robot, direction=param("controller.direction").read(ctl),
-                                  eps=param("controller.eps").read(ctl), limits=limits)
+    controller = _controller_config(ctl, robot, lim)
     velocity = param("controller.velocity").read(ctl)
     outer_loop = parse_outer_loop(ctl)
     ctl.finish()
@@ -332,10 +349,11 @@ def scenario_from_dict(data: Mapping, source: str = "<dict>", base_dir: Path | N
                                                        "encoders)")
         sensing = replace(sensing, calibration=calibration)
     plant, controller, simulation = parse_plant(top, controller, simulation, sensing)
+    tune = parse_tune(top)
     top.finish()
     return _build(source, name=name, trajectory=trajectory, initial=initial, controller=controller,
                   simulation=simulation, metrics=metrics, sensing=sensing, model=model, plant=plant,
-                  outer_loop=outer_loop, raw=dict(data))
+                  outer_loop=outer_loop, tune=tune, raw=dict(data))
 
 
 def load_scenario(path: str | Path, *, parse_model: ModelParser | None = None) -> Scenario:
