@@ -317,7 +317,7 @@ def scenario_from_dict(data: Mapping, source: str = "<dict>", base_dir: Path | N
     outer_loop = parse_outer_loop(ctl)
     ctl.finish()
     if timed_path:
-        trajectory = _trajectory(trajectory_table, robot, limits)
+        trajectory = _trajectory(trajectory_table, robot, controller.limits)
 
     simulation = _simulation(top.table("simulation", {}))
     if timed_path and not top.table("simulation", {}).has("duration"):
