@@ -8,6 +8,7 @@ A comparison file (TOML) names scenarios, built-in controllers and seeds::
     rate_hz = 50.0                           # loop rate (see below)
     substeps = 10                            # RK4 plant steps per loop period (scenarios without sensors)
     lost_m = 0.5                             # failure threshold, m (see below)
+    backend = "python"                       # or "c" (see below; --backend overrides it)
     controllers = ["flatness", "kanayama", { name = "nmpc", solver = "sqp" },
                    { name = "flatness", label = "flatness a=2", a = 2.0 }]
 
@@ -25,8 +26,8 @@ limits and reference. Scenarios without sensor sections run through
 50 Hz; a ``sampled`` scenario keeps its own rate unless the file gives
 ``rate_hz``), scenarios with them through
 :func:`flatrack.simulation.sensing.loop.simulate_batch` at their own loop rates
-(ideal-sensor scenarios without an inner rate at ``rate_hz``). With ``--backend c``
-(``compare(..., backend="c")``) a run the C core covers (:func:`c_capable`: no sensing, no plant, a
+(ideal-sensor scenarios without an inner rate at ``rate_hz``). With ``backend = "c"`` (the
+shipped suites set it), ``--backend c`` or ``compare(..., backend="c")`` a run the C core covers (:func:`c_capable`: no sensing, no plant, a
 native reference, a plain flatness tracker or closed-form peer) runs in C instead; every other run
 in Python, and each row's ``backend`` says which. A C step equals the Python one to ~1e-14, and the
 figures agree to 1e-9 relative where the closed loop does not amplify that; a loop that saturates
@@ -157,12 +158,11 @@ class ComparePlan:
         return list(self.controllers) + self.family_entries
 
     def spec(self):
-        """The sweep the comparison runs: one point per (scenario, controller), heavy controllers first."""
+        """The sweep the comparison runs: one point per (scenario, controller), costly controllers first."""
         from flatrack.apps.sweep.spec import SweepSpec  # noqa: PLC0415
 
-        heavy = {"nmpc": 0, "mppi": 0}
         pairs = [(s, c) for s in self.scenarios for c in self.all_controllers]
-        pairs.sort(key=lambda sc: heavy.get(sc[1].name, 1))
+        pairs.sort(key=lambda sc: 0 if sc[1].name in COSTLY_CONTROLLERS else 1)
         points = [{"scenario": s.label, "controller": c.label,
                    "options": json.dumps(c.options, sort_keys=True, default=str)} for s, c in pairs]
         base = {"compare": {"rate_hz": self.rate_hz, "substeps": self.substeps, "lost_m": self.lost_m,
@@ -210,6 +210,12 @@ class ComparePlan:
 #: (geometric, so 1 is one of them: the default gains, 16 others around them).
 PARETO_POINTS = 17
 PARETO_SCALES = (0.25, 4.0)
+#: The built-in controllers whose runs cost far more than a closed-form law's (an optimisation or
+#: 1000 sampled rollouts per step, 10-50x a closed-form run): they run first, and in the Pareto mode
+#: their fronts are coarser, :data:`COARSE_POINTS` of the scalings (see :meth:`ParetoSpec.scales_of`).
+COSTLY_CONTROLLERS = ("nmpc", "mppi")
+#: Gain points of a costly controller's front: 5 of the default 17 scalings (every 4th: 1/4, 1/2, 1, 2, 4).
+COARSE_POINTS = 5
 
 
 def _scale_tuple(value, factor: float):
@@ -290,7 +296,8 @@ class ParetoSpec:
     """The Pareto mode of a comparison: each named controller over a family of gain scalings.
 
     ``points`` bandwidth scalings, geometric from ``min_scale`` to ``max_scale`` (with an odd
-    count and a symmetric span, 1, the defaults, is one of them); ``controllers``: the labels of
+    count and a symmetric span, 1, the defaults, is one of them; the costly controllers, NMPC and
+    MPPI, get :data:`COARSE_POINTS` of them, :meth:`scales_of`); ``controllers``: the labels of
     the default-gain entries that get a family (empty: every built-in one).
     """
 
@@ -307,13 +314,24 @@ class ParetoSpec:
             return np.array([self.min_scale])
         return np.geomspace(self.min_scale, self.max_scale, self.points)
 
+    def scales_of(self, name: str):
+        """The scalings of built-in controller ``name``'s family: all of :meth:`scales`, or for one of
+        :data:`COSTLY_CONTROLLERS` :data:`COARSE_POINTS` of them evenly spread over their indices
+        (the ends kept; with the default 17, every 4th, so 1, the defaults, is one of them)."""
+        import numpy as np  # noqa: PLC0415
+
+        scales = self.scales()
+        if name not in COSTLY_CONTROLLERS or len(scales) <= COARSE_POINTS:
+            return scales
+        return scales[np.unique(np.round(np.linspace(0, len(scales) - 1, COARSE_POINTS)).astype(int))]
+
     def entries(self, controllers) -> list:
         """The gain-scaled variants of ``controllers`` (the scale-1 point is the default entry itself)."""
         out = []
         for c in controllers:
             if c.name is None or (self.controllers and c.label not in self.controllers):
                 continue
-            for s in self.scales():
+            for s in self.scales_of(c.name):
                 s = float(s)
                 if math.isclose(s, 1.0, rel_tol=1e-12):
                     continue
@@ -323,10 +341,11 @@ class ParetoSpec:
 
     def variants(self, controllers) -> int:
         """How many entries :meth:`entries` makes for ``controllers``, counted without making them."""
-        scaled = sum(1 for s in self.scales() if not math.isclose(float(s), 1.0, rel_tol=1e-12))
-        families = sum(1 for c in controllers if c.name is not None and
-                       (not self.controllers or c.label in self.controllers))
-        return families * scaled
+        def scaled(name: str) -> int:
+            return sum(1 for s in self.scales_of(name) if not math.isclose(float(s), 1.0, rel_tol=1e-12))
+
+        return sum(scaled(c.name) for c in controllers if c.name is not None and
+                   (not self.controllers or c.label in self.controllers))
 
     def runs(self, plan) -> int:
         """Runs of the whole comparison with this Pareto mode."""
@@ -486,6 +505,7 @@ def compare_from_dict(data: dict, source: str = "<dict>", base_dir: Path | None 
     substeps = top.number("substeps", DEFAULT_SUBSTEPS, lo=1, hi=MAX_SUBSTEPS, integer=True)
     lost_m = top.number("lost_m", DEFAULT_LOST_M, positive=True)
     plots = top.boolean("plots", True)
+    backend = top.string("backend", "python", choices=BACKENDS)
     raw_pareto = top.raw("pareto", None)
     raw_controllers = top.raw("controllers")
     if not isinstance(raw_controllers, list) or not raw_controllers:
@@ -504,7 +524,8 @@ def compare_from_dict(data: dict, source: str = "<dict>", base_dir: Path | None 
     _check_counts(source, len(found), len(entries), len(seeds), variants)   # before anything is loaded or built
     scenarios = _load_scenarios(found, source)
     plan = ComparePlan(name=name, source=source, scenarios=scenarios, controllers=[], seeds=seeds,
-                       rate_hz=rate_hz, substeps=substeps, lost_m=lost_m, plots=plots, description=description)
+                       rate_hz=rate_hz, substeps=substeps, lost_m=lost_m, plots=plots, description=description,
+                       backend=backend)
     _check_loops(plan)
     first, dt = plan.loop_settings(scenarios[0].load())
     for i, entry in enumerate(entries):
@@ -552,8 +573,35 @@ def load_compare(path_or_suite: str | Path) -> ComparePlan:
 # --------------------------------------------------------------------------- one run
 
 
+#: The fields of a command that move the plant.
+_COMMAND_FIELDS = ("v", "omega", "wheel_left", "wheel_right")
+
+
+def _finite_command(command) -> bool:
+    """Whether every field of ``command`` that moves the plant is finite (floats, or arrays of a batch)."""
+    try:
+        return all(math.isfinite(getattr(command, k)) for k in _COMMAND_FIELDS)
+    except TypeError:                       # a batch: arrays (R,)
+        import numpy as np  # noqa: PLC0415
+
+        return all(bool(np.all(np.isfinite(getattr(command, k)))) for k in _COMMAND_FIELDS)
+
+
+class NonFiniteCommand(ArithmeticError):
+    """A controller's command is not finite: its run stops there, as that controller's ``non-finite`` failure."""
+
+    def __init__(self, message: str, t: float):
+        super().__init__(message)
+        self.t = t
+
+
 class TimedController:
-    """A controller whose every :meth:`step` is timed (``time.perf_counter_ns``); the interface passes through."""
+    """A controller whose every :meth:`step` is timed (``time.perf_counter_ns``); the interface passes through.
+
+    A command whose speed, turn rate or wheel speeds are not finite raises :class:`NonFiniteCommand`
+    before the plant moves: the controller failed, not the plant or the sensors (whose next
+    measurement would otherwise be the first thing to refuse the NaN).
+    """
 
     def __init__(self, inner):
         self.inner = inner
@@ -568,6 +616,12 @@ class TimedController:
         started = time.perf_counter_ns()
         command = self.inner.step(t, measurement, outer_update=outer_update)
         self.step_ns.append(time.perf_counter_ns() - started)
+        if not _finite_command(command):
+            import numpy as np  # noqa: PLC0415
+
+            values = {k: np.ravel(getattr(command, k)) for k in _COMMAND_FIELDS}
+            shown = ", ".join(f"{k} = {v[~np.isfinite(v)][0]}" for k, v in values.items() if not np.all(np.isfinite(v)))
+            raise NonFiniteCommand(f"{self.name}: non-finite command at t = {float(t):g} s ({shown})", float(t))
         return command
 
     @property
@@ -722,7 +776,18 @@ def run_one(plan: ComparePlan, scenario, dt: float, entry: ControllerEntry, seed
         row["backend"] = "c"
         return row, series
     timed = TimedController(controller)
-    series, base = _series(scenario, timed)
+    try:
+        series, base = _series(scenario, timed)
+    except NonFiniteCommand as exc:
+        import numpy as np  # noqa: PLC0415
+
+        # The run ends at the controller's first non-finite command: its figures are those of a
+        # non-finite series (NaN), its failure "non-finite", and no series is stored.
+        stop = {k: np.array([0.0, exc.t]) if k == "t" else np.full(2, math.nan)
+                for k in ("t", "x", "y", "theta", "x_ref", "y_ref", "ax_ref", "ay_ref", "v", "omega")}
+        row = run_metrics(stop, {}, timed.step_ns, plan.lost_m)
+        row.update(backend="python", failure_detail=str(exc)[:500])
+        return row, None
     row = run_metrics(series, base, timed.step_ns, plan.lost_m)
     row["backend"] = "python"
     diagnostics = getattr(timed.inner, "diagnostics", None)
@@ -756,7 +821,7 @@ def run_points(plan: ComparePlan, out_dir: str, params: dict, runs: list[tuple])
         except Exception as exc:  # noqa: BLE001
             rows.append(_error_row(run, head, exc, time.perf_counter() - started))
             continue
-        if seed == plan.seeds[0]:
+        if seed == plan.seeds[0] and series is not None:
             _store_series(Path(out_dir) / "series", rid, series)
         rows.append({"run_index": index, "run_id": rid, "point": point, "seed": seed, "status": "ok", "error": "",
                      "elapsed_s": time.perf_counter() - started, "loop_period_s": dt, **head, **metrics})
@@ -963,15 +1028,18 @@ def _set_pareto(plan: ComparePlan, spec: ParetoSpec, source: str) -> None:
 
 
 def _handler(args) -> int:
-    from flatrack.apps.cli_common import check_workers  # noqa: PLC0415
+    from flatrack.apps.cli_common import check_scheduler, check_workers, no_run_finished  # noqa: PLC0415
+    from flatrack.apps.tasks import TaskError  # noqa: PLC0415
 
     check_workers(args.workers)
+    check_scheduler(args.scheduler)
     plan = load_compare(args.compare)
     if args.no_plots:
         plan.plots = False
     if args.pareto and plan.pareto is None:
         _set_pareto(plan, ParetoSpec(), plan.source)
-    plan.backend = check_backend(args.backend)
+    if args.backend is not None:
+        plan.backend = check_backend(args.backend)
 
     def say(message: str) -> None:
         if not args.quiet:
@@ -991,6 +1059,9 @@ def _handler(args) -> int:
     if plan.backend == "c":
         say(f"backend c: {c_runs(outcome.table)} of {len(outcome.table)} runs ran in C, the rest in Python")
     say(f"report: {outcome.report}; table: {outcome.results}")
+    nothing = no_run_finished(plan.source, outcome.table, "comparison", outcome.report)
+    if nothing:
+        raise TaskError(nothing)
     return 0
 
 
@@ -1011,10 +1082,12 @@ def register(subparsers) -> None:
     p.add_argument("--retry-failed", action="store_true", help="rerun the runs stored as failed")
     p.add_argument("--pareto", action="store_true",
                    help="Pareto mode: each controller over 17 scalings of its gains (1/4 to 4; a [pareto] table in "
-                        "the file sets them), error against effort and peak acceleration, the fronts and who wins where")
-    p.add_argument("--backend", default="python", choices=BACKENDS,
-                   help="c: runs whose controller has a C twin (kanayama, ramsete, feedforward, pure_pursuit, "
-                        "ltv_lqr) on scenarios without sensors or plant run in C; the rest in Python (default python)")
+                        "the file sets them; nmpc and mppi over 5 of them), error against effort and peak acceleration, "
+                        "the fronts and who wins where")
+    p.add_argument("--backend", default=None, choices=BACKENDS,
+                   help="c: runs whose controller has a C twin (flatness, kanayama, ramsete, feedforward, "
+                        "pure_pursuit, ltv_lqr) on scenarios without sensors or plant run in C; the rest in Python "
+                        "(default: the file's backend key, else python)")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--quiet", "-q", action="store_true", help="print nothing on success")
