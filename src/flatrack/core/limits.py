@@ -18,7 +18,8 @@ __all__ = ["MAX_SAMPLES_PER_RUN", "MAX_BATCH_STEPS", "MAX_SWEEP_RUNS", "MAX_VALU
            "MAX_THREADS",
            "MAX_PHYSICS_STEPS_PER_PERIOD", "MAX_PHYSICS_STEPS_PER_RUN", "MAX_PURSUIT_SAMPLES", "MAX_HORIZON",
            "MAX_GAIN_TABLE", "MAX_SOLVER_ITERATIONS", "check_threads", "MAX_BAG_BYTES",
-           "MAX_BAG_CHUNK_BYTES", "MAX_BAG_MESSAGES", "MAX_BAG_JOINTS", "MAX_BAG_CHANNEL_BYTES", "MAX_BAG_SUMMARY_BYTES"]
+           "MAX_BAG_CHUNK_BYTES", "MAX_BAG_MESSAGES", "MAX_BAG_JOINTS", "MAX_BAG_CHANNEL_BYTES", "MAX_BAG_SUMMARY_BYTES",
+           "MAX_PATH_SEGMENTS"]
 
 #: Output samples of one run (``duration * output_rate_hz``) and controller steps of one
 #: sampled run (``duration * rate_hz``; the inner-loop steps of a sensor-based run). At the
@@ -74,8 +75,16 @@ MAX_BAG_CHANNEL_BYTES = 1024 ** 2
 MAX_BAG_SUMMARY_BYTES = 16 * 1024 ** 2
 
 #: Poses of one nav_msgs/Path plan the ROS 2 node times (a larger one is refused and counted):
-#: 1e5 poses are 5 km of path at a planner's usual 5 cm spacing.
+#: 1e5 poses are 5 km of path at a planner's usual 5 cm spacing. The same cap bounds the points of
+#: ``trajectories.from_path`` and of ``[trajectory] kind = "path"``: at the cap the work before the
+#: segment count is known (the curve, TOPP-RA on its largest grid of 20 001 points) takes about 4 s
+#: and 0.26 GB (bench/bench_from_path.py).
 MAX_PLAN_POSES = 100_000
+
+#: Cubic segments of the timed reference ``trajectories.from_path`` builds (counted from the timing
+#: before the spline is made). Near the cap (1.5e5 segments: a 1 km path at TurtleBot3 speeds) a
+#: timing takes about 10 s and 0.21 GB (bench/bench_from_path.py).
+MAX_PATH_SEGMENTS = 200_000
 
 #: Rollout steps of one MPPI control step (``samples x horizon x iterations``; the C core's
 #: FTK_MAX_MPPI_ROLLOUT_STEPS bounds one iteration's ``samples x horizon`` by the same number). At the

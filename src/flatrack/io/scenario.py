@@ -16,6 +16,7 @@ passes the synthesis front end's), so this module depends on no layer above it.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping
 from dataclasses import replace
 from pathlib import Path
@@ -24,10 +25,12 @@ from typing import Any
 from flatrack.core import trajectories as tr
 from flatrack.core.gains import Gains
 from flatrack.core.law import ControllerConfig, Limits
+from flatrack.core.limits import MAX_PLAN_POSES, count_text
 from flatrack.core.parameters import param, read_table
+from flatrack.core.path_timing import HEADINGS
 from flatrack.core.robot import ROBOT_PRESETS, DifferentialDrive, robot_preset
 from flatrack.errors import FlatrackError, ScenarioError
-from flatrack.extras import MissingExtraError
+from flatrack.extras import MissingExtraError, require
 from flatrack.io.robust_sections import parse_calibration, parse_outer_loop
 from flatrack.io.plant_section import parse_plant
 from flatrack.io.sensing_sections import parse_sensing
@@ -38,7 +41,7 @@ from flatrack.simulation.scenario import InitialState, MetricSettings, Scenario,
 __all__ = ["load_scenario", "scenario_from_dict", "robot_controller", "TRAJECTORY_KINDS", "ModelParser"]
 
 TRAJECTORY_KINDS = ("sinusoid", "figure_eight", "superellipse", "polynomial", "circle",
-                    "waypoints", "expression", "csv")
+                    "waypoints", "expression", "csv", "path")
 
 #: Reads the model keys of a ``[robot]`` table (``model``, ``model_params``, ``model_initial``).
 ModelParser = Callable[[Section], Any]
@@ -100,8 +103,53 @@ def _csv(sec: Section) -> tr.Trajectory:
         raise sec.error("file", str(exc)) from None
 
 
-def _trajectory(sec: Section) -> tr.Trajectory:
-    """The ``[trajectory]`` table: only the keys given reach the factory, which holds the defaults."""
+def _path_points(sec: Section) -> list:
+    """``points`` (inline [x, y] or [x, y, heading]) or ``file`` (a CSV of x, y[, heading]) of a path."""
+    from flatrack.io import references  # noqa: PLC0415
+
+    if sec.has("points") == sec.has("file"):
+        raise sec.error("points", "give exactly one of points (a list of [x, y] or [x, y, heading]) or file (CSV)")
+    if sec.has("file"):
+        try:
+            return references.path_points_from_csv(sec.path("file"))
+        except FlatrackError as exc:
+            raise sec.error("file", str(exc)) from None
+    raw = sec.raw("points")
+    if not isinstance(raw, list) or len(raw) < 2:
+        raise sec.error("points", "must be a list of at least two [x, y] or [x, y, heading] entries")
+    if len(raw) > MAX_PLAN_POSES:
+        raise sec.error("points", f"has {count_text(len(raw))} points, more than the cap of "
+                                  f"{count_text(MAX_PLAN_POSES)}")
+    width = len(raw[0]) if isinstance(raw[0], list) else 0
+    for i, p in enumerate(raw):
+        if not isinstance(p, list) or len(p) not in (2, 3) or len(p) != width or \
+                not all(is_finite_number(c) for c in p):
+            raise sec.error(f"points[{i}]", f"must be [x, y] or [x, y, heading] like points[0], with finite "
+                                            f"numbers (|c| <= 1e9), got {show_value(p)}")
+    return raw
+
+
+def _path(sec: Section, robot: DifferentialDrive, limits: Limits) -> tr.Trajectory:
+    """A ``kind = "path"`` table, timed under the robot's geometry and limits (of ``[robot]``)."""
+    # TOPP-RA before the keys are read: a missing extra is its own one-line error.
+    require("toppra", feature='[trajectory] kind = "path"')
+    points = _path_points(sec)
+    options = _given(sec, ("tolerance", "lateral_accel_max", "limit_fraction", "smoothing_window"),
+                     tolerance={"lo": 0.0, "hi": 1e3}, lateral_accel_max={"positive": True, "allow_inf": True},
+                     limit_fraction={"positive": True, "hi": 1.0},
+                     smoothing_window={"positive": True, "hi": 1.0})
+    headings = sec.string("headings", None, choices=HEADINGS)
+    traj = tr.from_path(points, robot, limits, **options, **({} if headings is None else {"headings": headings}))
+    if sec.has("file"):
+        traj.spec["file"] = str(sec.path("file"))
+    return traj
+
+
+def _trajectory(sec: Section, robot: DifferentialDrive | None = None, limits: Limits | None = None) -> tr.Trajectory:
+    """The ``[trajectory]`` table: only the keys given reach the factory, which holds the defaults.
+
+    ``robot`` and ``limits`` are those of ``[robot]``, for ``kind = "path"`` (timed under them).
+    """
     kind = sec.string("kind", choices=TRAJECTORY_KINDS)
     try:
         if kind == "sinusoid":
@@ -124,6 +172,8 @@ def _trajectory(sec: Section) -> tr.Trajectory:
             traj = _waypoints(sec)
         elif kind == "expression":
             traj = _expression(sec)
+        elif kind == "path":
+            traj = _path(sec, robot, limits)
         else:
             traj = _csv(sec)
     except (ScenarioError, MissingExtraError):
@@ -238,7 +288,10 @@ def scenario_from_dict(data: Mapping, source: str = "<dict>", base_dir: Path | N
     top = Section(source, "", data, base_dir)
     name = top.string("name", Path(source).stem if source != "<dict>" else "scenario")
     top.string("description", "")
-    trajectory = _trajectory(top.table("trajectory"))
+    trajectory_table = top.table("trajectory")
+    # A path is timed under the robot's limits: read once [robot] is.
+    timed_path = trajectory_table.raw("kind", None) == "path"
+    trajectory = None if timed_path else _trajectory(trajectory_table)
 
     rob = top.table("robot", {})
     model = None
@@ -263,9 +316,19 @@ def scenario_from_dict(data: Mapping, source: str = "<dict>", base_dir: Path | N
     velocity = param("controller.velocity").read(ctl)
     outer_loop = parse_outer_loop(ctl)
     ctl.finish()
+    if timed_path:
+        trajectory = _trajectory(trajectory_table, robot, controller.limits)
 
     simulation = _simulation(top.table("simulation", {}))
-    bad = tr.first_nonfinite(trajectory, simulation.duration)
+    if timed_path and not top.table("simulation", {}).has("duration"):
+        # The whole path, rest to rest, to its last sample time: a sample past the reference's end
+        # would be a step after it (the at_end rule), not a step on it.
+        rate = simulation.rate_hz if simulation.mode == "sampled" else simulation.output_rate_hz
+        simulation = replace(simulation, duration=math.floor(trajectory.t_span[1] * rate) / rate)
+    # Within the reference's span: a duration beyond it is refused by name (Scenario), not by the
+    # extrapolated polynomial growing past REFERENCE_MAX.
+    span = trajectory.t_span
+    bad = tr.first_nonfinite(trajectory, simulation.duration if span is None else min(simulation.duration, span[1]))
     if bad is not None:
         axis = "xy"[bad[1]]
         key = f"trajectory.{axis}" if axis in data["trajectory"] else "trajectory"
