@@ -21,8 +21,6 @@ import csv
 import time
 from pathlib import Path
 
-import numpy as np
-
 from flatrack.apps.cli_common import EXIT_OK, prepare_out
 from flatrack.safe_files import atomic_output
 
@@ -91,6 +89,7 @@ def handler(args) -> int:
 
 
 def _max_rms(diff: np.ndarray) -> tuple[float | None, float | None]:
+    import numpy as np  # noqa: PLC0415  (the command line imports this module: numpy only when used)
     diff = diff[np.isfinite(diff)]
     if diff.size == 0:
         return None, None
@@ -99,6 +98,7 @@ def _max_rms(diff: np.ndarray) -> tuple[float | None, float | None]:
 
 def replay_metrics(result) -> dict:
     """The metrics of ``replay.json`` (keys carry their unit; :data:`UNITS` lists them) for a ReplayResult."""
+    import numpy as np  # noqa: PLC0415  (the command line imports this module: numpy only when used)
     t, c = result.t, result.commands
     dt = np.append(np.diff(t), 0.0)       # each step's command holds until the next
     error = np.hypot(c["e_x"], c["e_y"])
@@ -146,6 +146,7 @@ def _write_metrics(metrics: dict, path: Path) -> Path:
 def plot_replay(result, out: Path, title: str) -> list[Path]:
     """``replay_commands.png`` (v, omega: replayed solid, recorded dashed) and ``replay_path.png`` (the
     odometry path on the reference, equal axes, m) in ``out``; ``title`` is shown as typed."""
+    import numpy as np  # noqa: PLC0415  (the command line imports this module: numpy only when used)
     from flatrack.apps.plotting import FigureData, new_figure, plain_text, plot_path, save_figure  # noqa: PLC0415
 
     c = result.commands
