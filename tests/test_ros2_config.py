@@ -158,3 +158,18 @@ def test_build_controller_needs_a_reference_for_the_path_source():
     from flatrack.core import trajectories
 
     assert isinstance(config.build_controller(trajectories.circle(radius=1.0, speed=0.1)), FlatnessController)
+
+
+def test_a_plan_with_repeated_poses_is_timed_as_the_plan_without_them():
+    # Nav2 repeats its goal pose; from_path refuses repeated points, so the node drops them first.
+    import numpy as np
+
+    from flatrack.ros2.node import plan_from_path
+
+    config = node_config_from_dict(BASE)
+    clean = np.column_stack([np.linspace(0.0, 1.0, 21), 0.2 * np.linspace(0.0, 1.0, 21) ** 2])
+    repeated = np.vstack([clean[:1], clean[:11], clean[10:11], clean[11:], clean[-1:], clean[-1:]])
+    a, b = plan_from_path(clean, config), plan_from_path(repeated, config)
+    assert a.t_span == pytest.approx(b.t_span, rel=1e-12)
+    t = np.linspace(*a.t_span, 50)
+    assert np.allclose(a.position(t), b.position(t), rtol=0, atol=1e-12)

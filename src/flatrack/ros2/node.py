@@ -56,10 +56,21 @@ def plan_from_path(points, config: NodeConfig) -> Trajectory:
     """A timed reference through a plan's points (array (N, 2), m, world frame) under the robot's limits.
 
     Uses :func:`flatrack.core.trajectories.from_path` (smooth, at rest at both ends, within
-    ``config.controller``'s speed, acceleration, turn-rate and wheel limits).
+    ``config.controller``'s speed, acceleration, turn-rate and wheel limits). A planner may repeat a
+    pose (Nav2 does at its goal): a point closer than ``path_timing.MIN_SPACING`` to the last one
+    kept is dropped here, since ``from_path`` refuses repeated points.
     """
-    from flatrack.core import trajectories  # noqa: PLC0415
+    import numpy as np  # noqa: PLC0415
 
+    from flatrack.core import path_timing, trajectories  # noqa: PLC0415
+
+    points = np.asarray(points, dtype=float)
+    if points.ndim == 2 and len(points) > 1 and np.all(np.isfinite(points)):
+        keep = [0]
+        for i in range(1, len(points)):
+            if np.hypot(*(points[i, :2] - points[keep[-1], :2])) >= path_timing.MIN_SPACING:
+                keep.append(i)
+        points = points[keep]
     return trajectories.from_path(points, config.controller.robot, config.controller.limits)
 
 
