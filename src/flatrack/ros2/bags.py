@@ -1029,22 +1029,45 @@ def replay(series: BagSeries, controller, *, velocity: str = "state", imu_headin
     if velocity not in ("state", "odometry"):
         raise FlatrackError(f"replay: velocity must be 'state' or 'odometry', got {velocity!r}")
     odom = series.odometry
-    kept = np.concatenate([[True], odom.stamp[1:] > np.maximum.accumulate(odom.stamp)[:-1]])
-    index = np.flatnonzero(kept)
+    index = _increasing(odom.stamp)
     stamps = odom.stamp[index]
     zero = int(stamps[0]) if start_stamp_ns is None else int(start_stamp_ns)
     t = (stamps - zero) * 1e-9
-    heading, wheels = _headings(series, stamps, imu_heading), _wheels(series, stamps, joints)
     gaps = np.zeros(len(index), bool)
     if odom_timeout_s is not None and restart is not None:
         gaps[1:] = np.diff(odom.log_time[index]) * 1e-9 > odom_timeout_s
+    poses, out = _step_messages(series, controller, index, t, gaps, velocity=velocity == "odometry",
+                                heading=_headings(series, stamps, imu_heading),
+                                wheels=_wheels(series, stamps, joints), u0=u0, restart=restart)
+    out["restarted"] = gaps
+    out["x_ref"], out["y_ref"] = poses[:, 0] - out["e_x"], poses[:, 1] - out["e_y"]
+    recorded_v, recorded_omega = _recorded(series, stamps)
+    return ReplayResult(t=t, stamp=stamps, x=poses[:, 0], y=poses[:, 1], theta=poses[:, 2], commands=out,
+                        recorded_v=recorded_v, recorded_omega=recorded_omega,
+                        dropped=int(len(odom.stamp) - len(index)))
+
+
+def _increasing(stamp: np.ndarray) -> np.ndarray:
+    """Indices of the messages whose stamp is later than every earlier one's (the ones the node keeps)."""
+    kept = np.concatenate([[True], stamp[1:] > np.maximum.accumulate(stamp)[:-1]])
+    return np.flatnonzero(kept)
+
+
+def _step_messages(series: BagSeries, controller, index: np.ndarray, t: np.ndarray, gaps: np.ndarray, *,
+                   velocity: bool, heading: np.ndarray | None, wheels: np.ndarray | None, u0: float | None,
+                   restart) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """Step ``controller`` on the odometry messages ``index`` at times ``t`` (s), as :func:`replay` does.
+
+    Returns the measured poses, shape (N, 3): x (m), y (m), theta (rad, world frame), and the
+    :data:`_REPLAYED` command fields, each shape (N,), the flags as bool.
+    """
+    odom = series.odometry
     out = {n: np.empty(len(index)) for n in _REPLAYED}
     poses = np.empty((len(index), 3))
     for row, k in enumerate(index):
-        m = None
         try:
             wheel = None if wheels is None or not np.all(np.isfinite(wheels[row])) else tuple(wheels[row].tolist())
-            m = convert.odometry_measurement(_odometry_message(odom, int(k)), velocity=velocity == "odometry",
+            m = convert.odometry_measurement(_odometry_message(odom, int(k)), velocity=velocity,
                                              wheels=wheel, heading=None if heading is None else float(heading[row]))
             if row == 0:
                 controller.reset(float(t[0]), float(odom.linear[k, 0]) if u0 is None else float(u0))
@@ -1059,12 +1082,7 @@ def replay(series: BagSeries, controller, *, velocity: str = "state", imu_headin
             out[n][row] = getattr(cmd, n)
     for n in ("saturated", "near_singular", "reference_ended"):
         out[n] = out[n].astype(bool)
-    out["restarted"] = gaps
-    out["x_ref"], out["y_ref"] = poses[:, 0] - out["e_x"], poses[:, 1] - out["e_y"]
-    recorded_v, recorded_omega = _recorded(series, stamps)
-    return ReplayResult(t=t, stamp=stamps, x=poses[:, 0], y=poses[:, 1], theta=poses[:, 2], commands=out,
-                        recorded_v=recorded_v, recorded_omega=recorded_omega, dropped=int(len(kept) - len(index)))
-
+    return poses, out
 
 def replay_node(series: BagSeries, config: NodeConfig) -> ReplayResult:
     """:func:`replay` with the node's controller and its rules: measurement settings (``velocity``,
