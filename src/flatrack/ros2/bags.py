@@ -1104,8 +1104,7 @@ def replay_node(series: BagSeries, config: NodeConfig) -> ReplayResult:
                             f"node.frames.world = {config.frames.world!r}: the node would drive on none of it")
     joints = (config.joints.left, config.joints.right) if config.topics.joint_states else None
     start = config.reference.start_stamp
-    lo, hi = config.controller.u_bounds
     return replay(series, config.build_controller(), velocity=config.velocity, imu_heading=config.imu_heading,
                   joints=joints, start_stamp_ns=None if start is None else int(round(start * 1e9)),
-                  u0=min(max(float(series.odometry.linear[0, 0]), lo), hi), odom_timeout_s=config.odom_timeout_s,
+                  u0=config.initial_speed(series.odometry.linear[0, 0]), odom_timeout_s=config.odom_timeout_s,
                   restart=config.build_controller)

@@ -168,6 +168,12 @@ class NodeConfig:
         """The command period, s."""
         return 1.0 / self.rate_hz
 
+    def initial_speed(self, odometry_speed: float) -> float:
+        """The speed state a controller starts from, m/s: the odometry's forward speed
+        (``twist.linear.x``, m/s) clipped to the controller's speed bounds."""
+        lo, hi = self.controller.u_bounds
+        return min(max(float(odometry_speed), lo), hi)
+
     def build_controller(self, reference: Trajectory | None = None) -> FlatnessController:
         """A fresh flatness controller for ``reference`` (default: the scenario's trajectory).
 

@@ -318,16 +318,18 @@ class Node:
         if odom is None or self._reference is None:
             return None
         if now - arrival > self.config.odom_timeout_s:
-            self._stale = True
-            self._send(now, "stale", math.nan, 0.0, 0.0, arrival)
-            return "stale"
+            return self._go_stale(now, arrival)
         try:
             measurement = self._measurement(odom, now)
         except ValueError:             # a non-finite field: not a pose to drive on
-            self._stale = True
-            self._send(now, "stale", math.nan, 0.0, 0.0, arrival)
-            return "stale"
+            return self._go_stale(now, arrival)
         return self._track(now, measurement, arrival)
+
+    def _go_stale(self, now: float, arrival: float) -> str:
+        """Send zero and have the controller restart from rest when valid odometry returns."""
+        self._stale = True
+        self._send(now, "stale", math.nan, 0.0, 0.0, arrival)
+        return "stale"
 
     def _track(self, now: float, measurement: Measurement, arrival: float) -> str:
         if self._controller is None:
@@ -341,8 +343,7 @@ class Node:
             return "waiting"
         if self._pending_reset or self._stale:
             # From rest after a stop; else from the speed the odometry reports (clipped to the bounds).
-            lo, hi = self.config.controller.u_bounds
-            u0 = 0.0 if self._stale else min(max(self._odom_speed(), lo), hi)
+            u0 = 0.0 if self._stale else self.config.initial_speed(self._odom_speed())
             self._controller.reset(t0=t_ref, u0=u0)
             self._pending_reset = self._stale = False
         command = self._controller.step(t_ref, measurement)
