@@ -105,9 +105,10 @@ def replay_metrics(result) -> dict:
     v_max, v_rms = _max_rms(c["v"] - result.recorded_v)
     w_max, w_rms = _max_rms(c["omega"] - result.recorded_omega)
     ended = np.flatnonzero(c["reference_ended"])
+    period = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
     return {
         "steps": int(len(t)), "duration_s": float(t[-1] - t[0]),
-        "odometry_rate_hz": float(1.0 / np.median(np.diff(t))) if len(t) > 1 and np.median(np.diff(t)) > 0 else None,
+        "odometry_rate_hz": 1.0 / period if period > 0 else None,
         "recorded_commands": int(np.count_nonzero(np.isfinite(result.recorded_v))),
         "odometry_dropped": result.dropped, "restarts": int(np.count_nonzero(c["restarted"])),
         "v_max_abs_diff_m_s": v_max, "v_rms_diff_m_s": v_rms,

@@ -118,11 +118,11 @@ class BagNames:
 
 
 def _rosbags(feature: str):
-    """The rosbags modules a bag needs (one :class:`MissingExtraError` line without ``[ros2]``)."""
+    """rosbags' ``rosbag2`` module (one :class:`MissingExtraError` line without ``[ros2]``)."""
     require("rosbags", feature=feature)
-    from rosbags import rosbag2, typesys  # noqa: PLC0415 (the extra, on first use)
+    from rosbags import rosbag2  # noqa: PLC0415 (the extra, on first use)
 
-    return rosbag2, typesys
+    return rosbag2
 
 
 def typestore(distro: str | None = None, feature: str = "a ROS 2 bag"):
@@ -350,7 +350,7 @@ def write_run_bag(result, path: str | Path, *, distro: str | None = None, names:
     """
     feature = "a ROS 2 bag (--bag)"
     store = typestore(distro, feature)
-    rosbag2, _ = _rosbags(feature)
+    rosbag2 = _rosbags(feature)
     from rosbags import interfaces  # noqa: PLC0415
 
     target = check_bag_output(path, option="bag")
@@ -615,9 +615,9 @@ def _check_chunks(reader, fh, name: str) -> None:
     total = 0
     for chunk in reader.chunks:
         total += chunk.uncompressed_size
-        if max(chunk.uncompressed_size, chunk.compressed_size) > MAX_BAG_CHUNK_BYTES or total > MAX_BAG_BYTES:
-            raise ScenarioError(name, "", f"a chunk holds {max(chunk.uncompressed_size, chunk.compressed_size)} "
-                                          f"bytes, more than "
+        held = max(chunk.uncompressed_size, chunk.compressed_size)
+        if held > MAX_BAG_CHUNK_BYTES or total > MAX_BAG_BYTES:
+            raise ScenarioError(name, "", f"a chunk holds {held} bytes, more than "
                                           f"{_size_text(MAX_BAG_CHUNK_BYTES)} per chunk or {_size_text(MAX_BAG_BYTES)} "
                                           f"in all")
         if not chunk.compression:
@@ -682,7 +682,7 @@ def read_bag(path: str | Path, *, names: BagNames | None = None, distro: str | N
     """
     feature = "reading a ROS 2 bag"
     store = typestore(distro, feature)
-    rosbag2, _ = _rosbags(feature)
+    rosbag2 = _rosbags(feature)
     names = names or BagNames()
     path = _storage_file(Path(path))
     name = str(path)
