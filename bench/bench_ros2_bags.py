@@ -33,6 +33,7 @@ import importlib.metadata
 from rosbags.rosbag2 import Reader
 
 import flatrack
+from flatrack.cpus import cpu_count, cpu_model
 from flatrack.ros2.bags import read_bag, replay_node, typestore, write_run_bag
 from flatrack.ros2.config import load_node_config
 from flatrack.simulation.sampled import simulate_sampled
@@ -97,8 +98,8 @@ def main(argv=None) -> int:
     entry = {"scenario": "examples/ros2/sampled_circle.toml", "samples": samples, "simulated_s": DURATION_S,
              "repeats": args.repeats,
              "rosbags": importlib.metadata.version("rosbags"),
-             "python": platform.python_version(), "machine": platform.processor() or platform.machine(),
-             "cpus": os.cpu_count(), "load_average_at_start": round(load, 2)}
+             "python": platform.python_version(), "machine": cpu_model(),
+             "cpus": cpu_count(), "load_average_at_start": round(load, 2)}
     print(f"bags of a {DURATION_S:g} s run ({samples} samples); {args.repeats} repeats; "
           f"load average {load:.2f}")
     for name, value in med.items():
