@@ -118,11 +118,11 @@ class BagNames:
 
 
 def _rosbags(feature: str):
-    """The rosbags modules a bag needs (one :class:`MissingExtraError` line without ``[ros2]``)."""
+    """rosbags' ``rosbag2`` module (one :class:`MissingExtraError` line without ``[ros2]``)."""
     require("rosbags", feature=feature)
-    from rosbags import rosbag2, typesys  # noqa: PLC0415 (the extra, on first use)
+    from rosbags import rosbag2  # noqa: PLC0415 (the extra, on first use)
 
-    return rosbag2, typesys
+    return rosbag2
 
 
 def typestore(distro: str | None = None, feature: str = "a ROS 2 bag"):
@@ -350,7 +350,7 @@ def write_run_bag(result, path: str | Path, *, distro: str | None = None, names:
     """
     feature = "a ROS 2 bag (--bag)"
     store = typestore(distro, feature)
-    rosbag2, _ = _rosbags(feature)
+    rosbag2 = _rosbags(feature)
     from rosbags import interfaces  # noqa: PLC0415
 
     target = check_bag_output(path, option="bag")
@@ -615,9 +615,9 @@ def _check_chunks(reader, fh, name: str) -> None:
     total = 0
     for chunk in reader.chunks:
         total += chunk.uncompressed_size
-        if max(chunk.uncompressed_size, chunk.compressed_size) > MAX_BAG_CHUNK_BYTES or total > MAX_BAG_BYTES:
-            raise ScenarioError(name, "", f"a chunk holds {max(chunk.uncompressed_size, chunk.compressed_size)} "
-                                          f"bytes, more than "
+        held = max(chunk.uncompressed_size, chunk.compressed_size)
+        if held > MAX_BAG_CHUNK_BYTES or total > MAX_BAG_BYTES:
+            raise ScenarioError(name, "", f"a chunk holds {held} bytes, more than "
                                           f"{_size_text(MAX_BAG_CHUNK_BYTES)} per chunk or {_size_text(MAX_BAG_BYTES)} "
                                           f"in all")
         if not chunk.compression:
@@ -682,7 +682,7 @@ def read_bag(path: str | Path, *, names: BagNames | None = None, distro: str | N
     """
     feature = "reading a ROS 2 bag"
     store = typestore(distro, feature)
-    rosbag2, _ = _rosbags(feature)
+    rosbag2 = _rosbags(feature)
     names = names or BagNames()
     path = _storage_file(Path(path))
     name = str(path)
@@ -1029,22 +1029,45 @@ def replay(series: BagSeries, controller, *, velocity: str = "state", imu_headin
     if velocity not in ("state", "odometry"):
         raise FlatrackError(f"replay: velocity must be 'state' or 'odometry', got {velocity!r}")
     odom = series.odometry
-    kept = np.concatenate([[True], odom.stamp[1:] > np.maximum.accumulate(odom.stamp)[:-1]])
-    index = np.flatnonzero(kept)
+    index = _increasing(odom.stamp)
     stamps = odom.stamp[index]
     zero = int(stamps[0]) if start_stamp_ns is None else int(start_stamp_ns)
     t = (stamps - zero) * 1e-9
-    heading, wheels = _headings(series, stamps, imu_heading), _wheels(series, stamps, joints)
     gaps = np.zeros(len(index), bool)
     if odom_timeout_s is not None and restart is not None:
         gaps[1:] = np.diff(odom.log_time[index]) * 1e-9 > odom_timeout_s
+    poses, out = _step_messages(series, controller, index, t, gaps, velocity=velocity == "odometry",
+                                heading=_headings(series, stamps, imu_heading),
+                                wheels=_wheels(series, stamps, joints), u0=u0, restart=restart)
+    out["restarted"] = gaps
+    out["x_ref"], out["y_ref"] = poses[:, 0] - out["e_x"], poses[:, 1] - out["e_y"]
+    recorded_v, recorded_omega = _recorded(series, stamps)
+    return ReplayResult(t=t, stamp=stamps, x=poses[:, 0], y=poses[:, 1], theta=poses[:, 2], commands=out,
+                        recorded_v=recorded_v, recorded_omega=recorded_omega,
+                        dropped=int(len(odom.stamp) - len(index)))
+
+
+def _increasing(stamp: np.ndarray) -> np.ndarray:
+    """Indices of the messages whose stamp is later than every earlier one's (the ones the node keeps)."""
+    kept = np.concatenate([[True], stamp[1:] > np.maximum.accumulate(stamp)[:-1]])
+    return np.flatnonzero(kept)
+
+
+def _step_messages(series: BagSeries, controller, index: np.ndarray, t: np.ndarray, gaps: np.ndarray, *,
+                   velocity: bool, heading: np.ndarray | None, wheels: np.ndarray | None, u0: float | None,
+                   restart) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """Step ``controller`` on the odometry messages ``index`` at times ``t`` (s), as :func:`replay` does.
+
+    Returns the measured poses, shape (N, 3): x (m), y (m), theta (rad, world frame), and the
+    :data:`_REPLAYED` command fields, each shape (N,), the flags as bool.
+    """
+    odom = series.odometry
     out = {n: np.empty(len(index)) for n in _REPLAYED}
     poses = np.empty((len(index), 3))
     for row, k in enumerate(index):
-        m = None
         try:
             wheel = None if wheels is None or not np.all(np.isfinite(wheels[row])) else tuple(wheels[row].tolist())
-            m = convert.odometry_measurement(_odometry_message(odom, int(k)), velocity=velocity == "odometry",
+            m = convert.odometry_measurement(_odometry_message(odom, int(k)), velocity=velocity,
                                              wheels=wheel, heading=None if heading is None else float(heading[row]))
             if row == 0:
                 controller.reset(float(t[0]), float(odom.linear[k, 0]) if u0 is None else float(u0))
@@ -1059,12 +1082,7 @@ def replay(series: BagSeries, controller, *, velocity: str = "state", imu_headin
             out[n][row] = getattr(cmd, n)
     for n in ("saturated", "near_singular", "reference_ended"):
         out[n] = out[n].astype(bool)
-    out["restarted"] = gaps
-    out["x_ref"], out["y_ref"] = poses[:, 0] - out["e_x"], poses[:, 1] - out["e_y"]
-    recorded_v, recorded_omega = _recorded(series, stamps)
-    return ReplayResult(t=t, stamp=stamps, x=poses[:, 0], y=poses[:, 1], theta=poses[:, 2], commands=out,
-                        recorded_v=recorded_v, recorded_omega=recorded_omega, dropped=int(len(kept) - len(index)))
-
+    return poses, out
 
 def replay_node(series: BagSeries, config: NodeConfig) -> ReplayResult:
     """:func:`replay` with the node's controller and its rules: measurement settings (``velocity``,
@@ -1086,8 +1104,7 @@ def replay_node(series: BagSeries, config: NodeConfig) -> ReplayResult:
                             f"node.frames.world = {config.frames.world!r}: the node would drive on none of it")
     joints = (config.joints.left, config.joints.right) if config.topics.joint_states else None
     start = config.reference.start_stamp
-    lo, hi = config.controller.u_bounds
     return replay(series, config.build_controller(), velocity=config.velocity, imu_heading=config.imu_heading,
                   joints=joints, start_stamp_ns=None if start is None else int(round(start * 1e9)),
-                  u0=min(max(float(series.odometry.linear[0, 0]), lo), hi), odom_timeout_s=config.odom_timeout_s,
+                  u0=config.initial_speed(series.odometry.linear[0, 0]), odom_timeout_s=config.odom_timeout_s,
                   restart=config.build_controller)
