@@ -214,19 +214,9 @@ def tune(scenario, *, objective: str = "rms", family: str = "double", ratio: flo
     from flatrack.core import tuning  # noqa: PLC0415
     from flatrack.errors import FlatrackError  # noqa: PLC0415
 
-    if scenario.model is not None:
-        raise FlatrackError(f"{scenario.name}: tune: a synthesized model has its own error polynomial; "
-                            "tune the differential-drive tracker only")
-    if scenario.outer_loop is not None:
-        raise FlatrackError(f"{scenario.name}: tune: controller.{scenario.outer_loop.key} replaces the PD/PID "
-                            "outer loop the closed form describes")
+    _check_closed_form_applies(scenario)
     spread = initial_error_spread(scenario, initial_error)
-    noise = position_noise(scenario)
-    if noise_target is not None:
-        if not (math.isfinite(noise_target) and noise_target > 0):
-            raise FlatrackError(f"noise target must be a finite length > 0 (m), got {noise_target!r}")
-        if noise is None:
-            raise FlatrackError(f"{scenario.name}: a noise target needs a noisy position sensor ([sensors.lps])")
+    noise = _noise_for_target(scenario, noise_target)
     ini = scenario.initial
     delay = loop_delay(scenario)
     try:
@@ -237,19 +227,60 @@ def tune(scenario, *, objective: str = "rms", family: str = "double", ratio: flo
             delay_s=delay, settle_by=settle_by, headroom=headroom, step=_grid_step(scenario), spread=spread)
     except ValueError as exc:
         raise FlatrackError(f"{scenario.name}: tune: {exc}") from None
-    scan = [{"a_per_s": c.a, "rms_error_m": c.prediction.rms_error_m, "iae_m_s": c.prediction.iae_m_s,
-             "settling_time_s": c.prediction.settling_time_s,
-             "control_effort_m2_s3": c.prediction.control_effort_m2_s3, "failed": list(c.failed)}
-            for c in choice.scan]
     result = TuneResult(scenario=with_gains(scenario, choice.gains), gains=choice.gains, a=choice.a,
                         objective=objective, family=family, ratio=ratio, binding=choice.binding,
                         predicted=choice.prediction.as_dict(), bounds=choice.bounds, delay_s=delay, noise=noise,
-                        scan=scan, spread=spread)
+                        scan=_scan_rows(choice.scan), spread=spread)
     if simulate:
         result.simulated = simulated_figures(result.scenario)
     if choice.worst is not None:
         _attach_worst_case(result, choice.worst, simulate)
     return result
+
+
+def _check_closed_form_applies(scenario) -> None:
+    """Refuse a scenario whose error dynamics the closed-form transient does not describe.
+
+    Raises
+    ------
+    FlatrackError
+        A synthesized model (its own error polynomial) or an observer/MPC outer loop.
+    """
+    from flatrack.errors import FlatrackError  # noqa: PLC0415
+
+    if scenario.model is not None:
+        raise FlatrackError(f"{scenario.name}: tune: a synthesized model has its own error polynomial; "
+                            "tune the differential-drive tracker only")
+    if scenario.outer_loop is not None:
+        raise FlatrackError(f"{scenario.name}: tune: controller.{scenario.outer_loop.key} replaces the PD/PID "
+                            "outer loop the closed form describes")
+
+
+def _noise_for_target(scenario, noise_target: float | None):
+    """The scenario's :func:`position_noise`, after checking ``noise_target`` (m) can be met against it.
+
+    Raises
+    ------
+    FlatrackError
+        A target that is not a finite length > 0, or a target without a noisy position sensor.
+    """
+    from flatrack.errors import FlatrackError  # noqa: PLC0415
+
+    noise = position_noise(scenario)
+    if noise_target is not None:
+        if not (math.isfinite(noise_target) and noise_target > 0):
+            raise FlatrackError(f"noise target must be a finite length > 0 (m), got {noise_target!r}")
+        if noise is None:
+            raise FlatrackError(f"{scenario.name}: a noise target needs a noisy position sensor ([sensors.lps])")
+    return noise
+
+
+def _scan_rows(scan) -> list[dict]:
+    """One row per scanned pole (``a_per_s`` 1/s, predicted figures in m, m*s, s, m^2/s^3, failed constraints)."""
+    return [{"a_per_s": c.a, "rms_error_m": c.prediction.rms_error_m, "iae_m_s": c.prediction.iae_m_s,
+             "settling_time_s": c.prediction.settling_time_s,
+             "control_effort_m2_s3": c.prediction.control_effort_m2_s3, "failed": list(c.failed)}
+            for c in scan]
 
 
 def _attach_worst_case(result: TuneResult, worst, simulate: bool) -> None:
