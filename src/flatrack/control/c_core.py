@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from flatrack.core.law import ControllerConfig
 
-__all__ = ["ffi", "lib", "available", "fill_config"]
+__all__ = ["ffi", "lib", "available", "fill_config", "status_text"]
 
 try:  # the compiled extension; absent only if the package was not installed with pip
     from flatrack._ftk import ffi, lib
@@ -21,6 +21,11 @@ except ImportError:  # pragma: no cover - exercised only on broken installs
 def available(*functions: str) -> bool:
     """Whether the C core is built and has each of ``functions`` (an extension of an older C core may not)."""
     return lib is not None and all(hasattr(lib, f) for f in functions)
+
+
+def status_text(status: int) -> str:
+    """The C core's one-line description of ``ftk_status`` ``status``."""
+    return ffi.string(lib.ftk_status_string(status)).decode()
 
 
 def fill_config(c, cfg: ControllerConfig, kp: float | None = None, kd: float | None = None,

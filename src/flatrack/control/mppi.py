@@ -222,10 +222,10 @@ class _CRollouts:
         self.ref = np.empty((5, n + 1))
         self.costs = np.empty(int(options["samples"]))
         self.work = np.empty(int(lib.FTK_MPPI_WORK_PER_STEP) * n)
+        self.samples = np.empty((int(options["samples"]), n, 2))
 
     def _refuse(self, status: int, what: str):
-        raise OptionError("rollouts", f"the C kernel refuses {what}: "
-                          f"{self.ffi.string(self.lib.ftk_status_string(status)).decode()}")
+        raise OptionError("rollouts", f"the C kernel refuses {what}: {c_core.status_text(status)}")
 
     def _ptr(self, a):
         return self.ffi.cast("ftk_real *", self.ffi.from_buffer(a))
@@ -235,7 +235,7 @@ class _CRollouts:
         out = np.array(plan, float, order="C")
         status = self.lib.ftk_mppi_clip(self.cfg, self.mcfg, v_prev, dt, self._ptr(out))
         if status < 0:
-            raise ValueError(f"ftk_mppi_clip: {self.ffi.string(self.lib.ftk_status_string(status)).decode()}")
+            raise ValueError(f"ftk_mppi_clip: {c_core.status_text(status)}")
         return out
 
     def iterate(self, x0, plan, noise, ref, v_prev: float, dt: float):
@@ -246,12 +246,12 @@ class _CRollouts:
             self.ref[row] = ref[key]
         out = np.array(plan, float, order="C")
         # the noise in double; C replaces it by the samples' clipped controls (kept for inspection)
-        self.samples = np.array(noise, float, order="C")
+        self.samples[...] = noise      # reused buffer: one (S, N, 2) allocation per controller, not per iteration
         status = self.lib.ftk_mppi_iterate(self.cfg, self.mcfg, self._ptr(self.pose), v_prev, dt, self._ptr(self.ref),
                                            self._ptr(self.samples), self._ptr(out), self._ptr(self.costs),
                                            self._ptr(self.work))
         if status == self.lib.FTK_ERR_NONFINITE:
             return None
         if status < 0:
-            raise ValueError(f"ftk_mppi_iterate: {self.ffi.string(self.lib.ftk_status_string(status)).decode()}")
+            raise ValueError(f"ftk_mppi_iterate: {c_core.status_text(status)}")
         return out, self.costs.copy()
