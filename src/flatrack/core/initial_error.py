@@ -110,8 +110,10 @@ class InitialErrorSpread:
             if self.distribution == "box":
                 raise ValueError("tune.initial_error.confidence: applies to a normal distribution (a box is covered "
                                  "whole)")
-            if not (isinstance(self.confidence, (int, float)) and 0.0 < self.confidence < 1.0):
-                raise ValueError(f"tune.initial_error.confidence: must be in (0, 1), got {self.confidence!r}")
+            p = param("tune.initial_error.confidence")
+            if not (isinstance(self.confidence, (int, float)) and math.isfinite(self.confidence)
+                    and p.contains(self.confidence)):
+                raise ValueError(f"tune.initial_error.confidence: must be in {p.range_text()}, got {self.confidence!r}")
         if self.distribution == "normal" and self.confidence is None and self.samples == 0:
             raise ValueError("tune.initial_error.samples: a normal distribution without a confidence level needs "
                              "draws (samples >= 1)")
