@@ -677,6 +677,11 @@ def constraints(pred: Prediction, limits, *, direction: str, delay_s: float, noi
     return out
 
 
+def _failed(cons: dict) -> tuple[str, ...]:
+    """The names of the :func:`constraints` whose value is not within its bound (a NaN value fails)."""
+    return tuple(k for k, (v, b) in cons.items() if not v <= b)
+
+
 def _score(c: Candidate, objective: str) -> float:
     """The candidate's predicted ``objective`` (m, m s, s or m^2/s^3; see :meth:`Prediction.objective`)."""
     return c.prediction.objective(objective)
@@ -715,12 +720,12 @@ def _pole_evaluator(family: str, ratio: float, predict_args: tuple, predict_kw: 
         pred = predict(gains, *predict_args, **predict_kw)
         cons = constraints(pred, limits, **constraint_kw)
         bounds.update({k: b for k, (_, b) in cons.items()})
-        failed = tuple(k for k, (v, b) in cons.items() if not v <= b)
+        failed = _failed(cons)
         if states is None or failed:
             return Candidate(a, pred, failed)
         worst = worst_case(gains, trajectory, config, *states, duration, **worst_kw)
         cons = constraints(replace(pred, **worst.figures), limits, **constraint_kw)
-        return Candidate(a, pred, tuple(k for k, (v, b) in cons.items() if not v <= b), worst)
+        return Candidate(a, pred, _failed(cons), worst)
 
     return evaluate
 
