@@ -413,13 +413,13 @@ class PeerTuneResult:
 
 def _peer_scenario(scenario):
     """The scenario prepared for a sampled peer: a continuous one runs at :data:`PEER_RATE_HZ`; its loop period (s)."""
-    sim = scenario.simulation
-    if scenario.sensing is None and sim.mode == "continuous":
-        scenario = scenario.replace(simulation=replace(sim, mode="sampled", rate_hz=PEER_RATE_HZ))
     if scenario.sensing is not None:
         from flatrack.simulation.sensing.loop import loop_rates  # noqa: PLC0415
 
         return scenario, 1.0 / loop_rates(scenario)[0]
+    sim = scenario.simulation
+    if sim.mode == "continuous":
+        scenario = scenario.replace(simulation=replace(sim, mode="sampled", rate_hz=PEER_RATE_HZ))
     return scenario, 1.0 / scenario.simulation.rate_hz
 
 

@@ -67,6 +67,8 @@ MIN_SPACING = 1e-6
 SHARPEST_TURN = 100.0
 
 _GAUSS_NODES, _GAUSS_WEIGHTS = np.polynomial.legendre.leggauss(8)
+#: Parameters per chunk of the arc-length quadrature (:meth:`PathCurve.s_of_u`).
+_ARC_CHUNK = 65_536
 
 
 def _points(points, max_abs: float) -> tuple[np.ndarray, np.ndarray | None]:
@@ -137,14 +139,14 @@ class PathCurve:
 
     def _s_of_u(self, u: np.ndarray, seg: np.ndarray) -> np.ndarray:
         """Arc length at ``u`` within segment ``seg`` (8-point Gauss-Legendre from the segment start),
-        in chunks of 65 536 values (the nodes take 8 times the memory of ``u``)."""
+        in chunks of :data:`_ARC_CHUNK` values (the nodes take 8 times the memory of ``u``)."""
         out = np.empty(len(u))
-        for i in range(0, len(u), 65_536):
-            part, where = u[i:i + 65_536], seg[i:i + 65_536]
+        for i in range(0, len(u), _ARC_CHUNK):
+            part, where = u[i:i + _ARC_CHUNK], seg[i:i + _ARC_CHUNK]
             u0 = self.knots_u[where]
             half = 0.5 * (part - u0)
             nodes = u0[:, None] + half[:, None] * (_GAUSS_NODES[None, :] + 1.0)
-            out[i:i + 65_536] = self.knots_s[where] + half * (self._speed(nodes) @ _GAUSS_WEIGHTS)
+            out[i:i + _ARC_CHUNK] = self.knots_s[where] + half * (self._speed(nodes) @ _GAUSS_WEIGHTS)
         return out
 
     def s_of_u(self, u: np.ndarray) -> np.ndarray:
