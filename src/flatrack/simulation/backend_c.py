@@ -466,29 +466,16 @@ def simulate_batch(scenario: Scenario, initial_states, gains=None, *, threads: i
     """
     _require()
     threads = default_threads() if threads is None else limits.check_threads(threads)
-    ini = np.ascontiguousarray(initial_states, dtype=np.float64)
-    if ini.ndim != 2 or ini.shape[1] != 4:
-        raise FlatrackError(f"initial_states must have shape (N, 4), got {ini.shape}")
-    n = ini.shape[0]
-    if gains is not None:
-        g = np.asarray(gains, dtype=np.float64)
-        if g.shape != (n, 3):
-            raise FlatrackError(f"gains must have shape ({n}, 3) (kp, kd, ki), got {g.shape}")
+    ini, g = _batch_inputs(initial_states, gains)
     sim = _settings(scenario)
     if duration is not None:
         sim.duration = check_value("simulation.duration", duration, source="simulate_batch", key="duration")
     _check_batch_size(scenario, float(sim.duration))
     ref = prepare_reference(scenario, reference, float(sim.duration))
-    refused = _refused_rows(ini, None if gains is None else g)
+    refused = _refused_rows(ini, g)
     run = np.flatnonzero(refused == 0)        # the robots the C core simulates
     m = len(run)
-    configs = ffi.new("ftk_config[]", max(m, 1))
-    base = scenario.controller
-    for j, i in enumerate(run):
-        if gains is None:
-            _fill_config(configs[j], base)
-        else:
-            _fill_config(configs[j], base, kp=g[i, 0], kd=g[i, 1], ki=g[i, 2])
+    configs = _batch_configs(scenario.controller, run, g)
     ini_run = np.ascontiguousarray(ini[run])
     initials = ffi.cast("ftk_initial *", ffi.from_buffer("double[]", ini_run)) if m else ffi.NULL
     summaries = ffi.new("ftk_run_summary[]", max(m, 1))
@@ -499,6 +486,45 @@ def simulate_batch(scenario: Scenario, initial_states, gains=None, *, threads: i
     status = lib.ftk_simulate_batch(ref.traj, sim, m, configs, initials, summaries, int(threads))
     if ref.error:
         raise FlatrackError(f"{scenario.name}: the reference failed during the C batch ({ref.error[0]})")
+    final, max_err, final_err, codes = _batch_summaries(summaries, run, refused)
+    # The C call returns the first robot's own error, if any: that is the robot's row, not the batch's.
+    # Any other error status (threads, settings, a thread that did not start) fails the whole call.
+    if status == lib.FTK_ERR_THREAD or not np.any(codes[run] == status):
+        check_status(status, f"{scenario.name}: C batch")
+    return BatchResult(final, max_err, final_err, codes, int(lib.ftk_sim_sample_count(sim)), ref.source)
+
+
+def _batch_inputs(initial_states, gains) -> tuple[np.ndarray, np.ndarray | None]:
+    """Initial states as a contiguous (N, 4) float array and gains as (N, 3) or None, shapes checked."""
+    ini = np.ascontiguousarray(initial_states, dtype=np.float64)
+    if ini.ndim != 2 or ini.shape[1] != 4:
+        raise FlatrackError(f"initial_states must have shape (N, 4), got {ini.shape}")
+    if gains is None:
+        return ini, None
+    n = ini.shape[0]
+    g = np.asarray(gains, dtype=np.float64)
+    if g.shape != (n, 3):
+        raise FlatrackError(f"gains must have shape ({n}, 3) (kp, kd, ki), got {g.shape}")
+    return ini, g
+
+
+def _batch_configs(base, run: np.ndarray, gains: np.ndarray | None):
+    """One ``ftk_config`` per simulated robot (rows ``run``): the base controller, with its row's gains if given."""
+    configs = ffi.new("ftk_config[]", max(len(run), 1))
+    for j, i in enumerate(run):
+        if gains is None:
+            _fill_config(configs[j], base)
+        else:
+            _fill_config(configs[j], base, kp=gains[i, 0], kd=gains[i, 1], ki=gains[i, 2])
+    return configs
+
+
+def _batch_summaries(summaries, run: np.ndarray, refused: np.ndarray):
+    """Per-robot arrays from the C summaries: final state (N, 4), max and final error (m), status codes.
+
+    Rows not in ``run`` keep zero results and their refusal code from ``refused``.
+    """
+    n = len(refused)
     final = np.zeros((n, 4))
     max_err = np.zeros(n)
     final_err = np.zeros(n)
@@ -507,8 +533,4 @@ def simulate_batch(scenario: Scenario, initial_states, gains=None, *, threads: i
         s = summaries[j]
         final[i] = (s.final.x, s.final.y, s.final.theta, s.final.u)
         max_err[i], final_err[i], codes[i] = s.max_error, s.final_error, s.status
-    # The C call returns the first robot's own error, if any: that is the robot's row, not the batch's.
-    # Any other error status (threads, settings, a thread that did not start) fails the whole call.
-    if status == lib.FTK_ERR_THREAD or not np.any(codes[run] == status):
-        check_status(status, f"{scenario.name}: C batch")
-    return BatchResult(final, max_err, final_err, codes, int(lib.ftk_sim_sample_count(sim)), ref.source)
+    return final, max_err, final_err, codes
