@@ -8,9 +8,7 @@ anything is allocated) and compare it with one of these constants; see
 
 from __future__ import annotations
 
-import math
-import numbers
-
+from flatrack.core.numbers import number_problem
 from flatrack.errors import FlatrackError
 
 __all__ = ["MAX_SAMPLES_PER_RUN", "MAX_BATCH_STEPS", "MAX_SWEEP_RUNS", "MAX_VALUES_PER_PARAMETER",
@@ -162,7 +160,7 @@ MAX_SOLVER_ITERATIONS = 10_000
 
 def check_threads(threads) -> int:
     """``threads`` as an int in ``[1, MAX_THREADS]``; a :class:`~flatrack.errors.FlatrackError` otherwise."""
-    if isinstance(threads, bool) or not isinstance(threads, numbers.Real) or not math.isfinite(threads) or \
-            threads != int(threads) or not 1 <= threads <= MAX_THREADS:
+    problem, count = number_problem(threads, lo=1, hi=MAX_THREADS, integer=True)
+    if problem is not None:
         raise FlatrackError(f"threads: must be a whole number from 1 to {MAX_THREADS}, got {threads!r}")
-    return int(threads)
+    return count
