@@ -13,7 +13,7 @@ def _handler(args) -> int:
     # Before anything else: the store, its table, the progress bar, the cluster, the summary's plots.
     require("pandas", "pyarrow", "tqdm", "dask", "distributed", *(() if args.no_summary else ("matplotlib",)),
             feature="a sweep", extra="sweep")
-    from flatrack.apps.cli_common import check_scheduler, check_workers, no_run_finished, prepare_out
+    from flatrack.apps.cli_common import check_scheduler, check_workers, prepare_out
     from flatrack.apps.tasks import TaskError
     from flatrack.apps.sweep.runner import run_sweep
     from flatrack.apps.sweep.spec import load_sweep
@@ -41,16 +41,8 @@ def _handler(args) -> int:
     say(f"{outcome.done} runs ok, {outcome.failed} failed this time; {outcome.total} in the sweep; "
         f"{outcome.wall_time_s:.1f} s wall")
     say(f"results: {outcome.results}" + (f"; summary: {outcome.summary}" if outcome.summary else ""))
-    import pandas as pd  # noqa: PLC0415 (the sweep extra: loaded by the store already)
-
-    from flatrack.core.limits import STORE_FILE_MAX_BYTES  # noqa: PLC0415
-    from flatrack.safe_files import open_checked  # noqa: PLC0415
-
-    with open_checked(outcome.results, STORE_FILE_MAX_BYTES, follow_symlinks=False) as fh:
-        statuses = pd.read_parquet(fh, columns=["status", "error"])
-    nothing = no_run_finished(spec.source, statuses, "sweep", outcome.summary or outcome.results)
-    if nothing:
-        raise TaskError(nothing)
+    if outcome.unfinished:
+        raise TaskError(outcome.unfinished)
     return 0
 
 

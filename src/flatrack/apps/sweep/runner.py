@@ -28,6 +28,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from flatrack.apps.cli_common import check_scheduler, no_run_finished
 from flatrack.cpus import cpu_count
 from flatrack.errors import FlatrackError
 from flatrack.extras import require
@@ -207,6 +208,9 @@ class SweepOutcome:
     summary: Path | None
     notes: list = field(default_factory=list)    #: what the store repaired, one line each
     damaged: int = 0                             #: damaged run files moved aside (their runs redone)
+    #: When no run of the sweep finished (every one raised), the line saying so
+    #: (:func:`~flatrack.apps.cli_common.no_run_finished`); None otherwise.
+    unfinished: str | None = None
 
 
 def _quiet_logs() -> None:
@@ -255,7 +259,6 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, *, scheduler: str | None = N
         Simulator of the runs (see :func:`flatrack.simulate`): ``auto`` runs sensor scenarios on
         the C loop where it applies.
     """
-    from flatrack.apps.cli_common import check_scheduler  # noqa: PLC0415
     from flatrack.apps.sweep.store import ResultStore  # noqa: PLC0415 (pandas and pyarrow: not in the workers)
 
     check_scheduler(scheduler, "scheduler")
@@ -325,7 +328,8 @@ def _finish(spec, store, summary, say, started, skipped, done, failed, results_n
         summary_path = write_summary(spec, rows, store.dir)
     return SweepOutcome(total=len(spec.runs), skipped=skipped, done=done, failed=failed,
                         wall_time_s=time.perf_counter() - started, results=results, summary=summary_path,
-                        notes=list(store.notes), damaged=len(store.damaged))
+                        notes=list(store.notes), damaged=len(store.damaged),
+                        unfinished=no_run_finished(spec.source, rows, "sweep", summary_path or results))
 
 
 def _execute_inline(spec, store, pending, task, backend) -> tuple[int, int]:
