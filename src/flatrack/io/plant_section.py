@@ -88,19 +88,19 @@ def _mujoco_spec(sec: Section):
     return spec
 
 
-def _load(sec: Section, spec, action) -> None:
-    """``action()`` (loading or checking the model), its :class:`MujocoModelError` naming the ``[plant]`` key."""
+def _load(sec: Section, spec, action):
+    """``action()`` (loading or checking the model) and its result, its :class:`MujocoModelError` naming the
+    ``[plant]`` key."""
     from flatrack.simulation.mujoco_plant import MujocoModelError  # noqa: PLC0415
 
     try:
-        action()
+        return action()
     except MujocoModelError as exc:
         raise sec.error(exc.key, str(exc)) from None
 
 
 def _check_period(sec: Section, spec, period: float) -> None:
-    _load(sec, spec, spec.load)
-    step = spec.load().model.opt.timestep
+    step = _load(sec, spec, spec.load).model.opt.timestep
     n = round(period / step)
     if n < 1 or abs(n * step - period) > 1e-9 * period:
         raise ScenarioError(sec.source, sec.key("timestep"),
