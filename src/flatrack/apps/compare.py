@@ -796,11 +796,6 @@ def run_one(plan: ComparePlan, scenario, dt: float, entry: ControllerEntry, seed
     return row, series
 
 
-def c_runs(table) -> int:
-    """How many runs of a comparison table ran in C (its ``backend`` column)."""
-    return int((table["backend"] == "c").sum()) if "backend" in getattr(table, "columns", ()) else 0
-
-
 def run_points(plan: ComparePlan, out_dir: str, params: dict, runs: list[tuple]) -> list[dict]:
     """The sweep task of a comparison: the runs of one (scenario, controller) point; never raises for a run."""
     scen = next(s for s in plan.scenarios if s.label == params["scenario"])
@@ -1057,6 +1052,8 @@ def _handler(args) -> int:
     say(f"{outcome.done} runs ok, {outcome.failed} failed this time; {outcome.total} in the comparison; "
         f"{outcome.wall_time_s:.1f} s wall")
     if plan.backend == "c":
+        from flatrack.apps.compare_report import c_runs  # noqa: PLC0415
+
         say(f"backend c: {c_runs(outcome.table)} of {len(outcome.table)} runs ran in C, the rest in Python")
     say(f"report: {outcome.report}; table: {outcome.results}")
     nothing = no_run_finished(plan.source, outcome.table, "comparison", outcome.report)

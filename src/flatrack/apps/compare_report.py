@@ -430,12 +430,16 @@ def _setup_lines(plan, table: pd.DataFrame) -> list[str]:
               "separates the controllers where the reference's acceleration dominates the first. Compute: wall time of one controller step in this Python "
               "process (percentiles over the run's steps).", ""]
     if getattr(plan, "backend", "python") == "c" and len(table):
-        n_c = int((table["backend"] == "c").sum()) if "backend" in table.columns else 0
-        lines += [f"Backend c: {n_c} of {len(table)} runs ran in C (compute there: the C run's wall time / steps), "
+        lines += [f"Backend c: {c_runs(table)} of {len(table)} runs ran in C (compute there: the C run's wall time / steps), "
                   "the rest in Python.", ""]
     if period:
         lines += ["Loop rates: " + "; ".join(f"{s}: {r} Hz" for s, r in period.items()) + ".", ""]
     return lines
+
+
+def c_runs(table) -> int:
+    """How many runs of a comparison table ran in C (its ``backend`` column)."""
+    return int((table["backend"] == "c").sum()) if "backend" in getattr(table, "columns", ()) else 0
 
 
 # --------------------------------------------------------------------------- the Pareto mode
