@@ -25,7 +25,7 @@ The extension module :mod:`flatrack._ftk` is built by cffi during
 from __future__ import annotations
 
 import weakref
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
